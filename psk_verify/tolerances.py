@@ -1,0 +1,48 @@
+"""The one tolerance record.
+
+Every numeric threshold the verifier uses that is not a machine limit lives
+here, with its unit. A case may override the user-facing ones in its
+``[tolerance]`` table; the numerical ones are documented but fixed.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+__all__ = ["Tolerances", "DEFAULT_TOLERANCES"]
+
+
+@dataclass(frozen=True)
+class Tolerances:
+    # --- user-facing (case ``[tolerance]``) ---
+    gouge_mm: float = 0.01
+    """Machined surface below the design surface by more than this is a gouge."""
+    excess_mm: float = 0.5
+    """Machined surface above the design surface by more than this (inside the
+    machined region) is excess."""
+    scallop_mm: float | None = None
+    """Largest allowed scallop height; ``None`` means no part-level scallop limit."""
+    max_condition: float = 1.0e3
+    """A pose whose scaled leg Jacobian has condition number above this (or is
+    rank deficient) is ``singular``. Scaling: see ``hexapod.leg_jacobian``."""
+
+    # --- numerical (fixed, documented) ---
+    unit_axis: float = 1.0e-6
+    """A CL-file tool axis must satisfy ``| |t| - 1 | <= unit_axis`` (SPEC 8)."""
+    antipodal: float = 1.0e-12
+    """``1 + t.t0 <= antipodal`` means ``t = -t0``: no unique minimal rotation."""
+    zero_angle: float = 1.0e-15
+    """``|t x t0| <= zero_angle`` (and ``t.t0 > 0``) means ``alpha = 0``: M = I."""
+    parallel: float = 1.0e-12
+    """``|s_j x s_k| <= parallel`` means the two leg lines are parallel (eq 34)."""
+    horizontal_offset_mm: float = 1.0e-6
+    """Zero pose (eqs 9-10): the legs' horizontal offsets must agree to this."""
+    coincident_mm: float = 1.0e-6
+    """Two joints closer than this are the same joint: the machine is refused."""
+    fk_residual_mm: float = 1.0e-10
+    """Forward kinematics stops when every leg length matches to this."""
+    fk_max_iterations: int = 50
+    rank_rcond: float = 1.0e-12
+    """Reciprocal condition below this is reported as rank deficient."""
+
+
+DEFAULT_TOLERANCES = Tolerances()
