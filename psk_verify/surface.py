@@ -1,0 +1,729 @@
+"""The design surface ``S(u, v)`` and the design solid (paper eqs 1, 3; SPEC 2).
+
+Two surfaces, both in the workpiece frame P (mm):
+
+* :class:`Ellipsoid` -- the paper's example (section 6): the upper half (z >= 0) of the
+  ellipsoid ``x²/a² + y²/b² + z²/c² = 1`` centred at P's origin, axes along x, y, z.
+  The design solid is the half-ellipsoid with its flat base at z = 0.
+* :class:`Plane` -- flat ground z = 0 with outward normal +z; the design solid is the
+  box ``extent x [-depth, 0]``. Used for the analytic flat-ground scallop test.
+
+Every surface offers analytic partials (:meth:`Surface.evaluate`), the unit outward
+normal of eq 3 (:meth:`Surface.normal`), exact signed distances to the surface and to
+the design solid, a watertight mesh of the solid with a proven faceting bound, a
+height field (for z-map methods), and *planar sections* used by
+:func:`psk_verify.toolpath.raster` to lay out "parallel, equally spaced" passes.
+
+The exact point-to-ellipsoid distance follows D. Eberly, "Distance from a Point to an
+Ellipse, an Ellipsoid, or a Hyperellipsoid" (Geometric Tools, 2013; rev. 2020),
+vectorized: see :func:`ellipsoid_closest_point`.
+"""
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from .errors import InputError
+
+__all__ = [
+    "Surface",
+    "Ellipsoid",
+    "Plane",
+    "surface_from_case",
+    "ellipsoid_closest_point",
+    "SURFACE_KINDS",
+]
+
+SURFACE_KINDS = ("ellipsoid", "plane")
+_EPS = np.finfo(float).eps
+_FEED_AXES = {"x": 0, "y": 1}
+
+
+def _feed_index(feed_axis: str) -> int:
+    try:
+        return _FEED_AXES[feed_axis]
+    except KeyError:
+        raise ValueError(f"feed_axis must be 'x' or 'y', got {feed_axis!r}") from None
+
+
+# --------------------------------------------------------------------------------------
+# Exact distance to an N-dimensional ellipsoid (Eberly), vectorized
+# --------------------------------------------------------------------------------------
+def ellipsoid_closest_point(points, semi_axes, *, max_iterations: int = 200):
+    """Exact signed distance, closest point and outward normal for an axis-aligned ellipsoid.
+
+    Parameters
+    ----------
+    points : array (..., N)
+        Query points, ellipsoid centred at the origin with axes along the coordinates.
+    semi_axes : array (N,)
+        Positive semi-axes (any order, equal values allowed).
+
+    Returns
+    -------
+    dist : (...,) signed distance, positive outside.
+    closest : (..., N) closest point on the ellipsoid surface.
+    normal : (..., N) unit outward normal of the surface at ``closest``.
+
+    Method (Eberly 2013, sec. 2-3): reflect into the first orthant, sort the axes
+    ``e_0 >= ... >= e_{N-1}``, and write the closest point as
+    ``x_i = r_i y_i / (sigma + d_i)`` with ``r_i = (e_i/e_min)²`` and
+    ``d_i = r_i - 1 >= 0`` (Eberly's ``s`` is ``sigma - 1``). ``sigma > 0`` is the root of
+    ``F(sigma) = sum (r_i z_i / (sigma + d_i))² - 1``, ``z_i = y_i / e_i``, strictly
+    decreasing and convex, so Newton's method started on the left of the root
+    (``F >= 0``) increases monotonically to it; a bracket ``[lo, hi]`` (Eberly's bounds)
+    with a bisection fallback makes every step safe. Working in ``sigma`` (not ``s``)
+    keeps full relative precision near the pole, i.e. for points near the planes of
+    the smallest axes. When every coordinate along the smallest axis is 0 and
+    ``F(0) <= 0`` (inside, near the centre) the closest point leaves that plane:
+    ``x_i = r_i y_i / d_i`` and the smallest-axis coordinate fills the rest (Eberly's
+    special case ``y_{N-1} = 0``); it is put on the + side of the last such axis.
+    The signed distance is ``(sigma - 1) |q|``, ``q_i = y_i / (sigma + d_i)``, since
+    ``x - y = (1 - sigma) q`` and the outward normal is ``q / |q|``.
+    """
+    p = np.asarray(points, dtype=float)
+    e = np.asarray(semi_axes, dtype=float).reshape(-1)
+    n_dim = e.size
+    if p.shape[-1] != n_dim:
+        raise ValueError(f"points must have last dimension {n_dim}, got shape {p.shape}")
+    if not np.all(np.isfinite(e)) or np.any(e <= 0):
+        raise ValueError(f"semi-axes must be positive and finite, got {e}")
+    lead_shape = p.shape[:-1]
+    y_all = p.reshape(-1, n_dim)
+    order = [int(i) for i in np.argsort(-e, kind="stable")]
+    es = [float(e[i]) for i in order]
+    emin = es[-1]
+    r = [(ei / emin) ** 2 for ei in es]
+    d = [(ei - emin) * (ei + emin) / emin**2 for ei in es]  # r - 1, exactly 0 for equal axes
+    mingroup = [di == 0 for di in d]
+    ysig = [y_all[:, i] + 0.0 for i in order]  # + 0.0 turns -0.0 into +0.0
+    ys = [np.abs(c) for c in ysig]
+    nn = [ri * yi / ei for ri, yi, ei in zip(r, ys, es)]  # r_i z_i
+    g = sum((yi / ei) ** 2 for yi, ei in zip(ys, es)) - 1.0
+    m = y_all.shape[0]
+
+    pole = np.zeros(m, bool)
+    for yi, mg in zip(ys, mingroup):
+        if mg:
+            pole |= yi > 0
+    # F at sigma = 0 without the (zero) smallest-axis terms: decides the special case
+    f0 = sum((ni / di) ** 2 for ni, di, mg in zip(nn, d, mingroup) if not mg) - 1.0
+    degenerate = ~pole & (f0 <= 0)
+    on_surface = (g == 0) & ~degenerate
+    solve = ~degenerate & ~on_surface
+
+    sigma = np.ones(m)
+    if solve.all():
+        sigma = _solve_sigma([ni.copy() for ni in nn], d, g, max_iterations)
+    else:
+        idx = np.nonzero(solve)[0]
+        if idx.size:
+            sigma[idx] = _solve_sigma([ni[idx] for ni in nn], d, g[idx], max_iterations)
+
+    # q_i = y_i / (sigma + d_i); sigma > 0 wherever a smallest-axis y_i is nonzero
+    with np.errstate(divide="ignore", invalid="ignore"):
+        qv = [yi / (sigma + di) if not mg else np.where(yi == 0, 0.0, yi / sigma)
+              for yi, di, mg in zip(ys, d, mingroup)]
+    qn = np.sqrt(sum(q * q for q in qv))
+    dist = (sigma - 1.0) * qn
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = np.where(qn > 0, 1.0 / qn, 0.0)
+    closest = [ri * q for ri, q in zip(r, qv)]
+    normal = [q * inv for q in qv]
+    special = on_surface | degenerate
+    if special.any():
+        C = np.stack(closest, axis=1)
+        Nm = np.stack(normal, axis=1)
+        Y = np.stack(ys, axis=1)
+        E = np.array(es)
+        if on_surface.any():
+            grad = Y[on_surface] / E**2
+            C[on_surface] = Y[on_surface]
+            Nm[on_surface] = grad / np.linalg.norm(grad, axis=1, keepdims=True)
+            dist[on_surface] = 0.0
+        if degenerate.any():
+            yd = Y[degenerate]
+            mg = np.array(mingroup)
+            dd = np.where(mg, 1.0, np.array(d))
+            xd = np.where(mg, 0.0, np.array(r) * yd / dd)
+            last = int(np.nonzero(mg)[0][-1])
+            rest = 1.0 - np.sum(np.where(mg, 0.0, (xd / E) ** 2), axis=1)
+            xd[:, last] = emin * np.sqrt(np.maximum(rest, 0.0))
+            grad = xd / E**2
+            C[degenerate] = xd
+            Nm[degenerate] = grad / np.linalg.norm(grad, axis=1, keepdims=True)
+            dist[degenerate] = -np.linalg.norm(xd - yd, axis=1)
+        closest = [C[:, k] for k in range(n_dim)]
+        normal = [Nm[:, k] for k in range(n_dim)]
+
+    out_c = np.empty((m, n_dim))
+    out_n = np.empty((m, n_dim))
+    for k, i in enumerate(order):
+        out_c[:, i] = np.copysign(closest[k], ysig[k])
+        out_n[:, i] = np.copysign(normal[k], ysig[k])
+    return (
+        dist.reshape(lead_shape),
+        out_c.reshape(lead_shape + (n_dim,)),
+        out_n.reshape(lead_shape + (n_dim,)),
+    )
+
+
+def _solve_sigma(nn, d, g, max_iterations):
+    """Root ``sigma > 0`` of ``F = sum (nn_i/(sigma + d_i))² - 1`` (see ellipsoid_closest_point).
+
+    Newton from the left (``F(lo) >= 0``; F convex and decreasing, so every Newton
+    iterate stays left of the root), bisection when a step leaves the bracket. A
+    Newton iterate with ``F < 0`` can only come from rounding: it is accepted as the
+    root. Works column by column on a shrinking active set (speed: ~1e6 points/s).
+    """
+    cols = list(nn)
+    dl = [float(x) for x in d]
+    tiny = 1e-300  # sigma > 0 keeps 0/(sigma + 0) = 0 for the zero smallest-axis terms
+    lo = np.maximum.reduce([c - di for c, di in zip(cols, dl)])
+    lo = np.maximum(lo, tiny)
+    hi = np.where(g > 0, np.sqrt(sum(c * c for c in cols)), 1.0)
+    lo = np.minimum(lo, hi)
+    # x: the current iterate, starts at lo (F(lo) >= 0)
+    active = np.arange(lo.size)
+    ca = cols
+    x, la, ha = lo.copy(), lo.copy(), hi.copy()
+    newton = np.ones(lo.size, bool)
+    for _ in range(max_iterations):
+        f = -1.0
+        fp = 0.0
+        for c, di in zip(ca, dl):
+            q = c / (x + di)
+            q2 = q * q
+            f = f + q2
+            fp = fp + q2 / (x + di)
+        pos = f >= 0
+        # a Newton iterate from the left with F < 0 is rounding: accept it as the root
+        root = (newton & ~pos) | (f == 0)
+        la = np.where(pos, x, la)
+        ha = np.where(pos, ha, x)
+        step = f / (2.0 * fp)  # -F/F', F' = -2 sum q²/(x + d)
+        nxt = x + step
+        newton = pos & (nxt < ha)  # NaN-safe
+        nxt = np.where(newton, nxt, 0.5 * (la + ha))
+        done = root | (newton & (step <= 2 * _EPS * x)) | (ha - la <= 2 * _EPS * ha)
+        lo[active] = np.where(root, x, np.where(newton & done, nxt, la))
+        hi[active] = ha
+        keep = ~done
+        if not keep.any():
+            break
+        active = active[keep]
+        ca = [c[keep] for c in ca]
+        x, la, ha, newton = nxt[keep], la[keep], ha[keep], newton[keep]
+    return lo
+
+
+def _box_signed_distance(points, lo, hi):
+    """Exact signed distance to an axis-aligned box (positive outside)."""
+    p = np.asarray(points, float)
+    c = 0.5 * (lo + hi)
+    h = 0.5 * (hi - lo)
+    q = np.abs(p - c) - h
+    outside = np.linalg.norm(np.maximum(q, 0.0), axis=-1)
+    inside = np.minimum(np.max(q, axis=-1), 0.0)
+    return outside + inside
+
+
+# --------------------------------------------------------------------------------------
+# Surfaces
+# --------------------------------------------------------------------------------------
+class Surface(ABC):
+    """A parametric design surface ``S(u, v)`` in frame P with its design solid.
+
+    Subclasses are frozen dataclasses. ``kind`` names the surface; ``u_range`` and
+    ``v_range`` are the parameter ranges of :meth:`evaluate`.
+
+    Sections (used by the raster): a *section* is the curve where the top surface
+    meets the vertical plane ``{cross coordinate = level}``, the cross coordinate being
+    y for ``feed_axis = "x"`` and x for ``feed_axis = "y"``. It is parametrized by a
+    section parameter ``s`` increasing with the feed coordinate.
+    """
+
+    kind: ClassVar[str] = ""
+
+    @property
+    @abstractmethod
+    def u_range(self) -> tuple[float, float]: ...
+
+    @property
+    @abstractmethod
+    def v_range(self) -> tuple[float, float]: ...
+
+    @abstractmethod
+    def evaluate(self, u, v):
+        """``(S, S_u, S_v)``, arrays (..., 3), with analytic partials (eq 1)."""
+
+    def normal(self, u, v):
+        """Unit outward normal, eq 3: ``(S_u x S_v) / |S_u x S_v|``."""
+        _, su, sv = self.evaluate(u, v)
+        c = np.cross(su, sv)
+        return c / np.linalg.norm(c, axis=-1, keepdims=True)
+
+    @abstractmethod
+    def surface_signed_distance(self, points):
+        """``(dist, closest, normal)``: exact signed distance to the surface (positive on
+        the normal side), the closest surface point and its unit outward normal."""
+
+    @abstractmethod
+    def solid_signed_distance(self, points):
+        """Exact signed distance to the design solid (positive outside)."""
+
+    @abstractmethod
+    def solid_mesh(self, chord_tol_mm: float):
+        """Watertight ``trimesh.Trimesh`` of the design solid, faceting error <= chord_tol."""
+
+    @abstractmethod
+    def bounds(self):
+        """``(lo, hi)``, arrays (3,), the axis-aligned bounds of the design solid."""
+
+    @abstractmethod
+    def height(self, x, y):
+        """``(z, valid)``: the top surface height over plan points, and where it exists."""
+
+    # -- sections, for the raster -----------------------------------------------------
+    @abstractmethod
+    def section_cross_range(self, feed_axis: str, max_tilt_rad: float | None, region_box):
+        """``(lo, hi)`` of cross coordinates whose section meets the region, or None."""
+
+    @abstractmethod
+    def section_interval(self, feed_axis: str, level: float, max_tilt_rad: float | None, region_box):
+        """``(s0, s1)`` of the section at ``level`` inside the region, or None if empty.
+
+        The region is: normal within ``max_tilt_rad`` of +z (None: no limit) and plan
+        point inside ``region_box`` ([[x0, y0], [x1, y1]], None: no limit)."""
+
+    @abstractmethod
+    def section_eval(self, feed_axis: str, level: float, s):
+        """``(S, dS_ds, n)`` along the section at ``level``, arrays (len(s), 3)."""
+
+
+def _validated_box(region_box):
+    if region_box is None:
+        return None
+    b = np.asarray(region_box, float)
+    if b.shape != (2, 2):
+        raise ValueError(f"region_box must be [[x0, y0], [x1, y1]], got {region_box!r}")
+    return b
+
+
+def _interval_intersect(*intervals):
+    lo, hi = -math.inf, math.inf
+    for a, b in intervals:
+        lo, hi = max(lo, a), min(hi, b)
+    return (lo, hi) if lo <= hi else None
+
+
+@dataclass(frozen=True)
+class Ellipsoid(Surface):
+    """Upper half of the ellipsoid ``x²/a² + y²/b² + z²/c² = 1`` (paper section 6).
+
+    Parametrization (iso-v curves are the planar sections y = v)::
+
+        S(u, v) = (-a w cos u, v, c w sin u),  w = sqrt(1 - v²/b²),
+        u in [0, pi] (x increasing with u), v in [-b, b].
+
+    With this orientation ``S_u x S_v = (-c w cos u, a c v / b², a w sin u)`` points
+    away from the material (eq 3) and equals ``a c w`` times the implicit gradient
+    ``(x/a², y/b², z/c²)``. At the poles v = ±b, ``w = 0``: ``S_u = 0`` and ``S_v`` is
+    infinite, while the closed form of the normal above stays finite (``±y``).
+    """
+
+    semi_axes: tuple[float, float, float] = (25.0, 50.0, 20.0)
+    kind: ClassVar[str] = "ellipsoid"
+
+    def __post_init__(self):
+        e = tuple(float(x) for x in np.asarray(self.semi_axes, float).reshape(-1))
+        if len(e) != 3 or not all(math.isfinite(x) and x > 0 for x in e):
+            raise ValueError(f"semi_axes must be three positive numbers, got {self.semi_axes!r}")
+        object.__setattr__(self, "semi_axes", e)
+
+    @property
+    def u_range(self):
+        return (0.0, math.pi)
+
+    @property
+    def v_range(self):
+        b = self.semi_axes[1]
+        return (-b, b)
+
+    # -- parametric --------------------------------------------------------------------
+    def evaluate(self, u, v):
+        a, b, c = self.semi_axes
+        u, v = np.broadcast_arrays(np.asarray(u, float), np.asarray(v, float))
+        w = np.sqrt(np.maximum(1.0 - (v / b) ** 2, 0.0))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            dw = -v / (b * b * w)
+        cu, su_ = np.cos(u), np.sin(u)
+        S = np.stack([-a * w * cu, v, c * w * su_], axis=-1)
+        S_u = np.stack([a * w * su_, np.zeros_like(u), c * w * cu], axis=-1)
+        S_v = np.stack([-a * dw * cu, np.ones_like(u), c * dw * su_], axis=-1)
+        return S, S_u, S_v
+
+    def normal(self, u, v):
+        """Eq 3 in closed form: ``S_u x S_v = (-c w cos u, a c v/b², a w sin u)``, normalized."""
+        a, b, c = self.semi_axes
+        u, v = np.broadcast_arrays(np.asarray(u, float), np.asarray(v, float))
+        w = np.sqrt(np.maximum(1.0 - (v / b) ** 2, 0.0))
+        nvec = np.stack([-c * w * np.cos(u), a * c * v / (b * b), a * w * np.sin(u)], axis=-1)
+        return nvec / np.linalg.norm(nvec, axis=-1, keepdims=True)
+
+    # -- distances ---------------------------------------------------------------------
+    def surface_signed_distance(self, points):
+        """Exact signed distance to the ellipsoid ``x²/a²+y²/b²+z²/c² = 1`` (Eberly).
+
+        The whole closed quadric is used; for a point with z >= 0 the closest point
+        has z >= 0 (the closest point keeps the signs of the coordinates), so there it
+        is also the distance to the upper half, the design surface. Accurate to about
+        1e-12 mm relative to the size; ~1e6 points in 0.9-1.3 s (2-core machine).
+        """
+        return ellipsoid_closest_point(points, self.semi_axes)
+
+    def solid_signed_distance(self, points):
+        """Exact signed distance to the half-ellipsoid solid ``E ∩ {z >= 0}``.
+
+        * z >= 0, outside E: the closest point of E has z >= 0, so ``d = d_E``.
+        * inside (z >= 0, inside E): ``d = -min(|d_E|, z)`` (the foot on z = 0 lies in
+          the base disk because the disk is E's projection).
+        * z < 0: the closest point is on the base disk (a point of the curved part
+          with z > 0 has an outward normal with n_z > 0, which cannot point to
+          z < 0): ``d = sqrt(z² + d_disk(x, y)²)``, ``d_disk`` the 2-D distance to
+          the filled base ellipse (Eberly in 2-D).
+        """
+        p = np.asarray(points, float)
+        a, b, c = self.semi_axes
+        dE, _, _ = ellipsoid_closest_point(p, self.semi_axes)
+        z = p[..., 2]
+        d2, _, _ = ellipsoid_closest_point(p[..., :2], (a, b))
+        ddisk = np.maximum(d2, 0.0)
+        below = np.hypot(z, ddisk)
+        inside = -np.minimum(-dE, z)
+        return np.where(z < 0, below, np.where(dE > 0, dE, inside))
+
+    # -- mesh ----------------------------------------------------------------------------
+    def solid_mesh(self, chord_tol_mm: float = 0.01):
+        """Watertight mesh of the half-ellipsoid, **inscribed** (every vertex on the
+        true surface, so the mesh lies inside the solid: faceting never adds material).
+
+        Built from the upper half of an octahedron subdivided ``n`` times (integer
+        lattice ``|i| + |j| + k = n``, ``k >= 0``), projected to the unit sphere and
+        mapped by ``diag(a, b, c)``; the base is a fan over the rim (z = 0 exactly).
+        Bound: a flat triangle inscribed in the unit sphere with circumradius rho lies
+        within ``delta = 1 - sqrt(1 - rho²)`` of the sphere; mapped by ``D`` its points
+        lie within ``max_vertex |D v| * delta`` of the ellipsoid (along the ray from the
+        centre), in both Hausdorff directions. ``n`` is the smallest with that bound
+        <= ``chord_tol_mm`` over every triangle. The mesh carries
+        ``metadata["faceting_bound_mm"]`` and ``metadata["inscribed"] = True``.
+        """
+        import trimesh
+
+        tol = float(chord_tol_mm)
+        if not (math.isfinite(tol) and tol > 0):
+            raise ValueError(f"chord_tol_mm must be positive, got {chord_tol_mm!r}")
+        D = np.asarray(self.semi_axes)
+        emax = float(D.max())
+        n = max(2, int(math.ceil(1.2 / math.sqrt(2.0 * tol / emax))))
+        while True:
+            verts_unit, faces = _half_octasphere(n)
+            bound = _inscribed_bound(verts_unit, faces[:-4 * n], D)  # cap triangles only
+            if bound <= tol or n > 4000:
+                break
+            n = int(math.ceil(n * max(1.05, math.sqrt(bound / tol))))
+        verts = verts_unit * D
+        mesh = trimesh.Trimesh(vertices=verts, faces=faces, process=False)
+        mesh.metadata["faceting_bound_mm"] = float(bound)
+        mesh.metadata["inscribed"] = True
+        mesh.metadata["subdivisions"] = int(n)
+        return mesh
+
+    def bounds(self):
+        a, b, c = self.semi_axes
+        return np.array([-a, -b, 0.0]), np.array([a, b, c])
+
+    def height(self, x, y):
+        a, b, c = self.semi_axes
+        x, y = np.broadcast_arrays(np.asarray(x, float), np.asarray(y, float))
+        arg = 1.0 - (x / a) ** 2 - (y / b) ** 2
+        valid = arg >= 0
+        return c * np.sqrt(np.where(valid, arg, 0.0)), valid
+
+    # -- sections ------------------------------------------------------------------------
+    def _tilt_plan_axes(self, max_tilt_rad):
+        """Semi-axes (X_t, Y_t) of the plan ellipse where the normal is within the tilt.
+
+        ``n_z >= cos(alpha)`` on the upper half is
+        ``x²(1/a⁴ + T/(a²c²)) + y²(1/b⁴ + T/(b²c²)) <= T/c²``, ``T = tan²(alpha)``.
+        """
+        a, b, c = self.semi_axes
+        if max_tilt_rad is None or max_tilt_rad >= math.pi / 2:
+            return a, b
+        T = math.tan(max_tilt_rad) ** 2
+        rhs = T / c**2
+        X = math.sqrt(rhs / (1 / a**4 + T / (a * a * c * c)))
+        Y = math.sqrt(rhs / (1 / b**4 + T / (b * b * c * c)))
+        return X, Y
+
+    def _roles(self, feed_axis):
+        fi = _feed_index(feed_axis)
+        a, b, c = self.semi_axes
+        return (fi, 1 - fi, (a, b)[fi], (a, b)[1 - fi], c)
+
+    def section_cross_range(self, feed_axis, max_tilt_rad, region_box):
+        fi, ci, A, B, c = self._roles(feed_axis)
+        tilt = self._tilt_plan_axes(max_tilt_rad)
+        Bt = tilt[ci]
+        box = _validated_box(region_box)
+        ivs = [(-B, B), (-Bt, Bt)]
+        if box is not None:
+            ivs.append((box[0, ci], box[1, ci]))
+        return _interval_intersect(*ivs)
+
+    def section_interval(self, feed_axis, level, max_tilt_rad, region_box):
+        fi, ci, A, B, c = self._roles(feed_axis)
+        L = float(level)
+        if abs(L) >= B:
+            return None  # a pole (single point, no feed direction) or off the surface
+        w = math.sqrt(1.0 - (L / B) ** 2)
+        Ft_axes = self._tilt_plan_axes(max_tilt_rad)
+        At, Bt = Ft_axes[fi], Ft_axes[ci]
+        ivs = [(-A * w, A * w)]
+        if max_tilt_rad is not None and max_tilt_rad < math.pi / 2:
+            if abs(L) > Bt:
+                return None
+            ft = At * math.sqrt(max(0.0, 1.0 - (L / Bt) ** 2))
+            ivs.append((-ft, ft))
+        box = _validated_box(region_box)
+        if box is not None:
+            if not (box[0, ci] <= L <= box[1, ci]):
+                return None
+            ivs.append((box[0, fi], box[1, fi]))
+        iv = _interval_intersect(*ivs)
+        if iv is None:
+            return None
+        # f = -A w cos s  ->  s = arccos(-f / (A w)), increasing with f
+        s0, s1 = (math.acos(min(1.0, max(-1.0, -f / (A * w)))) for f in iv)
+        return (s0, s1)
+
+    def section_eval(self, feed_axis, level, s):
+        fi, ci, A, B, c = self._roles(feed_axis)
+        s = np.asarray(s, float)
+        L = float(level)
+        w = math.sqrt(max(0.0, 1.0 - (L / B) ** 2))
+        f = -A * w * np.cos(s)
+        z = c * w * np.sin(s)
+        S = np.empty(s.shape + (3,))
+        S[..., fi] = f
+        S[..., ci] = L
+        S[..., 2] = z
+        dS = np.empty_like(S)
+        dS[..., fi] = A * w * np.sin(s)
+        dS[..., ci] = 0.0
+        dS[..., 2] = c * w * np.cos(s)
+        a, b, _ = self.semi_axes
+        grad = S / np.array([a * a, b * b, c * c])
+        n = grad / np.linalg.norm(grad, axis=-1, keepdims=True)
+        return S, dS, n
+
+
+def _half_octasphere(n: int):
+    """Unit-sphere vertices and faces of the subdivided upper half octahedron + base fan.
+
+    The last ``4 n`` faces are the base fan (normal -z) around the origin vertex."""
+    # lattice points |i| + |j| + k = n, k >= 0
+    keys = {}
+    verts = []
+
+    def vid(i, j, k):
+        key = (i, j, k)
+        got = keys.get(key)
+        if got is None:
+            got = keys[key] = len(verts)
+            verts.append(key)
+        return got
+
+    # vectorized would be nicer; n <= a few hundred, so this is < 0.2 s
+    faces = []
+    ii, jj = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    up = ii + jj <= n - 1
+    dn = ii + jj <= n - 2
+    tri_up = [(i, j) for i, j in zip(ii[up], jj[up])]
+    tri_dn = [(i, j) for i, j in zip(ii[dn], jj[dn])]
+    for sx in (1, -1):
+        for sy in (1, -1):
+            def P(i, j):
+                return vid(sx * i, sy * j, n - i - j)
+            for i, j in tri_up:
+                faces.append((P(i, j), P(i + 1, j), P(i, j + 1)))
+            for i, j in tri_dn:
+                faces.append((P(i + 1, j), P(i + 1, j + 1), P(i, j + 1)))
+    lattice = np.array(verts, dtype=float)
+    faces = np.array(faces, dtype=np.int64)
+    unit = lattice / np.linalg.norm(lattice, axis=1, keepdims=True)
+    # rim: k == 0, ordered by angle; base fan around an added centre vertex
+    rim = np.nonzero(lattice[:, 2] == 0)[0]
+    ang = np.arctan2(lattice[rim, 1], lattice[rim, 0])
+    rim = rim[np.argsort(ang)]
+    centre = len(unit)
+    unit = np.vstack([unit, [0.0, 0.0, 0.0]])
+    base = np.stack([np.full(rim.size, centre), np.roll(rim, -1), rim], axis=1)
+    faces = np.vstack([faces, base])
+    # orient every face outward: (face normal) . (centroid - interior point) > 0
+    interior = np.array([0.0, 0.0, 0.25])
+    tri = unit[faces]
+    nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    flip = np.einsum("ij,ij->i", nrm, tri.mean(axis=1) - interior) < 0
+    faces[flip] = faces[flip][:, ::-1]
+    return unit, faces
+
+
+def _inscribed_bound(unit, faces, D):
+    """Max over triangles of ``max_vertex |D v| * (1 - sqrt(1 - rho²))`` (see solid_mesh)."""
+    tri = unit[faces]
+    la = np.linalg.norm(tri[:, 1] - tri[:, 2], axis=1)
+    lb = np.linalg.norm(tri[:, 2] - tri[:, 0], axis=1)
+    lc = np.linalg.norm(tri[:, 0] - tri[:, 1], axis=1)
+    area2 = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    rho = la * lb * lc / (2.0 * area2)  # abc / (4 area), area2 = 2 area
+    rho = np.minimum(rho, 1.0)
+    delta = rho * rho / (1.0 + np.sqrt(1.0 - rho * rho))  # = 1 - sqrt(1 - rho²), stable
+    scale = np.max(np.linalg.norm(tri * D, axis=2), axis=1)
+    return float(np.max(scale * delta))
+
+
+@dataclass(frozen=True)
+class Plane(Surface):
+    """Flat ground z = 0, outward normal +z; design solid ``extent x [-depth, 0]``.
+
+    ``S(u, v) = (u, v, 0)``, ``u in [x0, x1]``, ``v in [y0, y1]``; ``S_u x S_v = +z``.
+    Distances to the *surface* use the infinite plane (``dist = z``), distances to
+    the *solid* use the box.
+    """
+
+    extent: tuple[tuple[float, float], tuple[float, float]] = ((-50.0, -50.0), (50.0, 50.0))
+    depth: float = 10.0
+    kind: ClassVar[str] = "plane"
+
+    def __post_init__(self):
+        ext = np.asarray(self.extent, float)
+        if ext.shape != (2, 2) or not np.all(np.isfinite(ext)) or not np.all(ext[1] > ext[0]):
+            raise ValueError(f"extent must be [[x0, y0], [x1, y1]] with x0 < x1, y0 < y1, got {self.extent!r}")
+        dep = float(self.depth)
+        if not (math.isfinite(dep) and dep > 0):
+            raise ValueError(f"depth must be positive, got {self.depth!r}")
+        object.__setattr__(self, "extent", tuple(tuple(float(x) for x in row) for row in ext))
+        object.__setattr__(self, "depth", dep)
+
+    @property
+    def _ext(self):
+        return np.asarray(self.extent, float)
+
+    @property
+    def u_range(self):
+        e = self._ext
+        return (e[0, 0], e[1, 0])
+
+    @property
+    def v_range(self):
+        e = self._ext
+        return (e[0, 1], e[1, 1])
+
+    def evaluate(self, u, v):
+        u, v = np.broadcast_arrays(np.asarray(u, float), np.asarray(v, float))
+        S = np.stack([u, v, np.zeros_like(u)], axis=-1)
+        S_u = np.broadcast_to(np.array([1.0, 0.0, 0.0]), S.shape).copy()
+        S_v = np.broadcast_to(np.array([0.0, 1.0, 0.0]), S.shape).copy()
+        return S, S_u, S_v
+
+    def surface_signed_distance(self, points):
+        p = np.asarray(points, float)
+        closest = p.copy()
+        closest[..., 2] = 0.0
+        normal = np.zeros_like(p)
+        normal[..., 2] = 1.0
+        return p[..., 2].copy(), closest, normal
+
+    def solid_signed_distance(self, points):
+        lo, hi = self.bounds()
+        return _box_signed_distance(points, lo, hi)
+
+    def solid_mesh(self, chord_tol_mm: float = 0.01):
+        """The box, exact (faceting error 0; trivially inscribed)."""
+        import trimesh
+
+        lo, hi = self.bounds()
+        mesh = trimesh.creation.box(bounds=np.stack([lo, hi]))
+        mesh.metadata["faceting_bound_mm"] = 0.0
+        mesh.metadata["inscribed"] = True
+        return mesh
+
+    def bounds(self):
+        e = self._ext
+        return np.array([e[0, 0], e[0, 1], -self.depth]), np.array([e[1, 0], e[1, 1], 0.0])
+
+    def height(self, x, y):
+        e = self._ext
+        x, y = np.broadcast_arrays(np.asarray(x, float), np.asarray(y, float))
+        valid = (x >= e[0, 0]) & (x <= e[1, 0]) & (y >= e[0, 1]) & (y <= e[1, 1])
+        return np.zeros_like(x), valid
+
+    def section_cross_range(self, feed_axis, max_tilt_rad, region_box):
+        fi = _feed_index(feed_axis)
+        ci = 1 - fi
+        e = self._ext
+        ivs = [(e[0, ci], e[1, ci])]
+        box = _validated_box(region_box)
+        if box is not None:
+            ivs.append((box[0, ci], box[1, ci]))
+        return _interval_intersect(*ivs)
+
+    def section_interval(self, feed_axis, level, max_tilt_rad, region_box):
+        fi = _feed_index(feed_axis)
+        ci = 1 - fi
+        e = self._ext
+        if not (e[0, ci] <= level <= e[1, ci]):
+            return None
+        ivs = [(e[0, fi], e[1, fi])]
+        box = _validated_box(region_box)
+        if box is not None:
+            if not (box[0, ci] <= level <= box[1, ci]):
+                return None
+            ivs.append((box[0, fi], box[1, fi]))
+        return _interval_intersect(*ivs)
+
+    def section_eval(self, feed_axis, level, s):
+        fi = _feed_index(feed_axis)
+        s = np.asarray(s, float)
+        S = np.zeros(s.shape + (3,))
+        S[..., fi] = s
+        S[..., 1 - fi] = float(level)
+        dS = np.zeros_like(S)
+        dS[..., fi] = 1.0
+        n = np.zeros_like(S)
+        n[..., 2] = 1.0
+        return S, dS, n
+
+
+def surface_from_case(sec) -> Surface:
+    """Build the design surface from the case's ``[workpiece]`` section.
+
+    Keys: ``surface`` ("ellipsoid" | "plane", required); for the ellipsoid
+    ``semi_axes = [a, b, c]`` (mm, positive, required); for the plane
+    ``extent = [[x0, y0], [x1, y1]]`` (mm, x0 < x1, y0 < y1) and ``depth`` (mm,
+    positive). ``origin`` and ``stock_*`` belong to the case reader, not here.
+    """
+    kind = sec.string("surface", choices=SURFACE_KINDS)
+    if kind == "ellipsoid":
+        axes = sec.array("semi_axes", (3,), unit="mm", positive=True)
+        return Ellipsoid(tuple(axes))
+    ext = sec.array("extent", (2, 2), unit="mm")
+    if not (ext[1, 0] > ext[0, 0] and ext[1, 1] > ext[0, 1]):
+        raise sec.error("extent", f"expected [[x0, y0], [x1, y1]] with x0 < x1 and y0 < y1, got {ext.tolist()}")
+    depth = sec.number("depth", unit="mm", positive=True)
+    return Plane(tuple(map(tuple, ext)), depth)
