@@ -38,7 +38,7 @@ class Tolerances:
     """Zero pose (eqs 9-10): the legs' horizontal offsets must agree to this."""
     coincident_mm: float = 1.0e-6
     """Two joints closer than this are the same joint: the machine is refused."""
-    fk_residual_mm: float = 1.0e-10
+    fk_residual_mm: float = 1.0e-11
     """Forward kinematics stops when every leg length matches to this."""
     fk_max_iterations: int = 50
     rank_rcond: float = 1.0e-12

@@ -1,0 +1,463 @@
+"""The hexapod: machine geometry, zero pose, inverse and forward kinematics.
+
+Everything is vectorized over steps: ``N`` poses are ``(N, 3, 3)`` rotations and
+``(N, 3)`` positions; six legs are a ``(6, 3)`` or ``(N, 6, 3)`` array.
+
+The paper's construction (eqs 15-20) rotates the tool axis about ``k_i`` through
+CL0 and then translates CL0 to CL_i. Its end result is the pose
+``R_i = M(t_i)`` (the minimal rotation taking ``t0 = e_z`` to ``t_i``, zero twist)
+with CL at ``CL_i``, so that
+
+    A_j,i = CL_i + M_i (A_j^HD + ell e_z)          (eqs 17-20, corrected)
+    d_j,i = |A_j,i - B_j|                           (eq 14)
+
+The printed formulas are kept, literally, as ``paper_*`` functions so that the
+tests can show where they go wrong (SPEC sec. 4, errata (a)-(e)):
+
+(a) eq 15 ``k = t x t0`` with the printed Rodrigues matrix turns ``t0`` *away*
+    from ``t`` (``paper_rotation``); the right axis is ``t0 x t``.
+(b) eqs 17-18 apply M to ``ell_dc = ell t_i``, which is already rotated; the
+    right term is ``M (ell t0) = ell t_i`` (``paper_eq18_platform_joints``).
+(c) eq 21 ``d = d_h + d_v`` adds two lengths; the exact length is eq 20 put
+    into eq 14 (``paper_eq21_leg_lengths`` shows the literal sum).
+(d) ``alpha = 0`` leaves k undefined: M = I; ``t = -t0`` has no unique minimal
+    rotation: such steps are refused (``unreachable``).
+(e) eq 16 / Table 1 ``dalpha = alpha_{i+1} - alpha_i`` is a scalar that does not
+    take one axis to the next, and composing incremental rotations drifts in
+    twist (``paper_incremental_angles``, ``compose_incremental_rotations``);
+    ``M_i`` is computed from ``t0`` at every step.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .geometry import segment_distance  # noqa: F401  (re-exported for convenience)
+from .rotations import E_Z, axis_angle, minimal_rotation_from_z, rodrigues
+from .tolerances import DEFAULT_TOLERANCES, Tolerances
+
+__all__ = [
+    "MachineError",
+    "Machine",
+    "build_machine",
+    "joints_on_circle",
+    "Poses",
+    "platform_rotation",
+    "inverse_kinematics",
+    "leg_jacobian",
+    "jacobian_rcond",
+    "ForwardSolutions",
+    "forward_kinematics",
+    "paper_rotation_axis",
+    "paper_rotation",
+    "paper_eq18_platform_joints",
+    "paper_eq21_leg_lengths",
+    "paper_incremental_angles",
+    "compose_incremental_rotations",
+]
+
+
+class MachineError(ValueError):
+    """The machine geometry is unusable; ``key`` names the case key at fault."""
+
+    def __init__(self, key: str, message: str):
+        self.key = key
+        self.message = message
+        super().__init__(message)
+
+
+def joints_on_circle(radius: float, angles_deg, z: float = 0.0) -> np.ndarray:
+    """Joint centres on a circle: ``(r cos a, r sin a, z)`` for each angle, (6, 3)."""
+    a = np.radians(np.asarray(angles_deg, float))
+    return np.stack([radius * np.cos(a), radius * np.sin(a), np.full_like(a, z)], axis=-1)
+
+
+@dataclass(frozen=True)
+class Machine:
+    """Hexapod geometry, in the frames named (see the package docstring).
+
+    Angles in radians. ``cl0`` and ``platform_origin0`` are the zero pose
+    (eqs 9-10): every leg at ``(dmin + dmax) / 2``, platform parallel to the
+    base, CL0 under ``S_RB``.
+    """
+
+    base_joints: np.ndarray  # (6, 3) B_j in H0
+    platform_joints: np.ndarray  # (6, 3) A_j^HD in the platform frame
+    base_origin: np.ndarray  # (3,) S_RB in H0
+    ell: float  # joint plane -> CL along the tool axis
+    stroke: tuple[float, float]  # (dmin, dmax), eq 22
+    leg_diameter: float  # D_c, eqs 33-34
+    base_cone: float  # gamma_CDmax, half-angle, rad (eqs 23, 28)
+    platform_cone: float  # gamma_DDmax, half-angle, rad (eqs 24, 32)
+    base_mount_axes: np.ndarray  # (6, 3) s_cj in H0 (unit)
+    platform_mount_axes: np.ndarray  # (6, 3) s_cj^DD in HD (unit)
+    cl0: np.ndarray  # (3,) CL0 in H0
+    platform_origin0: np.ndarray  # (3,) p at the zero pose
+    twist: float = 0.0  # constant twist about the tool axis, rad (0 = the paper's choice)
+    characteristic_length: float = 1.0  # mm; scales the Jacobian's rotation columns
+    horizontal_offset: float = 0.0  # |A_j - B_j|_xy at the zero pose (all legs)
+
+    @property
+    def home_length(self) -> float:
+        """d_j0 = (dmin + dmax) / 2 (eq 9)."""
+        return 0.5 * (self.stroke[0] + self.stroke[1])
+
+
+def build_machine(
+    base_joints_in_base: np.ndarray,
+    platform_joints: np.ndarray,
+    base_origin: np.ndarray,
+    ell: float,
+    stroke: tuple[float, float],
+    leg_diameter: float,
+    base_cone: float,
+    platform_cone: float,
+    base_mount_axes: np.ndarray | None = None,
+    platform_mount_axes: np.ndarray | None = None,
+    twist: float = 0.0,
+    tol: Tolerances = DEFAULT_TOLERANCES,
+) -> Machine:
+    """Build and check a machine; raise :class:`MachineError` naming the key at fault.
+
+    The zero pose (eqs 9, 9b, 10) needs one horizontal offset ``|A_j - B_j|_xy``
+    shared by all legs (for joints in their planes); a machine that lacks it is
+    refused, not averaged. Joints that coincide are refused. Mounting axes
+    default to the zero-pose leg directions (SPEC sec. 5: Figures 5-6 are missing).
+    """
+    B = np.asarray(base_joints_in_base, float) + np.asarray(base_origin, float)
+    a = np.asarray(platform_joints, float)
+    origin = np.asarray(base_origin, float)
+    dmin, dmax = float(stroke[0]), float(stroke[1])
+    if not dmin < dmax:
+        raise MachineError("machine.hexapod.stroke", f"expected [min, max] with min < max, got [{dmin}, {dmax}]")
+    for name, pts in (("base", B), ("platform", a)):
+        d = np.linalg.norm(pts[:, None, :] - pts[None, :, :], axis=-1)
+        iu = np.triu_indices(6, 1)
+        bad = np.nonzero(d[iu] < tol.coincident_mm)[0]
+        if bad.size:
+            j, k = iu[0][bad[0]] + 1, iu[1][bad[0]] + 1
+            raise MachineError(
+                f"machine.hexapod.{name}_joints",
+                f"{name} joints {j} and {k} coincide (a leg pair shares one joint): refused",
+            )
+    d0 = 0.5 * (dmin + dmax)
+    # zero pose: platform origin at (x_RB, y_RB, z_A), platform parallel to the base
+    horiz = np.linalg.norm(origin[None, :2] + a[:, :2] - B[:, :2], axis=-1)
+    if np.ptp(horiz) > tol.horizontal_offset_mm:
+        listing = ", ".join(f"{h:.3f}" for h in horiz)
+        raise MachineError(
+            "machine.hexapod",
+            f"legs do not share one horizontal offset |A_j - B_j|_xy at the zero pose ({listing} mm): "
+            "the paper's zero pose (eqs 9-10) is undefined",
+        )
+    if np.any(horiz >= d0):
+        raise MachineError(
+            "machine.hexapod.stroke",
+            f"home leg length {d0:.3f} mm is not longer than the horizontal offset {horiz.max():.3f} mm",
+        )
+    zA = B[:, 2] - a[:, 2] - np.sqrt(d0 * d0 - horiz * horiz)  # eq 10, one value per leg
+    if np.ptp(zA) > tol.horizontal_offset_mm:
+        raise MachineError("machine.hexapod", "legs give different zero-pose platform heights (joint heights differ)")
+    p0 = np.array([origin[0], origin[1], zA.mean()])
+    cl0 = p0 - ell * E_Z
+    A0 = p0 + a
+    s0 = (A0 - B) / np.linalg.norm(A0 - B, axis=-1, keepdims=True)
+    bm = s0.copy() if base_mount_axes is None else _unit_rows(base_mount_axes, "machine.hexapod.base_mount_axes")
+    pm = s0.copy() if platform_mount_axes is None else _unit_rows(platform_mount_axes, "machine.hexapod.platform_mount_axes")
+    char = float(np.mean(np.linalg.norm(a[:, :2], axis=-1)))
+    return Machine(
+        base_joints=B,
+        platform_joints=a,
+        base_origin=origin,
+        ell=float(ell),
+        stroke=(dmin, dmax),
+        leg_diameter=float(leg_diameter),
+        base_cone=float(base_cone),
+        platform_cone=float(platform_cone),
+        base_mount_axes=bm,
+        platform_mount_axes=pm,
+        cl0=cl0,
+        platform_origin0=p0,
+        twist=float(twist),
+        characteristic_length=char if char > 0 else 1.0,
+        horizontal_offset=float(horiz.mean()),
+    )
+
+
+def _unit_rows(v, key: str) -> np.ndarray:
+    v = np.asarray(v, float)
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    if np.any(n < 1e-12):
+        raise MachineError(key, "mounting axes must be non-zero vectors")
+    return v / n
+
+
+# --------------------------------------------------------------------------- IK
+@dataclass(frozen=True)
+class Poses:
+    """N platform poses and their legs (H0)."""
+
+    platform2machine: np.ndarray  # (N, 3, 3) R
+    platform_origin: np.ndarray  # (N, 3) p
+    platform_joints: np.ndarray  # (N, 6, 3) A_j in H0
+    legs: np.ndarray  # (N, 6, 3) A_j - B_j
+    lengths: np.ndarray  # (N, 6) d_j
+    reachable: np.ndarray  # (N,) bool; False where t = -t0 (no pose: NaN rows)
+
+
+def platform_rotation(axis: np.ndarray, twist: float | np.ndarray = 0.0, tol: Tolerances = DEFAULT_TOLERANCES) -> tuple[np.ndarray, np.ndarray]:
+    """``M = R(t, twist) M_min(t)`` for unit axes (N, 3); returns (M (N,3,3), reachable (N,)).
+
+    ``t = -t0`` (``1 + t_z <= tol.antipodal``) has no unique minimal rotation:
+    those rows are NaN and ``reachable`` is False (erratum (d)). Asserts
+    ``M t0 = t`` on every reachable row (erratum (a)).
+    """
+    t = np.asarray(axis, float)
+    reachable = (1.0 + t[..., 2]) > tol.antipodal
+    tt = np.where(reachable[..., None], t, E_Z)
+    M = minimal_rotation_from_z(tt)
+    tw = np.asarray(twist, float)
+    if np.any(tw != 0.0):
+        M = rodrigues(tt, np.broadcast_to(tw, tt.shape[:-1])) @ M
+    err = np.abs(M[..., :, 2] - tt).max() if M.size else 0.0
+    assert err < 1e-9, f"M t0 != t (max error {err:g})"
+    M = np.where(reachable[..., None, None], M, np.nan)
+    return M, reachable
+
+
+def inverse_kinematics(machine: Machine, cl: np.ndarray, axis: np.ndarray, tol: Tolerances = DEFAULT_TOLERANCES) -> Poses:
+    """Leg lengths for tool poses (CL in H0 (N,3), unit tool axis t (N,3)).
+
+    ``A_j = CL + M (A_j^HD + ell e_z)``, ``d_j = |A_j - B_j|`` (eqs 14, 17-20 corrected).
+    """
+    cl = np.asarray(cl, float).reshape(-1, 3)
+    R, reachable = platform_rotation(np.asarray(axis, float).reshape(-1, 3), machine.twist, tol)
+    p = cl + machine.ell * R[:, :, 2]
+    A = p[:, None, :] + machine.platform_joints @ np.swapaxes(R, 1, 2)
+    legs = A - machine.base_joints
+    lengths = np.sqrt(np.einsum("nij,nij->ni", legs, legs))
+    return Poses(R, p, A, legs, lengths, reachable)
+
+
+def leg_jacobian(machine: Machine, R: np.ndarray, legs: np.ndarray, *, scaled: bool = True) -> np.ndarray:
+    """Leg-length Jacobian (N, 6, 6): ``d(d_j) = s_j . dp + ((R a_j) x s_j) . dw``.
+
+    Columns: platform-origin velocity (mm) then angular velocity. With
+    ``scaled`` the rotation columns are divided by ``machine.characteristic_length``
+    (the mean platform joint radius, mm) so that all columns are mm per mm and a
+    condition number means something (SPEC sec. 4). Reference point: the platform
+    origin (centre of the joint plane).
+    """
+    s = legs / np.linalg.norm(legs, axis=-1, keepdims=True)
+    r = machine.platform_joints @ np.swapaxes(R, -1, -2)  # (N, 6, 3) R a_j
+    m = np.cross(r, s)
+    if scaled:
+        m = m / machine.characteristic_length
+    return np.concatenate([s, m], axis=-1)
+
+
+def jacobian_rcond(J: np.ndarray) -> np.ndarray:
+    """Reciprocal condition number sigma_min / sigma_max in [0, 1], (N,). 0 = rank deficient.
+
+    Reported instead of the condition number so that a rank-deficient pose is a
+    finite 0, never inf, in every output.
+    """
+    sv = np.linalg.svd(J, compute_uv=False)
+    top = sv[..., 0]
+    return np.where(top > 0, sv[..., -1] / np.where(top > 0, top, 1.0), 0.0)
+
+
+# --------------------------------------------------------------------------- FK
+@dataclass(frozen=True)
+class ForwardSolutions:
+    """Forward kinematics of N leg-length sets; how each solve ended.
+
+    ``reason`` is "" on success, else one of "diverged", "max_iterations",
+    "singular" (Jacobian rank deficient at an iterate), "mirror" (the solution
+    is not below the base with the tool pointing down: the other assembly mode).
+    Poses of failed solves are NaN.
+    """
+
+    platform2machine: np.ndarray  # (N, 3, 3)
+    platform_origin: np.ndarray  # (N, 3)
+    converged: np.ndarray  # (N,) bool
+    iterations: np.ndarray  # (N,) int
+    residual_mm: np.ndarray  # (N,) max |d_j(pose) - d_j|
+    reason: np.ndarray  # (N,) str
+
+
+def forward_kinematics(
+    machine: Machine,
+    lengths: np.ndarray,
+    seed_R: np.ndarray,
+    seed_p: np.ndarray,
+    tol: Tolerances = DEFAULT_TOLERANCES,
+) -> ForwardSolutions:
+    """Newton on the six leg lengths, batched, with a correct rotation update.
+
+    Each iterate solves ``J [dp; dw] = -(d(pose) - d)`` with the unscaled leg
+    Jacobian and updates ``p += dp``, ``R = exp([dw]x) R`` (a rotation-vector
+    update on SO(3): quadratic convergence at any tilt, unlike roll/pitch/yaw
+    rate updates). Steps are capped (|dp| <= dmax/4, |dw| <= 0.5 rad) far from the
+    solution. A solve diverges when its residual exceeds the stroke's span or
+    keeps growing. The converged pose must have the platform below the base and
+    the tool axis pointing down-to-up (t_z > 0), else it is the mirror mode.
+    """
+    L = np.asarray(lengths, float).reshape(-1, 6)
+    n = len(L)
+    R = np.array(seed_R, float).reshape(n, 3, 3)
+    p = np.array(seed_p, float).reshape(n, 3)
+    B = machine.base_joints
+    a = machine.platform_joints
+    dmin, dmax = machine.stroke
+    span = dmax - dmin
+    converged = np.zeros(n, bool)
+    failed = np.zeros(n, bool)
+    reason = np.full(n, "", dtype=object)
+    iters = np.zeros(n, int)
+    resid = np.full(n, np.inf)
+    active = np.isfinite(L).all(axis=1) & np.isfinite(R).all(axis=(1, 2)) & np.isfinite(p).all(axis=1)
+    failed[~active] = True
+    reason[~active] = "diverged"
+    prev = np.full(n, np.inf)
+    for it in range(tol.fk_max_iterations + 1):
+        idx = np.nonzero(active)[0]
+        if idx.size == 0:
+            break
+        Ri, pi = R[idx], p[idx]
+        legs = pi[:, None, :] + a @ np.swapaxes(Ri, 1, 2) - B
+        d = np.sqrt(np.einsum("nij,nij->ni", legs, legs))
+        f = d - L[idx]
+        r = np.abs(f).max(axis=1)
+        resid[idx] = r
+        done = r <= tol.fk_residual_mm
+        bad = ~np.isfinite(r) | (r > span) | ((it >= 8) & (r > 0.5 * prev[idx]) & (r > 1e3 * tol.fk_residual_mm))
+        bad &= ~done
+        prev[idx] = r
+        converged[idx[done]] = True
+        failed[idx[bad]] = True
+        reason[idx[bad]] = "diverged"
+        iters[idx] = it
+        go = ~(done | bad)
+        if it == tol.fk_max_iterations:
+            failed[idx[go]] = True
+            reason[idx[go]] = "max_iterations"
+            go[:] = False
+        active[idx[~go]] = False
+        idx = idx[go]
+        if idx.size == 0:
+            break
+        J = leg_jacobian(machine, Ri[go], legs[go], scaled=False)
+        rhs = -f[go]
+        delta, ok = _solve6(J, rhs)
+        sing = ~ok
+        failed[idx[sing]] = True
+        reason[idx[sing]] = "singular"
+        active[idx[sing]] = False
+        idx, delta = idx[ok], delta[ok]
+        dp, dw = delta[:, :3], delta[:, 3:]
+        npn = np.linalg.norm(dp, axis=1, keepdims=True)
+        dp = dp * np.minimum(1.0, (0.25 * dmax) / np.maximum(npn, 1e-300))
+        nw = np.linalg.norm(dw, axis=1, keepdims=True)
+        dw = dw * np.minimum(1.0, 0.5 / np.maximum(nw, 1e-300))
+        p[idx] = p[idx] + dp
+        R[idx] = axis_angle(dw) @ R[idx]
+    # assembly mode: platform below the base, tool axis with t_z > 0
+    t = R[:, :, 2]
+    below = p[:, 2] < B[:, 2].min()
+    mirror = converged & ~(below & (t[:, 2] > 0))
+    converged &= ~mirror
+    reason[mirror] = "mirror"
+    fail = ~converged
+    R[fail] = np.nan
+    p[fail] = np.nan
+    resid = np.where(np.isfinite(resid), resid, np.nan)
+    return ForwardSolutions(R, p, converged, iters, resid, reason.astype(str))
+
+
+def _solve6(J: np.ndarray, rhs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Batched 6x6 solve with partial pivoting (LAPACK); rank-deficient rows flagged."""
+    out = np.zeros_like(rhs)
+    ok = np.ones(len(J), bool)
+    if len(J) == 0:
+        return out, ok
+    sv = np.linalg.svd(J, compute_uv=False)
+    ok = sv[:, -1] > 1e-12 * np.maximum(sv[:, 0], 1e-300)
+    if np.any(ok):
+        out[ok] = np.linalg.solve(J[ok], rhs[ok][..., None])[..., 0]
+    return out, ok
+
+
+# ------------------------------------------------------ the paper's literal formulas
+def paper_rotation_axis(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Eq 15 as printed: ``k = t x t0 / |t x t0|``, ``cos alpha = t . t0``."""
+    t = np.asarray(axis, float)
+    k = np.cross(t, E_Z)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        k = k / np.linalg.norm(k, axis=-1, keepdims=True)
+    alpha = np.arccos(np.clip(t[..., 2], -1.0, 1.0))
+    return k, alpha
+
+
+def paper_rotation(axis: np.ndarray) -> np.ndarray:
+    """The paper's M(k, alpha) with its eq 15 axis: turns t0 *away* from t (erratum (a))."""
+    k, alpha = paper_rotation_axis(axis)
+    return rodrigues(k, alpha)
+
+
+def paper_eq18_platform_joints(machine: Machine, axis: np.ndarray, M: np.ndarray | None = None) -> np.ndarray:
+    """Eq 18 as printed: ``A'_j = CL0 + M ell_dc + M A_j^HD`` with ``ell_dc = ell t_i``.
+
+    ``M`` defaults to the paper's own matrix (``paper_rotation``); pass the
+    corrected minimal rotation to isolate erratum (b) (M applied to an already
+    rotated vector).
+    """
+    t = np.asarray(axis, float)
+    if M is None:
+        M = paper_rotation(t)
+    return machine.cl0 + (M @ (machine.ell * t))[..., None, :] + machine.platform_joints @ np.swapaxes(M, -1, -2)
+
+
+def paper_eq21_leg_lengths(machine: Machine, cl: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """Eq 21 as printed: ``d = d_h + d_v``, the SUM of the leg lengths after the
+    rotation at CL0 (eq 18 into eq 14) and after the translation (eq 20 into
+    eq 14). Dimensionally a sum of two lengths, never the leg length (erratum (c)).
+    The rotation used is the corrected one, so that only (c) is shown.
+    """
+    cl = np.asarray(cl, float).reshape(-1, 3)
+    t = np.asarray(axis, float).reshape(-1, 3)
+    R, _ = platform_rotation(t)
+    A_rot = machine.cl0 + machine.ell * t[:, None, :] + machine.platform_joints @ np.swapaxes(R, 1, 2)
+    d_h = np.linalg.norm(A_rot - machine.base_joints, axis=-1)
+    A = A_rot + (cl - machine.cl0)[:, None, :]  # eqs 19-20: a * t_i = CL_i - CL0
+    d_v = np.linalg.norm(A - machine.base_joints, axis=-1)
+    return d_h + d_v
+
+
+def paper_incremental_angles(axes: np.ndarray) -> np.ndarray:
+    """Eq 16: ``dalpha_i = alpha_{i+1} - alpha_i`` with ``alpha_i = angle(t_i, t0)`` (N-1,)."""
+    alpha = np.arccos(np.clip(np.asarray(axes, float)[:, 2], -1.0, 1.0))
+    return np.diff(alpha)
+
+
+def compose_incremental_rotations(axes: np.ndarray) -> np.ndarray:
+    """Compose the minimal rotations t_i -> t_{i+1} from t_0 = e_z (Table 1's way).
+
+    Returns the accumulated rotations (N, 3, 3); they take e_z to each t_i but
+    carry a twist about the tool axis that depends on the path (holonomy),
+    unlike ``minimal_rotation_from_z(t_i)``: erratum (e).
+    """
+    t = np.asarray(axes, float)
+    out = np.empty((len(t), 3, 3))
+    acc = minimal_rotation_from_z(t[0])
+    out[0] = acc
+    for i in range(1, len(t)):
+        a, b = t[i - 1], t[i]
+        k = np.cross(a, b)
+        s = np.linalg.norm(k)
+        ang = np.arctan2(s, float(a @ b))
+        step = np.eye(3) if s < 1e-15 else rodrigues(k / s, ang)
+        acc = step @ acc
+        out[i] = acc
+    return out

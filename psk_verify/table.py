@@ -1,0 +1,306 @@
+"""The 3-axis table and the control decision (Tables 2-3): when and where the table moves.
+
+Case 1 (Table 2): the pose at CL_i with the current offset satisfies the
+hexapod constraints Sigma-lambda and the table limits Sigma-chi: the hexapod
+alone moves and the offset is kept. Case 2: the table moves. Two planners:
+
+``nearest`` (default, SPEC sec. 4)
+    offsets persist from step to step; when the current offset fails, pick, on
+    the lattice ``offset + dd * (a, b, c)`` (a, b, c integers) strictly inside the
+    travel box (eq 35), the feasible offset nearest to the current one
+    (Euclidean, mm; ties: larger minimum constraint margin, then lexicographic
+    on (dx, dy, dz)); if none is feasible keep the offset and report
+    ``orientation``.
+
+    The search is exact: a best-first branch-and-bound over boxes of lattice
+    points, ordered by their distance from the current offset. A box is
+    discarded only when a *proof* says no point in it is feasible: every
+    margin is Lipschitz in the offset (the platform translates with it),
+
+    * stroke: ``| |q| - |q_c| | <= h`` (h = the box's half-diagonal, q = A_j - B_j),
+    * leg-leg segment distance: both legs' far ends move by the same vector, so
+      the distance changes by at most h,
+    * joint cones: the direction of q turns by at most ``asin(h / |q_c|)``,
+      when ``|q_c| > h`` (else no bound is used),
+    * table travel: the box is clipped to the travel lattice,
+
+    so ``margin(center) + bound < 0`` excludes the whole box. Nothing feasible
+    is missed; the search stops when the nearest remaining box is farther than
+    the best feasible point found. A cap on the boxes examined
+    (``MAX_CELLS``) guards against pathological cases; if it is hit the step
+    is reported as if infeasible and the summary says the search was cut short.
+
+``paper``
+    Table 3's greedy walk: while the pose fails, step each axis by +-dd so
+    that CL moves toward CL0 (the printed table compares z with z_SRB, which
+    would move the table without end since CL is always far below the base:
+    we compare with CL0's z, SPEC sec. 4); stop when feasible, when every axis
+    is within dd/2 of CL0, or when the travel ends. If the walk fails the
+    offset is kept. ``orientation`` is then added only if the exact search
+    proves that no offset inside the travel would do.
+
+Feasibility is Sigma-lambda (strokes, cones, true leg-leg distance by the
+capsule model) and Sigma-chi (travel). Conditioning is checked afterwards on
+the chosen pose (``singular``) and is not part of the planner's decision.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from itertools import combinations
+from typing import Callable
+
+import numpy as np
+
+from .constraints import LEG_PAIRS, evaluate_legs, travel_margin
+from .geometry import segment_distance
+from .hexapod import Machine, inverse_kinematics, platform_rotation
+from .tolerances import DEFAULT_TOLERANCES, Tolerances
+
+__all__ = ["Table", "Plan", "plan_offsets", "feasible_offsets", "nearest_feasible_offset", "MAX_CELLS"]
+
+MAX_CELLS = 400_000
+CHUNK = 2048
+_PJ = np.array([p[0] for p in LEG_PAIRS])
+_PK = np.array([p[1] for p in LEG_PAIRS])
+
+CASE_HEXAPOD = 1  # Table 2, case 1: the hexapod alone moves
+CASE_TABLE = 2  # case 2: the table moved before this step
+CASE_INFEASIBLE = 0  # no feasible offset (or the paper walk failed)
+
+
+@dataclass(frozen=True)
+class Table:
+    travel: np.ndarray  # (3, 2) mm, [[dx_min, dx_max], [dy..], [dz..]] (eq 35, strict)
+    increment: np.ndarray  # (3,) mm, dd per table step (Table 3)
+    planner: str = "nearest"  # "nearest" | "paper"
+
+
+@dataclass(frozen=True)
+class Plan:
+    offsets: np.ndarray  # (N, 3) table offsets (dx, dy, dz) per step
+    case: np.ndarray  # (N,) int: 1 hexapod only, 2 table moved, 0 infeasible
+    orientation: np.ndarray  # (N,) bool: no offset inside the travel makes the step feasible
+    moves: int  # number of table moves
+    searches: int  # number of searches run
+    cells: int  # boxes examined by the exact search, all steps
+    truncated: int  # steps whose search hit MAX_CELLS
+
+
+def _margins_at(machine: Machine, R: np.ndarray, cl: np.ndarray, h: np.ndarray | float = 0.0):
+    """Upper bounds of every margin over balls of radius h around CL positions.
+
+    R (3, 3) one orientation; cl (K, 3) CL positions in H0. Returns
+    (ub_min (K,) the smallest upper bound, in "feasible if >= 0" form with the
+    strict leg-leg test folded in; exact_min_mm (K,) the min margin in mm at h = 0).
+    """
+    h = np.broadcast_to(np.asarray(h, float), cl.shape[:1])
+    p = cl + machine.ell * R[:, 2]
+    A = p[:, None, :] + machine.platform_joints @ R.T
+    q = A - machine.base_joints
+    d = np.sqrt(np.einsum("kij,kij->ki", q, q))
+    dmin, dmax = machine.stroke
+    stroke = np.minimum(d - dmin, dmax - d)
+    s = q / d[..., None]
+    cb = machine.base_cone - np.arctan2(np.linalg.norm(np.cross(s, machine.base_mount_axes), axis=-1), np.einsum("kij,ij->ki", s, machine.base_mount_axes))
+    pax = machine.platform_mount_axes @ R.T
+    cp = machine.platform_cone - np.arctan2(np.linalg.norm(np.cross(s, pax), axis=-1), np.einsum("kij,ij->ki", s, pax))
+    B = machine.base_joints
+    seg = segment_distance(B[_PJ], A[:, _PJ], B[_PK], A[:, _PK]) - machine.leg_diameter
+    exact = np.minimum.reduce([stroke.min(1), (cb * d).min(1), (cp * d).min(1), seg.min(1)])
+    hh = h[:, None]
+    ratio = np.where(d > hh, hh / np.maximum(d, 1e-300), np.inf)
+    cone_slack = np.where(np.isfinite(ratio), np.arcsin(np.minimum(ratio, 1.0)), np.inf)
+    ub = np.minimum.reduce(
+        [
+            (stroke + hh).min(1),
+            (cb + cone_slack).min(1),
+            (cp + cone_slack).min(1),
+            (seg + hh).min(1),
+        ]
+    )
+    # leg-leg is strict (eq 33: h > D_c): at a single point, zero clearance fails
+    strict_fail = (h == 0) & (seg.min(1) <= 0)
+    ub = np.where(strict_fail, -1.0, ub)
+    return ub, exact
+
+
+def _lattice_bounds(off_c: np.ndarray, table: Table) -> tuple[np.ndarray, np.ndarray]:
+    """Integer index ranges [k_lo, k_hi] (inclusive) with off_c + dd*k strictly inside travel."""
+    inc = table.increment
+    lo = (table.travel[:, 0] - off_c) / inc
+    hi = (table.travel[:, 1] - off_c) / inc
+    rl, rh = np.round(lo), np.round(hi)
+    k_lo = np.where(np.abs(lo - rl) < 1e-9, rl + 1, np.floor(lo) + 1)
+    k_hi = np.where(np.abs(hi - rh) < 1e-9, rh - 1, np.ceil(hi) - 1)
+    return k_lo.astype(np.int64), k_hi.astype(np.int64)
+
+
+def nearest_feasible_offset(
+    machine: Machine,
+    table: Table,
+    R: np.ndarray,
+    cl_at_zero: np.ndarray,
+    off_c: np.ndarray,
+    *,
+    batch: int = 512,
+    max_cells: int = MAX_CELLS,
+) -> tuple[np.ndarray | None, int, bool]:
+    """The nearest feasible lattice offset to ``off_c`` for one step (see module docstring).
+
+    ``R`` is the step's platform rotation, ``cl_at_zero`` its CL in H0 at zero
+    offset. Returns (offset or None, boxes examined, truncated).
+    """
+    inc = table.increment
+    k_lo, k_hi = _lattice_bounds(off_c, table)
+    if np.any(k_lo > k_hi):
+        return None, 0, False
+    los = k_lo[None, :].copy()
+    his = k_hi[None, :].copy()
+    best = None  # (dist, -margin, dx, dy, dz)
+    cells = 0
+    while len(los):
+        gap = np.maximum(np.maximum(los, -his), 0) * inc
+        lb = np.sqrt((gap * gap).sum(1))
+        if best is not None:
+            keep = lb <= best[0] + 1e-9
+            los, his, lb = los[keep], his[keep], lb[keep]
+            if not len(los):
+                break
+        if cells >= max_cells:
+            return (None if best is None else np.array(best[2:])), cells, True
+        k = min(batch, len(los))
+        sel = np.argpartition(lb, k - 1)[:k] if k < len(los) else np.arange(len(los))
+        rest = np.ones(len(los), bool)
+        rest[sel] = False
+        lo, hi = los[sel], his[sel]
+        los, his = los[rest], his[rest]
+        cells += len(lo)
+        center = 0.5 * (lo + hi) * inc + off_c
+        half = 0.5 * np.sqrt((((hi - lo) * inc) ** 2).sum(1))
+        ub, exact = _margins_at(machine, R, cl_at_zero + center, half)
+        alive = ub >= 0
+        single = np.all(lo == hi, axis=1)
+        # single lattice points: exact test
+        pts = alive & single
+        if np.any(pts):
+            off = center[pts]
+            dist = np.sqrt((((off - off_c)) ** 2).sum(1))
+            marg = exact[pts]
+            for dd, mm, o in zip(dist, marg, off):
+                key = (float(dd), -float(mm), float(o[0]), float(o[1]), float(o[2]))
+                if best is None or key[0] < best[0] - 1e-9 or (abs(key[0] - best[0]) <= 1e-9 and key[1:] < best[1:]):
+                    best = key
+        split = alive & ~single
+        if np.any(split):
+            lo, hi = lo[split], hi[split]
+            ext = (hi - lo) * inc
+            ax = np.argmax(ext, axis=1)
+            rows = np.arange(len(lo))
+            mid = (lo[rows, ax] + hi[rows, ax]) // 2
+            hi1 = hi.copy()
+            hi1[rows, ax] = mid
+            lo2 = lo.copy()
+            lo2[rows, ax] = mid + 1
+            los = np.concatenate([los, lo, lo2])
+            his = np.concatenate([his, hi1, hi])
+    return (None if best is None else np.array(best[2:])), cells, False
+
+
+def feasible_offsets(machine: Machine, table: Table, R: np.ndarray, cl_machine: np.ndarray, offsets: np.ndarray, tol: Tolerances = DEFAULT_TOLERANCES) -> np.ndarray:
+    """Sigma-lambda and Sigma-chi at N poses (R (N,3,3), CL in H0 incl. offsets)."""
+    p = cl_machine + machine.ell * R[:, :, 2]
+    A = p[:, None, :] + machine.platform_joints @ np.swapaxes(R, 1, 2)
+    c = evaluate_legs(machine, R, A - machine.base_joints, tol)
+    return c.hexapod_ok() & (travel_margin(offsets, table.travel) > 0).all(axis=1)
+
+
+def plan_offsets(
+    machine: Machine,
+    table: Table,
+    cl_at_zero: np.ndarray,
+    axis: np.ndarray,
+    tol: Tolerances = DEFAULT_TOLERANCES,
+    progress: Callable[[int], None] | None = None,
+) -> Plan:
+    """Table offsets for every step (N,) by the table's planner.
+
+    ``cl_at_zero``: CL in H0 at zero table offset (CL_P + workpiece_origin).
+    Unreachable steps (t = -t0) keep the offset and are neither searched nor
+    marked ``orientation`` (they get ``unreachable``).
+    """
+    n = len(cl_at_zero)
+    R_all, reachable = platform_rotation(axis, machine.twist, tol)
+    offsets = np.zeros((n, 3))
+    case = np.full(n, CASE_HEXAPOD, dtype=np.int8)
+    orient = np.zeros(n, bool)
+    off = np.zeros(3)
+    moves = searches = cells_total = truncated = 0
+    i = 0
+    while i < n:
+        j_end = min(n, i + CHUNK)
+        idx = np.arange(i, j_end)
+        ok = np.ones(len(idx), bool)
+        rr = reachable[idx]
+        if np.any(rr):
+            ok[rr] = feasible_offsets(machine, table, R_all[idx[rr]], cl_at_zero[idx[rr]] + off, np.broadcast_to(off, (int(rr.sum()), 3)), tol)
+        bad = np.nonzero(~ok)[0]
+        if not len(bad):
+            offsets[idx] = off
+            i = j_end
+            if progress:
+                progress(i)
+            continue
+        j = idx[bad[0]]
+        offsets[i:j] = off
+        new, cells, trunc = _decide(machine, table, R_all[j], cl_at_zero[j], off, machine.cl0)
+        searches += 1
+        cells_total += cells
+        truncated += int(trunc)
+        if new is not None:
+            if not np.array_equal(new, off):
+                moves += 1
+            off = new
+            case[j] = CASE_TABLE
+        else:
+            case[j] = CASE_INFEASIBLE
+            if table.planner == "nearest":
+                orient[j] = not trunc
+            else:
+                found, c2, t2 = nearest_feasible_offset(machine, table, R_all[j], cl_at_zero[j], off)
+                cells_total += c2
+                truncated += int(t2)
+                orient[j] = found is None and not t2
+        offsets[j] = off
+        i = j + 1
+        if progress:
+            progress(i)
+    return Plan(offsets, case, orient, moves, searches, cells_total, truncated)
+
+
+def _decide(machine, table, R, cl_at_zero, off, cl0):
+    if table.planner == "nearest":
+        return nearest_feasible_offset(machine, table, R, cl_at_zero, off)
+    return _paper_walk(machine, table, R, cl_at_zero, off, cl0), 0, False
+
+
+def _paper_walk(machine: Machine, table: Table, R: np.ndarray, cl_at_zero: np.ndarray, off: np.ndarray, cl0: np.ndarray) -> np.ndarray | None:
+    """Table 3's walk (z compared with CL0, not S_RB). Evaluated as one batch."""
+    inc = table.increment
+    path = [off.copy()]
+    cur = off.copy()
+    limit = int(np.ceil(((table.travel[:, 1] - table.travel[:, 0]) / inc).sum())) + 3
+    for _ in range(limit):
+        delta = cl_at_zero + cur - cl0
+        step = np.where(delta > 0.5 * inc, -inc, np.where(delta < -0.5 * inc, inc, 0.0))
+        nxt = cur + step
+        inside = (nxt > table.travel[:, 0]) & (nxt < table.travel[:, 1])
+        step = np.where(inside, step, 0.0)
+        if not np.any(step):
+            break
+        cur = cur + step
+        path.append(cur.copy())
+    path = np.array(path)
+    k = len(path)
+    ok = feasible_offsets(machine, table, np.broadcast_to(R, (k, 3, 3)), cl_at_zero + path, path)
+    hit = np.nonzero(ok)[0]
+    return None if not len(hit) else path[hit[0]]
