@@ -416,7 +416,8 @@ def paper_eq18_platform_joints(machine: Machine, axis: np.ndarray, M: np.ndarray
     t = np.asarray(axis, float)
     if M is None:
         M = paper_rotation(t)
-    return machine.cl0 + (M @ (machine.ell * t))[..., None, :] + machine.platform_joints @ np.swapaxes(M, -1, -2)
+    ell_dc = machine.ell * t
+    return machine.cl0 + np.einsum("...ij,...j->...i", M, ell_dc)[..., None, :] + machine.platform_joints @ np.swapaxes(M, -1, -2)
 
 
 def paper_eq21_leg_lengths(machine: Machine, cl: np.ndarray, axis: np.ndarray) -> np.ndarray:

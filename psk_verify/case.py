@@ -1,0 +1,194 @@
+"""Case files (TOML) -> one frozen :class:`Case` record, fully validated.
+
+Every key is documented in README.md ("Case file"). Every read goes through
+:mod:`psk_verify.casefile`, so a bad value is an :class:`InputError` naming the
+file and the dotted key, and keys nobody reads are reported as warnings.
+Paths named in a case (CL files, meshes) are resolved relative to the case file.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .casefile import CaseDocument, Section
+from .errors import InputError
+from .hexapod import Machine, MachineError, build_machine, joints_on_circle
+from .table import Table
+from .tolerances import Tolerances
+from .tool import Tool, tool_from_case
+
+__all__ = ["Case", "StockSpec", "load_case", "INTERPOLATIONS", "PLANNERS"]
+
+INTERPOLATIONS = ("pose", "legs")
+PLANNERS = ("nearest", "paper")
+
+
+@dataclass(frozen=True)
+class StockSpec:
+    """In-process stock: the design solid grown by ``allowance`` mm, or a box in P."""
+
+    allowance: float | None = 0.3
+    box: np.ndarray | None = None  # (2, 3) [[x0, y0, z0], [x1, y1, z1]] in P
+
+
+@dataclass(frozen=True)
+class Case:
+    name: str
+    path: Path
+    description: str
+    machine: Machine
+    table: Table
+    tool: Tool
+    surface: Any  # psk_verify.surface.Surface
+    workpiece_origin: np.ndarray  # (3,) frame P in H0 at zero offset
+    stock: StockSpec
+    raster: Any | None  # psk_verify.toolpath.RasterSpec, or None when a CL file is given
+    toolpath_file: Path | None
+    interpolation: str
+    clearance: float
+    tolerances: Tolerances
+    expect: dict = field(default_factory=dict)
+    warnings: tuple[str, ...] = ()
+    document: CaseDocument | None = None  # for readers added by later stages
+
+    @property
+    def file(self) -> str:
+        return str(self.path)
+
+
+def _joints(sec: Section, which: str, radius_key: str, angles_key: str, joints_key: str) -> np.ndarray:
+    if sec.has(joints_key):
+        if sec.has(radius_key) or sec.has(angles_key):
+            raise sec.error(joints_key, f"give either {joints_key} or {radius_key} + {angles_key}, not both")
+        return sec.array(joints_key, (6, 3), unit="mm")
+    r = sec.number(radius_key, positive=True, unit="mm")
+    ang = sec.array(angles_key, (6,), unit="deg")
+    return joints_on_circle(r, ang)
+
+
+def load_case(path: str | Path) -> Case:
+    """Read and validate a case file. Raises :class:`InputError` (exit 2) on bad input."""
+    from .surface import surface_from_case
+    from .toolpath import raster_spec_from_case
+
+    doc = CaseDocument(path)
+    root = doc.root()
+    path = Path(path)
+    cs = root.table("case")
+    name = cs.string("name", path.stem)
+    if not name.strip():
+        raise cs.error("name", "expected a non-empty name")
+    description = cs.string("description", "")
+
+    ms = root.table("machine", required=True)
+    hs = ms.table("hexapod", required=True)
+    base = _joints(hs, "base", "base_radius", "base_angles_deg", "base_joints")
+    plat = _joints(hs, "platform", "platform_radius", "platform_angles_deg", "platform_joints")
+    origin = hs.array("base_origin", (3,), unit="mm")
+    ell = hs.number("ell", positive=True, unit="mm")
+    stroke = hs.array("stroke", (2,), unit="mm", positive=True)
+    if not stroke[0] < stroke[1]:
+        raise hs.error("stroke", f"expected [min, max] with min < max, got [{stroke[0]:g}, {stroke[1]:g}]")
+    leg_d = hs.number("leg_diameter", positive=True, unit="mm")
+    bc = hs.number("base_cone_deg", positive=True, maximum=90.0, unit="deg")
+    pc = hs.number("platform_cone_deg", positive=True, maximum=90.0, unit="deg")
+    bm = hs.array("base_mount_axes", (6, 3), None)
+    pm = hs.array("platform_mount_axes", (6, 3), None)
+    twist = hs.number("twist_deg", 0.0, minimum=-180.0, maximum=180.0, unit="deg")
+    try:
+        machine = build_machine(base, plat, origin, ell, (stroke[0], stroke[1]), leg_d, math.radians(bc), math.radians(pc), bm, pm, math.radians(twist))
+    except MachineError as exc:
+        raise InputError(doc.file, exc.key, exc.message) from None
+    interpolation = ms.string("interpolation", "pose", choices=INTERPOLATIONS)
+    clearance = ms.number("clearance", 1.0, nonnegative=True, unit="mm")
+
+    ts = ms.table("table", required=True)
+    travel = ts.array("travel", (3, 2), unit="mm")
+    for ax, (lo, hi) in zip("xyz", travel):
+        if not lo < hi:
+            raise ts.error("travel", f"expected [min, max] with min < max for axis {ax}, got [{lo:g}, {hi:g}]")
+    inc = ts.array("increment", (3,), np.array([1.0, 1.0, 1.0]), unit="mm", positive=True)
+    planner = ts.string("planner", "nearest", choices=PLANNERS)
+    table = Table(travel, inc, planner)
+
+    tool = tool_from_case(root.table("tool", required=True))
+    if tool.length_to_spindle_mm > machine.ell:
+        raise InputError(doc.file, "tool", f"the tool and holder reach {tool.length_to_spindle_mm:g} mm from CL, more than ell = {machine.ell:g} mm (the spindle nose would be above the platform joint plane)")
+
+    ws = root.table("workpiece", required=True)
+    surface = surface_from_case(ws)
+    wp_origin = ws.array("origin", (3,), unit="mm")
+    if ws.has("stock_box"):
+        if ws.has("stock_allowance"):
+            raise ws.error("stock_box", "give either stock_box or stock_allowance, not both")
+        box = ws.array("stock_box", (2, 3), unit="mm")
+        if not np.all(box[0] < box[1]):
+            raise ws.error("stock_box", "expected [[x0, y0, z0], [x1, y1, z1]] with x0 < x1, y0 < y1, z0 < z1")
+        stock = StockSpec(allowance=None, box=box)
+    else:
+        stock = StockSpec(allowance=ws.number("stock_allowance", 0.3, nonnegative=True, unit="mm"))
+
+    ps = root.table("toolpath", required=True)
+    cl_file = None
+    raster = None
+    if ps.has("file"):
+        rel = ps.string("file")
+        cl_file = (path.parent / rel).resolve()
+    else:
+        raster = raster_spec_from_case(ps)
+
+    tol = _tolerances(root.table("tolerance"))
+    expect = _expect(root)
+    warnings = tuple(f"{doc.file}: unknown key {k} (ignored)" for k in doc.unused_keys())
+    return Case(
+        name=name,
+        path=path,
+        description=description,
+        machine=machine,
+        table=table,
+        tool=tool,
+        surface=surface,
+        workpiece_origin=wp_origin,
+        stock=stock,
+        raster=raster,
+        toolpath_file=cl_file,
+        interpolation=interpolation,
+        clearance=clearance,
+        tolerances=tol,
+        expect=expect,
+        warnings=warnings,
+        document=doc,
+    )
+
+
+def _tolerances(sec: Section) -> Tolerances:
+    base = Tolerances()
+    kw: dict[str, Any] = {}
+    for key, field_name in (("gouge_mm", "gouge_mm"), ("excess_mm", "excess_mm"), ("scallop_mm", "scallop_mm")):
+        v = sec.number(key, None, positive=True, unit="mm")
+        if v is not None:
+            kw[field_name] = v
+    mc = sec.number("max_condition", None, minimum=1.0)
+    if mc is not None:
+        kw["max_condition"] = mc
+    return replace(base, **kw)
+
+
+def _expect(root: Section) -> dict:
+    """``[expect]`` is read by the pytest plugin; here it is kept raw (and marked read)."""
+    if not root.has("expect"):
+        return {}
+    sec = root.table("expect")
+
+    def mark(s: Section, d: dict) -> dict:
+        out = {}
+        for k, v in d.items():
+            s.mark_used(k)
+            out[k] = mark(Section(s.doc, v, s.key(k)), v) if isinstance(v, dict) else v
+        return out
+
+    return mark(sec, sec.data)

@@ -1,0 +1,118 @@
+"""Command line: a thin ``main(argv) -> int`` over the library.
+
+Exit status: 0 the case verifies; 1 it does not (the outputs say where and
+why); 2 the input is bad (one line on stderr naming file and key or line, and
+nothing written).
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+
+__all__ = ["main"]
+
+EXIT_PASS, EXIT_FAIL, EXIT_INPUT = 0, 1, 2
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # usage errors are bad input: exit 2, one line
+        self.print_usage(sys.stderr)
+        sys.stderr.write(f"psk-verify: {message}\n")
+        raise SystemExit(EXIT_INPUT)
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="psk-verify", description="Verify a PSK (hexapod + 3-axis table) milling program.")
+    sub = p.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("run", help="verify one case and write summary.json, program.csv, report.html")
+    r.add_argument("case", help="case file (TOML)")
+    r.add_argument("--toolpath", help="CL file (CSV x,y,z,i,j,k) replacing the case's toolpath")
+    r.add_argument("--out", help="output folder (default out/<case name>)")
+    r.add_argument("--format", action="append", choices=("json", "csv", "html"), help="write only these (repeatable; default all three)")
+    r.add_argument("--force", action="store_true", help="allow --out to replace a non-empty folder that holds no psk_verify result")
+    r.add_argument("--quiet", action="store_true", help="no progress, no console summary (errors still go to stderr)")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        if args.command == "run":
+            return _run(args)
+    except InputError as exc:
+        sys.stderr.write(f"psk-verify: error: {exc}\n")
+        return EXIT_INPUT
+    except KeyboardInterrupt:
+        sys.stderr.write("psk-verify: interrupted; nothing written\n")
+        return 130
+    return EXIT_INPUT
+
+
+def _run(args) -> int:
+    from .case import load_case
+    from .outputs import write_outputs
+    from .progress import NullProgress, Progress
+    from .verify import verify
+
+    case = load_case(args.case)
+    if not args.quiet:
+        for w in case.warnings:
+            sys.stderr.write(f"psk-verify: warning: {w}\n")
+    progress = NullProgress() if args.quiet else Progress()
+    result = verify(case, toolpath_override=args.toolpath, progress=progress)
+    out = Path(args.out) if args.out else Path("out") / _safe_name(case.name)
+    formats = tuple(args.format) if args.format else ("json", "csv", "html")
+    write_outputs(result, out, force=args.force, formats=formats)
+    if not args.quiet:
+        sys.stdout.write(console_summary(result, out))
+    return EXIT_PASS if result.verdict == "pass" else EXIT_FAIL
+
+
+def _safe_name(name: str) -> str:
+    keep = "".join(c if c.isalnum() or c in "-_." else "_" for c in name).strip("._")
+    return keep or "case"
+
+
+def console_summary(result, out: Path) -> str:
+    from .outputs import summary
+
+    s = summary(result)
+    lines = [
+        f"case        {s['case']}",
+        f"verdict     {s['verdict'].upper()}",
+        f"steps       {s['steps']} ({s['failed_steps']} failed)  planner={s['planner']}  interpolation={s['interpolation']}",
+        f"table       {s['table']['moves']} move(s), offsets {_vec(s['table']['offset_min'])} .. {_vec(s['table']['offset_max'])} mm",
+    ]
+    if s["first_failure"]:
+        ff = s["first_failure"]
+        lines.append(f"first fail  step {ff['step']}: {';'.join(ff['reasons'])}")
+    if s["failures_by_kind"]:
+        lines.append("failures    " + ", ".join(f"{k} {v}" for k, v in s["failures_by_kind"].items()) + " (steps)")
+    w = s.get("worst", {})
+    if w:
+        lines.append("worst margins:")
+        lines.append(f"  stroke margin        {w['stroke_margin_mm']['value']:9.3f} mm   step {w['stroke_margin_mm']['step']}, leg {w['stroke_margin_mm']['leg']}")
+        lines.append(f"  base cone            {w['base_cone_deg']['value']:9.3f} deg  (limit {w['base_cone_deg']['limit']:g}) step {w['base_cone_deg']['step']}, leg {w['base_cone_deg']['leg']}")
+        lines.append(f"  platform cone        {w['platform_cone_deg']['value']:9.3f} deg  (limit {w['platform_cone_deg']['limit']:g}) step {w['platform_cone_deg']['step']}, leg {w['platform_cone_deg']['leg']}")
+        lines.append(f"  leg clearance (caps) {w['leg_clearance_capsule_mm']['value']:9.3f} mm   step {w['leg_clearance_capsule_mm']['step']}, legs {w['leg_clearance_capsule_mm']['pair']}")
+        lines.append(f"  Jacobian rcond       {w['rcond']['value']:9.3g}      (limit {w['rcond']['limit']:g}) step {w['rcond']['step']}")
+    eq = s["eq34"]
+    lines.append(f"eq 34       literal check fails on {eq['literal_fail_steps']} step(s); true distance on those pairs fails on {eq['true_fail_steps_same_pairs']} (reported, never decides)")
+    for n in s["notes"]:
+        lines.append(f"note        {n}")
+    lines.append(f"outputs     {out}/summary.json, program.csv, report.html")
+    return "\n".join(lines) + "\n"
+
+
+def _vec(v) -> str:
+    return "(" + ", ".join(f"{x:g}" for x in v) + ")"
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

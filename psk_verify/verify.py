@@ -1,0 +1,233 @@
+"""The pipeline: a case in, one :class:`Result` out.
+
+Follow one step from the case to its row in program.csv by reading this file
+top to bottom:
+
+1. the toolpath: generated on the design surface (eqs 1-8) or read from a CL
+   file, in the workpiece frame P;
+2. the table planner (Tables 2-3) chooses the offsets; CL in H0 is
+   ``CL_P + workpiece_origin + offset``;
+3. inverse kinematics (eqs 14-20, corrected) gives the pose and six leg lengths;
+4. the constraints (eqs 22-35) and the Jacobian's conditioning are checked;
+5. forward kinematics recovers the pose the *program* produces from its leg
+   lengths (as written, to the printed precision): the scene and the cut judge
+   those poses, not the intended ones;
+6. every failed check becomes a reason code on its step.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .case import Case
+from .constraints import EQ34_PAIRS, LEG_PAIRS, LegConstraints, evaluate_legs, travel_margin
+from .hexapod import ForwardSolutions, Poses, forward_kinematics, inverse_kinematics, jacobian_rcond, leg_jacobian
+from .motion import Motion, PoseSamples
+from .progress import NullProgress
+from .rotations import rotation_angle
+from .table import Plan, plan_offsets
+
+__all__ = ["ReasonTable", "Result", "verify", "load_toolpath", "LENGTH_DECIMALS"]
+
+LENGTH_DECIMALS = 9  # program.csv writes leg lengths to this many decimals; FK reads them back so
+
+
+@dataclass(frozen=True)
+class ReasonTable:
+    """Reason codes as a boolean table: ``flags[i, c]`` is code ``codes[c]`` at step i."""
+
+    codes: tuple[str, ...]
+    flags: np.ndarray  # (N, C) bool
+
+    def step(self, i: int) -> list[str]:
+        return [self.codes[c] for c in np.nonzero(self.flags[i])[0]]
+
+    @property
+    def ok(self) -> np.ndarray:
+        return ~self.flags.any(axis=1)
+
+    def counts(self) -> dict[str, int]:
+        n = self.flags.sum(axis=0)
+        return {c: int(k) for c, k in zip(self.codes, n) if k}
+
+    def extend(self, codes: list[str], flags: np.ndarray) -> "ReasonTable":
+        """A new table with more codes; a code already present is OR-ed."""
+        all_codes = list(self.codes)
+        cols = [self.flags[:, i] for i in range(len(all_codes))]
+        for c, col in zip(codes, np.asarray(flags, bool).T):
+            if c in all_codes:
+                k = all_codes.index(c)
+                cols[k] = cols[k] | col
+            else:
+                all_codes.append(c)
+                cols.append(col)
+        return ReasonTable(tuple(all_codes), np.stack(cols, axis=1) if cols else self.flags)
+
+
+@dataclass(frozen=True)
+class Result:
+    case: Case
+    toolpath: Any  # psk_verify.toolpath.Toolpath
+    plan: Plan
+    cl_machine: np.ndarray  # (N, 3) CL in H0 (with the table offsets)
+    axis: np.ndarray  # (N, 3) t in H0
+    poses: Poses
+    legs: LegConstraints  # NaN-free: unreachable rows hold zeros and are flagged
+    travel: np.ndarray  # (N, 3) eq 35 margins, mm
+    rcond: np.ndarray  # (N,) scaled Jacobian sigma_min / sigma_max (0 where unreachable)
+    program_lengths: np.ndarray  # (N, 6) as written to program.csv
+    fk: ForwardSolutions
+    fk_position_error: np.ndarray  # (N,) |CL_fk - CL| mm (0 where FK failed or unreachable)
+    fk_angle_error: np.ndarray  # (N,) rotation angle between R_fk and R, rad
+    reasons: ReasonTable
+    part_failures: dict[str, int] = field(default_factory=dict)  # excess, scallop
+    scene: Any | None = None
+    cut: Any | None = None
+    timings: dict[str, float] = field(default_factory=dict)
+    notes: tuple[str, ...] = ()
+
+    @property
+    def steps(self) -> int:
+        return len(self.cl_machine)
+
+    @property
+    def ok(self) -> np.ndarray:
+        return self.reasons.ok
+
+    @property
+    def verdict(self) -> str:
+        return "pass" if self.steps > 0 and bool(self.ok.all()) and not self.part_failures else "fail"
+
+    def motion(self) -> Motion:
+        """The motion the program produces (FK poses), under the case's interpolation."""
+        m = self.case.machine
+        R = self.fk.platform2machine
+        p = self.fk.platform_origin
+        good = self.fk.converged
+        # where FK failed (unreachable / singular), fall back to the commanded pose so
+        # later stages still have a pose; the step already carries its reason.
+        Rc = np.where(good[:, None, None], R, np.nan_to_num(self.poses.platform2machine, nan=0.0) + (~self.poses.reachable)[:, None, None] * np.eye(3))
+        pc = np.where(good[:, None], p, np.nan_to_num(self.poses.platform_origin, nan=0.0))
+        axis = Rc[:, :, 2]
+        cl = pc - m.ell * axis
+        off = self.plan.offsets
+        steps = PoseSamples(Rc, pc, off, cl, cl - self.case.workpiece_origin - off, axis)
+
+        def legs_to_poses(L: np.ndarray, seed: np.ndarray):
+            sol = forward_kinematics(m, L, Rc[seed], pc[seed], self.case.tolerances)
+            Rr = np.where(sol.converged[:, None, None], sol.platform2machine, Rc[seed])
+            pr = np.where(sol.converged[:, None], sol.platform_origin, pc[seed])
+            return Rr, pr
+
+        return Motion(steps, m.ell, self.case.workpiece_origin, self.case.interpolation, legs_to_poses, self.program_lengths)
+
+
+def load_toolpath(case: Case, override: str | Path | None = None):
+    """The case's toolpath: a CL file (``--toolpath`` or ``[toolpath] file``) or a raster."""
+    from .toolpath import raster, read_cl_file
+
+    if override is not None:
+        return read_cl_file(Path(override))
+    if case.toolpath_file is not None:
+        return read_cl_file(case.toolpath_file)
+    return raster(case.surface, case.raster, case.tool.radius)
+
+
+def _reason_codes() -> list[str]:
+    codes = ["unreachable"]
+    codes += [f"stroke:{j + 1}" for j in range(6)]
+    codes += [f"base_cone:{j + 1}" for j in range(6)]
+    codes += [f"platform_cone:{j + 1}" for j in range(6)]
+    codes += [f"table_travel:{a}" for a in "xyz"]
+    codes += ["orientation"]
+    codes += [f"leg_leg:{j + 1}-{k + 1}" for j, k in LEG_PAIRS]
+    codes += ["singular"]
+    return codes
+
+
+def verify(case: Case, *, toolpath: Any = None, toolpath_override: str | Path | None = None, progress=None) -> Result:
+    """Verify the kinematics of one case (stages 1-6 of the module docstring)."""
+    progress = progress or NullProgress()
+    tol = case.tolerances
+    m = case.machine
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    tp = toolpath if toolpath is not None else load_toolpath(case, toolpath_override)
+    timings["toolpath_s"] = time.perf_counter() - t0
+    n = len(tp)
+    axis = np.asarray(tp.axis, float)
+    cl_zero = np.asarray(tp.cl, float) + case.workpiece_origin
+
+    t0 = time.perf_counter()
+    plan = plan_offsets(m, case.table, cl_zero, axis, tol, progress=progress.stage("planner", n))
+    progress.done()
+    timings["planner_s"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    cl = cl_zero + plan.offsets
+    poses = inverse_kinematics(m, cl, axis, tol)
+    reach = poses.reachable
+    legs_safe = np.where(reach[:, None, None], poses.legs, m.platform_origin0 + m.platform_joints - m.base_joints)
+    R_safe = np.where(reach[:, None, None], poses.platform2machine, np.eye(3))
+    lc = evaluate_legs(m, R_safe, legs_safe, tol)
+    trav = travel_margin(plan.offsets, case.table.travel)
+    J = leg_jacobian(m, R_safe, legs_safe)
+    rcond = np.where(reach, jacobian_rcond(J), 0.0)
+    timings["kinematics_s"] = time.perf_counter() - t0
+
+    # forward kinematics of the program as written, seeded from the previous step's pose
+    t0 = time.perf_counter()
+    program_lengths = np.round(np.where(reach[:, None], poses.lengths, 0.0), LENGTH_DECIMALS)
+    seed_R = np.concatenate([np.eye(3)[None], R_safe[:-1]])
+    seed_p = np.concatenate([m.platform_origin0[None], np.where(reach[:, None], poses.platform_origin, m.platform_origin0)[:-1]])
+    fk = forward_kinematics(m, np.where(reach[:, None], program_lengths, np.nan), seed_R, seed_p, tol)
+    good = fk.converged & reach
+    cl_fk = np.where(good[:, None], fk.platform_origin - m.ell * np.nan_to_num(fk.platform2machine[:, :, 2]), cl)
+    fk_pos = np.where(good, np.linalg.norm(np.nan_to_num(cl_fk - cl), axis=1), 0.0)
+    fk_ang = np.where(good, rotation_angle(np.swapaxes(np.nan_to_num(fk.platform2machine), 1, 2) @ R_safe), 0.0)
+    timings["forward_kinematics_s"] = time.perf_counter() - t0
+
+    flags = np.zeros((n, len(_reason_codes())), bool)
+    col = 0
+    flags[:, col] = ~reach
+    col += 1
+    r = reach[:, None]
+    flags[:, col : col + 6] = r & (lc.stroke_margin < 0)
+    col += 6
+    flags[:, col : col + 6] = r & (lc.base_cone_margin < 0)
+    col += 6
+    flags[:, col : col + 6] = r & (lc.platform_cone_margin < 0)
+    col += 6
+    flags[:, col : col + 3] = ~(trav > 0)
+    col += 3
+    flags[:, col] = plan.orientation
+    col += 1
+    flags[:, col : col + 15] = r & (lc.capsule_clearance <= 0)
+    col += 15
+    flags[:, col] = reach & (rcond < 1.0 / tol.max_condition)
+    reasons = ReasonTable(tuple(_reason_codes()), flags)
+    notes = []
+    if plan.truncated:
+        notes.append(f"table search stopped at its cell limit on {plan.truncated} step(s): reported infeasible without proof")
+    return Result(
+        case=case,
+        toolpath=tp,
+        plan=plan,
+        cl_machine=cl,
+        axis=axis,
+        poses=poses,
+        legs=lc,
+        travel=trav,
+        rcond=rcond,
+        program_lengths=program_lengths,
+        fk=fk,
+        fk_position_error=fk_pos,
+        fk_angle_error=fk_ang,
+        reasons=reasons,
+        timings=timings,
+        notes=tuple(notes),
+    )

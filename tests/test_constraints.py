@@ -1,0 +1,99 @@
+"""Constraints (eqs 22-35): eq 34 as printed vs the true distances, cones, strokes."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.optimize import minimize
+
+from psk_verify.constraints import EQ34_PAIRS, LEG_PAIRS, eq34, evaluate_legs, travel_margin
+from psk_verify.geometry import segment_distance
+from psk_verify.hexapod import inverse_kinematics
+
+from .conftest import paper_machine, random_axes, tilted
+
+E_Z = np.array([0.0, 0.0, 1.0])
+
+
+def _at(machine, cl, t):
+    ik = inverse_kinematics(machine, np.atleast_2d(cl), np.atleast_2d(t))
+    return ik, evaluate_legs(machine, ik.platform2machine, ik.legs)
+
+
+def test_eq34_is_zero_for_mirror_pairs_at_zero_pose(machine):
+    _, c = _at(machine, machine.cl0, E_Z)
+    # mirror-symmetric legs: their infinite lines cross on the mirror plane
+    assert np.abs(c.eq34_signed).max() < 1e-9
+    assert not c.eq34_ok.any()  # the literal test h > D_c fails at the zero pose...
+    # ...while the legs are far apart: base-side pairs 2 * 300 * sin 15 deg = 155.29 mm
+    for j, k in EQ34_PAIRS:
+        d = c.segment_distance[0, LEG_PAIRS.index((j, k))]
+        assert d == pytest.approx(2 * 300 * math.sin(math.radians(15)), abs=1e-6)
+    # the pairs eq 34 never checks are the closest: platform side 2 * 200 * sin 15 = 103.53
+    for j, k in ((1, 2), (3, 4), (0, 5)):
+        assert c.segment_distance[0, LEG_PAIRS.index((j, k))] == pytest.approx(2 * 200 * math.sin(math.radians(15)), abs=1e-6)
+    assert c.hexapod_ok()[0]
+
+
+def test_eq34_signed_at_20_degrees(machine):
+    _, c = _at(machine, machine.cl0, tilted(20, 0))
+    assert c.eq34_signed[0, 1] == pytest.approx(-44.0, abs=0.5)  # SPEC sec. 5: reaches -44 mm
+    assert not c.eq34_ok[0, 1]
+    assert c.hexapod_ok()[0]  # true distances are fine
+
+
+def test_eq34_never_exceeds_segment_distance(machine, rng):
+    cl = machine.cl0 + rng.uniform(-50, 50, (300, 3))
+    _, c = _at(machine, cl, random_axes(rng, 300, 35))
+    for col, pair in enumerate(EQ34_PAIRS):
+        assert np.all(np.abs(c.eq34_signed[:, col]) <= c.segment_distance[:, LEG_PAIRS.index(pair)] + 1e-9)
+
+
+def test_eq34_parallel_legs_no_division_by_zero(machine):
+    s = np.zeros((1, 6, 3))
+    s[..., 2] = -1.0  # every leg vertical: parallel
+    h = eq34(machine, s)
+    assert np.isfinite(h).all()
+    B = machine.base_joints
+    for col, (j, k) in enumerate(EQ34_PAIRS):
+        assert h[0, col] == pytest.approx(np.linalg.norm((B[j] - B[k])[:2]))
+
+
+def test_segment_distance_against_numerical_minimum(rng):
+    P = rng.normal(size=(60, 4, 3)) * 100
+    P[::5, 3] = P[::5, 2] + (P[::5, 1] - P[::5, 0]) * 0.7  # some parallel pairs
+    d = segment_distance(P[:, 0], P[:, 1], P[:, 2], P[:, 3])
+    for i in range(len(P)):
+        f = lambda x: np.linalg.norm(P[i, 0] + x[0] * (P[i, 1] - P[i, 0]) - P[i, 2] - x[1] * (P[i, 3] - P[i, 2]))
+        best = min(
+            minimize(f, x0, bounds=[(0, 1), (0, 1)], method="L-BFGS-B").fun
+            for x0 in ([0.5, 0.5], [0, 0], [1, 1], [0, 1], [1, 0])
+        )
+        assert d[i] <= best + 1e-7
+        assert d[i] >= best - 1e-6
+
+
+def test_cones_match_the_papers_arccos_and_stroke(machine, rng):
+    cl = machine.cl0 + rng.uniform(-40, 40, (50, 3))
+    t = random_axes(rng, 50, 30)
+    ik, c = _at(machine, cl, t)
+    s = ik.legs / np.linalg.norm(ik.legs, axis=-1, keepdims=True)
+    eq28 = np.abs(np.arccos(np.clip(np.einsum("nij,ij->ni", s, machine.base_mount_axes), -1, 1)))
+    assert c.base_angle == pytest.approx(eq28, abs=1e-7)
+    plat_axes = np.einsum("nij,kj->nki", ik.platform2machine, machine.platform_mount_axes)
+    eq32 = np.arccos(np.clip(np.einsum("nij,nij->ni", plat_axes, s), -1, 1))
+    assert c.platform_angle == pytest.approx(eq32, abs=1e-7)
+    d = np.linalg.norm(ik.legs, axis=-1)
+    assert c.stroke_margin == pytest.approx(np.minimum(d - 250, 950 - d))
+
+
+def test_cone_limit_at_cl0_between_30_and_38_degrees(machine):
+    ok = [bool(_at(machine, machine.cl0, tilted(deg, 0))[1].hexapod_ok()[0]) for deg in (30, 38)]
+    assert ok == [True, False]  # SPEC sec. 4: a 38 deg tilt fails at CL0
+
+
+def test_travel_is_strict():
+    tr = np.array([[-300.0, 300], [-300, 300], [-200, 200]])
+    m = travel_margin(np.array([[0, 0, 0], [300, 0, 0], [0, -299.5, 199]]), tr)
+    assert (m[0] > 0).all() and not (m[1] > 0).all() and (m[2] > 0).all()

@@ -1,0 +1,98 @@
+"""The table planner: exact nearest search checked by brute force, and the paper walk."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from psk_verify.hexapod import platform_rotation
+from psk_verify.table import Table, feasible_offsets, nearest_feasible_offset, plan_offsets
+
+from .conftest import tilted
+
+TRAVEL = np.array([[-300.0, 300.0], [-300.0, 300.0], [-200.0, 200.0]])
+
+
+def _lattice(off_c, inc, travel):
+    axes = []
+    for a in range(3):
+        k = np.arange(np.ceil((travel[a, 0] - off_c[a]) / inc[a]) - 1, np.floor((travel[a, 1] - off_c[a]) / inc[a]) + 2)
+        v = off_c[a] + k * inc[a]
+        axes.append(v[(v > travel[a, 0]) & (v < travel[a, 1])])
+    g = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    return g
+
+
+def _brute_nearest(machine, table, R, cl, off_c):
+    g = _lattice(off_c, table.increment, table.travel)
+    ok = np.zeros(len(g), bool)
+    for s in range(0, len(g), 20000):
+        part = g[s : s + 20000]
+        ok[s : s + 20000] = feasible_offsets(machine, table, np.broadcast_to(R, (len(part), 3, 3)), cl + part, part)
+    if not ok.any():
+        return None
+    d = np.linalg.norm(g[ok] - off_c, axis=1)
+    return d.min()
+
+
+@pytest.mark.parametrize("deg,az", [(38, 0), (45, 200), (52, 90)])
+def test_nearest_search_matches_brute_force(machine, deg, az):
+    table = Table(TRAVEL, np.array([6.0, 6.0, 5.0]))
+    R, _ = platform_rotation(tilted(deg, az)[None])
+    off_c = np.array([3.0, -6.0, 5.0])
+    got, cells, trunc = nearest_feasible_offset(machine, table, R[0], machine.cl0, off_c)
+    want = _brute_nearest(machine, table, R[0], machine.cl0, off_c)
+    assert not trunc
+    assert got is not None and want is not None
+    assert np.linalg.norm(got - off_c) == pytest.approx(want, abs=1e-9)
+    assert feasible_offsets(machine, table, R, machine.cl0 + got[None], got[None])[0]
+
+
+def test_orientation_infeasible_everywhere(machine):
+    table = Table(TRAVEL, np.array([1.0, 1.0, 1.0]))
+    R, _ = platform_rotation(tilted(70, 30)[None])
+    got, cells, trunc = nearest_feasible_offset(machine, table, R[0], machine.cl0, np.zeros(3))
+    assert got is None and not trunc
+    # independent evidence on a coarse lattice over the whole travel
+    coarse = Table(TRAVEL, np.array([10.0, 10.0, 10.0]))
+    assert _brute_nearest(machine, coarse, R[0], machine.cl0, np.array([5.0, 5.0, 5.0])) is None
+
+
+def test_tilt_38_fails_at_cl0_but_table_makes_it_feasible(machine):
+    table = Table(TRAVEL, np.array([1.0, 1.0, 1.0]))
+    t = tilted(38, 0)
+    plan = plan_offsets(machine, table, machine.cl0[None], t[None])
+    assert plan.case[0] == 2 and not plan.orientation[0]
+    off = plan.offsets[0]
+    assert 30 <= np.linalg.norm(off) <= 300  # SPEC sec. 4
+    R, _ = platform_rotation(t[None])
+    assert feasible_offsets(machine, table, R, machine.cl0 + off[None], off[None])[0]
+
+
+def test_offsets_persist_and_move_only_when_needed(machine):
+    table = Table(TRAVEL, np.array([1.0, 1.0, 1.0]))
+    tilts = [0, 10, 20, 38, 39, 30, 10, 70, 5]
+    axes = np.array([tilted(d, 0) for d in tilts])
+    cl = np.repeat(machine.cl0[None], len(tilts), axis=0)
+    plan = plan_offsets(machine, table, cl, axes)
+    assert list(plan.case[:3]) == [1, 1, 1] and np.all(plan.offsets[:3] == 0)
+    assert plan.case[3] == 2  # 38 deg: the table moves
+    moved = plan.offsets[3]
+    assert np.all(plan.offsets[4:7] == moved) or plan.case[4] == 2  # kept while feasible
+    assert plan.orientation[7] and plan.case[7] == 0  # 70 deg: nothing works
+    assert np.all(plan.offsets[7] == plan.offsets[6])  # offset kept on failure
+
+
+def test_paper_walk_moves_toward_cl0(machine):
+    table = Table(TRAVEL, np.array([1.0, 1.0, 1.0]), planner="paper")
+    # CL 450 mm above CL0: the legs would be shorter than sqrt(161.484^2 + 127.861^2)
+    # = 206 mm < 250 (stroke); the walk lowers the table until the legs reach 250 mm:
+    # 577.861 - 450 - dz >= sqrt(250^2 - 161.484^2) = 190.84  ->  dz <= -63.0 (hand)
+    cl = machine.cl0 + np.array([[0.0, 0.0, 450.0]])
+    plan = plan_offsets(machine, table, cl, np.array([[0.0, 0.0, 1.0]]))
+    assert plan.case[0] == 2
+    assert plan.offsets[0] == pytest.approx([0.0, 0.0, -63.0])
+    R = np.eye(3)[None]
+    assert feasible_offsets(machine, table, R, cl + plan.offsets, plan.offsets)[0]
+    # the walk stops at the first feasible offset: one step less is infeasible
+    prev = plan.offsets + [0.0, 0, 1.0]
+    assert not feasible_offsets(machine, table, R, cl + prev, prev)[0]
