@@ -53,3 +53,15 @@ def random_axes(rng, n, max_tilt_deg):
     phi = rng.uniform(0, 2 * math.pi, n)
     r = np.sqrt(1 - z * z)
     return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
+
+
+def pytest_collection_modifyitems(config, items):
+    """Slow suites run when PSK_SLOW=1 (CI sets it) or with ``-m slow``."""
+    import os
+
+    if os.environ.get("PSK_SLOW") == "1" or "slow" in (config.getoption("-m") or ""):
+        return
+    skip = pytest.mark.skip(reason="slow suite: set PSK_SLOW=1 (CI does) or run -m slow")
+    for item in items:
+        if "slow" in item.keywords:
+            item.add_marker(skip)
