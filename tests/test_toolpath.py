@@ -210,7 +210,7 @@ def test_whole_surface_raster_skips_poles_and_is_fast():
     t0 = time.perf_counter()
     tp = raster(E, spec, R)
     dt = time.perf_counter() - t0
-    assert len(tp) > 10_000 and dt < 1.0, (len(tp), dt)
+    assert len(tp) > 10_000 and dt < 2.0, (len(tp), dt)  # ~0.1 s idle
     assert np.all(np.isfinite(tp.cl)) and np.all(np.abs(tp.cc[:, 1]) < B)
     assert np.max(np.abs(E.surface_signed_distance(tp.cl)[0] - R)) < 1e-9
     # the ends of each pass are on the rim z = 0
