@@ -6,16 +6,17 @@ sphere, ellipsoid) or a triangle mesh, fixed in one of four frames:
 ``machine`` (H0)
     ``base``: the base plate, a disc whose lower face is the base joint plane.
 ``leg`` (one per leg)
-    ``legj`` is a telescopic strut of diameter ``leg_diameter``: a *housing*
-    cylinder fixed at the base joint B_j, turning with the leg direction
-    ``s_j = (A_j - B_j)/|A_j - B_j|``, covering ``[-housing_back, housing_front]``
-    along ``s_j`` from B_j, and a *rod* cylinder fixed at the platform joint A_j,
-    covering ``[d_j - rod_length, d_j]``. The two overlap over the whole stroke,
-    so each piece keeps its shape and only its transform changes per step.
-    With ``d_max > 2 d_min`` (the paper machine: 950 > 2*250) a strut that stays
-    between its joints cannot overlap at full extension: the housing then
-    reaches behind its base joint (a trunnion-mounted actuator, the housing
-    passing through the base plate) by ``housing_back >= rod_length - d_min``.
+    ``legj`` is a telescopic strut of diameter ``leg_diameter`` along
+    ``s_j = (A_j - B_j)/|A_j - B_j|``: a *housing* cylinder fixed at the base joint
+    B_j and a *rod* cylinder fixed at the platform joint A_j, each of length
+    ``stage_length <= d_min`` so neither passes the other joint. They overlap
+    over the whole stroke only if ``d_max <= 2 d_min``; the paper machine has
+    950 > 2 * 250, so a two-piece strut between its joints would come apart.
+    The strut then has ``stages = ceil(d_max / stage_length)`` stages (4 on the
+    paper machine), the middle ones spaced evenly (:class:`LegStrut`): their
+    union is exactly the flat-ended cylinder from B_j to A_j at every length,
+    each FCL object keeps its shape and only its transform changes. The
+    capsule of ``[B_j, A_j]`` (the kinematic core's) is its lower bound.
 ``platform`` (HD: joint plane z = 0, tool axis +z, CL at ``(0, 0, -ell)``)
     ``platform`` disc below the joint plane; ``spindle`` housing below it, down
     to the spindle nose; then ``holder``, ``shank``, ``ball`` along the tool axis.
@@ -24,16 +25,15 @@ sphere, ellipsoid) or a triangle mesh, fixed in one of four frames:
 
 Case keys (all optional, defaults for the paper machine in brackets; lengths mm)
 ------------------------------------------------------------------------------
-``[machine.legs]``  housing_front [d_min - leg_diameter], rod_length
-    [d_max - housing_front + leg_diameter], housing_back [max(0, rod_length - d_min)].
+``[machine.legs]``  stage_length [d_min], stages [max(2, ceil(d_max / stage_length))].
 ``[machine.base]``  plate_radius [max |B_j - S_RB|_xy + leg_diameter], plate_thickness [30],
     or ``mesh`` + ``mesh_units`` (in H0).
 ``[machine.platform]``  plate_radius [max |A_j|_xy + leg_diameter], plate_thickness [20].
 ``[machine.spindle]``  diameter [100]; it spans from the platform's lower face to
-    the nose ``holder_length + stickout`` above CL; or ``mesh`` + ``mesh_units`` (in HD).
-``[tool]``  radius (ball, required), shank_diameter [2 radius], stickout (CL to
-    holder face) [30], holder_diameter [32], holder_length [40];
-    or ``holder_mesh`` + ``holder_mesh_units`` (in HD).
+    the nose ``Tool.length_to_spindle_mm`` above CL; or ``mesh`` + ``mesh_units`` (in HD).
+``[tool]``  read by :func:`psk_verify.tool.tool_from_case` (ball and flutes are
+    ``ball``, neck and shank ``shank``, then ``holder``); ``holder_mesh`` +
+    ``holder_mesh_units`` (in HD) replace the holder cylinder.
 ``[machine.table]``  slab_size [800, 800, 50] (x, y, thickness), slab_center_xy (P)
     [part's centre], fixture_size [part footprint + 20, height 50], top of the
     fixture at the part's lowest point; or ``fixture_mesh`` + ``fixture_mesh_units``
@@ -48,7 +48,7 @@ Case keys (all optional, defaults for the paper machine in brackets; lengths mm)
 Allowed contacts (never reported)
 ---------------------------------
 Pieces of one rigid group touch by construction (platform, spindle, holder,
-shank, ball; table, fixture, stock, part; housing and rod of one leg). A leg
+shank, ball; table, fixture, stock, part; the stages of one leg). A leg
 touches both plates at its joints (``legj``-``base``, ``legj``-``platform``). The
 ball in the stock or part is the cut, and shank or holder in the in-process
 stock belongs to the cut check: ``ball-stock``, ``ball-part``, ``shank-stock``,
@@ -75,6 +75,9 @@ __all__ = [
     "allowed_pairs",
     "pair_name",
     "scene_geometry_from_case",
+    "scene_geometry_for",
+    "tool_pieces_from",
+    "default_struts",
     "DEFAULT_CLEARANCE_MM",
 ]
 
@@ -176,28 +179,40 @@ class Piece:
 
 @dataclass(frozen=True)
 class LegStrut:
-    """Telescopic strut dimensions, mm (see the module docstring)."""
+    """Telescopic strut: ``stages`` coaxial cylinders of ``stage_length`` and ``diameter`` (mm).
+
+    Stage i starts ``i (d - stage_length) / (stages - 1)`` from the base joint along
+    the leg: stage 0 (the housing) is fixed at B_j, the last (the rod) ends at A_j,
+    the middle ones are spaced evenly. Consecutive stages overlap while
+    ``d <= stages * stage_length``, and no stage leaves ``[B_j, A_j]`` while
+    ``d >= stage_length``: over the stroke their union is exactly the flat-ended
+    cylinder from B_j to A_j, each piece keeping its shape.
+    """
 
     diameter: float
-    housing_front: float
-    housing_back: float
-    rod_length: float
+    stages: int
+    stage_length: float
 
     @property
     def radius(self) -> float:
         return 0.5 * self.diameter
 
+    def starts(self, d: np.ndarray) -> np.ndarray:
+        """Axial start of every stage from B for leg lengths d (...,) -> (..., stages)."""
+        f = np.arange(self.stages) / (self.stages - 1)
+        return (np.asarray(d, float)[..., None] - self.stage_length) * f
+
     def check(self, stroke: tuple[float, float], file: str = "<machine>", key: str = "machine.legs") -> None:
         """Refuse struts that come apart or poke through a joint within the stroke."""
         dmin, dmax = stroke
-        if self.housing_front + self.rod_length < dmax:
-            raise InputError(file, key, f"housing_front + rod_length = {self.housing_front + self.rod_length:g} < d_max = {dmax:g}: "
-                             "the rod leaves its housing at full extension")
-        if self.rod_length - self.housing_back > dmin + 1e-9:
-            raise InputError(file, key, f"rod_length - housing_back = {self.rod_length - self.housing_back:g} > d_min = {dmin:g}: "
-                             "the rod pokes out behind its housing at full retraction")
-        if self.housing_front > dmin + 1e-9:
-            raise InputError(file, key, f"housing_front = {self.housing_front:g} > d_min = {dmin:g}: the housing passes its platform joint")
+        if self.stages < 2:
+            raise InputError(file, key + ".stages", f"expected at least 2 stages, got {self.stages}")
+        if self.stages * self.stage_length < dmax:
+            raise InputError(file, key, f"stages * stage_length = {self.stages * self.stage_length:g} < d_max = {dmax:g}: "
+                             "the strut comes apart at full extension")
+        if self.stage_length > dmin + 1e-9:
+            raise InputError(file, key + ".stage_length", f"{self.stage_length:g} > d_min = {dmin:g}: "
+                             "a stage passes the far joint at full retraction")
 
 
 @dataclass(frozen=True)
@@ -216,9 +231,10 @@ class MachineArrays:
     workpiece_origin: np.ndarray
 
     @classmethod
-    def coerce(cls, m) -> "MachineArrays":
-        """Accept any object (the core's machine record) carrying these attributes."""
-        if isinstance(m, cls):
+    def coerce(cls, m, workpiece_origin=None) -> "MachineArrays":
+        """Accept any object (the core's ``Machine``) carrying these attributes;
+        ``workpiece_origin`` where the record has none (the core keeps it on the Case)."""
+        if isinstance(m, cls) and workpiece_origin is None:
             return m
         return cls(
             base_joints=np.asarray(m.base_joints, float),
@@ -226,7 +242,7 @@ class MachineArrays:
             ell=float(m.ell),
             stroke=(float(m.stroke[0]), float(m.stroke[1])),
             leg_diameter=float(m.leg_diameter),
-            workpiece_origin=np.asarray(m.workpiece_origin, float),
+            workpiece_origin=np.asarray(m.workpiece_origin if workpiece_origin is None else workpiece_origin, float),
         )
 
 
@@ -261,25 +277,25 @@ def _z_cylinder(body: str, frame: str, radius: float, z0: float, z1: float, xy=(
 
 
 def default_struts(stroke: tuple[float, float], diameter: float) -> LegStrut:
-    """The documented default strut for a stroke (see the module docstring)."""
+    """The documented default: stage_length = d_min, stages = max(2, ceil(d_max / d_min))."""
     dmin, dmax = stroke
-    front = dmin - diameter
-    if front <= 0:
-        front = 0.5 * dmin
-    rod = dmax - front + diameter
-    back = max(0.0, rod - dmin)
-    return LegStrut(diameter, front, back, rod)
+    return LegStrut(float(diameter), max(2, int(np.ceil(dmax / dmin - 1e-12))), float(dmin))
 
 
-def tool_stack(radius: float, shank_diameter: float, stickout: float, holder_diameter: float, holder_length: float,
-               ell: float) -> list[Piece]:
-    """Ball, shank and holder along the tool axis, in HD (CL at z = -ell)."""
-    zc = -ell
-    return [
-        Piece("ball", "sphere", "platform", (float(radius),), np.eye(3), np.array([0.0, 0.0, zc])),
-        _z_cylinder("shank", "platform", 0.5 * shank_diameter, zc, zc + stickout),
-        _z_cylinder("holder", "platform", 0.5 * holder_diameter, zc + stickout, zc + stickout + holder_length),
-    ]
+def tool_pieces_from(tool, ell: float) -> list[Piece]:
+    """Ball, flutes, neck, shank, holder (``Tool.segments()``) as HD pieces (CL at z = -ell).
+
+    The ``ball`` body is the sphere of radius R at CL plus the fluted cylinder
+    ``0 .. flute_length`` (both cut: contact with stock or part is the cut's).
+    """
+    zc = -float(ell)
+    R = float(tool.radius)
+    out = [Piece("ball", "sphere", "platform", (R,), np.eye(3), np.array([0.0, 0.0, zc]))]
+    for body, z0, z1, r in tool.segments():
+        z0 = max(float(z0), 0.0) if body == "ball" else float(z0)
+        if z1 - z0 > 0:
+            out.append(_z_cylinder(body, "platform", r, zc + z0, zc + float(z1)))
+    return out
 
 
 def _mesh_piece(sec: Section, key: str, body: str, frame: str, case_dir, watertight: bool = True) -> Piece | None:
@@ -300,6 +316,8 @@ def scene_geometry_from_case(
     surface=None,
     tool=None,
     case_dir: str | Path | None = None,
+    stock=None,
+    clearance: float | None = None,
 ) -> SceneGeometry:
     """Read the scene's keys (module docstring) from the case's root section.
 
@@ -307,23 +325,25 @@ def scene_geometry_from_case(
     same attributes; ``surface``: the design surface (``psk_verify.surface``
     object, e.g. ``Ellipsoid``) or None when ``[workpiece] solid_mesh`` is given;
     ``tool``: a ``psk_verify.tool.Tool`` or None (then ``[tool]`` is read here);
-    ``case_dir``: where relative mesh paths start (default: the case's directory).
+    ``case_dir``: where relative mesh paths start (default: the case's directory);
+    ``stock``: the core's ``StockSpec`` (allowance or box) or None (then
+    ``[workpiece] stock_box / stock_allowance`` are read here, no stock if absent);
+    ``clearance``: the core's value or None (then ``[machine] clearance``).
     """
     m = MachineArrays.coerce(machine)
     if case_dir is None:
         case_dir = root.doc.path.parent
     D = m.leg_diameter
     mach = root.table("machine")
-    clearance = mach.number("clearance", DEFAULT_CLEARANCE_MM, nonnegative=True, unit="mm")
+    if clearance is None:
+        clearance = mach.number("clearance", DEFAULT_CLEARANCE_MM, nonnegative=True, unit="mm")
 
     # legs
     legs_sec = mach.table("legs")
     dflt = default_struts(m.stroke, D)
-    front = legs_sec.number("housing_front", dflt.housing_front, positive=True, unit="mm")
-    rod = legs_sec.number("rod_length", m.stroke[1] - front + D if legs_sec.has("housing_front") else dflt.rod_length,
-                          positive=True, unit="mm")
-    back = legs_sec.number("housing_back", max(0.0, rod - m.stroke[0]), nonnegative=True, unit="mm")
-    legs = LegStrut(D, front, back, rod)
+    ls = legs_sec.number("stage_length", dflt.stage_length, positive=True, unit="mm")
+    n = legs_sec.integer("stages", max(2, int(np.ceil(m.stroke[1] / ls - 1e-12))), minimum=2)
+    legs = LegStrut(D, n, ls)
     legs.check(m.stroke, root.doc.file, legs_sec.prefix)
 
     pieces: list[Piece] = []
@@ -345,28 +365,27 @@ def scene_geometry_from_case(
     pt = plat.number("plate_thickness", 20.0, positive=True, unit="mm")
     pieces.append(_z_cylinder("platform", "platform", pr, -pt, 0.0))
 
-    # tool (HD): ball, shank, holder
-    tsec = root.table("tool")
-    if tool is not None and hasattr(tool, "radius"):
-        R = float(tool.radius)
-    else:
-        R = tsec.number("radius", positive=True, unit="mm")
-    stack = _tool_dimensions(tsec, tool, R)
-    shank_d, stickout, holder_d, holder_len = stack
-    tool_pieces = tool_stack(R, shank_d, stickout, holder_d, holder_len, m.ell)
-    hmesh = _mesh_piece(tsec, "holder_mesh", "holder", "platform", case_dir)
+    # tool (HD): ball (and flutes), shank (and neck), holder, from psk_verify.tool
+    if tool is None:
+        from .tool import tool_from_case
+
+        tool = tool_from_case(root.table("tool"))
+    R = float(tool.radius)
+    tool_pieces = tool_pieces_from(tool, m.ell)
+    hmesh = _mesh_piece(root.table("tool"), "holder_mesh", "holder", "platform", case_dir)
     if hmesh is not None:
         tool_pieces = [p for p in tool_pieces if p.body != "holder"] + [hmesh]
     pieces.extend(tool_pieces)
+    nose = float(tool.length_to_spindle_mm)
 
     # spindle housing (HD): platform lower face down to the nose
     sp = mach.table("spindle")
     smesh = _mesh_piece(sp, "mesh", "spindle", "platform", case_dir)
     if smesh is None:
         sd = sp.number("diameter", 100.0, positive=True, unit="mm")
-        z_nose = -m.ell + stickout + holder_len
+        z_nose = -m.ell + nose
         if z_nose >= -pt:
-            raise sp.error(None, f"no room for the spindle: CL + stickout + holder_length reaches z = {z_nose:g} in HD, "
+            raise sp.error(None, f"no room for the spindle: the tool and holder reach {nose:g} mm above CL, z = {z_nose:g} in HD, "
                                  f"at or above the platform's lower face z = {-pt:g} (ell = {m.ell:g})")
         smesh = _z_cylinder("spindle", "platform", 0.5 * sd, z_nose, -pt)
     pieces.append(smesh)
@@ -384,20 +403,26 @@ def scene_geometry_from_case(
         part_lo, part_hi = (np.asarray(b, float) for b in surface.bounds())  # the solid, e.g. a half-ellipsoid
 
     allowance = None
-    stock = _mesh_piece(wp, "stock_mesh", "stock", "table", case_dir)
-    if stock is None and wp.has("stock_box"):
+    spec, stock = stock, _mesh_piece(wp, "stock_mesh", "stock", "table", case_dir)
+    if stock is None and spec is not None:
+        if getattr(spec, "box", None) is not None:
+            box = np.asarray(spec.box, float)
+            stock = Piece("stock", "box", "table", tuple(box[1] - box[0]), np.eye(3), 0.5 * (box[0] + box[1]))
+        elif getattr(spec, "allowance", None) is not None:
+            allowance = float(spec.allowance)
+    elif stock is None and wp.has("stock_box"):
         box = wp.array("stock_box", (2, 3), unit="mm")
         if not np.all(box[1] > box[0]):
             raise wp.error("stock_box", "expected [[x0,y0,z0],[x1,y1,z1]] with x0 < x1, y0 < y1, z0 < z1")
         stock = Piece("stock", "box", "table", tuple(box[1] - box[0]), np.eye(3), 0.5 * (box[0] + box[1]))
-    if stock is None and wp.has("stock_allowance"):
+    if stock is None and spec is None and wp.has("stock_allowance"):
         allowance = wp.number("stock_allowance", nonnegative=True, unit="mm")
     if stock is not None:
         pieces.append(stock)
         s_lo, s_hi = _piece_bounds(stock)
         part_lo, part_hi = np.minimum(part_lo, s_lo), np.maximum(part_hi, s_hi)
     elif allowance is not None:
-        part_lo, part_hi = part_lo - allowance, part_hi + allowance
+        part_lo, part_hi = np.r_[part_lo[:2] - allowance, part_lo[2]], part_hi + allowance  # sits on the fixture
 
     # fixture and table slab (P)
     tab = mach.table("table")
@@ -419,23 +444,27 @@ def scene_geometry_from_case(
                          part_surface=surface, ball_radius=R)
 
 
-def _tool_dimensions(tsec: Section, tool, R: float) -> tuple[float, float, float, float]:
-    """(shank_diameter, stickout, holder_diameter, holder_length) from the Tool or ``[tool]``."""
-    if tool is not None and hasattr(tool, "scene_dimensions"):
-        return tuple(float(x) for x in tool.scene_dimensions())
-    shank_d = tsec.number("shank_diameter", 2.0 * R, positive=True, unit="mm")
-    stickout = tsec.number("stickout", 30.0, positive=True, unit="mm")
-    holder_d = tsec.number("holder_diameter", 32.0, positive=True, unit="mm")
-    holder_len = tsec.number("holder_length", 40.0, positive=True, unit="mm")
-    return shank_d, stickout, holder_d, holder_len
+def scene_geometry_for(case) -> SceneGeometry:
+    """The scene of a loaded case (``psk_verify.case.Case``): reads the scene keys
+    from its document, with its machine, surface, tool, stock and clearance."""
+    return scene_geometry_from_case(case.document.root(), MachineArrays.coerce(case.machine, case.workpiece_origin),
+                                    surface=case.surface, tool=case.tool, stock=case.stock,
+                                    clearance=case.clearance, case_dir=Path(case.path).parent)
 
 
 def part_piece(surface) -> Piece:
     """The design solid as a piece: an ellipsoid primitive when the surface is one
     (exact distances, no tessellation), else its ``solid_mesh``."""
     axes = getattr(surface, "semi_axes", None)
-    if axes is not None and type(surface).__name__ == "Ellipsoid":
+    kind = getattr(surface, "kind", None)
+    if axes is not None and kind == "ellipsoid":
+        # FCL's ellipsoid is the whole ellipsoid: its distance never exceeds the
+        # half-ellipsoid's, and equals it where the nearest point has z >= 0 (the
+        # lower half sits inside the fixture)
         return Piece("part", "ellipsoid", "table", tuple(float(a) for a in axes))
+    if kind == "plane":
+        lo, hi = (np.asarray(b, float) for b in surface.bounds())
+        return Piece("part", "box", "table", tuple(hi - lo), np.eye(3), 0.5 * (lo + hi))
     mesh = surface.solid_mesh(0.05)
     return Piece("part", "mesh", "table", (), mesh=mesh)
 

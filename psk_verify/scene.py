@@ -62,6 +62,7 @@ from .bodies import BODY_INDEX, BODY_NAMES, LEG_PAIRS, MachineArrays, Piece, Sce
 from .geometry import segment_distance
 from .motion import Motion, PoseSamples
 from .rotations import minimal_rotation_from_z, rotation_angle
+from .tolerances import DEFAULT_TOLERANCES
 
 __all__ = [
     "SceneResult",
@@ -74,7 +75,8 @@ __all__ = [
     "SWEEP_TOLERANCE_MM",
 ]
 
-SWEEP_TOLERANCE_MM = 1.0e-3
+SWEEP_TOLERANCE_MM = DEFAULT_TOLERANCES.sweep_mm
+GJK_MARGIN_MM = DEFAULT_TOLERANCES.gjk_margin_mm
 LEG_PAIR_NAMES = tuple(f"{j + 1}-{k + 1}" for j, k in LEG_PAIRS)
 _REQ = fcl.DistanceRequest(enable_nearest_points=False, enable_signed_distance=True)
 _COLLIDE_REQ = fcl.CollisionRequest(num_max_contacts=64, enable_contact=True)
@@ -140,15 +142,16 @@ class _Transforms:
     t: np.ndarray  # (k, n_pieces, 3)
     lo: np.ndarray  # (k, n_pieces, 3)
     hi: np.ndarray
-    seg0: np.ndarray  # (k, 12, 3) leg piece axis ends (housings 0..5, rods 6..11)
+    seg0: np.ndarray  # (k, nL, 3) leg stage axis ends
     seg1: np.ndarray
+    A: np.ndarray  # (k, 6, 3) platform joints in H0
     leg_len: np.ndarray  # (k, 6)
 
 
 class Scene:
     """The compiled scene: FCL objects for every piece and the pair table.
 
-    Pieces 0..5 are the leg housings, 6..11 the rods, then ``geometry.pieces``.
+    Pieces ``i * 6 + j`` (i < stages) are the stages of leg j, then ``geometry.pieces``.
     """
 
     def __init__(self, geometry: SceneGeometry, machine):
@@ -159,19 +162,20 @@ class Scene:
         self.a_hd = np.asarray(m.platform_joints, float)
         self.cl_hd = np.array([0.0, 0.0, -m.ell])
         self.others = list(geometry.pieces)
-        self.piece_body = [f"leg{j + 1}" for j in range(6)] * 2 + [p.body for p in self.others]
-        self.piece_is_mesh = np.array([False] * 12 + [p.kind == "mesh" for p in self.others])
-        geoms = [fcl.Cylinder(L.radius, L.housing_front + L.housing_back)] * 6 + [fcl.Cylinder(L.radius, L.rod_length)] * 6
-        geoms += [_fcl_geometry(p) for p in self.others]
+        self.nL = nL = 6 * L.stages
+        self.piece_body = [f"leg{j + 1}" for i in range(L.stages) for j in range(6)] + [p.body for p in self.others]
+        self.piece_is_mesh = np.array([False] * nL + [p.kind == "mesh" for p in self.others])
+        stage = fcl.Cylinder(L.radius, L.stage_length)
+        geoms = [stage] * nL + [_fcl_geometry(p) for p in self.others]
         self.objects = [fcl.CollisionObject(g, fcl.Transform()) for g in geoms]
         self._obj_state = [None] * len(self.objects)
-        # local AABBs of the rigid pieces and their bounding radius about CL (platform) for the sweep
         self.frames = [p.frame for p in self.others]
         aabbs = [p.local_aabb() for p in self.others]
         self.loc_c = np.array([c for c, _ in aabbs]).reshape(-1, 3)
         self.loc_h = np.array([h for _, h in aabbs]).reshape(-1, 3)
         self.loc_R = np.array([p.R_local for p in self.others]).reshape(-1, 3, 3)
         self.loc_t = np.array([p.t_local if p.kind != "mesh" else np.zeros(3) for p in self.others]).reshape(-1, 3)
+        # bounding radius of each rigid piece about CL, and of each platform joint (for the sweep)
         self.rho_cl = np.linalg.norm(self.loc_c - self.cl_hd, axis=1) + np.linalg.norm(self.loc_h, axis=1)
         self.rho_aj = np.linalg.norm(self.a_hd - self.cl_hd, axis=1)
         self._build_pairs()
@@ -181,21 +185,20 @@ class Scene:
         g = self.geometry
         allowed = allowed_pairs()
         names = g.body_names
+        self.body_names = names
         pieces_of = {n: [i for i, b in enumerate(self.piece_body) if b == n] for n in names}
         virtual_stock = g.stock_allowance is not None and not pieces_of.get("stock")
-        pairs, pp_a, pp_b, pp_off, pp_pair = [], [], [], [], []
+        pairs, pair_a, pair_b, pp_a, pp_b, pp_off, pp_pair = [], [], [], [], [], [], []
         for ia, a in enumerate(names):
             for b in names[ia + 1:]:
-                if a == b or pair_name(a, b) in allowed:
+                if pair_name(a, b) in allowed:
                     continue
-                pa = pieces_of[a]
-                pb = pieces_of[b]
-                off = 0.0
+                pa, pb, off = pieces_of[a], pieces_of[b], 0.0
                 if virtual_stock and b == "stock":
                     pb, off = pieces_of["part"], float(g.stock_allowance)
-                if virtual_stock and a == "stock":  # pragma: no cover (stock sorts after every body but part)
-                    pa, off = pieces_of["part"], float(g.stock_allowance)
                 pairs.append(pair_name(a, b))
+                pair_a.append(names.index(a))
+                pair_b.append(names.index(b))
                 for i in pa:
                     for j in pb:
                         pp_a.append(i)
@@ -203,22 +206,27 @@ class Scene:
                         pp_off.append(off)
                         pp_pair.append(len(pairs) - 1)
         self.pairs = tuple(pairs)
+        self.pair_a = np.array(pair_a, int)  # body index (into body_names) of each pair
+        self.pair_b = np.array(pair_b, int)
         self.pp_a = np.array(pp_a, int)
         self.pp_b = np.array(pp_b, int)
         self.pp_off = np.array(pp_off, float)
         self.pp_pair = np.array(pp_pair, int)
-        self.pp_legleg = (self.pp_a < 12) & (self.pp_b < 12)
+        self.pp_legleg = (self.pp_a < self.nL) & (self.pp_b < self.nL)
         self.leg_pair_col = np.array([self.pairs.index(f"leg{j + 1}-leg{k + 1}") for j, k in LEG_PAIRS])
-        # the four piece pairs (housing/rod x housing/rod) of each leg pair, (15, 4)
-        combos = []
-        for j, k in LEG_PAIRS:
-            combos.append([np.nonzero((self.pp_a == a) & (self.pp_b == b))[0][0]
-                           for a, b in ((j, k), (j, k + 6), (j + 6, k), (j + 6, k + 6))])
-        self.leg_combo_pp = np.array(combos, int)
+        self.pair_is_leg = np.zeros(len(pairs), bool)
+        self.pair_is_leg[self.leg_pair_col] = True
+        self.pair_leg_index = np.full(len(pairs), -1)
+        self.pair_leg_index[self.leg_pair_col] = np.arange(15)
+        # stage-pair piece pairs of each leg pair, (15, stages^2)
+        self.leg_combo_pp = np.array([np.nonzero(self.pp_pair == c)[0] for c in self.leg_pair_col], int)
+        # non-leg-leg piece pairs of each body pair
+        self.pair_pp = [np.nonzero((self.pp_pair == c) & ~self.pp_legleg)[0] for c in range(len(pairs))]
+        self.body_pieces = [np.array(pieces_of[n], int) for n in names]
 
     # ---------------------------------------------------------------- transforms
     def transforms(self, poses: PoseSamples) -> _Transforms:
-        """Piece transforms, world AABBs and leg axis segments for k poses."""
+        """Piece transforms, world AABBs and leg stage segments for k poses."""
         g, m = self.geometry, self.machine
         L = g.legs
         k = len(poses)
@@ -230,26 +238,25 @@ class Scene:
         d = np.linalg.norm(v, axis=-1)
         s = v / d[..., None]
         Rleg = minimal_rotation_from_z(-s)  # cylinder axis z along B - A (never -z: legs point down)
-        n = 12 + len(self.others)
+        nL = self.nL
+        n = nL + len(self.others)
         R = np.empty((k, n, 3, 3))
         t = np.empty((k, n, 3))
         lo = np.empty((k, n, 3))
         hi = np.empty((k, n, 3))
-        h0 = self.B - L.housing_back * s
-        h1 = self.B + L.housing_front * s
-        r0 = A - L.rod_length * s
-        seg0 = np.concatenate([h0, r0], axis=1)
-        seg1 = np.concatenate([h1, A], axis=1)
-        R[:, :6] = Rleg
-        R[:, 6:12] = Rleg
-        t[:, :12] = 0.5 * (seg0 + seg1)
-        half = 0.5 * np.abs(seg1 - seg0) + L.radius * np.sqrt(np.clip(1.0 - np.concatenate([s, s], 1) ** 2, 0.0, 1.0))
-        lo[:, :12] = t[:, :12] - half
-        hi[:, :12] = t[:, :12] + half
+        st = L.starts(d)  # (k, 6, stages)
+        seg0 = (self.B[None, :, None, :] + st[..., None] * s[:, :, None, :]).transpose(0, 2, 1, 3).reshape(k, nL, 3)
+        ss = np.tile(s, (1, L.stages, 1))  # (k, nL, 3), stage i leg j at i * 6 + j
+        seg1 = seg0 + L.stage_length * ss
+        R[:, :nL] = np.tile(Rleg, (1, L.stages, 1, 1))
+        t[:, :nL] = 0.5 * (seg0 + seg1)
+        half = 0.5 * np.abs(seg1 - seg0) + L.radius * np.sqrt(np.clip(1.0 - ss ** 2, 0.0, 1.0))
+        lo[:, :nL] = t[:, :nL] - half
+        hi[:, :nL] = t[:, :nL] + half
         wo = m.workpiece_origin
         for i, fr in enumerate(self.frames):
             c, h = self.loc_c[i], self.loc_h[i]
-            q = 12 + i
+            q = nL + i
             if fr == "platform":
                 R[:, q] = Rp @ self.loc_R[i]
                 t[:, q] = p + Rp @ self.loc_t[i]
@@ -267,7 +274,7 @@ class Scene:
                 hw = np.broadcast_to(h, (k, 3))
             lo[:, q] = cw - hw
             hi[:, q] = cw + hw
-        return _Transforms(R, t, lo, hi, seg0, seg1, d)
+        return _Transforms(R, t, lo, hi, seg0, seg1, A, d)
 
     # ---------------------------------------------------------------- distances
     def _set(self, q: int, X: _Transforms, i: int, tag) -> None:
@@ -275,8 +282,16 @@ class Scene:
             self.objects[q].setTransform(fcl.Transform(X.R[i, q], X.t[i, q]))
             self._obj_state[q] = tag
 
-    def fcl_distance(self, qa: int, qb: int, X: _Transforms, i: int, tag) -> float:
-        """Signed FCL distance between pieces qa, qb at sample i of X (``tag`` caches transforms)."""
+    def fcl_distance(self, qa: int, qb: int, X: _Transforms, i: int, tag, raw: bool = False) -> float:
+        """Signed FCL distance between pieces qa, qb at sample i of X (``tag`` caches transforms).
+
+        Minus ``GJK_MARGIN_MM`` (unless ``raw``), so that it is a lower bound. FCL
+        returns -1 for an overlapping mesh pair even with signed distance
+        requested; then the depth is the deepest of ``collide``'s contacts.
+        """
+        return self._fcl(qa, qb, X, i, tag) - (0.0 if raw else GJK_MARGIN_MM)
+
+    def _fcl(self, qa: int, qb: int, X: _Transforms, i: int, tag) -> float:
         self._set(qa, X, i, tag)
         self._set(qb, X, i, tag)
         res = fcl.DistanceResult()
@@ -285,91 +300,179 @@ class Scene:
             cr = fcl.CollisionResult()
             if fcl.collide(self.objects[qa], self.objects[qb], _COLLIDE_REQ, cr):
                 depth = max((c.penetration_depth for c in cr.contacts), default=0.0)
-                return -float(depth) if depth > 0 else -0.0
+                return -float(depth) if depth > 0 else -1e-9
             return 0.0
         return float(dist)
 
-    def eval_pairs(self, X: _Transforms, sample: np.ndarray, pp: np.ndarray, tag0) -> tuple[np.ndarray, int]:
-        """Exact signed distances of piece pairs ``pp`` at samples ``sample`` (arrays (m,)).
-
-        Leg-leg pieces: capsule value when the closest points are interior, else FCL.
-        Returns the distances and the number of FCL calls.
-        """
-        out = np.empty(len(pp))
-        calls = 0
-        ll = self.pp_legleg[pp]
-        if np.any(ll):
-            idx = np.nonzero(ll)[0]
-            cap, interior = self._capsule(X, sample[idx], pp[idx])
-            out[idx] = cap
-            need = idx[~interior]
-        else:
-            need = np.zeros(0, int)
-        rest = np.concatenate([np.nonzero(~ll)[0], need])
-        order = rest[np.argsort(sample[rest], kind="stable")]
-        for r in order:
-            i = int(sample[r])
-            q = int(pp[r])
-            out[r] = self.fcl_distance(int(self.pp_a[q]), int(self.pp_b[q]), X, i, (tag0, i)) - self.pp_off[q]
-            calls += 1
-        return out, calls
-
     def _capsule(self, X: _Transforms, sample: np.ndarray, pp: np.ndarray):
+        """Capsule distance of leg stage piece pairs and whether both closest points are interior."""
         a, b = self.pp_a[pp], self.pp_b[pp]
         d, s, t = segment_distance(X.seg0[sample, a], X.seg1[sample, a], X.seg0[sample, b], X.seg1[sample, b], return_params=True)
-        eps = 1e-12
-        interior = (s > eps) & (s < 1 - eps) & (t > eps) & (t < 1 - eps)
-        return d - self.geometry.legs.diameter, interior
+        return d - self.geometry.legs.diameter, _interior(s, t)
 
-    def aabb_lower_bound(self, X: _Transforms) -> np.ndarray:
-        """AABB distance of every piece pair (k, PP) minus the pair's offset: a lower bound."""
-        lo, hi = X.lo, X.hi
-        gap = np.maximum(lo[:, self.pp_b] - hi[:, self.pp_a], lo[:, self.pp_a] - hi[:, self.pp_b])
-        return np.linalg.norm(np.maximum(gap, 0.0), axis=-1) - self.pp_off
+    def leg_capsule(self, X: _Transforms, sample: np.ndarray, legpair: np.ndarray):
+        """Capsule distance of the whole legs ``[B, A]`` (lower bound) and the interior flag."""
+        j, k = LEG_PAIRS[legpair, 0], LEG_PAIRS[legpair, 1]
+        d, s, t = segment_distance(self.B[j], X.A[sample, j], self.B[k], X.A[sample, k], return_params=True)
+        return d - self.geometry.legs.diameter, _interior(s, t)
+
+    def leg_real(self, X: _Transforms, sample: np.ndarray, legpair: np.ndarray, tag) -> tuple[np.ndarray, int]:
+        """Real strut distance of leg pairs at samples (arrays (m,)); returns values and FCL calls.
+
+        Exact capsule value where the whole-leg closest points are interior (they
+        lie on both cylinders' sides); else the minimum over stage pairs, each
+        its capsule value when interior, else FCL, asked in increasing order of
+        the capsule lower bound and only while that bound is below the best.
+        """
+        cap, inter = self.leg_capsule(X, sample, legpair)
+        out = np.where(inter, cap, np.nan)
+        calls = 0
+        sub = np.nonzero(~inter)[0]
+        if len(sub):
+            combos = self.leg_combo_pp[legpair[sub]]  # (m, S)
+            S = combos.shape[1]
+            smp = np.repeat(sample[sub], S)
+            c, ci = self._capsule(X, smp, combos.reshape(-1))
+            c = c.reshape(-1, S)
+            ci = ci.reshape(-1, S)
+            best = np.where(ci, c, np.inf).min(axis=1)
+            need_r, need_c = np.nonzero(~ci & (c < best[:, None]))
+            order = np.lexsort((c[need_r, need_c], need_r))
+            for r in order:
+                row, col = need_r[r], need_c[r]
+                if c[row, col] >= best[row]:
+                    continue
+                q = combos[row, col]
+                i = int(sample[sub[row]])
+                # FCL minus its margin, never below the stage capsule (an exact lower bound)
+                v = max(self.fcl_distance(int(self.pp_a[q]), int(self.pp_b[q]), X, i, (tag, i)), c[row, col])
+                calls += 1
+                best[row] = min(best[row], v)
+            out[sub] = best
+        return out, calls
+
+    def aabb_lower_bound(self, X: _Transforms, sample=None, pp=None) -> np.ndarray:
+        """AABB distance of piece pairs minus the pair's offset: a lower bound.
+
+        Without ``sample``/``pp``: every piece pair at every pose, (k, PP); with
+        them: element-wise (m,)."""
+        if sample is None:
+            lo_a, hi_a, lo_b, hi_b = X.lo[:, self.pp_a], X.hi[:, self.pp_a], X.lo[:, self.pp_b], X.hi[:, self.pp_b]
+            off = self.pp_off
+        else:
+            a, b = self.pp_a[pp], self.pp_b[pp]
+            lo_a, hi_a, lo_b, hi_b = X.lo[sample, a], X.hi[sample, a], X.lo[sample, b], X.hi[sample, b]
+            off = self.pp_off[pp]
+        gap = np.maximum(lo_b - hi_a, lo_a - hi_b)
+        return np.linalg.norm(np.maximum(gap, 0.0), axis=-1) - off
+
+    def pair_values(self, X: _Transforms, sample: np.ndarray, pair: np.ndarray, need: np.ndarray, tag):
+        """Body-pair distances at samples, exact where they matter.
+
+        For every item (sample, pair) returns a lower bound of the distance that
+        is exact whenever the distance is below ``need`` (a threshold per item);
+        above it only the bound is guaranteed. Returns (values, FCL calls).
+        """
+        out = np.full(len(pair), np.inf)
+        calls = 0
+        leg = self.pair_is_leg[pair]
+        if np.any(leg):
+            li = np.nonzero(leg)[0]
+            cap, _ = self.leg_capsule(X, sample[li], self.pair_leg_index[pair[li]])
+            out[li] = cap
+            low = li[cap < need[li]]
+            if len(low):
+                v, c = self.leg_real(X, sample[low], self.pair_leg_index[pair[low]], tag)
+                out[low] = v
+                calls += c
+        oi = np.nonzero(~leg)[0]
+        if len(oi):
+            counts = np.array([len(self.pair_pp[p]) for p in pair[oi]])
+            item = np.repeat(oi, counts)
+            pp = np.concatenate([self.pair_pp[p] for p in pair[oi]]) if len(oi) else np.zeros(0, int)
+            lb = self.aabb_lower_bound(X, sample[item], pp)
+            np.minimum.at(out, item, lb)
+            # FCL where the AABB bound does not already clear the need, nearest first
+            exact = np.full(len(pair), np.inf)
+            asked = np.zeros(len(lb), bool)
+            cand = np.nonzero(lb < need[item])[0]
+            for r in cand[np.lexsort((lb[cand], item[cand]))]:
+                it = item[r]
+                if lb[r] >= min(exact[it], need[it]):
+                    continue
+                q = pp[r]
+                i = int(sample[it])
+                exact[it] = min(exact[it], self.fcl_distance(int(self.pp_a[q]), int(self.pp_b[q]), X, i, (tag, i)) - self.pp_off[q])
+                asked[r] = True
+                calls += 1
+            # value = min(exact of the asked pieces, AABB bound of the others): a lower
+            # bound, exact when below the need (a skipped piece had lb >= min(exact, need))
+            rest = np.full(len(pair), np.inf)
+            np.minimum.at(rest, item[~asked], lb[~asked])
+            got = np.isfinite(exact)
+            out[got] = np.minimum(exact[got], rest[got])
+        return out, calls
+
+    def distances(self, poses: PoseSamples, pairs=None) -> np.ndarray:
+        """Exact signed distances (k, len(pairs)) of body pairs (names; default all) at k poses."""
+        names = self.pairs if pairs is None else tuple(pairs)
+        cols = np.array([self.pairs.index(n) for n in names], int)
+        X = self.transforms(poses)
+        k = len(poses)
+        smp = np.repeat(np.arange(k), len(cols))
+        pr = np.tile(cols, k)
+        v, _ = self.pair_values(X, smp, pr, np.full(len(pr), np.inf), object())
+        return v.reshape(k, len(cols))
 
     # ---------------------------------------------------------------- displacement bounds
     def displacement_bounds(self, motion: Motion) -> np.ndarray:
-        """(N, n_pieces): bound on any point's displacement during the move into each step (row 0 = 0)."""
+        """(N, n_bodies): bound on any point's displacement during the move into each step (row 0 = 0)."""
         st = motion.steps
         N = len(st)
-        n = 12 + len(self.others)
-        out = np.zeros((N, n))
+        nb = len(self.body_names)
+        out = np.zeros((N, nb))
         if N < 2:
             return out
         if motion.interpolation == "pose":
             dcl = np.linalg.norm(np.diff(st.cl_machine, axis=0), axis=1)
-            Rr = np.swapaxes(st.platform2machine[:-1], -1, -2) @ st.platform2machine[1:]
-            theta = rotation_angle(Rr)
+            theta = rotation_angle(np.swapaxes(st.platform2machine[:-1], -1, -2) @ st.platform2machine[1:])
             doff = np.linalg.norm(np.diff(st.table_offset, axis=0), axis=1)
-            dA = dcl[:, None] + theta[:, None] * self.rho_aj
-            plat = dcl[:, None] + theta[:, None] * self.rho_cl
         else:
             M = 8
             fr = np.linspace(0.0, 1.0, M + 1)
-            steps = np.repeat(np.arange(1, N), M + 1)
-            smp = motion.between(steps, np.tile(fr, N - 1))
+            smp = motion.between(np.repeat(np.arange(1, N), M + 1), np.tile(fr, N - 1))
             cl = smp.cl_machine.reshape(N - 1, M + 1, 3)
             Rs = smp.platform2machine.reshape(N - 1, M + 1, 3, 3)
             dcl = np.linalg.norm(np.diff(cl, axis=1), axis=2).sum(1)
             theta = rotation_angle(np.swapaxes(Rs[:, :-1], -1, -2) @ Rs[:, 1:]).sum(1)
             doff = np.linalg.norm(np.diff(smp.table_offset.reshape(N - 1, M + 1, 3), axis=1), axis=2).sum(1)
-            dA = dcl[:, None] + theta[:, None] * self.rho_aj
-            plat = dcl[:, None] + theta[:, None] * self.rho_cl
+        dA = dcl[:, None] + theta[:, None] * self.rho_aj  # (N-1, 6)
         L = self.geometry.legs
         A = st.platform_joints(self.a_hd)
         d = np.linalg.norm(A - self.B, axis=-1)
-        dmin = np.minimum(d[:-1], d[1:]) - dA
-        phi = np.where(dmin > 0, dA / np.where(dmin > 0, dmin, 1.0), np.inf)
-        rho_h = np.hypot(max(L.housing_front, L.housing_back), L.radius)
-        rho_r = np.hypot(L.rod_length, L.radius)
-        out[1:, :6] = phi * rho_h
-        out[1:, 6:12] = dA + phi * rho_r
-        for i, fr in enumerate(self.frames):
+        lmin = np.minimum(d[:-1], d[1:]) - dA
+        phi = np.where(lmin > 0, dA / np.where(lmin > 0, lmin, 1.0), np.inf)  # leg direction turn
+        rho = np.hypot(np.maximum(d[:-1], d[1:]) + dA, L.radius)
+        # a stage's start moves by <= i/(n-1) |dd| <= dA; every point turns about B by <= phi rho
+        leg = dA + phi * rho
+        names = self.body_names
+        for b, name in enumerate(names):
+            if name.startswith("leg"):
+                out[1:, b] = leg[:, int(name[3:]) - 1]
+                continue
+            pieces = self.body_pieces[b] - self.nL
+            if len(pieces) == 0:  # virtual stock moves with the part
+                pieces = self.body_pieces[names.index("part")] - self.nL
+            fr = self.frames[pieces[0]]
             if fr == "platform":
-                out[1:, 12 + i] = plat[:, i]
+                out[1:, b] = dcl + theta * self.rho_cl[pieces].max()
             elif fr == "table":
-                out[1:, 12 + i] = doff
+                out[1:, b] = doff
         return out
+
+
+def _interior(s, t, eps: float = 1e-9):
+    return (s > eps) & (s < 1 - eps) & (t > eps) & (t < 1 - eps)
 
 
 # --------------------------------------------------------------------------- entry point
@@ -377,93 +480,70 @@ def check_scene(geometry: SceneGeometry, machine, motion: Motion, *, progress=No
                 chunk: int = 4096) -> SceneResult:
     """Check every step of ``motion`` and (``sweep``) every move between steps.
 
+    ``geometry`` may be a compiled :class:`Scene` (reuse it across calls).
     See the module docstring for the method and the between-step guarantee.
     ``progress(done, total)`` is called after each chunk of steps.
     """
     scene = geometry if isinstance(geometry, Scene) else Scene(geometry, machine)
     g = scene.geometry
     N = motion.n_steps
-    PP = len(scene.pp_a)
     P = len(scene.pairs)
     clearance = float(g.clearance)
     t0 = time.perf_counter()
-    dval = np.empty((N, PP))
-    dexact = np.zeros((N, PP), bool)
-    leg_real = np.empty((N, 15))
+    dist = np.empty((N, P))
+    exact = np.zeros((N, P), bool)
     leg_cap = np.empty((N, 15))
     calls = 0
     tag = object()
+    allp = np.arange(15)
+    nonleg = np.nonzero(~scene.pair_is_leg)[0]
     for c0 in range(0, N, chunk):
         c1 = min(N, c0 + chunk)
-        poses = _slice(motion.steps, c0, c1)
-        X = scene.transforms(poses)
+        X = scene.transforms(_slice(motion.steps, c0, c1))
         k = c1 - c0
-        lb = scene.aabb_lower_bound(X)
-        # leg-leg: capsule of each housing/rod combination, exact when interior
-        combo = scene.leg_combo_pp  # (15, 4)
-        flat = combo.reshape(-1)
-        smp = np.repeat(np.arange(k), flat.size)
-        cap, interior = scene._capsule(X, smp, np.tile(flat, k))
-        cap = cap.reshape(k, 15, 4)
-        interior = interior.reshape(k, 15, 4)
-        exact_int = np.where(interior, cap, np.inf).min(axis=2)  # (k, 15)
-        need = (~interior) & (cap < exact_int[..., None])
-        real = np.where(interior, cap, np.inf)
-        ii, jj, cc = np.nonzero(need)
-        if len(ii):
-            vals, nc = scene.eval_pairs(X, ii, combo[jj, cc], (tag, c0))
-            calls += nc
-            real[ii, jj, cc] = vals
-        # piece-level values for the legs: capsule lower bound where FCL was not asked
-        blk = np.where(np.isfinite(real), real, cap)
-        dval[c0:c1] = lb
-        dval[c0:c1, flat] = blk.reshape(k, -1)
-        dexact[c0:c1, flat] = np.isfinite(real).reshape(k, -1)
-        leg_real[c0:c1] = real.min(axis=2)
-        A = poses.platform_joints(scene.a_hd)
-        s = (A - scene.B) / np.linalg.norm(A - scene.B, axis=-1)[..., None]
-        tail = scene.B - g.legs.housing_back * s
-        j, kk = LEG_PAIRS[:, 0], LEG_PAIRS[:, 1]
-        leg_cap[c0:c1] = segment_distance(tail[:, j], A[:, j], tail[:, kk], A[:, kk]) - g.legs.diameter
-        # other pairs: branch and bound per step on the AABB lower bound
-        best = leg_real[c0:c1].min(axis=1)
-        other = np.nonzero(~scene.pp_legleg)[0]
-        lbo = lb[:, other]
-        thr0 = np.maximum(np.maximum(clearance, best), 0.0)
-        cand_i, cand_j = np.nonzero(lbo < thr0[:, None])
-        if len(cand_i):
-            order = np.lexsort((lbo[cand_i, cand_j], cand_i))
+        # legs: all 15 pairs, real shape
+        smp = np.repeat(np.arange(k), 15)
+        lp = np.tile(allp, k)
+        cap, _ = scene.leg_capsule(X, smp, lp)
+        leg_cap[c0:c1] = cap.reshape(k, 15)
+        real, nc = scene.leg_real(X, smp, lp, (tag, c0))
+        calls += nc
+        dist[c0:c1, scene.leg_pair_col] = real.reshape(k, 15)
+        exact[c0:c1, scene.leg_pair_col] = True
+        # every other pair: AABB bound, FCL where it could be the nearest or flag
+        best = real.reshape(k, 15).min(axis=1)
+        lb = scene.aabb_lower_bound(X)  # (k, PP)
+        body_lb = np.full((k, P), np.inf)
+        np.minimum.at(body_lb.T, scene.pp_pair, lb.T)
+        blb = body_lb[:, nonleg]
+        # process pairs per step in increasing bound, tightening the threshold as we go
+        thr = np.maximum(np.maximum(clearance, best), 0.0)
+        ci, cj = np.nonzero(blb < thr[:, None])
+        vals = blb.copy()
+        isx = np.zeros_like(blb, bool)
+        if len(ci):
+            order = np.lexsort((blb[ci, cj], ci))
             for r in order:
-                i = int(cand_i[r])
-                q = int(other[cand_j[r]])
-                if lb[i, q] >= max(clearance, best[i], 0.0):
+                i, j = int(ci[r]), int(cj[r])
+                need = max(clearance, best[i], 0.0)
+                if blb[i, j] >= need:
                     continue
-                dq = scene.fcl_distance(int(scene.pp_a[q]), int(scene.pp_b[q]), X, i, (tag, c0, i)) - scene.pp_off[q]
-                calls += 1
-                dval[c0 + i, q] = dq
-                dexact[c0 + i, q] = True
-                if dq < best[i]:
-                    best[i] = dq
+                v, nc = scene.pair_values(X, np.array([i]), np.array([nonleg[j]]), np.array([need]), (tag, c0))
+                calls += nc
+                vals[i, j] = v[0]
+                isx[i, j] = v[0] < need  # exact below the need
+                best[i] = min(best[i], v[0])
+        dist[c0:c1, nonleg] = vals
+        exact[c0:c1, nonleg] = isx
         if progress is not None:
             progress(c1, N)
     steps_s = time.perf_counter() - t0
-
-    # body-pair level
-    dist = np.full((N, P), np.inf)
-    np.minimum.at(dist.T, scene.pp_pair, dval.T) if N else None
-    exact = np.zeros((N, P), bool)
-    # a body pair is exact where its minimising piece pair is exact
-    for q in range(PP):
-        col = scene.pp_pair[q]
-        exact[:, col] |= dexact[:, q] & (dval[:, q] <= dist[:, col])
-    dist[:, scene.leg_pair_col] = leg_real
-    exact[:, scene.leg_pair_col] = True
 
     t1 = time.perf_counter()
     swept = np.zeros((N, P), bool)
     sweep_calls = sweep_samples = 0
     if sweep and N > 1:
-        swept, sweep_calls, sweep_samples = _sweep(scene, motion, dval)
+        swept, sweep_calls, sweep_samples = _sweep(scene, motion, dist)
     sweep_s = time.perf_counter() - t1
 
     reasons = _reasons(scene, dist, exact, swept, clearance)
@@ -476,7 +556,7 @@ def check_scene(geometry: SceneGeometry, machine, motion: Motion, *, progress=No
         min_clearance=min_clear,
         min_pair=tuple(scene.pairs[i] for i in imin),
         reasons=reasons,
-        leg_leg=leg_real,
+        leg_leg=dist[:, scene.leg_pair_col].copy(),
         leg_leg_capsule=leg_cap,
         clearance=clearance,
         timing=SceneTiming(steps_s, sweep_s, calls, sweep_calls, sweep_samples),
@@ -490,17 +570,14 @@ def _slice(st: PoseSamples, a: int, b: int) -> PoseSamples:
 
 def _reasons(scene: Scene, dist, exact, swept, clearance) -> tuple[tuple[str, ...], ...]:
     codes = []
-    for j, name in enumerate(scene.pairs):
+    for name in scene.pairs:
         a, b = name.split("-")
-        if a.startswith("leg") and b.startswith("leg"):
-            hit = f"leg_leg:{a[3:]}-{b[3:]}"
-        else:
-            hit = f"collision:{name}"
+        hit = f"leg_leg:{a[3:]}-{b[3:]}" if a.startswith("leg") and b.startswith("leg") else f"collision:{name}"
         codes.append((hit, f"near_miss:{name}", f"swept:{name}"))
-    out = []
     coll = exact & (dist < 0)
     near = exact & (dist >= 0) & (dist < clearance) if clearance > 0 else np.zeros_like(coll)
     sw = swept & ~coll
+    out = []
     for n in range(dist.shape[0]):
         r = [codes[j][0] for j in np.nonzero(coll[n])[0]]
         r += [codes[j][1] for j in np.nonzero(near[n])[0]]
@@ -509,60 +586,51 @@ def _reasons(scene: Scene, dist, exact, swept, clearance) -> tuple[tuple[str, ..
     return tuple(out)
 
 
-def _sweep(scene: Scene, motion: Motion, dval: np.ndarray):
+def _sweep(scene: Scene, motion: Motion, dist: np.ndarray):
     """Conservative advancement over every move; returns swept (N, P) bool and counters."""
-    N, PP = dval.shape
-    P = len(scene.pairs)
-    delta = scene.displacement_bounds(motion)  # (N, n_pieces)
-    dd = delta[:, scene.pp_a] + delta[:, scene.pp_b]  # (N, PP) pair bound for the whole move
-    d0 = dval[:-1]
-    d1 = dval[1:]
-    ends_ok = (d0 >= 0) & (d1 >= 0)
-    unsafe = ends_ok & (np.maximum(d0, d1) - dd[1:] <= 0)
+    N, P = dist.shape
+    delta = scene.displacement_bounds(motion)  # (N, n_bodies)
+    dd = delta[:, scene.pair_a] + delta[:, scene.pair_b]  # (N, P) bound for the whole move
+    d0, d1 = dist[:-1], dist[1:]
+    unsafe = (d0 >= 0) & (d1 >= 0) & (np.maximum(d0, d1) - dd[1:] <= 0)
     swept = np.zeros((N, P), bool)
-    n_idx, q_idx = np.nonzero(unsafe)
+    n_idx, c_idx = np.nonzero(unsafe)
     n_idx = n_idx + 1
-    # intervals: (step, piece pair, s0, s1, d_s0, d_s1)
     s0 = np.zeros(len(n_idx))
     s1 = np.ones(len(n_idx))
-    da = dval[n_idx - 1, q_idx]
-    db = dval[n_idx, q_idx]
+    da = dist[n_idx - 1, c_idx]
+    db = dist[n_idx, c_idx]
     calls = samples = 0
     tag = object()
     level = 0
-    while len(n_idx):
+    while len(n_idx) and level < 64:
         level += 1
         mid = 0.5 * (s0 + s1)
-        # one pose per distinct (step, mid)
-        key = np.stack([n_idx, mid], 1)
-        uniq, inv = np.unique(key, axis=0, return_inverse=True)
+        uniq, inv = np.unique(np.stack([n_idx, mid], 1), axis=0, return_inverse=True)
         inv = inv.reshape(-1)
-        poses = motion.between(uniq[:, 0].astype(int), uniq[:, 1])
-        X = scene.transforms(poses)
+        X = scene.transforms(motion.between(uniq[:, 0].astype(int), uniq[:, 1]))
         samples += len(uniq)
-        dm, c = scene.eval_pairs(X, inv, q_idx, (tag, level))
+        w = 0.5 * (s1 - s0)
+        bound = w * dd[n_idx, c_idx]
+        # the midpoint value must be exact below max(bound, 0) to decide both halves
+        dm, c = scene.pair_values(X, inv, c_idx, np.maximum(bound, 0.0) + 1e-12, (tag, level))
         calls += c
         hit = dm < 0
-        if np.any(hit):
-            swept[n_idx[hit], scene.pp_pair[q_idx[hit]]] = True
-        w = 0.5 * (s1 - s0)
-        bound = w * dd[n_idx, q_idx]
-        left_unsafe = ~hit & (np.maximum(da, dm) - bound <= 0) & (bound > SWEEP_TOLERANCE_MM)
-        right_unsafe = ~hit & (np.maximum(dm, db) - bound <= 0) & (bound > SWEEP_TOLERANCE_MM)
-        # a pair already found swept at a step needs no more work there
-        done = swept[n_idx, scene.pp_pair[q_idx]]
-        left_unsafe &= ~done
-        right_unsafe &= ~done
-        n_idx, q_idx, s0, s1, da, db = (
-            np.concatenate([n_idx[left_unsafe], n_idx[right_unsafe]]),
-            np.concatenate([q_idx[left_unsafe], q_idx[right_unsafe]]),
-            np.concatenate([s0[left_unsafe], mid[right_unsafe]]),
-            np.concatenate([mid[left_unsafe], s1[right_unsafe]]),
-            np.concatenate([da[left_unsafe], dm[right_unsafe]]),
-            np.concatenate([dm[left_unsafe], db[right_unsafe]]),
+        swept[n_idx[hit], c_idx[hit]] = True
+        small = bound <= SWEEP_TOLERANCE_MM
+        left = ~hit & ~small & (np.maximum(da, dm) - bound <= 0)
+        right = ~hit & ~small & (np.maximum(dm, db) - bound <= 0)
+        done = swept[n_idx, c_idx]
+        left &= ~done
+        right &= ~done
+        n_idx, c_idx, s0, s1, da, db = (
+            np.concatenate([n_idx[left], n_idx[right]]),
+            np.concatenate([c_idx[left], c_idx[right]]),
+            np.concatenate([s0[left], mid[right]]),
+            np.concatenate([mid[left], s1[right]]),
+            np.concatenate([da[left], dm[right]]),
+            np.concatenate([dm[left], db[right]]),
         )
-        if level > 60:  # pragma: no cover (bound shrinks by 2 per level)
-            break
     return swept, calls, samples
 
 
@@ -627,18 +695,17 @@ def export_scene(geometry: SceneGeometry, machine, pose: PoseSamples, index: int
                "stock": [200, 200, 230, 120], "part": [80, 170, 220, 255]}
     L = g.legs
     bodies: dict[str, list] = {}
-    for q in range(12):
-        length = L.housing_front + L.housing_back if q < 6 else L.rod_length
-        m = trimesh.creation.cylinder(radius=L.radius, height=length, sections=32)
+    for q in range(scene.nL):
+        m = trimesh.creation.cylinder(radius=L.radius, height=L.stage_length, sections=32)
         bodies.setdefault(scene.piece_body[q], []).append((m, X.R[0, q], X.t[0, q]))
     for i, p in enumerate(scene.others):
         m = p.trimesh(own_frame=True)
-        bodies.setdefault(p.body, []).append((m, X.R[0, 12 + i], X.t[0, 12 + i]))
+        bodies.setdefault(p.body, []).append((m, X.R[0, scene.nL + i], X.t[0, scene.nL + i]))
     if g.stock_allowance is not None and g.piece("part") is not None and g.piece("part").kind == "ellipsoid":
         axes = np.asarray(g.piece("part").dims) + g.stock_allowance  # display only (not the exact offset)
         m = trimesh.creation.icosphere(subdivisions=4, radius=1.0)
         m.apply_scale(axes)
-        q = 12 + [p.body for p in scene.others].index("part")
+        q = scene.nL + [p.body for p in scene.others].index("part")
         bodies["stock"] = [(m, X.R[0, q], X.t[0, q])]
     for name in BODY_NAMES:
         for k, (m, R, t) in enumerate(bodies.get(name, [])):

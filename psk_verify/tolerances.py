@@ -41,6 +41,12 @@ class Tolerances:
     fk_residual_mm: float = 1.0e-11
     """Forward kinematics stops when every leg length matches to this."""
     fk_max_iterations: int = 50
+    gjk_margin_mm: float = 2.0e-3
+    """Subtracted from every FCL distance in the scene: FCL's GJK reads curved
+    primitives high (optimistic), measured up to 1.3e-3 mm for sphere-ellipsoid and
+    1.5e-4 mm for cylinder-cylinder, so scene distances stay lower bounds."""
+    sweep_mm: float = 1.0e-3
+    """Between steps the scene proves no pair penetrates deeper than this."""
     rank_rcond: float = 1.0e-12
     """Reciprocal condition below this is reported as rank deficient."""
 

@@ -1,0 +1,383 @@
+"""Collision scene: known answers, second methods, and the between-step guarantee."""
+from __future__ import annotations
+
+import fcl
+import numpy as np
+import pytest
+
+from psk_verify.bodies import (
+    BODY_NAMES,
+    LEG_PAIRS,
+    MachineArrays,
+    allowed_pairs,
+    pair_name,
+    scene_geometry_from_case,
+)
+from psk_verify.casefile import CaseDocument
+from psk_verify.errors import InputError
+from psk_verify.geometry import segment_distance
+from psk_verify.motion import Motion, PoseSamples
+from psk_verify.rotations import minimal_rotation_from_z
+from psk_verify.scene import GJK_MARGIN_MM, LEG_PAIR_NAMES, Scene, check_scene, eq34_disagreement, export_scene, write_scene
+from psk_verify.surface import Ellipsoid
+
+ELL = 150.0
+Z_B = 1100.0
+CL0_Z = Z_B - 727.861
+WO = np.array([0.0, 0.0, 300.0])  # frame P in H0
+SURF = Ellipsoid((25.0, 50.0, 20.0))
+# tool defaults (psk_verify.tool): flutes 7.5 above CL, shank 7.5..22.5 (r 2.5), holder 22.5..62.5 (r 15)
+FLUTE, GAUGE, NOSE = 7.5, 22.5, 62.5
+
+
+def paper_machine(leg_diameter: float = 30.0) -> MachineArrays:
+    a = np.radians([-15, 15, 105, 135, 225, 255])
+    B = np.c_[300 * np.cos(a), 300 * np.sin(a), np.full(6, Z_B)]
+    a = np.radians([315, 45, 75, 165, 195, 285])
+    A = np.c_[200 * np.cos(a), 200 * np.sin(a), np.zeros(6)]
+    return MachineArrays(B, A, ELL, (250.0, 950.0), float(leg_diameter), WO)
+
+
+def geometry(machine=None, extra: dict | None = None, surface=SURF):
+    data = {"tool": {"radius": 2.5}, "workpiece": {"stock_allowance": 0.3}}
+    for k, v in (extra or {}).items():
+        data.setdefault(k, {}).update(v)
+    doc = CaseDocument("test.toml", data)
+    return scene_geometry_from_case(doc.root(), machine or paper_machine(), surface=surface, case_dir=".")
+
+
+def poses(cl_p, t=None, off=None) -> PoseSamples:
+    """Poses with CL given in frame P (so the part is at the origin), axis t, offsets."""
+    cl_p = np.atleast_2d(np.asarray(cl_p, float))
+    n = len(cl_p)
+    t = np.tile([0.0, 0.0, 1.0], (n, 1)) if t is None else np.broadcast_to(np.asarray(t, float), (n, 3)).copy()
+    t = t / np.linalg.norm(t, axis=1)[:, None]
+    off = np.zeros((n, 3)) if off is None else np.broadcast_to(np.asarray(off, float), (n, 3)).copy()
+    cl = cl_p + WO + off
+    R = minimal_rotation_from_z(t)
+    return PoseSamples(R, cl + ELL * t, off, cl, cl_p, t)
+
+
+def motion(st: PoseSamples) -> Motion:
+    return Motion(st, ELL, WO, "pose")
+
+
+ZERO_CL_P = np.array([0.0, 0.0, CL0_Z]) - WO
+
+
+# ----------------------------------------------------------------------------- names and lists
+def test_pair_names_follow_spec_order_and_allowed_list():
+    assert pair_name("part", "spindle") == "spindle-part"
+    assert pair_name("leg3", "leg1") == "leg1-leg3"
+    allowed = allowed_pairs()
+    assert {"leg1-base", "leg6-platform", "ball-part", "ball-stock", "shank-stock", "holder-stock"} <= allowed
+    assert "shank-part" not in allowed and "holder-part" not in allowed and "spindle-part" not in allowed
+    sc = Scene(geometry(), paper_machine())
+    assert len([p for p in sc.pairs if p.count("leg") == 2]) == 15
+    for p in sc.pairs:
+        a, b = p.split("-")
+        assert BODY_NAMES.index(a) < BODY_NAMES.index(b) and p not in allowed
+    # the pairs the issue names are all checked
+    need = [f"leg{j}-{b}" for j in range(1, 7) for b in ("spindle", "holder", "table", "fixture", "part")]
+    need += [f"{a}-{b}" for a in ("platform", "spindle", "holder", "shank") for b in ("part", "fixture", "table")]
+    need += ["base-platform"]
+    assert set(need) <= set(sc.pairs)
+
+
+# ----------------------------------------------------------------------------- zero pose
+def test_zero_pose_paper_machine_leg_distances():
+    m = paper_machine()
+    r = check_scene(geometry(), m, motion(poses(ZERO_CL_P)))
+    cap_axes = r.leg_leg_capsule[0] + m.leg_diameter  # distance between the leg axes
+    base_side = [LEG_PAIR_NAMES.index(p) for p in ("1-2", "3-4", "5-6")]
+    plat_side = [LEG_PAIR_NAMES.index(p) for p in ("2-3", "4-5", "1-6")]
+    # base-side pairs: nearest at the base joints, 2 * 300 * sin 15 deg apart
+    np.testing.assert_allclose(cap_axes[base_side], 600 * np.sin(np.radians(15)), atol=1e-9)
+    assert np.all(np.abs(cap_axes[base_side] - 155.0) < 0.5)
+    # platform-side pairs: axes pass ~103.5 mm apart; brute force over both axes
+    A = m.platform_joints + [0, 0, Z_B - 577.861]
+    for c in plat_side:
+        j, k = LEG_PAIRS[c]
+        u = np.linspace(0, 1, 801)
+        P = m.base_joints[j] + u[:, None] * (A[j] - m.base_joints[j])
+        Q = m.base_joints[k] + u[:, None] * (A[k] - m.base_joints[k])
+        dd = np.linalg.norm(P[:, None] - Q[None], axis=2)
+        a, b = np.unravel_index(np.argmin(dd), dd.shape)
+        ua = np.clip(u[a] + np.linspace(-2e-3, 2e-3, 801), 0, 1)
+        ub = np.clip(u[b] + np.linspace(-2e-3, 2e-3, 801), 0, 1)
+        P = m.base_joints[j] + ua[:, None] * (A[j] - m.base_joints[j])
+        Q = m.base_joints[k] + ub[:, None] * (A[k] - m.base_joints[k])
+        brute = np.min(np.linalg.norm(P[:, None] - Q[None], axis=2))
+        assert abs(cap_axes[c] - brute) < 1e-3 and abs(cap_axes[c] - 103.5) < 0.1
+    # real (flat-ended) shape never closer than the capsule; verdict clear
+    assert np.all(r.leg_leg[0] >= r.leg_leg_capsule[0] - 1e-6)
+    assert r.reasons == ((),) and r.min_clearance[0] > 1.0
+
+
+def test_eq34_disagreement_at_zero_pose_mirror_pairs():
+    """Mirror-symmetric pairs: the infinite leg lines cross, eq 34 gives h = 0 and fails."""
+    m = paper_machine()
+    r = check_scene(geometry(), m, motion(poses(ZERO_CL_P)))
+    A = m.platform_joints + [0, 0, Z_B - 577.861]
+    s = (A - m.base_joints) / np.linalg.norm(A - m.base_joints, axis=1)[:, None]
+    h = []
+    for j in (0, 2, 4):  # eq 34, literal signed, pairs (1,2), (3,4), (5,6)
+        n = np.cross(s[j], s[j + 1])
+        h.append(n @ (m.base_joints[j] - m.base_joints[j + 1]) / np.linalg.norm(n))
+    h = np.array([h])
+    np.testing.assert_allclose(h, 0.0, atol=1e-9)
+    table = eq34_disagreement(h, r.leg_leg, m.leg_diameter)
+    assert [(row["pair"], row["kind"]) for row in table["rows"]] == [("1-2", "eq34_only"), ("3-4", "eq34_only"), ("5-6", "eq34_only")]
+    assert table["counts"] == {"eq34_only": 3, "true_only": 0}
+
+
+def test_thick_legs_collide_on_platform_side_pairs_only():
+    m = paper_machine(leg_diameter=120.0)
+    r = check_scene(geometry(m), m, motion(poses(ZERO_CL_P)))
+    legleg = sorted(c for c in r.reasons[0] if c.startswith("leg_leg"))
+    assert legleg == ["leg_leg:1-6", "leg_leg:2-3", "leg_leg:4-5"]
+    # the capsule says the same (axes 103.5 apart < 120)
+    assert np.all(r.leg_leg_capsule[0, [LEG_PAIR_NAMES.index(p) for p in ("2-3", "4-5", "1-6")]] < 0)
+    # eq 34 never looks at these pairs: they appear as true_only rows
+    h = np.zeros((1, 3))
+    rows = eq34_disagreement(h, r.leg_leg, m.leg_diameter)["rows"]
+    assert sorted(row["pair"] for row in rows if row["kind"] == "true_only") == ["1-6", "2-3", "4-5"]
+    assert all(row["eq34_h"] is None for row in rows if row["kind"] == "true_only")
+
+
+# ----------------------------------------------------------------------------- FCL cross-checks
+def _rand_segments(rng, n):
+    p1 = rng.uniform(-100, 100, (n, 3))
+    p2 = rng.uniform(-100, 100, (n, 3))
+    d1 = rng.normal(size=(n, 3))
+    d2 = rng.normal(size=(n, 3))
+    d1 /= np.linalg.norm(d1, axis=1)[:, None]
+    d2 /= np.linalg.norm(d2, axis=1)[:, None]
+    L1 = rng.uniform(20, 200, n)
+    L2 = rng.uniform(20, 200, n)
+    return p1, d1, L1, p2, d2, L2
+
+
+def _obj(geom, centre, axis):
+    return fcl.CollisionObject(geom, fcl.Transform(minimal_rotation_from_z(axis * np.sign(axis[2] + 1e-300)), centre))
+
+
+def test_fcl_capsule_equals_exact_segment_distance():
+    rng = np.random.default_rng(1)
+    p1, d1, L1, p2, d2, L2 = _rand_segments(rng, 400)
+    r = 15.0
+    # the analytic capsule-capsule solver; with enable_signed_distance FCL uses GJK (~1e-5 mm)
+    req = fcl.DistanceRequest()
+    exact = segment_distance(p1, p1 + L1[:, None] * d1, p2, p2 + L2[:, None] * d2) - 2 * r
+    got = []
+    for i in range(len(p1)):
+        a = _obj(fcl.Capsule(r, L1[i]), p1[i] + 0.5 * L1[i] * d1[i], d1[i])
+        b = _obj(fcl.Capsule(r, L2[i]), p2[i] + 0.5 * L2[i] * d2[i], d2[i])
+        got.append(fcl.distance(a, b, req, fcl.DistanceResult()))
+    got = np.array(got)
+    sep = exact > 0
+    assert sep.sum() > 100
+    assert np.max(np.abs(got[sep] - exact[sep])) < 1e-9
+
+
+def test_cylinder_never_closer_than_capsule_and_equal_on_the_sides():
+    """FCL's GJK on flat-ended cylinders, measured (3000 random pairs): never below the
+    capsule; where the closest points lie on the sides it reads up to 1.5e-4 mm above
+    the exact (capsule) value. Stated tolerance: 3e-4 mm."""
+    rng = np.random.default_rng(2)
+    p1, d1, L1, p2, d2, L2 = _rand_segments(rng, 600)
+    r = 15.0
+    req = fcl.DistanceRequest(enable_signed_distance=True)
+    cap, s, t = segment_distance(p1, p1 + L1[:, None] * d1, p2, p2 + L2[:, None] * d2, return_params=True)
+    cap = cap - 2 * r
+    cyl = []
+    for i in range(len(p1)):
+        a = _obj(fcl.Cylinder(r, L1[i]), p1[i] + 0.5 * L1[i] * d1[i], d1[i])
+        b = _obj(fcl.Cylinder(r, L2[i]), p2[i] + 0.5 * L2[i] * d2[i], d2[i])
+        cyl.append(fcl.distance(a, b, req, fcl.DistanceResult()))
+    cyl = np.array(cyl)
+    sep = cap > 0
+    below = np.max(cap[sep] - cyl[sep])  # how far FCL reads below the capsule (GJK error)
+    assert below < 1e-9
+    side = sep & (s > 1e-6) & (s < 1 - 1e-6) & (t > 1e-6) & (t < 1 - 1e-6)
+    assert side.sum() > 20
+    assert np.max(np.abs(cyl[side] - cap[side])) < 3e-4
+    ends = sep & ~side
+    assert np.any(cyl[ends] > cap[ends] + 1.0)  # flat ends: strictly farther somewhere
+
+
+def test_overlapping_cylinders_signed_distance_not_minus_one():
+    a = fcl.CollisionObject(fcl.Cylinder(15, 100), fcl.Transform())
+    b = fcl.CollisionObject(fcl.Cylinder(15, 100), fcl.Transform(np.eye(3), np.array([20.0, 0, 0])))
+    signed = fcl.distance(a, b, fcl.DistanceRequest(enable_signed_distance=True), fcl.DistanceResult())
+    unsigned = fcl.distance(a, b, fcl.DistanceRequest(), fcl.DistanceResult())
+    assert abs(signed - (-10.0)) < 1e-6  # penetration 30 - 20
+    assert unsigned == -1.0  # the pitfall the scene avoids
+
+
+def test_scene_leg_real_shape_matches_one_piece_cylinders():
+    """Second method: the strut's stages against one FCL cylinder from B_j to A_j."""
+    rng = np.random.default_rng(3)
+    m = paper_machine()
+    sc = Scene(geometry(), m)
+    n = 40
+    t = np.c_[rng.normal(0, 0.35, (n, 2)), np.ones(n)]
+    cl = ZERO_CL_P + np.c_[rng.uniform(-80, 80, (n, 2)), rng.uniform(-150, 150, n)]
+    st = poses(cl, t)
+    r = check_scene(sc, m, motion(st), sweep=False)
+    A = st.platform_joints(m.platform_joints)
+    req = fcl.DistanceRequest(enable_signed_distance=True)
+    worst_high = worst_low = 0.0
+    for i in range(n):
+        objs = []
+        for j in range(6):
+            v = A[i, j] - m.base_joints[j]
+            L = np.linalg.norm(v)
+            objs.append(_obj(fcl.Cylinder(15.0, L), m.base_joints[j] + 0.5 * v, -v / L))
+        for c, (j, k) in enumerate(LEG_PAIRS):
+            ref = fcl.distance(objs[j], objs[k], req, fcl.DistanceResult())
+            worst_high = max(worst_high, r.leg_leg[i, c] - ref)
+            worst_low = max(worst_low, ref - r.leg_leg[i, c])
+    # GJK tolerance on both sides (see the cylinder test); the scene subtracts its margin
+    assert worst_high < 3e-4 and worst_low < GJK_MARGIN_MM + 3e-4
+    assert np.all(r.leg_leg >= r.leg_leg_capsule - 1e-9)
+
+
+def test_ball_and_shank_against_analytic_distances():
+    """Ball vs the ellipsoid (exact Eberly distance - R); shank bottom face above the top; ball vs table top."""
+    rng = np.random.default_rng(4)
+    m = paper_machine()
+    sc = Scene(geometry(), m)
+    # ball centres around the cap, above z = 0 where the half-ellipsoid is the full one
+    u = rng.uniform(0.2, 1.3, 30)
+    w = rng.uniform(0, 2 * np.pi, 30)
+    dirs = np.c_[np.sin(u) * np.cos(w), np.sin(u) * np.sin(w), np.cos(u)]
+    base = dirs * np.array([25.0, 50.0, 20.0])
+    cl = base + dirs * rng.uniform(3.0, 30.0, (30, 1))
+    cl = cl[cl[:, 2] > 3.0]
+    st = poses(cl)
+    X = sc.transforms(st)
+    ball = sc.nL + [p.body for p in sc.others].index("ball")  # the sphere piece
+    part = sc.nL + [p.body for p in sc.others].index("part")
+    raw = np.array([sc.fcl_distance(ball, part, X, i, ("t", i), raw=True) for i in range(len(cl))])
+    got = np.array([sc.fcl_distance(ball, part, X, i, ("t", i)) for i in range(len(cl))])
+    exact = SURF.solid_signed_distance(cl) - 2.5
+    # FCL's GJK reads the ellipsoid high by up to ~1.3e-3 mm (measured); the scene's margin covers it
+    assert np.all(raw >= exact - 1e-9) and np.all(raw - exact < 1.5e-3)
+    assert np.all(got <= exact) and np.all(exact - got < GJK_MARGIN_MM)
+    # vertical tool right above the top: shank's lower face at CL + 7.5, part top at z = 20
+    z = np.array([15.0, 22.0, 31.5])
+    d = sc.distances(poses(np.c_[np.zeros(3), np.zeros(3), z]), ["shank-part", "ball-table"])
+    np.testing.assert_allclose(d[:, 0], z + FLUTE - 20.0, atol=GJK_MARGIN_MM + 1e-5)
+    assert np.all(d[:, 0] <= z + FLUTE - 20.0)  # a lower bound
+    table_top = -50.0  # fixture 50 mm below the part's flat base at z = 0
+    np.testing.assert_allclose(d[:, 1], z - 2.5 - table_top, atol=GJK_MARGIN_MM + 1e-6)
+
+
+# ----------------------------------------------------------------------------- known-step verdicts
+def tall_fixture_case():
+    """A 200 mm tall fixture beside the tool's path at CL z = -100 (P): the spindle
+    (radius 50, lower face 62.5 above CL) reaches it where x + 50 > -45.3."""
+    extra = {"machine": {"table": {"fixture_size": [90.6, 140.6, 200.0]}}}
+    x = np.linspace(-250.05, -90.05, 161)
+    cl = np.c_[x, np.zeros_like(x), np.full_like(x, -100.0)]
+    return geometry(extra=extra), x, cl
+
+
+def test_tall_fixture_collision_at_exactly_the_predicted_steps():
+    g, x, cl = tall_fixture_case()
+    m = paper_machine()
+    r = check_scene(g, m, motion(poses(cl)))
+    gap = (-45.3 - (x + 50.0))  # spindle side to fixture face (vertical cylinder vs box side)
+    hit = [i for i, rs in enumerate(r.reasons) if "collision:spindle-fixture" in rs]
+    assert hit == list(np.nonzero(gap < 0)[0]) and len(hit) == 6
+    near = [i for i, rs in enumerate(r.reasons) if "near_miss:spindle-fixture" in rs]
+    assert near == list(np.nonzero((gap >= 0) & (gap < 1.0))[0]) and len(near) == 1
+    col = r.column("spindle-fixture")
+    ex = r.exact[:, r.pairs.index("spindle-fixture")]
+    np.testing.assert_allclose(col[ex & (gap > -20)], gap[ex & (gap > -20)], atol=GJK_MARGIN_MM + 1e-6)
+    # no other body pair fails along this path
+    others = {c for rs in r.reasons for c in rs if "spindle-fixture" not in c}
+    assert others == set()
+
+
+def test_shank_into_part_collision_and_near_miss_steps():
+    """Vertical tool above the top of the part: shank-part distance = z + 7.5 - 20 exactly."""
+    z = np.linspace(5.05, 30.05, 26)
+    cl = np.c_[np.zeros_like(z), np.zeros_like(z), z]
+    m = paper_machine()
+    d = z + FLUTE - 20.0
+    known = d[9]  # a step's known distance (1.55 mm); other pairs stay farther than that
+    g = geometry(extra={"machine": {"clearance": float(known + 1e-3)}})
+    r = check_scene(g, m, motion(poses(cl)))
+    coll = [i for i, rs in enumerate(r.reasons) if "collision:shank-part" in rs]
+    near = [i for i, rs in enumerate(r.reasons) if "near_miss:shank-part" in rs]
+    assert coll == list(np.nonzero(d < 0)[0])
+    assert near == [8, 9] and near == list(np.nonzero((d >= 0) & (d < known + 1e-3))[0])
+    # nothing else: ball-fixture is z - 2.5 >= 2.55, holder-part z + 2.5 (the ball in the
+    # part is the cut, not a collision)
+    assert {c.split(":")[1] for rs in r.reasons for c in rs} == {"shank-part"}
+    # clearance 0 turns near misses off
+    r0 = check_scene(geometry(extra={"machine": {"clearance": 0.0}}), m, motion(poses(cl)))
+    assert not any(c.startswith("near_miss") for rs in r0.reasons for c in rs)
+    assert [i for i, rs in enumerate(r0.reasons) if rs] == coll and all(
+        set(rs) == {"collision:shank-part"} for rs in r0.reasons if rs)
+
+
+def test_swept_collision_between_clear_end_poses():
+    """Straight move across the top at CL z = 10 (P): both ends clear, the shank
+    (lower face at z = 17.5) cuts through the top (z = 20) on the way."""
+    cl = np.array([[-40.0, 0.0, 10.0], [40.0, 0.0, 10.0]])
+    m = paper_machine()
+    g = geometry()
+    ends = check_scene(g, m, motion(poses(cl)), sweep=False)
+    assert ends.reasons == ((), ())
+    r = check_scene(g, m, motion(poses(cl)))
+    assert r.reasons[0] == () and "swept:shank-part" in r.reasons[1]
+    assert all(c.startswith("swept:") for c in r.reasons[1])
+
+
+@pytest.mark.parametrize("clear_by, swept", [(0.05, False), (-0.01, True)])
+def test_sweep_guarantee_is_tight(clear_by, swept):
+    """Crossing over the top with the shank's face ``clear_by`` above z = 20: a
+    0.01 mm penetration midway between two steps 80 mm apart is found; a 0.05 mm
+    clearance is proven safe (no false alarm)."""
+    zc = 20.0 + clear_by - FLUTE
+    cl = np.array([[-40.0, 0.0, zc], [40.0, 0.0, zc]])
+    r = check_scene(geometry(extra={"machine": {"clearance": 0.0}}), paper_machine(), motion(poses(cl)))
+    assert ("swept:shank-part" in r.reasons[1]) == swept
+    assert r.reasons[0] == ()
+
+
+def test_paper_cap_like_path_is_clear():
+    """Tilted tool (15 deg lead) on the ellipsoid's crown: no collision, no sweep."""
+    u = np.linspace(-5, 5, 41)  # normal within 10 deg of +z: tool tilt 5..25 deg
+    cc = np.c_[u, np.zeros_like(u), 20 * np.sqrt(1 - (u / 25) ** 2)]
+    n = np.c_[cc[:, 0] / 625, np.zeros_like(u), cc[:, 2] / 400]
+    n /= np.linalg.norm(n, axis=1)[:, None]
+    cl = cc + 2.5 * n
+    b = np.radians(15)
+    t = np.c_[n[:, 0] * np.cos(b) + n[:, 2] * np.sin(b), np.zeros_like(u), n[:, 2] * np.cos(b) - n[:, 0] * np.sin(b)]
+    r = check_scene(geometry(), paper_machine(), motion(poses(cl, t)))
+    assert all(rs == () for rs in r.reasons)
+    assert np.all(r.min_clearance > 1.0)
+
+
+# ----------------------------------------------------------------------------- export
+def test_export_scene_places_bodies(tmp_path):
+    import trimesh
+
+    m = paper_machine()
+    g = geometry()
+    st = poses(np.array([[10.0, 5.0, 30.0]]), [0.2, 0.1, 1.0])
+    sc = export_scene(g, m, st)
+    names = {n.split("_")[0] for n in sc.graph.nodes_geometry}
+    assert {"leg1", "leg6", "base", "platform", "spindle", "holder", "shank", "ball", "table", "fixture", "stock", "part"} <= names
+    ball = [sc.geometry[sc.graph[n][1]] for n in sc.graph.nodes_geometry if n == "ball_0"][0]
+    T, gname = sc.graph["ball_0"]
+    centre = (T @ np.r_[ball.bounding_sphere.primitive.center, 1.0])[:3]
+    np.testing.assert_allclose(centre, st.cl_machine[0], atol=1e-6)
+    for suffix in (".glb", ".stl"):
+        write_scene(sc, tmp_path / f"s{suffix}")
+        back = trimesh.load(str(tmp_path / f"s{suffix}"))
+        assert len(getattr(back, "geometry", {None: back})) >= 1
