@@ -21,6 +21,17 @@ class Tolerances:
     machined region) is excess."""
     scallop_mm: float | None = None
     """Largest allowed scallop height; ``None`` means no part-level scallop limit."""
+    chord_mm: float = 0.02
+    """Geometric error budget of the manifold cut (one-sided, adds excess only):
+    sphere faceting gets 3/4 of it, merging straight path runs 1/4 (``cut.py``)."""
+    zmap_grid_mm: float = 0.05
+    """Node spacing of the z-map (second method and in-process stock)."""
+    contact_mm: float = 0.01
+    """A non-cutting tool part (neck, shank, holder) deeper than this in the
+    in-process stock is a collision (``collision:shank-stock``, ``...holder-stock``)."""
+    region_margin_mm: float | None = None
+    """Machined region: design points within this of the contact path; ``None``:
+    half the measured step-over (``deviation.estimate_region_margin``)."""
     max_condition: float = 1.0e3
     """A pose whose scaled leg Jacobian has condition number above this (or is
     rank deficient) is ``singular``. Scaling: see ``hexapod.leg_jacobian``."""
@@ -49,6 +60,11 @@ class Tolerances:
     """Between steps the scene proves no pair penetrates deeper than this."""
     rank_rcond: float = 1.0e-12
     """Reciprocal condition below this is reported as rank deficient."""
+    gouge_resolution_mm: float = 1.0e-4
+    """Gouge attribution refines each move until its distance bound is this close (``deviation.py``)."""
+    body_sample_mm: float = 0.5
+    """Spacing of the surface points of neck/shank/holder and of their positions
+    along a move, for the in-process stock check."""
 
 
 DEFAULT_TOLERANCES = Tolerances()

@@ -1,0 +1,743 @@
+"""Material removal with manifold3d, checked by a z-map; the entry point :func:`simulate_cut`.
+
+Method (manifold, the primary one)
+    The ball of radius R is a geodesic sphere polytope whose corners lie on the
+    true sphere, so every facet is inside the ball: faceting leaves excess,
+    never gouge. Its frequency is the smallest whose **chord error** (largest
+    depth of a facet below the sphere, computed exactly from the facet planes)
+    is within the sphere's share of ``Tolerances.chord_mm``. Between two
+    consecutive samples of the ball-centre path the ball sweeps the capsule,
+    built as the convex hull of the two translated polytopes; the hull of
+    inscribed polytopes is inscribed in the capsule and within the chord error
+    of it (support functions differ by at most the sphere's). Straight runs of
+    the path may be merged into one capsule of radius ``R - delta`` where every
+    merged sample lies within ``delta`` of the run's chord: that capsule lies
+    inside the union of the originals (one-sided again). The capsules are
+    unioned in batches (``batch_boolean(Add)``) and subtracted from the stock
+    batch by batch; the stock is split into tiles along its longer side and
+    the tiles are cut in worker processes (both cores), then unioned. Union and
+    difference are order-independent set operations, so order, batching and
+    tiling change the result only by floating-point rounding (manifold's
+    symbolic perturbation keeps it manifold).
+
+Method (z-map, the second one): :mod:`psk_verify.zmap`.
+
+Deviation and gouge attribution: :mod:`psk_verify.deviation`.
+"""
+from __future__ import annotations
+
+import math
+import multiprocessing as mp
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+import manifold3d as m3d
+
+from .deviation import (
+    DeviationStats,
+    cc_samples,
+    estimate_region_margin,
+    gouge_attribution,
+    mesh_deviation,
+    zmap_deviation,
+)
+from .errors import InputError
+from .tolerances import DEFAULT_TOLERANCES, Tolerances
+from .tool import Tool
+from .zmap import ZMap, body_surface_points, posed_points, zmap_sampling_error
+
+__all__ = [
+    "Stock",
+    "stock_from_case",
+    "sphere_polytope",
+    "ball_path",
+    "merge_straight_runs",
+    "manifold_cut",
+    "CutResult",
+    "simulate_cut",
+]
+
+
+# ----------------------------------------------------------------------------- stock
+@dataclass(frozen=True)
+class Stock:
+    """The in-process stock before cutting: exactly one of ``allowance`` or ``box``.
+
+    ``allowance`` (mm): the design solid offset by this distance (Minkowski sum
+    with a ball). ``box``: ``[[x0, y0, z0], [x1, y1, z1]]`` in the workpiece frame P.
+    """
+
+    allowance: float | None = None
+    box: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
+
+    def __post_init__(self):
+        if (self.allowance is None) == (self.box is None):
+            raise ValueError("Stock needs exactly one of allowance or box")
+
+
+def stock_from_case(sec) -> Stock:
+    """Read ``stock_allowance`` or ``stock_box`` from ``[workpiece]`` (a casefile Section)."""
+    has_a, has_b = sec.has("stock_allowance"), sec.has("stock_box")
+    if has_a and has_b:
+        raise sec.error("stock_box", "give either stock_allowance or stock_box, not both")
+    if has_b:
+        b = sec.array("stock_box", (2, 3), unit="mm")
+        if not np.all(b[1] > b[0]):
+            raise sec.error("stock_box", f"expected [[x0,y0,z0],[x1,y1,z1]] with x1>x0, y1>y0, z1>z0, got {b.tolist()}")
+        return Stock(box=(tuple(b[0]), tuple(b[1])))
+    a = sec.number("stock_allowance", 0.3 if not has_a else None, positive=True, unit="mm")
+    return Stock(allowance=float(a))
+
+
+def _to_manifold(mesh) -> m3d.Manifold:
+    """A manifold3d Manifold from a trimesh-like mesh (``vertices``, ``faces``) or a Manifold."""
+    if isinstance(mesh, m3d.Manifold):
+        return mesh
+    v = np.ascontiguousarray(np.asarray(mesh.vertices, np.float32))
+    f = np.ascontiguousarray(np.asarray(mesh.faces, np.uint32))
+    out = m3d.Manifold(m3d.Mesh(vert_properties=v, tri_verts=f))
+    if out.status() != m3d.Error.NoError:
+        raise InputError("design surface", None, f"solid mesh is not a valid manifold ({out.status()})")
+    return out
+
+
+def stock_manifold(stock: Stock, surface, chord_mm: float) -> m3d.Manifold:
+    """The stock as a Manifold (ids: the stock keeps its own ``original_id``)."""
+    if stock.box is not None:
+        lo, hi = np.asarray(stock.box, float)
+        return m3d.Manifold.cube(list(hi - lo)).translate(list(lo)).as_original()
+    solid = _to_manifold(surface.solid_mesh(chord_mm))
+    pts, _, _ = sphere_polytope(stock.allowance, max(chord_mm, 0.02 * stock.allowance))
+    return solid.minkowski_sum(m3d.Manifold.hull_points(pts)).as_original()
+
+
+def stock_top(stock: Stock, surface, X: np.ndarray, Y: np.ndarray) -> np.ndarray:
+    """Initial z-map heights: the stock's top above each (x, y), ``-inf`` where none.
+
+    Box: its top face. Allowance: the point above the design surface at distance
+    ``allowance`` from it, by Newton on the exact signed distance
+    (``d(z) = a``, ``d'(z) = n_z``), started at ``height + a``. Nodes where the
+    design surface has no height keep ``-inf`` (the ring of width ``a`` around
+    the design footprint is left out: no toolpath reaches it in finishing).
+    """
+    if stock.box is not None:
+        lo, hi = np.asarray(stock.box, float)
+        inside = (X >= lo[0]) & (X <= hi[0]) & (Y >= lo[1]) & (Y <= hi[1])
+        return np.where(inside, hi[2], -np.inf)
+    a = float(stock.allowance)
+    h, valid = surface.height(X.ravel(), Y.ravel())
+    h = np.asarray(h, float)
+    valid = np.asarray(valid, bool)
+    z = np.where(valid, h + a, np.nan)
+    idx = np.nonzero(valid)[0]
+    pts = np.c_[X.ravel()[idx], Y.ravel()[idx], z[idx]]
+    for _ in range(20):
+        d, _, n = surface.surface_signed_distance(pts)
+        nz = np.maximum(np.asarray(n)[:, 2], 0.05)
+        step = (np.asarray(d) - a) / nz
+        pts[:, 2] -= step
+        if np.max(np.abs(step), initial=0.0) < 1e-9:
+            break
+    z[idx] = pts[:, 2]
+    return np.where(valid, z, -np.inf).reshape(X.shape)
+
+
+# ----------------------------------------------------------------------------- sphere
+_ICO_V = None
+
+
+def _icosahedron():
+    p = (1 + 5**0.5) / 2
+    v = np.array([[-1, p, 0], [1, p, 0], [-1, -p, 0], [1, -p, 0], [0, -1, p], [0, 1, p], [0, -1, -p], [0, 1, -p],
+                  [p, 0, -1], [p, 0, 1], [-p, 0, -1], [-p, 0, 1]], float)
+    v /= np.linalg.norm(v, axis=1)[:, None]
+    f = np.array([[0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9], [5, 11, 4], [11, 10, 2],
+                  [10, 7, 6], [7, 1, 8], [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8], [3, 8, 9], [4, 9, 5],
+                  [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1]])
+    return v, f
+
+
+def _geodesic_unit(nu: int) -> np.ndarray:
+    v, f = _icosahedron()
+    i, j = np.meshgrid(np.arange(nu + 1), np.arange(nu + 1), indexing="ij")
+    keep = i + j <= nu
+    i, j = i[keep], j[keep]
+    k = nu - i - j
+    A, B, C = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+    p = (i[None, :, None] * A[:, None] + j[None, :, None] * B[:, None] + k[None, :, None] * C[:, None]).reshape(-1, 3)
+    p /= np.linalg.norm(p, axis=1)[:, None]
+    p = np.unique(np.round(p, 10), axis=0)
+    return p / np.linalg.norm(p, axis=1)[:, None]
+
+
+def _chord_error(points: np.ndarray, radius: float) -> float:
+    me = m3d.Manifold.hull_points(points).to_mesh()
+    v = np.asarray(me.vert_properties, float)[:, :3]
+    f = np.asarray(me.tri_verts)
+    n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    n /= np.linalg.norm(n, axis=1)[:, None]
+    return float(radius - np.min(np.abs(np.einsum("ij,ij->i", n, v[f[:, 0]]))))
+
+
+def sphere_polytope(radius: float, chord_mm: float, max_frequency: int = 40) -> tuple[np.ndarray, float, int]:
+    """Corners of a geodesic sphere of ``radius`` whose chord error is <= ``chord_mm``.
+
+    Returns ``(points (V, 3), chord_error_mm, frequency)``. The chord error is the
+    exact largest depth of a hull facet below the sphere (R minus the smallest
+    facet-plane distance from the centre); about ``0.28 R / nu^2`` (R = 2.5:
+    0.0196 mm at nu = 6 with 362 corners, 0.0148 mm at nu = 7 with 492).
+    """
+    R = float(radius)
+    nu = max(1, int(math.floor(math.sqrt(0.28 * R / max(chord_mm, 1e-9)))) - 1)
+    while True:
+        pts = _geodesic_unit(nu) * R
+        err = _chord_error(pts, R)
+        if err <= chord_mm or nu >= max_frequency:
+            return pts, err, nu
+        nu += 1
+
+
+# ----------------------------------------------------------------------------- path
+def ball_path(motion, chord_mm: float, max_sub: int = 64) -> tuple[np.ndarray, np.ndarray]:
+    """Samples of the ball-centre path in P and the step owning each segment.
+
+    Step poses, plus interior samples of every move whose path bends (``"legs"``
+    interpolation): a move whose midpoint lies ``e`` off its chord gets
+    ``ceil(sqrt(4 e / chord_mm))`` pieces (a sagitta shrinks as 1/n^2), so the
+    polyline is within about ``chord_mm / 4`` of the path. Linear moves (``"pose"``)
+    are exact with one piece.
+
+    Returns ``points (M, 3)`` and ``owner (M - 1,)``: segment k (points k..k+1)
+    is part of the move into step ``owner[k]``.
+    """
+    cl = np.asarray(motion.steps.cl_workpiece, float)
+    N = len(cl)
+    if N < 2:
+        return cl.copy(), np.zeros(0, int)
+    steps = np.arange(1, N)
+    mid = motion.between(steps, np.full(N - 1, 0.5)).cl_workpiece
+    e = np.linalg.norm(mid - 0.5 * (cl[:-1] + cl[1:]), axis=1)
+    nsub = np.clip(np.ceil(np.sqrt(4 * e / max(chord_mm, 1e-12))), 1, max_sub).astype(int)
+    if np.all(nsub == 1):
+        return cl.copy(), steps.copy()
+    own = np.repeat(steps, nsub - 1)
+    frac = np.concatenate([np.arange(1, n) / n for n in nsub]) if np.any(nsub > 1) else np.zeros(0)
+    inner = motion.between(own, frac).cl_workpiece if len(own) else np.zeros((0, 3))
+    # interleave: step 0, [inner of move 1], step 1, [inner of move 2], step 2, ...
+    counts = nsub  # points per move after step n-1: (nsub-1) inner + the step
+    pts = np.empty((1 + counts.sum(), 3))
+    pts[0] = cl[0]
+    pos = 1 + np.cumsum(counts) - 1  # where each step lands
+    is_step = np.zeros(len(pts), bool)
+    is_step[0] = True
+    is_step[pos] = True
+    pts[pos] = cl[1:]
+    pts[~is_step] = inner
+    owner = np.repeat(steps, nsub)
+    return pts, owner
+
+
+def merge_straight_runs(points: np.ndarray, delta: float, max_run: int = 64) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Merge consecutive path segments into chords where every sample lies within ``delta``.
+
+    Returns ``(c0 (K, 3), c1 (K, 3), shrink (K,))``: capsule k is the chord
+    ``c0 -> c1`` with radius ``R - shrink[k]``; ``shrink`` is the largest
+    distance of a merged sample from its chord (0 for unmerged segments). By
+    construction each such capsule lies inside the union of the capsules it
+    replaces (every chord point is within ``shrink`` of the path). ``delta = 0``
+    merges exactly collinear runs only.
+    """
+    P = np.asarray(points, float)
+    M = len(P)
+    if M < 2:
+        return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0)
+    if delta <= 0 and max_run <= 1:
+        return P[:-1].copy(), P[1:].copy(), np.zeros(M - 1)
+    starts, ends, shr = [], [], []
+    i = 0
+    while i < M - 1:
+        best, best_dev = i + 1, 0.0
+        span = 2
+        lo_ok = i + 1
+        while span <= max_run and i + span < M:
+            j = i + span
+            dev = _max_chord_dev(P, i, j)
+            if dev <= delta:
+                best, best_dev, lo_ok = j, dev, j
+                span *= 2
+            else:
+                hi = j
+                # binary search between lo_ok (ok) and hi (not ok)
+                while hi - lo_ok > 1:
+                    mid = (lo_ok + hi) // 2
+                    d = _max_chord_dev(P, i, mid)
+                    if d <= delta:
+                        lo_ok, best, best_dev = mid, mid, d
+                    else:
+                        hi = mid
+                break
+        starts.append(i)
+        ends.append(best)
+        shr.append(best_dev)
+        i = best
+    s = np.asarray(starts)
+    e = np.asarray(ends)
+    return P[s], P[e], np.asarray(shr)
+
+
+def _max_chord_dev(P: np.ndarray, i: int, j: int) -> float:
+    a, b = P[i], P[j]
+    q = P[i + 1 : j]
+    d = b - a
+    dd = float(d @ d)
+    if dd == 0:
+        return float(np.max(np.linalg.norm(q - a, axis=1), initial=0.0))
+    t = np.clip((q - a) @ d / dd, 0, 1)
+    # distance of each sample to the chord, and (for a monotone chord) the chord to the path:
+    dev = float(np.max(np.linalg.norm(q - (a + t[:, None] * d), axis=1), initial=0.0))
+    if np.any(np.diff(np.r_[0.0, t, 1.0]) < 0):  # the path turns back along the chord: do not merge
+        return math.inf
+    return dev
+
+
+# ----------------------------------------------------------------------------- manifold cut
+def _cut_tile(args) -> dict:
+    """Worker: cut one tile of the stock; returns plain arrays (picklable)."""
+    (stock_v, stock_f, stock_runs, tile_lo, tile_hi, c0, c1, radii, unit_ball, batch) = args
+    stock = m3d.Manifold(m3d.Mesh(vert_properties=stock_v, tri_verts=stock_f,
+                                  run_index=stock_runs[0], run_original_id=stock_runs[1]))
+    stock_id = int(stock_runs[1][0])
+    box = m3d.Manifold.cube(list(np.asarray(tile_hi) - np.asarray(tile_lo))).translate(list(tile_lo))
+    res = m3d.Manifold.batch_boolean([stock, box], m3d.OpType.Intersect)
+    t0 = time.perf_counter()
+    for s in range(0, len(c0), batch):
+        caps = [m3d.Manifold.hull_points(np.concatenate([unit_ball * radii[k] + c0[k], unit_ball * radii[k] + c1[k]]))
+                for k in range(s, min(s + batch, len(c0)))]
+        u = m3d.Manifold.batch_boolean(caps, m3d.OpType.Add)
+        res = m3d.Manifold.batch_boolean([res, u], m3d.OpType.Subtract)
+        res.num_tri()  # evaluate: keeps the lazy tree (and memory) bounded
+    me = res.to_mesh()
+    return {
+        "v": np.asarray(me.vert_properties, np.float32)[:, :3].copy(),
+        "f": np.asarray(me.tri_verts, np.uint32).copy(),
+        "run_index": np.asarray(me.run_index, np.uint32).copy(),
+        "run_id": np.asarray(me.run_original_id, np.uint32).copy(),
+        "stock_id": stock_id,
+        "volume": res.volume(),
+        "seconds": time.perf_counter() - t0,
+    }
+
+
+@dataclass(frozen=True)
+class ManifoldCut:
+    """Result of :func:`manifold_cut`."""
+
+    manifold: m3d.Manifold
+    vertices: np.ndarray  # (V, 3) float64
+    faces: np.ndarray  # (F, 3)
+    cut_face: np.ndarray  # (F,) bool: the face was made by the tool
+    volume_before: float
+    volume_after: float
+    n_capsules: int
+    tiles: int
+    seconds: float
+
+
+def manifold_cut(stock: m3d.Manifold, c0: np.ndarray, c1: np.ndarray, radii: np.ndarray, unit_ball: np.ndarray,
+                 *, tiles: int | None = None, workers: int | None = None, batch: int = 256) -> ManifoldCut:
+    """Subtract the capsules ``hull(ball(c0[k], r_k), ball(c1[k], r_k))`` from ``stock``.
+
+    ``unit_ball``: corners of the unit sphere polytope (scaled by ``radii``).
+    The stock is split into ``tiles`` slabs along its longer horizontal side
+    (default: ``2 * workers`` when there are at least 2,000 capsules, else 1);
+    each tile is cut by the capsules whose bounding box meets it, in batches of
+    ``batch`` (union, then one subtraction, evaluated), in ``workers``
+    processes (default: all cores), and the tiles are unioned.
+    """
+    t0 = time.perf_counter()
+    c0 = np.asarray(c0, float)
+    c1 = np.asarray(c1, float)
+    radii = np.asarray(radii, float)
+    if workers is None:
+        workers = max(1, min(mp.cpu_count(), 8))
+    if tiles is None:
+        tiles = 2 * workers if len(c0) >= 2000 and workers > 1 else 1
+    stock = stock.as_original() if stock.original_id() < 0 else stock
+    me = stock.to_mesh()
+    sv = np.ascontiguousarray(np.asarray(me.vert_properties, np.float32)[:, :3])
+    sf = np.ascontiguousarray(np.asarray(me.tri_verts, np.uint32))
+    runs = (np.asarray(me.run_index, np.uint32), np.asarray(me.run_original_id, np.uint32))
+    lo, hi = (np.asarray(b, float) for b in stock.bounding_box()[:3]), None
+    bb = np.asarray(stock.bounding_box(), float)
+    lo, hi = bb[:3] - 1.0, bb[3:] + 1.0
+    axis = 0 if (hi[0] - lo[0]) >= (hi[1] - lo[1]) else 1
+    edges = np.linspace(lo[axis], hi[axis], tiles + 1)
+    cap_lo = np.minimum(c0, c1) - radii[:, None]
+    cap_hi = np.maximum(c0, c1) + radii[:, None]
+    jobs = []
+    for t in range(tiles):
+        tlo, thi = lo.copy(), hi.copy()
+        tlo[axis], thi[axis] = edges[t], edges[t + 1]
+        sel = np.nonzero((cap_hi[:, axis] >= tlo[axis]) & (cap_lo[:, axis] <= thi[axis]))[0]
+        jobs.append((sv, sf, runs, tlo, thi, c0[sel], c1[sel], radii[sel], unit_ball, batch))
+    if tiles > 1 and workers > 1:
+        ctx = mp.get_context("fork")
+        with ctx.Pool(min(workers, tiles)) as pool:
+            outs = pool.map(_cut_tile, jobs, chunksize=1)
+    else:
+        outs = [_cut_tile(j) for j in jobs]
+    parts = [m3d.Manifold(m3d.Mesh(vert_properties=o["v"], tri_verts=o["f"], run_index=o["run_index"],
+                                   run_original_id=o["run_id"])) for o in outs]
+    result = m3d.Manifold.batch_boolean(parts, m3d.OpType.Add) if len(parts) > 1 else parts[0]
+    rme = result.to_mesh()
+    v = np.asarray(rme.vert_properties, float)[:, :3]
+    f = np.asarray(rme.tri_verts, np.int64)
+    run_index = np.asarray(rme.run_index, np.int64)
+    run_id = np.asarray(rme.run_original_id, np.int64)
+    stock_id = outs[0]["stock_id"]
+    tri_id = np.repeat(run_id, np.diff(run_index) // 3)
+    cut_face = tri_id != stock_id
+    # faces of the tile boxes survive only on the stock's own outer boundary
+    # (none: the boxes are 1 mm larger than the stock), so "not stock" == "tool".
+    return ManifoldCut(result, v, f, cut_face, float(stock.volume()), float(result.volume()), len(c0), tiles,
+                       time.perf_counter() - t0)
+
+
+# ----------------------------------------------------------------------------- non-cutting bodies
+def body_contacts(motion, tool: Tool, zmap: ZMap, path_pts: np.ndarray, owner: np.ndarray, *,
+                  contact_mm: float, sample_mm: float, chunk: int = 16) -> tuple[dict[str, np.ndarray], ZMap]:
+    """Cut the z-map along the path and find neck/shank/holder contact with the stock.
+
+    For every step n, the body's surface points at the step pose and at
+    samples of the move into n (spaced so no body point moves more than
+    ``sample_mm`` between samples, from the CL displacement and the tilt
+    change) are tested against the stock **as it was before that move**
+    (material below ``Z``, taking the largest of the four surrounding nodes).
+    The depth of the deepest point below the stock top is the penetration;
+    above ``contact_mm`` it is a collision. Moves are processed in chunks of
+    ``chunk``: points are first tested against the field before the chunk
+    (more material, so a point that clears it clears the exact state), and
+    only the points that do not are re-tested against the exact state (the
+    chunk's earlier capsules applied point-wise).
+
+    Returns ``({"shank": (N,), "holder": (N,)} penetration mm (<= 0: clear),
+    the cut z-map)``.
+    """
+    N = motion.n_steps
+    R = tool.radius
+    bodies = {"shank": [p for p in tool.non_cutting() if p.body == "shank"],
+              "holder": [p for p in tool.non_cutting() if p.body == "holder"]}
+    pts_tool = {b: (np.concatenate([body_surface_points(p.z_from, p.z_to, p.radius, sample_mm) for p in ps])
+                    if ps else np.zeros((0, 3))) for b, ps in bodies.items()}
+    reach = tool.length_to_spindle_mm + 0.5 * tool.holder_diameter
+    # pose samples per move
+    cl = motion.steps.cl_workpiece
+    ax = motion.steps.axis
+    disp = np.r_[0.0, np.linalg.norm(np.diff(cl, axis=0), axis=1)
+                 + reach * np.arccos(np.clip(np.einsum("ij,ij->i", ax[1:], ax[:-1]), -1, 1))]
+    nf = np.maximum(1, np.ceil(disp / sample_mm)).astype(int)
+    nf[0] = 1
+    step_of = np.repeat(np.arange(N), nf)
+    frac = np.concatenate([np.arange(1, n + 1) / n for n in nf])
+    poses = motion.between(step_of, frac)
+    pcl, pax = poses.cl_workpiece, poses.axis
+    pen = {b: np.full(N, -np.inf) for b in bodies}
+    # segments of the cut, by owner step (segment k: path_pts[k] -> path_pts[k+1])
+    seg_owner = owner
+    seg_start = np.searchsorted(seg_owner, np.arange(N + 1), side="left")  # segments of move n: [seg_start[n], seg_start[n+1])
+    pose_start = np.searchsorted(step_of, np.arange(N + 1), side="left")
+    zmax_global = np.max(zmap.z) if zmap.z.size else -np.inf
+    for a in range(0, N, chunk):
+        b = min(N, a + chunk)
+        ps, pe = pose_start[a], pose_start[b]
+        for body, P in pts_tool.items():
+            if not len(P):
+                continue
+            # quick reject: the body's lowest possible point above every node
+            low = pcl[ps:pe, 2] + np.minimum(P[:, 2].min() * pax[ps:pe, 2], P[:, 2].max() * pax[ps:pe, 2]) \
+                - np.abs(P[:, :2]).max() * np.sqrt(np.maximum(0.0, 1 - pax[ps:pe, 2] ** 2)) - 1e-9
+            cand = np.nonzero(low - zmax_global < contact_mm)[0] + ps
+            if not len(cand):
+                continue
+            W = posed_points(P, pcl[cand], pax[cand])  # (k, K, 3)
+            top = zmap.lookup_max(W[..., 0], W[..., 1])
+            depth = top - W[..., 2]
+            hot = depth > contact_mm
+            if np.any(hot):
+                # exact state before each move: apply the chunk's earlier segments point-wise
+                ki, pi = np.nonzero(hot)
+                n_of = step_of[cand[ki]]
+                s0 = seg_start[a]
+                for n in np.unique(n_of):
+                    sel = n_of == n
+                    if seg_start[n] > s0:
+                        c0 = path_pts[s0:seg_start[n]]
+                        c1 = path_pts[s0 + 1:seg_start[n] + 1]
+                        q = W[ki[sel], pi[sel]]
+                        zb = np.min(_bottom_max4(zmap, q[:, 0], q[:, 1], c0, c1, R), axis=1)
+                        d = np.minimum(top[ki[sel], pi[sel]], zb) - q[:, 2]
+                        depth[ki[sel], pi[sel]] = d
+            dmax = depth.max(axis=1)
+            np.maximum.at(pen[body], step_of[cand], dmax)
+        s, e = seg_start[a], seg_start[b]
+        if e > s:
+            zmap.cut_segments(path_pts[s:e], path_pts[s + 1:e + 1], R)
+            zmax_global = np.max(zmap.z)
+    return pen, zmap
+
+
+def _bottom_max4(zmap: ZMap, x, y, c0, c1, R):
+    """Capsule bottoms at the (up to) four nodes around (x, y), max over the nodes: (k, S)."""
+    fx = np.floor((x - zmap.x0) / zmap.g)
+    fy = np.floor((y - zmap.y0) / zmap.g)
+    out = None
+    for di in (0, 1):
+        for dj in (0, 1):
+            nx = zmap.x0 + zmap.g * (fx + di)
+            ny = zmap.y0 + zmap.g * (fy + dj)
+            zb = capsule_bottom_cross(nx, ny, c0, c1, R)
+            out = zb if out is None else np.maximum(out, zb)
+    return out
+
+
+def capsule_bottom_cross(x, y, c0, c1, R):
+    from .zmap import capsule_bottom
+
+    return capsule_bottom(x[:, None], y[:, None], c0[None, :, :], c1[None, :, :], R)
+
+
+# ----------------------------------------------------------------------------- result
+@dataclass(frozen=True)
+class MethodNumbers:
+    """One method's part-level numbers (mm)."""
+
+    method: str
+    max_gouge_mm: float
+    max_excess_mm: float
+    scallop_max_mm: float
+    scallop_mean_mm: float
+    removed_volume_mm3: float
+    samples: int
+    error_bound_mm: float
+    """How far this method's maxima may lie from the true machined surface's, one-sided:
+    manifold reads high by at most the chord error; the z-map reads low by at most its sampling error."""
+
+
+@dataclass(frozen=True)
+class CutResult:
+    """Everything the cut check found. Per-step arrays have length N (steps).
+
+    Per step: ``gouge`` (the move into the step, or the step pose for step 0,
+    brings the ball centre closer to the design surface than R - gouge_tol),
+    ``gouge_depth_mm`` (R minus the smallest centre distance on that move, > 0
+    means the ball went below the surface; may be <= gouge_tol where not
+    flagged), ``shank_stock`` / ``holder_stock`` (collision of the non-cutting
+    parts with the in-process stock at the step or during the move into it)
+    and their penetrations.
+
+    Part level: ``max_gouge_mm`` (deepest machined point below the design
+    surface, manifold method), ``max_excess_mm`` / ``scallop_max_mm`` /
+    ``scallop_mean_mm`` (machined surface above design inside the machined
+    region), both methods' numbers, their agreement, ``chord_error_mm`` (the
+    manifold's faceting + path merging, one-sided), ``removed_volume_mm3``.
+    ``part_failures`` lists the part-level codes (``excess``, ``scallop``).
+    """
+
+    gouge: np.ndarray
+    gouge_depth_mm: np.ndarray
+    shank_stock: np.ndarray
+    holder_stock: np.ndarray
+    shank_penetration_mm: np.ndarray
+    holder_penetration_mm: np.ndarray
+    max_gouge_mm: float
+    max_excess_mm: float
+    scallop_max_mm: float
+    scallop_mean_mm: float
+    removed_volume_mm3: float
+    chord_error_mm: float
+    sphere_frequency: int
+    region_margin_mm: float
+    manifold: MethodNumbers
+    zmap: MethodNumbers
+    agreement_mm: float
+    """Largest difference of max gouge / max excess between the methods."""
+    agreement_bound_mm: float
+    """Sum of the two methods' stated error bounds: ``agreement_mm`` must not exceed it."""
+    methods_agree: bool
+    tolerances: Tolerances
+    part_failures: tuple[str, ...]
+    machined: m3d.Manifold = field(repr=False)
+    deviation_points: np.ndarray = field(repr=False)  # (S, 3) decimated samples on the machined surface
+    deviation_mm: np.ndarray = field(repr=False)  # (S,) signed deviation (+ above design)
+    timings_s: dict = field(default_factory=dict)
+
+    def step_reasons(self) -> list[list[str]]:
+        """Reason codes per step (SPEC 8): ``gouge``, ``collision:shank-stock``, ``collision:holder-stock``."""
+        out: list[list[str]] = [[] for _ in range(len(self.gouge))]
+        for i in np.nonzero(self.gouge)[0]:
+            out[i].append("gouge")
+        for i in np.nonzero(self.shank_stock)[0]:
+            out[i].append("collision:shank-stock")
+        for i in np.nonzero(self.holder_stock)[0]:
+            out[i].append("collision:holder-stock")
+        return out
+
+    def machined_trimesh(self):
+        """The machined part as a ``trimesh.Trimesh`` (for ``DIR/machined.stl``)."""
+        import trimesh
+
+        me = self.machined.to_mesh()
+        return trimesh.Trimesh(np.asarray(me.vert_properties)[:, :3], np.asarray(me.tri_verts), process=False)
+
+    def summary(self) -> dict:
+        """The ``cut`` section of summary.json (plain floats)."""
+        def meth(mn: MethodNumbers):
+            return {k: (float(v) if isinstance(v, (float, np.floating)) else v) for k, v in mn.__dict__.items()}
+
+        return {
+            "max_gouge_mm": self.max_gouge_mm,
+            "max_excess_mm": self.max_excess_mm,
+            "scallop_max_mm": self.scallop_max_mm,
+            "scallop_mean_mm": self.scallop_mean_mm,
+            "removed_volume_mm3": self.removed_volume_mm3,
+            "chord_error_mm": self.chord_error_mm,
+            "region_margin_mm": self.region_margin_mm,
+            "gouge_steps": int(np.count_nonzero(self.gouge)),
+            "shank_stock_steps": int(np.count_nonzero(self.shank_stock)),
+            "holder_stock_steps": int(np.count_nonzero(self.holder_stock)),
+            "tolerance": {"gouge_mm": self.tolerances.gouge_mm, "excess_mm": self.tolerances.excess_mm,
+                          "scallop_mm": self.tolerances.scallop_mm, "chord_mm": self.tolerances.chord_mm,
+                          "zmap_grid_mm": self.tolerances.zmap_grid_mm},
+            "methods": {"manifold": meth(self.manifold), "zmap": meth(self.zmap)},
+            "agreement_mm": self.agreement_mm,
+            "agreement_bound_mm": self.agreement_bound_mm,
+            "methods_agree": self.methods_agree,
+            "part_failures": list(self.part_failures),
+        }
+
+
+# ----------------------------------------------------------------------------- entry point
+def simulate_cut(motion, surface, tool: Tool, stock: Stock, tolerances: Tolerances = DEFAULT_TOLERANCES, *,
+                 progress: Callable[[str, float], None] | None = None, workers: int | None = None,
+                 max_deviation_samples: int = 20000) -> CutResult:
+    """Cut ``stock`` along ``motion`` with the ball of ``tool`` and judge the part against ``surface``.
+
+    Parameters
+    ----------
+    motion : psk_verify.motion.Motion
+        The poses the program really produces (FK of its leg lengths plus the
+        table offsets); ``motion.steps.cl_workpiece`` are ball centres in P and
+        ``motion.between`` the interpolated moves.
+    surface : psk_verify.surface.Surface
+        The design surface: ``surface_signed_distance`` (exact), ``solid_mesh``,
+        ``height``.
+    tool, stock, tolerances
+        See :class:`~psk_verify.tool.Tool`, :class:`Stock`, :class:`~psk_verify.tolerances.Tolerances`
+        (``gouge_mm``, ``excess_mm``, ``scallop_mm``, ``chord_mm``, ``zmap_grid_mm``,
+        ``contact_mm``, ``region_margin_mm``, ``body_sample_mm``, ``gouge_resolution_mm``).
+    progress : callable, optional
+        ``progress(stage, fraction)`` between stages.
+
+    Returns
+    -------
+    CutResult
+    """
+    tol = tolerances
+    R = float(tool.radius)
+    timings = {}
+
+    def report(stage, f):
+        if progress is not None:
+            progress(stage, f)
+
+    t = time.perf_counter()
+    # 1. gouge attribution (analytic, per move)
+    report("gouge", 0.0)
+    gouge, depth = gouge_attribution(motion, surface, R, tol.gouge_mm, resolution=tol.gouge_resolution_mm)
+    timings["gouge"] = time.perf_counter() - t
+
+    # 2. the path, the sphere, the capsules
+    t = time.perf_counter()
+    path_pts, owner = ball_path(motion, 0.25 * tol.chord_mm)
+    merge_delta = 0.25 * tol.chord_mm
+    unit, chord_err, nu = sphere_polytope(1.0, (tol.chord_mm - merge_delta) / R)
+    chord_err *= R
+    c0, c1, shrink = merge_straight_runs(path_pts, merge_delta)
+    radii = R - shrink
+    faceting = chord_err + float(np.max(shrink, initial=0.0))
+
+    # 3. manifold cut
+    report("manifold", 0.1)
+    stock_m = stock_manifold(stock, surface, tol.chord_mm)
+    mc = manifold_cut(stock_m, c0, c1, radii, unit, workers=workers)
+    timings["manifold"] = time.perf_counter() - t
+
+    # 4. region: contact points of the path
+    t = time.perf_counter()
+    cc, cc_label = cc_samples(path_pts, owner, surface)
+    w = tol.region_margin_mm if tol.region_margin_mm is not None else estimate_region_margin(cc, cc_label)
+    dev_m = mesh_deviation(mc.vertices, mc.faces, mc.cut_face, surface, cc, w)
+    timings["deviation_manifold"] = time.perf_counter() - t
+
+    # 5. z-map cut with the in-process body check
+    report("zmap", 0.6)
+    t = time.perf_counter()
+    zm = _initial_zmap(stock, surface, path_pts, tool, tol.zmap_grid_mm)
+    z0 = zm.z.copy()
+    pen, zm = body_contacts(motion, tool, zm, path_pts, owner, contact_mm=tol.contact_mm, sample_mm=tol.body_sample_mm)
+    timings["zmap"] = time.perf_counter() - t
+    t = time.perf_counter()
+    dev_z = zmap_deviation(zm, z0, surface, cc, w)
+    timings["deviation_zmap"] = time.perf_counter() - t
+
+    removed_z = float(np.sum(np.where(np.isfinite(z0), z0 - np.where(np.isfinite(zm.z), zm.z, z0), 0.0)) * zm.g**2)
+    z_err = zmap_sampling_error(tol.zmap_grid_mm, dev_z.max_slope_tan)
+    mn = MethodNumbers("manifold", dev_m.max_gouge, dev_m.max_excess, dev_m.max_excess, dev_m.mean_excess,
+                       mc.volume_before - mc.volume_after, dev_m.samples, faceting)
+    zn = MethodNumbers("zmap", dev_z.max_gouge, dev_z.max_excess, dev_z.max_excess, dev_z.mean_excess,
+                       removed_z, dev_z.samples, z_err)
+    agreement = max(abs(mn.max_gouge_mm - zn.max_gouge_mm), abs(mn.max_excess_mm - zn.max_excess_mm))
+    bound = faceting + z_err + 1e-6
+    failures = []
+    if dev_m.max_excess > tol.excess_mm:
+        failures.append("excess")
+    if tol.scallop_mm is not None and dev_m.max_excess > tol.scallop_mm:
+        failures.append("scallop")
+    # decimated deviation samples for the report
+    P, D = dev_m.points, dev_m.deviation
+    if len(P) > max_deviation_samples:
+        keep = np.random.default_rng(0).choice(len(P), max_deviation_samples, replace=False)
+        keep = np.union1d(keep, [int(np.argmax(D)), int(np.argmin(D))])
+        P, D = P[keep], D[keep]
+    report("done", 1.0)
+    return CutResult(
+        gouge=gouge, gouge_depth_mm=depth,
+        shank_stock=pen["shank"] > tol.contact_mm, holder_stock=pen["holder"] > tol.contact_mm,
+        shank_penetration_mm=pen["shank"], holder_penetration_mm=pen["holder"],
+        max_gouge_mm=mn.max_gouge_mm, max_excess_mm=mn.max_excess_mm,
+        scallop_max_mm=mn.scallop_max_mm, scallop_mean_mm=mn.scallop_mean_mm,
+        removed_volume_mm3=mn.removed_volume_mm3, chord_error_mm=faceting, sphere_frequency=nu,
+        region_margin_mm=float(w), manifold=mn, zmap=zn, agreement_mm=float(agreement),
+        agreement_bound_mm=float(bound), methods_agree=bool(agreement <= bound), tolerances=tol,
+        part_failures=tuple(failures), machined=mc.manifold, deviation_points=P, deviation_mm=D,
+        timings_s=timings,
+    )
+
+
+def _initial_zmap(stock: Stock, surface, path_pts: np.ndarray, tool: Tool, grid: float) -> ZMap:
+    """A z-map over the path footprint widened by the holder's reach, clipped to the stock."""
+    reach = tool.length_to_spindle_mm + 0.5 * tool.holder_diameter
+    lo = path_pts[:, :2].min(axis=0) - reach
+    hi = path_pts[:, :2].max(axis=0) + reach
+    if stock.box is not None:
+        b = np.asarray(stock.box, float)
+        lo, hi = np.maximum(lo, b[0, :2]), np.minimum(hi, b[1, :2])
+    else:
+        sb = np.asarray(surface.bounds(), float).reshape(2, 3)
+        lo = np.maximum(lo, sb[0, :2] - stock.allowance)
+        hi = np.minimum(hi, sb[1, :2] + stock.allowance)
+    # align nodes to the grid origin so equal-spaced passes land on nodes
+    lo = np.floor(lo / grid) * grid
+    return ZMap.over(lo, hi, grid, lambda X, Y: stock_top(stock, surface, X, Y))

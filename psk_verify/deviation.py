@@ -1,0 +1,233 @@
+"""Deviation of the machined surface from the exact design surface; gouge attribution.
+
+Signed deviation of a machined point ``m`` is the exact signed distance of ``m``
+to the design surface (``Surface.surface_signed_distance``: positive above,
+i.e. outside the material), which is the deviation along the surface normal.
+
+Machined region
+    The part of the design surface the tool's envelope reaches: the design
+    points within ``w`` of the contact-point path (CC, the closest surface
+    points of the ball-centre path). ``w`` is ``Tolerances.region_margin_mm``
+    or, by default, half the typical distance between neighbouring passes'
+    contact points (half the step-over measured on the surface,
+    :func:`estimate_region_margin`). On flat ground this region's border lies
+    exactly where the ball's flank has risen by the nominal scallop height, so
+    excess there equals the scallop, never the untouched allowance. Gouge is
+    judged over every machined face, region or not.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+__all__ = [
+    "DeviationStats",
+    "gouge_attribution",
+    "cc_samples",
+    "estimate_region_margin",
+    "mesh_deviation",
+    "zmap_deviation",
+]
+
+
+# ----------------------------------------------------------------------------- gouge per move
+def gouge_attribution(motion, surface, radius: float, gouge_tol: float, *, resolution: float = 1e-4,
+                      initial_samples: int = 8, max_rounds: int = 40) -> tuple[np.ndarray, np.ndarray]:
+    """Which moves bring the ball centre closer to the design surface than ``R - gouge_tol``.
+
+    The move into step n (step 0: its pose) is sampled with ``motion.between``
+    and the exact signed distance ``d`` of the ball centre to the design
+    surface is evaluated at the samples. ``d`` is 1-Lipschitz, so on a piece
+    of path of length ``L`` between samples with distances ``d_a, d_b`` the
+    minimum is at least ``(d_a + d_b - L) / 2`` (L taken as the chord of the two
+    samples: exact for the linear ``"pose"`` model, to second order for the bent
+    ``"legs"`` path). Pieces whose bound falls below the threshold are bisected
+    until the bound clears it or a sample falls below it; a flagged move's
+    depth is refined until the bound is within ``resolution`` of its witness.
+
+    Guarantee: every move whose ball centre comes closer than
+    ``R - gouge_tol - resolution`` at any instant is flagged, and every
+    flagged move has a sampled instant closer than ``R - gouge_tol`` (no false
+    alarm). A dip shorter than the sample spacing is not missed.
+
+    Returns ``gouge (N,) bool`` and ``depth (N,)``: ``R - min d`` over the move
+    (> 0: the ball went below the design surface by that much).
+    """
+    R = float(radius)
+    thr = R - float(gouge_tol)
+    N = motion.n_steps
+    # initial samples: step 0 pose, then k+1 fractions per move
+    k = int(initial_samples)
+    fr = np.linspace(0.0, 1.0, k + 1)
+    steps = np.repeat(np.arange(1, N), k + 1)
+    fracs = np.tile(fr, max(N - 1, 0))
+    d0, _, _ = surface.surface_signed_distance(motion.steps.cl_workpiece[:1])
+    best = np.full(N, np.inf)
+    best[0] = float(np.asarray(d0)[0])
+    if N > 1:
+        P = motion.between(steps, fracs).cl_workpiece
+        d, _, _ = surface.surface_signed_distance(P)
+        d = np.asarray(d, float).reshape(N - 1, k + 1)
+        P = P.reshape(N - 1, k + 1, 3)
+        np.minimum.at(best, np.arange(1, N), d.min(axis=1))
+        # intervals (move, fa, fb, da, db, pa, pb)
+        mv = np.repeat(np.arange(1, N), k)
+        fa = np.tile(fr[:-1], N - 1)
+        fb = np.tile(fr[1:], N - 1)
+        da = d[:, :-1].ravel()
+        db = d[:, 1:].ravel()
+        pa = P[:, :-1].reshape(-1, 3)
+        pb = P[:, 1:].reshape(-1, 3)
+        for _ in range(max_rounds):
+            L = np.linalg.norm(pb - pa, axis=1)
+            lb = 0.5 * (da + db - L)
+            wit = best[mv]
+            need = np.where(wit < thr, lb < wit - resolution, lb < thr) & (fb - fa > 1e-12)
+            if not np.any(need):
+                break
+            mv, fa, fb, da, db, pa, pb = (x[need] for x in (mv, fa, fb, da, db, pa, pb))
+            fm = 0.5 * (fa + fb)
+            pm = motion.between(mv, fm).cl_workpiece
+            dm, _, _ = surface.surface_signed_distance(pm)
+            dm = np.asarray(dm, float)
+            np.minimum.at(best, mv, dm)
+            mv = np.r_[mv, mv]
+            fa, fb = np.r_[fa, fm], np.r_[fm, fb]
+            da, db = np.r_[da, dm], np.r_[dm, db]
+            pa, pb = np.r_[pa, pm], np.r_[pm, pb]
+    depth = R - best
+    return best < thr, depth
+
+
+# ----------------------------------------------------------------------------- region
+def cc_samples(path_pts: np.ndarray, owner: np.ndarray, surface, spacing: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
+    """Contact points (closest design points) of the ball-centre polyline, resampled.
+
+    Returns ``cc (S, 3)`` and a pass label per sample. Passes break where the
+    path turns by more than 60 degrees or a segment is over 3x the median
+    length (a link move is its own pass).
+    """
+    P = np.asarray(path_pts, float)
+    if len(P) < 2:
+        _, c, _ = surface.surface_signed_distance(P)
+        return np.asarray(c), np.zeros(len(P), int)
+    seg = np.diff(P, axis=0)
+    L = np.linalg.norm(seg, axis=1)
+    u = seg / np.where(L > 0, L, 1.0)[:, None]
+    turn = np.r_[False, np.einsum("ij,ij->i", u[1:], u[:-1]) < 0.5]
+    med = np.median(L[L > 0]) if np.any(L > 0) else 1.0
+    jump = L > 3 * med
+    brk = turn | jump | np.r_[False, jump[:-1]]
+    label = np.cumsum(brk)
+    n = np.maximum(1, np.ceil(L / spacing)).astype(int)
+    segi = np.repeat(np.arange(len(L)), n)
+    t = np.concatenate([np.arange(m) / m for m in n])
+    Q = np.r_[P[segi] + t[:, None] * seg[segi], P[-1:]]
+    lab = np.r_[label[segi], label[-1:]]
+    _, c, _ = surface.surface_signed_distance(Q)
+    return np.asarray(c, float), lab
+
+
+def estimate_region_margin(cc: np.ndarray, label: np.ndarray, k: int = 48) -> float:
+    """Half the median distance from a contact sample to the nearest one of another pass.
+
+    With a single pass (no neighbour), returns 0: only the contact line itself.
+    """
+    if len(cc) < 2 or len(np.unique(label)) < 2:
+        return 0.0
+    tree = cKDTree(cc)
+    kk = min(k, len(cc))
+    dist, idx = tree.query(cc, k=kk)
+    other = label[idx] != label[:, None]
+    has = other.any(axis=1)
+    if not np.any(has):
+        return 0.0
+    first = np.argmax(other, axis=1)
+    dd = dist[np.arange(len(cc)), first][has]
+    return 0.5 * float(np.median(dd))
+
+
+# ----------------------------------------------------------------------------- deviation
+@dataclass(frozen=True)
+class DeviationStats:
+    """Deviation of one method's machined surface (mm)."""
+
+    max_gouge: float  # deepest machined point below design (>= 0), any machined face
+    max_excess: float  # highest machined point above design inside the region (>= 0)
+    mean_excess: float  # area-weighted mean of max(dev, 0) inside the region
+    samples: int  # region samples
+    points: np.ndarray  # (S, 3) machined points sampled (all machined, region or not)
+    deviation: np.ndarray  # (S,) signed deviation
+    in_region: np.ndarray  # (S,) bool
+    max_slope_tan: float = 0.0
+
+
+def _in_region(closest: np.ndarray, cc: np.ndarray, w: float) -> np.ndarray:
+    if len(cc) == 0:
+        return np.zeros(len(closest), bool)
+    d, _ = cKDTree(cc).query(closest, k=1, distance_upper_bound=w + 1e-9)
+    return d <= w + 1e-9
+
+
+def mesh_deviation(vertices, faces, cut_face, surface, cc, w) -> DeviationStats:
+    """Deviation over the tool-made faces of a machined mesh.
+
+    Samples every vertex of a tool-made face (the excess maximum of a planar
+    facet over a convex or flat design surface is at a corner, since the
+    signed distance of a convex solid is convex) and every such face's
+    centroid (the gouge minimum can lie inside a facet, by at most the
+    facet's sagitta over the design curvature).
+    """
+    V = np.asarray(vertices, float)
+    F = np.asarray(faces)[np.asarray(cut_face, bool)]
+    if len(F) == 0:
+        return DeviationStats(0.0, 0.0, 0.0, 0, np.zeros((0, 3)), np.zeros(0), np.zeros(0, bool))
+    vid = np.unique(F)
+    cen = V[F].mean(axis=1)
+    pts = np.r_[V[vid], cen]
+    d, c, _ = surface.surface_signed_distance(pts)
+    d = np.asarray(d, float)
+    reg = _in_region(np.asarray(c, float), cc, w)
+    area = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
+    dv = np.full(len(V), np.nan)
+    dv[vid] = d[: len(vid)]
+    rv = np.zeros(len(V), bool)
+    rv[vid] = reg[: len(vid)]
+    face_reg = rv[F].all(axis=1)
+    face_dev = np.maximum(dv[F], 0).mean(axis=1)
+    mean = float(np.sum(face_dev[face_reg] * area[face_reg]) / np.sum(area[face_reg])) if np.any(face_reg) else 0.0
+    return DeviationStats(
+        max_gouge=float(max(0.0, -d.min())),
+        max_excess=float(max(0.0, d[reg].max())) if np.any(reg) else 0.0,
+        mean_excess=mean,
+        samples=int(reg.sum()),
+        points=pts, deviation=d, in_region=reg,
+    )
+
+
+def zmap_deviation(zmap, z_initial, surface, cc, w) -> DeviationStats:
+    """Deviation at the z-map nodes the tool lowered (exact heights at the nodes)."""
+    cut = np.isfinite(z_initial) & (zmap.z < z_initial - 1e-9)
+    iy, ix = np.nonzero(cut)
+    if len(ix) == 0:
+        return DeviationStats(0.0, 0.0, 0.0, 0, np.zeros((0, 3)), np.zeros(0), np.zeros(0, bool))
+    pts = np.c_[zmap.xs[ix], zmap.ys[iy], zmap.z[iy, ix]]
+    d, c, n = surface.surface_signed_distance(pts)
+    d = np.asarray(d, float)
+    n = np.asarray(n, float)
+    reg = _in_region(np.asarray(c, float), cc, w)
+    wts = 1.0 / np.maximum(np.abs(n[:, 2]), 0.05)  # node area -> surface area
+    gy, gx = np.gradient(np.where(np.isfinite(zmap.z), zmap.z, np.nan), zmap.g)
+    slope = np.hypot(gx[iy, ix], gy[iy, ix])
+    slope = slope[reg & np.isfinite(slope)]
+    mean = float(np.sum(np.maximum(d[reg], 0) * wts[reg]) / np.sum(wts[reg])) if np.any(reg) else 0.0
+    return DeviationStats(
+        max_gouge=float(max(0.0, -d.min())),
+        max_excess=float(max(0.0, d[reg].max())) if np.any(reg) else 0.0,
+        mean_excess=mean,
+        samples=int(reg.sum()),
+        points=pts, deviation=d, in_region=reg,
+        max_slope_tan=float(np.percentile(slope, 99.5)) if len(slope) else 0.0,
+    )

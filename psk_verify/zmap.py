@@ -1,0 +1,209 @@
+"""Height-field (z-map) cut: the second, independent method, and the in-process stock.
+
+The stock is a height field ``Z[iy, ix]`` on a regular grid (spacing ``g``) in
+the workpiece frame P: material is everything below ``Z`` (``-inf``: none).
+The ball sweeps a **capsule** between consecutive samples of the ball-centre
+path (not balls at the steps only, which leave a feed-direction cusp of
+``R - sqrt(R^2 - (p/2)^2)`` = 0.0125 mm at p = 0.5 mm spacing); a cut lowers
+every node to the capsule's lowest point on the node's vertical line,
+computed in closed form (two spheres and the lateral cylinder, whose end
+disks lie inside the spheres). Node heights are therefore exact; between
+nodes the field is not interpolated (errors: see :func:`zmap_sampling_error`).
+
+The z-map assumes the tool clears the column above the ball (true for a
+ball-end mill whose flutes reach the stock top, false when the shank is
+buried: that case is exactly what :func:`body_penetration` reports, against the
+stock as it was *before* the move).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .rotations import minimal_rotation_from_z
+
+__all__ = [
+    "ZMap",
+    "capsule_bottom",
+    "body_surface_points",
+    "zmap_sampling_error",
+]
+
+
+def capsule_bottom(px, py, c0, c1, radius):
+    """Lowest z of the capsule ``seg(c0, c1) (+) ball(radius)`` on vertical lines.
+
+    ``px, py`` (...,) broadcast with ``c0, c1`` (..., 3). Returns z (...,), ``+inf``
+    where the line misses the capsule. Exact: the capsule is the union of the
+    two end balls and the finite cylinder, and a lowest point on an end disk
+    lies inside an end ball.
+    """
+    px = np.asarray(px, float)
+    py = np.asarray(py, float)
+    c0 = np.asarray(c0, float)
+    c1 = np.asarray(c1, float)
+    R2 = float(radius) ** 2
+    out = np.full(np.broadcast_shapes(px.shape, c0.shape[:-1]), np.inf)
+    for c in (c0, c1):
+        r2 = (px - c[..., 0]) ** 2 + (py - c[..., 1]) ** 2
+        z = c[..., 2] - np.sqrt(np.maximum(R2 - r2, 0.0))
+        out = np.where(r2 <= R2, np.minimum(out, z), out)
+    d = c1 - c0
+    L = np.linalg.norm(d, axis=-1)
+    Ls = np.where(L > 0, L, 1.0)
+    u = d / Ls[..., None]
+    qx = px - c0[..., 0]
+    qy = py - c0[..., 1]
+    qz = -c0[..., 2]
+    qu = qx * u[..., 0] + qy * u[..., 1] + qz * u[..., 2]
+    A = 1.0 - u[..., 2] ** 2
+    B = qz - qu * u[..., 2]
+    C = qx * qx + qy * qy + qz * qz - qu * qu - R2
+    disc = B * B - A * C
+    ok = (A > 1e-12) & (L > 0) & (disc >= 0)
+    As = np.where(ok, A, 1.0)
+    z = (-B - np.sqrt(np.where(ok, disc, 0.0))) / As
+    t = (qu + z * u[..., 2]) / Ls  # axial parameter of the lowest lateral point, in units of L
+    ok &= (t >= 0.0) & (t <= 1.0)
+    return np.where(ok, np.minimum(out, z), out)
+
+
+def body_surface_points(z_from: float, z_to: float, radius: float, spacing: float) -> np.ndarray:
+    """Points on the surface of the cylinder ``z_from..z_to`` of ``radius`` (tool frame).
+
+    Lateral surface, bottom and top disks, no two neighbours farther apart than
+    ``spacing``. Returns (K, 3).
+    """
+    n_ang = max(8, int(np.ceil(2 * np.pi * radius / spacing)))
+    n_ax = max(2, int(np.ceil((z_to - z_from) / spacing)) + 1)
+    a = np.linspace(0, 2 * np.pi, n_ang, endpoint=False)
+    zz = np.linspace(z_from, z_to, n_ax)
+    lat = np.stack(np.broadcast_arrays(radius * np.cos(a)[None, :], radius * np.sin(a)[None, :], zz[:, None]), -1).reshape(-1, 3)
+    rings = [np.zeros((1, 2))]
+    n_rad = max(1, int(np.ceil(radius / spacing)))
+    for r in np.linspace(0, radius, n_rad + 1)[1:]:
+        m = max(8, int(np.ceil(2 * np.pi * r / spacing)))
+        b = np.linspace(0, 2 * np.pi, m, endpoint=False)
+        rings.append(np.c_[r * np.cos(b), r * np.sin(b)])
+    disk = np.concatenate(rings)
+    caps = [np.c_[disk, np.full(len(disk), z)] for z in (z_from, z_to)]
+    return np.concatenate([lat] + caps)
+
+
+def zmap_sampling_error(grid_mm: float, slope_tan: float) -> float:
+    """Vertical error bound of a node-sampled height field between nodes.
+
+    The highest (or lowest) point of a surface of slope at most ``slope_tan``
+    lies within ``g / sqrt(2)`` (half a cell diagonal) of a node, so the node
+    values miss it by at most ``g / sqrt(2) * slope_tan``. On a flank of slope
+    angle phi the vertical error converts to ``~ g tan(phi)`` along z
+    (0.087 mm at 60 deg for g = 0.05, the issue's figure).
+    """
+    return float(grid_mm) / np.sqrt(2.0) * float(slope_tan)
+
+
+class ZMap:
+    """A height field over ``[x0, x0 + (nx-1) g] x [y0, y0 + (ny-1) g]`` in P.
+
+    ``z`` (ny, nx): material top at each node, ``-inf`` where there is none.
+    A working buffer (mutable): :meth:`cut_segments` lowers it in place.
+    """
+
+    def __init__(self, x0: float, y0: float, grid: float, z: np.ndarray):
+        self.x0 = float(x0)
+        self.y0 = float(y0)
+        self.g = float(grid)
+        self.z = np.asarray(z, float)
+        self.ny, self.nx = self.z.shape
+
+    @classmethod
+    def over(cls, lo_xy, hi_xy, grid: float, top) -> "ZMap":
+        """A grid covering ``lo_xy..hi_xy``; ``top(x, y) -> z`` gives the initial stock."""
+        nx = int(np.floor((hi_xy[0] - lo_xy[0]) / grid)) + 1
+        ny = int(np.floor((hi_xy[1] - lo_xy[1]) / grid)) + 1
+        x = lo_xy[0] + grid * np.arange(nx)
+        y = lo_xy[1] + grid * np.arange(ny)
+        X, Y = np.meshgrid(x, y)
+        return cls(lo_xy[0], lo_xy[1], grid, np.asarray(top(X, Y), float))
+
+    @property
+    def xs(self) -> np.ndarray:
+        return self.x0 + self.g * np.arange(self.nx)
+
+    @property
+    def ys(self) -> np.ndarray:
+        return self.y0 + self.g * np.arange(self.ny)
+
+    def copy(self) -> "ZMap":
+        return ZMap(self.x0, self.y0, self.g, self.z.copy())
+
+    def cut_segments(self, c0: np.ndarray, c1: np.ndarray, radius: float, chunk_cells: int = 4_000_000) -> None:
+        """Lower the field by the capsules ``seg(c0[k], c1[k]) (+) ball(radius)`` (in place).
+
+        Vectorized over segments in chunks whose windows hold about
+        ``chunk_cells`` nodes; the order of the segments does not matter (min).
+        """
+        c0 = np.atleast_2d(np.asarray(c0, float))
+        c1 = np.atleast_2d(np.asarray(c1, float))
+        if len(c0) == 0:
+            return
+        lo = np.minimum(c0, c1)[:, :2] - radius
+        hi = np.maximum(c0, c1)[:, :2] + radius
+        ix0 = np.clip(np.ceil((lo[:, 0] - self.x0) / self.g), 0, self.nx).astype(int)
+        ix1 = np.clip(np.floor((hi[:, 0] - self.x0) / self.g) + 1, 0, self.nx).astype(int)
+        iy0 = np.clip(np.ceil((lo[:, 1] - self.y0) / self.g), 0, self.ny).astype(int)
+        iy1 = np.clip(np.floor((hi[:, 1] - self.y0) / self.g) + 1, 0, self.ny).astype(int)
+        wx = np.maximum(ix1 - ix0, 0)
+        wy = np.maximum(iy1 - iy0, 0)
+        cells = wx * wy
+        zflat = self.z.reshape(-1)
+        start = 0
+        n = len(c0)
+        csum = np.cumsum(cells)
+        while start < n:
+            base = csum[start - 1] if start else 0
+            stop = int(np.searchsorted(csum, base + chunk_cells, side="right"))
+            stop = max(stop, start + 1)
+            sl = slice(start, stop)
+            k = np.arange(start, stop)
+            cnt = cells[sl]
+            tot = int(cnt.sum())
+            if tot:
+                seg = np.repeat(k, cnt)
+                off = np.arange(tot) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+                wxs = np.maximum(wx[seg], 1)
+                jx = ix0[seg] + off % wxs
+                jy = iy0[seg] + off // wxs
+                zb = capsule_bottom(self.x0 + self.g * jx, self.y0 + self.g * jy, c0[seg], c1[seg], radius)
+                hit = np.isfinite(zb)
+                np.minimum.at(zflat, jy[hit] * self.nx + jx[hit], zb[hit])
+            start = stop
+
+    def lookup_max(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Largest node height among the (up to) four nodes around each (x, y).
+
+        Conservative for the material top between nodes up to the sampling
+        error; ``-inf`` outside the grid.
+        """
+        fx = (np.asarray(x, float) - self.x0) / self.g
+        fy = (np.asarray(y, float) - self.y0) / self.g
+        i0 = np.floor(fx).astype(int)
+        j0 = np.floor(fy).astype(int)
+        out = np.full(np.shape(fx), -np.inf)
+        for di in (0, 1):
+            for dj in (0, 1):
+                i = i0 + di
+                j = j0 + dj
+                ok = (i >= 0) & (i < self.nx) & (j >= 0) & (j < self.ny)
+                v = np.where(ok, self.z[np.clip(j, 0, self.ny - 1), np.clip(i, 0, self.nx - 1)], -np.inf)
+                out = np.maximum(out, v)
+        return out
+
+
+def posed_points(points_tool: np.ndarray, cl: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """Tool-frame points (K, 3) at poses (P, 3)+(P, 3) -> (P, K, 3) in the workpiece frame.
+
+    Axisymmetric bodies: the twist about the axis does not matter, so the
+    minimal rotation e_z -> axis places them.
+    """
+    M = minimal_rotation_from_z(axis)
+    return cl[:, None, :] + np.einsum("pij,kj->pki", M, points_tool)
