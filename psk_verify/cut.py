@@ -50,7 +50,6 @@ from .zmap import ZMap, body_surface_points, posed_points, zmap_sampling_error
 
 __all__ = [
     "Stock",
-    "stock_from_case",
     "sphere_polytope",
     "ball_path",
     "merge_straight_runs",
@@ -63,32 +62,15 @@ __all__ = [
 # ----------------------------------------------------------------------------- stock
 @dataclass(frozen=True)
 class Stock:
-    """The in-process stock before cutting: exactly one of ``allowance`` or ``box``.
+    """The in-process stock before cutting (same fields as ``case.StockSpec``, which works too).
 
-    ``allowance`` (mm): the design solid offset by this distance (Minkowski sum
-    with a ball). ``box``: ``[[x0, y0, z0], [x1, y1, z1]]`` in the workpiece frame P.
+    ``allowance`` (mm, >= 0): the design solid grown by this distance (Minkowski
+    sum with a ball). ``box``: ``[[x0, y0, z0], [x1, y1, z1]]`` in the workpiece
+    frame P; when given, ``allowance`` is ignored.
     """
 
-    allowance: float | None = None
-    box: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
-
-    def __post_init__(self):
-        if (self.allowance is None) == (self.box is None):
-            raise ValueError("Stock needs exactly one of allowance or box")
-
-
-def stock_from_case(sec) -> Stock:
-    """Read ``stock_allowance`` or ``stock_box`` from ``[workpiece]`` (a casefile Section)."""
-    has_a, has_b = sec.has("stock_allowance"), sec.has("stock_box")
-    if has_a and has_b:
-        raise sec.error("stock_box", "give either stock_allowance or stock_box, not both")
-    if has_b:
-        b = sec.array("stock_box", (2, 3), unit="mm")
-        if not np.all(b[1] > b[0]):
-            raise sec.error("stock_box", f"expected [[x0,y0,z0],[x1,y1,z1]] with x1>x0, y1>y0, z1>z0, got {b.tolist()}")
-        return Stock(box=(tuple(b[0]), tuple(b[1])))
-    a = sec.number("stock_allowance", 0.3 if not has_a else None, positive=True, unit="mm")
-    return Stock(allowance=float(a))
+    allowance: float | None = 0.3
+    box: np.ndarray | None = None
 
 
 def _to_manifold(mesh) -> m3d.Manifold:
@@ -109,6 +91,8 @@ def stock_manifold(stock: Stock, surface, chord_mm: float) -> m3d.Manifold:
         lo, hi = np.asarray(stock.box, float)
         return m3d.Manifold.cube(list(hi - lo)).translate(list(lo)).as_original()
     solid = _to_manifold(surface.solid_mesh(chord_mm))
+    if not stock.allowance:
+        return solid.as_original()
     pts, _, _ = sphere_polytope(stock.allowance, max(chord_mm, 0.02 * stock.allowance))
     return solid.minkowski_sum(m3d.Manifold.hull_points(pts)).as_original()
 
@@ -126,19 +110,21 @@ def stock_top(stock: Stock, surface, X: np.ndarray, Y: np.ndarray) -> np.ndarray
         lo, hi = np.asarray(stock.box, float)
         inside = (X >= lo[0]) & (X <= hi[0]) & (Y >= lo[1]) & (Y <= hi[1])
         return np.where(inside, hi[2], -np.inf)
-    a = float(stock.allowance)
+    a = float(stock.allowance or 0.0)
     h, valid = surface.height(X.ravel(), Y.ravel())
     h = np.asarray(h, float)
     valid = np.asarray(valid, bool)
     z = np.where(valid, h + a, np.nan)
     idx = np.nonzero(valid)[0]
     pts = np.c_[X.ravel()[idx], Y.ravel()[idx], z[idx]]
-    for _ in range(20):
-        d, _, n = surface.surface_signed_distance(pts)
+    act = np.arange(len(pts))
+    for _ in range(30):
+        d, _, n = surface.surface_signed_distance(pts[act])
         nz = np.maximum(np.asarray(n)[:, 2], 0.05)
         step = (np.asarray(d) - a) / nz
-        pts[:, 2] -= step
-        if np.max(np.abs(step), initial=0.0) < 1e-9:
+        pts[act, 2] -= step
+        act = act[np.abs(step) > 1e-9]
+        if not len(act):
             break
     z[idx] = pts[:, 2]
     return np.where(valid, z, -np.inf).reshape(X.shape)
@@ -303,12 +289,32 @@ def _max_chord_dev(P: np.ndarray, i: int, j: int) -> float:
 
 
 # ----------------------------------------------------------------------------- manifold cut
+def _arrays(man: m3d.Manifold) -> dict:
+    """Plain (picklable) arrays of a Manifold, with its runs of original ids.
+
+    float32 (manifold3d 3.5's ``Mesh64`` constructor rejects every array we give
+    it), owning copies (its constructor rejects numpy views): a coordinate
+    of 100 mm is kept to 7.6e-6 mm.
+    """
+    me = man.to_mesh()
+    return {
+        "v": np.array(np.asarray(me.vert_properties, np.float32)[:, :3], order="C", copy=True),
+        "f": np.array(me.tri_verts, np.uint32, order="C", copy=True),
+        "run_index": np.array(me.run_index, np.uint32, order="C", copy=True),
+        "run_id": np.array(me.run_original_id, np.uint32, order="C", copy=True),
+    }
+
+
+def _from_arrays(a: dict) -> m3d.Manifold:
+    return m3d.Manifold(m3d.Mesh(vert_properties=a["v"], tri_verts=a["f"], run_index=a["run_index"],
+                                   run_original_id=a["run_id"]))
+
+
 def _cut_tile(args) -> dict:
     """Worker: cut one tile of the stock; returns plain arrays (picklable)."""
-    (stock_v, stock_f, stock_runs, tile_lo, tile_hi, c0, c1, radii, unit_ball, batch) = args
-    stock = m3d.Manifold(m3d.Mesh(vert_properties=stock_v, tri_verts=stock_f,
-                                  run_index=stock_runs[0], run_original_id=stock_runs[1]))
-    stock_id = int(stock_runs[1][0])
+    (stock_arrays, tile_lo, tile_hi, c0, c1, radii, unit_ball, batch) = args
+    stock = _from_arrays(stock_arrays)
+    stock_id = int(stock_arrays["run_id"][0])
     box = m3d.Manifold.cube(list(np.asarray(tile_hi) - np.asarray(tile_lo))).translate(list(tile_lo))
     res = m3d.Manifold.batch_boolean([stock, box], m3d.OpType.Intersect)
     t0 = time.perf_counter()
@@ -318,16 +324,9 @@ def _cut_tile(args) -> dict:
         u = m3d.Manifold.batch_boolean(caps, m3d.OpType.Add)
         res = m3d.Manifold.batch_boolean([res, u], m3d.OpType.Subtract)
         res.num_tri()  # evaluate: keeps the lazy tree (and memory) bounded
-    me = res.to_mesh()
-    return {
-        "v": np.asarray(me.vert_properties, np.float32)[:, :3].copy(),
-        "f": np.asarray(me.tri_verts, np.uint32).copy(),
-        "run_index": np.asarray(me.run_index, np.uint32).copy(),
-        "run_id": np.asarray(me.run_original_id, np.uint32).copy(),
-        "stock_id": stock_id,
-        "volume": res.volume(),
-        "seconds": time.perf_counter() - t0,
-    }
+    out = _arrays(res)
+    out.update(stock_id=stock_id, volume=res.volume(), seconds=time.perf_counter() - t0)
+    return out
 
 
 @dataclass(frozen=True)
@@ -365,11 +364,7 @@ def manifold_cut(stock: m3d.Manifold, c0: np.ndarray, c1: np.ndarray, radii: np.
     if tiles is None:
         tiles = 2 * workers if len(c0) >= 2000 and workers > 1 else 1
     stock = stock.as_original() if stock.original_id() < 0 else stock
-    me = stock.to_mesh()
-    sv = np.ascontiguousarray(np.asarray(me.vert_properties, np.float32)[:, :3])
-    sf = np.ascontiguousarray(np.asarray(me.tri_verts, np.uint32))
-    runs = (np.asarray(me.run_index, np.uint32), np.asarray(me.run_original_id, np.uint32))
-    lo, hi = (np.asarray(b, float) for b in stock.bounding_box()[:3]), None
+    sa = _arrays(stock)
     bb = np.asarray(stock.bounding_box(), float)
     lo, hi = bb[:3] - 1.0, bb[3:] + 1.0
     axis = 0 if (hi[0] - lo[0]) >= (hi[1] - lo[1]) else 1
@@ -381,21 +376,20 @@ def manifold_cut(stock: m3d.Manifold, c0: np.ndarray, c1: np.ndarray, radii: np.
         tlo, thi = lo.copy(), hi.copy()
         tlo[axis], thi[axis] = edges[t], edges[t + 1]
         sel = np.nonzero((cap_hi[:, axis] >= tlo[axis]) & (cap_lo[:, axis] <= thi[axis]))[0]
-        jobs.append((sv, sf, runs, tlo, thi, c0[sel], c1[sel], radii[sel], unit_ball, batch))
+        jobs.append((sa, tlo, thi, c0[sel], c1[sel], radii[sel], unit_ball, batch))
     if tiles > 1 and workers > 1:
         ctx = mp.get_context("fork")
         with ctx.Pool(min(workers, tiles)) as pool:
             outs = pool.map(_cut_tile, jobs, chunksize=1)
     else:
         outs = [_cut_tile(j) for j in jobs]
-    parts = [m3d.Manifold(m3d.Mesh(vert_properties=o["v"], tri_verts=o["f"], run_index=o["run_index"],
-                                   run_original_id=o["run_id"])) for o in outs]
+    parts = [_from_arrays(o) for o in outs]
     result = m3d.Manifold.batch_boolean(parts, m3d.OpType.Add) if len(parts) > 1 else parts[0]
-    rme = result.to_mesh()
-    v = np.asarray(rme.vert_properties, float)[:, :3]
-    f = np.asarray(rme.tri_verts, np.int64)
-    run_index = np.asarray(rme.run_index, np.int64)
-    run_id = np.asarray(rme.run_original_id, np.int64)
+    ra = _arrays(result)
+    v = ra["v"].astype(np.float64)
+    f = ra["f"].astype(np.int64)
+    run_index = ra["run_index"].astype(np.int64)
+    run_id = ra["run_id"].astype(np.int64)
     stock_id = outs[0]["stock_id"]
     tri_id = np.repeat(run_id, np.diff(run_index) // 3)
     cut_face = tri_id != stock_id
@@ -407,7 +401,7 @@ def manifold_cut(stock: m3d.Manifold, c0: np.ndarray, c1: np.ndarray, radii: np.
 
 # ----------------------------------------------------------------------------- non-cutting bodies
 def body_contacts(motion, tool: Tool, zmap: ZMap, path_pts: np.ndarray, owner: np.ndarray, *,
-                  contact_mm: float, sample_mm: float, chunk: int = 16) -> tuple[dict[str, np.ndarray], ZMap]:
+                  contact_mm: float, sample_mm: float, chunk: int = 16, outer: ZMap | None = None) -> tuple[dict[str, np.ndarray], ZMap]:
     """Cut the z-map along the path and find neck/shank/holder contact with the stock.
 
     For every step n, the body's surface points at the step pose and at
@@ -421,6 +415,10 @@ def body_contacts(motion, tool: Tool, zmap: ZMap, path_pts: np.ndarray, owner: n
     (more material, so a point that clears it clears the exact state), and
     only the points that do not are re-tested against the exact state (the
     chunk's earlier capsules applied point-wise).
+
+    ``zmap`` covers the ball's reach (the only place the stock changes);
+    ``outer``, a coarser map of the **initial** stock over the bodies' reach,
+    answers for points outside it.
 
     Returns ``({"shank": (N,), "holder": (N,)} penetration mm (<= 0: clear),
     the cut z-map)``.
@@ -448,7 +446,19 @@ def body_contacts(motion, tool: Tool, zmap: ZMap, path_pts: np.ndarray, owner: n
     seg_owner = owner
     seg_start = np.searchsorted(seg_owner, np.arange(N + 1), side="left")  # segments of move n: [seg_start[n], seg_start[n+1])
     pose_start = np.searchsorted(step_of, np.arange(N + 1), side="left")
-    zmax_global = np.max(zmap.z) if zmap.z.size else -np.inf
+    outer_max = np.max(outer.z) if outer is not None and outer.z.size else -np.inf
+    zmax_global = max(np.max(zmap.z) if zmap.z.size else -np.inf, outer_max)
+
+    def top_at(x, y):
+        t = zmap.lookup_max(x, y)
+        if outer is not None:
+            fx = (x - zmap.x0) / zmap.g
+            fy = (y - zmap.y0) / zmap.g
+            out = (fx < 0) | (fy < 0) | (fx > zmap.nx - 1) | (fy > zmap.ny - 1)
+            if np.any(out):
+                t = np.where(out, outer.lookup_max(x, y), t)
+        return t
+
     for a in range(0, N, chunk):
         b = min(N, a + chunk)
         ps, pe = pose_start[a], pose_start[b]
@@ -462,7 +472,7 @@ def body_contacts(motion, tool: Tool, zmap: ZMap, path_pts: np.ndarray, owner: n
             if not len(cand):
                 continue
             W = posed_points(P, pcl[cand], pax[cand])  # (k, K, 3)
-            top = zmap.lookup_max(W[..., 0], W[..., 1])
+            top = top_at(W[..., 0], W[..., 1])
             depth = top - W[..., 2]
             hot = depth > contact_mm
             if np.any(hot):
@@ -484,7 +494,7 @@ def body_contacts(motion, tool: Tool, zmap: ZMap, path_pts: np.ndarray, owner: n
         s, e = seg_start[a], seg_start[b]
         if e > s:
             zmap.cut_segments(path_pts[s:e], path_pts[s + 1:e + 1], R)
-            zmax_global = np.max(zmap.z)
+            zmax_global = max(np.max(zmap.z), outer_max)
     return pen, zmap
 
 
@@ -684,15 +694,19 @@ def simulate_cut(motion, surface, tool: Tool, stock: Stock, tolerances: Toleranc
     # 5. z-map cut with the in-process body check
     report("zmap", 0.6)
     t = time.perf_counter()
-    zm = _initial_zmap(stock, surface, path_pts, tool, tol.zmap_grid_mm)
+    zm = _initial_zmap(stock, surface, path_pts, R + 4 * tol.zmap_grid_mm, tol.zmap_grid_mm)
     z0 = zm.z.copy()
-    pen, zm = body_contacts(motion, tool, zm, path_pts, owner, contact_mm=tol.contact_mm, sample_mm=tol.body_sample_mm)
+    outer = _initial_zmap(stock, surface, path_pts, tool.length_to_spindle_mm + 0.5 * tool.holder_diameter,
+                          max(tol.body_sample_mm, tol.zmap_grid_mm))
+    pen, zm = body_contacts(motion, tool, zm, path_pts, owner, contact_mm=tol.contact_mm, sample_mm=tol.body_sample_mm,
+                            outer=outer)
     timings["zmap"] = time.perf_counter() - t
     t = time.perf_counter()
     dev_z = zmap_deviation(zm, z0, surface, cc, w)
     timings["deviation_zmap"] = time.perf_counter() - t
 
-    removed_z = float(np.sum(np.where(np.isfinite(z0), z0 - np.where(np.isfinite(zm.z), zm.z, z0), 0.0)) * zm.g**2)
+    fin = np.isfinite(z0)
+    removed_z = float(np.sum(z0[fin] - zm.z[fin]) * zm.g**2)
     z_err = zmap_sampling_error(tol.zmap_grid_mm, dev_z.max_slope_tan)
     mn = MethodNumbers("manifold", dev_m.max_gouge, dev_m.max_excess, dev_m.max_excess, dev_m.mean_excess,
                        mc.volume_before - mc.volume_after, dev_m.samples, faceting)
@@ -726,9 +740,8 @@ def simulate_cut(motion, surface, tool: Tool, stock: Stock, tolerances: Toleranc
     )
 
 
-def _initial_zmap(stock: Stock, surface, path_pts: np.ndarray, tool: Tool, grid: float) -> ZMap:
-    """A z-map over the path footprint widened by the holder's reach, clipped to the stock."""
-    reach = tool.length_to_spindle_mm + 0.5 * tool.holder_diameter
+def _initial_zmap(stock: Stock, surface, path_pts: np.ndarray, reach: float, grid: float) -> ZMap:
+    """A z-map over the path footprint widened by ``reach``, clipped to the stock."""
     lo = path_pts[:, :2].min(axis=0) - reach
     hi = path_pts[:, :2].max(axis=0) + reach
     if stock.box is not None:
@@ -736,8 +749,9 @@ def _initial_zmap(stock: Stock, surface, path_pts: np.ndarray, tool: Tool, grid:
         lo, hi = np.maximum(lo, b[0, :2]), np.minimum(hi, b[1, :2])
     else:
         sb = np.asarray(surface.bounds(), float).reshape(2, 3)
-        lo = np.maximum(lo, sb[0, :2] - stock.allowance)
-        hi = np.minimum(hi, sb[1, :2] + stock.allowance)
+        a = float(stock.allowance or 0.0)
+        lo = np.maximum(lo, sb[0, :2] - a)
+        hi = np.minimum(hi, sb[1, :2] + a)
     # align nodes to the grid origin so equal-spaced passes land on nodes
     lo = np.floor(lo / grid) * grid
     return ZMap.over(lo, hi, grid, lambda X, Y: stock_top(stock, surface, X, Y))

@@ -1,0 +1,32 @@
+"""Test motions for the cut checks, built directly (no kinematic core)."""
+import numpy as np
+
+from psk_verify.motion import Motion, PoseSamples
+from psk_verify.rotations import minimal_rotation_from_z
+
+ELL = 150.0
+ORIGIN = np.array([0.0, 0.0, 300.0])
+
+
+def motion_from_cl(cl, axis=None, ell=ELL, origin=ORIGIN):
+    """A 'pose'-interpolated Motion through ball centres ``cl`` (N, 3) in P."""
+    cl = np.asarray(cl, float)
+    n = len(cl)
+    if axis is None:
+        axis = np.tile([0.0, 0.0, 1.0], (n, 1))
+    axis = np.asarray(axis, float)
+    axis = axis / np.linalg.norm(axis, axis=1)[:, None]
+    R = minimal_rotation_from_z(axis)
+    clm = cl + origin
+    steps = PoseSamples(R, clm + ell * axis, np.zeros((n, 3)), clm, cl.copy(), axis)
+    return Motion(steps, ell, origin)
+
+
+def flat_raster(x0, x1, y_levels, spacing, z):
+    """Zig-zag raster along x at the given y levels, CL height z (link moves between passes)."""
+    xs = np.arange(x0, x1 + 1e-9, spacing)
+    rows = []
+    for k, y in enumerate(y_levels):
+        x = xs if k % 2 == 0 else xs[::-1]
+        rows.append(np.c_[x, np.full_like(x, y), np.full_like(x, z)])
+    return np.concatenate(rows)

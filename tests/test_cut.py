@@ -1,0 +1,227 @@
+"""Cut checks with known answers: scallop, gouge attribution, swept volume, buried shank, agreement."""
+import math
+
+import manifold3d as m3d
+import numpy as np
+import pytest
+
+from psk_verify.cut import Stock, ball_path, merge_straight_runs, simulate_cut, sphere_polytope
+from psk_verify.deviation import gouge_attribution
+from psk_verify.surface import Ellipsoid, Plane
+from psk_verify.tolerances import Tolerances
+from psk_verify.tool import Tool
+from psk_verify.zmap import ZMap, capsule_bottom
+
+from .cut_paths import flat_raster, motion_from_cl
+
+R = 2.5
+PLANE = Plane(((-40.0, -40.0), (40.0, 40.0)), 10.0)
+
+
+def scallop(s, r=R):
+    return r - math.sqrt(r * r - s * s / 4)
+
+
+# ------------------------------------------------------------------ building blocks
+def test_sphere_polytope_chord_error_is_exact_and_inscribed():
+    rng = np.random.default_rng(1)
+    pts, err, nu = sphere_polytope(R, 0.015)
+    assert err <= 0.015 and np.allclose(np.linalg.norm(pts, axis=1), R)
+    me = m3d.Manifold.hull_points(pts).to_mesh()
+    V = np.asarray(me.vert_properties, float)[:, :3]
+    F = np.asarray(me.tri_verts)
+    # brute force: random barycentric points on every facet, depth below the sphere
+    w = rng.dirichlet([1, 1, 1], size=(len(F), 64))
+    P = np.einsum("fkj,fjd->fkd", w, V[F])
+    depth = R - np.linalg.norm(P, axis=2)
+    assert depth.min() >= -1e-5  # inscribed (float32 corners)
+    assert depth.max() <= err + 1e-6 and depth.max() >= 0.8 * err  # err is the facet-plane bound, attained near a centroid
+
+
+def test_capsule_bottom_matches_brute_force():
+    rng = np.random.default_rng(2)
+    for _ in range(20):
+        c0 = rng.uniform(-2, 2, 3)
+        c1 = c0 + rng.normal(size=3) * rng.uniform(0, 3)
+        x, y = rng.uniform(-5, 5, (2, 400))
+        zb = capsule_bottom(x, y, c0, c1, R)
+        # brute force: dense samples of the axis; bottom of the union of balls
+        s = np.linspace(0, 1, 4001)
+        C = c0 + s[:, None] * (c1 - c0)
+        r2 = (x[:, None] - C[:, 0]) ** 2 + (y[:, None] - C[:, 1]) ** 2
+        zz = np.where(r2 <= R * R, C[:, 2] - np.sqrt(np.maximum(R * R - r2, 0)), np.inf).min(axis=1)
+        both = np.isfinite(zz)
+        assert np.array_equal(np.isfinite(zb) | ~both, np.ones_like(both)) and np.all(np.isfinite(zb[both]))
+        assert np.allclose(zb[both], zz[both], atol=2e-3)  # sampling of the axis at 1/4000
+        assert np.all(zb[both] <= zz[both] + 1e-9)
+
+
+def test_merged_runs_stay_inside_the_path_sweep():
+    rng = np.random.default_rng(3)
+    t = np.linspace(0, 3, 200)
+    P = np.c_[10 * t, np.sin(t), 0.002 * rng.normal(size=len(t))]
+    c0, c1, shrink = merge_straight_runs(P, 0.01)
+    assert len(c0) < len(P) - 1 and np.all(shrink <= 0.01)
+    assert np.allclose(c0[0], P[0]) and np.allclose(c1[-1], P[-1])
+    # every chord point lies within shrink of the original polyline (so ball(R - shrink) is inside the sweep)
+    from psk_verify.geometry import point_segment_distance
+    for a, b, sh in zip(c0, c1, shrink):
+        q = a + np.linspace(0, 1, 50)[:, None] * (b - a)
+        d = point_segment_distance(q[:, None, :], P[None, :-1], P[None, 1:]).min(axis=1)
+        assert d.max() <= sh + 1e-9
+
+
+# ------------------------------------------------------------------ known answers
+def test_flat_raster_scallop_is_bounded_by_analytic_from_both_sides():
+    s = 2.0
+    cl = flat_raster(0.0, 10.0, np.arange(0.0, 10.01, s), 0.5, R)
+    res = simulate_cut(motion_from_cl(cl), PLANE, Tool(radius=R), Stock(box=np.array([[-6, -6, -5], [16, 16, 0.5]])),
+                       Tolerances(), workers=1)
+    h = scallop(s)
+    assert h == pytest.approx(0.2087, abs=1e-4)
+    # manifold: faceting only leaves material, so it reads high, by at most its chord error
+    assert h - 1e-5 <= res.manifold.scallop_max_mm <= h + res.chord_error_mm
+    # z-map: exact heights at nodes (the ridge lies on nodes here), never above the truth
+    assert h - res.zmap.error_bound_mm <= res.zmap.scallop_max_mm <= h + 1e-9
+    assert res.zmap.scallop_max_mm == pytest.approx(h, abs=1e-9)
+    assert res.max_gouge_mm <= 1e-5 and res.zmap.max_gouge_mm <= 1e-9
+    assert not res.gouge.any() and not res.shank_stock.any() and not res.holder_stock.any()
+    assert res.methods_agree and res.region_margin_mm == pytest.approx(1.0)
+    # mean scallop of a cylinder-profile cusp: h_mean = R - (1/s) * integral sqrt(R^2 - y^2) over [-s/2, s/2]
+    a = s / 2
+    mean_cyl = R - (a * math.sqrt(R * R - a * a) + R * R * math.asin(a / R)) / (2 * a)
+    assert res.zmap.scallop_mean_mm == pytest.approx(mean_cyl, rel=0.05)
+    assert res.machined.status() == m3d.Error.NoError and res.machined.genus() == 0
+
+
+def test_too_deep_run_gouges_exactly_those_moves():
+    cl = flat_raster(0.0, 12.0, [0.0], 0.5, R)
+    deep = np.arange(10, 15)
+    cl[deep, 2] -= 0.3
+    res = simulate_cut(motion_from_cl(cl), PLANE, Tool(radius=R), Stock(box=np.array([[-4, -4, -5], [16, 4, 0.5]])),
+                       Tolerances(), workers=1)
+    expect = np.zeros(len(cl), bool)
+    expect[10:16] = True  # the deep steps and the move out of the last one (into step 15)
+    assert np.array_equal(res.gouge, expect)
+    assert np.allclose(res.gouge_depth_mm[10:16], 0.3, atol=1e-9)
+    assert np.all(res.gouge_depth_mm[~expect] <= 1e-9)
+    assert 0.3 - res.chord_error_mm <= res.max_gouge_mm <= 0.3 + 1e-5
+    assert res.zmap.max_gouge_mm == pytest.approx(0.3, abs=1e-9)
+    assert res.step_reasons()[12] == ["gouge"] and res.step_reasons()[9] == []
+
+
+def test_move_through_the_part_gouges_at_the_later_step():
+    E = Ellipsoid((25.0, 50.0, 20.0))
+    cl = np.array([[-34.0, 0, 5], [-30.0, 0, 5], [30.0, 0, 5], [34.0, 0, 5]])
+    d, _, _ = E.surface_signed_distance(cl)
+    assert np.all(d > R + 0.5)  # every end ball is clear of the surface
+    g, depth = gouge_attribution(motion_from_cl(cl), E, R, 0.01)
+    assert g.tolist() == [False, False, True, False]
+    # deepest at x = 0: the centre (0, 0, 5) is 15 below the crown (curvature radius 31.25 > 15, so the crown is nearest)
+    assert depth[2] == pytest.approx(R + 15.0, abs=1e-4)
+    assert np.all(depth[[0, 1, 3]] < 0)
+
+
+def test_short_dip_between_samples_is_found_by_refinement():
+    # a chord over the crown of a sphere-like cap: clear at both ends, dips in the middle
+    E = Ellipsoid((25.0, 50.0, 20.0))
+    rho = 25.0**2 / 20.0 + R  # offset curvature radius in x at the crown
+    L = 1.2
+    z_end = 20.0 + R + 0.001 - L**2 / (2 * rho)  # ends about R + 0.001 from the surface, the middle ~0.02 closer
+    cl = np.array([[-L, 0.0, z_end], [L, 0.0, z_end + 1e-4]])
+    mo = motion_from_cl(cl)
+    s = np.linspace(0, 1, 200001)
+    dense, _, _ = E.surface_signed_distance(mo.between(np.ones_like(s, int), s).cl_workpiece)
+    true_depth = R - dense.min()
+    assert true_depth > 0.015  # a gouge of the 0.01 tolerance, invisible at the end points
+    d_end, _, _ = E.surface_signed_distance(cl)
+    assert np.all(R - d_end < 0.01)
+    g, depth = gouge_attribution(mo, E, R, 0.01, initial_samples=1)
+    assert g.tolist() == [False, True]
+    assert depth[1] == pytest.approx(true_depth, abs=2e-4)
+
+
+def test_straight_line_cut_removes_the_analytic_swept_volume():
+    L, top, h = 20.0, 1.0, 1.0  # CL 1 mm below the stock top, slot along x
+    cl = np.c_[np.linspace(0, L, 41), np.zeros(41), np.full(41, top - h)]
+    box = np.array([[-5.0, -5.0, -4.0], [L + 5, 5.0, top]])
+    res = simulate_cut(motion_from_cl(cl), PLANE, Tool(radius=R), Stock(box=box), Tolerances(), workers=1)
+    seg_above = R * R * math.acos(h / R) - h * math.sqrt(R * R - h * h)  # circle segment above the chord at h
+    cap = math.pi * (R - h) ** 2 * (3 * R - (R - h)) / 3
+    V = L * (math.pi * R * R - seg_above) + (4 / 3 * math.pi * R**3 - cap)
+    area = L * 2 * math.pi * R + 4 * math.pi * R * R  # bound on the cut surface area
+    assert V - res.chord_error_mm * area <= res.removed_volume_mm3 <= V + 1e-3
+    # the z-map clears the column above the ball (the flutes cut it too): per unit length
+    # the integral of (top - ball bottom), plus the two hemispherical ends
+    Vz = L * (2 * R * h + math.pi * R * R / 2) + math.pi * R * R * h + 2 / 3 * math.pi * R**3
+    assert res.zmap.removed_volume_mm3 == pytest.approx(Vz, rel=0.005)
+    # a box with a blind slot: valid manifold, genus 0, volume adds up
+    assert res.machined.status() == m3d.Error.NoError and res.machined.genus() == 0
+    assert res.machined.volume() == pytest.approx(np.prod(box[1] - box[0]) - res.removed_volume_mm3, rel=1e-6)
+
+
+@pytest.mark.parametrize("top, shank, holder", [(8.0, False, False), (12.0, True, False), (30.0, True, True)])
+def test_buried_shank_and_holder_in_a_stock_box_are_reported(top, shank, holder):
+    tool = Tool(radius=R)  # flutes end 7.5 above CL, holder face at 22.5
+    cl = np.c_[np.linspace(0, 6, 13), np.zeros(13), np.full(13, R)]  # finishing pass on z = 0
+    box = np.array([[-10.0, -20.0, -5.0], [16.0, 20.0, top]])
+    res = simulate_cut(motion_from_cl(cl), PLANE, tool, Stock(box=box), Tolerances(), workers=1)
+    assert res.shank_stock.all() == shank and res.shank_stock.any() == shank
+    assert res.holder_stock.all() == holder and res.holder_stock.any() == holder
+    if shank:  # the shank's bottom disk sits at CL + 7.5: the stock top is above it by top - 10
+        assert np.allclose(res.shank_penetration_mm, top - (R + tool.flute_length), atol=1e-9)
+    if holder:
+        assert np.allclose(res.holder_penetration_mm, top - (R + tool.gauge_length), atol=1e-9)
+    assert "collision:shank-stock" in res.step_reasons()[5] if shank else res.step_reasons()[5] == []
+
+
+def test_tilted_shank_clears_a_normal_finishing_allowance():
+    # a 15 deg lead on flat ground with a 0.3 mm allowance: nothing touches
+    cl = flat_raster(0.0, 8.0, [0.0, 1.0, 2.0], 0.5, R)
+    ax = np.tile([math.sin(math.radians(15)), 0.0, math.cos(math.radians(15))], (len(cl), 1))
+    res = simulate_cut(motion_from_cl(cl, ax), PLANE, Tool(radius=R), Stock(box=np.array([[-5, -5, -5], [13, 7, 0.3]])),
+                       Tolerances(), workers=1)
+    assert not res.shank_stock.any() and not res.holder_stock.any() and not res.gouge.any()
+
+
+def test_methods_agree_on_an_ellipsoid_patch():
+    E = Ellipsoid((25.0, 50.0, 20.0))
+    xs = np.arange(-3.0, 3.01, 0.5)
+    rows = []
+    for k, y in enumerate(np.arange(-2.0, 2.01, 1.0)):
+        x = xs if k % 2 == 0 else xs[::-1]
+        z, _ = E.height(x, np.full_like(x, y))
+        _, _, n = E.surface_signed_distance(np.c_[x, np.full_like(x, y), z])
+        rows.append(np.c_[x, np.full_like(x, y), z] + R * n)
+    cl = np.concatenate(rows)
+    res = simulate_cut(motion_from_cl(cl), E, Tool(radius=R), Stock(allowance=0.3), Tolerances(), workers=1)
+    assert not res.gouge.any() and res.max_gouge_mm < 1e-4
+    # the straight chord between two CLs on a convex cap dips ~p^2/(8 rho) ~ 0.001 mm: the z-map sees
+    # exactly the ball-centre dip that the analytic attribution measured (below the 0.01 tolerance)
+    assert 0 < res.zmap.max_gouge_mm <= res.gouge_depth_mm.max() + 1e-9
+    assert res.zmap.max_gouge_mm == pytest.approx(res.gouge_depth_mm.max(), abs=res.zmap.error_bound_mm)
+    assert res.methods_agree, (res.agreement_mm, res.agreement_bound_mm)
+    # on a convex cap ball and surface curve apart: a cusp at lateral distance w from the contact
+    # line is about w^2/2 (1/R + 1/rho), rho the surface's curvature radius (>= a^2/c = 31.25 on the crown);
+    # the largest w inside the region is its margin (half the step-over: 0.5 mm here)
+    w = res.region_margin_mm
+    assert w == pytest.approx(0.5, abs=0.01)
+    bound = w * w / 2 * (1 / R + 1 / 31.25)
+    assert scallop(1.0) <= res.zmap.scallop_max_mm <= 1.02 * bound
+    assert res.zmap.scallop_max_mm - 1e-6 <= res.manifold.scallop_max_mm <= res.zmap.scallop_max_mm + res.agreement_bound_mm
+    assert res.machined.status() == m3d.Error.NoError and res.machined.genus() == 0
+
+
+def test_tiling_and_batching_do_not_change_the_cut():
+    from psk_verify.cut import manifold_cut, stock_manifold
+
+    cl = flat_raster(0.0, 10.0, [0.0, 1.0, 2.0], 0.5, R)
+    unit, _, _ = sphere_polytope(1.0, 0.04 / R)
+    stock = stock_manifold(Stock(box=np.array([[-4, -4, -3], [14, 6, 0.5]])), PLANE, 0.02)
+    r = np.full(len(cl) - 1, R)
+    a = manifold_cut(stock, cl[:-1], cl[1:], r, unit, tiles=1, workers=1, batch=1000)
+    b = manifold_cut(stock, cl[:-1], cl[1:], r, unit, tiles=3, workers=2, batch=7)
+    assert b.volume_after == pytest.approx(a.volume_after, rel=1e-6)
+    assert b.manifold.status() == m3d.Error.NoError and b.manifold.genus() == 0
+    # symmetric difference is tiny
+    assert (a.manifold - b.manifold).volume() < 1e-3 and (b.manifold - a.manifold).volume() < 1e-3
