@@ -27,7 +27,7 @@ from __future__ import annotations
 import itertools
 import math
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -131,6 +131,8 @@ class RasterSpec:
     region_box : ``[[x0, y0], [x1, y1]]`` plan box in P (x0 < x1, y0 < y1), or None.
     feed_axis : "x" (passes are sections y = const fed along x) or "y".
     pattern : "zigzag" (every other pass reversed) or "oneway" (all fed the + way).
+    case_file : the case file it was read from (not compared); when set, :func:`raster`
+        reports an empty region as an InputError naming that file and ``toolpath``.
     """
 
     stepover: float
@@ -141,6 +143,7 @@ class RasterSpec:
     region_box: tuple | None = None
     feed_axis: str = "x"
     pattern: str = "zigzag"
+    case_file: str | None = field(default=None, compare=False)
 
     def __post_init__(self):
         def finite(x):
@@ -196,7 +199,7 @@ def raster_spec_from_case(sec) -> RasterSpec:
     return RasterSpec(
         stepover=stepover, spacing=spacing, lead_deg=lead, turn_deg=turn,
         max_surface_tilt_deg=tilt, region_box=None if box is None else box.tolist(),
-        feed_axis=feed_axis, pattern=pattern,
+        feed_axis=feed_axis, pattern=pattern, case_file=sec.doc.file,
     )
 
 
@@ -274,12 +277,28 @@ class _Arc:
         return self.cum[k] + self.integral(self.edges[k], s)
 
     def invert(self, targets):
-        """Parameters at the given arc lengths (Newton from linear interpolation)."""
+        """Parameters at the given arc lengths: Newton from linear interpolation of the
+        panel table, then bisection inside the panel for any point Newton left with a
+        residual above 1e-12 of the length (e.g. where the speed vanishes)."""
+        targets = np.asarray(targets, float)
         s = np.interp(targets, self.cum, self.edges)
         lo, hi = self.edges[0], self.edges[-1]
         for _ in range(6):
             sp = self.speed(s)
-            s = np.clip(s - (self.arc(s) - targets) / sp, lo, hi)
+            step = np.divide(self.arc(s) - targets, sp, out=np.zeros_like(s), where=sp > 0)
+            s = np.clip(s - step, lo, hi)
+        tol = 1e-12 * max(self.length, 1e-300)
+        bad = ~(np.abs(self.arc(s) - targets) <= tol)
+        if bad.any():
+            t = targets[bad]
+            k = np.clip(np.searchsorted(self.cum, t, side="right") - 1, 0, _PANELS - 1)
+            a, b = self.edges[k], self.edges[k + 1]
+            for _ in range(60):
+                mid = 0.5 * (a + b)
+                below = self.arc(mid) < t
+                a = np.where(below, mid, a)
+                b = np.where(below, b, mid)
+            s[bad] = 0.5 * (a + b)
         return s
 
 
@@ -299,7 +318,9 @@ def raster(surface, spec: RasterSpec, tool_radius: float) -> Toolpath:
     the chord to the neighbour where the analytic tangent vanishes), tau_tp = n x tau_tt
     (eq 4 fixed), ``CL = CC + R n`` (eqs 5-6), t from eqs 7-8.
 
-    Raises ValueError if the region holds no pass or a feed direction is undefined.
+    Raises ValueError (InputError naming ``spec.case_file`` and ``toolpath`` when the
+    spec came from a case file) if the region holds no pass or a feed direction is
+    undefined.
     """
     R = float(tool_radius)
     if not (math.isfinite(R) and R > 0):
@@ -309,9 +330,14 @@ def raster(surface, spec: RasterSpec, tool_radius: float) -> Toolpath:
     tilt = None if spec.max_surface_tilt_deg is None else math.radians(spec.max_surface_tilt_deg)
     box = spec.region_box
     fa = spec.feed_axis
+    def fail(msg):
+        if spec.case_file is not None:
+            return InputError(spec.case_file, "toolpath", msg)
+        return ValueError(msg)
+
     cross = surface.section_cross_range(fa, tilt, box)
     if cross is None:
-        raise ValueError("the raster region contains no point of the surface")
+        raise fail("the raster region (region_box, max_surface_tilt_deg) contains no point of the surface")
     lo, hi = cross
     npass = int(math.floor((hi - lo) / spec.stepover + 1e-9)) + 1
     levels = 0.5 * (lo + hi) + (np.arange(npass) - 0.5 * (npass - 1)) * spec.stepover
@@ -331,7 +357,10 @@ def raster(surface, spec: RasterSpec, tool_radius: float) -> Toolpath:
         else:
             s = np.array([s0])
         S, dS, n = surface.section_eval(fa, float(level), s)
-        tangent = _feed_tangent(S, dS, level)
+        try:
+            tangent = _feed_tangent(S, dS, level)
+        except ValueError as exc:
+            raise fail(str(exc)) from None
         if spec.pattern == "zigzag" and k % 2 == 1:
             S, n, tangent = S[::-1], n[::-1], -tangent[::-1]
         cc_l.append(S)
@@ -340,7 +369,7 @@ def raster(surface, spec: RasterSpec, tool_radius: float) -> Toolpath:
         pi_l.append(np.full(len(S), k))
         k += 1
     if k == 0:
-        raise ValueError("the raster region contains no pass (every level misses the region)")
+        raise fail("the raster region (region_box, max_surface_tilt_deg) contains no pass: every level misses it")
     cc = np.concatenate(cc_l)
     n = np.concatenate(n_l)
     tau_tt = np.concatenate(tt_l)

@@ -221,6 +221,34 @@ def test_whole_surface_raster_skips_poles_and_is_fast():
 def test_empty_region_is_a_clear_error():
     with pytest.raises(ValueError, match="region"):
         raster(E, RasterSpec(stepover=1, spacing=1, region_box=[[100, 100], [110, 110]]), R)
+    # read from a case, the error names the case file and the [toolpath] table
+    spec = raster_spec_from_case(_tp_sec({"stepover": 1, "spacing": 1, "region_box": [[100, 100], [110, 110]]}))
+    with pytest.raises(InputError) as ei:
+        raster(E, spec, R)
+    assert str(ei.value).startswith("case.toml: toolpath: the raster region")
+
+
+class _CubicPlane(Plane):
+    """A plane whose section parameter is s = x^(1/3): dS/ds = 3 s² vanishes at s = 0."""
+
+    def section_interval(self, feed_axis, level, max_tilt_rad, region_box):
+        iv = super().section_interval(feed_axis, level, max_tilt_rad, region_box)
+        return None if iv is None else tuple(np.cbrt(iv))
+
+    def section_eval(self, feed_axis, level, s):
+        S, dS, n = super().section_eval(feed_axis, level, np.asarray(s, float) ** 3)
+        return S, dS * 3 * np.asarray(s, float)[..., None] ** 2, n
+
+
+def test_vanishing_tangent_falls_back_to_the_chord_or_fails_clearly():
+    surf = _CubicPlane(((0.0, 0.0), (8.0, 2.0)), 1.0)
+    tp = raster(surf, RasterSpec(stepover=1.0, spacing=0.5), R)
+    assert np.allclose(tp.feed[tp.pass_index == 0], [1, 0, 0])   # incl. s = 0, from the chord
+    assert np.allclose(tp.feed[tp.pass_index == 1], [-1, 0, 0])  # reversed pass
+    # a pass that is the single point s = 0 has neither tangent nor chord
+    single = _CubicPlane(((0.0, 0.0), (8.0, 2.0)), 1.0)
+    with pytest.raises(ValueError, match="feed direction"):
+        raster(single, RasterSpec(stepover=1.0, spacing=0.5, region_box=[[-1.0, -1.0], [0.0, 3.0]]), R)
 
 
 # ---- raster on the plane -----------------------------------------------------------------
