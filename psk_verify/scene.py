@@ -166,6 +166,10 @@ class Scene:
         self.piece_body = [f"leg{j + 1}" for i in range(L.stages) for j in range(6)] + [p.body for p in self.others]
         self.piece_is_mesh = np.array([False] * nL + [p.kind == "mesh" for p in self.others])
         stage = fcl.Cylinder(L.radius, L.stage_length)
+        # one cylinder per leg, resized to the leg's length, for leg-leg distances (the stages' union)
+        self.leg_whole_geom = [fcl.Cylinder(L.radius, L.stage_length) for _ in range(6)]
+        self.leg_whole = [fcl.CollisionObject(c, fcl.Transform()) for c in self.leg_whole_geom]
+        self._leg_state = [None] * 6
         geoms = [stage] * nL + [_fcl_geometry(p) for p in self.others]
         self.objects = [fcl.CollisionObject(g, fcl.Transform()) for g in geoms]
         self._obj_state = [None] * len(self.objects)
@@ -291,6 +295,30 @@ class Scene:
         """
         return self._fcl(qa, qb, X, i, tag) - (0.0 if raw else GJK_MARGIN_MM)
 
+    def _fcl_many(self, qa: np.ndarray, qb: np.ndarray, X: _Transforms, sample: np.ndarray, tag) -> np.ndarray:
+        """``fcl_distance`` for many (piece a, piece b, sample) triples, sorted by sample
+        so that each piece's transform is set once per sample."""
+        order = np.argsort(sample, kind="stable")
+        out = np.empty(len(qa))
+        dist = fcl.distance
+        objs = self.objects
+        state = self._obj_state
+        mesh = self.piece_is_mesh
+        R, t = X.R, X.t
+        for r, a, b, i in zip(order.tolist(), qa[order].tolist(), qb[order].tolist(), sample[order].tolist()):
+            key = (tag, i)
+            if state[a] != key:
+                objs[a].setTransform(fcl.Transform(R[i, a], t[i, a]))
+                state[a] = key
+            if state[b] != key:
+                objs[b].setTransform(fcl.Transform(R[i, b], t[i, b]))
+                state[b] = key
+            if mesh[a] or mesh[b]:
+                out[r] = self._fcl(a, b, X, i, key)
+            else:
+                out[r] = dist(objs[a], objs[b], _REQ, fcl.DistanceResult())
+        return out - GJK_MARGIN_MM
+
     def _fcl(self, qa: int, qb: int, X: _Transforms, i: int, tag) -> float:
         self._set(qa, X, i, tag)
         self._set(qb, X, i, tag)
@@ -319,52 +347,61 @@ class Scene:
     def leg_real(self, X: _Transforms, sample: np.ndarray, legpair: np.ndarray, tag) -> tuple[np.ndarray, int]:
         """Real strut distance of leg pairs at samples (arrays (m,)); returns values and FCL calls.
 
-        Exact capsule value where the whole-leg closest points are interior (they
-        lie on both cylinders' sides); else the minimum over stage pairs, each
-        its capsule value when interior, else FCL, asked in increasing order of
-        the capsule lower bound and only while that bound is below the best.
+        The stages' union is the flat-ended cylinder from B_j to A_j, so the real
+        distance is that of two such cylinders: the exact capsule value where the
+        whole-leg closest points are interior (they lie on both cylinders' sides),
+        else one FCL call on two cylinders sized to the legs' lengths (minus the
+        GJK margin, never below the capsule, which is an exact lower bound).
         """
         cap, inter = self.leg_capsule(X, sample, legpair)
-        out = np.where(inter, cap, np.nan)
-        calls = 0
+        out = cap.copy()
         sub = np.nonzero(~inter)[0]
-        if len(sub):
-            combos = self.leg_combo_pp[legpair[sub]]  # (m, S)
-            S = combos.shape[1]
-            smp = np.repeat(sample[sub], S)
-            c, ci = self._capsule(X, smp, combos.reshape(-1))
-            c = c.reshape(-1, S)
-            ci = ci.reshape(-1, S)
-            best = np.where(ci, c, np.inf).min(axis=1)
-            need_r, need_c = np.nonzero(~ci & (c < best[:, None]))
-            order = np.lexsort((c[need_r, need_c], need_r))
-            for r in order:
-                row, col = need_r[r], need_c[r]
-                if c[row, col] >= best[row]:
-                    continue
-                q = combos[row, col]
-                i = int(sample[sub[row]])
-                # FCL minus its margin, never below the stage capsule (an exact lower bound)
-                v = max(self.fcl_distance(int(self.pp_a[q]), int(self.pp_b[q]), X, i, (tag, i)), c[row, col])
-                calls += 1
-                best[row] = min(best[row], v)
-            out[sub] = best
-        return out, calls
+        if not len(sub):
+            return out, 0
+        j, k = LEG_PAIRS[legpair[sub], 0], LEG_PAIRS[legpair[sub], 1]
+        smp = sample[sub]
+        order = np.argsort(smp, kind="stable")
+        objs, state, geoms = self.leg_whole, self._leg_state, self.leg_whole_geom
+        R, d, A, B = X.R, X.leg_len, X.A, self.B
+        dist = fcl.distance
+        vals = np.empty(len(sub))
+        u, v = A[smp, j] - B[j], A[smp, k] - B[k]
+        sin = np.linalg.norm(np.cross(u, v), axis=1) / (d[smp, j] * d[smp, k])
+        par = (sin <= 1e-4).tolist()
+        for r, a, b, i in zip(order.tolist(), j[order].tolist(), k[order].tolist(), smp[order].tolist()):
+            if par[r]:  # FCL's GJK misreads coaxial cylinders (43.1 for 31.0 mm, measured)
+                vals[r] = self._parallel(a, b, X, i)
+                continue
+            key = (tag, i)
+            for q in (a, b):
+                if state[q] != key:
+                    geoms[q].lz = float(d[i, q])
+                    objs[q].setTransform(fcl.Transform(R[i, q], 0.5 * (A[i, q] + B[q])))
+                    state[q] = key
+            vals[r] = dist(objs[a], objs[b], _REQ, fcl.DistanceResult()) - GJK_MARGIN_MM
+        out[sub] = np.maximum(vals, cap[sub])
+        return out, len(sub)
+
+    def _parallel(self, a: int, b: int, X: _Transforms, i: int):
+        """Whole-leg cylinders with (nearly) parallel axes: the exact formula, since
+        FCL's GJK misreads coaxial cylinders (43.1 for 31.0 mm, measured)."""
+        u = X.A[i, a] - self.B[a]
+        v = X.A[i, b] - self.B[b]
+        return _parallel_cylinders(self.B[a], u, self.B[b], v, self.geometry.legs.radius, self.geometry.legs.radius)
 
     def aabb_lower_bound(self, X: _Transforms, sample=None, pp=None) -> np.ndarray:
         """AABB distance of piece pairs minus the pair's offset: a lower bound.
 
-        Without ``sample``/``pp``: every piece pair at every pose, (k, PP); with
-        them: element-wise (m,)."""
+        ``pp`` alone: those piece pairs at every pose, (k, len(pp)); with ``sample``
+        too: element-wise (m,)."""
         if sample is None:
-            lo_a, hi_a, lo_b, hi_b = X.lo[:, self.pp_a], X.hi[:, self.pp_a], X.lo[:, self.pp_b], X.hi[:, self.pp_b]
-            off = self.pp_off
+            a, b = self.pp_a[pp], self.pp_b[pp]
+            lo_a, hi_a, lo_b, hi_b = X.lo[:, a], X.hi[:, a], X.lo[:, b], X.hi[:, b]
         else:
             a, b = self.pp_a[pp], self.pp_b[pp]
             lo_a, hi_a, lo_b, hi_b = X.lo[sample, a], X.hi[sample, a], X.lo[sample, b], X.hi[sample, b]
-            off = self.pp_off[pp]
-        gap = np.maximum(lo_b - hi_a, lo_a - hi_b)
-        return np.linalg.norm(np.maximum(gap, 0.0), axis=-1) - off
+        g = np.maximum(np.maximum(lo_b - hi_a, lo_a - hi_b), 0.0)
+        return np.sqrt(np.einsum("...k,...k->...", g, g)) - self.pp_off[pp]
 
     def pair_values(self, X: _Transforms, sample: np.ndarray, pair: np.ndarray, need: np.ndarray, tag):
         """Body-pair distances at samples, exact where they matter.
@@ -471,6 +508,37 @@ class Scene:
         return out
 
 
+def _parallel_cylinders(p1, u1, p2, u2, r1, r2, sin_tol: float = 1e-4):
+    """Distance of flat-ended cylinders ``p + [0, 1] u`` (radius r) with nearly parallel
+    axes, or None when the axes are not parallel within ``sin_tol``.
+
+    Exact for parallel axes: axial gap g of the two intervals and radial gap
+    ``rho - r1 - r2`` give ``hypot(g, radial)`` (both positive), ``g`` (radial <= 0),
+    ``radial`` (g = 0), the larger of the two negatives when overlapping. For
+    a tilt theta the result is lowered by ``theta (|u2| + 2 r2)`` so that it stays
+    a lower bound.
+    """
+    L1 = float(np.linalg.norm(u1))
+    L2 = float(np.linalg.norm(u2))
+    e = u1 / L1
+    sin = float(np.linalg.norm(np.cross(e, u2 / L2)))
+    if sin > sin_tol:
+        return None
+    w = p2 - p1
+    a0, a1 = sorted((float(w @ e), float((w + u2) @ e)))
+    gap = max(a0 - L1, -a1, 0.0)  # axial gap between [0, L1] and [a0, a1]
+    pen_ax = -min(L1 - a0, a1)  # negative overlap depth along the axis when overlapping
+    radial_vec = w - (w @ e) * e
+    radial = float(np.linalg.norm(radial_vec)) - r1 - r2
+    if gap > 0:
+        d = float(np.hypot(gap, radial)) if radial > 0 else gap
+    elif radial > 0:
+        d = radial
+    else:
+        d = max(radial, pen_ax)
+    return d - np.arcsin(min(sin, 1.0)) * (L2 + 2 * r2)
+
+
 def _interior(s, t, eps: float = 1e-9):
     return (s > eps) & (s < 1 - eps) & (t > eps) & (t < 1 - eps)
 
@@ -497,6 +565,10 @@ def check_scene(geometry: SceneGeometry, machine, motion: Motion, *, progress=No
     tag = object()
     allp = np.arange(15)
     nonleg = np.nonzero(~scene.pair_is_leg)[0]
+    other = np.nonzero(~scene.pp_legleg)[0]  # non-leg-leg piece pairs
+    other_pair = scene.pp_pair[other]  # non-decreasing (the pair table is built pair by pair)
+    starts = np.r_[0, np.nonzero(np.diff(other_pair))[0] + 1]
+    assert np.array_equal(other_pair[starts], nonleg)
     for c0 in range(0, N, chunk):
         c1 = min(N, c0 + chunk)
         X = scene.transforms(_slice(motion.steps, c0, c1))
@@ -510,31 +582,35 @@ def check_scene(geometry: SceneGeometry, machine, motion: Motion, *, progress=No
         calls += nc
         dist[c0:c1, scene.leg_pair_col] = real.reshape(k, 15)
         exact[c0:c1, scene.leg_pair_col] = True
-        # every other pair: AABB bound, FCL where it could be the nearest or flag
+        # every other pair: AABB bound per piece pair, FCL where it could be the nearest or flag
         best = real.reshape(k, 15).min(axis=1)
-        lb = scene.aabb_lower_bound(X)  # (k, PP)
-        body_lb = np.full((k, P), np.inf)
-        np.minimum.at(body_lb.T, scene.pp_pair, lb.T)
-        blb = body_lb[:, nonleg]
-        # process pairs per step in increasing bound, tightening the threshold as we go
+        lbo = scene.aabb_lower_bound(X, pp=other)  # (k, non-leg-leg piece pairs)
         thr = np.maximum(np.maximum(clearance, best), 0.0)
-        ci, cj = np.nonzero(blb < thr[:, None])
-        vals = blb.copy()
-        isx = np.zeros_like(blb, bool)
+        ci, cj = np.nonzero(lbo < thr[:, None])
+        val = lbo.copy()
+        asked = np.zeros_like(lbo, bool)
         if len(ci):
-            order = np.lexsort((blb[ci, cj], ci))
-            for r in order:
-                i, j = int(ci[r]), int(cj[r])
-                need = max(clearance, best[i], 0.0)
-                if blb[i, j] >= need:
+            order = np.lexsort((lbo[ci, cj], ci))
+            ci, cj = ci[order], cj[order]
+            qa, qb, off = scene.pp_a[other].tolist(), scene.pp_b[other].tolist(), scene.pp_off[other].tolist()
+            lbl = lbo[ci, cj].tolist()
+            bestl = best.tolist()
+            for i, j, l in zip(ci.tolist(), cj.tolist(), lbl):
+                if l >= max(clearance, bestl[i], 0.0):
                     continue
-                v, nc = scene.pair_values(X, np.array([i]), np.array([nonleg[j]]), np.array([need]), (tag, c0))
-                calls += nc
-                vals[i, j] = v[0]
-                isx[i, j] = v[0] < need  # exact below the need
-                best[i] = min(best[i], v[0])
-        dist[c0:c1, nonleg] = vals
-        exact[c0:c1, nonleg] = isx
+                v = scene.fcl_distance(qa[j], qb[j], X, i, ((tag, c0), i)) - off[j]
+                calls += 1
+                val[i, j] = v
+                asked[i, j] = True
+                if v < bestl[i]:
+                    bestl[i] = v
+        # body pair = min over its piece pairs (FCL where asked, else the AABB bound);
+        # exact where the minimum is an asked value no unasked bound undercuts
+        vb = np.minimum.reduceat(val, starts, axis=1)
+        un = np.minimum.reduceat(np.where(asked, np.inf, val), starts, axis=1)
+        ex = np.minimum.reduceat(np.where(asked, val, np.inf), starts, axis=1)
+        dist[c0:c1, nonleg] = vb
+        exact[c0:c1, nonleg] = np.isfinite(ex) & (ex <= un)
         if progress is not None:
             progress(c1, N)
     steps_s = time.perf_counter() - t0
