@@ -101,7 +101,11 @@ def ellipsoid_closest_point(points, semi_axes, *, max_iterations: int = 200):
     d = [(ei - emin) * (ei + emin) / emin**2 for ei in es]  # r - 1, exactly 0 for equal axes
     mingroup = [di == 0 for di in d]
     ysig = [y_all[:, i] + 0.0 for i in order]  # + 0.0 turns -0.0 into +0.0
+    # coordinates below 1e-150 e_min are zero (keeps q² / sigma from overflowing for
+    # subnormal inputs; moves the answer by < 1e-150 mm); their signs are kept
+    flush = 1e-150 * emin
     ys = [np.abs(c) for c in ysig]
+    ys = [np.where(c < flush, 0.0, c) for c in ys]
     nn = [ri * yi / ei for ri, yi, ei in zip(r, ys, es)]  # r_i z_i
     g = sum((yi / ei) ** 2 for yi, ei in zip(ys, es)) - 1.0
     m = y_all.shape[0]
@@ -184,7 +188,7 @@ def _solve_sigma(nn, d, g, max_iterations):
     dl = [float(x) for x in d]
     tiny = 1e-300  # sigma > 0 keeps 0/(sigma + 0) = 0 for the zero smallest-axis terms
     lo = np.maximum.reduce([c - di for c, di in zip(cols, dl)])
-    lo = np.maximum(lo, tiny)
+    lo = np.where(lo > 0, lo, tiny)  # only the special case y_min = 0 can give lo <= 0
     hi = np.where(g > 0, np.sqrt(sum(c * c for c in cols)), 1.0)
     lo = np.minimum(lo, hi)
     # x: the current iterate, starts at lo (F(lo) >= 0)

@@ -278,3 +278,38 @@ def test_surface_from_case_errors_name_the_key(table, key):
     assert msg.startswith(f"case.toml: {key}:")
     if table.get("surface") == "torus":
         assert "'ellipsoid'" in msg and "'plane'" in msg
+
+
+@pytest.mark.parametrize("base", [(10, 5, 0), (3, -7, 0), (0, 0, 0), (20, 30, 0), (1, 1, 0),
+                                  (24.9, 0, 0), (0, 49, 0), (0, 0, 5), (7, 0, 3), (40, 0, 0)])
+def test_distance_is_continuous_across_axis_planes_down_to_subnormals(base):
+    # the special case y_min = 0 (Eberly) must join the general case continuously:
+    # moving a point by h changes its distance by at most h (1-Lipschitz)
+    base = np.asarray(base, float)
+    hs = [0.0, 1e-320, 1e-307, 1e-300, 1e-200, 1e-100, 1e-30, 1e-15, 1e-12, 1e-9]
+    pts = np.array([base + s * h * np.eye(3)[k] for k in range(3) for h in hs for s in (1, -1)])
+    d, c, n = E.surface_signed_distance(pts)
+    assert np.all(np.isfinite(d)) and np.all(np.isfinite(c)) and np.all(np.isfinite(n))
+    step = np.array([h for k in range(3) for h in hs for s in (1, -1)])
+    assert np.all(np.abs(d - d[0]) <= step + 1e-12)
+    # the closest point keeps the side of the query point
+    assert np.all(c * pts >= 0)
+
+
+def test_exact_distance_is_a_global_minimum_over_dense_samples():
+    # 200 random points (a quarter of them near the axis planes), 180k surface samples:
+    # exact <= sampled minimum, and the sampled minimum exceeds it by < the sampling gap
+    rng = np.random.default_rng(11)
+    p = rng.uniform(-45, 45, (200, 3)) * np.array([1.0, 1.6, 0.8])
+    p[np.arange(50), rng.integers(0, 3, 50)] *= 1e-7
+    th = np.linspace(0, math.pi, 300)
+    ph = np.linspace(-math.pi, math.pi, 600, endpoint=False)
+    T, Ph = np.meshgrid(th, ph, indexing="ij")
+    a, b, c = AXES
+    S = np.stack([a * np.sin(T) * np.cos(Ph), b * np.sin(T) * np.sin(Ph), c * np.cos(T)], -1).reshape(-1, 3)
+    gap = max(a, b, c) * math.pi / 299  # largest sample spacing (arc), bounds the excess
+    d, _, _ = E.surface_signed_distance(p)
+    for chunk in np.array_split(np.arange(len(p)), 20):
+        dm = np.sqrt(np.min(np.sum((p[chunk, None, :] - S[None]) ** 2, axis=-1), axis=1))
+        assert np.all(np.abs(d[chunk]) <= dm + 1e-9)
+        assert np.all(dm - np.abs(d[chunk]) <= gap)
