@@ -85,7 +85,7 @@ def load_mesh(
     if isinstance(loaded, trimesh.Scene):
         if not loaded.geometry:
             raise InputError(file, key, f"mesh {name!r} contains no geometry")
-        loaded = loaded.dump(concatenate=True)
+        loaded = loaded.to_geometry() if hasattr(loaded, "to_geometry") else loaded.dump(concatenate=True)
     if not isinstance(loaded, trimesh.Trimesh):
         raise InputError(file, key, f"mesh {name!r} is not a triangle mesh (got {type(loaded).__name__})")
     V = np.asarray(loaded.vertices, float)

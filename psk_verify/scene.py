@@ -810,7 +810,8 @@ def write_scene(scene, path) -> None:
     if suffix == ".glb":
         data = scene.export(file_type="glb")
     elif suffix == ".stl":
-        data = trimesh.util.concatenate(list(scene.dump())).export(file_type="stl")
+        mesh = scene.to_geometry() if hasattr(scene, "to_geometry") else trimesh.util.concatenate(list(scene.dump()))
+        data = mesh.export(file_type="stl")
     else:
         raise ValueError(f"unsupported scene format {suffix!r} (use .glb or .stl)")
     tmp = path.with_name(path.name + ".part")

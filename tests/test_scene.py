@@ -381,3 +381,80 @@ def test_export_scene_places_bodies(tmp_path):
         write_scene(sc, tmp_path / f"s{suffix}")
         back = trimesh.load(str(tmp_path / f"s{suffix}"))
         assert len(getattr(back, "geometry", {None: back})) >= 1
+
+
+# ----------------------------------------------------------------------------- parallel axes, core record, legs model
+def test_parallel_cylinders_exact_where_fcl_gjk_fails():
+    from psk_verify.scene import _parallel_cylinders
+
+    e = np.array([0.0, 0.0, 1.0])
+    # coaxial, 31 mm apart: FCL's GJK says 43.14 (the pitfall), the formula 31
+    a = fcl.CollisionObject(fcl.Cylinder(15, 100), fcl.Transform())
+    b = fcl.CollisionObject(fcl.Cylinder(15, 100), fcl.Transform(np.eye(3), np.array([0.0, 0, 131.0])))
+    assert abs(fcl.distance(a, b, fcl.DistanceRequest(enable_signed_distance=True), fcl.DistanceResult()) - 31.0) > 10
+    assert _parallel_cylinders(np.r_[0, 0, -50.0], 100 * e, np.r_[0, 0, 81.0], 100 * e, 15, 15) == pytest.approx(31.0, abs=1e-12)
+    # side by side (radial gap), diagonal (rim to rim), overlapping (penetration), reversed direction
+    assert _parallel_cylinders(np.zeros(3), 100 * e, np.r_[40.0, 0, 20], 50 * e, 15, 15) == pytest.approx(10.0)
+    assert _parallel_cylinders(np.zeros(3), 100 * e, np.r_[33.0, 0, 104], -50 * -e, 15, 15) == pytest.approx(5.0)
+    assert _parallel_cylinders(np.zeros(3), 100 * e, np.r_[20.0, 0, 20], 50 * e, 15, 15) == pytest.approx(-10.0)
+    assert _parallel_cylinders(np.zeros(3), 100 * e, np.r_[0.0, 0, 150], -40 * e, 15, 15) == pytest.approx(10.0)
+    # not parallel: declined
+    assert _parallel_cylinders(np.zeros(3), 100 * e, np.r_[40.0, 0, 0], np.r_[0, 50.0, 50], 15, 15) is None
+    # slightly off-axis FCL is right again: the formula agrees within its tilt allowance
+    for off in (0.5, 3.0):
+        b.setTransform(fcl.Transform(np.eye(3), np.array([off, 0, 131.0])))
+        f = fcl.distance(a, b, fcl.DistanceRequest(enable_signed_distance=True), fcl.DistanceResult())
+        assert f == pytest.approx(_parallel_cylinders(np.r_[0, 0, -50.0], 100 * e, np.r_[off, 0, 81.0], 100 * e, 15, 15), abs=1e-6)
+
+
+def test_scene_accepts_the_core_machine_record():
+    from .conftest import paper_machine as core_machine
+
+    cm = core_machine()
+    mine = paper_machine()
+    arr = MachineArrays.coerce(cm, WO)
+    np.testing.assert_allclose(arr.base_joints, mine.base_joints, atol=1e-9)
+    np.testing.assert_allclose(cm.cl0, [0, 0, CL0_Z], atol=1e-3)
+    r1 = check_scene(geometry(arr), arr, motion(poses(ZERO_CL_P)))
+    r2 = check_scene(geometry(mine), mine, motion(poses(ZERO_CL_P)))
+    np.testing.assert_allclose(r1.leg_leg, r2.leg_leg, atol=1e-9)
+
+
+@pytest.mark.parametrize("model", ["pose", "legs"])
+def test_displacement_bound_covers_the_sampled_motion(model):
+    """Second method: dense sampling of every body's AABB corners along the move
+    never moves farther than the bound (pose model: a proof; legs model: checked here)."""
+    from psk_verify.hexapod import forward_kinematics
+
+    from .conftest import paper_machine as core_machine
+
+    cm = core_machine()
+    m = MachineArrays.coerce(cm, WO)
+    cl = np.array([[-30.0, -10.0, 40.0], [35.0, 20.0, 10.0], [0.0, 60.0, 60.0]])
+    t = np.array([[0.3, -0.2, 1.0], [-0.25, 0.3, 1.0], [0.0, 0.0, 1.0]])
+    st = poses(cl, t, off=[[0, 0, 0], [5.0, -3.0, 2.0], [5.0, -3.0, 2.0]])
+    A = st.platform_joints(m.platform_joints)
+    L = np.linalg.norm(A - m.base_joints, axis=-1)
+
+    def legs_to_poses(Lk, seed):
+        sol = forward_kinematics(cm, Lk, st.platform2machine[seed], st.platform_origin[seed])
+        assert np.all(sol.converged)
+        return sol.platform2machine, sol.platform_origin
+
+    mo = Motion(st, ELL, WO, model, legs_to_poses, L)
+    sc = Scene(geometry(m), m)
+    bound = sc.displacement_bounds(mo)
+    s = np.linspace(0, 1, 201)
+    for n in (1, 2):
+        X = sc.transforms(mo.between(np.full(len(s), n), s))
+        corners = np.stack([X.lo, X.hi], axis=0)  # box corners move with the body for rigid pieces
+        for b, name in enumerate(sc.body_names):
+            if name == "stock":
+                continue
+            q = sc.body_pieces[b]
+            if name.startswith("leg"):
+                pts = np.concatenate([X.seg0[:, q], X.seg1[:, q]], axis=1)  # stage axis ends
+            else:
+                pts = 0.5 * (corners[0][:, q] + corners[1][:, q])  # piece AABB centres
+            moved = np.linalg.norm(pts - pts[:1], axis=-1).max()
+            assert moved <= bound[n, b] + 1e-9, (model, n, name, moved, bound[n, b])
