@@ -179,8 +179,9 @@ def ellipsoid_closest_point(points, semi_axes, *, max_iterations: int = 200):
 def _solve_sigma(nn, d, g, max_iterations):
     """Root ``sigma > 0`` of ``F = sum (nn_i/(sigma + d_i))² - 1`` (see ellipsoid_closest_point).
 
-    Newton from the left (``F(lo) >= 0``; F convex and decreasing, so every Newton
-    iterate stays left of the root), bisection when a step leaves the bracket. A
+    Newton from the left (``F(lo) >= 0``) on ``Phi = 1 - (F + 1)^(-1/2)``, convex and
+    decreasing like F, so every Newton iterate stays left of the root; bisection when a
+    step leaves the bracket. A
     Newton iterate with ``F < 0`` can only come from rounding: it is accepted as the
     root. Works column by column on a shrinking active set (speed: ~1e6 points/s).
     """
@@ -189,7 +190,10 @@ def _solve_sigma(nn, d, g, max_iterations):
     tiny = 1e-300  # sigma > 0 keeps 0/(sigma + 0) = 0 for the zero smallest-axis terms
     lo = np.maximum.reduce([c - di for c, di in zip(cols, dl)])
     lo = np.where(lo > 0, lo, tiny)  # only the special case y_min = 0 can give lo <= 0
-    hi = np.where(g > 0, np.sqrt(sum(c * c for c in cols)), 1.0)
+    nrm = np.sqrt(sum(c * c for c in cols))
+    hi = np.where(g > 0, nrm, 1.0)
+    # outside, a tighter left bound: F(|n| - d_max) >= sum n_i² / |n|² - 1 = 0
+    lo = np.where(g > 0, np.maximum(lo, nrm - max(dl)), lo)
     lo = np.minimum(lo, hi)
     # x: the current iterate, starts at lo (F(lo) >= 0)
     active = np.arange(lo.size)
@@ -209,7 +213,12 @@ def _solve_sigma(nn, d, g, max_iterations):
         root = (newton & ~pos) | (f == 0)
         la = np.where(pos, x, la)
         ha = np.where(pos, ha, x)
-        step = f / (2.0 * fp)  # -F/F', F' = -2 sum q²/(x + d)
+        # Newton on Phi = 1 - H^(-1/2), H = F + 1 = sum q²: Phi is convex decreasing like F
+        # (1/sqrt(H) is concave) and exactly linear for a single term, so steps from the
+        # left stay left of the root and take 3-5 iterations instead of 8-10.
+        # step = -Phi/Phi' = H (sqrt(H) - 1) / S1, S1 = sum q²/(x + d) (= -F'/2)
+        H = f + 1.0
+        step = H * f / ((np.sqrt(H) + 1.0) * fp)
         nxt = x + step
         newton = pos & (nxt < ha)  # NaN-safe
         nxt = np.where(newton, nxt, 0.5 * (la + ha))
@@ -405,11 +414,12 @@ class Ellipsoid(Surface):
         a, b, c = self.semi_axes
         dE, _, _ = ellipsoid_closest_point(p, self.semi_axes)
         z = p[..., 2]
-        d2, _, _ = ellipsoid_closest_point(p[..., :2], (a, b))
-        ddisk = np.maximum(d2, 0.0)
-        below = np.hypot(z, ddisk)
-        inside = -np.minimum(-dE, z)
-        return np.where(z < 0, below, np.where(dE > 0, dE, inside))
+        out = np.where(dE > 0, dE, -np.minimum(-dE, z))
+        below = z < 0
+        if np.any(below):
+            d2, _, _ = ellipsoid_closest_point(p[below][:, :2], (a, b))
+            out[below] = np.hypot(z[below], np.maximum(d2, 0.0))
+        return out
 
     # -- mesh ----------------------------------------------------------------------------
     def solid_mesh(self, chord_tol_mm: float = 0.01):
