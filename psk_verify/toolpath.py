@@ -421,6 +421,8 @@ def _check_row(fields, file, lineno, tol):
     vals = []
     for name, f in zip(CL_HEADER, fields):
         try:
+            if "_" in f:  # Python's float() takes "1_0"; a CSV number does not
+                raise ValueError
             x = float(f)
         except ValueError:
             raise InputError(file, where, f"expected a number in column {name}, got {f.strip()!r}") from None

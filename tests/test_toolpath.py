@@ -314,6 +314,13 @@ def _write(tmp_path, lines, name="cl.csv"):
     return p
 
 
+def test_crlf_bom_and_trailing_blank_lines_are_accepted(tmp_path):
+    p = tmp_path / "win.csv"
+    p.write_bytes(b"\xef\xbb\xbfx,y,z,i,j,k\r\n0,0,10,0,0,1\r\n1e-3,+2, -0 ,0,0.6,0.8\r\n\r\n")
+    tp = read_cl_file(p)
+    assert tp.cl.tolist() == [[0, 0, 10], [0.001, 2, 0]] and np.allclose(tp.axis[1], [0, 0.6, 0.8])
+
+
 def test_read_good_file_and_spaces(tmp_path):
     p = _write(tmp_path, [" x , y,z ,i,j, k "] + [" 0, 0 ,10, 0,0,1", *GOOD[2:]])
     tp = read_cl_file(p)
@@ -331,6 +338,9 @@ def test_read_good_file_and_spaces(tmp_path):
     (GOOD + ["1,2,3,0,0"], 5, "got 5 fields"),
     (GOOD + ["1,2,3,0,0,1,7"], 5, "got 7 fields"),
     (GOOD[:2] + ["1,2,abc,0,0,1"] + GOOD[2:], 3, "column z"),
+    (GOOD[:3] + ["1,2,1_0,0,0,1"], 4, "column z"),
+    (GOOD[:3] + ["1,2,1 0,0,0,1"], 4, "column z"),
+    (GOOD + ["1,2,3,0,0,1,"], 5, "got 7 fields"),
     (GOOD[:3] + ["1,2,nan,0,0,1"], 4, "finite"),
     (GOOD[:3] + ["1,inf,3,0,0,1"], 4, "finite"),
     (GOOD + ["1,2,3,0,0,0"], 5, "|t| = 0"),
@@ -398,3 +408,48 @@ def test_toolpath_arrays_are_read_only_copies():
         tp.cl[0, 0] = 1
     with pytest.raises(ValueError):
         Toolpath(cl=np.zeros((2, 3)), axis=np.zeros((3, 3)), pass_index=[0, 0])
+
+
+# ---- property test over random specs ---------------------------------------------------------
+from hypothesis import HealthCheck, given, settings, strategies as st  # noqa: E402
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    stepover=st.floats(0.7, 8.0), spacing=st.floats(0.3, 5.0), lead=st.floats(0, 60), turn=st.floats(-180, 180),
+    tilt=st.one_of(st.none(), st.floats(1.0, 90.0)), feed_axis=st.sampled_from(["x", "y"]),
+    pattern=st.sampled_from(["zigzag", "oneway"]),
+    box=st.one_of(st.none(), st.tuples(st.floats(-30, 20), st.floats(-55, 40), st.floats(0.5, 40), st.floats(0.5, 60))),
+)
+def test_raster_invariants_hold_for_random_specs(stepover, spacing, lead, turn, tilt, feed_axis, pattern, box):
+    region = None if box is None else [[box[0], box[1]], [box[0] + box[2], box[1] + box[3]]]
+    spec = RasterSpec(stepover=stepover, spacing=spacing, lead_deg=lead, turn_deg=turn, max_surface_tilt_deg=tilt,
+                      region_box=region, feed_axis=feed_axis, pattern=pattern)
+    try:
+        tp = raster(E, spec, R)
+    except ValueError as exc:
+        assert "region" in str(exc)
+        return
+    fi = 0 if feed_axis == "x" else 1
+    ci = 1 - fi
+    assert np.max(np.abs(E.surface_signed_distance(tp.cl)[0] - R)) < 1e-9
+    assert np.max(np.abs(E.surface_signed_distance(tp.cc)[0])) < 1e-9
+    assert np.allclose(_angle_deg(tp.axis, tp.normal), lead, atol=1e-6)
+    assert np.allclose(np.einsum("ij,ij->i", tp.feed, tp.normal), 0, atol=1e-9)
+    if tilt is not None:
+        assert _tilt_deg(tp.normal).max() <= tilt + 1e-8
+    if region is not None:
+        lo, hi = np.array(region)
+        assert np.all(tp.cc[:, :2] >= lo - 1e-9) and np.all(tp.cc[:, :2] <= hi + 1e-9)
+    levels = []
+    for k, idx in enumerate(_passes(tp)):
+        cc = tp.cc[idx]
+        assert np.allclose(cc[:, ci], cc[0, ci])
+        levels.append(cc[0, ci])
+        if len(idx) > 1:
+            sign = -1 if (pattern == "zigzag" and k % 2 == 1) else 1
+            assert np.all(np.diff(cc[:, fi]) * sign > 0)
+            assert np.all(np.linalg.norm(np.diff(cc, axis=0), axis=1) <= spacing * (1 + 1e-9))
+    gaps = np.diff(levels)
+    assert np.all(gaps > 0)
+    assert np.allclose(gaps / stepover, np.round(gaps / stepover), atol=1e-9)  # on the stepover lattice
