@@ -20,6 +20,7 @@ vectorized: see :func:`ellipsoid_closest_point`.
 """
 from __future__ import annotations
 
+import functools
 import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
@@ -441,17 +442,8 @@ class Ellipsoid(Surface):
         tol = float(chord_tol_mm)
         if not (math.isfinite(tol) and tol > 0):
             raise ValueError(f"chord_tol_mm must be positive, got {chord_tol_mm!r}")
-        D = np.asarray(self.semi_axes)
-        emax = float(D.max())
-        n = max(2, int(math.ceil(1.2 / math.sqrt(2.0 * tol / emax))))
-        while True:
-            verts_unit, faces = _half_octasphere(n)
-            bound = _inscribed_bound(verts_unit, faces[:-4 * n], D)  # cap triangles only
-            if bound <= tol or n > 4000:
-                break
-            n = int(math.ceil(n * max(1.05, math.sqrt(bound / tol))))
-        verts = verts_unit * D
-        mesh = trimesh.Trimesh(vertices=verts, faces=faces, process=False)
+        verts, faces, bound, n = _half_ellipsoid_mesh(self.semi_axes, tol)
+        mesh = trimesh.Trimesh(vertices=verts.copy(), faces=faces.copy(), process=False)
         mesh.metadata["faceting_bound_mm"] = float(bound)
         mesh.metadata["inscribed"] = True
         mesh.metadata["subdivisions"] = int(n)
@@ -544,6 +536,24 @@ class Ellipsoid(Surface):
         grad = S / np.array([a * a, b * b, c * c])
         n = grad / np.linalg.norm(grad, axis=-1, keepdims=True)
         return S, dS, n
+
+
+@functools.lru_cache(maxsize=16)
+def _half_ellipsoid_mesh(semi_axes, tol):
+    """Cached (vertices, faces, bound, n) of :meth:`Ellipsoid.solid_mesh` (read-only)."""
+    D = np.asarray(semi_axes, float)
+    emax = float(D.max())
+    n = max(2, int(math.ceil(1.2 / math.sqrt(2.0 * tol / emax))))
+    while True:
+        verts_unit, faces = _half_octasphere(n)
+        bound = _inscribed_bound(verts_unit, faces[:-4 * n], D)  # cap triangles only
+        if bound <= tol or n > 4000:
+            break
+        n = int(math.ceil(n * max(1.05, math.sqrt(bound / tol))))
+    verts = verts_unit * D
+    verts.setflags(write=False)
+    faces.setflags(write=False)
+    return verts, faces, bound, n
 
 
 def _half_octasphere(n: int):

@@ -61,7 +61,7 @@ def _frozen_array(a, shape_tail, name, dtype=float):
     return arr
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Toolpath:
     """A ball-end toolpath in the workpiece frame P (mm).
 
@@ -76,7 +76,8 @@ class Toolpath:
     source : where it came from (a file path or a description of the raster).
     tool_radius : ball radius R used to build it, or None (CL files).
 
-    Arrays are read-only copies.
+    Arrays are read-only copies. Equality is identity (``eq=False``): compare the
+    arrays explicitly.
     """
 
     cl: np.ndarray
