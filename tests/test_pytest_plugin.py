@@ -1,0 +1,239 @@
+"""The pytest plugin, run inside pytester: collection, comparison, readable failures, options.
+
+Each inner run disables plugin autoloading and loads the plugin with ``-p``, so the
+tests behave the same whether or not psk_verify is installed (its entry point).
+The outcomes asserted here are known independently of the plugin: the cap case
+passes on the paper machine (``cases/paper-ellipsoid-cap.toml``'s own argument),
+so any expectation of failure on it is wrong and must be reported.
+"""
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from psk_verify.errors import InputError
+from psk_verify.pytest_plugin import code_matches, parse_expect
+
+pytest_plugins = ["pytester"]
+
+REPO = Path(__file__).resolve().parents[1]
+CAP = (REPO / "cases" / "paper-ellipsoid-cap.toml").read_text()
+PRINTED = (REPO / "cases" / "paper-table-as-printed.toml").read_text()
+
+
+def with_expect(text: str, expect: str) -> str:
+    """The case text with its [expect] table replaced (it is the last table)."""
+    head = text[: text.index("[expect]")]
+    return head + "[expect]\n" + expect.strip() + "\n"
+
+
+@pytest.fixture
+def run(pytester, monkeypatch):
+    monkeypatch.setenv("PYTEST_DISABLE_PLUGIN_AUTOLOAD", "1")
+
+    def go(*args):
+        return pytester.runpytest_inprocess("-p", "psk_verify.pytest_plugin", "-p", "no:cacheprovider", *args)
+
+    return go
+
+
+def write(pytester, rel: str, text: str) -> Path:
+    p = pytester.path / rel
+    p.parent.mkdir(parents=True, exist_ok=True)
+    p.write_text(text)
+    return p
+
+
+def test_passing_case_passes(pytester, run):
+    write(pytester, "cases/cap.toml", CAP)
+    r = run("cases", "-v")
+    r.assert_outcomes(passed=1)
+    r.stdout.fnmatch_lines(["*cases/cap.toml::paper-ellipsoid-cap PASSED*"])
+
+
+def test_wrong_expectation_fails_with_a_readable_message(pytester, run):
+    write(pytester, "cases/cap.toml", with_expect(CAP, """
+verdict = "fail"
+must_include = ["stroke"]
+counts = { "platform_cone" = [1, 5000] }
+"""))
+    r = run("cases")
+    r.assert_outcomes(failed=1)
+    out = r.stdout.str()
+    assert 'verdict: expected "fail", got "pass"' in out
+    assert "must_include 'stroke': no such failure occurred" in out
+    assert "counts 'platform_cone': expected [1, 5000], got 0" in out
+    assert "verdict pass, 1019 steps, 0 failed" in out  # the 'got' part
+    assert "Traceback" not in out and "def runtest" not in out and "raise CaseMismatch" not in out
+
+
+def test_wrong_exclusion_names_the_codes_and_first_failures(pytester, run):
+    # the radial layout is singular at every step (cases/radial-singular.toml's argument)
+    radial = (REPO / "cases" / "radial-singular.toml").read_text()
+    write(pytester, "cases/radial.toml", with_expect(radial, """
+verdict = "fail"
+must_exclude = ["singular"]
+first_failure_step = 5
+"""))
+    r = run("cases")
+    r.assert_outcomes(failed=1)
+    out = r.stdout.str()
+    assert re.search(r"must_exclude 'singular': occurred: singular \(\d+\)", out)
+    assert "first_failure_step: expected 5, got 0 (singular)" in out
+    assert "first failing steps:" in out and "step 0: singular" in out
+
+
+@pytest.mark.parametrize(
+    "expect, key",
+    [
+        ('verdict = "pass"\nmust_incude = ["stroke"]', "expect.must_incude"),
+        ('verdict = "maybe"', "expect.verdict"),
+        ('verdict = "fail"\ncounts = { "stroke" = [5, 1] }', "expect.counts.stroke"),
+        ('verdict = "fail"\nmust_include = ["stroke 3"]', "expect.must_include"),
+        ('exit_status = 2\nverdict = "fail"', "expect.verdict"),
+        ('verdict = "pass"\nfirst_failure_step = 3', "expect.first_failure_step"),
+        ('verdict = "pass"\nerror_contains = "x"', "expect.error_contains"),
+        ('max_gouge_mm = "deep"\nverdict = "pass"', "expect.max_gouge_mm"),
+    ],
+)
+def test_malformed_case_is_a_collection_error_naming_the_key(pytester, run, expect, key):
+    write(pytester, "cases/bad.toml", with_expect(CAP, expect))
+    r = run("cases")
+    r.assert_outcomes(errors=1)
+    out = r.stdout.str()
+    assert f"malformed case: {pytester.path / 'cases' / 'bad.toml'}: {key}:" in out
+    assert "Traceback" not in out
+
+
+def test_case_without_expect_is_a_collection_error(pytester, run):
+    write(pytester, "cases/none.toml", CAP[: CAP.index("[expect]")])
+    r = run("cases")
+    r.assert_outcomes(errors=1)
+    assert "none.toml: expect: missing table" in r.stdout.str()
+
+
+def test_psk_cases_picks_another_directory(pytester, run):
+    write(pytester, "library/cap.toml", CAP)
+    write(pytester, "cases/radial.toml", (REPO / "cases" / "radial-singular.toml").read_text())
+    # a directory not named cases is not collected by default...
+    r = run("library", "--collect-only", "-q")
+    assert "cap.toml" not in r.stdout.str()
+    # ...with --psk-cases it is, and alone it is the only thing collected
+    r = run("--psk-cases", "library", "--collect-only", "-q")
+    out = r.stdout.str()
+    assert "library/cap.toml::paper-ellipsoid-cap" in out and "radial" not in out
+    r = run("--psk-cases", "library")
+    r.assert_outcomes(passed=1)
+    # with paths given, --psk-cases adds to them
+    r = run("cases", "--psk-cases", "library", "--collect-only", "-q")
+    out = r.stdout.str()
+    assert "library/cap.toml::paper-ellipsoid-cap" in out and "cases/radial.toml::radial-singular" in out
+
+
+def test_psk_cases_rejects_a_missing_directory(pytester, run):
+    r = run("--psk-cases", "nowhere")
+    assert r.ret == pytest.ExitCode.USAGE_ERROR
+    assert "--psk-cases nowhere: not a directory" in r.stderr.str()
+
+
+def test_psk_out_keeps_outputs_and_the_comparison(pytester, run):
+    write(pytester, "cases/cap.toml", CAP)
+    write(pytester, "cases/printed.toml", PRINTED)
+    r = run("cases", "--psk-out", "kept")
+    r.assert_outcomes(passed=2)
+    kept = pytester.path / "kept"
+    s = json.loads((kept / "paper-ellipsoid-cap" / "summary.json").read_text())
+    assert s["verdict"] == "pass" and s["steps"] == 1019
+    assert (kept / "paper-ellipsoid-cap" / "program.csv").read_text().startswith("step,x,y,z,i,j,k,dx,dy,dz,d1")
+    assert "expected (all met):" in (kept / "paper-ellipsoid-cap" / "expect.txt").read_text()
+    refused = (kept / "paper-table-as-printed" / "expect.txt").read_text()
+    assert "refused (exit status 2)" in refused and "base joints 4 and 5 coincide" in refused
+
+
+def test_refused_input_is_checked_by_message(pytester, run):
+    write(pytester, "cases/printed.toml", PRINTED)
+    write(pytester, "cases/printed-wrong.toml", with_expect(PRINTED, 'exit_status = 2\nerror_contains = "legs 1 and 2 cross"'))
+    write(pytester, "cases/cap-refused.toml", with_expect(CAP, 'exit_status = 2\nerror_contains = "anything"'))
+    r = run("cases")
+    r.assert_outcomes(passed=1, failed=2)
+    out = r.stdout.str()
+    assert "error_contains 'legs 1 and 2 cross': not in the message" in out
+    assert "exit_status: expected 2 (input refused), got 0: the case loaded and ran" in out
+
+
+def test_unexpected_refusal_is_reported_not_raised(pytester, run):
+    write(pytester, "cases/printed.toml", with_expect(PRINTED, 'verdict = "fail"'))
+    r = run("cases")
+    r.assert_outcomes(failed=1)
+    out = r.stdout.str()
+    assert "the input was refused (exit status 2), expected verdict = 'fail'" in out
+    assert "Traceback" not in out
+
+
+def test_stage_codes_need_their_stage(pytester, run):
+    """Scene codes in [expect] are checked when the scene ran, else the item is XFAIL."""
+    from psk_verify.case import load_case
+    from psk_verify.verify import verify
+
+    p = write(pytester, "cases/cap.toml", with_expect(CAP, 'verdict = "fail"\nmust_include = ["collision:spindle-fixture"]'))
+    scene_ran = verify(load_case(p)).scene is not None
+    r = run("cases", "-rxX")
+    if scene_ran:  # the cap is clear of the fixture: the expectation is wrong
+        r.assert_outcomes(failed=1)
+    else:
+        r.assert_outcomes(xfailed=1)
+        assert "needs scene, which did not run" in r.stdout.str()
+
+
+def test_repo_root_run_collects_no_case_twice():
+    """``python -m pytest`` from the repo root (testpaths = tests) collects no case
+    file and not pyproject.toml; ``pytest cases`` collects each case exactly once."""
+    env_cmd = [sys.executable, "-m", "pytest", "-p", "psk_verify.pytest_plugin", "--collect-only", "-q", "-p", "no:cacheprovider"]
+    env = {"PYTEST_DISABLE_PLUGIN_AUTOLOAD": "1", "PATH": "/usr/bin:/bin"}
+    out = subprocess.run(env_cmd, cwd=REPO, capture_output=True, text=True, env=env, timeout=300).stdout
+    ids = [ln for ln in out.splitlines() if "::" in ln]
+    assert ids and all(i.startswith("tests/") for i in ids), [i for i in ids if not i.startswith("tests/")][:3]
+    out = subprocess.run(env_cmd + ["cases"], cwd=REPO, capture_output=True, text=True, env=env, timeout=300).stdout
+    ids = [ln for ln in out.splitlines() if "::" in ln]
+    tomls = sorted(p.relative_to(REPO).as_posix() for p in (REPO / "cases").rglob("*.toml"))
+    assert sorted(i.split("::")[0] for i in ids) == tomls  # each case once, nothing else
+
+
+def test_user_fixtures_psk_case_and_machine_variants(pytester, run):
+    write(pytester, "cases/cap.toml", CAP)
+    write(pytester, "cases/radial.toml", (REPO / "cases" / "radial-singular.toml").read_text())
+    pytester.makepyfile(test_user="""
+        from psk_verify.pytest_plugin import machine_variants
+
+        @machine_variants("cases")
+        def test_variant(machine_variant, psk_case):
+            result = psk_case(machine_variant)
+            assert result.verdict == machine_variant.expect.verdict
+
+        def test_by_path(psk_case):
+            assert psk_case("cases/cap.toml").steps == 1019
+    """)
+    r = run("test_user.py", "-v")
+    r.assert_outcomes(passed=3)
+    r.stdout.fnmatch_lines(["*test_variant?paper-ellipsoid-cap? PASSED*", "*test_variant?radial-singular? PASSED*"])
+
+
+def test_code_patterns():
+    assert code_matches("stroke", "stroke:3") and code_matches("stroke:3", "stroke:3")
+    assert not code_matches("stroke", "strokes:3") and not code_matches("stroke:3", "stroke:30")
+    assert not code_matches("leg_leg:2", "leg_leg:2-3")
+    assert code_matches("leg_leg:*-3", "leg_leg:2-3") and not code_matches("leg_leg:*-3", "leg_leg:3-4")
+    assert code_matches("excess", "excess") and code_matches("collision", "collision:spindle-fixture")
+
+
+def test_expectation_infers_the_stages_it_needs():
+    e = parse_expect({"verdict": "fail", "must_include": ["swept:holder-fixture"], "max_gouge_mm": 0.01}, "f.toml")
+    assert e.stages() == ("scene", "cut")
+    assert parse_expect({"verdict": "pass", "must_exclude": ["stroke"]}, "f.toml").stages() == ()
+    with pytest.raises(InputError, match=r"f.toml: expect.exit_status: exit_status = 1 contradicts verdict"):
+        parse_expect({"verdict": "pass", "exit_status": 1}, "f.toml")
