@@ -747,7 +747,7 @@ def machine_variants(*sources: str | Path, argname: str = "machine_variant"):
     """
     caller = inspect.stack()[1].filename
     base = Path(caller).resolve().parent if caller and not caller.startswith("<") else Path.cwd()
-    paths = find_cases(*((p if Path(p).is_absolute() else base / p) for p in sources))
+    paths = find_cases(*((Path(p) if Path(p).is_absolute() else (base / p).resolve()) for p in sources))
     params = []
     for p in paths:
         info = read_case_file(p)
