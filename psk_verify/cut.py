@@ -13,12 +13,11 @@ Method (manifold, the primary one)
     the path may be merged into one capsule of radius ``R - delta`` where every
     merged sample lies within ``delta`` of the run's chord: that capsule lies
     inside the union of the originals (one-sided again). The capsules are
-    unioned in batches (``batch_boolean(Add)``) and subtracted from the stock
-    batch by batch; the stock is split into tiles along its longer side and
-    the tiles are cut in worker processes (both cores), then unioned. Union and
-    difference are order-independent set operations, so order, batching and
-    tiling change the result only by floating-point rounding (manifold's
-    symbolic perturbation keeps it manifold).
+    unioned in batches (``batch_boolean(Add)``) in worker processes (both
+    cores), and the stock minus those unions is one subtraction. Union and
+    difference are order-independent set operations, so order and batching
+    change the result only by floating-point rounding (manifold's symbolic
+    perturbation keeps it manifold).
 
 Method (z-map, the second one): :mod:`psk_verify.zmap`.
 
@@ -46,7 +45,8 @@ from .deviation import (
 from .errors import InputError
 from .tolerances import DEFAULT_TOLERANCES, Tolerances
 from .tool import Tool
-from .zmap import ZMap, body_surface_points, posed_points, zmap_sampling_error
+from .rotations import minimal_rotation_from_z
+from .zmap import RangeMax, ZMap, body_surface_points, posed_points, zmap_sampling_error
 
 __all__ = [
     "Stock",
@@ -185,9 +185,53 @@ def sphere_polytope(radius: float, chord_mm: float, max_frequency: int = 40) -> 
         nu += 1
 
 
+def _cutter_support(n: np.ndarray, R: float, top: float) -> np.ndarray:
+    """Support function of hull(ball(0, R), disk z = top of radius R) in unit directions n."""
+    nxy = np.hypot(n[:, 0], n[:, 1])
+    return np.where(n[:, 2] <= 0, R, np.maximum(R, top * n[:, 2] + R * nxy))
+
+
+def cutter_polytope(tool: Tool, chord_mm: float) -> tuple[np.ndarray, float, int, float]:
+    """Corners of the cutting part (ball + fluted cylinder) in the tool frame, inscribed.
+
+    The lower half of a geodesic sphere of radius R (its upper half lies in the
+    fluted cylinder) and rings of the cylinder ``r = R`` at ``z = 0 .. flute_length``,
+    no two rings farther apart than the sphere's longest edge (so that clipping
+    to the stock keeps every face that reaches it, :func:`manifold_cut`). Every
+    corner lies on the true cutter, so the hull is inside it.
+
+    Returns ``(points (V, 3) mm, chord_error_mm, frequency, edge_mm)``:
+    chord error = the largest support-function gap over the hull's facet
+    normals (exact for the sphere part), edge = the longest hull edge.
+    """
+    R = float(tool.radius)
+    top = float(tool.flute_length)
+    unit, _, nu = sphere_polytope(1.0, chord_mm / R)
+    ball = unit[unit[:, 2] <= 1e-12] * R
+    n_ring = max(8, int(math.ceil(math.pi / math.acos(max(-1.0, 1.0 - chord_mm / R)))))
+    ang = np.linspace(0, 2 * np.pi, n_ring, endpoint=False)
+    ring = np.c_[R * np.cos(ang), R * np.sin(ang)]
+    me = m3d.Manifold.hull_points(unit * R).to_mesh()
+    V = np.asarray(me.vert_properties, float)[:, :3]
+    F = np.asarray(me.tri_verts)
+    edge = float(np.max(np.linalg.norm(V[F] - V[np.roll(F, 1, axis=1)], axis=2)))
+    levels = np.linspace(0.0, top, max(2, int(math.ceil(top / edge)) + 1))
+    pts = np.concatenate([ball] + [np.c_[ring, np.full(n_ring, z)] for z in levels])
+    me = m3d.Manifold.hull_points(pts).to_mesh()
+    V = np.asarray(me.vert_properties, float)[:, :3]
+    F = np.asarray(me.tri_verts)
+    n = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    area2 = np.linalg.norm(n, axis=1)
+    keep = area2 > 1e-9 * R * R
+    n = n[keep] / area2[keep, None]
+    d = np.einsum("ij,ij->i", n, V[F[keep, 0]])
+    err = float(np.max(_cutter_support(n, R, top) - d))
+    return pts, err, nu, edge
+
+
 # ----------------------------------------------------------------------------- path
-def ball_path(motion, chord_mm: float, max_sub: int = 64) -> tuple[np.ndarray, np.ndarray]:
-    """Samples of the ball-centre path in P and the step owning each segment.
+def ball_path(motion, chord_mm: float, max_sub: int = 64) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Samples of the ball-centre path in P, their tool axes, and the step owning each segment.
 
     Step poses, plus interior samples of every move whose path bends (``"legs"``
     interpolation): a move whose midpoint lies ``e`` off its chord gets
@@ -195,52 +239,61 @@ def ball_path(motion, chord_mm: float, max_sub: int = 64) -> tuple[np.ndarray, n
     polyline is within about ``chord_mm / 4`` of the path. Linear moves (``"pose"``)
     are exact with one piece.
 
-    Returns ``points (M, 3)`` and ``owner (M - 1,)``: segment k (points k..k+1)
-    is part of the move into step ``owner[k]``.
+    Returns ``points (M, 3)``, ``axes (M, 3)`` and ``owner (M - 1,)``: segment k
+    (points k..k+1) is part of the move into step ``owner[k]``.
     """
     cl = np.asarray(motion.steps.cl_workpiece, float)
+    ax = np.asarray(motion.steps.axis, float)
     N = len(cl)
     if N < 2:
-        return cl.copy(), np.zeros(0, int)
+        return cl.copy(), ax.copy(), np.zeros(0, int)
     steps = np.arange(1, N)
     mid = motion.between(steps, np.full(N - 1, 0.5)).cl_workpiece
     e = np.linalg.norm(mid - 0.5 * (cl[:-1] + cl[1:]), axis=1)
     nsub = np.clip(np.ceil(np.sqrt(4 * e / max(chord_mm, 1e-12))), 1, max_sub).astype(int)
     if np.all(nsub == 1):
-        return cl.copy(), steps.copy()
+        return cl.copy(), ax.copy(), steps.copy()
     own = np.repeat(steps, nsub - 1)
-    frac = np.concatenate([np.arange(1, n) / n for n in nsub]) if np.any(nsub > 1) else np.zeros(0)
-    inner = motion.between(own, frac).cl_workpiece if len(own) else np.zeros((0, 3))
-    # interleave: step 0, [inner of move 1], step 1, [inner of move 2], step 2, ...
-    counts = nsub  # points per move after step n-1: (nsub-1) inner + the step
-    pts = np.empty((1 + counts.sum(), 3))
-    pts[0] = cl[0]
-    pos = 1 + np.cumsum(counts) - 1  # where each step lands
+    frac = np.concatenate([np.arange(1, n) / n for n in nsub])
+    inner = motion.between(own, frac)
+    pts = np.empty((1 + nsub.sum(), 3))
+    axes = np.empty_like(pts)
+    pos = np.cumsum(nsub)  # where each step lands (step n at pos[n-1])
     is_step = np.zeros(len(pts), bool)
     is_step[0] = True
     is_step[pos] = True
-    pts[pos] = cl[1:]
-    pts[~is_step] = inner
-    owner = np.repeat(steps, nsub)
-    return pts, owner
+    pts[0], axes[0] = cl[0], ax[0]
+    pts[pos], axes[pos] = cl[1:], ax[1:]
+    pts[~is_step], axes[~is_step] = inner.cl_workpiece, inner.axis
+    return pts, axes, np.repeat(steps, nsub)
 
 
-def merge_straight_runs(points: np.ndarray, delta: float, max_run: int = 64) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def merge_straight_runs(points: np.ndarray, delta: float, axes: np.ndarray | None = None, lever: float = 0.0,
+                        max_run: int = 64) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Merge consecutive path segments into chords where every sample lies within ``delta``.
 
-    Returns ``(c0 (K, 3), c1 (K, 3), shrink (K,))``: capsule k is the chord
-    ``c0 -> c1`` with radius ``R - shrink[k]``; ``shrink`` is the largest
-    distance of a merged sample from its chord (0 for unmerged segments). By
-    construction each such capsule lies inside the union of the capsules it
-    replaces (every chord point is within ``shrink`` of the path). ``delta = 0``
-    merges exactly collinear runs only.
+    Returns ``(i0 (K,), i1 (K,), shrink (K,))``: capsule k is the chord from
+    sample ``i0[k]`` to ``i1[k]`` with the cutter shrunk by ``shrink[k]``, the
+    largest distance of a merged sample from its chord plus ``lever`` times the
+    largest angle (rad) between the run's tool axes and its end axes (so that
+    a cutter point ``lever`` mm up the axis moves by at most that much): each
+    merged capsule lies inside the union of the capsules it replaces, to first
+    order in the axis change. ``delta = 0`` merges exactly straight, constant-axis runs.
     """
     P = np.asarray(points, float)
+    A = None if axes is None else np.asarray(axes, float)
     M = len(P)
     if M < 2:
-        return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0)
-    if delta <= 0 and max_run <= 1:
-        return P[:-1].copy(), P[1:].copy(), np.zeros(M - 1)
+        return np.zeros(0, int), np.zeros(0, int), np.zeros(0)
+
+    def dev(i, j):
+        d = _max_chord_dev(P, i, j)
+        if A is not None and lever > 0:
+            ca = np.clip(A[i:j + 1] @ A[i], -1, 1).min()
+            cb = np.clip(A[i:j + 1] @ A[j], -1, 1).min()
+            d += lever * float(np.arccos(min(ca, cb)))
+        return d
+
     starts, ends, shr = [], [], []
     i = 0
     while i < M - 1:
@@ -249,18 +302,17 @@ def merge_straight_runs(points: np.ndarray, delta: float, max_run: int = 64) -> 
         lo_ok = i + 1
         while span <= max_run and i + span < M:
             j = i + span
-            dev = _max_chord_dev(P, i, j)
-            if dev <= delta:
-                best, best_dev, lo_ok = j, dev, j
+            dj = dev(i, j)
+            if dj <= delta:
+                best, best_dev, lo_ok = j, dj, j
                 span *= 2
             else:
                 hi = j
-                # binary search between lo_ok (ok) and hi (not ok)
                 while hi - lo_ok > 1:
                     mid = (lo_ok + hi) // 2
-                    d = _max_chord_dev(P, i, mid)
-                    if d <= delta:
-                        lo_ok, best, best_dev = mid, mid, d
+                    dm = dev(i, mid)
+                    if dm <= delta:
+                        lo_ok, best, best_dev = mid, mid, dm
                     else:
                         hi = mid
                 break
@@ -268,9 +320,7 @@ def merge_straight_runs(points: np.ndarray, delta: float, max_run: int = 64) -> 
         ends.append(best)
         shr.append(best_dev)
         i = best
-    s = np.asarray(starts)
-    e = np.asarray(ends)
-    return P[s], P[e], np.asarray(shr)
+    return np.asarray(starts), np.asarray(ends), np.asarray(shr)
 
 
 def _max_chord_dev(P: np.ndarray, i: int, j: int) -> float:
@@ -310,22 +360,49 @@ def _from_arrays(a: dict) -> m3d.Manifold:
                                    run_original_id=a["run_id"]))
 
 
-def _cut_tile(args) -> dict:
-    """Worker: cut one tile of the stock; returns plain arrays (picklable)."""
-    (stock_arrays, tile_lo, tile_hi, c0, c1, radii, unit_ball, batch) = args
-    stock = _from_arrays(stock_arrays)
-    stock_id = int(stock_arrays["run_id"][0])
-    box = m3d.Manifold.cube(list(np.asarray(tile_hi) - np.asarray(tile_lo))).translate(list(tile_lo))
-    res = m3d.Manifold.batch_boolean([stock, box], m3d.OpType.Intersect)
+def _rotations(axes: np.ndarray) -> np.ndarray:
+    """Minimal rotations e_z -> axis; the antipodal axis (never cut: `unreachable`) gets a half turn about x."""
+    M = minimal_rotation_from_z(axes)
+    bad = ~np.isfinite(M).all(axis=(1, 2))
+    M[bad] = np.diag([1.0, -1.0, -1.0])
+    return M
+
+
+def _union_capsules(args) -> dict:
+    """Worker: the union of the swept cutters ``k`` (hull of the two posed, clipped cutters), as arrays.
+
+    Cutter corners above ``clip_z[k]`` are dropped (the stock never reaches
+    there). Capsules are unioned ``batch`` at a time (each batch evaluated, so
+    the lazy tree stays small), then the batch unions are unioned together.
+    """
+    c0, c1, a0, a1, scale, clip_z, cutter, batch = args
     t0 = time.perf_counter()
+    parts = []
+    skipped = 0
     for s in range(0, len(c0), batch):
-        caps = [m3d.Manifold.hull_points(np.concatenate([unit_ball * radii[k] + c0[k], unit_ball * radii[k] + c1[k]]))
-                for k in range(s, min(s + batch, len(c0)))]
-        u = m3d.Manifold.batch_boolean(caps, m3d.OpType.Add)
-        res = m3d.Manifold.batch_boolean([res, u], m3d.OpType.Subtract)
-        res.num_tri()  # evaluate: keeps the lazy tree (and memory) bounded
-    out = _arrays(res)
-    out.update(stock_id=stock_id, volume=res.volume(), seconds=time.perf_counter() - t0)
+        sl = slice(s, min(s + batch, len(c0)))
+        sc = scale[sl, None, None]
+        P0 = c0[sl, None, :] + sc * np.einsum("bij,vj->bvi", _rotations(a0[sl]), cutter)
+        P1 = c1[sl, None, :] + sc * np.einsum("bij,vj->bvi", _rotations(a1[sl]), cutter)
+        Q = np.concatenate([P0, P1], axis=1)
+        caps = []
+        for k in range(len(Q)):
+            q = Q[k][Q[k, :, 2] <= clip_z[s + k]]
+            if len(q) < 4:
+                skipped += 1
+                continue
+            h = m3d.Manifold.hull_points(q)
+            if not h.is_empty():
+                caps.append(h)
+        if caps:
+            u = m3d.Manifold.batch_boolean(caps, m3d.OpType.Add)
+            u.num_tri()
+            parts.append(u)
+    if not parts:
+        return {"empty": True, "skipped": skipped, "seconds": time.perf_counter() - t0}
+    U = m3d.Manifold.batch_boolean(parts, m3d.OpType.Add) if len(parts) > 1 else parts[0]
+    out = _arrays(U)
+    out.update(empty=False, skipped=skipped, seconds=time.perf_counter() - t0)
     return out
 
 
@@ -340,68 +417,77 @@ class ManifoldCut:
     volume_before: float
     volume_after: float
     n_capsules: int
-    tiles: int
+    workers: int
+    skipped: int  # capsules that reach no stock
     seconds: float
 
 
-def manifold_cut(stock: m3d.Manifold, c0: np.ndarray, c1: np.ndarray, radii: np.ndarray, unit_ball: np.ndarray,
-                 *, tiles: int | None = None, workers: int | None = None, batch: int = 256) -> ManifoldCut:
-    """Subtract the capsules ``hull(ball(c0[k], r_k), ball(c1[k], r_k))`` from ``stock``.
+def manifold_cut(stock: m3d.Manifold, c0: np.ndarray, c1: np.ndarray, cutter: np.ndarray, *,
+                 axes0: np.ndarray | None = None, axes1: np.ndarray | None = None, scale: np.ndarray | None = None,
+                 clip_z: np.ndarray | None = None, workers: int | None = None, batch: int = 128,
+                 min_parallel: int = 1500) -> ManifoldCut:
+    """Subtract the swept cutters ``hull(cutter at (c0[k], axes0[k]), cutter at (c1[k], axes1[k]))``.
 
-    ``unit_ball``: corners of the unit sphere polytope (scaled by ``radii``).
-    The stock is split into ``tiles`` slabs along its longer horizontal side
-    (default: ``2 * workers`` when there are at least 2,000 capsules, else 1);
-    each tile is cut by the capsules whose bounding box meets it, in batches of
-    ``batch`` (union, then one subtraction, evaluated), in ``workers``
-    processes (default: all cores), and the tiles are unioned.
+    ``cutter``: corners of the cutter polytope in the tool frame (CL at the
+    origin, axis +z), scaled about CL by ``scale[k]`` (default 1); axes default
+    to +z. ``clip_z[k]`` (default +inf): corners above it are dropped — pass the
+    highest the stock reaches under the capsule plus one polytope edge, so
+    that every face that reaches the stock keeps its corners (the swept part
+    that remains is unchanged where there is stock).
+
+    The capsules are split into ``workers`` contiguous runs (processes, default
+    all cores, when there are at least ``min_parallel``); each worker unions
+    its run in batches of ``batch``; the parent subtracts the runs' unions
+    from the stock in one ``batch_boolean(Subtract)``. Union is commutative
+    and associative, so the split changes nothing but rounding.
+
+    Measured alternative, rejected: tiling the stock into slabs cut in
+    parallel and unioned afterwards — the seams of independently cut tiles do
+    not match after the float32 round trip between processes and leave
+    internal faces.
     """
     t0 = time.perf_counter()
     c0 = np.asarray(c0, float)
     c1 = np.asarray(c1, float)
-    radii = np.asarray(radii, float)
+    K = len(c0)
+    ez = np.tile([0.0, 0.0, 1.0], (K, 1))
+    a0 = ez if axes0 is None else np.asarray(axes0, float)
+    a1 = ez if axes1 is None else np.asarray(axes1, float)
+    sc = np.ones(K) if scale is None else np.asarray(scale, float)
+    cz = np.full(K, np.inf) if clip_z is None else np.asarray(clip_z, float)
     if workers is None:
         workers = max(1, min(mp.cpu_count(), 8))
-    if tiles is None:
-        tiles = 2 * workers if len(c0) >= 2000 and workers > 1 else 1
+    if K < min_parallel:
+        workers = 1
     stock = stock.as_original() if stock.original_id() < 0 else stock
-    sa = _arrays(stock)
-    bb = np.asarray(stock.bounding_box(), float)
-    lo, hi = bb[:3] - 1.0, bb[3:] + 1.0
-    axis = 0 if (hi[0] - lo[0]) >= (hi[1] - lo[1]) else 1
-    edges = np.linspace(lo[axis], hi[axis], tiles + 1)
-    cap_lo = np.minimum(c0, c1) - radii[:, None]
-    cap_hi = np.maximum(c0, c1) + radii[:, None]
-    jobs = []
-    for t in range(tiles):
-        tlo, thi = lo.copy(), hi.copy()
-        tlo[axis], thi[axis] = edges[t], edges[t + 1]
-        sel = np.nonzero((cap_hi[:, axis] >= tlo[axis]) & (cap_lo[:, axis] <= thi[axis]))[0]
-        jobs.append((sa, tlo, thi, c0[sel], c1[sel], radii[sel], unit_ball, batch))
-    if tiles > 1 and workers > 1:
-        ctx = mp.get_context("fork")
-        with ctx.Pool(min(workers, tiles)) as pool:
-            outs = pool.map(_cut_tile, jobs, chunksize=1)
-    else:
-        outs = [_cut_tile(j) for j in jobs]
-    parts = [_from_arrays(o) for o in outs]
-    result = m3d.Manifold.batch_boolean(parts, m3d.OpType.Add) if len(parts) > 1 else parts[0]
+    stock_id = stock.original_id()
+    outs = []
+    if K:
+        bounds = np.linspace(0, K, workers + 1).astype(int)
+        jobs = [(c0[a:b], c1[a:b], a0[a:b], a1[a:b], sc[a:b], cz[a:b], cutter, batch)
+                for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
+        if len(jobs) > 1:
+            with mp.get_context("fork").Pool(len(jobs)) as pool:
+                outs = pool.map(_union_capsules, jobs, chunksize=1)
+        else:
+            outs = [_union_capsules(jobs[0])]
+    unions = [_from_arrays(o) for o in outs if not o["empty"]]
+    result = m3d.Manifold.batch_boolean([stock] + unions, m3d.OpType.Subtract) if unions else stock
     ra = _arrays(result)
     v = ra["v"].astype(np.float64)
     f = ra["f"].astype(np.int64)
     run_index = ra["run_index"].astype(np.int64)
     run_id = ra["run_id"].astype(np.int64)
-    stock_id = outs[0]["stock_id"]
     tri_id = np.repeat(run_id, np.diff(run_index) // 3)
     cut_face = tri_id != stock_id
-    # faces of the tile boxes survive only on the stock's own outer boundary
-    # (none: the boxes are 1 mm larger than the stock), so "not stock" == "tool".
-    return ManifoldCut(result, v, f, cut_face, float(stock.volume()), float(result.volume()), len(c0), tiles,
-                       time.perf_counter() - t0)
+    return ManifoldCut(result, v, f, cut_face, float(stock.volume()), float(result.volume()), K, workers,
+                       sum(o["skipped"] for o in outs), time.perf_counter() - t0)
 
 
 # ----------------------------------------------------------------------------- non-cutting bodies
 def body_contacts(motion, tool: Tool, zmap: ZMap, path_pts: np.ndarray, owner: np.ndarray, *,
-                  contact_mm: float, sample_mm: float, chunk: int = 16, outer: ZMap | None = None) -> tuple[dict[str, np.ndarray], ZMap]:
+                  contact_mm: float, sample_mm: float, chunk: int = 16, outer: ZMap | None = None,
+                  outer_max: RangeMax | None = None) -> tuple[dict[str, np.ndarray], ZMap]:
     """Cut the z-map along the path and find neck/shank/holder contact with the stock.
 
     For every step n, the body's surface points at the step pose and at
@@ -446,8 +532,8 @@ def body_contacts(motion, tool: Tool, zmap: ZMap, path_pts: np.ndarray, owner: n
     seg_owner = owner
     seg_start = np.searchsorted(seg_owner, np.arange(N + 1), side="left")  # segments of move n: [seg_start[n], seg_start[n+1])
     pose_start = np.searchsorted(step_of, np.arange(N + 1), side="left")
-    outer_max = np.max(outer.z) if outer is not None and outer.z.size else -np.inf
-    zmax_global = max(np.max(zmap.z) if zmap.z.size else -np.inf, outer_max)
+    outer_top = np.max(outer.z) if outer is not None and outer.z.size else -np.inf
+    zmax_global = max(np.max(zmap.z) if zmap.z.size else -np.inf, outer_top)
 
     def top_at(x, y):
         t = zmap.lookup_max(x, y)
@@ -468,7 +554,13 @@ def body_contacts(motion, tool: Tool, zmap: ZMap, path_pts: np.ndarray, owner: n
             # quick reject: the body's lowest possible point above every node
             low = pcl[ps:pe, 2] + np.minimum(P[:, 2].min() * pax[ps:pe, 2], P[:, 2].max() * pax[ps:pe, 2]) \
                 - np.abs(P[:, :2]).max() * np.sqrt(np.maximum(0.0, 1 - pax[ps:pe, 2] ** 2)) - 1e-9
-            cand = np.nonzero(low - zmax_global < contact_mm)[0] + ps
+            if outer_max is not None:  # the initial stock bounds the current one: local maximum under the body
+                rad = np.abs(P[:, :2]).max() + np.abs(P[:, 2]).max() * np.sqrt(np.maximum(0.0, 1 - pax[ps:pe, 2] ** 2))
+                loc = outer_max.query(pcl[ps:pe, :2] - rad[:, None], pcl[ps:pe, :2] + rad[:, None])
+                loc = loc + (0.0 if outer is None else outer.g)  # peaks between the coarse nodes
+                cand = np.nonzero(low - loc < contact_mm)[0] + ps
+            else:
+                cand = np.nonzero(low - zmax_global < contact_mm)[0] + ps
             if not len(cand):
                 continue
             W = posed_points(P, pcl[cand], pax[cand])  # (k, K, 3)
@@ -494,7 +586,7 @@ def body_contacts(motion, tool: Tool, zmap: ZMap, path_pts: np.ndarray, owner: n
         s, e = seg_start[a], seg_start[b]
         if e > s:
             zmap.cut_segments(path_pts[s:e], path_pts[s + 1:e + 1], R)
-            zmax_global = max(np.max(zmap.z), outer_max)
+            zmax_global = max(np.max(zmap.z), outer_top)
     return pen, zmap
 
 
@@ -668,38 +760,46 @@ def simulate_cut(motion, surface, tool: Tool, stock: Stock, tolerances: Toleranc
     gouge, depth = gouge_attribution(motion, surface, R, tol.gouge_mm, resolution=tol.gouge_resolution_mm)
     timings["gouge"] = time.perf_counter() - t
 
-    # 2. the path, the sphere, the capsules
+    # 2. the path, the cutter, the capsules
     t = time.perf_counter()
-    path_pts, owner = ball_path(motion, 0.25 * tol.chord_mm)
+    path_pts, path_axes, owner = ball_path(motion, 0.25 * tol.chord_mm)
     merge_delta = 0.25 * tol.chord_mm
-    unit, chord_err, nu = sphere_polytope(1.0, (tol.chord_mm - merge_delta) / R)
-    chord_err *= R
-    c0, c1, shrink = merge_straight_runs(path_pts, merge_delta)
-    radii = R - shrink
+    cutter, chord_err, nu, edge = cutter_polytope(tool, tol.chord_mm - merge_delta)
+    i0, i1, shrink = merge_straight_runs(path_pts, merge_delta, path_axes, lever=float(tool.flute_length))
     faceting = chord_err + float(np.max(shrink, initial=0.0))
 
-    # 3. manifold cut
+    # 3. the initial stock as height fields: fine over the ball's reach, coarse over the bodies'
+    zm = _initial_zmap(stock, surface, path_pts, R + 4 * tol.zmap_grid_mm, tol.zmap_grid_mm)
+    z0 = zm.z.copy()
+    outer = _initial_zmap(stock, surface, path_pts, tool.length_to_spindle_mm + 0.5 * tool.holder_diameter,
+                          max(tol.body_sample_mm, tol.zmap_grid_mm))
+    outer_max = RangeMax(outer)
+    timings["setup"] = time.perf_counter() - t
+
+    # 4. manifold cut; each swept cutter clipped above the highest stock under it
     report("manifold", 0.1)
+    t = time.perf_counter()
+    c0, c1 = path_pts[i0], path_pts[i1]
+    reach = R + float(tool.flute_length)
+    top = outer_max.query(np.minimum(c0, c1)[:, :2] - reach, np.maximum(c0, c1)[:, :2] + reach)
+    clip_z = top + edge + outer.g
     stock_m = stock_manifold(stock, surface, tol.chord_mm)
-    mc = manifold_cut(stock_m, c0, c1, radii, unit, workers=workers)
+    mc = manifold_cut(stock_m, c0, c1, cutter, axes0=path_axes[i0], axes1=path_axes[i1], scale=(R - shrink) / R,
+                      clip_z=clip_z, workers=workers)
     timings["manifold"] = time.perf_counter() - t
 
-    # 4. region: contact points of the path
+    # 5. region: contact points of the path
     t = time.perf_counter()
     cc, cc_label = cc_samples(path_pts, owner, surface)
     w = tol.region_margin_mm if tol.region_margin_mm is not None else estimate_region_margin(cc, cc_label)
     dev_m = mesh_deviation(mc.vertices, mc.faces, mc.cut_face, surface, cc, w)
     timings["deviation_manifold"] = time.perf_counter() - t
 
-    # 5. z-map cut with the in-process body check
+    # 6. z-map cut with the in-process body check
     report("zmap", 0.6)
     t = time.perf_counter()
-    zm = _initial_zmap(stock, surface, path_pts, R + 4 * tol.zmap_grid_mm, tol.zmap_grid_mm)
-    z0 = zm.z.copy()
-    outer = _initial_zmap(stock, surface, path_pts, tool.length_to_spindle_mm + 0.5 * tool.holder_diameter,
-                          max(tol.body_sample_mm, tol.zmap_grid_mm))
     pen, zm = body_contacts(motion, tool, zm, path_pts, owner, contact_mm=tol.contact_mm, sample_mm=tol.body_sample_mm,
-                            outer=outer)
+                            outer=outer, outer_max=outer_max)
     timings["zmap"] = time.perf_counter() - t
     t = time.perf_counter()
     dev_z = zmap_deviation(zm, z0, surface, cc, w)

@@ -207,3 +207,58 @@ def posed_points(points_tool: np.ndarray, cl: np.ndarray, axis: np.ndarray) -> n
     """
     M = minimal_rotation_from_z(axis)
     return cl[:, None, :] + np.einsum("pij,kj->pki", M, points_tool)
+
+
+class RangeMax:
+    """Largest node height over axis-aligned plan rectangles, O(1) per query (2-D sparse table).
+
+    Built once from a height field (e.g. the initial stock, which bounds the
+    in-process stock from above). Queries are vectorized.
+    """
+
+    def __init__(self, zmap: ZMap):
+        self.x0, self.y0, self.g = zmap.x0, zmap.y0, zmap.g
+        z = np.where(np.isfinite(zmap.z), zmap.z, -np.inf)
+        self.ny, self.nx = z.shape
+        self.levels: dict[tuple[int, int], np.ndarray] = {}
+        row = [z]
+        kx = 0
+        while (1 << (kx + 1)) <= self.nx:
+            a = row[-1]
+            h = 1 << kx
+            row.append(np.maximum(a[:, :-h], a[:, h:]))
+            kx += 1
+        for i, a in enumerate(row):
+            self.levels[(i, 0)] = a
+            ky = 0
+            while (1 << (ky + 1)) <= self.ny:
+                b = self.levels[(i, ky)]
+                h = 1 << ky
+                self.levels[(i, ky + 1)] = np.maximum(b[:-h, :], b[h:, :])
+                ky += 1
+
+    def query(self, lo_xy: np.ndarray, hi_xy: np.ndarray) -> np.ndarray:
+        """Max height over the nodes in ``[lo, hi]`` widened to the enclosing nodes; ``-inf`` if outside."""
+        lo_xy = np.atleast_2d(lo_xy)
+        hi_xy = np.atleast_2d(hi_xy)
+        fi0 = np.floor((lo_xy[:, 0] - self.x0) / self.g)
+        fi1 = np.ceil((hi_xy[:, 0] - self.x0) / self.g)
+        fj0 = np.floor((lo_xy[:, 1] - self.y0) / self.g)
+        fj1 = np.ceil((hi_xy[:, 1] - self.y0) / self.g)
+        outside = (fi1 < 0) | (fj1 < 0) | (fi0 > self.nx - 1) | (fj0 > self.ny - 1)
+        i0 = np.clip(fi0, 0, self.nx - 1).astype(int)
+        i1 = np.clip(fi1, 0, self.nx - 1).astype(int)
+        j0 = np.clip(fj0, 0, self.ny - 1).astype(int)
+        j1 = np.clip(fj1, 0, self.ny - 1).astype(int)
+        i1 = np.maximum(i1, i0)
+        j1 = np.maximum(j1, j0)
+        kx = np.floor(np.log2(i1 - i0 + 1)).astype(int)
+        ky = np.floor(np.log2(j1 - j0 + 1)).astype(int)
+        out = np.full(len(i0), -np.inf)
+        for key in set(zip(kx.tolist(), ky.tolist())):
+            sel = (kx == key[0]) & (ky == key[1])
+            T = self.levels[key]
+            a0, a1 = i0[sel], i1[sel] - (1 << key[0]) + 1
+            b0, b1 = j0[sel], j1[sel] - (1 << key[1]) + 1
+            out[sel] = np.maximum(np.maximum(T[b0, a0], T[b0, a1]), np.maximum(T[b1, a0], T[b1, a1]))
+        return np.where(outside, -np.inf, out)

@@ -60,8 +60,9 @@ def test_merged_runs_stay_inside_the_path_sweep():
     rng = np.random.default_rng(3)
     t = np.linspace(0, 3, 200)
     P = np.c_[10 * t, np.sin(t), 0.002 * rng.normal(size=len(t))]
-    c0, c1, shrink = merge_straight_runs(P, 0.01)
-    assert len(c0) < len(P) - 1 and np.all(shrink <= 0.01)
+    i0, i1, shrink = merge_straight_runs(P, 0.01)
+    c0, c1 = P[i0], P[i1]
+    assert len(c0) < len(P) - 1 and np.all(shrink <= 0.01) and np.array_equal(i0[1:], i1[:-1])
     assert np.allclose(c0[0], P[0]) and np.allclose(c1[-1], P[-1])
     # every chord point lies within shrink of the original polyline (so ball(R - shrink) is inside the sweep)
     from psk_verify.geometry import point_segment_distance
@@ -145,19 +146,34 @@ def test_straight_line_cut_removes_the_analytic_swept_volume():
     L, top, h = 20.0, 1.0, 1.0  # CL 1 mm below the stock top, slot along x
     cl = np.c_[np.linspace(0, L, 41), np.zeros(41), np.full(41, top - h)]
     box = np.array([[-5.0, -5.0, -4.0], [L + 5, 5.0, top]])
-    res = simulate_cut(motion_from_cl(cl), PLANE, Tool(radius=R), Stock(box=box), Tolerances(), workers=1)
-    seg_above = R * R * math.acos(h / R) - h * math.sqrt(R * R - h * h)  # circle segment above the chord at h
-    cap = math.pi * (R - h) ** 2 * (3 * R - (R - h)) / 3
-    V = L * (math.pi * R * R - seg_above) + (4 / 3 * math.pi * R**3 - cap)
-    area = L * 2 * math.pi * R + 4 * math.pi * R * R  # bound on the cut surface area
+    tool = Tool(radius=R)
+    res = simulate_cut(motion_from_cl(cl), PLANE, tool, Stock(box=box), Tolerances(), workers=1)
+    # the cutter is the ball and the fluted cylinder above it (flutes reach 7.5 > h): per unit
+    # length the lower half disk and the 2R x h rectangle; the two ends add one whole cutter below the top
+    assert tool.flute_length > h
+    V = L * (math.pi * R * R / 2 + 2 * R * h) + (2 / 3 * math.pi * R**3 + math.pi * R * R * h)
+    area = L * (math.pi * R + 2 * h) + 2 * math.pi * R * R + 2 * math.pi * R * h  # the cut surface
     assert V - res.chord_error_mm * area <= res.removed_volume_mm3 <= V + 1e-3
-    # the z-map clears the column above the ball (the flutes cut it too): per unit length
-    # the integral of (top - ball bottom), plus the two hemispherical ends
-    Vz = L * (2 * R * h + math.pi * R * R / 2) + math.pi * R * R * h + 2 / 3 * math.pi * R**3
-    assert res.zmap.removed_volume_mm3 == pytest.approx(Vz, rel=0.005)
+    assert res.zmap.removed_volume_mm3 == pytest.approx(V, rel=0.005)
     # a box with a blind slot: valid manifold, genus 0, volume adds up
     assert res.machined.status() == m3d.Error.NoError and res.machined.genus() == 0
     assert res.machined.volume() == pytest.approx(np.prod(box[1] - box[0]) - res.removed_volume_mm3, rel=1e-6)
+
+
+def test_ball_only_sweep_matches_the_analytic_capsule_volume():
+    from psk_verify.cut import manifold_cut, stock_manifold
+
+    # a ball fully buried in a block, moved along a straight line: removes exactly a capsule
+    L = 6.0
+    pts, err, _ = sphere_polytope(R, 0.01)
+    stock = stock_manifold(Stock(box=np.array([[-5.0, -5.0, -5.0], [L + 5, 5.0, 5.0]])), PLANE, 0.01)
+    mc = manifold_cut(stock, np.array([[0.0, 0, 0]]), np.array([[L, 0, 0]]), pts, workers=1)
+    V = math.pi * R * R * L + 4 / 3 * math.pi * R**3
+    removed = mc.volume_before - mc.volume_after
+    assert V - err * (2 * math.pi * R * L + 4 * math.pi * R * R) <= removed <= V
+    # a closed cavity: two sphere-like boundary surfaces, Euler characteristic 4, genus 1 - 4/2 = -1
+    assert mc.manifold.genus() == -1
+    assert mc.manifold.status() == m3d.Error.NoError
 
 
 @pytest.mark.parametrize("top, shank, holder", [(8.0, False, False), (12.0, True, False), (30.0, True, True)])
@@ -212,15 +228,15 @@ def test_methods_agree_on_an_ellipsoid_patch():
     assert res.machined.status() == m3d.Error.NoError and res.machined.genus() == 0
 
 
-def test_tiling_and_batching_do_not_change_the_cut():
+def test_order_batching_and_workers_do_not_change_the_cut():
     from psk_verify.cut import manifold_cut, stock_manifold
 
     cl = flat_raster(0.0, 10.0, [0.0, 1.0, 2.0], 0.5, R)
-    unit, _, _ = sphere_polytope(1.0, 0.04 / R)
+    unit, _, _ = sphere_polytope(R, 0.04)
     stock = stock_manifold(Stock(box=np.array([[-4, -4, -3], [14, 6, 0.5]])), PLANE, 0.02)
-    r = np.full(len(cl) - 1, R)
-    a = manifold_cut(stock, cl[:-1], cl[1:], r, unit, tiles=1, workers=1, batch=1000)
-    b = manifold_cut(stock, cl[:-1], cl[1:], r, unit, tiles=3, workers=2, batch=7)
+    a = manifold_cut(stock, cl[:-1], cl[1:], unit, workers=1, batch=1000)
+    b = manifold_cut(stock, cl[::-1][:-1], cl[::-1][1:], unit, workers=2, batch=7, min_parallel=0)  # reversed order
+    assert b.workers == 2
     assert b.volume_after == pytest.approx(a.volume_after, rel=1e-6)
     assert b.manifold.status() == m3d.Error.NoError and b.manifold.genus() == 0
     # symmetric difference is tiny

@@ -1,0 +1,80 @@
+"""Cut benchmark: time per step and peak memory of simulate_cut at 1k, 4k, 16k steps.
+
+Ellipsoid a, b, c = 25, 50, 20, ball R = 2.5, lead 15 deg, allowance 0.3 mm, spacing
+0.5 mm, zig-zag along x; the region box grows with the step count. Each size runs in a
+fresh process (peak RSS is per process). Usage::
+
+    python benchmarks/bench_cut.py [1000 4000 16000] [--workers 2] [--stage manifold]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+
+def _path(n_target: int):
+    from psk_verify.surface import Ellipsoid
+    from psk_verify.toolpath import RasterSpec, raster
+
+    E = Ellipsoid((25.0, 50.0, 20.0))
+    # a plan box around the crown, sized so the raster has about n_target steps
+    half = 5.0
+    while True:
+        spec = RasterSpec(stepover=1.0, spacing=0.5, lead_deg=15.0, region_box=((-half, -1.5 * half), (half, 1.5 * half)))
+        tp = raster(E, spec, 2.5)
+        if len(tp) >= n_target or half > 40:
+            return E, tp
+        half *= (n_target / len(tp)) ** 0.5 * 1.02
+
+
+def run_one(n: int, workers: int) -> dict:
+    sys.path.insert(0, ".")
+    from psk_verify.cut import Stock, simulate_cut
+    from psk_verify.tolerances import Tolerances
+    from psk_verify.tool import Tool
+    from tests.cut_paths import motion_from_cl
+
+    E, tp = _path(n)
+    mo = motion_from_cl(tp.cl, tp.axis)
+    t = time.perf_counter()
+    res = simulate_cut(mo, E, Tool(radius=2.5), Stock(allowance=0.3), Tolerances(), workers=workers)
+    total = time.perf_counter() - t
+    rss_self = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    rss_children = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    return {
+        "steps": len(tp), "total_s": round(total, 2), "ms_per_step": round(1e3 * total / len(tp), 3),
+        "manifold_ms_per_step": round(1e3 * res.timings_s["manifold"] / len(tp), 3),
+        "timings_s": {k: round(v, 2) for k, v in res.timings_s.items()},
+        "peak_rss_mb": round(rss_self, 1), "peak_rss_worker_mb": round(rss_children, 1),
+        "chord_error_mm": round(res.chord_error_mm, 4), "sphere_frequency": res.sphere_frequency,
+        "triangles": res.machined.num_tri(), "max_gouge_mm": round(res.max_gouge_mm, 5),
+        "scallop_max_mm": round(res.scallop_max_mm, 4), "zmap_scallop_max_mm": round(res.zmap.scallop_max_mm, 4),
+        "agreement_mm": round(res.agreement_mm, 4), "agreement_bound_mm": round(res.agreement_bound_mm, 4),
+        "gouge_steps": int(res.gouge.sum()), "shank_steps": int(res.shank_stock.sum()),
+    }
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("sizes", nargs="*", type=int, default=[1000, 4000, 16000])
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--one", action="store_true", help=argparse.SUPPRESS)
+    a = ap.parse_args(argv)
+    if a.one:
+        print(json.dumps(run_one(a.sizes[0], a.workers)))
+        return 0
+    for n in a.sizes:
+        out = subprocess.run([sys.executable, __file__, str(n), "--workers", str(a.workers), "--one"],
+                             capture_output=True, text=True)
+        print(out.stdout.strip() or out.stderr[-2000:], flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
