@@ -18,6 +18,7 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 
 from .errors import InputError
+from .tolerances import DEFAULT_TOLERANCES
 
 __all__ = ["CaseDocument", "Section", "REQUIRED"]
 
@@ -146,6 +147,8 @@ class Section:
         x = float(value)
         if not math.isfinite(x):
             raise self.error(name, f"expected a finite number{index}, got {value}")
+        if unit == "mm" and not abs(x) <= DEFAULT_TOLERANCES.max_abs_mm:
+            raise self.error(name, f"expected a length within +-{DEFAULT_TOLERANCES.max_abs_mm:g} mm{index}, got {value}")
         if positive and not x > 0:
             raise self.error(name, f"expected a positive number{index}, got {value}")
         if nonnegative and not x >= 0:

@@ -58,6 +58,10 @@ class Tolerances:
     1.5e-4 mm for cylinder-cylinder, so scene distances stay lower bounds."""
     sweep_mm: float = 1.0e-3
     """Between steps the scene proves no pair penetrates deeper than this."""
+    max_abs_mm: float = 1.0e7
+    """Every length read from a case or CL file must satisfy ``|x| <= max_abs_mm``
+    (10 km): far beyond any machine, and small enough that squared lengths and
+    their differences keep the precision the checks need (no overflow to inf)."""
     rank_rcond: float = 1.0e-12
     """Reciprocal condition below this is reported as rank deficient."""
     gouge_resolution_mm: float = 1.0e-4
