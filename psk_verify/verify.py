@@ -191,24 +191,26 @@ def verify(case: Case, *, toolpath: Any = None, toolpath_override: str | Path | 
     fk_ang = np.where(good, rotation_angle(np.swapaxes(np.nan_to_num(fk.platform2machine), 1, 2) @ R_safe), 0.0)
     timings["forward_kinematics_s"] = time.perf_counter() - t0
 
+    # every test is written so that a NaN fails it (``~(margin >= 0)``, not
+    # ``margin < 0``): a quantity that could not be computed never reads as a pass
     flags = np.zeros((n, len(_reason_codes())), bool)
     col = 0
     flags[:, col] = ~reach
     col += 1
     r = reach[:, None]
-    flags[:, col : col + 6] = r & (lc.stroke_margin < 0)
+    flags[:, col : col + 6] = r & ~(lc.stroke_margin >= 0)
     col += 6
-    flags[:, col : col + 6] = r & (lc.base_cone_margin < 0)
+    flags[:, col : col + 6] = r & ~(lc.base_cone_margin >= 0)
     col += 6
-    flags[:, col : col + 6] = r & (lc.platform_cone_margin < 0)
+    flags[:, col : col + 6] = r & ~(lc.platform_cone_margin >= 0)
     col += 6
     flags[:, col : col + 3] = ~(trav > 0)
     col += 3
     flags[:, col] = plan.orientation
     col += 1
-    flags[:, col : col + 15] = r & (lc.capsule_clearance <= 0)
+    flags[:, col : col + 15] = r & ~(lc.capsule_clearance > 0)
     col += 15
-    flags[:, col] = reach & (rcond < 1.0 / tol.max_condition)
+    flags[:, col] = reach & ~(rcond >= 1.0 / tol.max_condition)
     reasons = ReasonTable(tuple(_reason_codes()), flags)
     notes = []
     if plan.truncated:
