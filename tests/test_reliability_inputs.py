@@ -1,0 +1,519 @@
+"""Fuzzed case files and CL files through ``psk_verify.cli.main`` (issue 7).
+
+Properties, for every mutation:
+- the exit status is 0, 1 or 2 and no exception escapes ``main`` (no traceback);
+- exit 2 comes with exactly one ``psk-verify: error:`` line on stderr that names
+  the file and the key (case files) or the 1-based line (CL files), and nothing
+  is written (the output folder does not appear, no temporary folder is left);
+- a mutation known to be invalid (a NaN or inf, a wrong type, a wrong array
+  shape, a missing required key, a malformed CL row) is always exit 2, never
+  swallowed into a verdict; the message names the mutated key;
+- an unknown key is warned about on stderr (naming it), never silently ignored;
+- exit 0/1 leaves complete outputs with no NaN/inf in them, and numpy raised no
+  RuntimeWarning on the way (overflow / invalid value is where NaNs are born).
+
+The default suite is bounded (examples and deadline); ``@pytest.mark.slow``
+repeats the properties with many more examples (CI runs it: PSK_SLOW=1).
+"""
+from __future__ import annotations
+
+import copy
+import math
+import re
+import tempfile
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
+
+from .fuzzing import (
+    cl_case_data,
+    cl_text,
+    del_path,
+    dump_toml,
+    get_path,
+    leaf_paths,
+    non_finite_in_outputs,
+    run_main,
+    run_subprocess,
+    set_path,
+    small_cl_rows,
+    tilted_axes,
+    write_case,
+    cap_data,
+)
+
+FAST = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow], print_blob=True)
+SLOW = settings(max_examples=1500, deadline=None, suppress_health_check=[HealthCheck.too_slow], print_blob=True)
+
+BASE = cl_case_data()
+ROWS = small_cl_rows(12)
+PATHS = [p for p in leaf_paths(BASE) if p[0] != "expect"]  # [expect] is read raw by the plugin
+
+# Keys SPEC sec. 8 and the readers' docstrings call optional (a default applies).
+# Every other key of the base case is required: removing it must be exit 2.
+OPTIONAL = {
+    ("case", "name"),
+    ("case", "description"),
+    ("machine", "interpolation"),
+    ("machine", "clearance"),
+    ("machine", "table", "increment"),
+    ("machine", "table", "planner"),
+    ("workpiece", "stock_allowance"),
+}
+NUMERIC_PATHS = [p for p in PATHS if isinstance(get_path(BASE, p), (int, float, list))]
+ARRAY_PATHS = [p for p in PATHS if isinstance(get_path(BASE, p), list)]
+STRING_PATHS = [p for p in PATHS if isinstance(get_path(BASE, p), str)]
+
+
+def dotted(path) -> str:
+    return ".".join(path)
+
+
+def _run_case(data: dict, rows=ROWS, extra_args=()):
+    """Write the case (and CL file) into a fresh folder and run the CLI in-process."""
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        case = write_case(tmp / "in", data, rows=rows)
+        out = tmp / "out" / "result"
+        res = run_main(["run", str(case), "--out", str(out), "--quiet", *extra_args])
+        written = out.exists()
+        leftovers = sorted(p.name for p in out.parent.iterdir() if p.name != "result") if out.parent.exists() else []
+        problems = non_finite_in_outputs(out) if written else []
+        complete = written and all((out / f).exists() for f in ("program.csv", "summary.json", "report.html"))
+    return res, case, written, leftovers, problems, complete
+
+
+def check_common(res, case, written, leftovers, problems, complete):
+    """The properties every run must have, whatever the input."""
+    assert res.code in (0, 1, 2), res
+    assert not res.other_stderr_lines, res.stderr
+    assert not leftovers, f"temporary folders left beside --out: {leftovers}"
+    if res.code == 2:
+        assert len(res.error_lines) == 1, res.stderr
+        assert not written, "exit 2 but the output folder was written"
+    else:
+        assert not res.error_lines, res.stderr
+        assert complete, "exit 0/1 without complete outputs"
+        assert not problems, problems
+        assert not res.runtime_warnings, res.runtime_warnings
+
+
+def assert_names_key(res, case: Path, key: str):
+    line = res.error_lines[0]
+    assert str(case) in line, line
+    assert re.search(rf"(^|[\s:]){re.escape(key)}(\b|:)", line), f"error does not name {key}: {line}"
+
+
+def assert_names_some_key(res, case: Path):
+    """``psk-verify: error: FILE: KEY: message`` with a dotted key from the case."""
+    line = res.error_lines[0]
+    assert re.match(rf"psk-verify: error: {re.escape(str(case))}: [a-z_]+(\.[a-z_0-9]+)*: \S", line), line
+
+
+# --------------------------------------------------------------------------------------
+# the writer used by these tests is itself checked
+# --------------------------------------------------------------------------------------
+def test_toml_writer_round_trips():
+    data = cap_data()
+    data["x"] = {"n": float("nan"), "i": float("inf"), "m": -float("inf"), "s": 'q"\\\n', "b": True, "big": 2**63 - 1}
+    back = tomllib.loads(dump_toml(data))
+    assert math.isnan(back["x"].pop("n"))
+    data["x"].pop("n")
+    assert back == data
+
+
+def test_base_case_passes_cleanly():
+    res, *rest = _run_case(copy.deepcopy(BASE))
+    check_common(res, *rest)
+    assert res.code == 0, res
+
+
+# --------------------------------------------------------------------------------------
+# case-file mutations
+# --------------------------------------------------------------------------------------
+NON_FINITE = st.sampled_from([float("nan"), float("inf"), -float("inf")])
+EXTREME = st.sampled_from([0, -0.0, 1e-300, -1e-300, 1e-9, 1e308, -1e308, 1.7976931348623157e308, 2**63 - 1, -(2**63), 1e15, -1e15, 1e6, -1e6])
+WRONG_TYPE = st.sampled_from(["text", "", True, [], [[]], {"a": 1}, [True, False], ["1", "2"]])
+
+
+@st.composite
+def element_path(draw, paths):
+    """(key path, index tuple into the array or ()) of a numeric scalar."""
+    path = draw(st.sampled_from(paths))
+    v = get_path(BASE, path)
+    idx = ()
+    while isinstance(v, list):
+        i = draw(st.integers(0, len(v) - 1))
+        idx += (i,)
+        v = v[i]
+    return path, idx
+
+
+def _set_element(data, path, idx, value):
+    if not idx:
+        set_path(data, path, value)
+        return
+    arr = get_path(data, path)
+    for i in idx[:-1]:
+        arr = arr[i]
+    arr[idx[-1]] = value
+
+
+@given(element_path(NUMERIC_PATHS), NON_FINITE)
+@FAST
+def test_non_finite_number_is_exit_2_naming_key(where, value):
+    path, idx = where
+    data = copy.deepcopy(BASE)
+    _set_element(data, path, idx, value)
+    res, case, *rest = _run_case(data)
+    check_common(res, case, *rest)
+    assert res.code == 2, f"{dotted(path)}{list(idx)} = {value} was swallowed: exit {res.code}"
+    assert_names_key(res, case, dotted(path))
+
+
+@given(st.sampled_from(PATHS), WRONG_TYPE)
+@FAST
+def test_wrong_type_is_exit_2_naming_key(path, value):
+    original = get_path(BASE, path)
+    assume(not (isinstance(original, str) and isinstance(value, str)))
+    data = copy.deepcopy(BASE)
+    set_path(data, path, value)
+    res, case, *rest = _run_case(data)
+    check_common(res, case, *rest)
+    assert res.code == 2, f"{dotted(path)} = {value!r} was accepted: exit {res.code}"
+    assert_names_key(res, case, dotted(path))
+
+
+@given(st.sampled_from(NUMERIC_PATHS), st.sampled_from(["text", True, {"a": 1}]))
+@FAST
+def test_number_replaced_by_non_number_is_exit_2(path, value):
+    data = copy.deepcopy(BASE)
+    set_path(data, path, value)
+    res, case, *rest = _run_case(data)
+    check_common(res, case, *rest)
+    assert res.code == 2
+    assert_names_key(res, case, dotted(path))
+
+
+@st.composite
+def reshaped(draw):
+    path = draw(st.sampled_from(ARRAY_PATHS))
+    v = copy.deepcopy(get_path(BASE, path))
+    how = draw(st.sampled_from(["drop", "add", "wrap", "flatten", "empty", "ragged", "scalar_row"]))
+    if how == "drop":
+        v = v[:-1]
+    elif how == "add":
+        v = v + [copy.deepcopy(v[-1])]
+    elif how == "wrap":
+        v = [v]
+    elif how == "flatten":
+        v = list(np.ravel(v).tolist()) if isinstance(v[0], list) else [[x] for x in v]
+    elif how == "empty":
+        v = []
+    elif how == "ragged":
+        v = [v[0], [v[0]] if not isinstance(v[0], list) else v[0][:-1]] + v[2:]
+    elif how == "scalar_row":
+        v = [1.0] + v[1:] if isinstance(v[0], list) else [[1.0]] + v[1:]
+    return path, how, v
+
+
+@given(reshaped())
+@FAST
+def test_wrong_array_shape_is_exit_2_naming_key(mutation):
+    path, how, value = mutation
+    data = copy.deepcopy(BASE)
+    set_path(data, path, value)
+    res, case, *rest = _run_case(data)
+    check_common(res, case, *rest)
+    assert res.code == 2, f"{dotted(path)} {how} = {value!r}: exit {res.code}"
+    assert_names_key(res, case, dotted(path))
+
+
+@given(st.sampled_from(PATHS))
+@FAST
+def test_removed_key(path):
+    data = copy.deepcopy(BASE)
+    del_path(data, path)
+    res, case, *rest = _run_case(data)
+    check_common(res, case, *rest)
+    if path not in OPTIONAL:
+        assert res.code == 2, f"required key {dotted(path)} removed: exit {res.code}"
+    if res.code == 2:
+        assert_names_some_key(res, case)
+
+
+@given(st.sampled_from(sorted(({p[:-1] for p in leaf_paths(BASE)} | {()}) - {("expect",)})), st.from_regex(r"[a-z][a-z0-9_]{0,12}", fullmatch=True), st.sampled_from([1, 2.5, "x", True, [1, 2]]))
+@FAST
+def test_unknown_key_is_warned_not_ignored(table, name, value):
+    data = copy.deepcopy(BASE)
+    holder = get_path(data, table) if table else data
+    if name in holder:
+        name = name + "_zz"
+    holder[name] = value
+    res, case, *rest = _run_case(data)
+    # the warnings go to stderr unless --quiet: run once more without --quiet
+    check_common(res, case, *rest)
+    assert res.code == 0
+    with tempfile.TemporaryDirectory() as tmp:
+        c = write_case(Path(tmp), data, rows=ROWS)
+        loud = run_main(["run", str(c), "--out", str(Path(tmp) / "o")])
+    key = ".".join(table + (name,))
+    assert loud.code == 0
+    warned = [ln for ln in loud.stderr.splitlines() if ln.startswith("psk-verify: warning:")]
+    assert any(key in ln and "unknown key" in ln for ln in warned), loud.stderr
+
+
+@given(element_path(NUMERIC_PATHS), EXTREME)
+@FAST
+def test_extreme_numbers_never_crash(where, value):
+    path, idx = where
+    data = copy.deepcopy(BASE)
+    _set_element(data, path, idx, value)
+    res, case, *rest = _run_case(data)
+    check_common(res, case, *rest)
+    if res.code == 2:
+        assert_names_some_key(res, case)
+
+
+@given(st.sampled_from(STRING_PATHS), st.text(max_size=30))
+@FAST
+def test_any_string_value_never_crashes(path, value):
+    data = copy.deepcopy(BASE)
+    set_path(data, path, value)
+    rows = ROWS
+    if path == ("toolpath", "file"):
+        rows = None  # the named file does not exist (or is the case itself)
+    res, *rest = _run_case(data, rows=rows)
+    check_common(res, *rest)
+
+
+@given(st.binary(max_size=300))
+@FAST
+def test_garbage_case_file_is_exit_2(blob):
+    with tempfile.TemporaryDirectory() as tmp:
+        case = Path(tmp) / "case.toml"
+        case.write_bytes(blob)
+        out = Path(tmp) / "out"
+        res = run_main(["run", str(case), "--out", str(out), "--quiet"])
+        assert res.code == 2, res
+        assert len(res.error_lines) == 1 and str(case) in res.error_lines[0]
+        assert not out.exists()
+
+
+# --------------------------------------------------------------------------------------
+# CL-file mutations
+# --------------------------------------------------------------------------------------
+BAD_FIELDS = st.sampled_from(["", "abc", "nan", "NaN", "inf", "-inf", "1e999", "0x10", "1,0", "1;2", " ", "1.0.0", "--1", "\x00"])
+
+
+@st.composite
+def bad_cl(draw):
+    """A CL text with one malformed data row; returns (text, 1-based bad line)."""
+    rows = [[repr(float(x)) for x in r] for r in ROWS]
+    i = draw(st.integers(0, len(rows) - 1))
+    how = draw(st.sampled_from(["field", "short", "long", "non_unit", "zero_axis", "blank_fields"]))
+    if how == "field":
+        rows[i][draw(st.integers(0, 5))] = draw(BAD_FIELDS)
+    elif how == "short":
+        rows[i] = rows[i][: draw(st.integers(1, 5))]
+    elif how == "long":
+        rows[i] = rows[i] + ["0.0"] * draw(st.integers(1, 3))
+    elif how == "non_unit":
+        scale = draw(st.sampled_from([0.5, 0.999, 1.00001, 2.0, 1e6]))
+        rows[i][3:] = [repr(float(x) * scale) for x in ROWS[i][3:]]
+    elif how == "zero_axis":
+        rows[i][3:] = ["0", "0", "0"]
+    elif how == "blank_fields":
+        rows[i] = [""] * 6
+    return cl_text(rows), i + 2, how
+
+
+@given(bad_cl())
+@FAST
+def test_malformed_cl_row_is_exit_2_naming_line(mutation):
+    text, line, how = mutation
+    res, case, *rest = _run_case(copy.deepcopy(BASE), rows=text)
+    check_common(res, case, *rest)
+    assert res.code == 2, f"{how} at line {line} swallowed: exit {res.code}"
+    msg = res.error_lines[0]
+    assert str(case.parent / "cl.csv") in msg and f"line {line}:" in msg, msg
+
+
+@given(st.sampled_from(["", "x,y,z,i,j\n1,2,3,0,0,1\n", "x,y,z,i,j,k\n", "X,Y,Z,I,J,K\n0,0,22.5,0,0,1\n", "k,j,i,z,y,x\n1,0,0,22.5,0,0\n", "\xff\xfe"]))
+@FAST
+def test_bad_cl_header_or_empty_is_exit_2(text):
+    res, case, *rest = _run_case(copy.deepcopy(BASE), rows=text)
+    check_common(res, case, *rest)
+    assert res.code == 2
+    assert str(case.parent / "cl.csv") in res.error_lines[0]
+
+
+@st.composite
+def odd_but_valid_cl(draw):
+    """Valid CL files that stress the pipeline: repeats, zero-length moves, -t0, big jumps."""
+    n = draw(st.integers(1, 20))
+    kind = draw(st.lists(st.sampled_from(["repeat", "down", "far", "horizontal", "tilt", "near_down", "jump"]), min_size=1, max_size=4))
+    base = small_cl_rows(max(n, 2))[:n].copy()
+    if "repeat" in kind:  # repeated points: zero-length moves
+        k = draw(st.integers(1, 5))
+        base = np.repeat(base, k, axis=0)
+    if "down" in kind:  # axis opposite to the home axis t0 = +z: no minimal rotation
+        j = draw(st.integers(0, len(base) - 1))
+        base[j, 3:] = [0.0, 0.0, -1.0]
+    if "near_down" in kind:
+        j = draw(st.integers(0, len(base) - 1))
+        base[j, 3:] = tilted_axes([draw(st.floats(170.0, 179.9999999))], [draw(st.floats(0, 360))])[0]
+    if "horizontal" in kind:
+        j = draw(st.integers(0, len(base) - 1))
+        base[j, 3:] = tilted_axes([90.0], [draw(st.floats(0, 360))])[0]
+    if "tilt" in kind:
+        j = draw(st.integers(0, len(base) - 1))
+        base[j, 3:] = tilted_axes([draw(st.floats(0, 180))], [draw(st.floats(0, 360))])[0]
+    if "far" in kind:  # far out of reach of every leg and the table
+        j = draw(st.integers(0, len(base) - 1))
+        base[j, :3] = draw(st.sampled_from([[1e6, 0, 0], [0, 0, -1e6], [0, 0, 1e9], [1e12, 1e12, 1e12], [0, 0, 800]]))
+    if "jump" in kind:
+        j = draw(st.integers(0, len(base) - 1))
+        base[j, :3] += draw(st.floats(-500, 500))
+    return base, kind
+
+
+@given(odd_but_valid_cl())
+@FAST
+def test_odd_valid_cl_files_give_a_verdict_not_a_crash(mutation):
+    rows, kind = mutation
+    res, case, written, leftovers, problems, complete = _run_case(copy.deepcopy(BASE), rows=rows)
+    check_common(res, case, written, leftovers, problems, complete)
+    assert res.code in (0, 1), res
+    down = np.isclose(rows[:, 5], -1.0, atol=0, rtol=0) | (1.0 + rows[:, 5] <= 1e-12)
+    if down.any():
+        assert res.code == 1
+
+
+def test_bom_and_crlf_cl_files_read_like_plain_ones():
+    """A UTF-8 byte-order mark and CRLF line ends (spreadsheet exports) change nothing."""
+    rows = small_cl_rows(6)
+    plain = cl_text(rows)
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        outs = []
+        for k, text in enumerate([plain, "\ufeff" + plain, plain.replace("\n", "\r\n")]):
+            c = write_case(tmp / str(k), copy.deepcopy(BASE), rows=text)
+            res = run_main(["run", "--quiet", str(c), "--out", str(tmp / f"o{k}")])
+            assert res.code == 0, res
+            outs.append((tmp / f"o{k}" / "program.csv").read_bytes())
+        assert outs[0] == outs[1] == outs[2]
+
+
+def test_axis_opposite_to_home_is_unreachable_with_empty_lengths():
+    """t = -t0 has no unique minimal rotation: step code ``unreachable``, d1..d6 empty."""
+    rows = small_cl_rows(5)
+    rows[2, 3:] = [0.0, 0.0, -1.0]
+    with tempfile.TemporaryDirectory() as tmp:
+        case = write_case(Path(tmp), copy.deepcopy(BASE), rows=rows)
+        out = Path(tmp) / "o"
+        res = run_main(["run", str(case), "--out", str(out), "--quiet"])
+        assert res.code == 1, res
+        lines = (out / "program.csv").read_text().splitlines()
+        header = lines[0].split(",")
+        row = dict(zip(header, lines[3].split(",")))
+        assert row["step"] == "2" and row["ok"] == "0"
+        assert "unreachable" in row["reasons"].split(";")
+        assert all(row[f"d{j}"] == "" for j in range(1, 7))
+        for k in (1, 2, 4):  # the other steps are unaffected
+            other = dict(zip(header, lines[k].split(",")))
+            assert other["ok"] == "1", other
+        assert not non_finite_in_outputs(out)
+
+
+def test_repeated_points_match_the_single_point():
+    """Zero-length moves: every repeat of a step gets the same row as the step alone."""
+    rows = small_cl_rows(4)
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        c1 = write_case(tmp / "a", copy.deepcopy(BASE), rows=rows)
+        c2 = write_case(tmp / "b", copy.deepcopy(BASE), rows=np.repeat(rows, 3, axis=0))
+        assert run_main(["run", str(c1), "--out", str(tmp / "o1"), "--quiet"]).code == 0
+        assert run_main(["run", str(c2), "--out", str(tmp / "o2"), "--quiet"]).code == 0
+        one = [ln.split(",", 1)[1] for ln in (tmp / "o1" / "program.csv").read_text().splitlines()[1:]]
+        three = [ln.split(",", 1)[1] for ln in (tmp / "o2" / "program.csv").read_text().splitlines()[1:]]
+        assert three == [r for r in one for _ in range(3)]
+
+
+# --------------------------------------------------------------------------------------
+# a few through a real process (the installed entry point's code path)
+# --------------------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    "mutate, expect",
+    [
+        (lambda d: set_path(d, ("machine", "hexapod", "ell"), float("nan")), ("machine.hexapod.ell", 2)),
+        (lambda d: set_path(d, ("machine", "hexapod", "stroke"), [250.0]), ("machine.hexapod.stroke", 2)),
+        (lambda d: del_path(d, ("tool", "radius")), ("tool.radius", 2)),
+        (lambda d: None, (None, 0)),
+    ],
+)
+def test_subprocess_exit_codes_and_one_line(tmp_path, mutate, expect):
+    key, code = expect
+    data = copy.deepcopy(BASE)
+    mutate(data)
+    case = write_case(tmp_path, data, rows=ROWS)
+    out = tmp_path / "out"
+    res = run_subprocess(["run", str(case), "--out", str(out), "--quiet"])
+    assert res.code == code, res
+    assert "Traceback" not in res.stderr
+    if code == 2:
+        lines = res.stderr.splitlines()
+        assert len(lines) == 1 and lines[0].startswith("psk-verify: error: ") and str(case) in lines[0] and key in lines[0], res.stderr
+        assert not out.exists()
+    else:
+        assert res.stderr == ""
+
+
+def test_subprocess_bad_cl_line(tmp_path):
+    rows = [[repr(float(x)) for x in r] for r in ROWS]
+    rows[4][2] = "12,5"  # decimal comma: 7 fields on line 6
+    case = write_case(tmp_path, copy.deepcopy(BASE), rows=cl_text(rows))
+    res = run_subprocess(["run", str(case), "--out", str(tmp_path / "out"), "--quiet"])
+    assert res.code == 2 and res.stderr.count("\n") == 1, res
+    assert f"{tmp_path / 'cl.csv'}: line 6:" in res.stderr
+
+
+# --------------------------------------------------------------------------------------
+# the slow suite: the same properties, many more examples
+# --------------------------------------------------------------------------------------
+@pytest.mark.slow
+@given(element_path(NUMERIC_PATHS), st.one_of(NON_FINITE, EXTREME, st.floats(allow_nan=True, allow_infinity=True), st.integers(-(2**63), 2**63 - 1)))
+@SLOW
+def test_slow_any_number_anywhere(where, value):
+    path, idx = where
+    data = copy.deepcopy(BASE)
+    _set_element(data, path, idx, value)
+    res, case, *rest = _run_case(data)
+    check_common(res, case, *rest)
+    if isinstance(value, float) and not math.isfinite(value):
+        assert res.code == 2
+        assert_names_key(res, case, dotted(path))
+
+
+@pytest.mark.slow
+@given(odd_but_valid_cl())
+@SLOW
+def test_slow_odd_valid_cl_files(mutation):
+    rows, kind = mutation
+    res, *rest = _run_case(copy.deepcopy(BASE), rows=rows)
+    check_common(res, *rest)
+    assert res.code in (0, 1)
+
+
+@pytest.mark.slow
+@given(bad_cl())
+@SLOW
+def test_slow_malformed_cl_rows(mutation):
+    text, line, how = mutation
+    res, case, *rest = _run_case(copy.deepcopy(BASE), rows=text)
+    check_common(res, case, *rest)
+    assert res.code == 2 and f"line {line}:" in res.error_lines[0]
