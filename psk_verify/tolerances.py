@@ -6,9 +6,9 @@ here, with its unit. A case may override the user-facing ones in its
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
-__all__ = ["Tolerances", "DEFAULT_TOLERANCES"]
+__all__ = ["Tolerances", "DEFAULT_TOLERANCES", "tolerances_from_case", "CASE_KEYS"]
 
 
 @dataclass(frozen=True)
@@ -72,3 +72,25 @@ class Tolerances:
 
 
 DEFAULT_TOLERANCES = Tolerances()
+
+
+CASE_KEYS = ("gouge_mm", "excess_mm", "scallop_mm", "chord_mm", "zmap_grid_mm", "contact_mm", "region_margin_mm")
+"""The ``[tolerance]`` keys (mm, each > 0) a case may set, named as the fields; plus ``max_condition`` (>= 1)."""
+
+
+def tolerances_from_case(sec) -> Tolerances:
+    """Read ``[tolerance]`` (a :class:`psk_verify.casefile.Section`, possibly empty) over the defaults.
+
+    Every key of :data:`CASE_KEYS` is optional and must be a positive number
+    (mm); ``max_condition`` must be >= 1. A bad value raises ``InputError``
+    naming ``tolerance.<key>``.
+    """
+    kw = {}
+    for key in CASE_KEYS:
+        v = sec.number(key, None, positive=True, unit="mm")
+        if v is not None:
+            kw[key] = v
+    mc = sec.number("max_condition", None, minimum=1.0)
+    if mc is not None:
+        kw["max_condition"] = mc
+    return replace(DEFAULT_TOLERANCES, **kw)
