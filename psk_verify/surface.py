@@ -28,7 +28,6 @@ from typing import ClassVar
 
 import numpy as np
 
-from .errors import InputError
 
 __all__ = [
     "Surface",
