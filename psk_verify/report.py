@@ -1,21 +1,122 @@
-"""report.html (stub until the HTML report lands: it says so on the page)."""
+"""report.html: the verification report, one self-contained file.
+
+The page is rendered from :func:`psk_verify.report_model.report_model` through the
+Jinja2 template ``templates/report.html.j2`` with autoescape on, so case names and
+any user text appear as text. The charts and 3D views are drawn in the browser by
+plotly (its offline bundle, inlined from the installed ``plotly`` package) and
+``assets/report.js`` from the model's data, passed as JSON in a
+``<script type="application/json">`` block in which every ``<``, ``>`` and ``&`` is
+written as a ``\\u00XX`` escape (so neither ``</script>`` nor ``<!--`` can occur).
+
+Nothing is loaded from anywhere: every script and style is inline, the meshes are
+in the data block, and a Content-Security-Policy (``default-src 'none'``) makes the
+browser refuse any network or file load the page might still attempt.
+"""
 from __future__ import annotations
 
-import html
+import json
+import math
+import os
+import tempfile
+from functools import lru_cache
+from importlib import resources
 from pathlib import Path
+from typing import Any, Callable
+
+__all__ = ["write_report", "render_report", "CSP", "json_for_script"]
+
+# No network, no other files: inline scripts/styles, data: and blob: images (plotly's
+# downloads), workers from blob: (plotly's WebGL code does not need them, but allows it).
+# 'unsafe-eval': the plotly bundle compiles shader code with new Function().
+CSP = (
+    "default-src 'none'; script-src 'unsafe-inline' 'unsafe-eval'; style-src 'unsafe-inline'; "
+    "img-src data: blob:; font-src data:; connect-src 'none'; worker-src blob:; "
+    "base-uri 'none'; form-action 'none'"
+)
 
 
-def write_report(result, path: Path) -> None:
-    e = html.escape
-    rows = "".join(
-        f"<tr><td>{i}</td><td>{e(';'.join(result.reasons.step(i)))}</td></tr>" for i in list(map(int, (~result.ok).nonzero()[0]))[:200]
+def json_for_script(data: Any) -> str:
+    """JSON safe inside ``<script type="application/json">``: NaN refused, ``< > &``
+    and the JS line separators escaped (still valid JSON with the same value)."""
+    text = json.dumps(data, allow_nan=False, separators=(",", ":"), sort_keys=True)
+    return text.replace("<", "\\u003c").replace(">", "\\u003e").replace("&", "\\u0026").replace("\u2028", "\\u2028").replace("\u2029", "\\u2029")
+
+
+@lru_cache(maxsize=1)
+def _plotly_js() -> str:
+    from plotly.offline import get_plotlyjs
+
+    js = get_plotlyjs()
+    # a closing script tag inside the bundle would end the inline <script>
+    return js.replace("</script", "<\\/script")
+
+
+def _asset(name: str) -> str:
+    return resources.files("psk_verify").joinpath("assets", name).read_text(encoding="utf-8")
+
+
+@lru_cache(maxsize=1)
+def _environment():
+    import jinja2
+
+    env = jinja2.Environment(
+        loader=jinja2.PackageLoader("psk_verify", "templates"),
+        autoescape=True,  # every {{ }} is escaped unless marked |safe (only our own JS/CSS/JSON)
+        undefined=jinja2.StrictUndefined,
+        keep_trailing_newline=True,
     )
-    Path(path).write_text(
-        "<!doctype html><html><head><meta charset='utf-8'><title>psk_verify: "
-        + e(result.case.name)
-        + "</title></head><body><h1>"
-        + e(result.case.name)
-        + f": {e(result.verdict.upper())}</h1><p><strong>This is a placeholder report</strong>: the full HTML report "
-        "(charts, 3D view, gouge map) is not built yet. See summary.json and program.csv.</p>"
-        + f"<p>{result.steps} steps, {int((~result.ok).sum())} failed.</p><table><tr><th>step</th><th>reasons</th></tr>{rows}</table></body></html>\n"
+    return env
+
+
+def _fmt(x: Any, nd: int = 4) -> str:
+    if x is None:
+        return "—"
+    if isinstance(x, bool):
+        return "yes" if x else "no"
+    if isinstance(x, (int, float)) and math.isfinite(float(x)):
+        return f"{float(x):.{nd}f}"
+    return str(x)
+
+
+def _page_data(model: dict) -> dict:
+    """What the page's script needs: the model without the failure rows and the summary
+    (both are rendered as HTML tables, not duplicated in the data block)."""
+    data = {k: v for k, v in model.items() if k not in ("summary",)}
+    data["failures"] = {k: v for k, v in model["failures"].items() if k != "rows"}
+    return data
+
+
+def render_report(model: dict) -> str:
+    """The report page (a str) for a report model."""
+    env = _environment()
+    tpl = env.get_template("report.html.j2")
+    return tpl.render(
+        m=model,
+        csp=CSP,
+        css=_asset("report.css"),
+        app_js=_asset("report.js").replace("</script", "<\\/script"),
+        plotly_js=_plotly_js(),
+        data_json=json_for_script(_page_data(model)),
+        fmt=_fmt,
     )
+
+
+def write_report(result, path: str | Path, *, scene_exporter: Callable[[int], Any] | None = None) -> Path:
+    """Write ``report.html`` for a verification result (atomically: temp file, rename).
+
+    ``scene_exporter(step) -> trimesh.Scene`` gives the 3D view its meshes; see
+    :func:`psk_verify.report_model.report_model`.
+    """
+    from .report_model import report_model
+
+    path = Path(path)
+    html = render_report(report_model(result, scene_exporter=scene_exporter))
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
+            f.write(html)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
