@@ -1,0 +1,45 @@
+"""Results the report tests share: the paper cases, made small enough for a browser test.
+
+``paper_subset_cl(path, stride)`` writes a CL file (SPEC 8: header ``x,y,z,i,j,k``)
+holding every ``stride``-th step of the paper case's own raster, equator included,
+so that the failing paper case runs in seconds; the full case is a slow test.
+"""
+from __future__ import annotations
+
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from psk_verify.case import load_case
+from psk_verify.verify import load_toolpath, verify
+
+ROOT = Path(__file__).resolve().parent.parent
+CAP = ROOT / "cases" / "paper-ellipsoid-cap.toml"
+PAPER = ROOT / "cases" / "paper-ellipsoid.toml"
+PAPER_STRIDE = 150
+
+
+def write_cl(path: Path, cl: np.ndarray, axis: np.ndarray) -> Path:
+    data = np.hstack([np.asarray(cl, float), np.asarray(axis, float)])
+    with open(path, "w", encoding="utf-8", newline="\n") as fh:
+        fh.write("x,y,z,i,j,k\n")
+        np.savetxt(fh, data, fmt="%.17g", delimiter=",")
+    return path
+
+
+def paper_subset_cl(path: Path, stride: int = PAPER_STRIDE) -> Path:
+    tp = load_toolpath(load_case(PAPER))
+    idx = np.arange(0, len(tp.cl), stride)
+    return write_cl(path, np.asarray(tp.cl)[idx], np.asarray(tp.axis)[idx])
+
+
+@lru_cache(maxsize=None)
+def cap_result():
+    return verify(load_case(CAP))
+
+
+@lru_cache(maxsize=None)
+def paper_subset_result(tmpdir: str):
+    cl = paper_subset_cl(Path(tmpdir) / "paper-subset.csv")
+    return verify(load_case(PAPER), toolpath_override=cl)

@@ -1,0 +1,132 @@
+"""report.html in a real headless Chromium (Debian's ``chromium``), driven over CDP.
+
+Each page must load with no console error, no uncaught exception and no
+error-level log entry (CSP violations and failed loads are logged there), make
+no request but for its own file, show the verdict, and list exactly the failing
+steps of program.csv. Screenshots go to ``test-artifacts/`` (not compared).
+"""
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from psk_verify.cli import main
+from psk_verify.report import write_report
+
+from .browser import Browser
+from .report_cases import CAP, PAPER, cap_result, paper_subset_cl
+from .report_standins import scene_exporter, with_cut, with_scene
+
+pytestmark = pytest.mark.browser
+
+ARTIFACTS = Path(__file__).resolve().parent.parent / "test-artifacts"
+READY = "document.body.getAttribute('data-rendered') === 'ok'"
+
+
+@pytest.fixture(scope="module")
+def browser():
+    b = Browser()
+    yield b
+    b.close()
+
+
+def _failing_steps(program_csv: Path) -> list[int]:
+    with open(program_csv, newline="") as fh:
+        return [int(r["step"]) for r in csv.DictReader(fh) if r["ok"] == "0"]
+
+
+def _table_steps(browser) -> list[int]:
+    return browser.eval("Array.from(document.querySelectorAll('#failure-table tbody tr td:first-child')).map(td => parseInt(td.textContent, 10))")
+
+
+def _check_clean(page):
+    assert page.errors() == []
+    assert page.offpage_requests() == []
+
+
+def test_harness_sees_errors_and_requests(browser):
+    """The checks below could fail: a throwing page and a page loading a URL are caught."""
+    p = browser.open("data:text/html,<img src='http://127.0.0.1:9/x.png'><script>console.error('e1'); throw new Error('e2')</script>")
+    assert any("e1" in e for e in p.errors()) and any("e2" in e for e in p.errors())
+    assert p.offpage_requests() == ["http://127.0.0.1:9/x.png"]
+
+
+def test_cap_case_page(browser, tmp_path):
+    out = tmp_path / "cap"
+    assert main(["run", str(CAP), "--out", str(out), "--quiet"]) == 0
+    page = browser.open(out / "report.html", ready=READY)
+    _check_clean(page)
+    assert browser.eval("document.getElementById('verdict-text').textContent") == "PASS"
+    assert _table_steps(browser) == _failing_steps(out / "program.csv") == []
+    assert browser.eval("document.querySelectorAll('.js-plotly-plot').length") == 7  # six charts + 3D machine
+    # the page's own pose (JS: minimal rotation from t, A_j = CL + R(a_j + ell e_z)) equals
+    # the kinematic core's platform joints
+    r = cap_result()
+    for i in (0, 17, r.steps // 2, r.steps - 1):
+        A = np.array(browser.eval(f"window.pskPose({i}).A"))
+        np.testing.assert_allclose(A, r.poses.platform_joints[i], atol=2e-3)  # CL rounded to 1e-3 mm in the page
+    shot = browser.screenshot(ARTIFACTS / "report-cap.png")
+    assert shot.stat().st_size > 10_000
+
+
+def test_failing_paper_case_page(browser, tmp_path):
+    cl = paper_subset_cl(tmp_path / "paper-subset.csv")
+    out = tmp_path / "paper"
+    assert main(["run", str(PAPER), "--toolpath", str(cl), "--out", str(out), "--quiet"]) == 1
+    page = browser.open(out / "report.html", ready=READY)
+    _check_clean(page)
+    assert browser.eval("document.getElementById('verdict-text').textContent") == "FAIL"
+    want = _failing_steps(out / "program.csv")
+    assert len(want) > 0
+    assert _table_steps(browser) == want
+    assert browser.eval("document.getElementById('failed-count').textContent") == str(len(want))
+    # a step link selects the step: the 3D view and the table follow
+    s = want[len(want) // 2]
+    browser.eval(f"location.hash = 'step={s}'")
+    browser.pump(1.0)
+    assert browser.eval("document.getElementById('step-input').value") == str(s)
+    assert browser.eval(f"document.getElementById('fail-{s}').classList.contains('selected')")
+    assert browser.eval("document.getElementById('machine3d').layout.title.text").startswith(f"step {s} ")
+    _check_clean(browser.page)
+    browser.screenshot(ARTIFACTS / "report-paper-subset.png")
+
+
+def test_script_in_case_name_is_text_in_the_browser(browser, tmp_path):
+    import dataclasses
+
+    name = "<script>window.__pwned = 1</script><img src=x onerror=\"window.__pwned = 2\">"
+    r = cap_result()
+    r = dataclasses.replace(r, case=dataclasses.replace(r.case, name=name))
+    write_report(r, tmp_path / "report.html")
+    page = browser.open(tmp_path / "report.html", ready=READY)
+    _check_clean(page)
+    assert browser.eval("typeof window.__pwned") == "undefined"
+    assert browser.eval("document.getElementById('case-name').textContent") == name
+    assert browser.eval("document.querySelectorAll('#case-name *').length") == 0
+
+
+def test_scene_and_cut_sections_in_the_browser(browser, tmp_path):
+    r = with_scene(cap_result(), collide_steps=(3, 4))
+    r, _ = with_cut(r)
+    export = scene_exporter(r)
+    write_report(r, tmp_path / "report.html", scene_exporter=export)
+    page = browser.open(tmp_path / "report.html", ready=READY)
+    _check_clean(page)
+    assert browser.eval("document.querySelectorAll('#cut-table tbody tr').length") == 2
+    assert browser.eval("document.getElementById('cut3d').data.length") == 3  # part, gouges, excess
+    assert _table_steps(browser) == np.flatnonzero(~np.asarray(r.ok)).tolist()
+    # moving the exported spindle rigidly to another step in the page equals exporting it there
+    w = browser.eval("JSON.parse(document.getElementById('report-data').textContent).view.worst_step")
+    s = next(i for i in (10, 20, 30) if i != w and r.poses.reachable[i])
+    browser.eval(f"location.hash = 'step={s}'")
+    browser.pump(1.0)
+    got = browser.eval("(function(){var d=document.getElementById('machine3d').data.find(t=>t.name==='spindle_0');return [d.x,d.y,d.z];})()")
+    got = np.array(got, float).T
+    want = np.asarray(export(s).geometry["spindle"].vertices)
+    np.testing.assert_allclose(np.sort(got, axis=0), np.sort(want, axis=0), atol=5e-3)
+    _check_clean(browser.page)
+    browser.screenshot(ARTIFACTS / "report-scene-cut.png")
