@@ -79,34 +79,67 @@ def _safe_name(name: str) -> str:
     return keep or "case"
 
 
+def _table(headers: list[str], rows: list[list[str]], right: set[int] = frozenset()) -> list[str]:
+    """A plain-text table: columns padded to their widest cell, ``right`` right-aligned."""
+    cells = [headers] + rows
+    widths = [max(len(r[c]) for r in cells) for c in range(len(headers))]
+
+    def line(r):
+        return "  ".join(v.rjust(w) if c in right else v.ljust(w) for c, (v, w) in enumerate(zip(r, widths))).rstrip()
+
+    return [line(headers), "  ".join("-" * w for w in widths)] + [line(r) for r in rows]
+
+
 def console_summary(result, out: Path) -> str:
+    """The run in a few plain-text tables: verdict, worst margins, failures by kind."""
     from .outputs import summary
 
     s = summary(result)
     lines = [
-        f"case        {s['case']}",
-        f"verdict     {s['verdict'].upper()}",
-        f"steps       {s['steps']} ({s['failed_steps']} failed)  planner={s['planner']}  interpolation={s['interpolation']}",
-        f"table       {s['table']['moves']} move(s), offsets {_vec(s['table']['offset_min'])} .. {_vec(s['table']['offset_max'])} mm",
+        f"{s['case']}: {s['verdict'].upper()}",
+        f"  {s['steps']} steps, {s['failed_steps']} failed; planner {s['planner']}, interpolation {s['interpolation']}; "
+        f"table {s['table']['moves']} move(s), offsets {_vec(s['table']['offset_min'])} .. {_vec(s['table']['offset_max'])} mm",
     ]
     if s["first_failure"]:
         ff = s["first_failure"]
-        lines.append(f"first fail  step {ff['step']}: {';'.join(ff['reasons'])}")
-    if s["failures_by_kind"]:
-        lines.append("failures    " + ", ".join(f"{k} {v}" for k, v in s["failures_by_kind"].items()) + " (steps)")
+        lines.append(f"  first failure: step {ff['step']}: {';'.join(ff['reasons'])}")
     w = s.get("worst", {})
     if w:
-        lines.append("worst margins:")
-        lines.append(f"  stroke margin        {w['stroke_margin_mm']['value']:9.3f} mm   step {w['stroke_margin_mm']['step']}, leg {w['stroke_margin_mm']['leg']}")
-        lines.append(f"  base cone            {w['base_cone_deg']['value']:9.3f} deg  (limit {w['base_cone_deg']['limit']:g}) step {w['base_cone_deg']['step']}, leg {w['base_cone_deg']['leg']}")
-        lines.append(f"  platform cone        {w['platform_cone_deg']['value']:9.3f} deg  (limit {w['platform_cone_deg']['limit']:g}) step {w['platform_cone_deg']['step']}, leg {w['platform_cone_deg']['leg']}")
-        lines.append(f"  leg clearance (caps) {w['leg_clearance_capsule_mm']['value']:9.3f} mm   step {w['leg_clearance_capsule_mm']['step']}, legs {w['leg_clearance_capsule_mm']['pair']}")
-        lines.append(f"  Jacobian rcond       {w['rcond']['value']:9.3g}      (limit {w['rcond']['limit']:g}) step {w['rcond']['step']}")
+        def row(name, rec, unit, limit, where, fmt="{:.3f}"):
+            return [name, fmt.format(rec["value"]) + (" " + unit if unit else ""), limit, str(rec["step"]), where]
+
+        rows = [
+            row("stroke margin", w["stroke_margin_mm"], "mm", ">= 0", f"leg {w['stroke_margin_mm']['leg']}"),
+            row("base joint angle", w["base_cone_deg"], "deg", f"<= {w['base_cone_deg']['limit']:g}", f"leg {w['base_cone_deg']['leg']}"),
+            row("platform joint angle", w["platform_cone_deg"], "deg", f"<= {w['platform_cone_deg']['limit']:g}", f"leg {w['platform_cone_deg']['leg']}"),
+            row("leg clearance (capsule)", w["leg_clearance_capsule_mm"], "mm", "> 0", f"legs {w['leg_clearance_capsule_mm']['pair']}"),
+            row("table travel margin", w["travel_margin_mm"], "mm", "> 0", ""),
+            row("Jacobian rcond", w["rcond"], "", f">= {w['rcond']['limit']:g}", "", fmt="{:.3g}"),
+        ]
+        sc = s.get("scene") or {}
+        if "min_clearance" in sc and isinstance(sc["min_clearance"], dict):
+            rows.append(row("min clearance (scene)", sc["min_clearance"], "mm", "> 0", str(sc["min_clearance"].get("pair", ""))))
+        lines.append("")
+        lines += ["  " + x for x in _table(["worst", "value", "limit", "step", "where"], rows, right={1, 3})]
+    failures = dict(s["failures_by_kind"])
+    for k, v in s["failures"].items():
+        if k in ("excess", "scallop"):
+            failures[k] = v
+    if failures:
+        lines.append("")
+        lines += ["  " + x for x in _table(["failure", "steps"], [[k, str(v)] for k, v in failures.items()], right={1})]
+    cut = s.get("cut") or {}
+    if cut:
+        keys = [k for k in ("max_gouge_mm", "max_excess_mm", "scallop_max_mm") if isinstance(cut.get(k), (int, float))]
+        if keys:
+            lines.append("")
+            lines += ["  " + x for x in _table(["cut", "mm"], [[k.removesuffix("_mm").replace("_", " "), f"{cut[k]:.4f}"] for k in keys], right={1})]
     eq = s["eq34"]
-    lines.append(f"eq 34       literal check fails on {eq['literal_fail_steps']} step(s); true distance on those pairs fails on {eq['true_fail_steps_same_pairs']} (reported, never decides)")
+    lines.append("")
+    lines.append(f"  eq 34 (as printed) fails on {eq['literal_fail_steps']} step(s); the true distance on those pairs on {eq['true_fail_steps_same_pairs']} (reported, never decides)")
     for n in s["notes"]:
-        lines.append(f"note        {n}")
-    lines.append(f"outputs     {out}/summary.json, program.csv, report.html")
+        lines.append(f"  note: {n}")
+    lines.append(f"  outputs: {out}/summary.json, program.csv, report.html")
     return "\n".join(lines) + "\n"
 
 
