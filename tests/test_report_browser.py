@@ -130,3 +130,36 @@ def test_scene_and_cut_sections_in_the_browser(browser, tmp_path):
     np.testing.assert_allclose(np.sort(got, axis=0), np.sort(want, axis=0), atol=5e-3)
     _check_clean(browser.page)
     browser.screenshot(ARTIFACTS / "report-scene-cut.png")
+
+
+def test_real_scene_in_the_page(browser, tmp_path):
+    """The collision scene as it is (psk_verify.scene on the cap case, no sweep): its
+    clearances drive the clearance chart and its exported meshes the 3D view."""
+    import dataclasses
+
+    from psk_verify.bodies import MachineArrays, scene_geometry_for
+    from psk_verify.scene import Scene, check_scene, export_scene
+
+    r = cap_result()
+    machine = MachineArrays.coerce(r.case.machine, r.case.workpiece_origin)
+    scene = Scene(scene_geometry_for(r.case), machine)
+    motion = r.motion()
+    res = check_scene(scene, machine, motion, sweep=False)
+    r = dataclasses.replace(r, scene=res)
+    write_report(r, tmp_path / "report.html", scene_exporter=lambda i: export_scene(scene, machine, motion.steps, i))
+    page = browser.open(tmp_path / "report.html", ready=READY)
+    _check_clean(page)
+    data = browser.eval("JSON.parse(document.getElementById('report-data').textContent)")
+    w = data["view"]["worst_step"]
+    assert data["view"]["scene"]["step"] == w
+    names = {b["body"] for b in data["view"]["scene"]["bodies"]}
+    assert {"base", "platform", "spindle", "ball", "part", "leg1"} <= names
+    # the chart's minimum is the scene's, held by the scene's pair
+    ch = next(c for c in data["charts"] if c["id"] == "clearance")
+    i = int(np.argmin(res.min_clearance))
+    k = ch["traces"][0]["x"].index(i)
+    assert ch["traces"][0]["y"][k] == pytest.approx(res.min_clearance[i], abs=1e-3)
+    assert ch["pair_names"][ch["traces"][0]["pair"][k]] == res.min_pair[i]
+    shown = browser.eval("document.getElementById('machine3d').data.map(t => t.name)")
+    assert "ball_0" in shown and "spindle_0" in shown
+    browser.screenshot(ARTIFACTS / "report-cap-scene.png")
