@@ -43,3 +43,11 @@ def cap_result():
 def paper_subset_result(tmpdir: str):
     cl = paper_subset_cl(Path(tmpdir) / "paper-subset.csv")
     return verify(load_case(PAPER), toolpath_override=cl)
+
+
+def tiny_unreachable_result(tmpdir: str):
+    """Five steps of the cap machine, step 2 with t = -t0 (``unreachable``: no pose)."""
+    cl = np.array([[0, 0, 22.5], [1, 0, 22.5], [2, 0, 22.4], [3, 0, 22.3], [4, 0, 22.2]], float)
+    ax = np.array([[0, 0, 1], [0, 0, 1], [0, 0, -1], [np.sin(0.2), 0, np.cos(0.2)], [0, 0, 1]], float)
+    path = write_cl(Path(tmpdir) / "tiny-unreachable.csv", cl, ax)
+    return verify(load_case(CAP), toolpath_override=path)

@@ -18,7 +18,7 @@ from psk_verify.cli import main
 from psk_verify.report import write_report
 
 from .browser import Browser
-from .report_cases import CAP, PAPER, cap_result, paper_subset_cl
+from .report_cases import CAP, PAPER, cap_result, paper_subset_cl, tiny_unreachable_result
 from .report_standins import scene_exporter, with_cut, with_scene
 
 pytestmark = pytest.mark.browser
@@ -96,10 +96,12 @@ def test_failing_paper_case_page(browser, tmp_path):
 
 
 def test_script_in_case_name_is_text_in_the_browser(browser, tmp_path):
+    """A case name holding markup shows as text and runs nothing; an unreachable step
+    (t = -t0, no pose) can be shown without a script error."""
     import dataclasses
 
     name = "<script>window.__pwned = 1</script><img src=x onerror=\"window.__pwned = 2\">"
-    r = cap_result()
+    r = tiny_unreachable_result(str(tmp_path))
     r = dataclasses.replace(r, case=dataclasses.replace(r.case, name=name))
     write_report(r, tmp_path / "report.html")
     page = browser.open(tmp_path / "report.html", ready=READY)
@@ -107,6 +109,13 @@ def test_script_in_case_name_is_text_in_the_browser(browser, tmp_path):
     assert browser.eval("typeof window.__pwned") == "undefined"
     assert browser.eval("document.getElementById('case-name').textContent") == name
     assert browser.eval("document.querySelectorAll('#case-name *').length") == 0
+    assert browser.eval("document.title").startswith("psk_verify: " + name)
+    assert _table_steps(browser) == [2]
+    for s in (2, 3):
+        browser.eval(f"location.hash = 'step={s}'")
+        browser.pump(0.5)
+        assert browser.eval("document.getElementById('step-input').value") == str(s)
+    _check_clean(browser.page)
 
 
 def test_scene_and_cut_sections_in_the_browser(browser, tmp_path):

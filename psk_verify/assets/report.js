@@ -36,6 +36,7 @@
   /** The pose at step i: R, platform origin p = CL + ell t, platform joints A_j in H0. */
   function pose(i) {
     var V = D.view, cl = D.steps.cl[i], t = D.steps.axis[i];
+    if (1 + t[2] < 1e-9) return null;  // t = -t0: no pose (the step is 'unreachable')
     var R = rotation(t, V.twist_deg);
     var p = add(cl, scale(t, V.ell));
     var A = V.platform_joints.map(function (a) { return add(p, apply(R, a)); });
@@ -109,6 +110,7 @@
 
   function machineTraces(i) {
     var V = D.view, P = pose(i), w = V.scene ? V.scene.step : null, traces = [];
+    if (!P || (V.scene && !pose(w))) return traces;
     var legs = {type: "mesh3d", name: "legs", x: [], y: [], z: [], i: [], j: [], k: [], color: "#5a6ec8", opacity: 1, flatshading: true, hoverinfo: "name"};
     var showSceneLegs = V.scene && i === w;
     if (!showSceneLegs) V.base_joints.forEach(function (B, j) { cylinder(B, P.A[j], V.leg_diameter / 2, 12, legs); });
