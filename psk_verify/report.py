@@ -78,6 +78,25 @@ def _fmt(x: Any, nd: int = 4) -> str:
     return str(x)
 
 
+def _details(details: list[dict]) -> str:
+    """A failure row's numbers, grouped by kind: ``platform_cone 1: -3.2, 4: -1.0 deg margin``."""
+    groups: dict[str, list[dict]] = {}
+    for d in details:
+        groups.setdefault(d["code"].partition(":")[0], []).append(d)
+    parts = []
+    for kind, ds in groups.items():
+        vals = []
+        for d in ds:
+            arg = d["code"].partition(":")[2]
+            v = d["value"]
+            num = "" if v is None else (f"{v:.3g}" if d["unit"] == "rcond" else f"{v:.3f}")
+            vals.append(" ".join(x for x in (arg + (":" if arg and num else ""), num) if x))
+        unit = next((d["unit"] for d in ds if d["value"] is not None), "")
+        body = ", ".join(v for v in vals if v)
+        parts.append(" ".join(x for x in (kind, body, unit) if x))
+    return "; ".join(parts)
+
+
 def _page_data(model: dict) -> dict:
     """What the page's script needs: the model without the failure rows and the summary
     (both are rendered as HTML tables, not duplicated in the data block)."""
@@ -98,6 +117,7 @@ def render_report(model: dict) -> str:
         plotly_js=_plotly_js(),
         data_json=json_for_script(_page_data(model)),
         fmt=_fmt,
+        details=_details,
     )
 
 
