@@ -135,6 +135,9 @@ def write_report(result, path: str | Path, *, scene_exporter: Callable[[int], An
     try:
         with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
             f.write(html)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes it 0600; a report is for reading
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

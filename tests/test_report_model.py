@@ -332,6 +332,9 @@ def test_write_report_cap_case(tmp_path):
     assert 'id="verdict-text">PASS<' in page
     assert "Every step is feasible and safe." in page
     assert [f.name for f in tmp_path.iterdir()] == ["report.html"]  # no temporary left
+    umask = os.umask(0)
+    os.umask(umask)
+    assert p.stat().st_mode & 0o777 == 0o666 & ~umask  # like any file the user writes, not 0600
 
 
 # ----------------------------------------------------------------------------- gold
