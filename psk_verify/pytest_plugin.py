@@ -99,6 +99,11 @@ STAGE_OF_FAMILY: dict[str, str] = {
 
 STAGES = ("scene", "cut")
 CUT_LIMITS = ("max_gouge_mm", "max_excess_mm", "max_scallop_mm")
+CUT_METRIC_NAMES = {  # expect key -> names the cut's summary may use for it
+    "max_gouge_mm": ("max_gouge_mm",),
+    "max_excess_mm": ("max_excess_mm",),
+    "max_scallop_mm": ("max_scallop_mm", "scallop_max_mm"),
+}
 FIRST_FAILURES_SHOWN = 5
 
 
@@ -447,14 +452,17 @@ def _in(r: tuple[int, int], v: int) -> bool:
     return r[0] <= v <= r[1]
 
 
-def _cut_metric(cut: Any, name: str) -> float | None:
-    """A cut limit's measured value: ``cut.summary()[name]`` or ``cut.<name>``."""
-    if hasattr(cut, "summary"):
-        s = cut.summary()
-        if isinstance(s, dict) and name in s and s[name] is not None:
+def _cut_metric(cut: Any, key: str) -> float | None:
+    """A cut limit's measured value: ``cut.summary()[name]`` or ``cut.<name>``, for the
+    names in :data:`CUT_METRIC_NAMES` (``max_scallop_mm`` is the cut's ``scallop_max_mm``)."""
+    s = cut.summary() if hasattr(cut, "summary") else {}
+    for name in CUT_METRIC_NAMES[key]:
+        if isinstance(s, dict) and s.get(name) is not None:
             return float(s[name])
-    v = getattr(cut, name, None)
-    return None if v is None else float(v)
+        v = getattr(cut, name, None)
+        if v is not None:
+            return float(v)
+    return None
 
 
 def compare_result(e: Expectation, result: Any) -> list[str]:

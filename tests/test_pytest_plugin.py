@@ -237,3 +237,59 @@ def test_expectation_infers_the_stages_it_needs():
     assert parse_expect({"verdict": "pass", "must_exclude": ["stroke"]}, "f.toml").stages() == ()
     with pytest.raises(InputError, match=r"f.toml: expect.exit_status: exit_status = 1 contradicts verdict"):
         parse_expect({"verdict": "pass", "exit_status": 1}, "f.toml")
+
+
+class _FakeCut:
+    """Stands in for a cut record: only the figures the plugin reads."""
+
+    def __init__(self, **figures):
+        self.figures = figures
+
+    def summary(self):
+        return dict(self.figures)
+
+
+@pytest.fixture(scope="module")
+def cap_result():
+    from psk_verify.case import load_case
+    from psk_verify.verify import verify
+
+    return verify(load_case(REPO / "cases" / "paper-ellipsoid-cap.toml"))
+
+
+def test_later_stages_join_through_their_codes(cap_result):
+    """Codes a later stage adds to the ReasonTable / part_failures are compared like the
+    core's: here steps 3 and 7 get a scene code and the part an ``excess`` count."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from psk_verify.pytest_plugin import compare_result
+
+    n = cap_result.steps
+    flags = np.zeros((n, 2), bool)
+    flags[[3, 7], 0] = True
+    flags[7, 1] = True
+    reasons = cap_result.reasons.extend(["collision:spindle-fixture", "swept:holder-fixture"], flags)
+    r = replace(cap_result, reasons=reasons, part_failures={"excess": 4}, scene=object())
+    e = parse_expect({
+        "verdict": "fail", "must_include": ["collision", "excess"], "first_failure_step": 3,
+        "counts": {"collision:*-fixture": 2, "swept": 1, "excess": 4, "collision:spindle-fixture": [2, 2]},
+        "first_failure_includes": ["collision:spindle-fixture"],
+    }, "f.toml")
+    assert compare_result(e, r) == []
+    e = parse_expect({"verdict": "fail", "must_exclude": ["swept"], "counts": {"collision": [3, 9]}}, "f.toml")
+    assert compare_result(e, r) == ["must_exclude 'swept': occurred: swept:holder-fixture (1)", "counts 'collision': expected [3, 9], got 2"]
+
+
+def test_cut_limits_read_the_cut_figures(cap_result):
+    from dataclasses import replace
+
+    from psk_verify.pytest_plugin import compare_result
+
+    r = replace(cap_result, cut=_FakeCut(max_gouge_mm=0.4, max_excess_mm=0.05, scallop_max_mm=0.07))
+    e = parse_expect({"verdict": "pass", "max_gouge_mm": 0.3, "max_excess_mm": 0.1, "max_scallop_mm": 0.0505}, "f.toml")
+    assert compare_result(e, r) == ["max_gouge_mm: expected <= 0.3, got 0.4", "max_scallop_mm: expected <= 0.0505, got 0.07"]
+    # without a cut record the limits are not compared here; check_case reports the stage missing
+    assert compare_result(e, cap_result) == []
+    assert e.stages() == ("cut",)
