@@ -155,6 +155,16 @@ def test_psk_out_keeps_outputs_and_the_comparison(pytester, run):
     assert "refused (exit status 2)" in refused and "base joints 4 and 5 coincide" in refused
 
 
+def test_psk_out_keeps_cases_of_the_same_name_apart(pytester, run):
+    write(pytester, "cases/a/cap.toml", CAP)
+    write(pytester, "cases/b/cap.toml", CAP)
+    run("cases", "--psk-out", "kept").assert_outcomes(passed=2)
+    kept = pytester.path / "kept"
+    assert sorted(p.name for p in kept.iterdir()) == ["paper-ellipsoid-cap", "paper-ellipsoid-cap-2"]
+    cases = {json.loads((d / "summary.json").read_text())["case_file"] for d in kept.iterdir()}
+    assert len(cases) == 2
+
+
 def test_refused_input_is_checked_by_message(pytester, run):
     write(pytester, "cases/printed.toml", PRINTED)
     write(pytester, "cases/printed-wrong.toml", with_expect(PRINTED, 'exit_status = 2\nerror_contains = "legs 1 and 2 cross"'))
