@@ -268,15 +268,18 @@ def ball_path(motion, chord_mm: float, max_sub: int = 64) -> tuple[np.ndarray, n
     return pts, axes, np.repeat(steps, nsub)
 
 
-def merge_straight_runs(points: np.ndarray, delta: float, axes: np.ndarray | None = None, lever: float = 0.0,
-                        max_run: int = 64) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def merge_straight_runs(points: np.ndarray, delta: float, axes: np.ndarray | None = None,
+                        lever: float | np.ndarray = 0.0, max_run: int = 64) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Merge consecutive path segments into chords where every sample lies within ``delta``.
 
     Returns ``(i0 (K,), i1 (K,), shrink (K,))``: capsule k is the chord from
     sample ``i0[k]`` to ``i1[k]`` with the cutter shrunk by ``shrink[k]``, the
     largest distance of a merged sample from its chord plus ``lever`` times the
     largest angle (rad) between the run's tool axes and its end axes (so that
-    a cutter point ``lever`` mm up the axis moves by at most that much): each
+    a cutter point ``lever`` mm up the axis moves by at most that much; the
+    ball itself does not change under a turn about its centre, so ``lever`` is
+    the height of the highest flute point that can reach the stock, a scalar
+    or one value per sample, the run using its largest): each
     merged capsule lies inside the union of the capsules it replaces, to first
     order in the axis change. ``delta = 0`` merges exactly straight, constant-axis runs.
     """
@@ -286,12 +289,15 @@ def merge_straight_runs(points: np.ndarray, delta: float, axes: np.ndarray | Non
     if M < 2:
         return np.zeros(0, int), np.zeros(0, int), np.zeros(0)
 
+    lev = np.broadcast_to(np.asarray(lever, float), (M,))
+
     def dev(i, j):
         d = _max_chord_dev(P, i, j)
-        if A is not None and lever > 0:
+        lv = float(lev[i:j + 1].max())
+        if A is not None and lv > 0:
             ca = np.clip(A[i:j + 1] @ A[i], -1, 1).min()
             cb = np.clip(A[i:j + 1] @ A[j], -1, 1).min()
-            d += lever * float(np.arccos(min(ca, cb)))
+            d += lv * float(np.arccos(min(ca, cb)))
         return d
 
     starts, ends, shr = [], [], []
@@ -760,15 +766,9 @@ def simulate_cut(motion, surface, tool: Tool, stock: Stock, tolerances: Toleranc
     gouge, depth = gouge_attribution(motion, surface, R, tol.gouge_mm, resolution=tol.gouge_resolution_mm)
     timings["gouge"] = time.perf_counter() - t
 
-    # 2. the path, the cutter, the capsules
+    # 2. the path; the initial stock as height fields: fine over the ball's reach, coarse over the bodies'
     t = time.perf_counter()
     path_pts, path_axes, owner = ball_path(motion, 0.25 * tol.chord_mm)
-    merge_delta = 0.25 * tol.chord_mm
-    cutter, chord_err, nu, edge = cutter_polytope(tool, tol.chord_mm - merge_delta)
-    i0, i1, shrink = merge_straight_runs(path_pts, merge_delta, path_axes, lever=float(tool.flute_length))
-    faceting = chord_err + float(np.max(shrink, initial=0.0))
-
-    # 3. the initial stock as height fields: fine over the ball's reach, coarse over the bodies'
     zm = _initial_zmap(stock, surface, path_pts, R + 4 * tol.zmap_grid_mm, tol.zmap_grid_mm)
     z0 = zm.z.copy()
     outer = _initial_zmap(stock, surface, path_pts, tool.length_to_spindle_mm + 0.5 * tool.holder_diameter,
@@ -776,13 +776,24 @@ def simulate_cut(motion, surface, tool: Tool, stock: Stock, tolerances: Toleranc
     outer_max = RangeMax(outer)
     timings["setup"] = time.perf_counter() - t
 
-    # 4. manifold cut; each swept cutter clipped above the highest stock under it
+    # 3. capsules: merge straight runs (up to a quarter of the chord budget), the cutter gets the rest;
+    #    each swept cutter is clipped above the highest stock under it (+ one polytope edge + one coarse cell)
     report("manifold", 0.1)
     t = time.perf_counter()
+    fl = float(tool.flute_length)
+    reach_pt = R + fl * np.hypot(path_axes[:, 0], path_axes[:, 1])
+    top_pt = outer_max.query(path_pts[:, :2] - reach_pt[:, None], path_pts[:, :2] + reach_pt[:, None])
+    edge_max = cutter_polytope(tool, tol.chord_mm)[3]  # the coarsest cutter allowed has the longest edges
+    margin = edge_max + outer.g
+    lever = np.clip(top_pt + margin - path_pts[:, 2], 0.0, fl)
+    i0, i1, shrink = merge_straight_runs(path_pts, 0.25 * tol.chord_mm, path_axes, lever=lever)
+    used = float(np.max(shrink, initial=0.0))
+    cutter, chord_err, nu, edge = cutter_polytope(tool, tol.chord_mm - used)
+    faceting = chord_err + used
     c0, c1 = path_pts[i0], path_pts[i1]
-    reach = R + float(tool.flute_length)
-    top = outer_max.query(np.minimum(c0, c1)[:, :2] - reach, np.maximum(c0, c1)[:, :2] + reach)
-    clip_z = top + edge + outer.g
+    reach = np.maximum(reach_pt[i0], reach_pt[i1])
+    top = outer_max.query(np.minimum(c0, c1)[:, :2] - reach[:, None], np.maximum(c0, c1)[:, :2] + reach[:, None])
+    clip_z = top + margin
     stock_m = stock_manifold(stock, surface, tol.chord_mm)
     mc = manifold_cut(stock_m, c0, c1, cutter, axes0=path_axes[i0], axes1=path_axes[i1], scale=(R - shrink) / R,
                       clip_z=clip_z, workers=workers)
