@@ -107,7 +107,7 @@ def cc_samples(path_pts: np.ndarray, owner: np.ndarray, surface, spacing: float 
 
     Returns ``cc (S, 3)`` and a pass label per sample. Passes break where the
     path turns by more than 60 degrees or a segment is over 3x the median
-    length (a link move is its own pass).
+    length; a "pass" of fewer than 3 segments is a link move and labelled -1.
     """
     P = np.asarray(path_pts, float)
     if len(P) < 2:
@@ -121,6 +121,8 @@ def cc_samples(path_pts: np.ndarray, owner: np.ndarray, surface, spacing: float 
     jump = L > 3 * med
     brk = turn | jump | np.r_[False, jump[:-1]]
     label = np.cumsum(brk)
+    size = np.bincount(label)
+    label = np.where(size[label] < 3, -1, label)
     n = np.maximum(1, np.ceil(L / spacing)).astype(int)
     segi = np.repeat(np.arange(len(L)), n)
     t = np.concatenate([np.arange(m) / m for m in n])
@@ -133,8 +135,11 @@ def cc_samples(path_pts: np.ndarray, owner: np.ndarray, surface, spacing: float 
 def estimate_region_margin(cc: np.ndarray, label: np.ndarray, k: int = 48) -> float:
     """Half the median distance from a contact sample to the nearest one of another pass.
 
-    With a single pass (no neighbour), returns 0: only the contact line itself.
+    Link moves (label -1) take no part. With a single pass (no neighbour),
+    returns 0: only the contact line itself.
     """
+    keep = label >= 0
+    cc, label = cc[keep], label[keep]
     if len(cc) < 2 or len(np.unique(label)) < 2:
         return 0.0
     tree = cKDTree(cc)

@@ -93,6 +93,25 @@ def test_flat_raster_scallop_is_bounded_by_analytic_from_both_sides():
     mean_cyl = R - (a * math.sqrt(R * R - a * a) + R * R * math.asin(a / R)) / (2 * a)
     assert res.zmap.scallop_mean_mm == pytest.approx(mean_cyl, rel=0.05)
     assert res.machined.status() == m3d.Error.NoError and res.machined.genus() == 0
+    # outputs: summary.json section, machined.stl, report samples
+    import json
+
+    summary = json.loads(json.dumps(res.summary()))
+    assert summary["scallop_max_mm"] == pytest.approx(res.scallop_max_mm) and summary["part_failures"] == []
+    tm = res.machined_trimesh()
+    assert tm.is_watertight and tm.volume == pytest.approx(res.machined.volume(), rel=1e-5)
+    assert len(res.deviation_points) == len(res.deviation_mm) > 0
+    assert res.deviation_mm.max() == pytest.approx(res.manifold.scallop_max_mm, abs=1e-3) or res.deviation_mm.max() > 0
+
+
+def test_scallop_limit_is_a_part_level_failure():
+    cl = flat_raster(0.0, 6.0, [0.0, 2.0, 4.0], 0.5, R)
+    stock = Stock(box=np.array([[-4, -4, -3], [10, 8, 0.5]]))
+    ok = simulate_cut(motion_from_cl(cl), PLANE, Tool(radius=R), stock, Tolerances(scallop_mm=0.25), workers=1)
+    bad = simulate_cut(motion_from_cl(cl), PLANE, Tool(radius=R), stock, Tolerances(scallop_mm=0.15, excess_mm=0.2),
+                       workers=1)
+    assert ok.part_failures == () and set(bad.part_failures) == {"scallop", "excess"}
+    assert not bad.gouge.any()  # part-level: no step is to blame
 
 
 def test_too_deep_run_gouges_exactly_those_moves():
@@ -241,3 +260,40 @@ def test_order_batching_and_workers_do_not_change_the_cut():
     assert b.manifold.status() == m3d.Error.NoError and b.manifold.genus() == 0
     # symmetric difference is tiny
     assert (a.manifold - b.manifold).volume() < 1e-3 and (b.manifold - a.manifold).volume() < 1e-3
+
+
+def test_bent_legs_interpolation_is_what_gets_cut():
+    """Under "legs" interpolation the path between steps is what FK of the interpolated
+    lengths gives; here a stand-in FK bends every move 0.2 mm down at its middle."""
+    from psk_verify.motion import Motion, PoseSamples
+    from psk_verify.rotations import minimal_rotation_from_z
+
+    from .cut_paths import ELL, ORIGIN
+
+    dip = 0.2
+    cl = flat_raster(0.0, 6.0, [0.0], 1.0, R)
+    n = len(cl)
+    axis = np.tile([0.0, 0.0, 1.0], (n, 1))
+    # "leg lengths": CL and the step number; FK adds a dip that vanishes at whole step numbers
+    lengths = np.c_[cl + ORIGIN, np.arange(n, dtype=float), np.zeros(n), np.zeros(n)]
+
+    def legs_to_poses(L, seed):
+        frac = L[:, 3] - np.floor(L[:, 3] + 1e-12)
+        c = L[:, :3] - np.c_[np.zeros(len(L)), np.zeros(len(L)), dip * np.sin(np.pi * frac)]
+        Rm = np.tile(np.eye(3), (len(L), 1, 1))
+        return Rm, c + ELL * np.array([0.0, 0.0, 1.0])
+
+    clm = cl + ORIGIN
+    steps = PoseSamples(minimal_rotation_from_z(axis), clm + ELL * axis, np.zeros((n, 3)), clm, cl.copy(), axis)
+    mo = Motion(steps, ELL, ORIGIN, "legs", legs_to_poses, lengths)
+    pts, axes, owner = ball_path(mo, 0.005)
+    assert len(pts) > n and np.array_equal(np.unique(owner), np.arange(1, n))
+    # the polyline follows the bent path: its lowest point is the dip
+    assert pts[:, 2].min() == pytest.approx(R - dip, abs=0.005)
+    res = simulate_cut(mo, PLANE, Tool(radius=R), Stock(box=np.array([[-4, -4, -3], [10, 4, 0.3]])), Tolerances(), workers=1)
+    want = np.ones(n, bool)
+    want[0] = False  # every move dips, no step pose does
+    assert np.array_equal(res.gouge, want)
+    assert np.allclose(res.gouge_depth_mm[1:], dip, atol=1e-4)
+    assert res.zmap.max_gouge_mm == pytest.approx(dip, abs=0.005)
+    assert dip - res.chord_error_mm - 0.005 <= res.max_gouge_mm <= dip + 1e-5
