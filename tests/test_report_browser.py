@@ -172,3 +172,38 @@ def test_real_scene_in_the_page(browser, tmp_path):
     shown = browser.eval("document.getElementById('machine3d').data.map(t => t.name)")
     assert "ball_0" in shown and "spindle_0" in shown
     browser.screenshot(ARTIFACTS / "report-cap-scene.png")
+
+
+@pytest.mark.slow
+def test_real_cut_and_scene_in_the_page(browser, tmp_path):
+    """The real cut (psk_verify.cut, both methods) and scene on the first 200 cap steps:
+    the page shows both methods' numbers and the machined part coloured by deviation."""
+    import dataclasses
+
+    from psk_verify.bodies import MachineArrays, scene_geometry_for
+    from psk_verify.case import load_case
+    from psk_verify.cut import simulate_cut
+    from psk_verify.scene import Scene, check_scene, export_scene
+    from psk_verify.verify import load_toolpath, verify
+
+    from .report_cases import write_cl
+
+    case = load_case(CAP)
+    tp = load_toolpath(case)
+    cl = write_cl(tmp_path / "cap200.csv", np.asarray(tp.cl)[:200], np.asarray(tp.axis)[:200])
+    r = verify(case, toolpath_override=cl)
+    motion = r.motion()
+    cut = simulate_cut(motion, case.surface, case.tool, case.stock, case.tolerances)
+    machine = MachineArrays.coerce(case.machine, case.workpiece_origin)
+    scene = Scene(scene_geometry_for(case), machine)
+    r = dataclasses.replace(r, cut=cut, scene=check_scene(scene, machine, motion, sweep=False))
+    write_report(r, tmp_path / "report.html", scene_exporter=lambda i: export_scene(scene, machine, motion.steps, i))
+    page = browser.open(tmp_path / "report.html", ready=READY)
+    _check_clean(page)
+    rows = browser.eval("Array.from(document.querySelectorAll('#cut-table tbody tr')).map(tr => Array.from(tr.cells).map(c => c.textContent))")
+    assert [row[0] for row in rows] == ["manifold", "zmap"]
+    assert float(rows[0][2]) == pytest.approx(cut.manifold.max_excess_mm, abs=1e-4)
+    assert float(rows[1][2]) == pytest.approx(cut.zmap.max_excess_mm, abs=1e-4)
+    dev = browser.eval("document.getElementById('cut3d').data[0].intensity")
+    assert len(dev) > 1000 and min(dev) > -case.tolerances.gouge_mm - 2e-3  # no gouge on the cap
+    browser.screenshot(ARTIFACTS / "report-cap200-cut.png")

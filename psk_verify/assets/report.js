@@ -165,9 +165,13 @@
   function drawCut() {
     var el = document.getElementById("cut3d");
     if (!el || !D.cut || !D.cut.mesh) return;
-    var M = D.cut.mesh, tol = D.cut.tolerances, lim = Math.max(tol.excess_mm || 0.1, 4 * (tol.gouge_mm || 0.01));
+    var M = D.cut.mesh, tol = D.cut.tolerances;
+    // white at 0; the blue side reaches the deepest gouge (at least 4x the gouge tolerance),
+    // the red side the largest excess (at most twice the excess tolerance: beyond is saturated)
+    var lo = Math.min(-4 * (tol.gouge_mm || 0.01), Math.min.apply(null, M.deviation.concat([0])));
+    var hi = Math.max(1e-3, Math.min(Math.max.apply(null, M.deviation.concat([0])), 2 * (tol.excess_mm || 0.5)));
     var traces = [{type: "mesh3d", name: "machined part", x: M.x, y: M.y, z: M.z, i: M.i, j: M.j, k: M.k, intensity: M.deviation, intensitymode: "vertex",
-                   colorscale: "RdBu", reversescale: true, cmin: -lim, cmax: lim, colorbar: {title: {text: "deviation, mm (+ above design)"}},
+                   colorscale: "RdBu", reversescale: false, cmin: lo, cmax: hi, cmid: 0, colorbar: {title: {text: "deviation, mm<br>+ above design (red)<br>− below: gouge (blue)"}},
                    hovertemplate: "%{intensity:.4f} mm<extra></extra>", flatshading: false}];
     var marks = D.cut.marks;
     if (marks) {
