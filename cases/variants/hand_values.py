@@ -164,6 +164,17 @@ def report_variants():
             worst[(j, k)] = min(worst.get((j, k), np.inf), (d - err).min())
     for (j, k), v in worst.items():
         print(f"thick legs: pair {j + 1}-{k + 1} segment distance over the cap >= {v:.2f} mm")
+    # real (flat-ended cylinder) shape: k = max |s_j - s_k| over the platform-side pairs
+    kmax = 0.0
+    for sg in (+1, -1):
+        cl, t = tool(S, nrm, ax, sg)
+        d, _, _, Aw = ik(m, cl, t)
+        s = (Aw - m["B"]) / d[..., None]
+        for j, k in ((1, 2), (3, 4), (5, 0)):
+            kmax = max(kmax, np.linalg.norm(s[:, j] - s[:, k], axis=1).max())
+    chord = np.linalg.norm(A[1] - A[2])
+    print(f"thick legs: max |s_j - s_k| (platform-side pairs) = {kmax:.4f}; cylinders surely overlap if "
+          f"D > 2 |A_j - A_k| / (2 - k) = {2 * chord / (2 - kmax):.2f} mm (delta = {chord / (2 - kmax):.2f} mm back from A)")
     # short stroke: lead 0, stroke [620, 686]
     lo_s, hi_s = 620.0, 686.0
     ms = machine(stroke=(lo_s, hi_s))
