@@ -16,6 +16,17 @@ from pathlib import Path
 
 import pytest
 
+# pytester's in-process runs drop the modules first imported inside them; re-importing a
+# nanobind extension (manifold3d, via trimesh) in the same process aborts it. Import
+# them here, once, so that they stay loaded across the inner runs.
+import fcl  # noqa: F401
+import manifold3d  # noqa: F401
+import trimesh  # noqa: F401
+
+import psk_verify.cut  # noqa: F401
+import psk_verify.outputs  # noqa: F401
+import psk_verify.report  # noqa: F401
+import psk_verify.scene  # noqa: F401
 from psk_verify.errors import InputError
 from psk_verify.pytest_plugin import code_matches, parse_expect
 
