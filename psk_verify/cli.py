@@ -40,8 +40,23 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+class Interrupted(BaseException):
+    """SIGTERM or SIGHUP, raised like KeyboardInterrupt so that cleanup code runs."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _raise_interrupted(signum, frame):
+    raise Interrupted(signum)
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Run the CLI; returns the exit status (0 pass, 1 fail, 2 bad input; 128 + signal
+    number when interrupted, the output folder then being as it was or complete)."""
     args = _parser().parse_args(argv)
+    previous = _install_signal_handlers()
     try:
         if args.command == "run":
             return _run(args)
@@ -49,9 +64,36 @@ def main(argv: list[str] | None = None) -> int:
         sys.stderr.write(f"psk-verify: error: {exc}\n")
         return EXIT_INPUT
     except KeyboardInterrupt:
-        sys.stderr.write("psk-verify: interrupted; nothing written\n")
-        return 130
+        sys.stderr.write("psk-verify: interrupted (SIGINT); the output folder is as it was (or complete, if the run had finished)\n")
+        return 128 + 2
+    except Interrupted as exc:
+        sys.stderr.write(f"psk-verify: interrupted (signal {exc.signum}); the output folder is as it was (or complete, if the run had finished)\n")
+        return 128 + exc.signum
+    finally:
+        _restore_signal_handlers(previous)
     return EXIT_INPUT
+
+
+def _install_signal_handlers() -> dict:
+    """SIGTERM and SIGHUP become :class:`Interrupted` (default: die without cleanup)."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+    previous = {}
+    for name in ("SIGTERM", "SIGHUP"):
+        sig = getattr(signal, name, None)
+        if sig is not None and signal.getsignal(sig) in (signal.SIG_DFL, None):
+            previous[sig] = signal.signal(sig, _raise_interrupted)
+    return previous
+
+
+def _restore_signal_handlers(previous: dict) -> None:
+    import signal
+
+    for sig, handler in previous.items():
+        signal.signal(sig, handler)
 
 
 def _run(args) -> int:
@@ -60,13 +102,16 @@ def _run(args) -> int:
     from .progress import NullProgress, Progress
     from .verify import verify
 
+    from .outputs import check_out_dir
+
     case = load_case(args.case)
+    out = Path(args.out) if args.out else Path("out") / _safe_name(case.name)
+    check_out_dir(out, args.force)
     if not args.quiet:
         for w in case.warnings:
             sys.stderr.write(f"psk-verify: warning: {w}\n")
     progress = NullProgress() if args.quiet else Progress()
     result = verify(case, toolpath_override=args.toolpath, progress=progress)
-    out = Path(args.out) if args.out else Path("out") / _safe_name(case.name)
     formats = tuple(args.format) if args.format else ("json", "csv", "html")
     write_outputs(result, out, force=args.force, formats=formats)
     if not args.quiet:

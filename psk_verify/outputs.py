@@ -11,10 +11,12 @@ meaning, no timestamps except under ``summary.json``'s ``run`` field.
 """
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import math
 import os
+import re
 import shutil
 import sys
 import tempfile
@@ -28,7 +30,7 @@ from .constraints import EQ34_PAIRS, LEG_PAIRS
 from .errors import InputError
 from .verify import LENGTH_DECIMALS, Result
 
-__all__ = ["program_header", "write_program_csv", "summary", "write_outputs", "MARKER"]
+__all__ = ["program_header", "write_program_csv", "summary", "write_outputs", "check_out_dir", "MARKER"]
 
 MARKER = ".psk_verify"
 PROGRAM_COLUMNS = ["step", "x", "y", "z", "i", "j", "k", "dx", "dy", "dz", "d1", "d2", "d3", "d4", "d5", "d6", "ok", "reasons"]
@@ -62,64 +64,84 @@ def program_header(result: Result) -> list[str]:
     return cols
 
 
+def _column(values: np.ndarray, nd: int, blank: np.ndarray | None = None) -> list[str]:
+    """``values`` as fixed-decimal strings (``_fmt``'s format, vectorized): empty where
+    not finite or ``blank``, never ``-0.000``."""
+    v = np.asarray(values, float)
+    out = list(map(f"%.{nd}f".__mod__, v.tolist()))
+    bad = ~np.isfinite(v)
+    if blank is not None:
+        bad |= blank
+    for i in np.flatnonzero(bad).tolist():
+        out[i] = ""
+    neg_zero = "-0." + "0" * nd if nd else "-0"
+    for i in np.flatnonzero(np.signbit(v) & (v > -(10.0**-nd))).tolist():
+        if out[i] == neg_zero:
+            out[i] = neg_zero[1:]
+    return out
+
+
+def _reason_column(codes: tuple[str, ...], flags: np.ndarray) -> list[str]:
+    """The ``;``-joined codes of each row (one join per distinct pattern)."""
+    n = flags.shape[0]
+    out = [""] * n
+    failing = np.flatnonzero(flags.any(axis=1))
+    if failing.size:
+        packed = np.packbits(flags[failing], axis=1)
+        patterns, inverse = np.unique(packed, axis=0, return_inverse=True)
+        texts = [";".join(codes[c] for c in np.flatnonzero(np.unpackbits(p)[: len(codes)])) for p in patterns]
+        for i, k in zip(failing.tolist(), np.asarray(inverse).ravel().tolist()):
+            out[i] = texts[k]
+    return out
+
+
+CSV_CHUNK = 32768  # rows formatted at a time: memory stays bounded for any N
+
+
 def write_program_csv(result: Result, stream: io.TextIOBase) -> None:
-    """The control program (the paper's Fig. 11), one row per step (SPEC 8)."""
-    n = result.steps
+    """The control program (the paper's Fig. 11), one row per step (SPEC 8).
+
+    Formatted a column at a time in chunks of :data:`CSV_CHUNK` rows (a Python loop
+    per field took ~150 s for 10^6 steps). Floats are fixed-decimal, an unknown or
+    inapplicable value is an empty field, never ``nan``.
+    """
     cols = program_header(result)
     stream.write(",".join(cols) + "\n")
     lc = result.legs
-    reach = result.poses.reachable
-    ok = result.ok
-    cap_min = lc.capsule_clearance.min(axis=1)
-    cap_arg = lc.capsule_clearance.argmin(axis=1)
-    pair_names = [f"{j + 1}-{k + 1}" for j, k in LEG_PAIRS]
-    stroke_min = lc.stroke_margin.min(axis=1)
-    bmax = np.degrees(lc.base_angle.max(axis=1))
-    pmax = np.degrees(lc.platform_angle.max(axis=1))
-    eq = lc.eq34_signed
-    eq_ok = lc.eq34_ok.all(axis=1)
-    cl, t, off, L = result.cl_machine, result.axis, result.plan.offsets, result.program_lengths
-    twist = math.degrees(result.case.machine.twist)
+    pair_names = np.array([f"{j + 1}-{k + 1}" for j, k in LEG_PAIRS])
+    twist = result.case.machine.twist
     scene = result.scene
-    flags = result.reasons.flags
     codes = result.reasons.codes
-    buf = []
-    for i in range(n):
-        r = bool(reach[i])
-        row = [str(i)]
-        row += [_fmt(v, 9) for v in cl[i]]
-        row += [_fmt(v, 12) for v in t[i]]
-        row += [_fmt(v, 9) for v in off[i]]
-        row += [_fmt(v, LENGTH_DECIMALS) for v in L[i]] if r else [""] * 6
-        row.append("1" if ok[i] else "0")
-        row.append(";".join(codes[c] for c in np.flatnonzero(flags[i])))
-        row.append(str(int(result.plan.case[i])))
-        if r:
-            row += [
-                _fmt(stroke_min[i], 6),
-                _fmt(bmax[i], 6),
-                _fmt(pmax[i], 6),
-                _fmt(cap_min[i], 6),
-                pair_names[cap_arg[i]],
-                _fmt(eq[i, 0], 6),
-                _fmt(eq[i, 1], 6),
-                _fmt(eq[i, 2], 6),
-                "1" if eq_ok[i] else "0",
-                _fmt(result.rcond[i], 9),
-                _fmt(result.fk_position_error[i], 12),
-            ]
-        else:
-            row += [""] * len(EXTRA_COLUMNS[1:])
-        if result.case.machine.twist != 0.0:
-            row.append(_fmt(twist, 6))
+    for a in range(0, result.steps, CSV_CHUNK):
+        sl = slice(a, min(a + CSV_CHUNK, result.steps))
+        m = sl.stop - sl.start
+        unreach = ~np.asarray(result.poses.reachable[sl], bool)
+        columns: list[list[str]] = [list(map(str, range(sl.start, sl.stop)))]
+        cl, t, off, L = result.cl_machine[sl], result.axis[sl], result.plan.offsets[sl], result.program_lengths[sl]
+        columns += [_column(cl[:, c], 9) for c in range(3)]
+        columns += [_column(t[:, c], 12) for c in range(3)]
+        columns += [_column(off[:, c], 9) for c in range(3)]
+        columns += [_column(L[:, c], LENGTH_DECIMALS, unreach) for c in range(6)]
+        columns.append(np.where(result.ok[sl], "1", "0").tolist())
+        columns.append(_reason_column(codes, result.reasons.flags[sl]))
+        columns.append(list(map(str, np.asarray(result.plan.case[sl]).astype(np.int64).tolist())))
+        cap = lc.capsule_clearance[sl]
+        eq = lc.eq34_signed[sl]
+        columns.append(_column(lc.stroke_margin[sl].min(axis=1), 6, unreach))
+        columns.append(_column(np.degrees(lc.base_angle[sl].max(axis=1)), 6, unreach))
+        columns.append(_column(np.degrees(lc.platform_angle[sl].max(axis=1)), 6, unreach))
+        columns.append(_column(cap.min(axis=1), 6, unreach))
+        columns.append(np.where(unreach, "", pair_names[cap.argmin(axis=1)]).tolist())
+        columns += [_column(eq[:, c], 6, unreach) for c in range(3)]
+        columns.append(np.where(unreach, "", np.where(lc.eq34_ok[sl].all(axis=1), "1", "0")).tolist())
+        columns.append(_column(result.rcond[sl], 9, unreach))
+        columns.append(_column(result.fk_position_error[sl], 12, unreach))
+        if twist != 0.0:
+            columns.append([_fmt(math.degrees(twist), 6)] * m)
         if scene is not None:
-            row += [_fmt(float(scene.min_clearance[i]), 6), str(scene.min_pair[i])]
-        buf.append(",".join(row))
-        if len(buf) >= 4096:
-            stream.write("\n".join(buf) + "\n")
-            buf.clear()
-    if buf:
-        stream.write("\n".join(buf) + "\n")
+            columns.append(_column(np.asarray(scene.min_clearance[sl], float), 6))
+            columns.append([str(x) for x in list(scene.min_pair[sl])])
+        stream.write("\n".join(map(",".join, zip(*columns))) + "\n")
 
 
 def _finite(x: Any) -> Any:
@@ -264,13 +286,89 @@ def summary(result: Result) -> dict:
     return out
 
 
-def _prepare_out(out_dir: Path, force: bool) -> None:
-    if out_dir.exists():
-        if not out_dir.is_dir():
-            raise InputError(str(out_dir), None, "--out exists and is not a folder")
-        entries = list(out_dir.iterdir())
-        if entries and not (out_dir / MARKER).exists() and not force:
-            raise InputError(str(out_dir), None, "--out is a non-empty folder that holds no psk_verify result; refusing to overwrite it (use --force)")
+_MARKER_TITLE = "psk_verify result folder"
+_DEFAULT_OURS = frozenset({"program.csv", "summary.json", "report.html"})
+
+
+def _marker_text(names: list[str]) -> str:
+    """The marker: a title line, then the name of every entry psk_verify wrote."""
+    return "\n".join([_MARKER_TITLE, *sorted(names)]) + "\n"
+
+
+def _ours(out_dir: Path) -> frozenset[str] | None:
+    """Names psk_verify wrote in ``out_dir`` (from its marker), or None without a marker."""
+    try:
+        lines = (out_dir / MARKER).read_text(encoding="utf-8", errors="replace").splitlines()
+    except (FileNotFoundError, NotADirectoryError, IsADirectoryError):
+        return None
+    if not lines or lines[0].strip() != _MARKER_TITLE:
+        return None
+    names = frozenset(n for n in lines[1:] if n and "/" not in n and n not in (".", ".."))
+    return names or _DEFAULT_OURS
+
+
+def check_out_dir(out_dir: str | Path, force: bool = False) -> None:
+    """Raise :class:`InputError` now if ``write_outputs`` would refuse ``out_dir``
+    (the CLI calls it before the run, so that a bad ``--out`` costs no time)."""
+    _prepare_out(Path(os.path.abspath(out_dir)), force)
+
+
+def _prepare_out(out_dir: Path, force: bool) -> str:
+    """Check ``--out`` and choose how to write: ``"swap"`` (the whole folder is ours or
+    new) or ``"merge"`` (``--force`` on a folder holding files psk_verify did not
+    write: our files are replaced one by one, nothing else is touched)."""
+    if not out_dir.name or out_dir.name in (".", ".."):
+        raise InputError(str(out_dir), None, "--out must name a folder (not the file-system root)")
+    if out_dir.is_symlink() or (out_dir.exists() and not out_dir.is_dir()):
+        raise InputError(str(out_dir), None, "--out exists and is not a folder (or is a symbolic link)")
+    if not out_dir.exists():
+        return "swap"
+    entries = {e.name for e in out_dir.iterdir()}
+    if not entries:
+        return "swap"
+    ours = _ours(out_dir)
+    foreign = sorted(entries - {MARKER} - (ours or frozenset()))
+    if not foreign:
+        return "swap"
+    if force:
+        return "merge"
+    shown = ", ".join(foreign[:3]) + (f" and {len(foreign) - 3} more" if len(foreign) > 3 else "")
+    if ours is None:
+        raise InputError(str(out_dir), None, f"--out is a non-empty folder that holds no psk_verify result ({shown}); refusing to overwrite it (use --force to write the outputs into it and leave the other files alone)")
+    raise InputError(str(out_dir), None, f"--out holds files psk_verify did not write ({shown}); refusing to replace the folder (move them, or use --force to replace only psk_verify's files)")
+
+
+def _clean_stale(out_dir: Path) -> None:
+    """Remove temporary folders that a killed run (SIGKILL, power loss) left beside
+    ``out_dir``: named by this module, holding its marker or nothing, their process gone."""
+    pat = re.compile(rf"^\.{re.escape(out_dir.name)}\.(tmp|old)-(\d+)-")
+    try:
+        siblings = list(out_dir.parent.iterdir())
+    except OSError:
+        return
+    for p in siblings:
+        m = pat.match(p.name)
+        if not m or not p.is_dir() or p.is_symlink() or _alive(int(m.group(2))):
+            continue
+        try:
+            names = {e.name for e in p.iterdir()}
+        except OSError:
+            continue
+        # a valid marker, or killed while writing it (then nothing else is there yet)
+        if _ours(p) is not None or names <= {MARKER} | _DEFAULT_OURS:
+            shutil.rmtree(p, ignore_errors=True)
+
+
+def _alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 def write_outputs(
@@ -281,13 +379,22 @@ def write_outputs(
     formats: tuple[str, ...] = ("json", "csv", "html"),
     extra_writers: dict[str, Callable[[Path], None]] | None = None,
 ) -> Path:
-    """Write the outputs into a temporary folder beside ``out_dir``, then swap it in."""
-    out_dir = Path(out_dir)
-    _prepare_out(out_dir, force)
+    """Write the outputs into a temporary folder beside ``out_dir``, then move them in.
+
+    ``out_dir`` ends either as it was or complete, whatever interrupts the run
+    (SIGINT, SIGTERM: the CLI turns both into exceptions; the final move is one
+    ``rename``/``RENAME_EXCHANGE`` with those signals deferred). Nothing that
+    psk_verify did not write is ever deleted: a folder with foreign files is
+    refused, or with ``force`` only psk_verify's files in it are replaced.
+    """
+    out_dir = Path(os.path.abspath(out_dir))
+    mode = _prepare_out(out_dir, force)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.tmp-", dir=out_dir.parent))
+    _clean_stale(out_dir)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.tmp-{os.getpid()}-", dir=out_dir.parent))
     try:
-        (tmp / MARKER).write_text("psk_verify result folder\n")
+        os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes it 0700; a result folder is ordinary
+        (tmp / MARKER).write_text(_marker_text([]))
         if "csv" in formats:
             with open(tmp / "program.csv", "w", newline="\n") as f:
                 write_program_csv(result, f)
@@ -300,19 +407,88 @@ def write_outputs(
             write_report(result, tmp / "report.html")
         for name, writer in (extra_writers or {}).items():
             writer(tmp / name)
-        _swap_in(tmp, out_dir)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+        names = [e.name for e in tmp.iterdir() if e.name != MARKER]
+        (tmp / MARKER).write_text(_marker_text(names))
+        with _deferred_signals():
+            if mode == "swap":
+                _swap_in(tmp, out_dir)
+            else:
+                _merge_in(tmp, out_dir, names)
+    finally:
+        with _deferred_signals():
+            shutil.rmtree(tmp, ignore_errors=True)
     return out_dir
 
 
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 def _swap_in(tmp: Path, out_dir: Path) -> None:
-    """Replace out_dir by tmp: rename the old one aside, rename tmp in, delete the old."""
-    old = None
-    if out_dir.exists():
-        old = out_dir.parent / f".{out_dir.name}.old-{os.getpid()}"
-        os.replace(out_dir, old)
-    os.replace(tmp, out_dir)
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
+    """Put ``tmp`` in place of ``out_dir`` in one step; the old content ends in ``tmp``."""
+    if not out_dir.exists():
+        os.rename(tmp, out_dir)
+        return
+    try:
+        _exchange(tmp, out_dir)
+    except OSError:
+        # no RENAME_EXCHANGE here: rename the old folder aside, then the new one in
+        old = out_dir.parent / f".{out_dir.name}.old-{os.getpid()}-{tmp.name[-8:]}"
+        os.rename(out_dir, old)
+        try:
+            os.rename(tmp, out_dir)
+        except BaseException:
+            os.rename(old, out_dir)
+            raise
+        os.rename(old, tmp)
+
+
+def _merge_in(tmp: Path, out_dir: Path, names: list[str]) -> None:
+    """``--force`` into a folder with foreign files: replace psk_verify's entries only."""
+    for name in sorted(names) + [MARKER]:
+        src, dst = tmp / name, out_dir / name
+        if dst.is_dir() and not dst.is_symlink() and src.is_dir():
+            shutil.rmtree(dst)  # a folder psk_verify writes (its name is in the marker)
+        os.replace(src, dst)
+
+
+_RENAME_EXCHANGE = 2
+
+
+def _exchange(a: Path, b: Path) -> None:
+    """Atomically swap two paths (Linux ``renameat2(RENAME_EXCHANGE)``); OSError if unsupported."""
+    import ctypes
+
+    libc = ctypes.CDLL(None, use_errno=True)
+    fn = getattr(libc, "renameat2", None)
+    if fn is None:
+        raise OSError("renameat2 is not available")
+    AT_FDCWD = -100
+    if fn(AT_FDCWD, os.fsencode(a), AT_FDCWD, os.fsencode(b), _RENAME_EXCHANGE) != 0:
+        err = ctypes.get_errno()
+        raise OSError(err, os.strerror(err))
+
+
+@contextlib.contextmanager
+def _deferred_signals():
+    """Hold SIGINT/SIGTERM until the block ends, then deliver them (main thread only)."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    got: list[int] = []
+    sigs = [signal.SIGINT, signal.SIGTERM]
+    old = {s: signal.getsignal(s) for s in sigs}
+    for s in sigs:
+        signal.signal(s, lambda signum, frame: got.append(signum))
+    try:
+        yield
+    finally:
+        for s in sigs:
+            signal.signal(s, old[s])
+        for s in got[:1]:
+            signal.raise_signal(s)

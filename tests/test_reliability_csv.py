@@ -1,0 +1,139 @@
+"""program.csv's vectorized writer against the first, per-field writer (kept here).
+
+The chunked column writer in ``outputs.py`` exists for scale (10^6 steps); this
+reference is the straightforward per-row, per-field version it replaced. Both
+must give the same bytes on results that exercise every column: unreachable
+steps (empty fields), failing steps (reason codes), a table that moves, twist.
+"""
+from __future__ import annotations
+
+import copy
+import io
+import math
+
+import numpy as np
+import pytest
+
+from psk_verify import outputs
+from psk_verify.case import load_case
+from psk_verify.constraints import LEG_PAIRS
+from psk_verify.outputs import EXTRA_COLUMNS, _fmt, program_header, write_program_csv
+from psk_verify.verify import LENGTH_DECIMALS, verify
+
+from .fuzzing import CASES, cl_case_data, small_cl_rows, tilted_axes, write_case
+
+
+def reference_program_csv(result, stream) -> None:
+    """The first writer, a Python loop per field (kept as the reference)."""
+    n = result.steps
+    cols = program_header(result)
+    stream.write(",".join(cols) + "\n")
+    lc = result.legs
+    reach = result.poses.reachable
+    ok = result.ok
+    cap_min = lc.capsule_clearance.min(axis=1)
+    cap_arg = lc.capsule_clearance.argmin(axis=1)
+    pair_names = [f"{j + 1}-{k + 1}" for j, k in LEG_PAIRS]
+    stroke_min = lc.stroke_margin.min(axis=1)
+    bmax = np.degrees(lc.base_angle.max(axis=1))
+    pmax = np.degrees(lc.platform_angle.max(axis=1))
+    eq = lc.eq34_signed
+    eq_ok = lc.eq34_ok.all(axis=1)
+    cl, t, off, L = result.cl_machine, result.axis, result.plan.offsets, result.program_lengths
+    twist = math.degrees(result.case.machine.twist)
+    scene = result.scene
+    flags = result.reasons.flags
+    codes = result.reasons.codes
+    buf = []
+    for i in range(n):
+        r = bool(reach[i])
+        row = [str(i)]
+        row += [_fmt(v, 9) for v in cl[i]]
+        row += [_fmt(v, 12) for v in t[i]]
+        row += [_fmt(v, 9) for v in off[i]]
+        row += [_fmt(v, LENGTH_DECIMALS) for v in L[i]] if r else [""] * 6
+        row.append("1" if ok[i] else "0")
+        row.append(";".join(codes[c] for c in np.flatnonzero(flags[i])))
+        row.append(str(int(result.plan.case[i])))
+        if r:
+            row += [
+                _fmt(stroke_min[i], 6),
+                _fmt(bmax[i], 6),
+                _fmt(pmax[i], 6),
+                _fmt(cap_min[i], 6),
+                pair_names[cap_arg[i]],
+                _fmt(eq[i, 0], 6),
+                _fmt(eq[i, 1], 6),
+                _fmt(eq[i, 2], 6),
+                "1" if eq_ok[i] else "0",
+                _fmt(result.rcond[i], 9),
+                _fmt(result.fk_position_error[i], 12),
+            ]
+        else:
+            row += [""] * len(EXTRA_COLUMNS[1:])
+        if result.case.machine.twist != 0.0:
+            row.append(_fmt(twist, 6))
+        if scene is not None:
+            row += [_fmt(float(scene.min_clearance[i]), 6), str(scene.min_pair[i])]
+        buf.append(",".join(row))
+        if len(buf) >= 4096:
+            stream.write("\n".join(buf) + "\n")
+            buf.clear()
+    if buf:
+        stream.write("\n".join(buf) + "\n")
+
+
+
+def _odd_rows():
+    rows = small_cl_rows(40)
+    rows[3, 3:] = [0.0, 0.0, -1.0]  # unreachable
+    rows[5, 3:] = tilted_axes([60.0], [30.0])[0]  # the table must move or it fails
+    rows[6, :3] = [0.0, 0.0, 900.0]  # out of stroke
+    rows[7, 3:] = tilted_axes([120.0], [200.0])[0]
+    rows[8, :3] = [-1e-12, 0.0, 22.5]  # rounds to -0.000000000
+    rows[9, 3:] = [0.0, 0.0, 1.0]
+    return rows
+
+
+def _cases(tmp_path):
+    out = [load_case(CASES / "paper-ellipsoid-cap.toml")]
+    out.append(load_case(write_case(tmp_path / "odd", cl_case_data(), rows=_odd_rows())))
+    d = cl_case_data()
+    d["machine"]["hexapod"]["twist_deg"] = 12.5
+    out.append(load_case(write_case(tmp_path / "twist", d, rows=_odd_rows())))
+    out.append(load_case(CASES / "radial-singular.toml"))
+    return out
+
+
+def test_vectorized_writer_matches_the_reference(tmp_path, monkeypatch):
+    monkeypatch.setattr(outputs, "CSV_CHUNK", 7)  # many chunks, a short last one
+    for case in _cases(tmp_path):
+        r = verify(case)
+        a, b = io.StringIO(), io.StringIO()
+        write_program_csv(r, a)
+        reference_program_csv(r, b)
+        assert a.getvalue() == b.getvalue(), case.name
+        assert len(a.getvalue().splitlines()) == r.steps + 1
+
+
+def test_the_odd_rows_exercise_every_kind_of_field(tmp_path):
+    case = load_case(write_case(tmp_path / "odd", cl_case_data(), rows=_odd_rows()))
+    r = verify(case)
+    text = io.StringIO()
+    write_program_csv(r, text)
+    lines = text.getvalue().splitlines()
+    header = lines[0].split(",")
+    rows = [dict(zip(header, ln.split(","))) for ln in lines[1:]]
+    assert rows[3]["d1"] == "" and "unreachable" in rows[3]["reasons"]
+    assert rows[6]["ok"] == "0" and rows[6]["reasons"]
+    assert rows[8]["x"].startswith("0.000000000") or not rows[8]["x"].startswith("-0.000000000")
+    assert any(r_["case"] == "2" for r_ in rows)  # the table moved at least once
+    assert "-0.000000000," not in text.getvalue()
+
+
+def test_column_formatting_edge_values():
+    v = np.array([-0.0, -1e-13, -4.9e-10, -5.1e-10, 1.5, np.nan, np.inf, -np.inf, 2.0])
+    got = outputs._column(v, 9, np.array([0, 0, 0, 0, 0, 0, 0, 0, 1], bool))
+    want = [_fmt(float(x), 9) for x in v[:-1]] + [""]
+    assert got == want
+    assert got[:4] == ["0.000000000", "0.000000000", "0.000000000", "-0.000000001"]
