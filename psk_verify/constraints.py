@@ -22,7 +22,7 @@ scene refines it with the legs' real shape.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from itertools import combinations
 
 import numpy as np
@@ -117,8 +117,22 @@ def eq34(machine: Machine, s: np.ndarray, tol: Tolerances = DEFAULT_TOLERANCES) 
     return out
 
 
+BLOCK = 65536
+"""Poses evaluated at a time: the 15 pair distances need ~5 KB of temporaries per
+pose, so a 10^6-step program would peak near 5 GB in one block."""
+
+
 def evaluate_legs(machine: Machine, R: np.ndarray, legs: np.ndarray, tol: Tolerances = DEFAULT_TOLERANCES) -> LegConstraints:
-    """All hexapod constraints at N poses (R (N,3,3), legs A_j - B_j (N,6,3))."""
+    """All hexapod constraints at N poses (R (N,3,3), legs A_j - B_j (N,6,3)),
+    in blocks of :data:`BLOCK` poses (memory bounded; the values do not depend on it)."""
+    n = len(legs)
+    if n <= BLOCK:
+        return _evaluate_block(machine, R, legs, tol)
+    parts = [_evaluate_block(machine, R[a : a + BLOCK], legs[a : a + BLOCK], tol) for a in range(0, n, BLOCK)]
+    return LegConstraints(**{f.name: np.concatenate([getattr(q, f.name) for q in parts]) for f in fields(LegConstraints)})
+
+
+def _evaluate_block(machine: Machine, R: np.ndarray, legs: np.ndarray, tol: Tolerances) -> LegConstraints:
     d = np.sqrt(np.einsum("nij,nij->ni", legs, legs))
     s = legs / d[..., None]
     dmin, dmax = machine.stroke

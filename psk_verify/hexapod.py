@@ -29,7 +29,7 @@ tests can show where they go wrong (SPEC sec. 4, errata (a)-(e)):
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -303,8 +303,23 @@ def forward_kinematics(
     solution. A solve diverges when its residual exceeds the stroke's span or
     keeps growing. The converged pose must have the platform below the base and
     the tool axis pointing down-to-up (t_z > 0), else it is the mirror mode.
+
+    Solved in blocks of :data:`FK_BLOCK` poses (bounded memory; every solve is
+    independent, so the blocking changes no value).
     """
     L = np.asarray(lengths, float).reshape(-1, 6)
+    if len(L) > FK_BLOCK:
+        sR = np.asarray(seed_R, float).reshape(-1, 3, 3)
+        sp = np.asarray(seed_p, float).reshape(-1, 3)
+        parts = [_forward_block(machine, L[a : a + FK_BLOCK], sR[a : a + FK_BLOCK], sp[a : a + FK_BLOCK], tol) for a in range(0, len(L), FK_BLOCK)]
+        return ForwardSolutions(**{f.name: np.concatenate([getattr(q, f.name) for q in parts]) for f in fields(ForwardSolutions)})
+    return _forward_block(machine, L, seed_R, seed_p, tol)
+
+
+FK_BLOCK = 65536
+
+
+def _forward_block(machine, L, seed_R, seed_p, tol) -> ForwardSolutions:
     n = len(L)
     R = np.array(seed_R, float).reshape(n, 3, 3)
     p = np.array(seed_p, float).reshape(n, 3)

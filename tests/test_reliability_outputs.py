@@ -154,3 +154,21 @@ def test_thread_count_does_not_change_the_bytes(tmp_path):
         outs.append(out)
     assert (outs[0] / "program.csv").read_bytes() == (outs[1] / "program.csv").read_bytes()
     assert _summary_bytes_without_run(outs[0]) == _summary_bytes_without_run(outs[1])
+
+
+def test_blocked_evaluation_gives_the_same_values(monkeypatch, tmp_path):
+    """Constraints and forward kinematics run in blocks (bounded memory): blocks of 7
+    steps give exactly what one block gives."""
+    from psk_verify import constraints, hexapod
+
+    rows = np.tile(small_cl_rows(50), (3, 1))
+    case = load_case(write_case(tmp_path, cl_case_data(), rows=rows))
+    whole = verify_module.verify(case)
+    monkeypatch.setattr(constraints, "BLOCK", 7)
+    monkeypatch.setattr(hexapod, "FK_BLOCK", 7)
+    blocked = verify_module.verify(case)
+    for f in dataclasses.fields(whole.legs):
+        assert np.array_equal(getattr(whole.legs, f.name), getattr(blocked.legs, f.name)), f.name
+    for f in dataclasses.fields(whole.fk):
+        assert np.array_equal(getattr(whole.fk, f.name), getattr(blocked.fk, f.name)), f.name
+    assert np.array_equal(whole.reasons.flags, blocked.reasons.flags)
