@@ -60,3 +60,31 @@ def test_hand_values_are_independent_of_psk_verify():
     mods = {a.name.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
     mods |= {n.module.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
     assert mods <= {"__future__", "math", "numpy"}, mods
+
+
+def test_hand_values_model_agrees_with_the_core():
+    """The hand script's machine and IK (its own formulas) and the core's give the same
+    leg lengths and cone angles on the cap's poses: the hand values describe the machine
+    the cases verify, by a second implementation."""
+    import importlib.util
+
+    import numpy as np
+
+    from psk_verify.case import load_case
+    from psk_verify.constraints import evaluate_legs
+    from psk_verify.hexapod import inverse_kinematics
+
+    spec = importlib.util.spec_from_file_location("hand_values", VARIANTS / "hand_values.py")
+    hv = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(hv)
+    m = hv.machine()
+    S, nrm, ax = hv.region()
+    cl, t = hv.tool(S[::40], nrm[::40], ax, +1)
+    d, ang_b, ang_p, _ = hv.ik(m, cl, t)
+    core = load_case(VARIANTS / "paper-reconstruction.toml").machine
+    poses = inverse_kinematics(core, cl, t)
+    lc = evaluate_legs(core, poses.platform2machine, poses.legs)
+    assert np.allclose(poses.lengths, d, atol=1e-9, rtol=0)
+    assert np.allclose(np.degrees(lc.base_angle), ang_b, atol=1e-6)
+    assert np.allclose(np.degrees(lc.platform_angle), ang_p, atol=1e-6)
+    assert np.allclose(core.cl0, m["cl0"], atol=1e-9)
