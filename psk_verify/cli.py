@@ -162,7 +162,8 @@ def console_summary(result, out: Path) -> str:
             row("Jacobian rcond", w["rcond"], "", f">= {w['rcond']['limit']:g}", "", fmt="{:.3g}"),
         ]
         sc = s.get("scene") or {}
-        if "min_clearance" in sc and isinstance(sc["min_clearance"], dict):
+        mc = sc.get("min_clearance") if isinstance(sc, dict) else None
+        if isinstance(mc, dict) and isinstance(mc.get("value"), (int, float)) and "step" in mc:
             rows.append(row("min clearance (scene)", sc["min_clearance"], "mm", "> 0", str(sc["min_clearance"].get("pair", ""))))
         lines.append("")
         lines += ["  " + x for x in _table(["worst", "value", "limit", "step", "where"], rows, right={1, 3})]

@@ -374,3 +374,34 @@ def test_gold_report_model(paper):
         a, b = json.loads(want), got
         diffs = [k for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
         pytest.fail(f"report model differs from {GOLD.name} in {diffs}; rerun with PSK_REGOLD=1 if the change is intended")
+
+
+def test_console_summary_tables(paper, tmp_path):
+    """The console's failure table counts, per kind, the steps whose program.csv reasons
+    hold a code of that kind (counted here from the CSV text)."""
+    from psk_verify.cli import console_summary
+    from psk_verify.outputs import write_outputs
+
+    out = write_outputs(paper, tmp_path / "out", formats=("csv",))
+    by_kind: dict[str, int] = {}
+    with open(out / "program.csv", newline="") as fh:
+        for row in csv.DictReader(fh):
+            for kind in {c.split(":")[0] for c in row["reasons"].split(";") if c}:
+                by_kind[kind] = by_kind.get(kind, 0) + 1
+    text = console_summary(paper, out)
+    lines = text.splitlines()
+    assert lines[0] == f"{paper.case.name}: FAIL"
+    start = next(i for i, l in enumerate(lines) if l.split() == ["failure", "steps"])
+    assert set(lines[start + 1].strip()) <= {"-", " "}
+    got = {}
+    for l in lines[start + 2:]:
+        if not l.strip():
+            break
+        k, v = l.split()
+        got[k] = int(v)
+    assert got == by_kind
+    # the worst-margins table: columns line up under their header
+    w = next(i for i, l in enumerate(lines) if l.split()[:2] == ["worst", "value"])
+    col = lines[w].index("step") + len("step")  # right-aligned column ends under its header
+    for l in lines[w + 2:w + 8]:
+        assert l[col - 1].isdigit()
