@@ -35,8 +35,9 @@ Case keys (all optional, defaults for the paper machine in brackets; lengths mm)
     ``ball``, neck and shank ``shank``, then ``holder``); ``holder_mesh`` +
     ``holder_mesh_units`` (in HD) replace the holder cylinder.
 ``[machine.table]``  slab_size [800, 800, 50] (x, y, thickness), slab_center_xy (P)
-    [part's centre], fixture_size [part footprint + 20, height 50], top of the
-    fixture at the part's lowest point; or ``fixture_mesh`` + ``fixture_mesh_units``
+    [part's centre], fixture_size [0.6 x the part's (or stock's) footprint, height
+    50: it stays under the part, so a path down to the part's base meets no fixture
+    edge], top of the fixture at the part's lowest point; or ``fixture_mesh`` + ``fixture_mesh_units``
     (in P). (``travel``, ``increment``, ``planner`` are the kinematic core's.)
 ``[workpiece]``  the part from the surface (an ``Ellipsoid`` is the FCL ellipsoid
     primitive: exact, no tessellation) or ``solid_mesh``; the stock as
@@ -430,8 +431,8 @@ def scene_geometry_from_case(
     centre_xy = 0.5 * (part_lo[:2] + part_hi[:2])
     if fix is None:
         fsize = tab.array("fixture_size", (3,), None, unit="mm", positive=True)
-        if fsize is None:
-            fsize = np.r_[part_hi[:2] - part_lo[:2] + 20.0, 50.0]
+        if fsize is None:  # inside the part's footprint (an ellipse's inscribed box is 0.707)
+            fsize = np.r_[0.6 * (part_hi[:2] - part_lo[:2]), 50.0]
         top = part_lo[2]
         fix = Piece("fixture", "box", "table", tuple(fsize), np.eye(3), np.r_[centre_xy, top - 0.5 * fsize[2]])
     pieces.append(fix)
