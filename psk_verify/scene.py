@@ -106,6 +106,8 @@ class SceneResult:
     leg_pairs: tuple[str, ...] = LEG_PAIR_NAMES
     clearance: float = 1.0
     timing: SceneTiming | None = None
+    eq34: dict | None = None  # eq34_disagreement(...) when check_scene got the core's eq 34 values
+    legs: str = ""  # the leg model used, for the report
 
     @property
     def ok(self) -> np.ndarray:
@@ -113,6 +115,32 @@ class SceneResult:
 
     def column(self, pair: str) -> np.ndarray:
         return self.distance[:, self.pairs.index(pair)]
+
+    def summary(self) -> dict:
+        """JSON-ready digest for summary.json (``scene`` key)."""
+        N = len(self.reasons)
+        out: dict = {"pairs_checked": len(self.pairs), "clearance_mm": self.clearance, "legs": self.legs,
+                     "gjk_margin_mm": GJK_MARGIN_MM, "sweep_tolerance_mm": SWEEP_TOLERANCE_MM}
+        if N:
+            i = int(np.argmin(self.min_clearance))
+            out["min_clearance"] = {"value": float(self.min_clearance[i]), "step": i, "pair": self.min_pair[i]}
+            n, c = np.unravel_index(int(np.argmin(self.leg_leg)), self.leg_leg.shape)
+            out["leg_leg_min"] = {"value": float(self.leg_leg[n, c]), "step": int(n), "pair": self.leg_pairs[c],
+                                  "capsule": float(self.leg_leg_capsule[n, c])}
+            n, c = np.unravel_index(int(np.argmin(self.leg_leg_capsule)), self.leg_leg_capsule.shape)
+            out["leg_leg_capsule_min"] = {"value": float(self.leg_leg_capsule[n, c]), "step": int(n), "pair": self.leg_pairs[c]}
+        counts: dict[str, int] = {}
+        for rs in self.reasons:
+            for code in rs:
+                counts[code] = counts.get(code, 0) + 1
+        out["failures"] = dict(sorted(counts.items()))
+        if self.timing is not None:
+            t = self.timing
+            out["timing"] = {"steps_s": t.steps_s, "sweep_s": t.sweep_s, "fcl_calls": t.fcl_calls,
+                             "sweep_fcl_calls": t.sweep_fcl_calls, "sweep_samples": t.sweep_samples}
+        if self.eq34 is not None:
+            out["eq34_vs_true"] = self.eq34
+        return out
 
 
 # --------------------------------------------------------------------------- pieces
@@ -545,8 +573,11 @@ def _interior(s, t, eps: float = 1e-9):
 
 # --------------------------------------------------------------------------- entry point
 def check_scene(geometry: SceneGeometry, machine, motion: Motion, *, progress=None, sweep: bool = True,
-                chunk: int = 4096) -> SceneResult:
+                chunk: int = 4096, eq34_signed: np.ndarray | None = None) -> SceneResult:
     """Check every step of ``motion`` and (``sweep``) every move between steps.
+
+    ``eq34_signed`` (N, 3), the core's literal eq 34 values for pairs (1,2), (3,4),
+    (5,6): when given, ``result.eq34`` holds :func:`eq34_disagreement`.
 
     ``geometry`` may be a compiled :class:`Scene` (reuse it across calls).
     See the module docstring for the method and the between-step guarantee.
@@ -636,6 +667,8 @@ def check_scene(geometry: SceneGeometry, machine, motion: Motion, *, progress=No
         leg_leg_capsule=leg_cap,
         clearance=clearance,
         timing=SceneTiming(steps_s, sweep_s, calls, sweep_calls, sweep_samples),
+        eq34=None if eq34_signed is None else eq34_disagreement(eq34_signed, dist[:, scene.leg_pair_col], g.legs.diameter),
+        legs=f"telescopic strut, {g.legs.stages} stages of {g.legs.stage_length:g} mm, diameter {g.legs.diameter:g} mm",
     )
 
 

@@ -458,3 +458,15 @@ def test_displacement_bound_covers_the_sampled_motion(model):
                 pts = 0.5 * (corners[0][:, q] + corners[1][:, q])  # piece AABB centres
             moved = np.linalg.norm(pts - pts[:1], axis=-1).max()
             assert moved <= bound[n, b] + 1e-9, (model, n, name, moved, bound[n, b])
+
+
+def test_summary_is_json_ready_and_names_the_nearest_pair():
+    import json
+
+    m = paper_machine(leg_diameter=120.0)
+    r = check_scene(geometry(m), m, motion(poses(np.stack([ZERO_CL_P, ZERO_CL_P + [0, 0, -20.0]]))), eq34_signed=np.zeros((2, 3)))
+    s = json.loads(json.dumps(r.summary()))
+    assert s["min_clearance"]["pair"] in ("leg2-leg3", "leg4-leg5", "leg1-leg6")
+    assert s["min_clearance"]["value"] == pytest.approx(float(r.min_clearance.min()))
+    assert s["failures"]["leg_leg:2-3"] == 2 and s["eq34_vs_true"]["counts"]["true_only"] == 6
+    assert s["leg_leg_min"]["value"] >= s["leg_leg_min"]["capsule"]
