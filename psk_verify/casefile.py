@@ -36,6 +36,22 @@ def _describe(value: Any) -> str:
     return text if len(text) <= 60 else text[:57] + "..."
 
 
+MAX_CASE_BYTES = 1 << 20
+"""A case file larger than this (1 MiB) is refused: cases are short text; meshes and
+CL files are separate files."""
+MAX_KEY_DEPTH = 64
+"""Dotted keys deeper than this are refused before parsing (tomllib takes time and
+memory quadratic in the depth: 10^4 levels, 20 KB of text, took 6 s and 400 MB)."""
+
+
+def _check_key_depth(file: str, text: str) -> None:
+    for lineno, line in enumerate(text.splitlines(), start=1):
+        s = line.lstrip()
+        key = s if s.startswith("[") else s.split("=", 1)[0]
+        if key.count(".") > MAX_KEY_DEPTH:
+            raise InputError(file, f"line {lineno}", f"a key nested more than {MAX_KEY_DEPTH} levels deep")
+
+
 class CaseDocument:
     """A parsed TOML file and the set of keys read from it."""
 
@@ -44,14 +60,24 @@ class CaseDocument:
         self.file = str(path)
         if data is None:
             try:
-                raw = self.path.read_bytes()
+                with open(self.path, "rb") as fh:
+                    raw = fh.read(MAX_CASE_BYTES + 1)
             except OSError as exc:
                 raise InputError(self.file, None, f"cannot read file ({exc.strerror or exc})") from None
+            if len(raw) > MAX_CASE_BYTES:
+                raise InputError(self.file, None, f"a case file is small text; this one is over {MAX_CASE_BYTES} bytes")
             try:
-                data = tomllib.loads(raw.decode("utf-8"))
+                text = raw.decode("utf-8")
             except UnicodeDecodeError:
                 raise InputError(self.file, None, "not UTF-8 text") from None
+            _check_key_depth(self.file, text)
+            try:
+                data = tomllib.loads(text)
             except tomllib.TOMLDecodeError as exc:
+                raise InputError(self.file, None, f"invalid TOML ({exc})") from None
+            except RecursionError:
+                raise InputError(self.file, None, "invalid TOML (arrays or tables nested too deeply)") from None
+            except ValueError as exc:  # e.g. an integer of more than 4300 digits
                 raise InputError(self.file, None, f"invalid TOML ({exc})") from None
         self.data = data
         self.used: set[str] = set()
@@ -144,11 +170,14 @@ class Section:
         what = f"a number{f' ({unit})' if unit else ''}"
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise self.error(name, f"expected {what}{index}, got {_describe(value)}")
-        x = float(value)
+        try:
+            x = float(value)
+        except OverflowError:  # a TOML integer beyond the float range
+            x = math.inf
         if not math.isfinite(x):
-            raise self.error(name, f"expected a finite number{index}, got {value}")
+            raise self.error(name, f"expected a finite number{index}, got {_describe(value)}")
         if unit == "mm" and not abs(x) <= DEFAULT_TOLERANCES.max_abs_mm:
-            raise self.error(name, f"expected a length within +-{DEFAULT_TOLERANCES.max_abs_mm:g} mm{index}, got {value}")
+            raise self.error(name, f"expected a length within +-{DEFAULT_TOLERANCES.max_abs_mm:g} mm{index}, got {_describe(value)}")
         if positive and not x > 0:
             raise self.error(name, f"expected a positive number{index}, got {value}")
         if nonnegative and not x >= 0:

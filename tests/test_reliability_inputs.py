@@ -136,7 +136,7 @@ def test_base_case_passes_cleanly():
 # case-file mutations
 # --------------------------------------------------------------------------------------
 NON_FINITE = st.sampled_from([float("nan"), float("inf"), -float("inf")])
-EXTREME = st.sampled_from([0, -0.0, 1e-300, -1e-300, 1e-9, 1e308, -1e308, 1.7976931348623157e308, 2**63 - 1, -(2**63), 1e15, -1e15, 1e6, -1e6])
+EXTREME = st.sampled_from([10**400, -(10**30), 0, -0.0, 1e-300, -1e-300, 1e-9, 1e308, -1e308, 1.7976931348623157e308, 2**63 - 1, -(2**63), 1e15, -1e15, 1e6, -1e6])
 WRONG_TYPE = st.sampled_from(["text", "", True, [], [[]], {"a": 1}, [True, False], ["1", "2"]])
 
 
@@ -517,3 +517,36 @@ def test_slow_malformed_cl_rows(mutation):
     res, case, *rest = _run_case(copy.deepcopy(BASE), rows=text)
     check_common(res, case, *rest)
     assert res.code == 2 and f"line {line}:" in res.error_lines[0]
+
+
+@pytest.mark.parametrize(
+    "text, where",
+    [
+        ("x = " + "[" * 2000 + "]" * 2000 + "\n", None),  # tomllib: RecursionError
+        ("x = " + "9" * 5000 + "\n", None),  # tomllib: ValueError (int digits limit)
+        ("a" + ".a" * 20000 + " = 1\n", "line 1"),  # tomllib: quadratic in the depth
+        ("[" + "t." * 100 + "t]\nx = 1\n", "line 1"),
+        ("# padding\n" * 120000, None),  # over 1 MiB
+    ],
+    ids=["deep-arrays", "5000-digit-int", "deep-dotted-key", "deep-table-header", "huge-file"],
+)
+def test_toml_bombs_are_exit_2_quickly(tmp_path, text, where):
+    import time
+
+    case = tmp_path / "case.toml"
+    case.write_text(text)
+    t = time.perf_counter()
+    res = run_main(["run", str(case), "--out", str(tmp_path / "out"), "--quiet"])
+    assert time.perf_counter() - t < 5.0
+    assert res.code == 2 and len(res.error_lines) == 1, res
+    assert res.error_lines[0].startswith(f"psk-verify: error: {case}: " + (f"{where}: " if where else ""))
+
+
+def test_integer_beyond_the_float_range_is_exit_2_naming_key(tmp_path):
+    text = dump_toml(copy.deepcopy(BASE)).replace("ell = 150.0", "ell = " + "9" * 400)
+    case = tmp_path / "case.toml"
+    case.write_text(text)
+    (tmp_path / "cl.csv").write_text(cl_text(ROWS))
+    res = run_main(["run", str(case), "--out", str(tmp_path / "out"), "--quiet"])
+    assert res.code == 2 and "machine.hexapod.ell: expected a finite number" in res.error_lines[0], res
+    assert len(res.error_lines[0]) < 300
