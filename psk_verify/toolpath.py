@@ -414,6 +414,12 @@ def _header_ok(line: str) -> bool:
     return tuple(f.strip() for f in line.rstrip("\r\n").split(",")) == CL_HEADER
 
 
+def _short(text: str) -> str:
+    """``repr`` of a field or header as echoed in a message: at most 60 characters."""
+    r = repr(text)
+    return r if len(r) <= 60 else r[:57] + "..."
+
+
 def _check_row(fields, file, lineno, tol):
     """Parse one data row; raise InputError naming the file and the 1-based line."""
     where = f"line {lineno}"
@@ -426,9 +432,11 @@ def _check_row(fields, file, lineno, tol):
                 raise ValueError
             x = float(f)
         except ValueError:
-            raise InputError(file, where, f"expected a number in column {name}, got {f.strip()!r}") from None
+            raise InputError(file, where, f"expected a number in column {name}, got {_short(f.strip())}") from None
         if not math.isfinite(x):
-            raise InputError(file, where, f"expected a finite number in column {name}, got {f.strip()!r}")
+            raise InputError(file, where, f"expected a finite number in column {name}, got {_short(f.strip())}")
+        if name in "xyz" and not abs(x) <= DEFAULT_TOLERANCES.max_abs_mm:
+            raise InputError(file, where, f"expected a coordinate within +-{DEFAULT_TOLERANCES.max_abs_mm:g} mm in column {name}, got {_short(f.strip())}")
         vals.append(x)
     norm = math.sqrt(vals[3] ** 2 + vals[4] ** 2 + vals[5] ** 2)
     if not abs(norm - 1.0) <= tol:
@@ -449,7 +457,7 @@ def _parse_chunk(lines, tol):
         return None
     if arr.size == 0:
         return arr.reshape(0, 6)
-    if arr.shape[1] != 6 or not np.isfinite(arr).all():
+    if arr.shape[1] != 6 or not np.isfinite(arr).all() or not np.all(np.abs(arr[:, :3]) <= DEFAULT_TOLERANCES.max_abs_mm):
         return None
     norm = np.sqrt(np.einsum("ij,ij->i", arr[:, 3:], arr[:, 3:]))
     return arr if np.all(np.abs(norm - 1.0) <= tol) else None
@@ -480,7 +488,8 @@ def read_cl_file(path) -> Toolpath:
     """Read a CL file (SPEC 8): header ``x,y,z,i,j,k``, one row per step.
 
     Each row: the ball centre CL and the unit tool axis t (tip -> spindle) in frame P,
-    mm, six finite numbers with ``| |t| - 1 | <= Tolerances.unit_axis``. Spaces around
+    mm, six finite numbers with ``| |t| - 1 | <= Tolerances.unit_axis`` and
+    ``|x|, |y|, |z| <= Tolerances.max_abs_mm`` (10 km). Spaces around
     fields are tolerated; blank lines are not rows. Any violation raises
     :class:`InputError` naming the file and the 1-based line (counting the header),
     e.g. ``cl.csv: line 7: expected a number in column z, got 'abc'``.
@@ -505,7 +514,7 @@ def read_cl_file(path) -> Toolpath:
                 raise InputError(file, "line 1", "expected the header 'x,y,z,i,j,k', got an empty line"
                                  if header else "expected the header 'x,y,z,i,j,k', got an empty file")
             if not _header_ok(header):
-                raise InputError(file, "line 1", f"expected the header 'x,y,z,i,j,k', got {header.strip()!r}")
+                raise InputError(file, "line 1", f"expected the header 'x,y,z,i,j,k', got {_short(header.strip())}")
             try:
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore", UserWarning)  # "input contained no data"
@@ -518,7 +527,7 @@ def read_cl_file(path) -> Toolpath:
     if fast_ok and data is not None:
         if data.size == 0:
             raise InputError(file, "line 2", "expected at least one row x,y,z,i,j,k after the header, got none")
-        finite = np.isfinite(data).all()
+        finite = np.isfinite(data).all() and bool(np.all(np.abs(data[:, :3]) <= DEFAULT_TOLERANCES.max_abs_mm))
         norm = np.sqrt(np.einsum("ij,ij->i", data[:, 3:], data[:, 3:]))
         unit = bool(np.all(np.abs(norm - 1.0) <= tol))
         if finite and unit:

@@ -94,6 +94,7 @@ def check_common(res, case, written, leftovers, problems, complete):
     assert not leftovers, f"temporary folders left beside --out: {leftovers}"
     if res.code == 2:
         assert len(res.error_lines) == 1, res.stderr
+        assert len(res.error_lines[0]) < 400, "an error line echoes too much of the input"
         assert not written, "exit 2 but the output folder was written"
     else:
         assert not res.error_lines, res.stderr
@@ -315,7 +316,7 @@ def bad_cl(draw):
     """A CL text with one malformed data row; returns (text, 1-based bad line)."""
     rows = [[repr(float(x)) for x in r] for r in ROWS]
     i = draw(st.integers(0, len(rows) - 1))
-    how = draw(st.sampled_from(["field", "short", "long", "non_unit", "zero_axis", "blank_fields"]))
+    how = draw(st.sampled_from(["field", "short", "long", "non_unit", "zero_axis", "blank_fields", "huge"]))
     if how == "field":
         rows[i][draw(st.integers(0, 5))] = draw(BAD_FIELDS)
     elif how == "short":
@@ -329,6 +330,8 @@ def bad_cl(draw):
         rows[i][3:] = ["0", "0", "0"]
     elif how == "blank_fields":
         rows[i] = [""] * 6
+    elif how == "huge":  # beyond Tolerances.max_abs_mm (10 km): squares would overflow
+        rows[i][draw(st.integers(0, 2))] = draw(st.sampled_from(["1e300", "-1.0000001e7", "1e8", "x" * 5000]))
     return cl_text(rows), i + 2, how
 
 
@@ -375,7 +378,7 @@ def odd_but_valid_cl(draw):
         base[j, 3:] = tilted_axes([draw(st.floats(0, 180))], [draw(st.floats(0, 360))])[0]
     if "far" in kind:  # far out of reach of every leg and the table
         j = draw(st.integers(0, len(base) - 1))
-        base[j, :3] = draw(st.sampled_from([[1e6, 0, 0], [0, 0, -1e6], [0, 0, 1e9], [1e12, 1e12, 1e12], [0, 0, 800]]))
+        base[j, :3] = draw(st.sampled_from([[1e6, 0, 0], [0, 0, -1e6], [0, 0, 9.99e6], [9e6, -9e6, 9e6], [0, 0, 800]]))
     if "jump" in kind:
         j = draw(st.integers(0, len(base) - 1))
         base[j, :3] += draw(st.floats(-500, 500))
