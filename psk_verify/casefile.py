@@ -11,6 +11,8 @@ TOML is parsed with :mod:`tomllib` only (no eval, no pickle, no YAML).
 from __future__ import annotations
 
 import math
+import os
+import stat
 import tomllib
 from pathlib import Path
 from typing import Any, Iterable, Sequence
@@ -60,6 +62,8 @@ class CaseDocument:
         self.file = str(path)
         if data is None:
             try:
+                if not stat.S_ISREG(os.stat(self.path).st_mode):  # a FIFO or device would block or never end
+                    raise InputError(self.file, None, "not a regular file")
                 with open(self.path, "rb") as fh:
                     raw = fh.read(MAX_CASE_BYTES + 1)
             except OSError as exc:

@@ -26,6 +26,8 @@ from __future__ import annotations
 
 import itertools
 import math
+import os
+import stat
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -501,13 +503,15 @@ def read_cl_file(path) -> Toolpath:
     file = str(path)
     tol = DEFAULT_TOLERANCES.unit_axis
     try:
+        if not stat.S_ISREG(os.stat(path).st_mode):  # /dev/zero or a FIFO would never end
+            raise InputError(file, None, "not a regular file")
         fh = open(path, "r", encoding="utf-8-sig", newline="")
     except OSError as exc:
         raise InputError(file, None, f"cannot read file ({exc.strerror or exc})") from None
     try:
         with fh:
             try:
-                header = fh.readline()
+                header = fh.readline(4096)
             except UnicodeDecodeError:
                 raise InputError(file, "line 1", "not UTF-8 text") from None
             if not header.strip():

@@ -165,3 +165,19 @@ def test_the_cube_itself_loads(tmp_path):
     (tmp_path / "c.obj").write_text(_CUBE_OBJ)
     m = load_mesh("c.obj", units="cm", file="case.toml", key="k", case_dir=tmp_path)
     assert abs(m.volume - 1000.0) < 1e-9  # 1 cm^3 in mm^3
+
+
+@pytest.mark.parametrize("target", ["/dev/zero", "fifo", "dir"])
+def test_case_or_cl_naming_a_device_fifo_or_folder_is_exit_2(tmp_path, target):
+    """``/dev/zero`` would be read for ever, a FIFO would block: refused as not a regular file."""
+    if target == "fifo":
+        os.mkfifo(tmp_path / "fifo")
+        target = str(tmp_path / "fifo")
+    elif target == "dir":
+        (tmp_path / "dir").mkdir()
+        target = str(tmp_path / "dir")
+    case = write_case(tmp_path / "in", cl_case_data(target))
+    res = run_main(["run", str(case), "--out", str(tmp_path / "out"), "--quiet"])
+    assert res.code == 2 and f"{target}: " in res.error_lines[0], res
+    res = run_main(["run", target, "--out", str(tmp_path / "out"), "--quiet"])
+    assert res.code == 2 and f"{target}: " in res.error_lines[0], res
