@@ -143,17 +143,27 @@ def test_shuffled_key_order_gives_the_same_bytes(tmp_path, seed, monkeypatch):
     assert _summary_bytes_without_run(a) == _summary_bytes_without_run(b)
 
 
-def test_thread_count_does_not_change_the_bytes(tmp_path):
-    """BLAS/OpenMP thread counts 1 vs 2 (real processes): byte-identical outputs."""
+def test_thread_and_core_count_do_not_change_the_bytes(tmp_path):
+    """BLAS/OpenMP thread counts 1 vs 2, and the process pinned to one core vs all
+    (real processes, CPU affinity set before exec): byte-identical outputs."""
+    import os
+    import subprocess
+    import sys
+
+    from .fuzzing import REPO
+
     outs = []
-    for threads in ("1", "2"):
-        env = {v: threads for v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")}
-        out = tmp_path / f"t{threads}"
-        res = run_subprocess(["run", str(CAP), "--out", str(out), "--quiet"], env_extra=env)
-        assert res.code == 0, res
+    for threads, pin in (("1", False), ("2", False), ("1", True)):
+        env = dict(os.environ, PYTHONPATH=str(REPO))
+        env.update({v: threads for v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")})
+        out = tmp_path / f"t{threads}{'-pinned' if pin else ''}"
+        pre = (lambda: os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})) if pin else None
+        p = subprocess.run([sys.executable, "-m", "psk_verify", "run", str(CAP), "--out", str(out), "--quiet"], env=env, capture_output=True, text=True, preexec_fn=pre, timeout=600)
+        assert p.returncode == 0, p.stderr
         outs.append(out)
-    assert (outs[0] / "program.csv").read_bytes() == (outs[1] / "program.csv").read_bytes()
-    assert _summary_bytes_without_run(outs[0]) == _summary_bytes_without_run(outs[1])
+    for other in outs[1:]:
+        assert (outs[0] / "program.csv").read_bytes() == (other / "program.csv").read_bytes(), other.name
+        assert _summary_bytes_without_run(outs[0]) == _summary_bytes_without_run(other), other.name
 
 
 def test_blocked_evaluation_gives_the_same_values(monkeypatch, tmp_path):
