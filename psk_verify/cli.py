@@ -22,8 +22,7 @@ EXIT_PASS, EXIT_FAIL, EXIT_INPUT = 0, 1, 2
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # usage errors are bad input: exit 2, one line
-        self.print_usage(sys.stderr)
-        sys.stderr.write(f"psk-verify: {message}\n")
+        sys.stderr.write(f"psk-verify: error: {' '.join(message.split())} (see {self.prog} --help)\n")
         raise SystemExit(EXIT_INPUT)
 
 

@@ -553,3 +553,11 @@ def test_integer_beyond_the_float_range_is_exit_2_naming_key(tmp_path):
     res = run_main(["run", str(case), "--out", str(tmp_path / "out"), "--quiet"])
     assert res.code == 2 and "machine.hexapod.ell: expected a finite number" in res.error_lines[0], res
     assert len(res.error_lines[0]) < 300
+
+
+@pytest.mark.parametrize("argv", [[], ["run"], ["run", "a.toml", "--bogus"], ["run", "--format", "pdf", "a.toml"], ["fly"]])
+def test_usage_errors_are_one_line_exit_2(argv):
+    res = run_main(argv)
+    assert res.code == 2
+    lines = res.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("psk-verify: error: ") and "--help" in lines[0], res.stderr
