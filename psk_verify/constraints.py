@@ -27,7 +27,7 @@ from itertools import combinations
 
 import numpy as np
 
-from .geometry import segment_distance
+from .geometry import segment_distance, segment_distance_components
 from .hexapod import Machine
 from .tolerances import DEFAULT_TOLERANCES, Tolerances
 
@@ -39,6 +39,7 @@ __all__ = [
     "eq34",
     "cone_angles",
     "travel_margin",
+    "leg_pair_distances",
 ]
 
 LEG_PAIRS: tuple[tuple[int, int], ...] = tuple(combinations(range(6), 2))  # 15 pairs, 0-based
@@ -117,6 +118,26 @@ def eq34(machine: Machine, s: np.ndarray, tol: Tolerances = DEFAULT_TOLERANCES) 
     return out
 
 
+def leg_pair_distances(B: np.ndarray, legs: np.ndarray) -> np.ndarray:
+    """Exact distances between the 15 leg-axis segments ``B_j -> B_j + legs_j``, (N, 15).
+
+    Component-wise form of Ericson's segment distance (no culling: every pair is
+    exact, at about 1e6 steps/s).
+    """
+    q = [np.ascontiguousarray(legs[..., i]) for i in range(3)]
+    p1 = [B[_PJ, i] for i in range(3)]
+    p2 = [B[_PK, i] for i in range(3)]
+    return segment_distance_components(p1, [c[:, _PJ] for c in q], p2, [c[:, _PK] for c in q])
+
+
+def _angle(sx, sy, sz, cx, cy, cz):
+    """atan2(|s x c|, s . c) on component arrays."""
+    x = sy * cz - sz * cy
+    y = sz * cx - sx * cz
+    z = sx * cy - sy * cx
+    return np.arctan2(np.sqrt(x * x + y * y + z * z), sx * cx + sy * cy + sz * cz)
+
+
 BLOCK = 65536
 """Poses evaluated at a time: the 15 pair distances need ~5 KB of temporaries per
 pose, so a 10^6-step program would peak near 5 GB in one block."""
@@ -133,17 +154,43 @@ def evaluate_legs(machine: Machine, R: np.ndarray, legs: np.ndarray, tol: Tolera
 
 
 def _evaluate_block(machine: Machine, R: np.ndarray, legs: np.ndarray, tol: Tolerances) -> LegConstraints:
-    d = np.sqrt(np.einsum("nij,nij->ni", legs, legs))
-    s = legs / d[..., None]
+    """One block of :func:`evaluate_legs`. Component-wise (structure of arrays) for
+    speed; :func:`cone_angles` and :func:`eq34` are the plain forms the tests compare with."""
+    qx, qy, qz = (np.ascontiguousarray(legs[..., i]) for i in range(3))
+    d = np.sqrt(qx * qx + qy * qy + qz * qz)
+    sx, sy, sz = qx / d, qy / d, qz / d
     dmin, dmax = machine.stroke
     stroke = np.minimum(d - dmin, dmax - d)
-    base_angle = cone_angles(s, np.broadcast_to(machine.base_mount_axes, s.shape))
-    plat_axes = machine.platform_mount_axes @ np.swapaxes(R, -1, -2)  # R s_cj^DD (eq 30, corrected M)
-    plat_angle = cone_angles(s, plat_axes)
+    bm = machine.base_mount_axes
+    base_angle = _angle(sx, sy, sz, bm[:, 0], bm[:, 1], bm[:, 2])
+    pm = machine.platform_mount_axes  # R s_cj^DD (eq 30 with the corrected M)
+    R = np.asarray(R, float)
+    cx = R[:, 0, 0, None] * pm[:, 0] + R[:, 0, 1, None] * pm[:, 1] + R[:, 0, 2, None] * pm[:, 2]
+    cy = R[:, 1, 0, None] * pm[:, 0] + R[:, 1, 1, None] * pm[:, 1] + R[:, 1, 2, None] * pm[:, 2]
+    cz = R[:, 2, 0, None] * pm[:, 0] + R[:, 2, 1, None] * pm[:, 1] + R[:, 2, 2, None] * pm[:, 2]
+    plat_angle = _angle(sx, sy, sz, cx, cy, cz)
     B = machine.base_joints
-    A = B + legs
-    seg = segment_distance(B[_PJ], A[:, _PJ], B[_PK], A[:, _PK])
-    h = eq34(machine, s, tol)
+    seg = segment_distance_components(
+        [B[_PJ, 0], B[_PJ, 1], B[_PJ, 2]], [qx[:, _PJ], qy[:, _PJ], qz[:, _PJ]],
+        [B[_PK, 0], B[_PK, 1], B[_PK, 2]], [qx[:, _PK], qy[:, _PK], qz[:, _PK]],
+    )
+    # eq 34 on the three printed pairs
+    j = np.array([p[0] for p in EQ34_PAIRS])
+    k = np.array([p[1] for p in EQ34_PAIRS])
+    nx = sy[:, j] * sz[:, k] - sz[:, j] * sy[:, k]
+    ny = sz[:, j] * sx[:, k] - sx[:, j] * sz[:, k]
+    nz = sx[:, j] * sy[:, k] - sy[:, j] * sx[:, k]
+    nn = np.sqrt(nx * nx + ny * ny + nz * nz)
+    dB = B[j] - B[k]
+    par = nn <= tol.parallel
+    with np.errstate(invalid="ignore", divide="ignore"):
+        h = (nx * dB[:, 0] + ny * dB[:, 1] + nz * dB[:, 2]) / np.where(par, 1.0, nn)
+    if np.any(par):
+        # parallel lines: |(B_j - B_k) x s_j|
+        ux = dB[:, 1] * sz[:, j] - dB[:, 2] * sy[:, j]
+        uy = dB[:, 2] * sx[:, j] - dB[:, 0] * sz[:, j]
+        uz = dB[:, 0] * sy[:, j] - dB[:, 1] * sx[:, j]
+        h = np.where(par, np.sqrt(ux * ux + uy * uy + uz * uz), h)
     return LegConstraints(
         lengths=d,
         stroke_margin=stroke,

@@ -261,11 +261,23 @@ def jacobian_rcond(J: np.ndarray) -> np.ndarray:
     """Reciprocal condition number sigma_min / sigma_max in [0, 1], (N,). 0 = rank deficient.
 
     Reported instead of the condition number so that a rank-deficient pose is a
-    finite 0, never inf, in every output.
+    finite 0, never inf, in every output. Computed from the eigenvalues of
+    ``J^T J`` (about twice as fast as a batched SVD); where that estimate falls
+    below 1e-6 (it loses digits as rcond^2 approaches machine precision) the
+    value is recomputed by SVD, so small values are exact too.
     """
-    sv = np.linalg.svd(J, compute_uv=False)
-    top = sv[..., 0]
-    return np.where(top > 0, sv[..., -1] / np.where(top > 0, top, 1.0), 0.0)
+    J = np.asarray(J, float)
+    if J.shape[0] == 0:
+        return np.zeros(0)
+    ev = np.linalg.eigvalsh(np.matmul(np.swapaxes(J, -1, -2), J))
+    top = ev[..., -1]
+    rc = np.sqrt(np.clip(ev[..., 0], 0.0, None) / np.where(top > 0, top, 1.0))
+    rc = np.where(top > 0, rc, 0.0)
+    low = np.nonzero(rc < 1e-6)[0]
+    if low.size:
+        sv = np.linalg.svd(J[low], compute_uv=False)
+        rc[low] = np.where(sv[:, 0] > 0, sv[:, -1] / np.where(sv[:, 0] > 0, sv[:, 0], 1.0), 0.0)
+    return rc
 
 
 # --------------------------------------------------------------------------- FK
@@ -392,15 +404,30 @@ def _forward_block(machine, L, seed_R, seed_p, tol) -> ForwardSolutions:
 
 
 def _solve6(J: np.ndarray, rhs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Batched 6x6 solve with partial pivoting (LAPACK); rank-deficient rows flagged."""
+    """Batched 6x6 solve (LAPACK, partial pivoting); rank-deficient rows flagged.
+
+    The batch is solved at once; only if LAPACK reports an exactly singular
+    matrix are the rows checked one by one (their reciprocal condition below
+    ``1e-12`` is flagged ``singular``).
+    """
     out = np.zeros_like(rhs)
     ok = np.ones(len(J), bool)
     if len(J) == 0:
         return out, ok
-    sv = np.linalg.svd(J, compute_uv=False)
-    ok = sv[:, -1] > 1e-12 * np.maximum(sv[:, 0], 1e-300)
-    if np.any(ok):
-        out[ok] = np.linalg.solve(J[ok], rhs[ok][..., None])[..., 0]
+    try:
+        out = np.linalg.solve(J, rhs[..., None])[..., 0]
+        good = np.isfinite(out).all(axis=1)
+        if good.all():
+            return out, ok
+    except np.linalg.LinAlgError:
+        good = np.zeros(len(J), bool)
+    for i in np.nonzero(~good)[0]:
+        sv = np.linalg.svd(J[i], compute_uv=False)
+        if sv[-1] > 1e-12 * max(sv[0], 1e-300):
+            out[i] = np.linalg.solve(J[i], rhs[i])
+        else:
+            ok[i] = False
+            out[i] = 0.0
     return out, ok
 
 

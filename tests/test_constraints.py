@@ -22,14 +22,16 @@ def _at(machine, cl, t):
 
 
 def test_eq34_is_zero_for_mirror_pairs_at_zero_pose(machine):
-    _, c = _at(machine, machine.cl0, E_Z)
+    ik, c = _at(machine, machine.cl0, E_Z)
     # mirror-symmetric legs: their infinite lines cross on the mirror plane
     assert np.abs(c.eq34_signed).max() < 1e-9
     assert not c.eq34_ok.any()  # the literal test h > D_c fails at the zero pose...
     # ...while the legs are far apart: base-side pairs 2 * 300 * sin 15 deg = 155.29 mm
+    B, A = machine.base_joints, machine.base_joints + ik.legs[0]
     for j, k in EQ34_PAIRS:
-        d = c.segment_distance[0, LEG_PAIRS.index((j, k))]
+        d = segment_distance(B[j], A[j], B[k], A[k])
         assert d == pytest.approx(2 * 300 * math.sin(math.radians(15)), abs=1e-6)
+        assert c.segment_distance[0, LEG_PAIRS.index((j, k))] == pytest.approx(d, abs=1e-9)
     # the pairs eq 34 never checks are the closest: platform side 2 * 200 * sin 15 = 103.53
     for j, k in ((1, 2), (3, 4), (0, 5)):
         assert c.segment_distance[0, LEG_PAIRS.index((j, k))] == pytest.approx(2 * 200 * math.sin(math.radians(15)), abs=1e-6)
@@ -58,6 +60,17 @@ def test_eq34_parallel_legs_no_division_by_zero(machine):
     B = machine.base_joints
     for col, (j, k) in enumerate(EQ34_PAIRS):
         assert h[0, col] == pytest.approx(np.linalg.norm((B[j] - B[k])[:2]))
+
+
+def test_pair_distances_match_plain_segment_distance(machine, rng):
+    cl = machine.cl0 + rng.uniform(-80, 80, (500, 3))
+    ik, c = _at(machine, cl, random_axes(rng, 500, 40))
+    B = machine.base_joints
+    A = B + ik.legs
+    full = np.stack([segment_distance(B[j], A[:, j], B[k], A[:, k]) for j, k in LEG_PAIRS], axis=1)
+    assert np.abs(c.segment_distance - full).max() < 1e-9
+    s = ik.legs / np.linalg.norm(ik.legs, axis=-1, keepdims=True)
+    assert np.abs(c.eq34_signed - eq34(machine, s)).max() < 1e-9
 
 
 def test_segment_distance_against_numerical_minimum(rng):
