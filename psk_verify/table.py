@@ -51,12 +51,12 @@ from typing import Callable
 
 import numpy as np
 
-from .constraints import LEG_PAIRS, evaluate_legs, travel_margin
-from .geometry import segment_distance
+from .constraints import LEG_PAIRS, _angle, evaluate_legs, travel_margin
+from .geometry import segment_distance_components
 from .hexapod import Machine, inverse_kinematics, platform_rotation
 from .tolerances import DEFAULT_TOLERANCES, Tolerances
 
-__all__ = ["Table", "Plan", "plan_offsets", "feasible_offsets", "nearest_feasible_offset", "MAX_CELLS"]
+__all__ = ["Table", "Plan", "plan_offsets", "feasible_offsets", "nearest_feasible_offset", "cones_disjoint", "MAX_CELLS"]
 
 MAX_CELLS = 400_000
 CHUNK = 2048
@@ -90,37 +90,37 @@ def _margins_at(machine: Machine, R: np.ndarray, cl: np.ndarray, h: np.ndarray |
     """Upper bounds of every margin over balls of radius h around CL positions.
 
     R (3, 3) one orientation; cl (K, 3) CL positions in H0. Returns
-    (ub_min (K,) the smallest upper bound, in "feasible if >= 0" form with the
-    strict leg-leg test folded in; exact_min_mm (K,) the min margin in mm at h = 0).
+    (ub (K,): the smallest upper bound; < 0 proves every point of the ball
+    infeasible; at h = 0 it is >= 0 exactly when the point is feasible, with
+    the strict leg-leg test folded in; exact_min_mm (K,): the min margin in mm
+    at the centres, as :meth:`LegConstraints.min_margin_mm`). Component-wise
+    for speed.
     """
-    h = np.broadcast_to(np.asarray(h, float), cl.shape[:1])
-    p = cl + machine.ell * R[:, 2]
-    A = p[:, None, :] + machine.platform_joints @ R.T
-    q = A - machine.base_joints
-    d = np.sqrt(np.einsum("kij,kij->ki", q, q))
+    h = np.broadcast_to(np.asarray(h, float), cl.shape[:1])[:, None]
+    off = machine.platform_joints @ R.T + machine.ell * R[:, 2] - machine.base_joints  # (6, 3)
+    qx = cl[:, 0:1] + off[:, 0]
+    qy = cl[:, 1:2] + off[:, 1]
+    qz = cl[:, 2:3] + off[:, 2]
+    d = np.sqrt(qx * qx + qy * qy + qz * qz)
     dmin, dmax = machine.stroke
     stroke = np.minimum(d - dmin, dmax - d)
-    s = q / d[..., None]
-    cb = machine.base_cone - np.arctan2(np.linalg.norm(np.cross(s, machine.base_mount_axes), axis=-1), np.einsum("kij,ij->ki", s, machine.base_mount_axes))
-    pax = machine.platform_mount_axes @ R.T
-    cp = machine.platform_cone - np.arctan2(np.linalg.norm(np.cross(s, pax), axis=-1), np.einsum("kij,ij->ki", s, pax))
+    sx, sy, sz = qx / d, qy / d, qz / d
+    bm = machine.base_mount_axes
+    pm = machine.platform_mount_axes @ R.T
+    cb = machine.base_cone - _angle(sx, sy, sz, bm[:, 0], bm[:, 1], bm[:, 2])
+    cp = machine.platform_cone - _angle(sx, sy, sz, pm[:, 0], pm[:, 1], pm[:, 2])
     B = machine.base_joints
-    seg = segment_distance(B[_PJ], A[:, _PJ], B[_PK], A[:, _PK]) - machine.leg_diameter
-    exact = np.minimum.reduce([stroke.min(1), (cb * d).min(1), (cp * d).min(1), seg.min(1)])
-    hh = h[:, None]
-    ratio = np.where(d > hh, hh / np.maximum(d, 1e-300), np.inf)
-    cone_slack = np.where(np.isfinite(ratio), np.arcsin(np.minimum(ratio, 1.0)), np.inf)
-    ub = np.minimum.reduce(
-        [
-            (stroke + hh).min(1),
-            (cb + cone_slack).min(1),
-            (cp + cone_slack).min(1),
-            (seg + hh).min(1),
-        ]
-    )
+    seg = segment_distance_components(
+        [B[_PJ, 0], B[_PJ, 1], B[_PJ, 2]], [qx[:, _PJ], qy[:, _PJ], qz[:, _PJ]],
+        [B[_PK, 0], B[_PK, 1], B[_PK, 2]], [qx[:, _PK], qy[:, _PK], qz[:, _PK]],
+    ) - machine.leg_diameter
+    seg_min = seg.min(1)
+    exact = np.minimum.reduce([stroke.min(1), (cb * d).min(1), (cp * d).min(1), seg_min])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cone_slack = np.where(d > h, np.arcsin(np.minimum(h / d, 1.0)), np.inf)
+    ub = np.minimum.reduce([(stroke + h).min(1), (cb + cone_slack).min(1), (cp + cone_slack).min(1), seg_min + h[:, 0]])
     # leg-leg is strict (eq 33: h > D_c): at a single point, zero clearance fails
-    strict_fail = (h == 0) & (seg.min(1) <= 0)
-    ub = np.where(strict_fail, -1.0, ub)
+    ub = np.where((h[:, 0] == 0) & (seg_min <= 0), -1.0, ub)
     return ub, exact
 
 
@@ -230,14 +230,17 @@ def plan_offsets(
     """
     n = len(cl_at_zero)
     R_all, reachable = platform_rotation(axis, machine.twist, tol)
+    hopeless = np.zeros(n, bool)
+    hopeless[reachable] = cones_disjoint(machine, R_all[reachable])
     offsets = np.zeros((n, 3))
     case = np.full(n, CASE_HEXAPOD, dtype=np.int8)
     orient = np.zeros(n, bool)
     off = np.zeros(3)
     moves = searches = cells_total = truncated = 0
     i = 0
+    chunk = 16  # grows while steps keep passing, shrinks after a table move
     while i < n:
-        j_end = min(n, i + CHUNK)
+        j_end = min(n, i + chunk)
         idx = np.arange(i, j_end)
         ok = np.ones(len(idx), bool)
         rr = reachable[idx]
@@ -247,13 +250,17 @@ def plan_offsets(
         if not len(bad):
             offsets[idx] = off
             i = j_end
+            chunk = min(CHUNK, 2 * chunk)
             if progress:
                 progress(i)
             continue
         j = idx[bad[0]]
         offsets[i:j] = off
-        new, cells, trunc = _decide(machine, table, R_all[j], cl_at_zero[j], off, machine.cl0)
-        searches += 1
+        if hopeless[j]:
+            new, cells, trunc = None, 0, False
+        else:
+            new, cells, trunc = _decide(machine, table, R_all[j], cl_at_zero[j], off, machine.cl0)
+            searches += 1
         cells_total += cells
         truncated += int(trunc)
         if new is not None:
@@ -263,7 +270,9 @@ def plan_offsets(
             case[j] = CASE_TABLE
         else:
             case[j] = CASE_INFEASIBLE
-            if table.planner == "nearest":
+            if hopeless[j]:
+                orient[j] = True
+            elif table.planner == "nearest":
                 orient[j] = not trunc
             else:
                 found, c2, t2 = nearest_feasible_offset(machine, table, R_all[j], cl_at_zero[j], off)
@@ -272,9 +281,25 @@ def plan_offsets(
                 orient[j] = found is None and not t2
         offsets[j] = off
         i = j + 1
+        chunk = 16
         if progress:
             progress(i)
     return Plan(offsets, case, orient, moves, searches, cells_total, truncated)
+
+
+def cones_disjoint(machine: Machine, R: np.ndarray) -> np.ndarray:
+    """Steps that no position can make feasible, by the joint cones alone (N,) bool.
+
+    Leg j's direction must lie in the base cone (axis s_cj, half-angle
+    gamma_CD) and in the platform cone (axis R s_cj^DD, half-angle gamma_DD);
+    when the two axes are more than gamma_CD + gamma_DD apart the cones share
+    no direction, whatever the platform's position: a proof of ``orientation``
+    that costs no search.
+    """
+    pm = np.einsum("nij,kj->nki", R, machine.platform_mount_axes)
+    bm = machine.base_mount_axes
+    ang = np.arctan2(np.linalg.norm(np.cross(pm, bm), axis=-1), np.einsum("nki,ki->nk", pm, bm))
+    return (ang > machine.base_cone + machine.platform_cone).any(axis=1)
 
 
 def _decide(machine, table, R, cl_at_zero, off, cl0):

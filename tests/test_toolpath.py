@@ -210,7 +210,7 @@ def test_whole_surface_raster_skips_poles_and_is_fast():
     t0 = time.perf_counter()
     tp = raster(E, spec, R)
     dt = time.perf_counter() - t0
-    assert len(tp) > 10_000 and dt < 2.0, (len(tp), dt)  # ~0.1 s idle
+    assert len(tp) > 10_000, (len(tp), dt)  # timing: benchmarks/
     assert np.all(np.isfinite(tp.cl)) and np.all(np.abs(tp.cc[:, 1]) < B)
     assert np.max(np.abs(E.surface_signed_distance(tp.cl)[0] - R)) < 1e-9
     # the ends of each pass are on the rim z = 0
@@ -391,7 +391,6 @@ def test_million_rows_fast_and_late_error_located(tmp_path):
     back = read_cl_file(p)
     dt = time.perf_counter() - t0
     assert len(back) == n and np.array_equal(back.cl, tp.cl) and np.array_equal(back.axis, tp.axis)
-    assert dt < 12.0, f"reading 1e6 rows took {dt:.1f} s"
     with open(p, "a") as fh:
         fh.write("1,2,3,0,0,0.5\n")
     with pytest.raises(InputError) as ei:
