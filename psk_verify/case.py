@@ -53,7 +53,8 @@ class Case:
     tolerances: Tolerances
     expect: dict = field(default_factory=dict)
     warnings: tuple[str, ...] = ()
-    document: CaseDocument | None = None  # for readers added by later stages
+    document: CaseDocument | None = None
+    scene_geometry: Any | None = None  # psk_verify.bodies.SceneGeometry (bodies, meshes, clearance)
 
     @property
     def file(self) -> str:
@@ -143,8 +144,7 @@ def load_case(path: str | Path) -> Case:
 
     tol = _tolerances(root.table("tolerance"))
     expect = _expect(root)
-    warnings = tuple(f"{doc.file}: unknown key {k} (ignored)" for k in doc.unused_keys())
-    return Case(
+    case = Case(
         name=name,
         path=path,
         description=description,
@@ -160,18 +160,22 @@ def load_case(path: str | Path) -> Case:
         clearance=clearance,
         tolerances=tol,
         expect=expect,
-        warnings=warnings,
         document=doc,
     )
+    from .bodies import scene_geometry_for  # reads the scene's keys ([machine.spindle], meshes, ...)
+
+    case = replace(case, scene_geometry=scene_geometry_for(case))
+    warnings = tuple(f"{doc.file}: unknown key {k} (ignored)" for k in doc.unused_keys())
+    return replace(case, warnings=warnings)
 
 
 def _tolerances(sec: Section) -> Tolerances:
     base = Tolerances()
     kw: dict[str, Any] = {}
-    for key, field_name in (("gouge_mm", "gouge_mm"), ("excess_mm", "excess_mm"), ("scallop_mm", "scallop_mm")):
+    for key in ("gouge_mm", "excess_mm", "scallop_mm", "chord_mm", "zmap_grid_mm", "contact_mm", "region_margin_mm"):
         v = sec.number(key, None, positive=True, unit="mm")
         if v is not None:
-            kw[field_name] = v
+            kw[key] = v
     mc = sec.number("max_condition", None, minimum=1.0)
     if mc is not None:
         kw["max_condition"] = mc

@@ -33,7 +33,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("case", help="case file (TOML)")
     r.add_argument("--toolpath", help="CL file (CSV x,y,z,i,j,k) replacing the case's toolpath")
     r.add_argument("--out", help="output folder (default out/<case name>)")
-    r.add_argument("--format", action="append", choices=("json", "csv", "html"), help="write only these (repeatable; default all three)")
+    r.add_argument("--format", action="append", choices=("json", "csv", "html", "stl"), help="write only these (repeatable; default all: summary.json, program.csv, report.html, machined.stl)")
+    r.add_argument("--checks", default="scene,cut", help="checks after the kinematics: 'scene,cut' (default), 'scene', 'cut' or 'none'")
     r.add_argument("--force", action="store_true", help="allow --out to replace a non-empty folder that holds no psk_verify result")
     r.add_argument("--quiet", action="store_true", help="no progress, no console summary (errors still go to stderr)")
     return p
@@ -110,12 +111,25 @@ def _run(args) -> int:
         for w in case.warnings:
             sys.stderr.write(f"psk-verify: warning: {w}\n")
     progress = NullProgress() if args.quiet else Progress()
-    result = verify(case, toolpath_override=args.toolpath, progress=progress)
-    formats = tuple(args.format) if args.format else ("json", "csv", "html")
+    checks = _checks(args.checks)
+    result = verify(case, toolpath_override=args.toolpath, progress=progress, checks=checks)
+    formats = tuple(args.format) if args.format else ("json", "csv", "html", "stl")
     write_outputs(result, out, force=args.force, formats=formats)
     if not args.quiet:
         sys.stdout.write(console_summary(result, out))
     return EXIT_PASS if result.verdict == "pass" else EXIT_FAIL
+
+
+def _checks(text: str) -> tuple[str, ...]:
+    from .verify import CHECKS
+
+    items = tuple(x.strip() for x in text.split(",") if x.strip())
+    if items == ("none",):
+        return ()
+    bad = [x for x in items if x not in CHECKS]
+    if bad:
+        raise InputError("--checks", None, f"unknown check {bad[0]!r}; expected a comma list of {', '.join(CHECKS)} or 'none'")
+    return items
 
 
 def _safe_name(name: str) -> str:
@@ -164,6 +178,9 @@ def console_summary(result, out: Path) -> str:
         mc = sc.get("min_clearance") if isinstance(sc, dict) else None
         if isinstance(mc, dict) and isinstance(mc.get("value"), (int, float)) and "step" in mc:
             rows.append(row("min clearance (scene)", sc["min_clearance"], "mm", "> 0", str(sc["min_clearance"].get("pair", ""))))
+        lm = sc.get("leg_leg_min") if isinstance(sc, dict) else None
+        if isinstance(lm, dict) and isinstance(lm.get("value"), (int, float)):
+            rows.append(row("leg clearance (real)", lm, "mm", "> 0", f"legs {lm.get('pair', '')}"))
         lines.append("")
         lines += ["  " + x for x in _table(["worst", "value", "limit", "step", "where"], rows, right={1, 3})]
     failures = dict(s["failures_by_kind"])
@@ -184,7 +201,7 @@ def console_summary(result, out: Path) -> str:
     lines.append(f"  eq 34 (as printed) fails on {eq['literal_fail_steps']} step(s); the true distance on those pairs on {eq['true_fail_steps_same_pairs']} (reported, never decides)")
     for n in s["notes"]:
         lines.append(f"  note: {n}")
-    lines.append(f"  outputs: {out}/summary.json, program.csv, report.html")
+    lines.append(f"  outputs: {out}/ (summary.json, program.csv, report.html{', machined.stl' if result.cut is not None else ''})")
     return "\n".join(lines) + "\n"
 
 

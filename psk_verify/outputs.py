@@ -272,7 +272,7 @@ def summary(result: Result) -> dict:
         "notes": list(result.notes),
         "warnings": list(case.warnings),
     }
-    if result.scene is not None and hasattr(result.scene, "summary"):
+    if result.scene is not None:
         out["scene"] = result.scene.summary()
     if result.cut is not None and hasattr(result.cut, "summary"):
         out["cut"] = result.cut.summary()
@@ -376,7 +376,7 @@ def write_outputs(
     out_dir: str | Path,
     *,
     force: bool = False,
-    formats: tuple[str, ...] = ("json", "csv", "html"),
+    formats: tuple[str, ...] = ("json", "csv", "html", "stl"),
     extra_writers: dict[str, Callable[[Path], None]] | None = None,
 ) -> Path:
     """Write the outputs into a temporary folder beside ``out_dir``, then move them in.
@@ -405,6 +405,8 @@ def write_outputs(
             from .report import write_report
 
             write_report(result, tmp / "report.html")
+        if result.cut is not None and "stl" in formats:
+            result.cut.machined_trimesh().export(tmp / "machined.stl")
         for name, writer in (extra_writers or {}).items():
             writer(tmp / name)
         names = [e.name for e in tmp.iterdir() if e.name != MARKER]

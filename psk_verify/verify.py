@@ -103,27 +103,38 @@ class Result:
         return "pass" if self.steps > 0 and bool(self.ok.all()) and not self.part_failures else "fail"
 
     def motion(self) -> Motion:
-        """The motion the program produces (FK poses), under the case's interpolation."""
+        """The motion the program produces (FK poses), under the case's interpolation.
+
+        Where forward kinematics failed the commanded pose stands in; a step with
+        no pose at all (``unreachable``) holds the previous step's pose (the zero
+        pose before the first), so later checks always have a pose. Those steps
+        already carry their own reason codes.
+        """
         m = self.case.machine
-        R = self.fk.platform2machine
-        p = self.fk.platform_origin
-        good = self.fk.converged
-        # where FK failed (unreachable / singular), fall back to the commanded pose so
-        # later stages still have a pose; the step already carries its reason.
-        Rc = np.where(good[:, None, None], R, np.nan_to_num(self.poses.platform2machine, nan=0.0) + (~self.poses.reachable)[:, None, None] * np.eye(3))
-        pc = np.where(good[:, None], p, np.nan_to_num(self.poses.platform_origin, nan=0.0))
-        axis = Rc[:, :, 2]
-        cl = pc - m.ell * axis
+        good = self.fk.converged & self.poses.reachable
+        R = np.where(good[:, None, None], np.nan_to_num(self.fk.platform2machine), np.nan_to_num(self.poses.platform2machine))
+        p = np.where(good[:, None], np.nan_to_num(self.fk.platform_origin), np.nan_to_num(self.poses.platform_origin))
+        held = ~self.poses.reachable
+        if held.any():
+            R, p = R.copy(), p.copy()
+            prev_R, prev_p = np.eye(3), m.platform_origin0
+            for i in range(len(p)):
+                if held[i]:
+                    R[i], p[i] = prev_R, prev_p
+                prev_R, prev_p = R[i], p[i]
+        axis = R[:, :, 2]
+        cl = p - m.ell * axis
         off = self.plan.offsets
-        steps = PoseSamples(Rc, pc, off, cl, cl - self.case.workpiece_origin - off, axis)
+        steps = PoseSamples(R, p, off, cl, cl - self.case.workpiece_origin - off, axis)
 
         def legs_to_poses(L: np.ndarray, seed: np.ndarray):
-            sol = forward_kinematics(m, L, Rc[seed], pc[seed], self.case.tolerances)
-            Rr = np.where(sol.converged[:, None, None], sol.platform2machine, Rc[seed])
-            pr = np.where(sol.converged[:, None], sol.platform_origin, pc[seed])
+            sol = forward_kinematics(m, L, R[seed], p[seed], self.case.tolerances)
+            Rr = np.where(sol.converged[:, None, None], sol.platform2machine, R[seed])
+            pr = np.where(sol.converged[:, None], sol.platform_origin, p[seed])
             return Rr, pr
 
-        return Motion(steps, m.ell, self.case.workpiece_origin, self.case.interpolation, legs_to_poses, self.program_lengths)
+        lengths = np.where(self.poses.reachable[:, None], self.program_lengths, np.linalg.norm(p[:, None, :] + m.platform_joints @ np.swapaxes(R, 1, 2) - m.base_joints, axis=-1))
+        return Motion(steps, m.ell, self.case.workpiece_origin, self.case.interpolation, legs_to_poses, lengths)
 
 
 def load_toolpath(case: Case, override: str | Path | None = None):
@@ -149,8 +160,26 @@ def _reason_codes() -> list[str]:
     return codes
 
 
-def verify(case: Case, *, toolpath: Any = None, toolpath_override: str | Path | None = None, progress=None) -> Result:
-    """Verify the kinematics of one case (stages 1-6 of the module docstring)."""
+CHECKS = ("scene", "cut")
+
+
+def verify(
+    case: Case,
+    *,
+    toolpath: Any = None,
+    toolpath_override: str | Path | None = None,
+    progress=None,
+    checks: tuple[str, ...] = CHECKS,
+) -> Result:
+    """Verify one case: kinematics always, then the ``checks`` asked for.
+
+    ``"scene"``: the python-fcl collision scene at every step and between steps
+    (:func:`psk_verify.scene.check_scene`); its real-shape leg-leg distances then
+    decide ``leg_leg`` (the capsule stays in the outputs as the lower bound).
+    ``"cut"``: the manifold3d material removal and the part's deviation
+    (:func:`psk_verify.cut.simulate_cut`). Both judge the poses the program
+    produces (forward kinematics of the written leg lengths).
+    """
     progress = progress or NullProgress()
     tol = case.tolerances
     m = case.machine
@@ -215,7 +244,7 @@ def verify(case: Case, *, toolpath: Any = None, toolpath_override: str | Path | 
     notes = []
     if plan.truncated:
         notes.append(f"table search stopped at its cell limit on {plan.truncated} step(s): reported infeasible without proof")
-    return Result(
+    result = Result(
         case=case,
         toolpath=tp,
         plan=plan,
@@ -233,3 +262,75 @@ def verify(case: Case, *, toolpath: Any = None, toolpath_override: str | Path | 
         timings=timings,
         notes=tuple(notes),
     )
+    return _later_checks(result, checks, progress)
+
+
+def _codes_to_flags(per_step: list | tuple, n: int) -> tuple[list[str], np.ndarray]:
+    codes = sorted({c for r in per_step for c in r})
+    index = {c: k for k, c in enumerate(codes)}
+    flags = np.zeros((n, len(codes)), bool)
+    for i, r in enumerate(per_step):
+        for c in r:
+            flags[i, index[c]] = True
+    return codes, flags
+
+
+def _later_checks(result: Result, checks: tuple[str, ...], progress) -> Result:
+    """Run the scene and the cut on the program's motion; merge their codes into the result."""
+    from dataclasses import replace
+
+    unknown = set(checks) - set(CHECKS)
+    if unknown:
+        raise ValueError(f"unknown checks {sorted(unknown)}")
+    if result.steps == 0 or not checks:
+        return result
+    case = result.case
+    n = result.steps
+    motion = result.motion()
+    reasons = result.reasons
+    timings = dict(result.timings)
+    scene_res = cut_res = None
+    part_failures = dict(result.part_failures)
+    if "scene" in checks:
+        from .bodies import MachineArrays
+        from .scene import check_scene
+
+        t0 = time.perf_counter()
+        stage = progress.stage("scene", n) if progress else None
+        scene_res = check_scene(
+            case.scene_geometry,
+            MachineArrays.coerce(case.machine, case.workpiece_origin),
+            motion,
+            progress=(lambda done, total: stage(done)) if stage else None,
+            eq34_signed=result.legs.eq34_signed,
+        )
+        if progress:
+            progress.done()
+        # the real leg shape decides leg_leg from now on: drop the capsule's columns
+        keep = [k for k, c in enumerate(reasons.codes) if not c.startswith("leg_leg:")]
+        reasons = ReasonTable(tuple(reasons.codes[k] for k in keep), reasons.flags[:, keep])
+        codes, flags = _codes_to_flags(scene_res.reasons, n)
+        reasons = reasons.extend(codes, flags)
+        timings["scene_s"] = time.perf_counter() - t0
+    if "cut" in checks:
+        from .cut import Stock, simulate_cut
+
+        t0 = time.perf_counter()
+        stage = progress.stage("cut", 100) if progress else None
+        stock = Stock(allowance=case.stock.allowance, box=case.stock.box)
+        cut_res = simulate_cut(
+            motion,
+            case.surface,
+            case.tool,
+            stock,
+            case.tolerances,
+            progress=(lambda name, f: stage(int(100 * f))) if stage else None,
+        )
+        if progress:
+            progress.done()
+        codes, flags = _codes_to_flags(cut_res.step_reasons(), n)
+        reasons = reasons.extend(codes, flags)
+        for code in cut_res.part_failures:
+            part_failures[code] = part_failures.get(code, 0) + 1
+        timings["cut_s"] = time.perf_counter() - t0
+    return replace(result, reasons=reasons, scene=scene_res, cut=cut_res, part_failures=part_failures, timings=timings)
