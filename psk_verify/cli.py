@@ -37,6 +37,11 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--checks", default="scene,cut", help="checks after the kinematics: 'scene,cut' (default), 'scene', 'cut' or 'none'")
     r.add_argument("--force", action="store_true", help="allow --out to replace a non-empty folder that holds no psk_verify result")
     r.add_argument("--quiet", action="store_true", help="no progress, no console summary (errors still go to stderr)")
+    sc = sub.add_parser("scene", help="write the machine and part at one step as .glb or .stl (kinematics only)")
+    sc.add_argument("case", help="case file (TOML)")
+    sc.add_argument("--step", type=int, default=0, help="step number (0-based, as in program.csv)")
+    sc.add_argument("--toolpath", help="CL file replacing the case's toolpath")
+    sc.add_argument("--out", required=True, help="output file, .glb (bodies as named nodes) or .stl (one mesh)")
     return p
 
 
@@ -60,6 +65,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.command == "run":
             return _run(args)
+        if args.command == "scene":
+            return _scene(args)
     except InputError as exc:
         sys.stderr.write(f"psk-verify: error: {exc}\n")
         return EXIT_INPUT
@@ -118,6 +125,26 @@ def _run(args) -> int:
     if not args.quiet:
         sys.stdout.write(console_summary(result, out))
     return EXIT_PASS if result.verdict == "pass" else EXIT_FAIL
+
+
+def _scene(args) -> int:
+    from .bodies import MachineArrays
+    from .case import load_case
+    from .scene import export_scene, write_scene
+    from .verify import verify
+
+    out = Path(args.out)
+    if out.suffix.lower() not in (".glb", ".stl"):
+        raise InputError("--out", None, f"expected a .glb or .stl file name, got {out.name!r}")
+    case = load_case(args.case)
+    result = verify(case, toolpath_override=args.toolpath, checks=())
+    if not 0 <= args.step < result.steps:
+        raise InputError("--step", None, f"expected a step in 0..{result.steps - 1}, got {args.step}")
+    motion = result.motion()
+    scene = export_scene(case.scene_geometry, MachineArrays.coerce(case.machine, case.workpiece_origin), motion.steps, args.step)
+    write_scene(scene, out)
+    sys.stdout.write(f"{out}: step {args.step} of {case.name} ({'; '.join(result.reasons.step(args.step)) or 'ok'})\n")
+    return EXIT_PASS
 
 
 def _checks(text: str) -> tuple[str, ...]:

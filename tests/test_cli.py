@@ -136,3 +136,31 @@ def test_out_refuses_a_foreign_folder(tmp_path, capsys):
     code, _, err = run(["run", CAP, "--out", out, "--checks", "none"], capsys)
     assert code == 2 and "--force" in err
     assert (out / "thesis.tex").read_text() == "precious"
+
+
+def test_scene_export_places_the_ball_at_the_steps_cl(tmp_path, capsys):
+    import trimesh
+
+    out = tmp_path / "s.glb"
+    code, stdout, _ = run(["scene", CAP, "--step", 7, "--out", out], capsys)
+    assert code == 0 and out.exists()
+    scene = trimesh.load(out)
+    names = list(scene.geometry.keys())
+    assert any(n.startswith("ball") for n in names) and any(n.startswith("leg1") for n in names)
+    # independent: the step's CL in H0 from the CLI run's program.csv
+    res = tmp_path / "o"
+    run(["run", CAP, "--out", res, "--checks", "none", "--quiet"], capsys)
+    with open(res / "program.csv") as f:
+        row = list(csv.DictReader(f))[7]
+    cl = np.array([float(row[k]) for k in "xyz"])
+    ball_nodes = [n for n in scene.graph.nodes_geometry if n.startswith("ball")]
+    T, geom = scene.graph[ball_nodes[0]]
+    verts = trimesh.transform_points(scene.geometry[geom].vertices, T)
+    # the cutting part spans the ball (centre CL) and the flutes above it: the ball's lowest
+    # point is R below CL along -t, so CL lies inside the body's bounding box
+    assert np.all(verts.min(axis=0) <= cl + 1e-6) and np.all(verts.max(axis=0) >= cl - 1e-6)
+
+
+def test_scene_export_bad_step_is_exit_2(tmp_path, capsys):
+    code, _, err = run(["scene", CAP, "--step", 10**6, "--out", tmp_path / "s.glb"], capsys)
+    assert code == 2 and "--step" in err and not (tmp_path / "s.glb").exists()
