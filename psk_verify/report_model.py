@@ -58,6 +58,8 @@ __all__ = [
     "THIN_COLUMNS",
     "CHART_DECIMALS",
     "MESH_FACES",
+    "VIEW_STEPS_MAX",
+    "TABLE_ROWS_MAX",
 ]
 
 SCHEMA = "psk_verify.report/1"
@@ -66,6 +68,8 @@ THIN_COLUMNS = 1200  # M4 columns: pixel-exact up to this chart width
 CHART_DECIMALS = 3
 MESH_FACES = 6000  # per body / machined part, after decimation
 PART_MESH_FACES = 20000
+VIEW_STEPS_MAX = 20000  # per-step arrays for the 3D view: above this, every k-th step + failing ones
+TABLE_ROWS_MAX = 50000  # failure table rows listed (all of them in every case we ship; program.csv has all)
 
 LEG_PAIRS = tuple((j, k) for j in range(6) for k in range(j + 1, 6))
 LEG_PAIR_NAMES = tuple(f"{j + 1}-{k + 1}" for j, k in LEG_PAIRS)
@@ -151,11 +155,21 @@ def _series(name: str, y: np.ndarray, **style) -> dict:
 
 
 def _runs(mask: np.ndarray) -> list[list[int]]:
-    """Maximal runs of True as ``[first, last]`` step pairs."""
+    """Maximal runs of True as ``[first, last]`` step pairs.
+
+    For a series long enough to be thinned, runs closer than half an M4 column
+    (``N / (2 THIN_COLUMNS)`` steps, less than a pixel) are merged: the shading
+    looks the same and stays a few thousand shapes at most.
+    """
     m = np.asarray(mask, bool).astype(np.int8)
     d = np.diff(np.concatenate([[0], m, [0]]))
     starts = np.flatnonzero(d == 1)
     ends = np.flatnonzero(d == -1) - 1
+    n = len(m)
+    if n > THIN_ABOVE and len(starts) > 1:
+        gap = n // (2 * THIN_COLUMNS)
+        keep = np.concatenate([[True], starts[1:] - ends[:-1] - 1 > gap])
+        starts, ends = starts[keep], np.concatenate([ends[:-1][keep[1:]], ends[-1:]])
     return [[int(a), int(b)] for a, b in zip(starts, ends)]
 
 
@@ -307,7 +321,8 @@ def _bodies(code: str) -> list[str]:
 def _failures(result) -> dict:
     codes = result.reasons.codes
     flags = np.asarray(result.reasons.flags, bool)
-    failed = np.flatnonzero(flags.any(axis=1))
+    failed_all = np.flatnonzero(flags.any(axis=1))
+    failed = failed_all[:TABLE_ROWS_MAX]
     values = _code_values(result)
     rows = []
     for i in failed.tolist():
@@ -321,7 +336,7 @@ def _failures(result) -> dict:
             v = values.get(c)
             details.append({"code": c, "value": None if v is None else _f(v[0][i]), "unit": "" if v is None else v[1]})
         rows.append({"step": int(i), "reasons": cs, "bodies": bodies, "details": details})
-    return {"count": len(rows), "rows": rows, "part_level": _clean(dict(sorted(result.part_failures.items())))}
+    return {"count": int(len(failed_all)), "listed": len(rows), "rows": rows, "part_level": _clean(dict(sorted(result.part_failures.items())))}
 
 
 # ----------------------------------------------------------------------------- charts
@@ -516,12 +531,26 @@ def _view(result, exporter: Callable | None) -> dict:
     return view
 
 
-def _steps(result) -> dict:
+def _steps(result, worst: int) -> dict:
+    """CL, axis, offset and ok at the steps the 3D view can show: every step up to
+    :data:`VIEW_STEPS_MAX`; beyond, every k-th step plus the failing steps (the first
+    VIEW_STEPS_MAX of them) and the worst one (``index`` lists them; the page shows
+    the nearest stored step)."""
+    n = result.steps
+    index = None
+    if n > VIEW_STEPS_MAX:
+        k = -(-n // VIEW_STEPS_MAX)
+        fail = np.flatnonzero(~np.asarray(result.ok))[:VIEW_STEPS_MAX]
+        idx = np.unique(np.concatenate([np.arange(0, n, k), fail, [worst, n - 1]]))
+        index = idx.tolist()
+    else:
+        idx = np.arange(n)
     return {
-        "cl": _r(result.cl_machine, 3),
-        "axis": _r(np.where(np.asarray(result.poses.reachable)[:, None], result.axis, np.asarray(result.axis)), 6),
-        "offset": _r(result.plan.offsets, 3),
-        "ok": [int(v) for v in np.asarray(result.ok)],
+        "index": index,
+        "cl": _r(np.asarray(result.cl_machine)[idx], 3),
+        "axis": _r(np.asarray(result.axis)[idx], 6),
+        "offset": _r(np.asarray(result.plan.offsets)[idx], 3),
+        "ok": [int(v) for v in np.asarray(result.ok)[idx]],
     }
 
 
@@ -641,6 +670,7 @@ def report_model(result, *, scene_exporter: Callable[[int], Any] | None = None) 
     case = result.case
     s = summary(result)
     s.pop("run", None)
+    view = _view(result, scene_exporter)
     model = {
         "schema": SCHEMA,
         "generator": {"psk_verify": __version__},
@@ -662,12 +692,13 @@ def report_model(result, *, scene_exporter: Callable[[int], Any] | None = None) 
         "thinning": {
             "method": f"M4 (first, last, min, max per column) over {THIN_COLUMNS} columns when a series has more than {THIN_ABOVE} steps; values rounded to {CHART_DECIMALS} decimals",
             "thinned": result.steps > THIN_ABOVE,
-            "failures": "every failing step is listed",
+            "failures": f"every failing step is listed (up to {TABLE_ROWS_MAX}; program.csv has them all)",
+            "view_steps": f"the 3D view stores every step up to {VIEW_STEPS_MAX} steps; beyond, every k-th step and the failing ones",
             "meshes": f"vertex clustering to at most {MESH_FACES} faces per body, {PART_MESH_FACES} for the machined part",
         },
         "charts": _charts(result),
-        "steps": _steps(result),
-        "view": _view(result, scene_exporter),
+        "view": view,
+        "steps": _steps(result, view["worst_step"]),
         "scene": _scene_section(result),
         "cut": _cut_section(result),
         "notes": list(result.notes),

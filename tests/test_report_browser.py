@@ -207,3 +207,33 @@ def test_real_cut_and_scene_in_the_page(browser, tmp_path):
     dev = browser.eval("document.getElementById('cut3d').data[0].intensity")
     assert len(dev) > 1000 and min(dev) > -case.tolerances.gouge_mm - 2e-3  # no gouge on the cap
     browser.screenshot(ARTIFACTS / "report-cap200-cut.png")
+
+
+def test_view_of_a_huge_case_snaps_to_stored_steps(browser, tmp_path, monkeypatch):
+    """Above VIEW_STEPS_MAX (lowered here to 30) the page stores every k-th step and the
+    failing ones; asking for another step shows the nearest stored one, with its own pose."""
+    import psk_verify.report_model as rm
+
+    monkeypatch.setattr(rm, "VIEW_STEPS_MAX", 30)
+    r = paper_subset_result_for_view(tmp_path)
+    write_report(r, tmp_path / "report.html")
+    page = browser.open(tmp_path / "report.html", ready=READY)
+    _check_clean(page)
+    index = browser.eval("JSON.parse(document.getElementById('report-data').textContent).steps.index")
+    assert index is not None and len(index) < r.steps
+    missing = next(i for i in range(1, r.steps) if i not in index)
+    nearest = min(index, key=lambda j: (abs(j - missing), j))
+    browser.eval(f"location.hash = 'step={missing}'")
+    browser.pump(0.5)
+    assert browser.eval("document.getElementById('step-input').value") == str(nearest)
+    assert f"nearest stored step to {missing}" in browser.eval("document.getElementById('step-status').textContent")
+    if r.poses.reachable[nearest]:
+        A = np.array(browser.eval(f"window.pskPose({nearest}).A"))
+        np.testing.assert_allclose(A, r.poses.platform_joints[nearest], atol=2e-3)
+    _check_clean(browser.page)
+
+
+def paper_subset_result_for_view(tmp_path):
+    from .report_cases import paper_subset_result
+
+    return paper_subset_result(str(tmp_path))

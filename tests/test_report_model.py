@@ -405,3 +405,40 @@ def test_console_summary_tables(paper, tmp_path):
     col = lines[w].index("step") + len("step")  # right-aligned column ends under its header
     for l in lines[w + 2:w + 8]:
         assert l[col - 1].isdigit()
+
+
+def _tiled(r, reps):
+    """``r`` repeated ``reps`` times (a long result with the same per-step values)."""
+    tile = lambda a: np.concatenate([np.asarray(a)] * reps)  # noqa: E731
+    rep = lambda obj: dataclasses.replace(obj, **{f.name: tile(getattr(obj, f.name)) for f in dataclasses.fields(obj) if np.ndim(getattr(obj, f.name)) >= 1})  # noqa: E731
+    return dataclasses.replace(
+        r, legs=rep(r.legs), poses=rep(r.poses), plan=rep(r.plan), reasons=dataclasses.replace(r.reasons, flags=tile(r.reasons.flags)), fk=rep(r.fk),
+        cl_machine=tile(r.cl_machine), axis=tile(r.axis), travel=tile(r.travel), rcond=tile(r.rcond), program_lengths=tile(r.program_lengths),
+        fk_position_error=tile(r.fk_position_error), fk_angle_error=tile(r.fk_angle_error),
+    )
+
+
+def test_huge_case_bounds_the_view_arrays_and_bands(paper):
+    """Beyond VIEW_STEPS_MAX steps the 3D view keeps every k-th step, every failing step and
+    the worst; the shaded bands merge sub-pixel gaps but still cover every failing step."""
+    from psk_verify.report_model import THIN_COLUMNS, VIEW_STEPS_MAX
+
+    big = _tiled(paper, 400)
+    n = big.steps
+    assert n > VIEW_STEPS_MAX
+    m = report_model(big)
+    idx = np.asarray(m["steps"]["index"])
+    fail = np.flatnonzero(~np.asarray(big.ok))
+    assert np.all(np.diff(idx) > 0) and idx[0] == 0 and idx[-1] == n - 1
+    assert set(fail.tolist()) <= set(idx.tolist()) and m["view"]["worst_step"] in set(idx.tolist())
+    k = -(-n // VIEW_STEPS_MAX)
+    assert set(range(0, n, k)) <= set(idx.tolist())
+    np.testing.assert_allclose(np.asarray(m["steps"]["cl"], float), np.asarray(big.cl_machine)[idx], atol=5e-4)
+    assert m["steps"]["ok"] == np.asarray(big.ok)[idx].astype(int).tolist()
+    bands = m["charts"][0]["failed_runs"]
+    assert len(bands) <= 2 * THIN_COLUMNS
+    covered = np.zeros(n, bool)
+    for a, b in bands:
+        covered[a:b + 1] = True
+    assert covered[fail].all()
+    assert m["failures"]["count"] == m["failures"]["listed"] == len(fail)

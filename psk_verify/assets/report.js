@@ -4,6 +4,16 @@
   "use strict";
   var D = JSON.parse(document.getElementById("report-data").textContent);
   var N = D.steps_total;
+  var INDEX = D.steps.index;  // null: every step stored; else the stored step numbers (sorted)
+  /** Position of step i in the stored per-step arrays (the nearest stored step). */
+  function slot(i) {
+    if (!INDEX) return i;
+    var lo = 0, hi = INDEX.length - 1;
+    while (lo < hi) { var mid = (lo + hi) >> 1; if (INDEX[mid] < i) lo = mid + 1; else hi = mid; }
+    if (lo > 0 && i - INDEX[lo - 1] <= INDEX[lo] - i) lo -= 1;  // ties: the earlier step
+    return lo;
+  }
+  function stored(i) { return INDEX ? INDEX[slot(i)] : i; }
   var COLOURS = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b"];
   var CONFIG = {displaylogo: false, responsive: true, showLink: false, showSendToCloud: false, showEditInChartStudio: false};
   var charts = [];
@@ -35,12 +45,12 @@
 
   /** The pose at step i: R, platform origin p = CL + ell t, platform joints A_j in H0. */
   function pose(i) {
-    var V = D.view, cl = D.steps.cl[i], t = D.steps.axis[i];
+    var V = D.view, q = slot(i), cl = D.steps.cl[q], t = D.steps.axis[q];
     if (1 + t[2] < 1e-9) return null;  // t = -t0: no pose (the step is 'unreachable')
     var R = rotation(t, V.twist_deg);
     var p = add(cl, scale(t, V.ell));
     var A = V.platform_joints.map(function (a) { return add(p, apply(R, a)); });
-    return {R: R, p: p, cl: cl, t: t, A: A, offset: D.steps.offset[i]};
+    return {R: R, p: p, cl: cl, t: t, A: A, offset: D.steps.offset[q]};
   }
   window.pskPose = pose;  // for the tests: compare with the kinematic core
 
@@ -122,7 +132,7 @@
     traces.push({type: "scatter3d", mode: "markers", name: "CL (ball centre)", x: [P.cl[0]], y: [P.cl[1]], z: [P.cl[2]], marker: {size: 4, color: "#dc3c3c"}});
     var off = P.offset;
     if (V.scene) {
-      var Pw = pose(w), offw = D.steps.offset[w], Rrel = mul(P.R, transpose(Pw.R));
+      var Pw = pose(w), offw = D.steps.offset[slot(w)], Rrel = mul(P.R, transpose(Pw.R));
       V.scene.bodies.forEach(function (body) {
         if (body.group === "legs" && !showSceneLegs) return;
         var x = body.x, y = body.y, z = body.z, X = x, Y = y, Z = z;
@@ -142,8 +152,8 @@
                    i: V.part.i, j: V.part.j, k: V.part.k, color: "#50aadc", opacity: 1, flatshading: true, hoverinfo: "name"});
     }
     // the toolpath, moved with the table to this step's offset
-    var stride = Math.max(1, Math.ceil(N / 4000)), px = [], py = [], pz = [];
-    for (var s = 0; s < N; s += stride) {
+    var M = D.steps.cl.length, stride = Math.max(1, Math.ceil(M / 4000)), px = [], py = [], pz = [];
+    for (var s = 0; s < M; s += stride) {
       var c = D.steps.cl[s], o2 = D.steps.offset[s];
       px.push(c[0] - o2[0] + off[0]); py.push(c[1] - o2[1] + off[1]); pz.push(c[2] - o2[2] + off[2]);
     }
@@ -154,7 +164,7 @@
   function drawMachine(i) {
     var el = document.getElementById("machine3d");
     if (!el || N === 0) return;
-    var layout = {margin: {l: 0, r: 0, t: 30, b: 0}, title: {text: "step " + i + (D.steps.ok[i] ? " (ok)" : " (fails)"), font: {size: 14}},
+    var layout = {margin: {l: 0, r: 0, t: 30, b: 0}, title: {text: "step " + i + (D.steps.ok[slot(i)] ? " (ok)" : " (fails)"), font: {size: 14}},
                   scene: {aspectmode: "data", xaxis: {title: {text: "x, mm"}}, yaxis: {title: {text: "y, mm"}}, zaxis: {title: {text: "z, mm"}}}, showlegend: true, uirevision: "keep"};
     if (camera) layout.scene.camera = camera;
     Plotly.react(el, machineTraces(i), layout, CONFIG);
@@ -188,13 +198,14 @@
   var current = -1;
   function select(i) {
     if (!(i >= 0 && i < N)) return;
-    i = Math.floor(i);
+    var asked = Math.floor(i);
+    i = stored(asked);
     current = i;
     document.getElementById("step-input").value = i;
     document.getElementById("step-range").value = i;
     var status = document.getElementById("step-status");
     var row = document.getElementById("fail-" + i);
-    status.textContent = D.steps.ok[i] ? "step " + i + " passes" : "step " + i + " fails";
+    status.textContent = (D.steps.ok[slot(i)] ? "step " + i + " passes" : "step " + i + " fails") + (i !== asked ? " (nearest stored step to " + asked + ")" : "");
     Array.prototype.forEach.call(document.querySelectorAll("tr.selected"), function (r) { r.classList.remove("selected"); });
     if (row) row.classList.add("selected");
     charts.forEach(function (c) {
