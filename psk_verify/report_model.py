@@ -271,35 +271,39 @@ def scene_bodies(scene: Any, max_faces: int = MESH_FACES) -> list[dict]:
 
 
 # ----------------------------------------------------------------------------- failures
-def _code_values(result) -> dict[str, tuple[np.ndarray, str]]:
-    """For each reason code, the per-step number that explains it and its unit."""
+def _code_values(result, rows: np.ndarray) -> dict[str, tuple[np.ndarray, str]]:
+    """For each reason code, the number that explains it at the steps ``rows`` (in that
+    order) and its unit. Only those rows are taken, so a huge case costs no copies."""
     lc = result.legs
     out: dict[str, tuple[np.ndarray, str]] = {}
+    stroke = np.asarray(lc.stroke_margin)[rows]
+    base = np.degrees(np.asarray(lc.base_cone_margin)[rows])
+    plat = np.degrees(np.asarray(lc.platform_cone_margin)[rows])
     for j in range(6):
-        out[f"stroke:{j + 1}"] = (lc.stroke_margin[:, j], "mm margin")
-        out[f"base_cone:{j + 1}"] = (np.degrees(lc.base_cone_margin[:, j]), "deg margin")
-        out[f"platform_cone:{j + 1}"] = (np.degrees(lc.platform_cone_margin[:, j]), "deg margin")
+        out[f"stroke:{j + 1}"] = (stroke[:, j], "mm margin")
+        out[f"base_cone:{j + 1}"] = (base[:, j], "deg margin")
+        out[f"platform_cone:{j + 1}"] = (plat[:, j], "deg margin")
+    trav = np.asarray(result.travel)[rows]
     for a, ax in enumerate("xyz"):
-        out[f"table_travel:{ax}"] = (result.travel[:, a], "mm margin")
+        out[f"table_travel:{ax}"] = (trav[:, a], "mm margin")
     scene = result.scene
     scene_leg = getattr(scene, "leg_leg", None)
+    legs = np.asarray(scene_leg if scene_leg is not None else lc.capsule_clearance)[rows]
+    unit = "mm distance" if scene_leg is not None else "mm clearance (capsule)"
     for c, name in enumerate(LEG_PAIR_NAMES):
-        if scene_leg is not None:
-            out[f"leg_leg:{name}"] = (np.asarray(scene_leg)[:, c], "mm distance")
-        else:
-            out[f"leg_leg:{name}"] = (lc.capsule_clearance[:, c], "mm clearance (capsule)")
-    out["singular"] = (result.rcond, "rcond")
+        out[f"leg_leg:{name}"] = (legs[:, c], unit)
+    out["singular"] = (np.asarray(result.rcond)[rows], "rcond")
     pairs = getattr(scene, "pairs", None)
     dist = getattr(scene, "distance", None)
     if pairs is not None and dist is not None:
-        dist = np.asarray(dist, float)
+        dist = np.asarray(dist, float)[rows]
         for c, p in enumerate(pairs):
             for kind in ("collision", "near_miss", "swept"):
                 out[f"{kind}:{p}"] = (dist[:, c], "mm distance at the step")
     cut = result.cut
     gd = getattr(cut, "gouge_depth_mm", None)
     if gd is not None:
-        out["gouge"] = (np.asarray(gd, float), "mm below surface")
+        out["gouge"] = (np.asarray(gd, float)[rows], "mm below surface")
     return out
 
 
@@ -323,9 +327,9 @@ def _failures(result) -> dict:
     flags = np.asarray(result.reasons.flags, bool)
     failed_all = np.flatnonzero(flags.any(axis=1))
     failed = failed_all[:TABLE_ROWS_MAX]
-    values = _code_values(result)
+    values = _code_values(result, failed)
     rows = []
-    for i in failed.tolist():
+    for pos, i in enumerate(failed.tolist()):
         cs = [codes[c] for c in np.flatnonzero(flags[i])]
         bodies: list[str] = []
         details = []
@@ -334,7 +338,7 @@ def _failures(result) -> dict:
                 if b not in bodies:
                     bodies.append(b)
             v = values.get(c)
-            details.append({"code": c, "value": None if v is None else _f(v[0][i]), "unit": "" if v is None else v[1]})
+            details.append({"code": c, "value": None if v is None else _f(v[0][pos]), "unit": "" if v is None else v[1]})
         rows.append({"step": int(i), "reasons": cs, "bodies": bodies, "details": details})
     return {"count": int(len(failed_all)), "listed": len(rows), "rows": rows, "part_level": _clean(dict(sorted(result.part_failures.items())))}
 
@@ -399,18 +403,19 @@ def _charts(result) -> list[dict]:
     scene = result.scene
     if scene is not None and getattr(scene, "min_clearance", None) is not None:
         mc = np.asarray(scene.min_clearance, float)
-        names = [str(p) for p in scene.min_pair]
+        names = np.asarray([str(p) for p in scene.min_pair]) if len(mc) else np.zeros(0, str)
         source = "collision scene (FCL, real shapes), every checked pair"
         limit = float(getattr(scene, "clearance", case.clearance))
     else:
-        cc = np.where(reach[:, None], lc.capsule_clearance, np.nan)
-        arg = np.argmin(np.where(np.isfinite(cc), cc, np.inf), axis=1)
-        mc = cc[np.arange(len(cc)), arg] if len(cc) else np.zeros(0)
-        names = [f"leg{LEG_PAIRS[a][0] + 1}-leg{LEG_PAIRS[a][1] + 1}" for a in arg]
+        cc = np.asarray(lc.capsule_clearance, float)
+        arg = np.argmin(cc, axis=1) if len(cc) else np.zeros(0, int)
+        mc = np.where(reach, cc[np.arange(len(cc)), arg], np.nan) if len(cc) else np.zeros(0)
+        names = np.array([f"leg{j + 1}-leg{k + 1}" for j, k in LEG_PAIRS])[arg]
         source = "legs only (capsule model); the collision scene did not run"
         limit = 0.0
-    pair_names = sorted(set(names))
-    pair_index = np.array([pair_names.index(n) for n in names], int) if names else np.zeros(0, int)
+    uniq, pair_index = np.unique(names, return_inverse=True)
+    pair_names = [str(u) for u in uniq]
+    pair_index = np.asarray(pair_index, int).reshape(-1)
     tr = _series("min clearance", mc)
     tr["pair"] = pair_index[tr["x"]].tolist() if len(pair_index) else []
     charts.append({
