@@ -121,13 +121,13 @@ class SceneResult:
         N = len(self.reasons)
         out: dict = {"pairs_checked": len(self.pairs), "clearance_mm": self.clearance, "legs": self.legs,
                      "gjk_margin_mm": GJK_MARGIN_MM, "sweep_tolerance_mm": SWEEP_TOLERANCE_MM}
-        if N:
-            i = int(np.argmin(self.min_clearance))
+        if N and np.any(np.isfinite(self.min_clearance)):
+            i = int(np.nanargmin(self.min_clearance))
             out["min_clearance"] = {"value": float(self.min_clearance[i]), "step": i, "pair": self.min_pair[i]}
-            n, c = np.unravel_index(int(np.argmin(self.leg_leg)), self.leg_leg.shape)
+            n, c = np.unravel_index(int(np.nanargmin(self.leg_leg)), self.leg_leg.shape)
             out["leg_leg_min"] = {"value": float(self.leg_leg[n, c]), "step": int(n), "pair": self.leg_pairs[c],
                                   "capsule": float(self.leg_leg_capsule[n, c])}
-            n, c = np.unravel_index(int(np.argmin(self.leg_leg_capsule)), self.leg_leg_capsule.shape)
+            n, c = np.unravel_index(int(np.nanargmin(self.leg_leg_capsule)), self.leg_leg_capsule.shape)
             out["leg_leg_capsule_min"] = {"value": float(self.leg_leg_capsule[n, c]), "step": int(n), "pair": self.leg_pairs[c]}
         counts: dict[str, int] = {}
         for rs in self.reasons:
@@ -586,6 +586,19 @@ def check_scene(geometry: SceneGeometry, machine, motion: Motion, *, progress=No
     scene = geometry if isinstance(geometry, Scene) else Scene(geometry, machine)
     g = scene.geometry
     N = motion.n_steps
+    st = motion.steps
+    bad = ~(np.isfinite(st.platform2machine).all(axis=(1, 2)) & np.isfinite(st.platform_origin).all(axis=1)
+            & np.isfinite(st.table_offset).all(axis=1))
+    if np.any(bad):  # steps without a pose (the core flags them): measured nowhere, reported NaN
+        good = np.nonzero(~bad)[0]
+        if not len(good):
+            raise ValueError("no step has a finite pose")
+        fill = good[np.clip(np.searchsorted(good, np.arange(N)), 0, len(good) - 1)]
+        src = np.where(bad, fill, np.arange(N))
+        st = PoseSamples(st.platform2machine[src], st.platform_origin[src], st.table_offset[src],
+                         st.cl_machine[src], st.cl_workpiece[src], st.axis[src])
+        motion = Motion(st, motion.ell, motion.workpiece_origin, motion.interpolation,
+                        motion._legs_to_poses, motion._leg_lengths)
     P = len(scene.pairs)
     clearance = float(g.clearance)
     t0 = time.perf_counter()
@@ -653,8 +666,14 @@ def check_scene(geometry: SceneGeometry, machine, motion: Motion, *, progress=No
         swept, sweep_calls, sweep_samples = _sweep(scene, motion, dist)
     sweep_s = time.perf_counter() - t1
 
+    if np.any(bad):
+        dist[bad] = np.nan
+        exact[bad] = False
+        swept[bad] = False
+        swept[np.r_[False, bad[:-1]]] = False  # the move out of a pose-less step is not judged either
+        leg_cap[bad] = np.nan
     reasons = _reasons(scene, dist, exact, swept, clearance)
-    imin = np.argmin(dist, axis=1) if P else np.zeros(N, int)
+    imin = np.argmin(np.nan_to_num(dist, nan=np.inf), axis=1) if P else np.zeros(N, int)
     min_clear = dist[np.arange(N), imin] if P else np.full(N, np.inf)
     return SceneResult(
         pairs=scene.pairs,

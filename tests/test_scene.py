@@ -470,3 +470,16 @@ def test_summary_is_json_ready_and_names_the_nearest_pair():
     assert s["min_clearance"]["value"] == pytest.approx(float(r.min_clearance.min()))
     assert s["failures"]["leg_leg:2-3"] == 2 and s["eq34_vs_true"]["counts"]["true_only"] == 6
     assert s["leg_leg_min"]["value"] >= s["leg_leg_min"]["capsule"]
+
+
+def test_steps_without_a_pose_are_reported_nan_and_do_not_break_the_rest():
+    z = np.array([30.0, 10.0, 30.0, 5.0])
+    st = poses(np.c_[np.zeros(4), np.zeros(4), z])
+    R = st.platform2machine.copy()
+    R[1] = np.nan  # e.g. an unreachable step
+    st = PoseSamples(R, st.platform_origin, st.table_offset, st.cl_machine, st.cl_workpiece, st.axis)
+    r = check_scene(geometry(), paper_machine(), motion(st))
+    assert np.all(np.isnan(r.distance[1])) and r.reasons[1] == ()
+    assert r.reasons[3] == ("collision:shank-part",)  # z + 7.5 - 20 < 0
+    assert r.reasons[0] == r.reasons[2] == () and np.isfinite(r.min_clearance[[0, 2, 3]]).all()
+    assert r.summary()["min_clearance"]["step"] == 3
