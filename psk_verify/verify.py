@@ -161,6 +161,11 @@ def _reason_codes() -> list[str]:
 
 
 CHECKS = ("scene", "cut")
+MAX_CUT_STEPS = 200_000
+"""The manifold3d cut keeps the swept volumes of a whole program in memory (about
+0.1 MB per step at the default chord error): longer programs are refused with a
+clear message rather than running out of memory. The kinematics and the scene
+have no such limit (``--checks scene`` or ``--checks none``)."""
 
 
 def verify(
@@ -286,6 +291,15 @@ def _later_checks(result: Result, checks: tuple[str, ...], progress) -> Result:
         return result
     case = result.case
     n = result.steps
+    if "cut" in checks and n > MAX_CUT_STEPS:
+        from .errors import InputError
+
+        raise InputError(
+            str(result.toolpath.source),
+            None,
+            f"{n} steps: the cut simulation is limited to {MAX_CUT_STEPS} steps (memory); "
+            "verify longer programs with --checks scene or --checks none",
+        )
     motion = result.motion()
     reasons = result.reasons
     timings = dict(result.timings)

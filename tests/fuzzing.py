@@ -174,7 +174,17 @@ class Run:
         return [ln for ln in self.stderr.splitlines() if ln.strip() and not ln.startswith(("psk-verify: error:", "psk-verify: warning:"))]
 
 
-def run_main(argv: list[str]) -> Run:
+def _with_checks(argv: list[str], checks: str | None) -> list[str]:
+    """Input-handling tests judge exit codes, messages and files, not the collision
+    scene or the cut: a ``run`` without ``--checks`` gets ``--checks none`` unless the
+    caller asks for the full run (``checks=None``)."""
+    argv = [str(a) for a in argv]
+    if checks and argv and argv[0] == "run" and "--checks" not in argv:
+        argv = argv + ["--checks", checks]
+    return argv
+
+
+def run_main(argv: list[str], checks: str | None = "none") -> Run:
     """``psk_verify.cli.main(argv)`` in-process; stdout/stderr captured.
 
     Exceptions other than SystemExit propagate (a traceback is a failed test).
@@ -183,6 +193,7 @@ def run_main(argv: list[str]) -> Run:
     """
     from psk_verify.cli import main
 
+    argv = _with_checks(argv, checks)
     out, err = io.StringIO(), io.StringIO()
     with warnings.catch_warnings(record=True) as caught, contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
         warnings.simplefilter("always")
@@ -194,7 +205,8 @@ def run_main(argv: list[str]) -> Run:
     return Run(code, out.getvalue(), err.getvalue(), rw)
 
 
-def run_subprocess(argv: list[str], *, cwd=None, env_extra: dict | None = None, timeout: float = 300) -> Run:
+def run_subprocess(argv: list[str], *, cwd=None, env_extra: dict | None = None, timeout: float = 300, checks: str | None = "none") -> Run:
+    argv = _with_checks(argv, checks)
     env = dict(os.environ)
     env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
     env.update(env_extra or {})

@@ -40,7 +40,7 @@ def test_cases_folder_is_not_empty():
 def test_every_case_writes_no_nan_or_inf(case, tmp_path):
     """Every output of every case in cases/ (recursively) is free of NaN and inf."""
     out = tmp_path / "out"
-    res = run_main(["run", str(case), "--out", str(out), "--quiet"])
+    res = run_main(["run", str(case), "--out", str(out), "--quiet"], checks=None)  # every stage's outputs
     assert res.code in (0, 1), res
     for f in ("program.csv", "summary.json", "report.html"):
         assert (out / f).exists(), f
@@ -118,7 +118,7 @@ CAP = CASES / "paper-ellipsoid-cap.toml"
 
 def test_two_runs_are_byte_identical(tmp_path):
     for k in (1, 2):
-        assert run_main(["run", str(CAP), "--out", str(tmp_path / f"o{k}"), "--quiet"]).code == 0
+        assert run_main(["run", str(CAP), "--out", str(tmp_path / f"o{k}"), "--quiet"], checks=None).code == 0
     a, b = tmp_path / "o1", tmp_path / "o2"
     assert (a / "program.csv").read_bytes() == (b / "program.csv").read_bytes()
     assert _summary_bytes_without_run(a) == _summary_bytes_without_run(b)

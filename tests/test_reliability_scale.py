@@ -44,7 +44,7 @@ def test_million_steps_bounded_memory(tmp_path):
         "import resource, sys, time\n"
         "from psk_verify.cli import main\n"
         "t = time.perf_counter()\n"
-        f"rc = main(['run', {str(case)!r}, '--out', {str(out)!r}, '--quiet'])\n"
+        f"rc = main(['run', {str(case)!r}, '--out', {str(out)!r}, '--quiet', '--checks', 'none'])\n"
         "sys.stderr.write('WALL %.3f\\n' % (time.perf_counter() - t))\n"
         "sys.stderr.write('PEAK_KB %d\\n' % resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n"
         "raise SystemExit(rc)\n"
