@@ -512,8 +512,8 @@ def body_contacts(motion, tool: Tool, zmap: ZMap, path_pts: np.ndarray, owner: n
     ``outer``, a coarser map of the **initial** stock over the bodies' reach,
     answers for points outside it.
 
-    Returns ``({"shank": (N,), "holder": (N,)} penetration mm (<= 0: clear),
-    the cut z-map)``.
+    Returns ``({"shank": (N,), "holder": (N,)} penetration mm (<= 0: clear;
+    ``-inf`` where a bounding test already proved the body clear), the cut z-map)``.
     """
     N = motion.n_steps
     R = tool.radius
@@ -564,31 +564,35 @@ def body_contacts(motion, tool: Tool, zmap: ZMap, path_pts: np.ndarray, owner: n
                 rad = np.abs(P[:, :2]).max() + np.abs(P[:, 2]).max() * np.sqrt(np.maximum(0.0, 1 - pax[ps:pe, 2] ** 2))
                 loc = outer_max.query(pcl[ps:pe, :2] - rad[:, None], pcl[ps:pe, :2] + rad[:, None])
                 loc = loc + (0.0 if outer is None else outer.g)  # peaks between the coarse nodes
-                cand = np.nonzero(low - loc < contact_mm)[0] + ps
             else:
-                cand = np.nonzero(low - zmax_global < contact_mm)[0] + ps
-            if not len(cand):
+                loc = np.full(pe - ps, zmax_global)
+            ci = np.nonzero(low - loc < contact_mm)[0]
+            if not len(ci):
                 continue
-            W = posed_points(P, pcl[cand], pax[cand])  # (k, K, 3)
-            top = top_at(W[..., 0], W[..., 1])
-            depth = top - W[..., 2]
-            hot = depth > contact_mm
-            if np.any(hot):
+            cand = ci + ps
+            # only the body points below the local bound can touch: z first, then x, y for those
+            M = _rotations(pax[cand])
+            zp = pcl[cand, 2][:, None] + M[:, 2, :] @ P.T  # (k, K)
+            ki, pi = np.nonzero(zp < loc[ci][:, None] + contact_mm)
+            if not len(ki):
+                continue
+            xy = pcl[cand[ki], :2] + np.einsum("nij,nj->ni", M[ki, :2, :], P[pi])
+            qz = zp[ki, pi]
+            top = top_at(xy[:, 0], xy[:, 1])
+            depth = top - qz
+            hot = np.nonzero(depth > contact_mm)[0]
+            if len(hot):
                 # exact state before each move: apply the chunk's earlier segments point-wise
-                ki, pi = np.nonzero(hot)
-                n_of = step_of[cand[ki]]
+                n_of = step_of[cand[ki[hot]]]
                 s0 = seg_start[a]
                 for n in np.unique(n_of):
-                    sel = n_of == n
+                    h = hot[n_of == n]
                     if seg_start[n] > s0:
                         c0 = path_pts[s0:seg_start[n]]
                         c1 = path_pts[s0 + 1:seg_start[n] + 1]
-                        q = W[ki[sel], pi[sel]]
-                        zb = np.min(_bottom_max4(zmap, q[:, 0], q[:, 1], c0, c1, R), axis=1)
-                        d = np.minimum(top[ki[sel], pi[sel]], zb) - q[:, 2]
-                        depth[ki[sel], pi[sel]] = d
-            dmax = depth.max(axis=1)
-            np.maximum.at(pen[body], step_of[cand], dmax)
+                        zb = np.min(_bottom_max4(zmap, xy[h, 0], xy[h, 1], c0, c1, R), axis=1)
+                        depth[h] = np.minimum(top[h], zb) - qz[h]
+            np.maximum.at(pen[body], step_of[cand[ki]], depth)
         s, e = seg_start[a], seg_start[b]
         if e > s:
             zmap.cut_segments(path_pts[s:e], path_pts[s + 1:e + 1], R)

@@ -154,29 +154,24 @@ class ZMap:
         iy1 = np.clip(np.floor((hi[:, 1] - self.y0) / self.g) + 1, 0, self.ny).astype(int)
         wx = np.maximum(ix1 - ix0, 0)
         wy = np.maximum(iy1 - iy0, 0)
-        cells = wx * wy
+        # windows padded to the chunk's largest: (K, wy, wx) arrays, per-segment values broadcast
         zflat = self.z.reshape(-1)
-        start = 0
         n = len(c0)
-        csum = np.cumsum(cells)
-        while start < n:
-            base = csum[start - 1] if start else 0
-            stop = int(np.searchsorted(csum, base + chunk_cells, side="right"))
-            stop = max(stop, start + 1)
-            sl = slice(start, stop)
-            k = np.arange(start, stop)
-            cnt = cells[sl]
-            tot = int(cnt.sum())
-            if tot:
-                seg = np.repeat(k, cnt)
-                off = np.arange(tot) - np.repeat(np.cumsum(cnt) - cnt, cnt)
-                wxs = np.maximum(wx[seg], 1)
-                jx = ix0[seg] + off % wxs
-                jy = iy0[seg] + off // wxs
-                zb = capsule_bottom(self.x0 + self.g * jx, self.y0 + self.g * jy, c0[seg], c1[seg], radius)
-                hit = np.isfinite(zb)
-                np.minimum.at(zflat, jy[hit] * self.nx + jx[hit], zb[hit])
-            start = stop
+        wmax = max(int(wx.max()) * int(wy.max()), 1)
+        step = max(1, chunk_cells // wmax)
+        for s in range(0, n, step):
+            sl = slice(s, min(n, s + step))
+            W, H = int(wx[sl].max()), int(wy[sl].max())
+            if W == 0 or H == 0:
+                continue
+            jx = ix0[sl, None, None] + np.arange(W)[None, None, :]
+            jy = iy0[sl, None, None] + np.arange(H)[None, :, None]
+            inside = (jx < ix1[sl, None, None]) & (jy < iy1[sl, None, None])
+            zb = capsule_bottom(self.x0 + self.g * jx, self.y0 + self.g * jy, c0[sl, None, None, :], c1[sl, None, None, :],
+                                radius)
+            hit = inside & np.isfinite(zb)
+            idx = (np.broadcast_to(jy, hit.shape) * self.nx + np.broadcast_to(jx, hit.shape))[hit]
+            np.minimum.at(zflat, idx, zb[hit])
 
     def lookup_max(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Largest node height among the (up to) four nodes around each (x, y).
