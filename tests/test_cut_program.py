@@ -99,3 +99,23 @@ def test_cap_case_cut_has_no_gouge_and_scallop_within_its_curvature_bound(cap):
     assert cut.zmap.scallop_max_mm <= bound + cut.zmap.error_bound_mm
     assert cut.manifold.scallop_max_mm <= bound + cut.chord_error_mm + cut.zmap.error_bound_mm
     assert cut.machined.genus() == 0
+
+
+@pytest.mark.slow
+def test_cl_file_too_deep_gives_gouge_in_the_program_at_exactly_those_steps(tmp_path):
+    from psk_verify.toolpath import Toolpath, write_cl_file
+    from psk_verify.verify import load_toolpath
+
+    case = load_case(CASE)
+    tp = load_toolpath(case)
+    cl = np.array(tp.cl)
+    deep = np.arange(500, 505)
+    cl[deep] -= 0.3 * np.asarray(tp.normal)[deep]  # 0.3 mm into the part along the normal
+    path = tmp_path / "deep.csv"
+    write_cl_file(path, Toolpath(cl=cl, axis=np.array(tp.axis), pass_index=np.zeros(len(cl), int), source=str(path)))
+    res = verify(case, toolpath_override=path, checks=("cut",))
+    gouged = np.array(["gouge" in res.reasons.step(i) for i in range(res.steps)])
+    assert np.nonzero(gouged)[0].tolist() == list(range(500, 506))  # and the move out of the last one
+    assert res.cut.gouge_depth_mm[deep] == pytest.approx(0.3, abs=2e-3)
+    assert 0.3 - res.cut.chord_error_mm - 2e-3 <= res.cut.max_gouge_mm <= 0.3 + 2e-3
+    assert res.verdict == "fail"
