@@ -161,10 +161,10 @@ def _reason_codes() -> list[str]:
 
 
 CHECKS = ("scene", "cut")
-MAX_CUT_STEPS = 200_000
-"""The manifold3d cut keeps the swept volumes of a whole program in memory (about
-0.1 MB per step at the default chord error): longer programs are refused with a
-clear message rather than running out of memory. The kinematics and the scene
+MAX_CUT_STEPS = 25_000
+"""The manifold3d cut keeps the swept volumes of a whole program in memory (measured:
+1.0 GB plus 0.5 GB per worker at 11,273 steps, growing faster than linearly): longer
+programs are refused with a clear message rather than running out of memory. The kinematics and the scene
 have no such limit (``--checks scene`` or ``--checks none``)."""
 
 
