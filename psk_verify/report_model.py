@@ -119,6 +119,19 @@ def _clean(x: Any) -> Any:
     return str(x)
 
 
+_TIME_KEYS = frozenset({"timing", "timings", "timings_s", "seconds", "run"})
+
+
+def _without_times(x: Any) -> Any:
+    """A copy without wall-clock figures (keys ``timing``, ``timings``, ``seconds``,
+    ``run`` or ending in ``_s``): the report is byte-identical across identical runs."""
+    if isinstance(x, dict):
+        return {k: _without_times(v) for k, v in x.items() if not (k in _TIME_KEYS or str(k).endswith("_s"))}
+    if isinstance(x, list):
+        return [_without_times(v) for v in x]
+    return x
+
+
 def m4_indices(y: np.ndarray, columns: int = THIN_COLUMNS) -> np.ndarray:
     """Indices kept by M4 aggregation of the series ``y`` (N,) over ``columns`` columns.
 
@@ -566,7 +579,7 @@ def _scene_section(result) -> dict | None:
         return None
     out: dict[str, Any] = {}
     if hasattr(sc, "summary"):
-        out["summary"] = _clean(sc.summary())
+        out["summary"] = _without_times(_clean(sc.summary()))
     mc = getattr(sc, "min_clearance", None)
     if mc is not None and len(mc):
         mc = np.asarray(mc, float)
@@ -692,7 +705,7 @@ def report_model(result, *, scene_exporter: Callable[[int], Any] | None = None) 
         "steps_total": result.steps,
         "failed_steps": int((~np.asarray(result.ok)).sum()),
         "checked": _checked(result),
-        "summary": s,
+        "summary": _without_times(_clean(s)),
         "failures": _failures(result),
         "thinning": {
             "method": f"M4 (first, last, min, max per column) over {THIN_COLUMNS} columns when a series has more than {THIN_ABOVE} steps; values rounded to {CHART_DECIMALS} decimals",

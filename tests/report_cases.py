@@ -36,13 +36,13 @@ def paper_subset_cl(path: Path, stride: int = PAPER_STRIDE) -> Path:
 
 @lru_cache(maxsize=None)
 def cap_result():
-    return verify(load_case(CAP))
+    return verify(load_case(CAP), checks=())  # kinematics only: scene and cut are tested on their own
 
 
 @lru_cache(maxsize=None)
 def paper_subset_result(tmpdir: str):
     cl = paper_subset_cl(Path(tmpdir) / "paper-subset.csv")
-    return verify(load_case(PAPER), toolpath_override=cl)
+    return verify(load_case(PAPER), toolpath_override=cl, checks=())
 
 
 def tiny_unreachable_result(tmpdir: str):
@@ -50,4 +50,4 @@ def tiny_unreachable_result(tmpdir: str):
     cl = np.array([[0, 0, 22.5], [1, 0, 22.5], [2, 0, 22.4], [3, 0, 22.3], [4, 0, 22.2]], float)
     ax = np.array([[0, 0, 1], [0, 0, 1], [0, 0, -1], [np.sin(0.2), 0, np.cos(0.2)], [0, 0, 1]], float)
     path = write_cl(Path(tmpdir) / "tiny-unreachable.csv", cl, ax)
-    return verify(load_case(CAP), toolpath_override=path)
+    return verify(load_case(CAP), toolpath_override=path, checks=())

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import time
 from types import SimpleNamespace
 
 import numpy as np
@@ -84,7 +85,8 @@ def with_scene(result, collide_steps=(3, 4)):
         min_pair=tuple(SCENE_PAIRS[a] for a in arg),
         leg_leg=cap + 0.5,
         clearance=1.0,
-        summary=lambda: {"collision_steps": int(collide.sum()), "checked_pairs": len(SCENE_PAIRS)},
+        summary=lambda: {"collision_steps": int(collide.sum()), "checked_pairs": len(SCENE_PAIRS),
+                         "timing": {"steps_s": time.perf_counter(), "fcl_calls": 3}},  # varies run to run
     )
     reasons = result.reasons.extend(["collision:spindle-part"], collide[:, None])
     return dataclasses.replace(result, scene=scene, reasons=reasons)

@@ -165,6 +165,9 @@ def test_scene_section_and_meshes(paper):
     r = with_scene(paper, collide_steps=(3, 4))
     m = report_model(r, scene_exporter=scene_exporter(r))
     assert m["scene"]["pairs"] == list(SCENE_PAIRS)
+    # the scene's timing varies between runs: it is left out, so pages are byte-identical
+    assert m["scene"]["summary"] == {"collision_steps": 2, "checked_pairs": len(SCENE_PAIRS)}
+    assert render_report(m) == render_report(report_model(r, scene_exporter=scene_exporter(r)))
     mc = np.asarray(r.scene.min_clearance)
     assert m["scene"]["min_clearance"]["value"] == pytest.approx(mc.min())
     assert m["scene"]["min_clearance"]["step"] == int(np.argmin(mc))
