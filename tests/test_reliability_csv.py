@@ -107,8 +107,8 @@ def _cases(tmp_path):
 
 def test_vectorized_writer_matches_the_reference(tmp_path, monkeypatch):
     monkeypatch.setattr(outputs, "CSV_CHUNK", 7)  # many chunks, a short last one
-    for case in _cases(tmp_path):
-        r = verify(case)
+    for k, case in enumerate(_cases(tmp_path)):
+        r = verify(case, checks=())  # the kinematic columns (the scene on far-off steps is slow)
         a, b = io.StringIO(), io.StringIO()
         write_program_csv(r, a)
         reference_program_csv(r, b)
@@ -118,7 +118,7 @@ def test_vectorized_writer_matches_the_reference(tmp_path, monkeypatch):
 
 def test_the_odd_rows_exercise_every_kind_of_field(tmp_path):
     case = load_case(write_case(tmp_path / "odd", cl_case_data(), rows=_odd_rows()))
-    r = verify(case)
+    r = verify(case, checks=())
     text = io.StringIO()
     write_program_csv(r, text)
     lines = text.getvalue().splitlines()

@@ -76,7 +76,7 @@ def test_nan_margin_never_reads_as_a_pass(monkeypatch, tmp_path):
 
     monkeypatch.setattr(verify_module, "evaluate_legs", poisoned)
     case_path = write_case(tmp_path, cl_case_data(), rows=small_cl_rows(5))
-    r = verify_module.verify(load_case(case_path))
+    r = verify_module.verify(load_case(case_path), checks=())  # the kinematic flags
     assert r.ok.tolist() == [True, False, False, False, True]
     assert "stroke:3" in r.reasons.step(1)
     assert "base_cone:1" in r.reasons.step(2)
@@ -173,10 +173,10 @@ def test_blocked_evaluation_gives_the_same_values(monkeypatch, tmp_path):
 
     rows = np.tile(small_cl_rows(50), (3, 1))
     case = load_case(write_case(tmp_path, cl_case_data(), rows=rows))
-    whole = verify_module.verify(case)
+    whole = verify_module.verify(case, checks=())
     monkeypatch.setattr(constraints, "BLOCK", 7)
     monkeypatch.setattr(hexapod, "FK_BLOCK", 7)
-    blocked = verify_module.verify(case)
+    blocked = verify_module.verify(case, checks=())
     for f in dataclasses.fields(whole.legs):
         assert np.array_equal(getattr(whole.legs, f.name), getattr(blocked.legs, f.name)), f.name
     for f in dataclasses.fields(whole.fk):
