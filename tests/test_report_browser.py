@@ -62,7 +62,8 @@ def test_cap_case_page(browser, tmp_path):
     _check_clean(page)
     assert browser.eval("document.getElementById('verdict-text').textContent") == "PASS"
     assert _table_steps(browser) == _failing_steps(out / "program.csv") == []
-    assert browser.eval("document.querySelectorAll('.js-plotly-plot').length") == 7  # six charts + 3D machine
+    cut_view = browser.eval("document.getElementById('cut3d') ? 1 : 0")  # the CLI runs the cut now
+    assert browser.eval("document.querySelectorAll('.js-plotly-plot').length") == 7 + cut_view  # six charts + 3D machine (+ cut)
     # the page's own pose (JS: minimal rotation from t, A_j = CL + R(a_j + ell e_z)) equals
     # the kinematic core's platform joints
     r = cap_result()
