@@ -272,8 +272,10 @@ def summary(result: Result) -> dict:
         "notes": list(result.notes),
         "warnings": list(case.warnings),
     }
+    scene_timing = None
     if result.scene is not None:
-        out["scene"] = result.scene.summary()
+        out["scene"] = dict(result.scene.summary())
+        scene_timing = out["scene"].pop("timing", None)  # wall clock: belongs to "run"
     if result.cut is not None and hasattr(result.cut, "summary"):
         out["cut"] = result.cut.summary()
     out = _finite(out)
@@ -281,6 +283,7 @@ def summary(result: Result) -> dict:
         "psk_verify_version": __version__,
         "python": sys.version.split()[0],
         "timings_s": {k: round(v, 3) for k, v in result.timings.items()},
+        "scene_timing": _finite(scene_timing),
         "note": "this field alone varies between identical runs",
     }
     return out

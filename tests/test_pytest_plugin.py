@@ -202,7 +202,7 @@ def test_stage_codes_need_their_stage(pytester, run):
     from psk_verify.verify import verify
 
     p = write(pytester, "cases/cap.toml", with_expect(CAP, 'verdict = "fail"\nmust_include = ["collision:spindle-fixture"]'))
-    scene_ran = verify(load_case(p)).scene is not None
+    scene_ran = verify(load_case(p), checks=("scene",)).scene is not None
     r = run("cases", "-rxX")
     if scene_ran:  # the cap is clear of the fixture: the expectation is wrong
         r.assert_outcomes(failed=1)

@@ -77,7 +77,7 @@ def test_cap_case_page(browser, tmp_path):
 def test_failing_paper_case_page(browser, tmp_path):
     cl = paper_subset_cl(tmp_path / "paper-subset.csv")
     out = tmp_path / "paper"
-    assert main(["run", str(PAPER), "--toolpath", str(cl), "--out", str(out), "--quiet"]) == 1
+    assert main(["run", str(PAPER), "--toolpath", str(cl), "--out", str(out), "--quiet", "--checks", "scene"]) == 1  # sparse steps: the cut of far-apart moves is not what this page tests
     page = browser.open(out / "report.html", ready=READY)
     _check_clean(page)
     assert browser.eval("document.getElementById('verdict-text').textContent") == "FAIL"
