@@ -18,7 +18,7 @@ from .casefile import CaseDocument, Section
 from .errors import InputError
 from .hexapod import Machine, MachineError, build_machine, joints_on_circle
 from .table import Table
-from .tolerances import Tolerances
+from .tolerances import Tolerances, tolerances_from_case
 from .tool import Tool, tool_from_case
 
 __all__ = ["Case", "StockSpec", "load_case", "INTERPOLATIONS", "PLANNERS"]
@@ -142,7 +142,7 @@ def load_case(path: str | Path) -> Case:
     else:
         raster = raster_spec_from_case(ps)
 
-    tol = _tolerances(root.table("tolerance"))
+    tol = tolerances_from_case(root.table("tolerance"))
     expect = _expect(root)
     case = Case(
         name=name,
@@ -167,19 +167,6 @@ def load_case(path: str | Path) -> Case:
     case = replace(case, scene_geometry=scene_geometry_for(case))
     warnings = tuple(f"{doc.file}: unknown key {k} (ignored)" for k in doc.unused_keys())
     return replace(case, warnings=warnings)
-
-
-def _tolerances(sec: Section) -> Tolerances:
-    base = Tolerances()
-    kw: dict[str, Any] = {}
-    for key in ("gouge_mm", "excess_mm", "scallop_mm", "chord_mm", "zmap_grid_mm", "contact_mm", "region_margin_mm"):
-        v = sec.number(key, None, positive=True, unit="mm")
-        if v is not None:
-            kw[key] = v
-    mc = sec.number("max_condition", None, minimum=1.0)
-    if mc is not None:
-        kw["max_condition"] = mc
-    return replace(base, **kw)
 
 
 def _expect(root: Section) -> dict:
