@@ -77,7 +77,7 @@ def test_cap_case_page(browser, tmp_path):
 def test_failing_paper_case_page(browser, tmp_path):
     cl = paper_subset_cl(tmp_path / "paper-subset.csv")
     out = tmp_path / "paper"
-    assert main(["run", str(PAPER), "--toolpath", str(cl), "--out", str(out), "--quiet", "--checks", "scene"]) == 1  # sparse steps: the cut of far-apart moves is not what this page tests
+    assert main(["run", str(PAPER), "--toolpath", str(cl), "--out", str(out), "--quiet", "--checks", "none"]) == 1  # sparse steps: far-apart moves make the sweep and the cut slow; the cap page tests those sections
     page = browser.open(out / "report.html", ready=READY)
     _check_clean(page)
     assert browser.eval("document.getElementById('verdict-text').textContent") == "FAIL"
