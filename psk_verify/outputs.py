@@ -273,7 +273,7 @@ def summary(result: Result) -> dict:
         "warnings": list(case.warnings),
     }
     scene_timing = None
-    if result.scene is not None:
+    if result.scene is not None and hasattr(result.scene, "summary"):
         out["scene"] = dict(result.scene.summary())
         scene_timing = out["scene"].pop("timing", None)  # wall clock: belongs to "run"
     if result.cut is not None and hasattr(result.cut, "summary"):

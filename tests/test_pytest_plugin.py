@@ -312,5 +312,5 @@ def test_cut_limits_read_the_cut_figures(cap_result):
     e = parse_expect({"verdict": "pass", "max_gouge_mm": 0.3, "max_excess_mm": 0.1, "max_scallop_mm": 0.0505}, "f.toml")
     assert compare_result(e, r) == ["max_gouge_mm: expected <= 0.3, got 0.4", "max_scallop_mm: expected <= 0.0505, got 0.07"]
     # without a cut record the limits are not compared here; check_case reports the stage missing
-    assert compare_result(e, cap_result) == []
+    assert compare_result(e, replace(cap_result, cut=None)) == []
     assert e.stages() == ("cut",)
