@@ -51,7 +51,7 @@ def setup(tmp_path_factory):
 
 def _start(case: Path, big: Path, out: Path) -> subprocess.Popen:
     env = dict(os.environ, PYTHONPATH=str(REPO))
-    return subprocess.Popen([sys.executable, "-m", "psk_verify", "run", str(case), "--toolpath", str(big), "--out", str(out), "--quiet", "--checks", "none"],
+    return subprocess.Popen([sys.executable, "-m", "psk_verify", "run", str(case), "--toolpath", str(big), "--out", str(out), "--quiet", "--checks", "scene"],
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
