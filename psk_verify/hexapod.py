@@ -29,11 +29,10 @@ tests can show where they go wrong (SPEC sec. 4, errata (a)-(e)):
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, fields
 
 import numpy as np
 
-from .geometry import segment_distance  # noqa: F401  (re-exported for convenience)
 from .rotations import E_Z, axis_angle, minimal_rotation_from_z, rodrigues
 from .tolerances import DEFAULT_TOLERANCES, Tolerances
 

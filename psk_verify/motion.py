@@ -22,7 +22,7 @@ from typing import Callable
 
 import numpy as np
 
-from .rotations import E_Z, slerp
+from .rotations import slerp
 
 __all__ = ["PoseSamples", "Motion"]
 
@@ -114,7 +114,3 @@ class Motion:
         clw = cl - self.workpiece_origin - off
         return PoseSamples(R, p, off, cl, clw, axis)
 
-
-def tool_axis_of(R: np.ndarray) -> np.ndarray:
-    """Tool axis t = R e_z for platform rotations R (..., 3, 3)."""
-    return R @ E_Z
