@@ -1,20 +1,31 @@
 """Kinematics throughput: IK, constraints, leg-pair distances, conditioning, FK.
 
-Run: ``python benchmarks/bench_kinematics.py [--sizes 10000 100000 1000000]``.
-Prints steps/s per stage at each size (best of 3). Not a test: it asserts nothing
-and is never timed by the test suite. Numbers measured on the development machine
-are in README.md ("Performance").
+Run: ``python benchmarks/bench_kinematics.py [--sizes 10000 100000 1000000] [--threads 1 2]``.
+Prints steps/s per stage at each size (best of 3), each stage timed on its own
+(nothing is obtained by subtracting two timings):
+
+* ``IK`` -- :func:`psk_verify.hexapod.inverse_kinematics` (the reference form);
+* ``IK+str+cone+eq34`` -- :func:`psk_verify.kinematics.evaluate_program` without
+  the pairs and the conditioning: poses, strokes (22), both cones (23-32), eq 34;
+* ``+15 pairs`` -- the same with the 15 exact leg-pair distances;
+* ``+cond`` -- everything ``verify`` computes: also the scaled Jacobian's rcond;
+* ``FK`` -- :func:`psk_verify.hexapod.forward_kinematics` from seeds 5 mm off
+  (at most 1e5 poses).
+
+Not a test: it asserts nothing and is never timed by the test suite. Numbers
+measured on the development machine are in README.md ("Performance").
 """
 from __future__ import annotations
 
 import argparse
 import math
+import os
 import time
 
 import numpy as np
 
-from psk_verify.constraints import evaluate_legs, leg_pair_distances
-from psk_verify.hexapod import build_machine, forward_kinematics, inverse_kinematics, jacobian_rcond, joints_on_circle, leg_jacobian
+from psk_verify.hexapod import build_machine, forward_kinematics, inverse_kinematics, joints_on_circle
+from psk_verify.kinematics import evaluate_program
 
 
 def paper_machine():
@@ -47,26 +58,28 @@ def best(f, reps=3):
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--sizes", type=int, nargs="+", default=[10_000, 100_000, 1_000_000])
+    ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     args = ap.parse_args()
     m = paper_machine()
     rng = np.random.default_rng(0)
-    print(f"{'steps':>9} {'IK':>12} {'IK+str+cone+eq34':>18} {'+15 pairs':>12} {'+cond':>12} {'FK':>12}   (steps/s)")
+    print(f"load average {os.getloadavg()[0]:.2f}, {os.cpu_count()} cores")
+    print(f"{'steps':>9} {'threads':>7} {'IK':>10} {'IK+str+cone+eq34':>17} {'+15 pairs':>10} {'+cond':>10} {'FK':>10}   (steps/s)")
     for n in args.sizes:
         cl, t = poses(m, n, rng)
         t_ik, P = best(lambda: inverse_kinematics(m, cl, t))
-        t_all, c = best(lambda: evaluate_legs(m, P.platform2machine, P.legs))
-        t_pairs, _ = best(lambda: leg_pair_distances(m.base_joints, P.legs))
-        t_cond, _ = best(lambda: jacobian_rcond(leg_jacobian(m, P.platform2machine, P.legs)))
         k = min(n, 100_000)
         seed_R = np.broadcast_to(np.eye(3), (k, 3, 3))
         seed_p = P.platform_origin[:k] + rng.normal(0, 5, (k, 3))
-        t_fk, fk = best(lambda: forward_kinematics(m, P.lengths[:k], seed_R, seed_p), reps=1)
-        no_pairs = t_ik + t_all - t_pairs
-        print(
-            f"{n:>9} {n / t_ik:>12.3g} {n / no_pairs:>18.3g} {n / (t_ik + t_all):>12.3g} "
-            f"{n / (t_ik + t_all + t_cond):>12.3g} {k / t_fk:>12.3g}   FK converged {fk.converged.mean():.3f}, "
-            f"max iterations {fk.iterations.max()}"
-        )
+        for th in args.threads:
+            t_base, _ = best(lambda: evaluate_program(m, cl, t, pairs=False, conditioning=False, threads=th))
+            t_pairs, _ = best(lambda: evaluate_program(m, cl, t, conditioning=False, threads=th))
+            t_all, _ = best(lambda: evaluate_program(m, cl, t, threads=th))
+            t_fk, fk = best(lambda: forward_kinematics(m, P.lengths[:k], seed_R, seed_p, threads=th), reps=2)
+            print(
+                f"{n:>9} {th:>7} {n / t_ik:>10.3g} {n / t_base:>17.3g} {n / t_pairs:>10.3g} "
+                f"{n / t_all:>10.3g} {k / t_fk:>10.3g}   FK converged {fk.converged.mean():.3f}, "
+                f"max iterations {fk.iterations.max()}"
+            )
 
 
 if __name__ == "__main__":

@@ -33,6 +33,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from .parallel import for_blocks
 from .rotations import E_Z, axis_angle, minimal_rotation_from_z, rodrigues
 from .tolerances import DEFAULT_TOLERANCES, Tolerances
 
@@ -304,6 +305,9 @@ def forward_kinematics(
     seed_R: np.ndarray,
     seed_p: np.ndarray,
     tol: Tolerances = DEFAULT_TOLERANCES,
+    *,
+    threads: int | None = None,
+    block: int | None = None,
 ) -> ForwardSolutions:
     """Newton on the six leg lengths, batched, with a correct rotation update.
 
@@ -315,19 +319,32 @@ def forward_kinematics(
     keeps growing. The converged pose must have the platform below the base and
     the tool axis pointing down-to-up (t_z > 0), else it is the mirror mode.
 
-    Solved in blocks of :data:`FK_BLOCK` poses (bounded memory; every solve is
-    independent, so the blocking changes no value).
+    Solved in blocks of :data:`FK_BLOCK` poses on ``threads`` threads (default:
+    every core, :mod:`psk_verify.parallel`); every solve is independent, so
+    neither changes a value.
     """
+    block = FK_BLOCK if block is None else max(1, int(block))
     L = np.asarray(lengths, float).reshape(-1, 6)
-    if len(L) > FK_BLOCK:
-        sR = np.asarray(seed_R, float).reshape(-1, 3, 3)
-        sp = np.asarray(seed_p, float).reshape(-1, 3)
-        parts = [_forward_block(machine, L[a : a + FK_BLOCK], sR[a : a + FK_BLOCK], sp[a : a + FK_BLOCK], tol) for a in range(0, len(L), FK_BLOCK)]
-        return ForwardSolutions(**{f.name: np.concatenate([getattr(q, f.name) for q in parts]) for f in fields(ForwardSolutions)})
-    return _forward_block(machine, L, seed_R, seed_p, tol)
+    n = len(L)
+    sR = np.asarray(seed_R, float).reshape(-1, 3, 3)
+    sp = np.asarray(seed_p, float).reshape(-1, 3)
+    if n <= block:
+        return _forward_block(machine, L, sR, sp, tol)
+    out = ForwardSolutions(np.empty((n, 3, 3)), np.empty((n, 3)), np.empty(n, bool), np.empty(n, int),
+                           np.empty(n), np.empty(n, dtype="<U16"))
+
+    def run(a: int, b: int) -> None:
+        part = _forward_block(machine, L[a:b], sR[a:b], sp[a:b], tol)
+        for f in fields(ForwardSolutions):
+            getattr(out, f.name)[a:b] = getattr(part, f.name)
+
+    for_blocks(run, n, block, threads)
+    return out
 
 
-FK_BLOCK = 65536
+FK_BLOCK = 4096
+"""Poses solved at a time (memory bounded, cache-sized; the blocks run on both
+cores). Every solve is independent, so the blocking changes no value."""
 
 
 def _forward_block(machine, L, seed_R, seed_p, tol) -> ForwardSolutions:

@@ -24,8 +24,9 @@ from typing import Any
 import numpy as np
 
 from .case import Case
-from .constraints import EQ34_PAIRS, LEG_PAIRS, LegConstraints, evaluate_legs, travel_margin
-from .hexapod import ForwardSolutions, Poses, forward_kinematics, inverse_kinematics, jacobian_rcond, leg_jacobian
+from .constraints import EQ34_PAIRS, LEG_PAIRS, LegConstraints, travel_margin
+from .hexapod import ForwardSolutions, Poses, forward_kinematics
+from .kinematics import evaluate_program
 from .motion import Motion, PoseSamples
 from .progress import NullProgress
 from .rotations import rotation_angle
@@ -203,14 +204,11 @@ def verify(
 
     t0 = time.perf_counter()
     cl = cl_zero + plan.offsets
-    poses = inverse_kinematics(m, cl, axis, tol)
+    kin = evaluate_program(m, cl, axis, tol)
+    poses, lc, rcond = kin.poses, kin.legs, kin.rcond
     reach = poses.reachable
-    legs_safe = np.where(reach[:, None, None], poses.legs, m.platform_origin0 + m.platform_joints - m.base_joints)
     R_safe = np.where(reach[:, None, None], poses.platform2machine, np.eye(3))
-    lc = evaluate_legs(m, R_safe, legs_safe, tol)
     trav = travel_margin(plan.offsets, case.table.travel)
-    J = leg_jacobian(m, R_safe, legs_safe)
-    rcond = np.where(reach, jacobian_rcond(J), 0.0)
     timings["kinematics_s"] = time.perf_counter() - t0
 
     # forward kinematics of the program as written, seeded from the previous step's pose

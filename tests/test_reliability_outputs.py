@@ -62,19 +62,20 @@ def test_scanner_finds_planted_nan(tmp_path):
 
 def test_nan_margin_never_reads_as_a_pass(monkeypatch, tmp_path):
     """If a constraint margin were NaN, the step fails (the tests are NaN-failing)."""
-    real = verify_module.evaluate_legs
+    real = verify_module.evaluate_program
 
     def poisoned(*a, **k):
-        lc = real(*a, **k)
+        kin = real(*a, **k)
+        lc = kin.legs
         sm = lc.stroke_margin.copy()
         bc = lc.base_cone_margin.copy()
         cc = lc.capsule_clearance.copy()
         sm[1, 2] = np.nan
         bc[2, 0] = np.nan
         cc[3, 4] = np.nan
-        return dataclasses.replace(lc, stroke_margin=sm, base_cone_margin=bc, capsule_clearance=cc)
+        return dataclasses.replace(kin, legs=dataclasses.replace(lc, stroke_margin=sm, base_cone_margin=bc, capsule_clearance=cc))
 
-    monkeypatch.setattr(verify_module, "evaluate_legs", poisoned)
+    monkeypatch.setattr(verify_module, "evaluate_program", poisoned)
     case_path = write_case(tmp_path, cl_case_data(), rows=small_cl_rows(5))
     r = verify_module.verify(load_case(case_path), checks=())  # the kinematic flags
     assert r.ok.tolist() == [True, False, False, False, True]

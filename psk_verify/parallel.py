@@ -1,0 +1,58 @@
+"""Blocks of independent rows on both cores, with threads.
+
+numpy releases the GIL inside its element-wise loops and LAPACK calls, so two
+threads working on cache-sized blocks of a batch run nearly twice as fast as one
+on the 2-core target machine, without the copying (and the fork) of processes.
+Every row is computed independently of the blocking, so neither the block size
+nor the number of threads changes a value: results are bit-identical to a
+single-threaded run (tested).
+"""
+from __future__ import annotations
+
+import os
+from concurrent.futures import ThreadPoolExecutor
+from typing import Callable
+
+__all__ = ["default_threads", "for_blocks"]
+
+_POOL: ThreadPoolExecutor | None = None
+_POOL_SIZE = 0
+
+
+def default_threads() -> int:
+    """The cores this process may run on (``PSK_VERIFY_THREADS`` overrides; at least 1)."""
+    env = os.environ.get("PSK_VERIFY_THREADS", "").strip()
+    if env.isdigit() and int(env) > 0:
+        return int(env)
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def _pool(threads: int) -> ThreadPoolExecutor:
+    global _POOL, _POOL_SIZE
+    if _POOL is None or _POOL_SIZE != threads:
+        if _POOL is not None:
+            _POOL.shutdown(wait=True)
+        _POOL = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="psk-block")
+        _POOL_SIZE = threads
+    return _POOL
+
+
+def for_blocks(fn: Callable[[int, int], None], n: int, block: int, threads: int | None = None) -> None:
+    """Call ``fn(a, b)`` for the row ranges ``[a, b)`` of ``range(n)`` in steps of ``block``.
+
+    ``fn`` writes its rows into preallocated outputs (disjoint slices, so no
+    locking). With more than one block and thread, the blocks run on a shared
+    thread pool; an exception in any block is raised here.
+    """
+    starts = range(0, n, block)
+    threads = default_threads() if threads is None else max(1, int(threads))
+    if threads == 1 or len(starts) <= 1:
+        for a in starts:
+            fn(a, min(a + block, n))
+        return
+    futures = [_pool(threads).submit(fn, a, min(a + block, n)) for a in starts]
+    for f in futures:
+        f.result()
