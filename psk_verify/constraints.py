@@ -22,12 +22,12 @@ scene refines it with the legs' real shape.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from itertools import combinations
 
 import numpy as np
 
-from .geometry import segment_distance, segment_distance_components
+from .geometry import segment_distance
 from .hexapod import Machine
 from .tolerances import DEFAULT_TOLERANCES, Tolerances
 
@@ -40,6 +40,7 @@ __all__ = [
     "cone_angles",
     "travel_margin",
     "leg_pair_distances",
+    "closest_pair",
 ]
 
 LEG_PAIRS: tuple[tuple[int, int], ...] = tuple(combinations(range(6), 2))  # 15 pairs, 0-based
@@ -121,13 +122,12 @@ def eq34(machine: Machine, s: np.ndarray, tol: Tolerances = DEFAULT_TOLERANCES) 
 def leg_pair_distances(B: np.ndarray, legs: np.ndarray) -> np.ndarray:
     """Exact distances between the 15 leg-axis segments ``B_j -> B_j + legs_j``, (N, 15).
 
-    Component-wise form of Ericson's segment distance (no culling: every pair is
-    exact, at about 1e6 steps/s).
+    Plain (..., 3) form of Ericson's segment distance; the fused evaluation uses
+    the component-wise one (``geometry.segment_distance_components``) and is
+    tested against this.
     """
-    q = [np.ascontiguousarray(legs[..., i]) for i in range(3)]
-    p1 = [B[_PJ, i] for i in range(3)]
-    p2 = [B[_PK, i] for i in range(3)]
-    return segment_distance_components(p1, [c[:, _PJ] for c in q], p2, [c[:, _PK] for c in q])
+    legs = np.asarray(legs, float)
+    return segment_distance(B[_PJ], B[_PJ] + legs[..., _PJ, :], B[_PK], B[_PK] + legs[..., _PK, :])
 
 
 def _angle(sx, sy, sz, cx, cy, cz):
@@ -138,62 +138,25 @@ def _angle(sx, sy, sz, cx, cy, cz):
     return np.arctan2(np.sqrt(x * x + y * y + z * z), sx * cx + sy * cy + sz * cz)
 
 
-BLOCK = 65536
-"""Poses evaluated at a time: the 15 pair distances need ~5 KB of temporaries per
-pose, so a 10^6-step program would peak near 5 GB in one block."""
-
-
 def evaluate_legs(machine: Machine, R: np.ndarray, legs: np.ndarray, tol: Tolerances = DEFAULT_TOLERANCES) -> LegConstraints:
-    """All hexapod constraints at N poses (R (N,3,3), legs A_j - B_j (N,6,3)),
-    in blocks of :data:`BLOCK` poses (memory bounded; the values do not depend on it)."""
-    n = len(legs)
-    if n <= BLOCK:
-        return _evaluate_block(machine, R, legs, tol)
-    parts = [_evaluate_block(machine, R[a : a + BLOCK], legs[a : a + BLOCK], tol) for a in range(0, n, BLOCK)]
-    return LegConstraints(**{f.name: np.concatenate([getattr(q, f.name) for q in parts]) for f in fields(LegConstraints)})
+    """All hexapod constraints at N poses (R (N,3,3), legs ``A_j - B_j`` (N,6,3)).
 
-
-def _evaluate_block(machine: Machine, R: np.ndarray, legs: np.ndarray, tol: Tolerances) -> LegConstraints:
-    """One block of :func:`evaluate_legs`. Component-wise (structure of arrays) for
-    speed; :func:`cone_angles` and :func:`eq34` are the plain forms the tests compare with."""
-    qx, qy, qz = (np.ascontiguousarray(legs[..., i]) for i in range(3))
-    d = np.sqrt(qx * qx + qy * qy + qz * qz)
-    sx, sy, sz = qx / d, qy / d, qz / d
-    dmin, dmax = machine.stroke
-    stroke = np.minimum(d - dmin, dmax - d)
-    bm = machine.base_mount_axes
-    base_angle = _angle(sx, sy, sz, bm[:, 0], bm[:, 1], bm[:, 2])
-    pm = machine.platform_mount_axes  # R s_cj^DD (eq 30 with the corrected M)
+    The plain reference form, built from :func:`cone_angles`, :func:`eq34` and
+    :func:`leg_pair_distances`. The pipeline uses the fused form
+    :func:`psk_verify.kinematics.evaluate_program`, tested equal to this one.
+    """
+    legs = np.asarray(legs, float)
     R = np.asarray(R, float)
-    cx = R[:, 0, 0, None] * pm[:, 0] + R[:, 0, 1, None] * pm[:, 1] + R[:, 0, 2, None] * pm[:, 2]
-    cy = R[:, 1, 0, None] * pm[:, 0] + R[:, 1, 1, None] * pm[:, 1] + R[:, 1, 2, None] * pm[:, 2]
-    cz = R[:, 2, 0, None] * pm[:, 0] + R[:, 2, 1, None] * pm[:, 1] + R[:, 2, 2, None] * pm[:, 2]
-    plat_angle = _angle(sx, sy, sz, cx, cy, cz)
-    B = machine.base_joints
-    seg = segment_distance_components(
-        [B[_PJ, 0], B[_PJ, 1], B[_PJ, 2]], [qx[:, _PJ], qy[:, _PJ], qz[:, _PJ]],
-        [B[_PK, 0], B[_PK, 1], B[_PK, 2]], [qx[:, _PK], qy[:, _PK], qz[:, _PK]],
-    )
-    # eq 34 on the three printed pairs
-    j = np.array([p[0] for p in EQ34_PAIRS])
-    k = np.array([p[1] for p in EQ34_PAIRS])
-    nx = sy[:, j] * sz[:, k] - sz[:, j] * sy[:, k]
-    ny = sz[:, j] * sx[:, k] - sx[:, j] * sz[:, k]
-    nz = sx[:, j] * sy[:, k] - sy[:, j] * sx[:, k]
-    nn = np.sqrt(nx * nx + ny * ny + nz * nz)
-    dB = B[j] - B[k]
-    par = nn <= tol.parallel
-    with np.errstate(invalid="ignore", divide="ignore"):
-        h = (nx * dB[:, 0] + ny * dB[:, 1] + nz * dB[:, 2]) / np.where(par, 1.0, nn)
-    if np.any(par):
-        # parallel lines: |(B_j - B_k) x s_j|
-        ux = dB[:, 1] * sz[:, j] - dB[:, 2] * sy[:, j]
-        uy = dB[:, 2] * sx[:, j] - dB[:, 0] * sz[:, j]
-        uz = dB[:, 0] * sy[:, j] - dB[:, 1] * sx[:, j]
-        h = np.where(par, np.sqrt(ux * ux + uy * uy + uz * uz), h)
+    d = np.linalg.norm(legs, axis=-1)
+    s = legs / d[..., None]
+    dmin, dmax = machine.stroke
+    base_angle = cone_angles(s, machine.base_mount_axes)
+    plat_angle = cone_angles(s, machine.platform_mount_axes @ np.swapaxes(R, -1, -2))  # R s_cj^DD (eq 30)
+    seg = leg_pair_distances(machine.base_joints, legs)
+    h = eq34(machine, s, tol)
     return LegConstraints(
         lengths=d,
-        stroke_margin=stroke,
+        stroke_margin=np.minimum(d - dmin, dmax - d),
         base_angle=base_angle,
         platform_angle=plat_angle,
         base_cone_margin=machine.base_cone - base_angle,
@@ -203,6 +166,20 @@ def _evaluate_block(machine: Machine, R: np.ndarray, legs: np.ndarray, tol: Tole
         eq34_signed=h,
         eq34_ok=h > machine.leg_diameter,
     )
+
+
+def closest_pair(clearance: np.ndarray, tie_mm: float = 1e-9) -> np.ndarray:
+    """Index (N,) into LEG_PAIRS of the pair with the smallest clearance (N, 15).
+
+    Pairs within ``tie_mm`` of the smallest are tied and the first in LEG_PAIRS
+    order is named: by symmetry several pairs often share one distance (e.g.
+    legs closest at their base joints), and a plain argmin would let 1e-13 mm
+    of rounding choose among them, differently for equal computations.
+    """
+    c = np.asarray(clearance, float)
+    if c.shape[0] == 0:
+        return np.zeros(0, int)
+    return np.argmax(c <= c.min(axis=1, keepdims=True) + tie_mm, axis=1)
 
 
 def travel_margin(offset: np.ndarray, travel: np.ndarray) -> np.ndarray:

@@ -72,7 +72,7 @@ def evaluate_program(
     pairs: bool = True,
     conditioning: bool = True,
     threads: int | None = None,
-    block: int = BLOCK,
+    block: int | None = None,
 ) -> ProgramKinematics:
     """IK of the tool poses (CL in H0 (N, 3), unit axes (N, 3)) and all hexapod checks.
 
@@ -89,7 +89,8 @@ def evaluate_program(
     n = len(cl)
     out = _Outputs(n, pairs, conditioning)
     ctx = _Context(machine, tol, pairs, conditioning)
-    for_blocks(lambda a, b: _block(ctx, cl[a:b], t[a:b], out, a, b), n, max(1, int(block)), threads)
+    block = BLOCK if block is None else max(1, int(block))
+    for_blocks(lambda a, b: _block(ctx, cl[a:b], t[a:b], out, a, b), n, block, threads)
     if not np.all(out.err <= 1e-9):
         raise AssertionError(f"M t0 != t (max error {np.nanmax(out.err):g})")
     reach = out.reachable

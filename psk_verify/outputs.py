@@ -26,7 +26,7 @@ from typing import Any, Callable
 import numpy as np
 
 from . import __version__
-from .constraints import EQ34_PAIRS, LEG_PAIRS
+from .constraints import EQ34_PAIRS, LEG_PAIRS, closest_pair
 from .errors import InputError
 from .verify import LENGTH_DECIMALS, Result
 
@@ -131,7 +131,7 @@ def write_program_csv(result: Result, stream: io.TextIOBase) -> None:
         columns.append(_column(np.degrees(lc.base_angle[sl].max(axis=1)), 6, unreach))
         columns.append(_column(np.degrees(lc.platform_angle[sl].max(axis=1)), 6, unreach))
         columns.append(_column(cap.min(axis=1), 6, unreach))
-        columns.append(np.where(unreach, "", pair_names[cap.argmin(axis=1)]).tolist())
+        columns.append(np.where(unreach, "", pair_names[closest_pair(cap)]).tolist())
         columns += [_column(eq[:, c], 6, unreach) for c in range(3)]
         columns.append(np.where(unreach, "", np.where(lc.eq34_ok[sl].all(axis=1), "1", "0")).tolist())
         columns.append(_column(result.rcond[sl], 9, unreach))

@@ -46,6 +46,7 @@ from typing import Any, Callable
 import numpy as np
 
 from . import __version__
+from .constraints import closest_pair
 
 __all__ = [
     "report_model",
@@ -421,7 +422,7 @@ def _charts(result) -> list[dict]:
         limit = float(getattr(scene, "clearance", case.clearance))
     else:
         cc = np.asarray(lc.capsule_clearance, float)
-        arg = np.argmin(cc, axis=1) if len(cc) else np.zeros(0, int)
+        arg = closest_pair(cc)
         mc = np.where(reach, cc[np.arange(len(cc)), arg], np.nan) if len(cc) else np.zeros(0)
         names = np.array([f"leg{j + 1}-leg{k + 1}" for j, k in LEG_PAIRS])[arg]
         source = "legs only (capsule model); the collision scene did not run"

@@ -51,8 +51,9 @@ from typing import Callable
 
 import numpy as np
 
-from .constraints import LEG_PAIRS, _angle, evaluate_legs, travel_margin
+from .constraints import LEG_PAIRS, _angle, travel_margin
 from .geometry import segment_distance_components
+from .kinematics import evaluate_program
 from .hexapod import Machine, inverse_kinematics, platform_rotation
 from .tolerances import DEFAULT_TOLERANCES, Tolerances
 
@@ -93,8 +94,10 @@ def _margins_at(machine: Machine, R: np.ndarray, cl: np.ndarray, h: np.ndarray |
     (ub (K,): the smallest upper bound; < 0 proves every point of the ball
     infeasible; at h = 0 it is >= 0 exactly when the point is feasible, with
     the strict leg-leg test folded in; exact_min_mm (K,): the min margin in mm
-    at the centres, as :meth:`LegConstraints.min_margin_mm`). Component-wise
-    for speed.
+    at the centres, as :meth:`LegConstraints.min_margin_mm`, valid where
+    ub >= 0). Component-wise for speed; the 15 leg-pair distances, which cost
+    more than the rest together, only for the balls that strokes and cones
+    leave alive (elsewhere ub < 0 already and exact is not used).
     """
     h = np.broadcast_to(np.asarray(h, float), cl.shape[:1])[:, None]
     off = machine.platform_joints @ R.T + machine.ell * R[:, 2] - machine.base_joints  # (6, 3)
@@ -109,19 +112,33 @@ def _margins_at(machine: Machine, R: np.ndarray, cl: np.ndarray, h: np.ndarray |
     pm = machine.platform_mount_axes @ R.T
     cb = machine.base_cone - _angle(sx, sy, sz, bm[:, 0], bm[:, 1], bm[:, 2])
     cp = machine.platform_cone - _angle(sx, sy, sz, pm[:, 0], pm[:, 1], pm[:, 2])
-    B = machine.base_joints
-    seg = segment_distance_components(
-        [B[_PJ, 0], B[_PJ, 1], B[_PJ, 2]], [qx[:, _PJ], qy[:, _PJ], qz[:, _PJ]],
-        [B[_PK, 0], B[_PK, 1], B[_PK, 2]], [qx[:, _PK], qy[:, _PK], qz[:, _PK]],
-    ) - machine.leg_diameter
-    seg_min = seg.min(1)
-    exact = np.minimum.reduce([stroke.min(1), (cb * d).min(1), (cp * d).min(1), seg_min])
     with np.errstate(divide="ignore", invalid="ignore"):
         cone_slack = np.where(d > h, np.arcsin(np.minimum(h / d, 1.0)), np.inf)
-    ub = np.minimum.reduce([(stroke + h).min(1), (cb + cone_slack).min(1), (cp + cone_slack).min(1), seg_min + h[:, 0]])
-    # leg-leg is strict (eq 33: h > D_c): at a single point, zero clearance fails
-    ub = np.where((h[:, 0] == 0) & (seg_min <= 0), -1.0, ub)
+    ub = np.minimum(np.minimum(_row_min(stroke + h), _row_min(cb + cone_slack)), _row_min(cp + cone_slack))
+    exact = np.minimum(np.minimum(_row_min(stroke), _row_min(cb * d)), _row_min(cp * d))
+    live = np.nonzero(ub >= 0)[0]
+    if live.size:
+        B = machine.base_joints
+        qx, qy, qz = qx[live], qy[live], qz[live]
+        seg = segment_distance_components(
+            [B[_PJ, 0], B[_PJ, 1], B[_PJ, 2]], [qx[:, _PJ], qy[:, _PJ], qz[:, _PJ]],
+            [B[_PK, 0], B[_PK, 1], B[_PK, 2]], [qx[:, _PK], qy[:, _PK], qz[:, _PK]],
+        ) - machine.leg_diameter
+        seg_min = _row_min(seg)
+        hl = h[live, 0]
+        # leg-leg is strict (eq 33: h > D_c): at a single point, zero clearance fails
+        ub[live] = np.where((hl == 0) & (seg_min <= 0), -1.0, np.minimum(ub[live], seg_min + hl))
+        exact[live] = np.minimum(exact[live], seg_min)
     return ub, exact
+
+
+def _row_min(a: np.ndarray) -> np.ndarray:
+    """``a.min(axis=1)`` for a few columns, column by column: numpy's reduction along a
+    short axis is ~4x slower than this on the planner's (512, 6) batches (measured)."""
+    out = a[:, 0].copy()
+    for i in range(1, a.shape[1]):
+        np.minimum(out, a[:, i], out=out)
+    return out
 
 
 def _lattice_bounds(off_c: np.ndarray, table: Table) -> tuple[np.ndarray, np.ndarray]:
@@ -206,12 +223,10 @@ def nearest_feasible_offset(
     return (None if best is None else np.array(best[2:])), cells, False
 
 
-def feasible_offsets(machine: Machine, table: Table, R: np.ndarray, cl_machine: np.ndarray, offsets: np.ndarray, tol: Tolerances = DEFAULT_TOLERANCES) -> np.ndarray:
-    """Sigma-lambda and Sigma-chi at N poses (R (N,3,3), CL in H0 incl. offsets)."""
-    p = cl_machine + machine.ell * R[:, :, 2]
-    A = p[:, None, :] + machine.platform_joints @ np.swapaxes(R, 1, 2)
-    c = evaluate_legs(machine, R, A - machine.base_joints, tol)
-    return c.hexapod_ok() & (travel_margin(offsets, table.travel) > 0).all(axis=1)
+def feasible_offsets(machine: Machine, table: Table, axis: np.ndarray, cl_machine: np.ndarray, offsets: np.ndarray, tol: Tolerances = DEFAULT_TOLERANCES) -> np.ndarray:
+    """Sigma-lambda and Sigma-chi at N poses (unit tool axes (N,3), CL in H0 incl. offsets)."""
+    k = evaluate_program(machine, cl_machine, axis, tol, conditioning=False)
+    return k.poses.reachable & k.legs.hexapod_ok() & (travel_margin(offsets, table.travel) > 0).all(axis=1)
 
 
 def plan_offsets(
@@ -245,7 +260,7 @@ def plan_offsets(
         ok = np.ones(len(idx), bool)
         rr = reachable[idx]
         if np.any(rr):
-            ok[rr] = feasible_offsets(machine, table, R_all[idx[rr]], cl_at_zero[idx[rr]] + off, np.broadcast_to(off, (int(rr.sum()), 3)), tol)
+            ok[rr] = feasible_offsets(machine, table, R_all[idx[rr], :, 2], cl_at_zero[idx[rr]] + off, np.broadcast_to(off, (int(rr.sum()), 3)), tol)
         bad = np.nonzero(~ok)[0]
         if not len(bad):
             offsets[idx] = off
@@ -326,6 +341,6 @@ def _paper_walk(machine: Machine, table: Table, R: np.ndarray, cl_at_zero: np.nd
         path.append(cur.copy())
     path = np.array(path)
     k = len(path)
-    ok = feasible_offsets(machine, table, np.broadcast_to(R, (k, 3, 3)), cl_at_zero + path, path)
+    ok = feasible_offsets(machine, table, np.broadcast_to(R[:, 2], (k, 3)), cl_at_zero + path, path)
     hit = np.nonzero(ok)[0]
     return None if not len(hit) else path[hit[0]]

@@ -110,3 +110,14 @@ def test_travel_is_strict():
     tr = np.array([[-300.0, 300], [-300, 300], [-200, 200]])
     m = travel_margin(np.array([[0, 0, 0], [300, 0, 0], [0, -299.5, 199]]), tr)
     assert (m[0] > 0).all() and not (m[1] > 0).all() and (m[2] > 0).all()
+
+
+def test_closest_pair_ignores_rounding_between_tied_pairs():
+    from psk_verify.constraints import closest_pair
+
+    c = np.full((3, 15), 100.0)
+    c[0, [4, 9]] = [73.5, 73.5 - 1e-13]  # tied by symmetry, split by rounding
+    c[1, [4, 9]] = [73.5, 73.5 - 1e-6]  # a real difference
+    c[2, 14] = 50.0
+    assert closest_pair(c).tolist() == [4, 9, 14]
+    assert closest_pair(np.zeros((0, 15))).shape == (0,)

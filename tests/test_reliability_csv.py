@@ -32,7 +32,8 @@ def reference_program_csv(result, stream) -> None:
     reach = result.poses.reachable
     ok = result.ok
     cap_min = lc.capsule_clearance.min(axis=1)
-    cap_arg = lc.capsule_clearance.argmin(axis=1)
+    # the first pair within 1e-9 mm of the smallest (ties by symmetry are not split by rounding)
+    cap_arg = [next(k for k, v in enumerate(row) if v <= min(row) + 1e-9) for row in lc.capsule_clearance.tolist()]
     pair_names = [f"{j + 1}-{k + 1}" for j, k in LEG_PAIRS]
     stroke_min = lc.stroke_margin.min(axis=1)
     bmax = np.degrees(lc.base_angle.max(axis=1))

@@ -168,14 +168,15 @@ def test_thread_and_core_count_do_not_change_the_bytes(tmp_path):
 
 
 def test_blocked_evaluation_gives_the_same_values(monkeypatch, tmp_path):
-    """Constraints and forward kinematics run in blocks (bounded memory): blocks of 7
-    steps give exactly what one block gives."""
-    from psk_verify import constraints, hexapod
+    """Constraints and forward kinematics run in blocks (bounded memory) on two
+    threads: blocks of 7 steps give exactly what one block gives."""
+    from psk_verify import hexapod, kinematics
 
     rows = np.tile(small_cl_rows(50), (3, 1))
     case = load_case(write_case(tmp_path, cl_case_data(), rows=rows))
     whole = verify_module.verify(case, checks=())
-    monkeypatch.setattr(constraints, "BLOCK", 7)
+    monkeypatch.setattr(kinematics, "BLOCK", 7)
+    monkeypatch.setenv("PSK_VERIFY_THREADS", "2")
     monkeypatch.setattr(hexapod, "FK_BLOCK", 7)
     blocked = verify_module.verify(case, checks=())
     for f in dataclasses.fields(whole.legs):

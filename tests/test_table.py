@@ -27,7 +27,7 @@ def _brute_nearest(machine, table, R, cl, off_c):
     ok = np.zeros(len(g), bool)
     for s in range(0, len(g), 20000):
         part = g[s : s + 20000]
-        ok[s : s + 20000] = feasible_offsets(machine, table, np.broadcast_to(R, (len(part), 3, 3)), cl + part, part)
+        ok[s : s + 20000] = feasible_offsets(machine, table, np.broadcast_to(R[..., 2], (len(part), 3)), cl + part, part)
     if not ok.any():
         return None
     d = np.linalg.norm(g[ok] - off_c, axis=1)
@@ -44,7 +44,7 @@ def test_nearest_search_matches_brute_force(machine, deg, az):
     assert not trunc
     assert got is not None and want is not None
     assert np.linalg.norm(got - off_c) == pytest.approx(want, abs=1e-9)
-    assert feasible_offsets(machine, table, R, machine.cl0 + got[None], got[None])[0]
+    assert feasible_offsets(machine, table, R[:, :, 2], machine.cl0 + got[None], got[None])[0]
 
 
 def test_orientation_infeasible_everywhere(machine):
@@ -65,7 +65,7 @@ def test_tilt_38_fails_at_cl0_but_table_makes_it_feasible(machine):
     off = plan.offsets[0]
     assert 30 <= np.linalg.norm(off) <= 300  # SPEC sec. 4
     R, _ = platform_rotation(t[None])
-    assert feasible_offsets(machine, table, R, machine.cl0 + off[None], off[None])[0]
+    assert feasible_offsets(machine, table, R[:, :, 2], machine.cl0 + off[None], off[None])[0]
 
 
 def test_offsets_persist_and_move_only_when_needed(machine):
@@ -92,7 +92,26 @@ def test_paper_walk_moves_toward_cl0(machine):
     assert plan.case[0] == 2
     assert plan.offsets[0] == pytest.approx([0.0, 0.0, -63.0])
     R = np.eye(3)[None]
-    assert feasible_offsets(machine, table, R, cl + plan.offsets, plan.offsets)[0]
+    assert feasible_offsets(machine, table, R[:, :, 2], cl + plan.offsets, plan.offsets)[0]
     # the walk stops at the first feasible offset: one step less is infeasible
     prev = plan.offsets + [0.0, 0, 1.0]
-    assert not feasible_offsets(machine, table, R, cl + prev, prev)[0]
+    assert not feasible_offsets(machine, table, R[:, :, 2], cl + prev, prev)[0]
+
+
+def test_feasible_offsets_equals_the_plain_constraints(machine, rng):
+    """The planner's feasibility test (fused evaluation) against evaluate_legs + eq 35."""
+    from psk_verify.constraints import evaluate_legs, travel_margin
+    from psk_verify.hexapod import inverse_kinematics
+
+    from .conftest import random_axes
+
+    table = Table(TRAVEL, np.full(3, 10.0))
+    n = 4000
+    t = random_axes(rng, n, 60.0)
+    off = rng.uniform(-320.0, 320.0, (n, 3))
+    cl = machine.cl0 + rng.uniform(-200.0, 200.0, (n, 3)) + off
+    ik = inverse_kinematics(machine, cl, t)
+    plain = evaluate_legs(machine, ik.platform2machine, ik.legs).hexapod_ok() & (travel_margin(off, table.travel) > 0).all(axis=1)
+    got = feasible_offsets(machine, table, t, cl, off)
+    assert 0.05 < plain.mean() < 0.95  # both outcomes occur
+    assert np.array_equal(got, plain)
