@@ -16,6 +16,8 @@ def segment_distance(p1, q1, p2, q2, *, return_params: bool = False):
 
     Returns ``d`` (...,) and, with ``return_params``, the parameters ``s, t`` in
     [0, 1] of the closest points ``p1 + s (q1 - p1)`` and ``p2 + t (q2 - p2)``.
+    The algorithm is :func:`segment_distance_components`' (tested against a
+    numerical minimisation).
 
     >>> import numpy as np
     >>> float(segment_distance(np.r_[0., 0, 0], np.r_[1., 0, 0], np.r_[0., 1, 1], np.r_[1., 1, 1]))  # parallel
@@ -25,35 +27,9 @@ def segment_distance(p1, q1, p2, q2, *, return_params: bool = False):
     p2 = np.asarray(p2, float)
     d1 = np.asarray(q1, float) - p1
     d2 = np.asarray(q2, float) - p2
-    r = p1 - p2
-    a = np.einsum("...i,...i->...", d1, d1)
-    e = np.einsum("...i,...i->...", d2, d2)
-    f = np.einsum("...i,...i->...", d2, r)
-    c = np.einsum("...i,...i->...", d1, r)
-    b = np.einsum("...i,...i->...", d1, d2)
-    denom = a * e - b * b
-    tiny = 1e-300
-    a_safe = np.where(a > tiny, a, 1.0)
-    e_safe = np.where(e > tiny, e, 1.0)
-    # s on the infinite lines, clamped; parallel (denom ~ 0): pick s = 0
-    parallel = denom <= 1e-14 * a * e
-    s = np.where(parallel, 0.0, np.clip((b * f - c * e) / np.where(parallel, 1.0, denom), 0.0, 1.0))
-    t = (b * s + f) / e_safe
-    # t outside [0, 1]: clamp and recompute s
-    t_lo = t < 0.0
-    t_hi = t > 1.0
-    s = np.where(t_lo, np.clip(-c / a_safe, 0.0, 1.0), s)
-    s = np.where(t_hi, np.clip((b - c) / a_safe, 0.0, 1.0), s)
-    t = np.clip(t, 0.0, 1.0)
-    # degenerate segments (points)
-    s = np.where(a > tiny, s, 0.0)
-    t = np.where(e > tiny, t, np.where(a > tiny, t, 0.0))
-    c1 = p1 + s[..., None] * d1
-    c2 = p2 + t[..., None] * d2
-    d = np.linalg.norm(c1 - c2, axis=-1)
-    if return_params:
-        return d, s, t
-    return d
+    parts = [tuple(v[..., i] for i in range(3)) for v in (p1, d1, p2, d2)]
+    d, s, t = _segment_closest(*parts)
+    return (d, s, t) if return_params else d
 
 
 def point_segment_distance(x, p, q):
@@ -70,10 +46,17 @@ def segment_distance_components(p1, d1, p2, d2):
     """:func:`segment_distance` on component tuples, for speed on large batches.
 
     ``p1, d1, p2, d2`` are each a tuple ``(x, y, z)`` of broadcastable arrays:
-    segment 1 is ``p1 + s d1``, segment 2 ``p2 + t d2``, s, t in [0, 1]. Same
-    algorithm (Ericson 5.1.9) and parallel handling; about 3x faster than the
-    (..., 3) form because no small trailing axis is reduced.
+    segment 1 is ``p1 + s d1``, segment 2 ``p2 + t d2``, s, t in [0, 1]. About
+    3x faster than reducing a small trailing axis of 3.
     """
+    return _segment_closest(p1, d1, p2, d2)[0]
+
+
+def _segment_closest(p1, d1, p2, d2):
+    """Ericson's closest points (Real-Time Collision Detection 5.1.9) on component
+    tuples: returns (distance, s, t). Parallel segments (``a e - b^2 <= 1e-14 a e``)
+    take s = 0 (then the best t, and s again if t was clamped); a segment that is a
+    point has parameter 0."""
     rx, ry, rz = p1[0] - p2[0], p1[1] - p2[1], p1[2] - p2[2]
     a = d1[0] * d1[0] + d1[1] * d1[1] + d1[2] * d1[2]
     e = d2[0] * d2[0] + d2[1] * d2[1] + d2[2] * d2[2]
@@ -89,9 +72,13 @@ def segment_distance_components(p1, d1, p2, d2):
     t = (b * s + f) / e_safe
     s = np.where(t < 0.0, np.clip(-c / a_safe, 0.0, 1.0), np.where(t > 1.0, np.clip((b - c) / a_safe, 0.0, 1.0), s))
     t = np.clip(t, 0.0, 1.0)
+    # degenerate segments (Ericson's first cases): segment 2 a point -> t = 0, s = clamp(-c / a);
+    # segment 1 a point -> s = 0 (t is already clamp(f / e) from the parallel branch)
+    point2 = e <= tiny
+    s = np.where(point2, np.clip(-c / a_safe, 0.0, 1.0), s)
+    t = np.where(point2, 0.0, t)
     s = np.where(a > tiny, s, 0.0)
-    t = np.where(e > tiny, t, 0.0)
     dx = rx + s * d1[0] - t * d2[0]
     dy = ry + s * d1[1] - t * d2[1]
     dz = rz + s * d1[2] - t * d2[2]
-    return np.sqrt(dx * dx + dy * dy + dz * dz)
+    return np.sqrt(dx * dx + dy * dy + dz * dz), s, t

@@ -121,3 +121,14 @@ def test_closest_pair_ignores_rounding_between_tied_pairs():
     c[2, 14] = 50.0
     assert closest_pair(c).tolist() == [4, 9, 14]
     assert closest_pair(np.zeros((0, 15))).shape == (0,)
+
+
+def test_segment_distance_degenerate_segments():
+    """A segment that is a point: the distance is the point-segment distance (both orders)."""
+    p, q = np.array([0.0, 0.0, 0.0]), np.array([10.0, 0.0, 0.0])
+    x = np.array([4.0, 3.0, 0.0])
+    assert float(segment_distance(p, q, x, x)) == pytest.approx(3.0)
+    assert float(segment_distance(x, x, p, q)) == pytest.approx(3.0)
+    d, s, t = segment_distance(p, q, x, x, return_params=True)
+    assert float(s) == pytest.approx(0.4) and float(t) == 0.0
+    assert float(segment_distance(x, x, x + 1.0, x + 1.0)) == pytest.approx(math.sqrt(3.0))

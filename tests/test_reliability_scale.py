@@ -20,7 +20,7 @@ import pytest
 from .fuzzing import REPO, cl_case_data, tilted_axes, write_case
 
 STEPS = 1_000_000
-PEAK_LIMIT_MB = 4000  # measured 2.8 GB (2.8 KB per step); before blocked evaluation it peaked at 5.7 GB
+PEAK_LIMIT_MB = 4000  # measured 1.7 GB (1.7 KB per step); 2.8 GB with 65,536-step blocks, 5.7 GB in one block
 
 
 def _big_cl(path: Path, n: int) -> np.ndarray:
