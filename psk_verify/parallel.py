@@ -30,6 +30,16 @@ def default_threads() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+def _forget_pool_in_child() -> None:
+    """A forked child (the cut's worker processes) inherits the pool object but not
+    its threads: submitting to it would wait forever. The child makes its own."""
+    global _POOL, _POOL_SIZE
+    _POOL, _POOL_SIZE = None, 0
+
+
+os.register_at_fork(after_in_child=_forget_pool_in_child)
+
+
 def _pool(threads: int) -> ThreadPoolExecutor:
     global _POOL, _POOL_SIZE
     if _POOL is None or _POOL_SIZE != threads:
