@@ -159,13 +159,20 @@ def nearest_feasible_offset(
     cl_at_zero: np.ndarray,
     off_c: np.ndarray,
     *,
-    batch: int = 512,
+    batch: int = 8,
+    max_batch: int = 512,
     max_cells: int = MAX_CELLS,
 ) -> tuple[np.ndarray | None, int, bool]:
     """The nearest feasible lattice offset to ``off_c`` for one step (see module docstring).
 
     ``R`` is the step's platform rotation, ``cl_at_zero`` its CL in H0 at zero
     offset. Returns (offset or None, boxes examined, truncated).
+
+    Boxes are taken nearest first in batches of ``batch``, doubled every 16
+    rounds up to ``max_batch``: most moves are one or a few lattice steps, and a
+    batch of 512 from the start examined ~25x more boxes than needed (the paper
+    case: 17.4 M boxes, 60 s; with the growing batch 0.68 M, 25 s). The batching
+    changes which boxes are examined, never the answer (tested).
     """
     inc = table.increment
     k_lo, k_hi = _lattice_bounds(off_c, table)
@@ -175,6 +182,7 @@ def nearest_feasible_offset(
     his = k_hi[None, :].copy()
     best = None  # (dist, -margin, dx, dy, dz)
     cells = 0
+    rounds = 0
     while len(los):
         gap = np.maximum(np.maximum(los, -his), 0) * inc
         lb = np.sqrt((gap * gap).sum(1))
@@ -185,7 +193,8 @@ def nearest_feasible_offset(
                 break
         if cells >= max_cells:
             return (None if best is None else np.array(best[2:])), cells, True
-        k = min(batch, len(los))
+        k = min(min(batch << (rounds // 16), max_batch), len(los))
+        rounds += 1
         sel = np.argpartition(lb, k - 1)[:k] if k < len(los) else np.arange(len(los))
         rest = np.ones(len(los), bool)
         rest[sel] = False

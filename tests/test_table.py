@@ -47,6 +47,20 @@ def test_nearest_search_matches_brute_force(machine, deg, az):
     assert feasible_offsets(machine, table, R[:, :, 2], machine.cl0 + got[None], got[None])[0]
 
 
+@pytest.mark.parametrize("deg,az", [(38, 0), (45, 200)])
+def test_nearest_search_result_does_not_depend_on_the_batching(machine, deg, az):
+    """Boxes are examined in batches (small first, growing): any batching is the same
+    exact search, so offset and tie-break agree; only the boxes examined differ."""
+    table = Table(TRAVEL, np.array([6.0, 6.0, 5.0]))
+    R, _ = platform_rotation(tilted(deg, az)[None])
+    off_c = np.array([3.0, -6.0, 5.0])
+    runs = [nearest_feasible_offset(machine, table, R[0], machine.cl0, off_c, batch=b, max_batch=m)
+            for b, m in ((1, 1), (8, 512), (512, 512), (3, 40))]
+    for got, cells, trunc in runs:
+        assert not trunc and np.array_equal(got, runs[0][0])
+    assert runs[1][1] < runs[2][1]  # the growing batch examines fewer boxes than 512 at once
+
+
 def test_orientation_infeasible_everywhere(machine):
     table = Table(TRAVEL, np.array([1.0, 1.0, 1.0]))
     R, _ = platform_rotation(tilted(70, 30)[None])
