@@ -133,8 +133,11 @@ def _margins_at(machine: Machine, R: np.ndarray, cl: np.ndarray, h: np.ndarray |
 
 
 def _row_min(a: np.ndarray) -> np.ndarray:
-    """``a.min(axis=1)`` for a few columns, column by column: numpy's reduction along a
-    short axis is ~4x slower than this on the planner's (512, 6) batches (measured)."""
+    """``a.min(axis=1)``; above 128 rows column by column: numpy's reduction along a
+    short axis is ~4x slower than that on (512, 6) (measured: 24 vs 4 us), while on
+    8 rows the plain call is faster (1 vs 4-9 us)."""
+    if a.shape[0] < 128:
+        return a.min(axis=1)
     out = a[:, 0].copy()
     for i in range(1, a.shape[1]):
         np.minimum(out, a[:, i], out=out)
@@ -170,9 +173,11 @@ def nearest_feasible_offset(
 
     Boxes are taken nearest first in batches of ``batch``, doubled every 16
     rounds up to ``max_batch``: most moves are one or a few lattice steps, and a
-    batch of 512 from the start examined ~25x more boxes than needed (the paper
-    case: 17.4 M boxes, 60 s; with the growing batch 0.68 M, 25 s). The batching
-    changes which boxes are examined, never the answer (tested).
+    batch of 512 from the start examined ~25x more boxes than needed. Boxes are
+    split along every long axis at once (:func:`_split`). Paper case: 17.4 M
+    boxes and 60 s before; growing batches 0.68 M, 25 s; with the split 0.30 M,
+    15 s. Batching and splitting change which boxes are examined, never the
+    answer (tested).
     """
     inc = table.increment
     k_lo, k_hi = _lattice_bounds(off_c, table)
@@ -219,17 +224,30 @@ def nearest_feasible_offset(
         split = alive & ~single
         if np.any(split):
             lo, hi = lo[split], hi[split]
-            ext = (hi - lo) * inc
-            ax = np.argmax(ext, axis=1)
-            rows = np.arange(len(lo))
-            mid = (lo[rows, ax] + hi[rows, ax]) // 2
-            hi1 = hi.copy()
-            hi1[rows, ax] = mid
-            lo2 = lo.copy()
-            lo2[rows, ax] = mid + 1
-            los = np.concatenate([los, lo, lo2])
-            his = np.concatenate([his, hi1, hi])
+            lo, hi = _split(lo, hi, inc)
+            los = np.concatenate([los, lo])
+            his = np.concatenate([his, hi])
     return (None if best is None else np.array(best[2:])), cells, False
+
+
+def _split(lo: np.ndarray, hi: np.ndarray, inc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Halve each box along every axis at least half as long as its longest (2 to 8
+    children): the search reaches single lattice points in about a third of the
+    rounds that halving the longest axis alone takes."""
+    ext = (hi - lo) * inc
+    cut = (ext >= 0.5 * ext.max(axis=1, keepdims=True)) & (hi > lo)
+    for a in range(3):
+        c = cut[:, a]
+        if not c.any():
+            continue
+        mid = (lo[c, a] + hi[c, a]) // 2
+        lo2, hi1 = lo[c].copy(), hi[c].copy()
+        hi1[:, a] = mid
+        lo2[:, a] = mid + 1
+        lo = np.concatenate([lo[~c], lo[c], lo2])
+        hi = np.concatenate([hi[~c], hi1, hi[c]])
+        cut = np.concatenate([cut[~c], cut[c], cut[c]])
+    return lo, hi
 
 
 def feasible_offsets(machine: Machine, table: Table, axis: np.ndarray, cl_machine: np.ndarray, offsets: np.ndarray, tol: Tolerances = DEFAULT_TOLERANCES) -> np.ndarray:
