@@ -46,7 +46,7 @@ from .errors import InputError
 from .tolerances import DEFAULT_TOLERANCES, Tolerances
 from .tool import Tool
 from .rotations import minimal_rotation_from_z
-from .zmap import RangeMax, ZMap, body_surface_points, posed_points, zmap_sampling_error
+from .zmap import RangeMax, ZMap, body_surface_points, dilated_max, posed_points, zmap_sampling_error
 
 __all__ = [
     "Stock",
@@ -493,7 +493,7 @@ def manifold_cut(stock: m3d.Manifold, c0: np.ndarray, c1: np.ndarray, cutter: np
 # ----------------------------------------------------------------------------- non-cutting bodies
 def body_contacts(motion, tool: Tool, zmap: ZMap, path_pts: np.ndarray, owner: np.ndarray, *,
                   contact_mm: float, sample_mm: float, chunk: int = 16, outer: ZMap | None = None,
-                  outer_max: RangeMax | None = None) -> tuple[dict[str, np.ndarray], ZMap]:
+                  outer_max: RangeMax | None = None, patch_mm: float = 2.0) -> tuple[dict[str, np.ndarray], ZMap]:
     """Cut the z-map along the path and find neck/shank/holder contact with the stock.
 
     For every step n, the body's surface points at the step pose and at
@@ -507,6 +507,18 @@ def body_contacts(motion, tool: Tool, zmap: ZMap, path_pts: np.ndarray, owner: n
     (more material, so a point that clears it clears the exact state), and
     only the points that do not are re-tested against the exact state (the
     chunk's earlier capsules applied point-wise).
+
+    Bounding before testing points: a pose is dropped when the body's lowest
+    possible point clears the highest initial stock under the body's plan box
+    (``outer_max``, plus one coarse cell for peaks between its nodes); the
+    body's surface points are grouped into cubes of ``patch_mm`` (a centre
+    and a radius each), and a patch is dropped when its lowest possible point
+    clears the same bound taken over the patch's own plan box
+    (:func:`~psk_verify.zmap.dilated_max`); only the points of the remaining
+    patches that lie below their patch's bound are looked up. Each bound is
+    the body-level one restricted to a smaller box, so it drops only points
+    the body-level test would have kept with a depth at most ``contact_mm``
+    under the same assumption: the verdicts are those of testing every point.
 
     ``zmap`` covers the ball's reach (the only place the stock changes);
     ``outer``, a coarser map of the **initial** stock over the bodies' reach,
@@ -538,6 +550,9 @@ def body_contacts(motion, tool: Tool, zmap: ZMap, path_pts: np.ndarray, owner: n
     seg_owner = owner
     seg_start = np.searchsorted(seg_owner, np.arange(N + 1), side="left")  # segments of move n: [seg_start[n], seg_start[n+1])
     pose_start = np.searchsorted(step_of, np.arange(N + 1), side="left")
+    patches = {b: _patches(P, patch_mm) for b, P in pts_tool.items()}
+    rad_max = max((float(v[3].max(initial=0.0)) for v in patches.values()), default=0.0)
+    dil = None if outer_max is None or outer is None else dilated_max(outer_max, outer, rad_max, outer.g)
     outer_top = np.max(outer.z) if outer is not None and outer.z.size else -np.inf
     zmax_global = max(np.max(zmap.z) if zmap.z.size else -np.inf, outer_top)
 
@@ -570,14 +585,26 @@ def body_contacts(motion, tool: Tool, zmap: ZMap, path_pts: np.ndarray, owner: n
             if not len(ci):
                 continue
             cand = ci + ps
-            # only the body points below the local bound can touch: z first, then x, y for those
             M = _rotations(pax[cand])
-            zp = pcl[cand, 2][:, None] + M[:, 2, :] @ P.T  # (k, K)
-            ki, pi = np.nonzero(zp < loc[ci][:, None] + contact_mm)
-            if not len(ki):
+            # patches first: a patch whose lowest possible point clears the stock bound around it is dropped
+            Ps, pstart, pcen, prad = patches[body]
+            cw = pcl[cand][:, None, :] + np.einsum("kij,pj->kpi", M, pcen)  # (k, patches, 3)
+            bnd = loc[ci][:, None] if dil is None else np.minimum(loc[ci][:, None], dil.lookup_max(cw[..., 0], cw[..., 1]))
+            kp, pp = np.nonzero(cw[..., 2] - prad[None, :] < bnd + contact_mm)
+            if not len(kp):
                 continue
-            xy = pcl[cand[ki], :2] + np.einsum("nij,nj->ni", M[ki, :2, :], P[pi])
-            qz = zp[ki, pi]
+            # then the points of the kept patches below their patch's bound: z first, then x, y for those
+            cnt = pstart[pp + 1] - pstart[pp]
+            rep = np.repeat(np.arange(len(kp)), cnt)
+            pi = np.arange(int(cnt.sum())) - np.repeat(np.cumsum(cnt) - cnt - pstart[pp], cnt)
+            ki = kp[rep]
+            zp = pcl[cand[ki], 2] + np.einsum("nj,nj->n", M[ki, 2, :], Ps[pi])
+            low_pt = np.nonzero(zp < bnd[kp, pp][rep] + contact_mm)[0] if dil is not None else \
+                np.nonzero(zp < loc[ci][ki] + contact_mm)[0]
+            if not len(low_pt):
+                continue
+            ki, pi, qz = ki[low_pt], pi[low_pt], zp[low_pt]
+            xy = pcl[cand[ki], :2] + np.einsum("nij,nj->ni", M[ki, :2, :], Ps[pi])
             top = top_at(xy[:, 0], xy[:, 1])
             depth = top - qz
             hot = np.nonzero(depth > contact_mm)[0]
@@ -598,6 +625,29 @@ def body_contacts(motion, tool: Tool, zmap: ZMap, path_pts: np.ndarray, owner: n
             zmap.cut_segments(path_pts[s:e], path_pts[s + 1:e + 1], R)
             zmax_global = max(np.max(zmap.z), outer_top)
     return pen, zmap
+
+
+def _patches(P: np.ndarray, size: float):
+    """Group tool-frame points (K, 3) into cubes of edge ``size``.
+
+    Returns ``(points sorted by patch (K, 3), starts (n + 1,), centres (n, 3), radii (n,))``:
+    patch j holds ``points[starts[j]:starts[j + 1]]``, all within ``radii[j]`` of ``centres[j]``.
+    """
+    if not len(P):
+        return P, np.zeros(1, int), np.zeros((0, 3)), np.zeros(0)
+    key = np.floor(P / size).astype(np.int64)
+    _, inv = np.unique(key, axis=0, return_inverse=True)
+    inv = inv.ravel()
+    order = np.argsort(inv, kind="stable")
+    counts = np.bincount(inv)
+    starts = np.r_[0, np.cumsum(counts)]
+    Ps = P[order]
+    lo = np.minimum.reduceat(Ps, starts[:-1], axis=0)
+    hi = np.maximum.reduceat(Ps, starts[:-1], axis=0)
+    cen = 0.5 * (lo + hi)
+    d2 = np.sum((Ps - np.repeat(cen, counts, axis=0)) ** 2, axis=1)
+    rad = np.sqrt(np.maximum.reduceat(d2, starts[:-1])) * (1 + 1e-12) + 1e-12
+    return Ps, starts, cen, rad
 
 
 def _bottom_max4(zmap: ZMap, x, y, c0, c1, R):

@@ -26,6 +26,8 @@ __all__ = [
     "capsule_bottom",
     "body_surface_points",
     "zmap_sampling_error",
+    "RangeMax",
+    "dilated_max",
 ]
 
 
@@ -257,3 +259,24 @@ class RangeMax:
             b0, b1 = j0[sel], j1[sel] - (1 << key[1]) + 1
             out[sel] = np.maximum(np.maximum(T[b0, a0], T[b0, a1]), np.maximum(T[b1, a0], T[b1, a1]))
         return np.where(outside, -np.inf, out)
+
+
+def dilated_max(range_max: RangeMax, zmap: ZMap, radius: float, margin: float = 0.0) -> ZMap:
+    """A height field whose node value bounds the heights of ``zmap`` over ``radius`` around it.
+
+    Node ``(x, y)`` holds ``range_max`` over the plan box ``[x, y] +- (radius + g)``
+    plus ``margin``, on ``zmap``'s grid padded so that every box reaching the
+    grid has a node: for any point ``c`` and any ``r <= radius``, each of the
+    four nodes around ``c`` (:meth:`ZMap.lookup_max`) bounds the box
+    ``c +- r``, which lies inside that node's box. ``-inf`` where a box misses
+    the grid. One query per node, once; then O(1) per bound.
+    """
+    g = zmap.g
+    pad = int(np.ceil((radius + g) / g)) + 1
+    xs = zmap.x0 + g * np.arange(-pad, zmap.nx + pad)
+    ys = zmap.y0 + g * np.arange(-pad, zmap.ny + pad)
+    X, Y = np.meshgrid(xs, ys)
+    c = np.c_[X.ravel(), Y.ravel()]
+    h = radius + g
+    z = range_max.query(c - h, c + h) + margin
+    return ZMap(xs[0], ys[0], g, z.reshape(X.shape))
