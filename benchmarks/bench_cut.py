@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import subprocess
 import sys
@@ -42,16 +43,24 @@ def run_one(n: int, workers: int) -> dict:
 
     E, tp = _path(n)
     mo = motion_from_cl(tp.cl, tp.axis)
+    cpu0 = sum(getattr(resource.getrusage(w), f) for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)
+               for f in ("ru_utime", "ru_stime"))
     t = time.perf_counter()
     res = simulate_cut(mo, E, Tool(radius=2.5), Stock(allowance=0.3), Tolerances(), workers=workers)
     total = time.perf_counter() - t
     rss_self = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    rss_children = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    cpu = sum(getattr(resource.getrusage(w), f) for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)
+              for f in ("ru_utime", "ru_stime")) - cpu0
+    workers_mb = [round(x, 1) for x in res.worker_peak_rss_mb]
     return {
         "steps": len(tp), "total_s": round(total, 2), "ms_per_step": round(1e3 * total / len(tp), 3),
+        "cpu_s": round(cpu, 2),  # parent + workers: less sensitive to other load than the wall time
         "manifold_ms_per_step": round(1e3 * res.timings_s["manifold"] / len(tp), 3),
         "timings_s": {k: round(v, 2) for k, v in res.timings_s.items()},
-        "peak_rss_mb": round(rss_self, 1), "peak_rss_worker_mb": round(rss_children, 1),
+        # the workers run alongside the parent: their peaks add (an upper bound of the simultaneous total)
+        "peak_rss_mb": round(rss_self, 1), "peak_rss_workers_mb": workers_mb,
+        "peak_rss_total_mb": round(rss_self + sum(workers_mb), 1),
+        "load_1min": round(os.getloadavg()[0], 2),
         "chord_error_mm": round(res.chord_error_mm, 4), "sphere_frequency": res.sphere_frequency,
         "triangles": res.machined.num_tri(), "max_gouge_mm": round(res.max_gouge_mm, 5),
         "scallop_max_mm": round(res.scallop_max_mm, 4), "zmap_scallop_max_mm": round(res.zmap.scallop_max_mm, 4),

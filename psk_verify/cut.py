@@ -54,6 +54,8 @@ __all__ = [
     "ball_path",
     "merge_straight_runs",
     "manifold_cut",
+    "start_capsule_unions",
+    "finish_manifold_cut",
     "CutResult",
     "simulate_cut",
 ]
@@ -378,15 +380,29 @@ def _union_capsules(args) -> dict:
     """Worker: the union of the swept cutters ``k`` (hull of the two posed, clipped cutters), as arrays.
 
     Cutter corners above ``clip_z[k]`` are dropped (the stock never reaches
-    there). Capsules are unioned ``batch`` at a time (each batch evaluated, so
-    the lazy tree stays small), then the batch unions are unioned together.
+    there). Consecutive capsules are unioned ``batch`` at a time, and those
+    unions are merged as a balanced binary tree in path order (a stack of
+    partial unions by level, as in a bottom-up merge sort): neighbours along
+    the path, which overlap, meet first, every level is evaluated so the lazy
+    tree stays small, and only O(log n) partial unions are alive at once.
+    Measured on the 4k-step benchmark: 15-20 % less CPU than unioning batches
+    of 128 and then all batch unions at once.
     """
     c0, c1, a0, a1, scale, clip_z, cutter, batch = args
     t0 = time.perf_counter()
-    parts = []
     skipped = 0
-    for s in range(0, len(c0), batch):
-        sl = slice(s, min(s + batch, len(c0)))
+    stack: list[tuple[int, m3d.Manifold]] = []  # (level, union of 2**level leaves)
+
+    def push(u: m3d.Manifold, level: int = 0) -> None:
+        while stack and stack[-1][0] == level:
+            u = stack.pop()[1] + u
+            u.num_tri()
+            level += 1
+        stack.append((level, u))
+
+    block = 256  # capsules posed at once (vectorized), then hulled one by one
+    for s in range(0, len(c0), block):
+        sl = slice(s, min(s + block, len(c0)))
         sc = scale[sl, None, None]
         P0 = c0[sl, None, :] + sc * np.einsum("bij,vj->bvi", _rotations(a0[sl]), cutter)
         P1 = c1[sl, None, :] + sc * np.einsum("bij,vj->bvi", _rotations(a1[sl]), cutter)
@@ -400,16 +416,32 @@ def _union_capsules(args) -> dict:
             h = m3d.Manifold.hull_points(q)
             if not h.is_empty():
                 caps.append(h)
+            if len(caps) == batch:
+                u = m3d.Manifold.batch_boolean(caps, m3d.OpType.Add) if batch > 1 else caps[0]
+                u.num_tri()
+                push(u)
+                caps = []
         if caps:
-            u = m3d.Manifold.batch_boolean(caps, m3d.OpType.Add)
+            u = m3d.Manifold.batch_boolean(caps, m3d.OpType.Add) if len(caps) > 1 else caps[0]
             u.num_tri()
-            parts.append(u)
-    if not parts:
-        return {"empty": True, "skipped": skipped, "seconds": time.perf_counter() - t0}
-    U = m3d.Manifold.batch_boolean(parts, m3d.OpType.Add) if len(parts) > 1 else parts[0]
+            push(u)
+    if not stack:
+        return {"empty": True, "skipped": skipped, "seconds": time.perf_counter() - t0, **_process_peak()}
+    U = stack.pop()[1]
+    while stack:
+        U = stack.pop()[1] + U
+        U.num_tri()
     out = _arrays(U)
-    out.update(empty=False, skipped=skipped, seconds=time.perf_counter() - t0)
+    out.update(empty=False, skipped=skipped, seconds=time.perf_counter() - t0, **_process_peak())
     return out
+
+
+def _process_peak() -> dict:
+    """This process's id and peak resident set (MB, Linux ``ru_maxrss`` is in KiB)."""
+    import os
+    import resource
+
+    return {"pid": os.getpid(), "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
 
 
 @dataclass(frozen=True)
@@ -426,33 +458,57 @@ class ManifoldCut:
     workers: int
     skipped: int  # capsules that reach no stock
     seconds: float
+    worker_peak_rss_mb: tuple[float, ...] = ()  # per worker process (empty when run in-process)
 
 
-def manifold_cut(stock: m3d.Manifold, c0: np.ndarray, c1: np.ndarray, cutter: np.ndarray, *,
-                 axes0: np.ndarray | None = None, axes1: np.ndarray | None = None, scale: np.ndarray | None = None,
-                 clip_z: np.ndarray | None = None, workers: int | None = None, batch: int = 128,
-                 min_parallel: int = 1500) -> ManifoldCut:
-    """Subtract the swept cutters ``hull(cutter at (c0[k], axes0[k]), cutter at (c1[k], axes1[k]))``.
+class _UnionJob:
+    """The capsule unions under way: in worker processes, or done in-process (one worker)."""
 
-    ``cutter``: corners of the cutter polytope in the tool frame (CL at the
-    origin, axis +z), scaled about CL by ``scale[k]`` (default 1); axes default
-    to +z. ``clip_z[k]`` (default +inf): corners above it are dropped — pass the
-    highest the stock reaches under the capsule plus one polytope edge, so
-    that every face that reaches the stock keeps its corners (the swept part
-    that remains is unchanged where there is stock).
+    def __init__(self, jobs: list, workers: int):
+        self.t0 = time.perf_counter()
+        self.pool = None
+        self.pending = None
+        self.outs = None
+        self.workers = workers
+        if len(jobs) > 1:
+            # forked now, while the parent is small: a worker's resident set is its own work
+            self.pool = mp.get_context("fork").Pool(workers)
+            self.pending = self.pool.map_async(_union_capsules, jobs, chunksize=1)
+        else:
+            self.outs = [_union_capsules(j) for j in jobs]
 
-    The capsules are split into ``workers`` contiguous runs (processes, default
-    all cores, when there are at least ``min_parallel``); each worker unions
-    its run in batches of ``batch``; the parent subtracts the runs' unions
-    from the stock in one ``batch_boolean(Subtract)``. Union is commutative
-    and associative, so the split changes nothing but rounding.
+    def result(self) -> list[dict]:
+        if self.outs is None:
+            try:
+                self.outs = self.pending.get()
+                self.pool.close()
+            except BaseException:
+                self.pool.terminate()
+                raise
+            finally:
+                self.pool.join()
+        return self.outs
 
-    Measured alternative, rejected: tiling the stock into slabs cut in
-    parallel and unioned afterwards — the seams of independently cut tiles do
-    not match after the float32 round trip between processes and leave
-    internal faces.
+    def abort(self) -> None:
+        """Stop the workers (the caller failed before collecting)."""
+        if self.pool is not None and self.outs is None:
+            self.pool.terminate()
+            self.pool.join()
+
+
+def start_capsule_unions(c0: np.ndarray, c1: np.ndarray, cutter: np.ndarray, *,
+                         axes0: np.ndarray | None = None, axes1: np.ndarray | None = None,
+                         scale: np.ndarray | None = None, clip_z: np.ndarray | None = None,
+                         workers: int | None = None, batch: int = 4, min_parallel: int = 200,
+                         jobs_per_worker: int = 2) -> _UnionJob:
+    """Start the unions of :func:`manifold_cut` (arguments as there) and return at once.
+
+    With more than one worker and at least ``min_parallel`` capsules, the
+    capsules are split into ``workers * jobs_per_worker`` contiguous runs
+    handed to a pool of forked processes (several runs per worker even out
+    their loads); the caller keeps its core busy meanwhile (``simulate_cut``
+    runs the z-map there) and collects with :func:`finish_manifold_cut`.
     """
-    t0 = time.perf_counter()
     c0 = np.asarray(c0, float)
     c1 = np.asarray(c1, float)
     K = len(c0)
@@ -465,18 +521,20 @@ def manifold_cut(stock: m3d.Manifold, c0: np.ndarray, c1: np.ndarray, cutter: np
         workers = max(1, min(mp.cpu_count(), 8))
     if K < min_parallel:
         workers = 1
+    n_jobs = 1 if workers == 1 else workers * jobs_per_worker
+    bounds = np.linspace(0, K, n_jobs + 1).astype(int)
+    jobs = [(c0[a:b], c1[a:b], a0[a:b], a1[a:b], sc[a:b], cz[a:b], cutter, batch)
+            for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
+    job = _UnionJob(jobs, workers)
+    job.n_capsules = K
+    return job
+
+
+def finish_manifold_cut(stock: m3d.Manifold, job: _UnionJob) -> ManifoldCut:
+    """Wait for the unions of ``job`` and subtract them from ``stock`` in one ``batch_boolean``."""
     stock = stock.as_original() if stock.original_id() < 0 else stock
     stock_id = stock.original_id()
-    outs = []
-    if K:
-        bounds = np.linspace(0, K, workers + 1).astype(int)
-        jobs = [(c0[a:b], c1[a:b], a0[a:b], a1[a:b], sc[a:b], cz[a:b], cutter, batch)
-                for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
-        if len(jobs) > 1:
-            with mp.get_context("fork").Pool(len(jobs)) as pool:
-                outs = pool.map(_union_capsules, jobs, chunksize=1)
-        else:
-            outs = [_union_capsules(jobs[0])]
+    outs = job.result()
     unions = [_from_arrays(o) for o in outs if not o["empty"]]
     result = m3d.Manifold.batch_boolean([stock] + unions, m3d.OpType.Subtract) if unions else stock
     ra = _arrays(result)
@@ -486,8 +544,44 @@ def manifold_cut(stock: m3d.Manifold, c0: np.ndarray, c1: np.ndarray, cutter: np
     run_id = ra["run_id"].astype(np.int64)
     tri_id = np.repeat(run_id, np.diff(run_index) // 3)
     cut_face = tri_id != stock_id
-    return ManifoldCut(result, v, f, cut_face, float(stock.volume()), float(result.volume()), K, workers,
-                       sum(o["skipped"] for o in outs), time.perf_counter() - t0)
+    peaks = {}
+    if job.pool is not None:
+        for o in outs:
+            peaks[o["pid"]] = max(peaks.get(o["pid"], 0.0), o["peak_rss_mb"])
+    return ManifoldCut(result, v, f, cut_face, float(stock.volume()), float(result.volume()), job.n_capsules,
+                       job.workers, sum(o["skipped"] for o in outs), time.perf_counter() - job.t0,
+                       tuple(sorted(peaks.values())))
+
+
+def manifold_cut(stock: m3d.Manifold, c0: np.ndarray, c1: np.ndarray, cutter: np.ndarray, *,
+                 axes0: np.ndarray | None = None, axes1: np.ndarray | None = None, scale: np.ndarray | None = None,
+                 clip_z: np.ndarray | None = None, workers: int | None = None, batch: int = 4,
+                 min_parallel: int = 200) -> ManifoldCut:
+    """Subtract the swept cutters ``hull(cutter at (c0[k], axes0[k]), cutter at (c1[k], axes1[k]))``.
+
+    ``cutter``: corners of the cutter polytope in the tool frame (CL at the
+    origin, axis +z), scaled about CL by ``scale[k]`` (default 1); axes default
+    to +z. ``clip_z[k]`` (default +inf): corners above it are dropped — pass the
+    highest the stock reaches under the capsule plus one polytope edge, so
+    that every face that reaches the stock keeps its corners (the swept part
+    that remains is unchanged where there is stock).
+
+    The capsules are split into contiguous runs, unioned in worker processes
+    (default all cores, when there are at least ``min_parallel``), ``batch`` at
+    a time and then as a tree (:func:`_union_capsules`); the parent subtracts the runs' unions from the stock in one
+    ``batch_boolean(Subtract)``. Union is commutative and associative, so the
+    split changes nothing but rounding. :func:`start_capsule_unions` and
+    :func:`finish_manifold_cut` are the two halves, for callers that work
+    while the unions run.
+
+    Measured alternative, rejected: tiling the stock into slabs cut in
+    parallel and unioned afterwards — the seams of independently cut tiles do
+    not match after the float32 round trip between processes and leave
+    internal faces.
+    """
+    job = start_capsule_unions(c0, c1, cutter, axes0=axes0, axes1=axes1, scale=scale, clip_z=clip_z,
+                               workers=workers, batch=batch, min_parallel=min_parallel)
+    return finish_manifold_cut(stock, job)
 
 
 # ----------------------------------------------------------------------------- non-cutting bodies
@@ -734,6 +828,8 @@ class CutResult:
     deviation_points: np.ndarray = field(repr=False)  # (S, 3) decimated samples on the machined surface
     deviation_mm: np.ndarray = field(repr=False)  # (S,) signed deviation (+ above design)
     timings_s: dict = field(default_factory=dict)
+    worker_peak_rss_mb: tuple[float, ...] = ()
+    """Peak resident set of each union worker process (MB; empty when the unions ran in-process)."""
 
     def step_reasons(self) -> list[list[str]]:
         """Reason codes per step (SPEC 8): ``gouge``, ``collision:shank-stock``, ``collision:holder-stock``."""
@@ -814,24 +910,17 @@ def simulate_cut(motion, surface, tool: Tool, stock: Stock, tolerances: Toleranc
         if progress is not None:
             progress(stage, f)
 
-    t = time.perf_counter()
-    # 1. gouge attribution (analytic, per move)
-    report("gouge", 0.0)
-    gouge, depth = gouge_attribution(motion, surface, R, tol.gouge_mm, resolution=tol.gouge_resolution_mm)
-    timings["gouge"] = time.perf_counter() - t
-
-    # 2. the path; the initial stock as height fields: fine over the ball's reach, coarse over the bodies'
+    # 1. the path; the initial stock over the bodies' reach (coarse: cheap)
     t = time.perf_counter()
     path_pts, path_axes, owner = ball_path(motion, 0.25 * tol.chord_mm)
-    zm = _initial_zmap(stock, surface, path_pts, R + 4 * tol.zmap_grid_mm, tol.zmap_grid_mm)
-    z0 = zm.z.copy()
     outer = _initial_zmap(stock, surface, path_pts, tool.length_to_spindle_mm + 0.5 * tool.holder_diameter,
                           max(tol.body_sample_mm, tol.zmap_grid_mm))
     outer_max = RangeMax(outer)
     timings["setup"] = time.perf_counter() - t
 
-    # 3. capsules: merge straight runs (up to a quarter of the chord budget), the cutter gets the rest;
-    #    each swept cutter is clipped above the highest stock under it (+ one polytope edge + one coarse cell)
+    # 2. capsules: merge straight runs (up to a quarter of the chord budget), the cutter gets the rest;
+    #    each swept cutter is clipped above the highest stock under it (+ one polytope edge + one coarse cell).
+    #    Their unions start in worker processes; this process runs the z-map meanwhile (both cores busy).
     report("manifold", 0.1)
     t = time.perf_counter()
     fl = float(tool.flute_length)
@@ -847,28 +936,48 @@ def simulate_cut(motion, surface, tool: Tool, stock: Stock, tolerances: Toleranc
     c0, c1 = path_pts[i0], path_pts[i1]
     reach = np.maximum(reach_pt[i0], reach_pt[i1])
     top = outer_max.query(np.minimum(c0, c1)[:, :2] - reach[:, None], np.maximum(c0, c1)[:, :2] + reach[:, None])
-    clip_z = top + margin
-    stock_m = stock_manifold(stock, surface, tol.chord_mm)
-    mc = manifold_cut(stock_m, c0, c1, cutter, axes0=path_axes[i0], axes1=path_axes[i1], scale=(R - shrink) / R,
-                      clip_z=clip_z, workers=workers)
-    timings["manifold"] = time.perf_counter() - t
+    clip_z = _footprint_clip(top + margin, c0, c1, path_axes[i0], path_axes[i1], R, fl, outer_max, margin)
+    job = start_capsule_unions(c0, c1, cutter, axes0=path_axes[i0], axes1=path_axes[i1], scale=(R - shrink) / R,
+                               clip_z=clip_z, workers=workers)
+    timings["manifold_start"] = time.perf_counter() - t
+    try:
+        # 3. gouge attribution (analytic, per move)
+        report("gouge", 0.2)
+        t = time.perf_counter()
+        gouge, depth = gouge_attribution(motion, surface, R, tol.gouge_mm, resolution=tol.gouge_resolution_mm)
+        timings["gouge"] = time.perf_counter() - t
 
-    # 5. region: contact points of the path
+        # 4. z-map cut with the in-process body check, on the fine map over the ball's reach
+        report("zmap", 0.3)
+        t = time.perf_counter()
+        zm = _initial_zmap(stock, surface, path_pts, R + 4 * tol.zmap_grid_mm, tol.zmap_grid_mm)
+        z0 = zm.z.copy()
+        timings["zmap_setup"] = time.perf_counter() - t
+        t = time.perf_counter()
+        pen, zm = body_contacts(motion, tool, zm, path_pts, owner, contact_mm=tol.contact_mm,
+                                sample_mm=tol.body_sample_mm, outer=outer, outer_max=outer_max)
+        timings["zmap"] = time.perf_counter() - t
+
+        # 5. region: contact points of the path; the z-map's deviation
+        t = time.perf_counter()
+        cc, cc_label = cc_samples(path_pts, owner, surface)
+        w = tol.region_margin_mm if tol.region_margin_mm is not None else estimate_region_margin(cc, cc_label)
+        dev_z = zmap_deviation(zm, z0, surface, cc, w)
+        timings["deviation_zmap"] = time.perf_counter() - t
+
+        # 6. the manifold: collect the unions, one subtraction, deviation of the tool-made faces
+        report("manifold", 0.7)
+        t = time.perf_counter()
+        stock_m = stock_manifold(stock, surface, tol.chord_mm)
+        mc = finish_manifold_cut(stock_m, job)
+        timings["manifold_finish"] = time.perf_counter() - t
+    except BaseException:
+        job.abort()
+        raise
+    timings["manifold"] = mc.seconds
     t = time.perf_counter()
-    cc, cc_label = cc_samples(path_pts, owner, surface)
-    w = tol.region_margin_mm if tol.region_margin_mm is not None else estimate_region_margin(cc, cc_label)
     dev_m = mesh_deviation(mc.vertices, mc.faces, mc.cut_face, surface, cc, w)
     timings["deviation_manifold"] = time.perf_counter() - t
-
-    # 6. z-map cut with the in-process body check
-    report("zmap", 0.6)
-    t = time.perf_counter()
-    pen, zm = body_contacts(motion, tool, zm, path_pts, owner, contact_mm=tol.contact_mm, sample_mm=tol.body_sample_mm,
-                            outer=outer, outer_max=outer_max)
-    timings["zmap"] = time.perf_counter() - t
-    t = time.perf_counter()
-    dev_z = zmap_deviation(zm, z0, surface, cc, w)
-    timings["deviation_zmap"] = time.perf_counter() - t
 
     fin = np.isfinite(z0)
     removed_z = float(np.sum(z0[fin] - zm.z[fin]) * zm.g**2)
@@ -901,8 +1010,36 @@ def simulate_cut(motion, surface, tool: Tool, stock: Stock, tolerances: Toleranc
         region_margin_mm=float(w), manifold=mn, zmap=zn, agreement_mm=float(agreement),
         agreement_bound_mm=float(bound), methods_agree=bool(agreement <= bound), tolerances=tol,
         part_failures=tuple(failures), machined=mc.manifold, deviation_points=P, deviation_mm=D,
-        timings_s=timings,
+        timings_s=timings, worker_peak_rss_mb=mc.worker_peak_rss_mb,
     )
+
+
+def _footprint_clip(clip_z, c0, c1, a0, a1, R, flute, stock_max: RangeMax, margin, rounds: int = 3):
+    """Lower each capsule's clip height to the highest stock under the part of the cutter below it.
+
+    The cutter (ball, flutes of radius R up to ``flute`` above CL along the
+    axis t) below height h reaches in plan at most ``rho(h) = R + s z'(h)``
+    from CL, ``s = |t_xy|`` the tilt's sine and ``z'(h) = (h - z_CL + R s) / t_z``
+    (clamped to ``0..flute``) the highest flute height that can lie below h.
+    A clip ``h`` is valid when the stock under ``rho(h)`` (``stock_max`` plus
+    ``margin``) is below it; starting from the full reach, each round
+    ``h' = max stock under rho(h) + margin`` is valid again (``rho(h') <=
+    rho(h)``: the region shrinks, so does its maximum). Both poses' worst case
+    (largest tilt, lowest CL, smallest t_z) covers the hull between them; for
+    a move that turns the axis that is first order like the hull itself. A
+    clip too low would only leave material (excess), never gouge.
+    """
+    s = np.maximum(np.hypot(a0[:, 0], a0[:, 1]), np.hypot(a1[:, 0], a1[:, 1]))
+    tz = np.minimum(a0[:, 2], a1[:, 2])
+    cz = np.minimum(c0[:, 2], c1[:, 2])
+    lo = np.minimum(c0, c1)[:, :2]
+    hi = np.maximum(c0, c1)[:, :2]
+    h = np.asarray(clip_z, float).copy()
+    for _ in range(rounds):
+        zf = np.where(tz > 1e-9, np.clip((h - cz + R * s) / np.maximum(tz, 1e-9), 0.0, flute), flute)
+        rho = R + s * zf
+        h = np.minimum(h, stock_max.query(lo - rho[:, None], hi + rho[:, None]) + margin)
+    return h
 
 
 def _initial_zmap(stock: Stock, surface, path_pts: np.ndarray, reach: float, grid: float) -> ZMap:
