@@ -61,6 +61,9 @@ __all__ = [
 ]
 
 
+CLIP_GRID_MM = 0.125
+"""Node spacing of the initial-stock map that bounds the clip heights (``simulate_cut``)."""
+
 # ----------------------------------------------------------------------------- stock
 @dataclass(frozen=True)
 class Stock:
@@ -96,7 +99,7 @@ def stock_manifold(stock: Stock, surface, chord_mm: float) -> m3d.Manifold:
     if not stock.allowance:
         return solid.as_original()
     pts, _, _ = sphere_polytope(stock.allowance, max(chord_mm, 0.02 * stock.allowance))
-    return solid.minkowski_sum(m3d.Manifold.hull_points(pts)).as_original()
+    return solid.minkowski_sum(convex_hull(pts)).as_original()
 
 
 def stock_top(stock: Stock, surface, X: np.ndarray, Y: np.ndarray) -> np.ndarray:
@@ -132,6 +135,32 @@ def stock_top(stock: Stock, surface, X: np.ndarray, Y: np.ndarray) -> np.ndarray
     return np.where(valid, z, -np.inf).reshape(X.shape)
 
 
+# ----------------------------------------------------------------------------- convex hulls
+def convex_hull(points: np.ndarray) -> m3d.Manifold:
+    """The convex hull of ``points`` (k, 3) as a Manifold, computed by Qhull (scipy).
+
+    Not ``Manifold.hull_points``: measured on this project's inputs (manifold3d
+    3.5.5), its hull disagrees with Qhull's in 7-10 % of the swept cutters
+    (points on a few spheres and circles, many nearly coplanar), by up to
+    4 mm^3 on a 74 mm^3 hull and always larger, i.e. not inside the swept
+    volume: a cut would remove material the tool never reaches. Qhull's
+    facets are oriented outward here from its facet normals; the vertices are
+    the input points (rounded to float32 for manifold3d, 7.6e-6 mm at 100 mm).
+    """
+    from scipy.spatial import ConvexHull
+
+    q = np.asarray(points, float)
+    h = ConvexHull(q)
+    f = h.simplices
+    nrm = np.cross(q[f[:, 1]] - q[f[:, 0]], q[f[:, 2]] - q[f[:, 0]])
+    flip = np.einsum("ij,ij->i", nrm, h.equations[:, :3]) < 0
+    f = np.where(flip[:, None], f[:, ::-1], f)
+    lut = np.empty(len(q), np.uint32)
+    lut[h.vertices] = np.arange(len(h.vertices), dtype=np.uint32)
+    return m3d.Manifold(m3d.Mesh(vert_properties=np.ascontiguousarray(q[h.vertices], np.float32),
+                                 tri_verts=np.ascontiguousarray(lut[f])))
+
+
 # ----------------------------------------------------------------------------- sphere
 _ICO_V = None
 
@@ -161,7 +190,7 @@ def _geodesic_unit(nu: int) -> np.ndarray:
 
 
 def _chord_error(points: np.ndarray, radius: float) -> float:
-    me = m3d.Manifold.hull_points(points).to_mesh()
+    me = convex_hull(points).to_mesh()
     v = np.asarray(me.vert_properties, float)[:, :3]
     f = np.asarray(me.tri_verts)
     n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
@@ -213,13 +242,13 @@ def cutter_polytope(tool: Tool, chord_mm: float) -> tuple[np.ndarray, float, int
     n_ring = max(8, int(math.ceil(math.pi / math.acos(max(-1.0, 1.0 - chord_mm / R)))))
     ang = np.linspace(0, 2 * np.pi, n_ring, endpoint=False)
     ring = np.c_[R * np.cos(ang), R * np.sin(ang)]
-    me = m3d.Manifold.hull_points(unit * R).to_mesh()
+    me = convex_hull(unit * R).to_mesh()
     V = np.asarray(me.vert_properties, float)[:, :3]
     F = np.asarray(me.tri_verts)
     edge = float(np.max(np.linalg.norm(V[F] - V[np.roll(F, 1, axis=1)], axis=2)))
     levels = np.linspace(0.0, top, max(2, int(math.ceil(top / edge)) + 1))
     pts = np.concatenate([ball] + [np.c_[ring, np.full(n_ring, z)] for z in levels])
-    me = m3d.Manifold.hull_points(pts).to_mesh()
+    me = convex_hull(pts).to_mesh()
     V = np.asarray(me.vert_properties, float)[:, :3]
     F = np.asarray(me.tri_verts)
     n = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
@@ -413,7 +442,7 @@ def _union_capsules(args) -> dict:
             if len(q) < 4:
                 skipped += 1
                 continue
-            h = m3d.Manifold.hull_points(q)
+            h = convex_hull(q)
             if not h.is_empty():
                 caps.append(h)
             if len(caps) == batch:
@@ -465,6 +494,7 @@ class _UnionJob:
     """The capsule unions under way: in worker processes, or done in-process (one worker)."""
 
     def __init__(self, jobs: list, workers: int):
+        fn = _union_capsules
         self.t0 = time.perf_counter()
         self.pool = None
         self.pending = None
@@ -473,9 +503,9 @@ class _UnionJob:
         if len(jobs) > 1:
             # forked now, while the parent is small: a worker's resident set is its own work
             self.pool = mp.get_context("fork").Pool(workers)
-            self.pending = self.pool.map_async(_union_capsules, jobs, chunksize=1)
+            self.pending = self.pool.map_async(fn, jobs, chunksize=1)
         else:
-            self.outs = [_union_capsules(j) for j in jobs]
+            self.outs = [fn(j) for j in jobs]
 
     def result(self) -> list[dict]:
         if self.outs is None:
@@ -574,10 +604,16 @@ def manifold_cut(stock: m3d.Manifold, c0: np.ndarray, c1: np.ndarray, cutter: np
     :func:`finish_manifold_cut` are the two halves, for callers that work
     while the unions run.
 
-    Measured alternative, rejected: tiling the stock into slabs cut in
+    Measured alternatives, rejected: tiling the stock into slabs cut in
     parallel and unioned afterwards — the seams of independently cut tiles do
     not match after the float32 round trip between processes and leave
-    internal faces.
+    internal faces. The swept ball of each move as the hull of three rings
+    (perpendicular to the move at both ends, and to the previous move at the
+    start, corners at equal angles from the hinge line: inscribed, and within
+    ``R (1 - cos(pi/n) cos(theta/2))`` of the true sweep, theta the turn) —
+    exact and 4x fewer corners, but neighbours then meet in nearly coincident
+    faces and their union cost 30 % more CPU than the capsules' (4k-step
+    benchmark, 600 moves: 4.2 s against 3.2 s) with 2.7x the triangles.
     """
     job = start_capsule_unions(c0, c1, cutter, axes0=axes0, axes1=axes1, scale=scale, clip_z=clip_z,
                                workers=workers, batch=batch, min_parallel=min_parallel)
@@ -897,7 +933,6 @@ def simulate_cut(motion, surface, tool: Tool, stock: Stock, tolerances: Toleranc
         ``contact_mm``, ``region_margin_mm``, ``body_sample_mm``, ``gouge_resolution_mm``).
     progress : callable, optional
         ``progress(stage, fraction)`` between stages.
-
     Returns
     -------
     CutResult
@@ -919,24 +954,29 @@ def simulate_cut(motion, surface, tool: Tool, stock: Stock, tolerances: Toleranc
     timings["setup"] = time.perf_counter() - t
 
     # 2. capsules: merge straight runs (up to a quarter of the chord budget), the cutter gets the rest;
-    #    each swept cutter is clipped above the highest stock under it (+ one polytope edge + one coarse cell).
+    #    each swept cutter is clipped above the highest stock under it (+ one polytope edge + one map cell).
     #    Their unions start in worker processes; this process runs the z-map meanwhile (both cores busy).
     report("manifold", 0.1)
     t = time.perf_counter()
     fl = float(tool.flute_length)
     reach_pt = R + fl * np.hypot(path_axes[:, 0], path_axes[:, 1])
-    top_pt = outer_max.query(path_pts[:, :2] - reach_pt[:, None], path_pts[:, :2] + reach_pt[:, None])
+    # the initial stock over the cutter's reach at CLIP_GRID_MM: the clip heights' bound (a quarter of the
+    # coarse map's cell: lower clips keep fewer flute corners, whose hulls overlap their neighbours')
+    near = _initial_zmap(stock, surface, path_pts, R + fl, min(CLIP_GRID_MM, outer.g))
+    near_max = RangeMax(near)
+    top_pt = near_max.query(path_pts[:, :2] - reach_pt[:, None], path_pts[:, :2] + reach_pt[:, None])
     edge_max = cutter_polytope(tool, tol.chord_mm)[3]  # the coarsest cutter allowed has the longest edges
-    margin = edge_max + outer.g
+    margin = edge_max + near.g
     lever = np.clip(top_pt + margin - path_pts[:, 2], 0.0, fl)
     i0, i1, shrink = merge_straight_runs(path_pts, 0.25 * tol.chord_mm, path_axes, lever=lever)
     used = float(np.max(shrink, initial=0.0))
     cutter, chord_err, nu, edge = cutter_polytope(tool, tol.chord_mm - used)
-    faceting = chord_err + used
     c0, c1 = path_pts[i0], path_pts[i1]
     reach = np.maximum(reach_pt[i0], reach_pt[i1])
-    top = outer_max.query(np.minimum(c0, c1)[:, :2] - reach[:, None], np.maximum(c0, c1)[:, :2] + reach[:, None])
-    clip_z = _footprint_clip(top + margin, c0, c1, path_axes[i0], path_axes[i1], R, fl, outer_max, margin)
+    top = near_max.query(np.minimum(c0, c1)[:, :2] - reach[:, None], np.maximum(c0, c1)[:, :2] + reach[:, None])
+    clip_z = _footprint_clip(top + margin, c0, c1, path_axes[i0], path_axes[i1], R, fl, near_max, margin)
+    del near, near_max
+    faceting = chord_err + used
     job = start_capsule_unions(c0, c1, cutter, axes0=path_axes[i0], axes1=path_axes[i1], scale=(R - shrink) / R,
                                clip_z=clip_z, workers=workers)
     timings["manifold_start"] = time.perf_counter() - t
