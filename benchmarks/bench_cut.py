@@ -1,8 +1,11 @@
 """Cut benchmark: time per step and peak memory of simulate_cut at 1k, 4k, 16k steps.
 
 Ellipsoid a, b, c = 25, 50, 20, ball R = 2.5, lead 15 deg, allowance 0.3 mm, spacing
-0.5 mm, zig-zag along x; the region box grows with the step count. Each size runs in a
-fresh process (peak RSS is per process). Usage::
+0.5 mm, step-over 1 mm, zig-zag along x; the region box grows with the step count up to
+the whole half-ellipsoid (11,273 steps), then the step-over shrinks (16k: ~0.7 mm). Each
+size runs in a fresh process; peak RSS is the parent's plus each union worker's (they
+run at the same time). ``cpu_s`` (parent + workers) is less sensitive to other load than
+the wall time. Usage::
 
     python benchmarks/bench_cut.py [1000 4000 16000] [--workers 2] [--stage manifold]
 """
@@ -24,14 +27,19 @@ def _path(n_target: int):
     from psk_verify.toolpath import RasterSpec, raster
 
     E = Ellipsoid((25.0, 50.0, 20.0))
-    # a plan box around the crown, sized so the raster has about n_target steps
-    half = 5.0
+    # a plan box around the crown, sized so the raster has about n_target steps; past the
+    # whole half-ellipsoid (11,273 steps at step-over 1 mm) the step-over shrinks instead
+    half, stepover = 5.0, 1.0
     while True:
-        spec = RasterSpec(stepover=1.0, spacing=0.5, lead_deg=15.0, region_box=((-half, -1.5 * half), (half, 1.5 * half)))
+        spec = RasterSpec(stepover=stepover, spacing=0.5, lead_deg=15.0,
+                          region_box=((-half, -1.5 * half), (half, 1.5 * half)))
         tp = raster(E, spec, 2.5)
-        if len(tp) >= n_target or half > 40:
+        if len(tp) >= n_target:
             return E, tp
-        half *= (n_target / len(tp)) ** 0.5 * 1.02
+        if half > 40:
+            stepover *= len(tp) / n_target * 0.99
+        else:
+            half *= (n_target / len(tp)) ** 0.5 * 1.02
 
 
 def run_one(n: int, workers: int) -> dict:

@@ -140,10 +140,10 @@ def convex_hull(points: np.ndarray) -> m3d.Manifold:
     """The convex hull of ``points`` (k, 3) as a Manifold, computed by Qhull (scipy).
 
     Not ``Manifold.hull_points``: measured on this project's inputs (manifold3d
-    3.5.5), its hull disagrees with Qhull's in 7-10 % of the swept cutters
-    (points on a few spheres and circles, many nearly coplanar), by up to
-    4 mm^3 on a 74 mm^3 hull and always larger, i.e. not inside the swept
-    volume: a cut would remove material the tool never reaches. Qhull's
+    3.5.5), its hull's volume differs from Qhull's for 7-10 % of the swept
+    cutters (points on a few spheres and circles, many nearly coplanar), by
+    up to +4 mm^3 on a 74 mm^3 hull (larger: not inside the swept volume, a
+    cut would remove material the tool never reaches). Qhull's
     facets are oriented outward here from its facet normals; the vertices are
     the input points (rounded to float32 for manifold3d, 7.6e-6 mm at 100 mm).
     """

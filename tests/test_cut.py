@@ -297,3 +297,107 @@ def test_bent_legs_interpolation_is_what_gets_cut():
     assert np.allclose(res.gouge_depth_mm[1:], dip, atol=1e-4)
     assert res.zmap.max_gouge_mm == pytest.approx(dip, abs=0.005)
     assert dip - res.chord_error_mm - 0.005 <= res.max_gouge_mm <= dip + 1e-5
+
+
+# ------------------------------------------------------------------ speed-ups that must not change answers
+def test_convex_hull_is_the_hull_of_cospherical_points():
+    """Points like a swept cutter's (two offset spheres and rings, many nearly coplanar): the
+    hull is a valid solid whose planes hold every point, with the volume of an independent
+    tetrahedralization (Manifold.hull_points got such inputs wrong, see cut.convex_hull)."""
+    from scipy.spatial import Delaunay
+
+    from psk_verify.cut import convex_hull, cutter_polytope
+
+    rng = np.random.default_rng(7)
+    cutter = cutter_polytope(Tool(radius=R), 0.015)[0]
+    for _ in range(20):
+        d = rng.normal(size=3) * 0.3
+        rot = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+        q = np.r_[cutter, cutter @ rot.T * 0.9995 + d]
+        q = q[q[:, 2] <= rng.uniform(-1.0, 3.0)]
+        h = convex_hull(q)
+        assert h.status() == m3d.Error.NoError and h.genus() == 0
+        me = h.to_mesh()
+        V = np.asarray(me.vert_properties, float)[:, :3]
+        F = np.asarray(me.tri_verts)
+        n = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+        big = np.linalg.norm(n, axis=1) > 1e-2  # facets whose float32 plane is well defined
+        n = n[big] / np.linalg.norm(n[big], axis=1)[:, None]
+        assert (q @ n.T - np.einsum("ij,ij->i", n, V[F[big, 0]])).max() <= 1e-4
+        tet = Delaunay(q)
+        P = q[tet.simplices]
+        vol = np.abs(np.einsum("ij,ij->i", P[:, 1] - P[:, 0], np.cross(P[:, 2] - P[:, 0], P[:, 3] - P[:, 0]))).sum() / 6
+        assert h.volume() == pytest.approx(vol, rel=1e-5)
+
+
+def test_footprint_clip_stays_above_the_stock_under_the_cutter():
+    """Every cutter point below its capsule's clip sees stock at most clip - margin under it."""
+    from psk_verify.cut import _footprint_clip, _rotations
+    from psk_verify.zmap import RangeMax
+
+    rng = np.random.default_rng(5)
+    g = 0.1
+    xs = np.arange(-12, 12 + 1e-9, g)
+    X, Y = np.meshgrid(xs, xs)
+    Z = 1.5 * np.sin(0.4 * X) + 0.8 * np.cos(0.3 * Y) + 0.2 * X  # a wavy slope
+    zm = ZMap(xs[0], xs[0], g, Z)
+    rmax = RangeMax(zm)
+    tool = Tool(radius=R)
+    fl = tool.flute_length
+    K = 200
+    c0 = np.c_[rng.uniform(-3, 3, (K, 2)), rng.uniform(0.0, 6.0, K)]
+    c1 = c0 + rng.normal(size=(K, 3)) * 0.4
+    ax0 = rng.normal(size=(K, 3)) * 0.4 + [0, 0, 1]
+    ax0 /= np.linalg.norm(ax0, axis=1)[:, None]
+    ax1 = ax0 + rng.normal(size=(K, 3)) * 0.02
+    ax1 /= np.linalg.norm(ax1, axis=1)[:, None]
+    margin = 0.05
+    clip = _footprint_clip(np.full(K, np.inf), c0, c1, ax0, ax1, R, fl, rmax, margin)
+    assert np.all(clip < np.inf)
+    # dense points of the cutter (ball and flute cylinder, solid) at both poses
+    u = rng.uniform(size=(4000, 3))
+    zt = -R + (R + fl) * u[:, 0]
+    rr = R * np.sqrt(u[:, 1])
+    rr = np.where(zt < 0, np.minimum(rr, np.sqrt(np.maximum(R * R - zt * zt, 0))), rr)
+    ang = 2 * np.pi * u[:, 2]
+    body = np.c_[rr * np.cos(ang), rr * np.sin(ang), zt]
+    for c, a in ((c0, ax0), (c1, ax1)):
+        pts = c[:, None, :] + np.einsum("kij,vj->kvi", _rotations(a), body)
+        below = pts[..., 2] <= clip[:, None]
+        k, v = np.nonzero(below)
+        p = pts[k, v]
+        top = rmax.query(p[:, :2], p[:, :2])
+        assert np.all(top <= clip[k] - margin + 1e-12)
+
+
+def test_body_patches_give_the_verdicts_of_testing_every_point():
+    """The patch bound (body_contacts) against one patch per body (the body-level bound alone)."""
+    from psk_verify.cut import body_contacts, RangeMax, _initial_zmap
+
+    # a thick allowance on the ellipsoid's flank, the shank (from 2.5 above CL) sinking into it, then lifted out
+    E = Ellipsoid((25.0, 50.0, 20.0))
+    tool = Tool(radius=R, flute_length=R)
+    n = 40
+    x = np.linspace(0.0, 20.0, n)
+    z, _ = E.height(x, np.zeros(n))
+    _, _, nrm = E.surface_signed_distance(np.c_[x, np.zeros(n), z])
+    lift = np.clip(np.linspace(-1.0, 2.0, n), 0, None)
+    cl = np.c_[x, np.zeros(n), z] + (R + lift)[:, None] * nrm
+    mo = motion_from_cl(cl, nrm)
+    stock = Stock(allowance=5.5)
+    tol = Tolerances()
+    from psk_verify.cut import ball_path
+
+    pts, axes, owner = ball_path(mo, 0.005)
+    out = {}
+    for patch in (0.5, 1e6):
+        zm = _initial_zmap(stock, E, pts, R + 0.2, tol.zmap_grid_mm)
+        outer = _initial_zmap(stock, E, pts, tool.length_to_spindle_mm + 15, 0.5)
+        out[patch] = body_contacts(mo, tool, zm, pts, owner, contact_mm=tol.contact_mm, sample_mm=0.5,
+                                   outer=outer, outer_max=RangeMax(outer), patch_mm=patch)[0]
+    fine, whole = out[0.5], out[1e6]
+    for b in ("shank", "holder"):
+        hit = whole[b] > tol.contact_mm
+        assert np.array_equal(fine[b] > tol.contact_mm, hit)
+        assert np.allclose(fine[b][hit], whole[b][hit], rtol=0, atol=1e-12)
+    assert 0 < np.count_nonzero(whole["shank"] > tol.contact_mm) < n  # some steps buried, some clear
