@@ -32,6 +32,20 @@ __all__ = [
 ]
 
 
+def _signed_distance(surface, points: np.ndarray, block: int = 100_000):
+    """``surface.surface_signed_distance`` in blocks of ``block`` points (bounded temporaries)."""
+    P = np.asarray(points, float)
+    if len(P) <= block:
+        d, c, n = surface.surface_signed_distance(P)
+        return np.asarray(d, float), np.asarray(c, float), np.asarray(n, float)
+    d = np.empty(len(P))
+    c = np.empty((len(P), 3))
+    n = np.empty((len(P), 3))
+    for s in range(0, len(P), block):
+        d[s:s + block], c[s:s + block], n[s:s + block] = surface.surface_signed_distance(P[s:s + block])
+    return d, c, n
+
+
 # ----------------------------------------------------------------------------- gouge per move
 def gouge_attribution(motion, surface, radius: float, gouge_tol: float, *, resolution: float = 1e-4,
                       initial_samples: int = 8, max_rounds: int = 40) -> tuple[np.ndarray, np.ndarray]:
@@ -128,7 +142,7 @@ def cc_samples(path_pts: np.ndarray, owner: np.ndarray, surface, spacing: float 
     t = np.concatenate([np.arange(m) / m for m in n])
     Q = np.r_[P[segi] + t[:, None] * seg[segi], P[-1:]]
     lab = np.r_[label[segi], label[-1:]]
-    _, c, _ = surface.surface_signed_distance(Q)
+    _, c, _ = _signed_distance(surface, Q)
     return np.asarray(c, float), lab
 
 
@@ -192,7 +206,7 @@ def mesh_deviation(vertices, faces, cut_face, surface, cc, w) -> DeviationStats:
     vid = np.unique(F)
     cen = V[F].mean(axis=1)
     pts = np.r_[V[vid], cen]
-    d, c, _ = surface.surface_signed_distance(pts)
+    d, c, _ = _signed_distance(surface, pts)
     d = np.asarray(d, float)
     reg = _in_region(np.asarray(c, float), cc, w)
     area = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
@@ -219,7 +233,7 @@ def zmap_deviation(zmap, z_initial, surface, cc, w) -> DeviationStats:
     if len(ix) == 0:
         return DeviationStats(0.0, 0.0, 0.0, 0, np.zeros((0, 3)), np.zeros(0), np.zeros(0, bool))
     pts = np.c_[zmap.xs[ix], zmap.ys[iy], zmap.z[iy, ix]]
-    d, c, n = surface.surface_signed_distance(pts)
+    d, c, n = _signed_distance(surface, pts)
     d = np.asarray(d, float)
     n = np.asarray(n, float)
     reg = _in_region(np.asarray(c, float), cc, w)

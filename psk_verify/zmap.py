@@ -118,14 +118,23 @@ class ZMap:
         self.ny, self.nx = self.z.shape
 
     @classmethod
-    def over(cls, lo_xy, hi_xy, grid: float, top) -> "ZMap":
-        """A grid covering ``lo_xy..hi_xy``; ``top(x, y) -> z`` gives the initial stock."""
+    def over(cls, lo_xy, hi_xy, grid: float, top, block_nodes: int = 100_000) -> "ZMap":
+        """A grid covering ``lo_xy..hi_xy``; ``top(x, y) -> z`` gives the initial stock (node-wise).
+
+        ``top`` is called on blocks of whole rows of about ``block_nodes`` nodes:
+        an exact stock top (Newton on a signed distance) needs a dozen
+        temporaries per node, 0.5 GB for the 1M nodes of a 4k-step path at once.
+        """
         nx = int(np.floor((hi_xy[0] - lo_xy[0]) / grid)) + 1
         ny = int(np.floor((hi_xy[1] - lo_xy[1]) / grid)) + 1
         x = lo_xy[0] + grid * np.arange(nx)
         y = lo_xy[1] + grid * np.arange(ny)
-        X, Y = np.meshgrid(x, y)
-        return cls(lo_xy[0], lo_xy[1], grid, np.asarray(top(X, Y), float))
+        z = np.empty((ny, nx))
+        rows = max(1, block_nodes // max(nx, 1))
+        for r in range(0, ny, rows):
+            X, Y = np.meshgrid(x, y[r:r + rows])
+            z[r:r + rows] = np.asarray(top(X, Y), float)
+        return cls(lo_xy[0], lo_xy[1], grid, z)
 
     @property
     def xs(self) -> np.ndarray:
@@ -138,11 +147,13 @@ class ZMap:
     def copy(self) -> "ZMap":
         return ZMap(self.x0, self.y0, self.g, self.z.copy())
 
-    def cut_segments(self, c0: np.ndarray, c1: np.ndarray, radius: float, chunk_cells: int = 4_000_000) -> None:
+    def cut_segments(self, c0: np.ndarray, c1: np.ndarray, radius: float, chunk_cells: int = 250_000) -> None:
         """Lower the field by the capsules ``seg(c0[k], c1[k]) (+) ball(radius)`` (in place).
 
         Vectorized over segments in chunks whose windows hold about
-        ``chunk_cells`` nodes; the order of the segments does not matter (min).
+        ``chunk_cells`` nodes (a dozen float64 temporaries each: 250k nodes
+        measured 17 % faster than 4M, and 30 MB instead of 0.5 GB); the order of
+        the segments does not matter (min).
         """
         c0 = np.atleast_2d(np.asarray(c0, float))
         c1 = np.atleast_2d(np.asarray(c1, float))
