@@ -139,11 +139,14 @@ def stock_top(stock: Stock, surface, X: np.ndarray, Y: np.ndarray) -> np.ndarray
 def convex_hull(points: np.ndarray) -> m3d.Manifold:
     """The convex hull of ``points`` (k, 3) as a Manifold, computed by Qhull (scipy).
 
-    Not ``Manifold.hull_points``: measured on this project's inputs (manifold3d
-    3.5.5), its hull's volume differs from Qhull's for 7-10 % of the swept
-    cutters (points on a few spheres and circles, many nearly coplanar), by
-    up to +4 mm^3 on a 74 mm^3 hull (larger: not inside the swept volume, a
-    cut would remove material the tool never reaches). Qhull's
+    Not ``Manifold.hull_points``: on this project's inputs (manifold3d 3.5.5:
+    points on a few spheres and circles, many nearly coplanar) its hull's
+    volume was wrong for 15 of 500 sampled swept cutters of the 4k-step
+    benchmark, by up to +13.5 mm^3 against an independent tetrahedralization
+    (larger: not inside the swept volume, a cut would remove material the tool
+    never reaches); this one matched all 500. Costs about 1.5 ms more per
+    hull. (``scipy.spatial.ConvexHull.volume`` itself is unreliable on such
+    inputs; the mesh built here is what gets checked.) Qhull's
     facets are oriented outward here from its facet normals; the vertices are
     the input points (rounded to float32 for manifold3d, 7.6e-6 mm at 100 mm).
     """
