@@ -626,7 +626,7 @@ def manifold_cut(stock: m3d.Manifold, c0: np.ndarray, c1: np.ndarray, cutter: np
 # ----------------------------------------------------------------------------- non-cutting bodies
 def body_contacts(motion, tool: Tool, zmap: ZMap, path_pts: np.ndarray, owner: np.ndarray, *,
                   contact_mm: float, sample_mm: float, chunk: int = 16, outer: ZMap | None = None,
-                  outer_max: RangeMax | None = None, patch_mm: float = 2.0) -> tuple[dict[str, np.ndarray], ZMap]:
+                  outer_max: RangeMax | None = None, patch_mm: float = 4.0) -> tuple[dict[str, np.ndarray], ZMap]:
     """Cut the z-map along the path and find neck/shank/holder contact with the stock.
 
     For every step n, the body's surface points at the step pose and at
@@ -721,7 +721,7 @@ def body_contacts(motion, tool: Tool, zmap: ZMap, path_pts: np.ndarray, owner: n
             M = _rotations(pax[cand])
             # patches first: a patch whose lowest possible point clears the stock bound around it is dropped
             Ps, pstart, pcen, prad = patches[body]
-            cw = pcl[cand][:, None, :] + np.einsum("kij,pj->kpi", M, pcen)  # (k, patches, 3)
+            cw = pcl[cand][:, None, :] + np.matmul(M, pcen.T).transpose(0, 2, 1)  # (k, patches, 3)
             bnd = loc[ci][:, None] if dil is None else np.minimum(loc[ci][:, None], dil.lookup_max(cw[..., 0], cw[..., 1]))
             kp, pp = np.nonzero(cw[..., 2] - prad[None, :] < bnd + contact_mm)
             if not len(kp):
@@ -756,7 +756,8 @@ def body_contacts(motion, tool: Tool, zmap: ZMap, path_pts: np.ndarray, owner: n
         s, e = seg_start[a], seg_start[b]
         if e > s:
             zmap.cut_segments(path_pts[s:e], path_pts[s + 1:e + 1], R)
-            zmax_global = max(np.max(zmap.z), outer_top)
+            if outer_max is None:
+                zmax_global = max(np.max(zmap.z), outer_top)
     return pen, zmap
 
 
