@@ -61,8 +61,10 @@ __all__ = [
 ]
 
 
-CLIP_GRID_MM = 0.125
-"""Node spacing of the initial-stock map that bounds the clip heights (``simulate_cut``)."""
+CLIP_GRID_MM = 0.25
+"""Node spacing of the initial-stock map that bounds the clip heights (``simulate_cut``): half the
+body map's. Its range-maximum table holds ~log2(nx) log2(ny) copies of the map (87 MB at 16k
+steps; 0.125 mm would take 0.4 GB for clips ~0.1 mm lower)."""
 
 # ----------------------------------------------------------------------------- stock
 @dataclass(frozen=True)
@@ -964,8 +966,8 @@ def simulate_cut(motion, surface, tool: Tool, stock: Stock, tolerances: Toleranc
     t = time.perf_counter()
     fl = float(tool.flute_length)
     reach_pt = R + fl * np.hypot(path_axes[:, 0], path_axes[:, 1])
-    # the initial stock over the cutter's reach at CLIP_GRID_MM: the clip heights' bound (a quarter of the
-    # coarse map's cell: lower clips keep fewer flute corners, whose hulls overlap their neighbours')
+    # the initial stock over the cutter's reach at CLIP_GRID_MM: the clip heights' bound (half the
+    # coarse map's cell: lower clips keep fewer corners, whose hulls overlap their neighbours')
     near = _initial_zmap(stock, surface, path_pts, R + fl, min(CLIP_GRID_MM, outer.g))
     near_max = RangeMax(near)
     top_pt = near_max.query(path_pts[:, :2] - reach_pt[:, None], path_pts[:, :2] + reach_pt[:, None])
