@@ -570,8 +570,15 @@ def finish_manifold_cut(stock: m3d.Manifold, job: _UnionJob) -> ManifoldCut:
     stock = stock.as_original() if stock.original_id() < 0 else stock
     stock_id = stock.original_id()
     outs = job.result()
-    unions = [_from_arrays(o) for o in outs if not o["empty"]]
+    unions = []
+    for o in outs:  # each worker's mesh arrays are dropped once its Manifold holds them
+        if not o["empty"]:
+            unions.append(_from_arrays(o))
+            for key in ("v", "f", "run_index", "run_id"):
+                o.pop(key)
     result = m3d.Manifold.batch_boolean([stock] + unions, m3d.OpType.Subtract) if unions else stock
+    result.num_tri()
+    del unions
     ra = _arrays(result)
     v = ra["v"].astype(np.float64)
     f = ra["f"].astype(np.int64)

@@ -82,8 +82,7 @@ def gouge_attribution(motion, surface, radius: float, gouge_tol: float, *, resol
     best[0] = float(np.asarray(d0)[0])
     if N > 1:
         P = motion.between(steps, fracs).cl_workpiece
-        d, _, _ = surface.surface_signed_distance(P)
-        d = np.asarray(d, float).reshape(N - 1, k + 1)
+        d = _signed_distance(surface, P)[0].reshape(N - 1, k + 1)
         P = P.reshape(N - 1, k + 1, 3)
         np.minimum.at(best, np.arange(1, N), d.min(axis=1))
         # intervals (move, fa, fb, da, db, pa, pb)
@@ -104,8 +103,7 @@ def gouge_attribution(motion, surface, radius: float, gouge_tol: float, *, resol
             mv, fa, fb, da, db, pa, pb = (x[need] for x in (mv, fa, fb, da, db, pa, pb))
             fm = 0.5 * (fa + fb)
             pm = motion.between(mv, fm).cl_workpiece
-            dm, _, _ = surface.surface_signed_distance(pm)
-            dm = np.asarray(dm, float)
+            dm = _signed_distance(surface, pm)[0]
             np.minimum.at(best, mv, dm)
             mv = np.r_[mv, mv]
             fa, fb = np.r_[fa, fm], np.r_[fm, fb]
@@ -183,10 +181,10 @@ class DeviationStats:
     max_slope_tan: float = 0.0
 
 
-def _in_region(closest: np.ndarray, cc: np.ndarray, w: float) -> np.ndarray:
+def _in_region(closest: np.ndarray, cc: np.ndarray, w: float, tree: cKDTree | None = None) -> np.ndarray:
     if len(cc) == 0:
         return np.zeros(len(closest), bool)
-    d, _ = cKDTree(cc).query(closest, k=1, distance_upper_bound=w + 1e-9)
+    d, _ = (cKDTree(cc) if tree is None else tree).query(closest, k=1, distance_upper_bound=w + 1e-9)
     return d <= w + 1e-9
 
 
@@ -233,11 +231,16 @@ def zmap_deviation(zmap, z_initial, surface, cc, w) -> DeviationStats:
     if len(ix) == 0:
         return DeviationStats(0.0, 0.0, 0.0, 0, np.zeros((0, 3)), np.zeros(0), np.zeros(0, bool))
     pts = np.c_[zmap.xs[ix], zmap.ys[iy], zmap.z[iy, ix]]
-    d, c, n = _signed_distance(surface, pts)
-    d = np.asarray(d, float)
-    n = np.asarray(n, float)
-    reg = _in_region(np.asarray(c, float), cc, w)
-    wts = 1.0 / np.maximum(np.abs(n[:, 2]), 0.05)  # node area -> surface area
+    # in blocks: the closest points and normals are needed only for the region test and the area weights
+    d = np.empty(len(pts))
+    reg = np.empty(len(pts), bool)
+    wts = np.empty(len(pts))
+    tree = cKDTree(cc) if len(cc) else None
+    for s in range(0, len(pts), 100_000):
+        db, cb, nb = surface.surface_signed_distance(pts[s:s + 100_000])
+        d[s:s + 100_000] = db
+        reg[s:s + 100_000] = _in_region(np.asarray(cb, float), cc, w, tree)
+        wts[s:s + 100_000] = 1.0 / np.maximum(np.abs(np.asarray(nb, float)[:, 2]), 0.05)  # node area -> surface area
     gy, gx = np.gradient(np.where(np.isfinite(zmap.z), zmap.z, np.nan), zmap.g)
     slope = np.hypot(gx[iy, ix], gy[iy, ix])
     slope = slope[reg & np.isfinite(slope)]
