@@ -312,10 +312,11 @@ def merge_straight_runs(points: np.ndarray, delta: float, axes: np.ndarray | Non
     sample ``i0[k]`` to ``i1[k]`` with the cutter shrunk by ``shrink[k]``, the
     largest distance of a merged sample from its chord plus ``lever`` times the
     largest angle (rad) between the run's tool axes and its end axes (so that
-    a cutter point ``lever`` mm up the axis moves by at most that much; the
+    a cutter point ``lever`` mm from the ball centre moves by at most that much; the
     ball itself does not change under a turn about its centre, so ``lever`` is
-    the height of the highest flute point that can reach the stock, a scalar
-    or one value per sample, the run using its largest): each
+    the distance from the centre of the farthest flute point that can reach the
+    stock, ``hypot(axial height, R)``, a scalar or one value per sample, the run
+    using its largest): each
     merged capsule lies inside the union of the capsules it replaces, to first
     order in the axis change. ``delta = 0`` merges exactly straight, constant-axis runs.
     """
@@ -363,6 +364,25 @@ def merge_straight_runs(points: np.ndarray, delta: float, axes: np.ndarray | Non
         shr.append(best_dev)
         i = best
     return np.asarray(starts), np.asarray(ends), np.asarray(shr)
+
+
+def flute_lever(centres: np.ndarray, axes: np.ndarray, top: np.ndarray, R: float, flute_length: float) -> np.ndarray:
+    """Distance from the ball centre of the farthest flute point that can reach below ``top`` (M,).
+
+    A flute point at axial height h (0..flute_length) lies up to R off the axis,
+    so its lowest is at ``z + h t_z - R sin(tilt)``: it can reach height ``top``
+    only if ``h <= (top - z + R sin(tilt)) / t_z``; it is ``hypot(h, R)`` from the
+    centre, which bounds how far a turn of the axis by phi moves it (phi times
+    that). 0 where no flute point reaches (the ball does not change under a turn
+    about its centre). An earlier form used the vertical gap ``top - z`` as the
+    lever, short by the tilt term, the 1/t_z and the radius (test).
+    """
+    A = np.asarray(axes, float)
+    sin_tilt = np.hypot(A[:, 0], A[:, 1])
+    t_z = np.maximum(A[:, 2], 1e-6)
+    h = np.clip((np.asarray(top, float) - np.asarray(centres, float)[:, 2] + R * sin_tilt) / t_z, 0.0, flute_length)
+    reach = np.asarray(top, float) - np.asarray(centres, float)[:, 2] + R * sin_tilt > 0.0
+    return np.where(reach, np.hypot(h, R), 0.0)
 
 
 def _max_chord_dev(P: np.ndarray, i: int, j: int) -> float:
@@ -980,7 +1000,7 @@ def simulate_cut(motion, surface, tool: Tool, stock: Stock, tolerances: Toleranc
     top_pt = near_max.query(path_pts[:, :2] - reach_pt[:, None], path_pts[:, :2] + reach_pt[:, None])
     edge_max = cutter_polytope(tool, tol.chord_mm)[3]  # the coarsest cutter allowed has the longest edges
     margin = edge_max + near.g
-    lever = np.clip(top_pt + margin - path_pts[:, 2], 0.0, fl)
+    lever = flute_lever(path_pts, path_axes, top_pt + margin, R, fl)
     i0, i1, shrink = merge_straight_runs(path_pts, 0.25 * tol.chord_mm, path_axes, lever=lever)
     used = float(np.max(shrink, initial=0.0))
     cutter, chord_err, nu, edge = cutter_polytope(tool, tol.chord_mm - used)

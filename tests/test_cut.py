@@ -401,3 +401,31 @@ def test_body_patches_give_the_verdicts_of_testing_every_point():
         assert np.array_equal(fine[b] > tol.contact_mm, hit)
         assert np.allclose(fine[b][hit], whole[b][hit], rtol=0, atol=1e-12)
     assert 0 < np.count_nonzero(whole["shank"] > tol.contact_mm) < n  # some steps buried, some clear
+
+
+def test_flute_lever_covers_every_flute_point_that_reaches_the_stock():
+    """Every point of the fluted cylinder below the stock top lies within the lever of
+    the ball centre (dense samples, tilts to 60 deg); the vertical gap alone does not."""
+    from psk_verify.cut import flute_lever
+    from psk_verify.rotations import minimal_rotation_from_z
+
+    rng = np.random.default_rng(7)
+    R, fl = 2.5, 7.5
+    n = 400
+    tilt = np.radians(rng.uniform(0, 60, n))
+    az = rng.uniform(0, 2 * np.pi, n)
+    axes = np.stack([np.sin(tilt) * np.cos(az), np.sin(tilt) * np.sin(az), np.cos(tilt)], axis=1)
+    centres = np.zeros((n, 3))
+    top = rng.uniform(-2.0, 6.0, n)
+    lever = flute_lever(centres, axes, top, R, fl)
+    # flute surface points in the tool frame: height 0..fl, radius R
+    h, ang = np.meshgrid(np.linspace(0, fl, 61), np.linspace(0, 2 * np.pi, 72, endpoint=False))
+    local = np.stack([R * np.cos(ang).ravel(), R * np.sin(ang).ravel(), h.ravel()], axis=1)
+    M = minimal_rotation_from_z(axes)
+    pts = np.einsum("nij,kj->nki", M, local)  # (n, K, 3) about the centre
+    below = pts[:, :, 2] <= top[:, None]
+    dist = np.linalg.norm(pts, axis=2)
+    need = np.where(below, dist, 0.0).max(axis=1)
+    assert np.all(need <= lever + 1e-9)
+    old = np.clip(top - centres[:, 2], 0.0, fl)  # the vertical gap, as used before
+    assert np.any(need > old + 0.5)
