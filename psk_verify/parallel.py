@@ -51,14 +51,21 @@ def _pool(threads: int) -> ThreadPoolExecutor:
 
 
 def for_blocks(fn: Callable[[int, int], None], n: int, block: int, threads: int | None = None) -> None:
-    """Call ``fn(a, b)`` for the row ranges ``[a, b)`` of ``range(n)`` in steps of ``block``.
+    """Call ``fn(a, b)`` for row ranges ``[a, b)`` covering ``range(n)``, each at most ``block`` rows.
 
     ``fn`` writes its rows into preallocated outputs (disjoint slices, so no
     locking). With more than one block and thread, the blocks run on a shared
-    thread pool; an exception in any block is raised here.
+    thread pool, their number rounded up to a multiple of the threads so that
+    every thread gets as many rows (10^4 rows in blocks of 2,048 were 5 blocks,
+    3 on one thread); an exception in any block is raised here.
     """
-    starts = range(0, n, block)
     threads = default_threads() if threads is None else max(1, int(threads))
+    block = max(1, int(block))
+    count = -(-n // block)
+    if threads > 1 and count > 1 and count % threads:
+        count += threads - count % threads
+        block = -(-n // count)
+    starts = range(0, n, block)
     if threads == 1 or len(starts) <= 1:
         for a in starts:
             fn(a, min(a + block, n))

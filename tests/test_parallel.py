@@ -52,3 +52,12 @@ def test_a_forked_child_gets_its_own_pool():
     with mp.get_context("fork").Pool(1) as pool:
         res = pool.apply_async(_child_sum, (100,))
         assert res.get(timeout=60) == float(sum(range(100)))
+
+
+def test_blocks_are_evened_out_between_threads():
+    sizes = []
+    for_blocks(lambda a, b: sizes.append(b - a), 10_000, 2048, 2)
+    assert sorted(sizes) == [1665] + [1667] * 5  # 6 blocks, 3 a thread: 5 blocks of <= 2048 left one thread 3 of them
+    sizes.clear()
+    for_blocks(lambda a, b: sizes.append(b - a), 10_000, 2048, 1)
+    assert sorted(sizes) == [1808] + [2048] * 4
