@@ -35,6 +35,7 @@ import numpy as np
 import manifold3d as m3d
 
 from .deviation import (
+    ZMAP_MAX_SLOPE_DEG,
     DeviationStats,
     cc_samples,
     estimate_region_margin,
@@ -898,6 +899,9 @@ class CutResult:
     deviation_mm: np.ndarray = field(repr=False)  # (S,) signed deviation (+ above design)
     timings_s: dict = field(default_factory=dict)
     worker_peak_rss_mb: tuple[float, ...] = ()
+    compared_fraction: float = 1.0
+    """Share of the machined region where the two methods are compared (design slope within
+    ``deviation.ZMAP_MAX_SLOPE_DEG``; steeper parts are the manifold's alone)."""
     """Peak resident set of each union worker process (MB; empty when the unions ran in-process)."""
 
     def step_reasons(self) -> list[list[str]]:
@@ -941,6 +945,7 @@ class CutResult:
             "agreement_mm": self.agreement_mm,
             "agreement_bound_mm": self.agreement_bound_mm,
             "methods_agree": self.methods_agree,
+            "compared_region": {"max_slope_deg": ZMAP_MAX_SLOPE_DEG, "fraction": self.compared_fraction},
             "part_failures": list(self.part_failures),
         }
 
@@ -1059,7 +1064,8 @@ def simulate_cut(motion, surface, tool: Tool, stock: Stock, tolerances: Toleranc
                        mc.volume_before - mc.volume_after, dev_m.samples, faceting)
     zn = MethodNumbers("zmap", dev_z.max_gouge, dev_z.max_excess, dev_z.max_excess, dev_z.mean_excess,
                        removed_z, dev_z.samples, z_err)
-    agreement = max(abs(mn.max_gouge_mm - zn.max_gouge_mm), abs(mn.max_excess_mm - zn.max_excess_mm))
+    # compared where both judge: design slopes within ZMAP_MAX_SLOPE_DEG (deviation module)
+    agreement = max(abs(dev_m.max_gouge_gentle - dev_z.max_gouge_gentle), abs(dev_m.max_excess_gentle - dev_z.max_excess_gentle))
     bound = faceting + z_err + 1e-6
     failures = []
     if dev_m.max_excess > tol.excess_mm:
@@ -1083,7 +1089,7 @@ def simulate_cut(motion, surface, tool: Tool, stock: Stock, tolerances: Toleranc
         region_margin_mm=float(w), manifold=mn, zmap=zn, agreement_mm=float(agreement),
         agreement_bound_mm=float(bound), methods_agree=bool(agreement <= bound), tolerances=tol,
         part_failures=tuple(failures), machined=mc.manifold, deviation_points=P, deviation_mm=D,
-        timings_s=timings, worker_peak_rss_mb=mc.worker_peak_rss_mb,
+        timings_s=timings, compared_fraction=float(dev_z.gentle_fraction), worker_peak_rss_mb=mc.worker_peak_rss_mb,
     )
 
 

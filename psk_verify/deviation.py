@@ -17,6 +17,8 @@ Machined region
 """
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass
 
 import numpy as np
@@ -167,6 +169,16 @@ def estimate_region_margin(cc: np.ndarray, label: np.ndarray, k: int = 48) -> fl
 
 
 # ----------------------------------------------------------------------------- deviation
+ZMAP_MAX_SLOPE_DEG = 60.0
+"""Steepest design surface the height field judges. A z-map holds one height per
+node: on steep walls its node error ``g tan(slope)`` grows without bound (0.087 mm
+at 60 deg for g = 0.05 mm) and on vertical or undercut flanks a height field cannot
+represent the part at all (a ball passing beside a wall lowers the whole column). So
+the z-map's numbers, and the two methods' agreement, cover the machined region where
+the design normal is within this angle of +z; steeper parts are judged by the
+manifold cut alone (its samples there are still in the manifold's own numbers)."""
+
+
 @dataclass(frozen=True)
 class DeviationStats:
     """Deviation of one method's machined surface (mm)."""
@@ -179,6 +191,9 @@ class DeviationStats:
     deviation: np.ndarray  # (S,) signed deviation
     in_region: np.ndarray  # (S,) bool
     max_slope_tan: float = 0.0
+    max_gouge_gentle: float = 0.0  # the maxima over samples whose design normal is within
+    max_excess_gentle: float = 0.0  # ZMAP_MAX_SLOPE_DEG of +z: what the two methods compare
+    gentle_fraction: float = 1.0  # share of the region samples there
 
 
 def _in_region(closest: np.ndarray, cc: np.ndarray, w: float, tree: cKDTree | None = None) -> np.ndarray:
@@ -186,6 +201,19 @@ def _in_region(closest: np.ndarray, cc: np.ndarray, w: float, tree: cKDTree | No
         return np.zeros(len(closest), bool)
     d, _ = (cKDTree(cc) if tree is None else tree).query(closest, k=1, distance_upper_bound=w + 1e-9)
     return d <= w + 1e-9
+
+
+def _gentle(normals: np.ndarray) -> np.ndarray:
+    """Samples whose design normal is within ZMAP_MAX_SLOPE_DEG of +z."""
+    return np.asarray(normals, float)[:, 2] >= math.cos(math.radians(ZMAP_MAX_SLOPE_DEG))
+
+
+def _maxima(d: np.ndarray, reg: np.ndarray, keep: np.ndarray) -> tuple[float, float, float]:
+    """(max gouge, max excess in the region, share of region samples kept) over ``keep``."""
+    g = float(max(0.0, -d[keep].min())) if np.any(keep) else 0.0
+    rk = reg & keep
+    e = float(max(0.0, d[rk].max())) if np.any(rk) else 0.0
+    return g, e, (float(rk.sum() / reg.sum()) if np.any(reg) else 1.0)
 
 
 def mesh_deviation(vertices, faces, cut_face, surface, cc, w) -> DeviationStats:
@@ -204,9 +232,10 @@ def mesh_deviation(vertices, faces, cut_face, surface, cc, w) -> DeviationStats:
     vid = np.unique(F)
     cen = V[F].mean(axis=1)
     pts = np.r_[V[vid], cen]
-    d, c, _ = _signed_distance(surface, pts)
+    d, c, nrm = _signed_distance(surface, pts)
     d = np.asarray(d, float)
     reg = _in_region(np.asarray(c, float), cc, w)
+    gg, ge, gf = _maxima(d, reg, _gentle(nrm))
     area = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
     dv = np.full(len(V), np.nan)
     dv[vid] = d[: len(vid)]
@@ -221,11 +250,16 @@ def mesh_deviation(vertices, faces, cut_face, surface, cc, w) -> DeviationStats:
         mean_excess=mean,
         samples=int(reg.sum()),
         points=pts, deviation=d, in_region=reg,
+        max_gouge_gentle=gg, max_excess_gentle=ge, gentle_fraction=gf,
     )
 
 
 def zmap_deviation(zmap, z_initial, surface, cc, w) -> DeviationStats:
-    """Deviation at the z-map nodes the tool lowered (exact heights at the nodes)."""
+    """Deviation at the z-map nodes the tool lowered (exact heights at the nodes).
+
+    Gouge, excess, mean and the slope statistic cover only the nodes whose design
+    normal is within :data:`ZMAP_MAX_SLOPE_DEG` of +z (the height field's domain);
+    ``gentle_fraction`` says what share of the region that is."""
     cut = np.isfinite(z_initial) & (zmap.z < z_initial - 1e-9)
     iy, ix = np.nonzero(cut)
     if len(ix) == 0:
@@ -235,21 +269,28 @@ def zmap_deviation(zmap, z_initial, surface, cc, w) -> DeviationStats:
     d = np.empty(len(pts))
     reg = np.empty(len(pts), bool)
     wts = np.empty(len(pts))
+    ok = np.empty(len(pts), bool)
     tree = cKDTree(cc) if len(cc) else None
     for s in range(0, len(pts), 100_000):
         db, cb, nb = surface.surface_signed_distance(pts[s:s + 100_000])
         d[s:s + 100_000] = db
         reg[s:s + 100_000] = _in_region(np.asarray(cb, float), cc, w, tree)
         wts[s:s + 100_000] = 1.0 / np.maximum(np.abs(np.asarray(nb, float)[:, 2]), 0.05)  # node area -> surface area
+        ok[s:s + 100_000] = _gentle(nb)
     gy, gx = np.gradient(np.where(np.isfinite(zmap.z), zmap.z, np.nan), zmap.g)
     slope = np.hypot(gx[iy, ix], gy[iy, ix])
-    slope = slope[reg & np.isfinite(slope)]
-    mean = float(np.sum(np.maximum(d[reg], 0) * wts[reg]) / np.sum(wts[reg])) if np.any(reg) else 0.0
+    rk = reg & ok
+    gf = float(rk.sum() / reg.sum()) if np.any(reg) else 1.0
+    slope = slope[rk & np.isfinite(slope)]
+    mean = float(np.sum(np.maximum(d[rk], 0) * wts[rk]) / np.sum(wts[rk])) if np.any(rk) else 0.0
+    gouge = float(max(0.0, -d[ok].min())) if np.any(ok) else 0.0
+    excess = float(max(0.0, d[rk].max())) if np.any(rk) else 0.0
     return DeviationStats(
-        max_gouge=float(max(0.0, -d.min())),
-        max_excess=float(max(0.0, d[reg].max())) if np.any(reg) else 0.0,
+        max_gouge=gouge,
+        max_excess=excess,
         mean_excess=mean,
-        samples=int(reg.sum()),
-        points=pts, deviation=d, in_region=reg,
+        samples=int(rk.sum()),
+        points=pts, deviation=d, in_region=rk,
         max_slope_tan=float(np.percentile(slope, 99.5)) if len(slope) else 0.0,
+        max_gouge_gentle=gouge, max_excess_gentle=excess, gentle_fraction=gf,
     )

@@ -1,5 +1,6 @@
 """z-map helpers against brute force."""
 import numpy as np
+import pytest
 
 from psk_verify.zmap import RangeMax, ZMap
 
@@ -23,3 +24,37 @@ def test_range_max_matches_brute_force():
         sel = (X >= x0) & (X <= x1) & (Y >= y0) & (Y <= y1)
         bf = z[sel].max() if sel.any() else -np.inf
         assert bf == q[k], (k, bf, q[k])
+
+
+def test_zmap_deviation_judges_only_gentle_slopes(monkeypatch):
+    """The height field's numbers cover design slopes within ZMAP_MAX_SLOPE_DEG: a column
+    beside the ellipsoid's vertical flank (lowered by a ball passing beside the wall, which
+    a height field cannot represent) is not the z-map's to judge; one over the crown is."""
+    from psk_verify import deviation
+    from psk_verify.deviation import zmap_deviation
+    from psk_verify.surface import Ellipsoid
+    from psk_verify.zmap import ZMap
+
+    E = Ellipsoid((25.0, 50.0, 20.0))
+
+    def h(X, Y):
+        z, ok = E.height(X, Y)
+        return np.where(ok, z, np.nan)
+
+    zm = ZMap.over(np.array([-26.0, -5.0]), np.array([26.0, 5.0]), 0.5, lambda X, Y: np.full(np.shape(X), 30.0))
+    z0 = zm.z.copy()
+    design = h(*np.meshgrid(zm.xs, zm.ys))
+    zm.z[:] = np.where(np.isfinite(design), design + 0.01, 30.0)  # cut to 0.01 above design over the footprint
+    row = int(np.argmin(np.abs(zm.ys)))
+    beside = (row, int(np.argmin(np.abs(zm.xs - 25.5))))  # outside the footprint, beside the wall
+    zm.z[beside] = 5.0
+    cc = np.c_[np.linspace(-24.0, 24.0, 97), np.zeros(97), np.zeros(97)]
+    cc[:, 2] = h(cc[:, 0], cc[:, 1])
+    dev = zmap_deviation(zm, z0, E, cc, 2.0)
+    assert dev.max_excess == pytest.approx(0.01, abs=0.005)
+    assert 0.0 < dev.gentle_fraction < 1.0
+    monkeypatch.setattr(deviation, "ZMAP_MAX_SLOPE_DEG", 90.0)  # judged everywhere: the column counts
+    assert zmap_deviation(zm, z0, E, cc, 2.0).max_excess > 0.3
+    monkeypatch.undo()
+    zm.z[row, int(np.argmin(np.abs(zm.xs)))] += 0.5  # over the crown: judged
+    assert zmap_deviation(zm, z0, E, cc, 2.0).max_excess > 0.45
