@@ -27,7 +27,7 @@ from itertools import combinations
 
 import numpy as np
 
-from .geometry import segment_distance
+from .geometry import segment_distance, segment_distance_components
 from .hexapod import Machine
 from .tolerances import DEFAULT_TOLERANCES, Tolerances
 
@@ -122,12 +122,20 @@ def eq34(machine: Machine, s: np.ndarray, tol: Tolerances = DEFAULT_TOLERANCES) 
 def leg_pair_distances(B: np.ndarray, legs: np.ndarray) -> np.ndarray:
     """Exact distances between the 15 leg-axis segments ``B_j -> B_j + legs_j``, (N, 15).
 
-    Plain (..., 3) form of Ericson's segment distance; the fused evaluation uses
-    the component-wise one (``geometry.segment_distance_components``) and is
-    tested against this.
+    Plain (..., 3) form of Ericson's segment distance; the fused evaluation and
+    the table search use :func:`leg_pair_distances_components`, tested against this.
     """
     legs = np.asarray(legs, float)
     return segment_distance(B[_PJ], B[_PJ] + legs[..., _PJ, :], B[_PK], B[_PK] + legs[..., _PK, :])
+
+
+def leg_pair_distances_components(B: np.ndarray, qx: np.ndarray, qy: np.ndarray, qz: np.ndarray) -> np.ndarray:
+    """:func:`leg_pair_distances` from the legs' components ``q = A_j - B_j`` (each (N, 6)),
+    (N, 15): the form the fused evaluation and the table search use."""
+    return segment_distance_components(
+        (B[_PJ, 0], B[_PJ, 1], B[_PJ, 2]), (qx[:, _PJ], qy[:, _PJ], qz[:, _PJ]),
+        (B[_PK, 0], B[_PK, 1], B[_PK, 2]), (qx[:, _PK], qy[:, _PK], qz[:, _PK]),
+    )
 
 
 def _angle(sx, sy, sz, cx, cy, cz):

@@ -280,11 +280,9 @@ def zmap_deviation(zmap, z_initial, surface, cc, w) -> DeviationStats:
     gy, gx = np.gradient(np.where(np.isfinite(zmap.z), zmap.z, np.nan), zmap.g)
     slope = np.hypot(gx[iy, ix], gy[iy, ix])
     rk = reg & ok
-    gf = float(rk.sum() / reg.sum()) if np.any(reg) else 1.0
+    gouge, excess, gf = _maxima(d, reg, ok)
     slope = slope[rk & np.isfinite(slope)]
     mean = float(np.sum(np.maximum(d[rk], 0) * wts[rk]) / np.sum(wts[rk])) if np.any(rk) else 0.0
-    gouge = float(max(0.0, -d[ok].min())) if np.any(ok) else 0.0
-    excess = float(max(0.0, d[rk].max())) if np.any(rk) else 0.0
     return DeviationStats(
         max_gouge=gouge,
         max_excess=excess,

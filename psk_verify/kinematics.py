@@ -30,8 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .constraints import EQ34_PAIRS, LEG_PAIRS, LegConstraints, _angle
-from .geometry import segment_distance_components
+from .constraints import EQ34_PAIRS, LegConstraints, _angle, leg_pair_distances_components
 from .hexapod import Machine, Poses, jacobian_rcond
 from .parallel import for_blocks
 from .tolerances import DEFAULT_TOLERANCES, Tolerances
@@ -43,8 +42,6 @@ BLOCK = 2048
 block stay in a core's cache (measured at 2e5 steps, one thread, steps/s of the
 whole evaluation: 512 2.45e5, 1024 2.66e5, 2048 2.74e5, 4096 2.74e5, 8192 2.42e5)."""
 
-_PJ = np.array([p[0] for p in LEG_PAIRS])
-_PK = np.array([p[1] for p in LEG_PAIRS])
 _EJ = np.array([p[0] for p in EQ34_PAIRS])
 _EK = np.array([p[1] for p in EQ34_PAIRS])
 
@@ -96,12 +93,12 @@ def evaluate_program(
     reach = out.reachable
     if not reach.all():
         bad = ~reach
-        out.d_safe = out.lengths.copy()
+        out.d_safe = out.lengths.copy()  # the constraints keep the zero-pose lengths
         for arr in (out.R, out.p, out.A, out.legs, out.lengths):
             arr[bad] = np.nan
     poses = Poses(out.R, out.p, out.A, out.legs, out.lengths, reach)
     lc = LegConstraints(
-        lengths=out.d_safe if not reach.all() else out.lengths,
+        lengths=out.d_safe,
         stroke_margin=out.stroke,
         base_angle=out.base_angle,
         platform_angle=out.platform_angle,
@@ -126,16 +123,15 @@ class _Context:
         a = np.asarray(m.platform_joints, float)
         self.a = [a[:, i].copy() for i in range(3)]
         self.a_planar = not np.any(a[:, 2] != 0.0)
-        self.B = [np.asarray(m.base_joints, float)[:, i].copy() for i in range(3)]
+        self.Bj = np.asarray(m.base_joints, float)
+        self.B = [self.Bj[:, i].copy() for i in range(3)]
         self.bm = [np.asarray(m.base_mount_axes, float)[:, i].copy() for i in range(3)]
         self.pm = [np.asarray(m.platform_mount_axes, float)[:, i].copy() for i in range(3)]
+        self.twisted = m.twist != 0.0
         self.cos_tw = math.cos(m.twist)
         self.sin_tw = math.sin(m.twist)
         self.p0 = np.asarray(m.platform_origin0, float)
-        Bj = np.asarray(m.base_joints, float)
-        self.pair_p1 = [Bj[_PJ, i] for i in range(3)]
-        self.pair_p2 = [Bj[_PK, i] for i in range(3)]
-        self.dB = Bj[_EJ] - Bj[_EK]
+        self.dB = self.Bj[_EJ] - self.Bj[_EK]
         self.inv_L = 1.0 / m.characteristic_length
 
 
@@ -173,7 +169,7 @@ def _block(c: _Context, cl: np.ndarray, t: np.ndarray, o: _Outputs, a: int, b: i
     m22 = 1.0 - (tx * tx + ty * ty) * f
     o.err[a:b] = np.abs(m22 - tz)  # M t0 = t (erratum (a)): column 2 is t by construction, its z must agree
     m10, m20, m21 = m01, -tx, -ty
-    if c.sin_tw != 0.0 or c.cos_tw != 1.0:
+    if c.twisted:
         cs, sn = c.cos_tw, c.sin_tw
         r00, r01 = cs * m00 + sn * m01, cs * m01 - sn * m00
         r10, r11 = cs * m10 + sn * m11, cs * m11 - sn * m10
@@ -181,7 +177,7 @@ def _block(c: _Context, cl: np.ndarray, t: np.ndarray, o: _Outputs, a: int, b: i
     else:
         r00, r01, r10, r11, r20, r21 = m00, m01, m10, m11, m20, m21
     r02, r12, r22 = tx, ty, tz
-    if not all_reach and (c.sin_tw != 0.0 or c.cos_tw != 1.0):  # the zero pose has R = I
+    if not all_reach and c.twisted:  # the zero pose has R = I
         r00, r11 = np.where(reach, r00, 1.0), np.where(reach, r11, 1.0)
         r01, r10, r20, r21 = (np.where(reach, v, 0.0) for v in (r01, r10, r20, r21))
     R = o.R[a:b]
@@ -250,9 +246,7 @@ def _block(c: _Context, cl: np.ndarray, t: np.ndarray, o: _Outputs, a: int, b: i
     o.h[a:b] = h
     np.greater(h, m.leg_diameter, out=o.h_ok[a:b])
     if c.pairs:
-        seg = o.seg[a:b] = segment_distance_components(
-            c.pair_p1, (qx[:, _PJ], qy[:, _PJ], qz[:, _PJ]), c.pair_p2, (qx[:, _PK], qy[:, _PK], qz[:, _PK])
-        )
+        seg = o.seg[a:b] = leg_pair_distances_components(c.Bj, qx, qy, qz)
         np.subtract(seg, m.leg_diameter, out=o.capsule[a:b])
     if c.conditioning:
         o.rcond[a:b] = _rcond_block(c, ux, uy, uz, sx, sy, sz)

@@ -51,8 +51,7 @@ from typing import Callable
 
 import numpy as np
 
-from .constraints import LEG_PAIRS, _angle, travel_margin
-from .geometry import segment_distance_components
+from .constraints import _angle, cone_angles, leg_pair_distances_components, travel_margin
 from .kinematics import evaluate_program
 from .hexapod import Machine, inverse_kinematics, platform_rotation
 from .tolerances import DEFAULT_TOLERANCES, Tolerances
@@ -61,8 +60,6 @@ __all__ = ["Table", "Plan", "plan_offsets", "feasible_offsets", "nearest_feasibl
 
 MAX_CELLS = 400_000
 CHUNK = 2048
-_PJ = np.array([p[0] for p in LEG_PAIRS])
-_PK = np.array([p[1] for p in LEG_PAIRS])
 
 CASE_HEXAPOD = 1  # Table 2, case 1: the hexapod alone moves
 CASE_TABLE = 2  # case 2: the table moved before this step
@@ -118,12 +115,7 @@ def _margins_at(machine: Machine, R: np.ndarray, cl: np.ndarray, h: np.ndarray |
     exact = np.minimum(np.minimum(_row_min(stroke), _row_min(cb * d)), _row_min(cp * d))
     live = np.nonzero(ub >= 0)[0]
     if live.size:
-        B = machine.base_joints
-        qx, qy, qz = qx[live], qy[live], qz[live]
-        seg = segment_distance_components(
-            [B[_PJ, 0], B[_PJ, 1], B[_PJ, 2]], [qx[:, _PJ], qy[:, _PJ], qz[:, _PJ]],
-            [B[_PK, 0], B[_PK, 1], B[_PK, 2]], [qx[:, _PK], qy[:, _PK], qz[:, _PK]],
-        ) - machine.leg_diameter
+        seg = leg_pair_distances_components(machine.base_joints, qx[live], qy[live], qz[live]) - machine.leg_diameter
         seg_min = _row_min(seg)
         hl = h[live, 0]
         # leg-leg is strict (eq 33: h > D_c): at a single point, zero clearance fails
@@ -339,9 +331,7 @@ def cones_disjoint(machine: Machine, R: np.ndarray) -> np.ndarray:
     that costs no search.
     """
     pm = np.einsum("nij,kj->nki", R, machine.platform_mount_axes)
-    bm = machine.base_mount_axes
-    ang = np.arctan2(np.linalg.norm(np.cross(pm, bm), axis=-1), np.einsum("nki,ki->nk", pm, bm))
-    return (ang > machine.base_cone + machine.platform_cone).any(axis=1)
+    return (cone_angles(pm, machine.base_mount_axes) > machine.base_cone + machine.platform_cone).any(axis=1)
 
 
 def _decide(machine, table, R, cl_at_zero, off, cl0):
