@@ -7,7 +7,11 @@ size runs in a fresh process; peak RSS is the parent's plus each union worker's 
 run at the same time). ``cpu_s`` (parent + workers) is less sensitive to other load than
 the wall time. Usage::
 
-    python benchmarks/bench_cut.py [1000 4000 16000] [--workers 2] [--stage manifold]
+    python benchmarks/bench_cut.py [1000 4000 16000] [--workers 2] [--stage all|manifold]
+
+``--stage manifold`` times the material removal alone (path, sweep plan, unions in the
+workers, subtraction: the issue's "cut time"); ``all`` the whole verification, whose
+z-map and deviation run in the parent while the workers union.
 """
 from __future__ import annotations
 
@@ -69,7 +73,7 @@ def run_one(n: int, workers: int) -> dict:
         "peak_rss_mb": round(rss_self, 1), "peak_rss_workers_mb": workers_mb,
         "peak_rss_total_mb": round(rss_self + sum(workers_mb), 1),
         "load_1min": round(os.getloadavg()[0], 2),
-        "chord_error_mm": round(res.chord_error_mm, 4), "sphere_frequency": res.sphere_frequency,
+        "chord_error_mm": round(res.chord_error_mm, 4), "tube_sides": res.tube_sides,
         "triangles": res.machined.num_tri(), "max_gouge_mm": round(res.max_gouge_mm, 5),
         "scallop_max_mm": round(res.scallop_max_mm, 4), "zmap_scallop_max_mm": round(res.zmap.scallop_max_mm, 4),
         "agreement_mm": round(res.agreement_mm, 4), "agreement_bound_mm": round(res.agreement_bound_mm, 4),
@@ -77,17 +81,54 @@ def run_one(n: int, workers: int) -> dict:
     }
 
 
+def run_manifold(n: int, workers: int) -> dict:
+    """The manifold method alone: ball path, sweep plan, unions in the workers, one subtraction."""
+    sys.path.insert(0, ".")
+    from psk_verify.cut import Stock, ball_path, finish_manifold_cut, start_sweep, stock_manifold
+    from psk_verify.tolerances import Tolerances
+    from psk_verify.tool import Tool
+    from tests.cut_paths import motion_from_cl
+
+    E, tp = _path(n)
+    mo = motion_from_cl(tp.cl, tp.axis)
+    tol = Tolerances()
+    stock = Stock(allowance=0.3)
+    cpu0 = sum(getattr(resource.getrusage(w), f) for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)
+               for f in ("ru_utime", "ru_stime"))
+    t = time.perf_counter()
+    pts, axes, _ = ball_path(mo, 0.25 * tol.chord_mm)
+    job, plan = start_sweep(pts, axes, E, Tool(radius=2.5), stock, tol, workers=workers)
+    t_plan = time.perf_counter() - t
+    stock_m = stock_manifold(stock, E, tol.chord_mm)
+    mc = finish_manifold_cut(stock_m, job)
+    total = time.perf_counter() - t
+    cpu = sum(getattr(resource.getrusage(w), f) for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)
+              for f in ("ru_utime", "ru_stime")) - cpu0
+    workers_mb = [round(x, 1) for x in mc.worker_peak_rss_mb]
+    rss_self = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    return {
+        "stage": "manifold", "steps": len(tp), "total_s": round(total, 2), "ms_per_step": round(1e3 * total / len(tp), 3),
+        "cpu_s": round(cpu, 2), "plan_s": round(t_plan, 2), "tube_pieces": plan.tube_pieces,
+        "flute_hulls": plan.flute_hulls, "chord_error_mm": round(plan.faceting(mc), 4), "tube_sides": plan.spec.sides,
+        "peak_rss_total_mb": round(rss_self + sum(workers_mb), 1), "load_1min": round(os.getloadavg()[0], 2),
+        "triangles": mc.manifold.num_tri(), "removed_mm3": round(mc.volume_before - mc.volume_after, 3),
+    }
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("sizes", nargs="*", type=int, default=[1000, 4000, 16000])
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--stage", choices=["all", "manifold"], default="all",
+                    help="all: the whole simulate_cut; manifold: the material removal alone")
     ap.add_argument("--one", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.one:
-        print(json.dumps(run_one(a.sizes[0], a.workers)))
+        fn = run_one if a.stage == "all" else run_manifold
+        print(json.dumps(fn(a.sizes[0], a.workers)))
         return 0
     for n in a.sizes:
-        out = subprocess.run([sys.executable, __file__, str(n), "--workers", str(a.workers), "--one"],
+        out = subprocess.run([sys.executable, __file__, str(n), "--workers", str(a.workers), "--stage", a.stage, "--one"],
                              capture_output=True, text=True)
         print(out.stdout.strip() or out.stderr[-2000:], flush=True)
     return 0

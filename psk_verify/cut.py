@@ -1,23 +1,25 @@
 """Material removal with manifold3d, checked by a z-map; the entry point :func:`simulate_cut`.
 
 Method (manifold, the primary one)
-    The ball of radius R is a geodesic sphere polytope whose corners lie on the
-    true sphere, so every facet is inside the ball: faceting leaves excess,
-    never gouge. Its frequency is the smallest whose **chord error** (largest
-    depth of a facet below the sphere, computed exactly from the facet planes)
-    is within the sphere's share of ``Tolerances.chord_mm``. Between two
-    consecutive samples of the ball-centre path the ball sweeps the capsule,
-    built as the convex hull of the two translated polytopes; the hull of
-    inscribed polytopes is inscribed in the capsule and within the chord error
-    of it (support functions differ by at most the sphere's). Straight runs of
-    the path may be merged into one capsule of radius ``R - delta`` where every
-    merged sample lies within ``delta`` of the run's chord: that capsule lies
-    inside the union of the originals (one-sided again). The capsules are
-    unioned in batches (``batch_boolean(Add)``) in worker processes (both
-    cores), and the stock minus those unions is one subtraction. Union and
-    difference are order-independent set operations, so order and batching
-    change the result only by floating-point rounding (manifold's symbolic
-    perturbation keeps it manifold).
+    The ball's sweep along the ball-centre path is a set of closed **tube**
+    meshes (:mod:`psk_verify.sweep`): rings of corners on the ball at every path
+    sample, joined by triangle bands, capped by polygonal hemispheres; pieces
+    split where a turn is too sharp for the chord budget or where a ring test
+    cannot prove the piece free of self-intersection. Every corner lies on the
+    true ball, so the tube is inside the true sweep: faceting leaves excess,
+    never gouge; its **chord error** (how far inside the sweep the surface can
+    lie) is measured from the built geometry. Straight runs of the path are
+    merged where every merged sample lies within ``delta`` of the chord, with
+    the radius shrunk by ``delta`` (one-sided again). The flutes' sweep over a
+    move is the hull of the fluted cylinder at the two poses, cut by a plane
+    above the stock under the flutes' reach; moves whose flutes stay above it
+    add nothing. Tubes and flute hulls are unioned in path order in worker
+    processes (both cores) and the stock minus those unions is one
+    subtraction. Union and difference are order-independent set operations,
+    so order and batching change the result only by floating-point rounding.
+    The capsule form (hull of the two posed cutter polytopes per move,
+    :func:`manifold_cut`) is kept as the reference the tubes are tested
+    against; it costs ~5x more (neighbouring capsules overlap ~10-fold).
 
 Method (z-map, the second one): :mod:`psk_verify.zmap`.
 
@@ -47,6 +49,7 @@ from .errors import InputError
 from .tolerances import DEFAULT_TOLERANCES, Tolerances
 from .tool import Tool
 from .rotations import minimal_rotation_from_z
+from . import sweep
 from .zmap import RangeMax, ZMap, body_surface_points, dilated_max, posed_points, zmap_sampling_error
 
 __all__ = [
@@ -152,11 +155,15 @@ def convex_hull(points: np.ndarray) -> m3d.Manifold:
     inputs; the mesh built here is what gets checked.) Qhull's
     facets are oriented outward here from its facet normals; the vertices are
     the input points (rounded to float32 for manifold3d, 7.6e-6 mm at 100 mm).
+    Flat input (no volume) gives the empty Manifold.
     """
-    from scipy.spatial import ConvexHull
+    from scipy.spatial import ConvexHull, QhullError
 
     q = np.asarray(points, float)
-    h = ConvexHull(q)
+    try:
+        h = ConvexHull(q)
+    except QhullError:  # fewer than 4 points or all in a plane: no volume
+        return m3d.Manifold()
     f = h.simplices
     nrm = np.cross(q[f[:, 1]] - q[f[:, 0]], q[f[:, 2]] - q[f[:, 0]])
     flip = np.einsum("ij,ij->i", nrm, h.equations[:, :3]) < 0
@@ -264,6 +271,87 @@ def cutter_polytope(tool: Tool, chord_mm: float) -> tuple[np.ndarray, float, int
     d = np.einsum("ij,ij->i", n, V[F[keep, 0]])
     err = float(np.max(_cutter_support(n, R, top) - d))
     return pts, err, nu, edge
+
+
+def flute_polytope(tool: Tool, chord_mm: float) -> tuple[np.ndarray, float]:
+    """Corners of the fluted cylinder (radius R, axial height 0 .. flute_length) in the tool frame.
+
+    The ball's sweep is the tube (:mod:`psk_verify.sweep`); the flutes' is the
+    hull of this polytope at the two poses of a move, cut by a plane above the
+    stock (:func:`flute_items`). Two rings of ``n`` corners on the cylinder
+    (inscribed: chord error ``R (1 - cos(pi / n))``). Returns ``(points (2n, 3), chord_error_mm)``.
+    """
+    R = float(tool.radius)
+    top = float(tool.flute_length)
+    n = max(8, int(math.ceil(math.pi / math.acos(max(-1.0, 1.0 - chord_mm / R)))))
+    ang = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    pts = np.concatenate([np.c_[R * np.cos(ang), R * np.sin(ang), np.full(n, z)] for z in (0.0, top)])
+    return pts, R * (1.0 - math.cos(math.pi / n))
+
+
+def plane_clips(c0: np.ndarray, c1: np.ndarray, a0: np.ndarray, a1: np.ndarray, stock_map: ZMap,
+                R: float, flute: float, chunk: int = 64) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per move a plane ``z = a + b x + c y`` above the stock under the flutes' reach: ``(b, c, a)``.
+
+    Over the plan rectangle the flutes can reach (the move's box widened by
+    ``R + |t_xy| flute``), ``(b, c)`` is the least-squares slope of the stock
+    map's nodes (0 with fewer than three) and ``a`` the largest ``z - b x - c y``
+    among them plus one map cell times ``1 + |b| + |c|`` for what lies between
+    nodes; ``-inf`` where no stock is under the reach. The stock map (initial
+    stock) bounds the in-process stock from above. A plane following the slope
+    clips far more of a tilted tool's flutes than a level one at the highest
+    stock (on the 4k-step benchmark, 64 % of the moves kept flute corners under
+    the level clip; none under these planes). The map's slope at the move's
+    midpoint was tried first: at the rim of an allowance stock it has no
+    neighbours, and the level planes there kept 5k flute hulls at 16k steps.
+    """
+    g = stock_map.g
+    ny, nx = stock_map.z.shape
+    s = np.maximum(np.hypot(a0[:, 0], a0[:, 1]), np.hypot(a1[:, 0], a1[:, 1]))
+    rho = R + s * flute
+    lo = np.minimum(c0, c1)[:, :2] - rho[:, None]
+    hi = np.maximum(c0, c1)[:, :2] + rho[:, None]
+    i0 = np.clip(np.floor((lo[:, 0] - stock_map.x0) / g), 0, nx - 1).astype(int)
+    i1 = np.clip(np.ceil((hi[:, 0] - stock_map.x0) / g), 0, nx - 1).astype(int)
+    j0 = np.clip(np.floor((lo[:, 1] - stock_map.y0) / g), 0, ny - 1).astype(int)
+    j1 = np.clip(np.ceil((hi[:, 1] - stock_map.y0) / g), 0, ny - 1).astype(int)
+    outside = (hi[:, 0] < stock_map.x0) | (hi[:, 1] < stock_map.y0) | \
+        (lo[:, 0] > stock_map.x0 + (nx - 1) * g) | (lo[:, 1] > stock_map.y0 + (ny - 1) * g)
+    Zf = np.where(np.isfinite(stock_map.z), stock_map.z, -np.inf)
+    n = len(c0)
+    a = np.full(n, -np.inf)
+    b = np.zeros(n)
+    c = np.zeros(n)
+    for s0 in range(0, n, chunk):
+        sl = slice(s0, min(s0 + chunk, n))
+        wx = int(np.max(i1[sl] - i0[sl])) + 1
+        wy = int(np.max(j1[sl] - j0[sl])) + 1
+        I = i0[sl, None] + np.arange(wx)
+        J = j0[sl, None] + np.arange(wy)
+        ok = (I[:, None, :] <= i1[sl, None, None]) & (J[:, :, None] <= j1[sl, None, None])
+        z = Zf[np.minimum(J, ny - 1)[:, :, None], np.minimum(I, nx - 1)[:, None, :]]
+        ok &= np.isfinite(z)
+        # least squares z ~ z0 + b x + c y over the finite nodes, in node units about the window corner
+        X = np.broadcast_to(np.arange(wx, dtype=float)[None, None, :], ok.shape)
+        Y = np.broadcast_to(np.arange(wy, dtype=float)[None, :, None], ok.shape)
+        w = ok.astype(float)
+        zz = np.where(ok, z, 0.0)
+        cnt = w.sum(axis=(1, 2))
+        S = lambda q: (w * q).sum(axis=(1, 2))  # noqa: E731
+        mx, my, mz = (S(q) / np.maximum(cnt, 1) for q in (X, Y, zz))
+        dx, dy, dz = X - mx[:, None, None], Y - my[:, None, None], zz - mz[:, None, None]
+        sxx, syy, sxy, sxz, syz = S(dx * dx), S(dy * dy), S(dx * dy), S(dx * dz), S(dy * dz)
+        det = sxx * syy - sxy * sxy
+        good = (cnt >= 3) & (det > 1e-9 * np.maximum(sxx * syy, 1e-300))
+        bs = np.where(good, (sxz * syy - syz * sxy) / np.where(good, det, 1.0), 0.0) / g
+        cs = np.where(good, (syz * sxx - sxz * sxy) / np.where(good, det, 1.0), 0.0) / g
+        b[sl], c[sl] = bs, cs
+        xw = stock_map.x0 + g * I[:, None, :]
+        yw = stock_map.y0 + g * J[:, :, None]
+        res = z - bs[:, None, None] * xw - cs[:, None, None] * yw
+        a[sl] = np.max(np.where(ok, res, -np.inf), axis=(1, 2))
+    a = np.where(outside, -np.inf, a + g * (1.0 + np.abs(b) + np.abs(c)))
+    return b, c, a
 
 
 # ----------------------------------------------------------------------------- path
@@ -431,63 +519,113 @@ def _rotations(axes: np.ndarray) -> np.ndarray:
     return M
 
 
+class _TreeUnion:
+    """Union of manifolds pushed in path order, merged as a balanced binary tree.
+
+    A stack of partial unions by level, as in a bottom-up merge sort:
+    neighbours along the path, which overlap, meet first, every level is
+    evaluated so the lazy tree stays small, and only O(log n) partial unions
+    are alive at once. Measured on the 4k-step benchmark (capsules): 15-20 %
+    less CPU than unioning batches of 128 and then all batch unions at once.
+    """
+
+    def __init__(self, batch: int = 1):
+        self.batch = batch
+        self.pending: list[m3d.Manifold] = []
+        self.stack: list[tuple[int, m3d.Manifold]] = []
+
+    def _push(self, u: m3d.Manifold, level: int = 0) -> None:
+        while self.stack and self.stack[-1][0] == level:
+            u = self.stack.pop()[1] + u
+            u.num_tri()
+            level += 1
+        self.stack.append((level, u))
+
+    def add(self, m: m3d.Manifold) -> None:
+        if m.is_empty():
+            return
+        self.pending.append(m)
+        if len(self.pending) >= self.batch:
+            self.flush()
+
+    def flush(self) -> None:
+        if self.pending:
+            u = m3d.Manifold.batch_boolean(self.pending, m3d.OpType.Add) if len(self.pending) > 1 else self.pending[0]
+            u.num_tri()
+            self._push(u)
+            self.pending = []
+
+    def result(self) -> m3d.Manifold | None:
+        self.flush()
+        if not self.stack:
+            return None
+        U = self.stack.pop()[1]
+        while self.stack:
+            U = self.stack.pop()[1] + U
+            U.num_tri()
+        return U
+
+
+def _union_out(U: m3d.Manifold | None, skipped: int, t0: float) -> dict:
+    if U is None:
+        return {"empty": True, "skipped": skipped, "seconds": time.perf_counter() - t0, **_process_peak()}
+    out = _arrays(U)
+    out.update(empty=False, skipped=skipped, seconds=time.perf_counter() - t0, **_process_peak())
+    return out
+
+
 def _union_capsules(args) -> dict:
     """Worker: the union of the swept cutters ``k`` (hull of the two posed, clipped cutters), as arrays.
 
-    Cutter corners above ``clip_z[k]`` are dropped (the stock never reaches
-    there). Consecutive capsules are unioned ``batch`` at a time, and those
-    unions are merged as a balanced binary tree in path order (a stack of
-    partial unions by level, as in a bottom-up merge sort): neighbours along
-    the path, which overlap, meet first, every level is evaluated so the lazy
-    tree stays small, and only O(log n) partial unions are alive at once.
-    Measured on the 4k-step benchmark: 15-20 % less CPU than unioning batches
-    of 128 and then all batch unions at once.
+    The reference sweep (:func:`manifold_cut`). Cutter corners above
+    ``clip_z[k]`` are dropped (the stock never reaches there). Consecutive
+    capsules are unioned ``batch`` at a time, then as a tree (:class:`_TreeUnion`).
     """
     c0, c1, a0, a1, scale, clip_z, cutter, batch = args
     t0 = time.perf_counter()
     skipped = 0
-    stack: list[tuple[int, m3d.Manifold]] = []  # (level, union of 2**level leaves)
-
-    def push(u: m3d.Manifold, level: int = 0) -> None:
-        while stack and stack[-1][0] == level:
-            u = stack.pop()[1] + u
-            u.num_tri()
-            level += 1
-        stack.append((level, u))
-
+    tree = _TreeUnion(batch)
     block = 256  # capsules posed at once (vectorized), then hulled one by one
     for s in range(0, len(c0), block):
         sl = slice(s, min(s + block, len(c0)))
-        sc = scale[sl, None, None]
-        P0 = c0[sl, None, :] + sc * np.einsum("bij,vj->bvi", _rotations(a0[sl]), cutter)
-        P1 = c1[sl, None, :] + sc * np.einsum("bij,vj->bvi", _rotations(a1[sl]), cutter)
-        Q = np.concatenate([P0, P1], axis=1)
-        caps = []
+        Q = np.concatenate([_posed(c0[sl], a0[sl], scale[sl], cutter), _posed(c1[sl], a1[sl], scale[sl], cutter)], axis=1)
         for k in range(len(Q)):
             q = Q[k][Q[k, :, 2] <= clip_z[s + k]]
             if len(q) < 4:
                 skipped += 1
                 continue
-            h = convex_hull(q)
-            if not h.is_empty():
-                caps.append(h)
-            if len(caps) == batch:
-                u = m3d.Manifold.batch_boolean(caps, m3d.OpType.Add) if batch > 1 else caps[0]
-                u.num_tri()
-                push(u)
-                caps = []
-        if caps:
-            u = m3d.Manifold.batch_boolean(caps, m3d.OpType.Add) if len(caps) > 1 else caps[0]
-            u.num_tri()
-            push(u)
-    if not stack:
-        return {"empty": True, "skipped": skipped, "seconds": time.perf_counter() - t0, **_process_peak()}
-    U = stack.pop()[1]
-    while stack:
-        U = stack.pop()[1] + U
-        U.num_tri()
-    out = _arrays(U)
-    out.update(empty=False, skipped=skipped, seconds=time.perf_counter() - t0, **_process_peak())
+            tree.add(convex_hull(q))
+    return _union_out(tree.result(), skipped, t0)
+
+
+def _posed(c: np.ndarray, axes: np.ndarray, scale: np.ndarray, corners: np.ndarray) -> np.ndarray:
+    """Corners (V, 3) in the tool frame posed at centres ``c`` (k, 3) with ``axes`` (k, 3), scaled: (k, V, 3)."""
+    return c[:, None, :] + scale[:, None, None] * (corners @ np.swapaxes(_rotations(axes), 1, 2))
+
+
+def _union_sweep(args) -> dict:
+    """Worker: the union of the ball's tube pieces and the flutes' swept hulls, in path order, as arrays.
+
+    ``items``: ``("tube", Q)`` (polyline, :func:`psk_verify.sweep.tube_mesh` with
+    ``spec``) or ``("hull", (corners, normal, offset))`` (convex hull of posed
+    corners cut to ``normal . x <= offset``, :func:`flute_items`).
+    """
+    items, spec, batch = args
+    t0 = time.perf_counter()
+    tree = _TreeUnion(batch)
+    err = 0.0
+    for kind, data in items:
+        if kind == "tube":
+            V, F = sweep.tube_mesh(data, spec)
+            err = max(err, sweep.tube_error(data, V, spec))
+            tree.add(m3d.Manifold(m3d.Mesh(vert_properties=np.ascontiguousarray(V, np.float32),
+                                           tri_verts=np.ascontiguousarray(F, np.uint32))))
+        else:
+            corners, normal, offset = data
+            # manifold3d keeps the side where normal . x >= offset
+            tree.add(convex_hull(corners).trim_by_plane(list(-normal), -offset))
+    out = _union_out(tree.result(), 0, t0)
+    out["tube_error"] = err
     return out
 
 
@@ -514,13 +652,14 @@ class ManifoldCut:
     skipped: int  # capsules that reach no stock
     seconds: float
     worker_peak_rss_mb: tuple[float, ...] = ()  # per worker process (empty when run in-process)
+    tube_error_mm: float = 0.0  # the tubes' chord error (psk_verify.sweep.tube_error), 0 for capsules
 
 
 class _UnionJob:
     """The capsule unions under way: in worker processes, or done in-process (one worker)."""
 
-    def __init__(self, jobs: list, workers: int):
-        fn = _union_capsules
+    def __init__(self, jobs: list, workers: int, fn=None):
+        fn = _union_capsules if fn is None else fn
         self.t0 = time.perf_counter()
         self.pool = None
         self.pending = None
@@ -550,6 +689,69 @@ class _UnionJob:
         if self.pool is not None and self.outs is None:
             self.pool.terminate()
             self.pool.join()
+
+
+def flute_items(c0, c1, a0, a1, scale, planes, corners: np.ndarray,
+                chunk: int = 256) -> tuple[list[int], list[tuple[np.ndarray, np.ndarray, float]]]:
+    """The flutes' swept hulls that reach under their clip planes: ``(move indices, items)``.
+
+    An item ``(corners, normal, offset)``: the hull of both poses' corners
+    (scaled about CL by ``scale``), cut to the half-space ``normal . x <=
+    offset``, the move's plane ``z - b x - c y <= a`` (:func:`plane_clips`) that
+    holds all the stock under the flutes' reach: the cut keeps exactly the part
+    of the hull that can meet stock. A move whose corners all lie above its
+    plane has a hull above it (convex) and is left out. (Dropping corners
+    before the hull instead, as a level clip does, is not exact: the hull of
+    two turned poses has long diagonal edges without corners along them, and a
+    test found such hulls short of the stock by up to 5 um.)
+    """
+    b, c, a = planes
+    moves, items = [], []
+    s = np.sqrt(1.0 + b * b + c * c)
+    for s0 in range(0, len(c0), chunk):
+        sl = slice(s0, min(s0 + chunk, len(c0)))
+        live = np.flatnonzero(np.isfinite(a[sl])) + s0
+        if not len(live):
+            continue
+        Q = np.concatenate([_posed(c0[live], a0[live], scale[live], corners),
+                            _posed(c1[live], a1[live], scale[live], corners)], axis=1)
+        h = Q[:, :, 2] - b[live, None] * Q[:, :, 0] - c[live, None] * Q[:, :, 1]
+        for k in np.flatnonzero(h.min(axis=1) <= a[live]):
+            m = int(live[k])
+            moves.append(m)
+            items.append((Q[k], np.array([-b[m], -c[m], 1.0]) / s[m], float(a[m] / s[m])))
+    return moves, items
+
+
+def start_sweep_unions(ball_pts: np.ndarray, pieces: list[tuple[int, int]], spec, ball_pos: np.ndarray,
+                       flute_pos: list[int], flute_corners: list[np.ndarray], *, workers: int | None = None,
+                       batch: int = 4, jobs_per_worker: int = 2, min_parallel: int = 50_000) -> _UnionJob:
+    """Start the union of the ball's tube pieces and the flutes' hulls (in worker processes) and return at once.
+
+    ``pieces``: ``(first, last)`` into ``ball_pts`` (:func:`psk_verify.sweep.split_pieces`),
+    ``ball_pos``: each ball point's index on the path, ``flute_pos``: each
+    flute hull's. The items are sorted along the path and split into
+    ``workers * jobs_per_worker`` contiguous runs of about equal triangle
+    counts (with at least ``min_parallel`` triangles in all; else one run here).
+    Union is commutative and associative: the split changes only rounding.
+    """
+    items = [(int(ball_pos[s]), ("tube", ball_pts[s:e + 1]), 2 * spec.sides * (e - s + 2 * spec.cap_steps))
+             for s, e in pieces]
+    items += [(int(p), ("hull", q), 2 * len(q[0])) for p, q in zip(flute_pos, flute_corners)]
+    items.sort(key=lambda it: it[0])
+    weight = np.cumsum([it[2] for it in items]) if items else np.zeros(0)
+    total = float(weight[-1]) if len(weight) else 0.0
+    if workers is None:
+        workers = max(1, min(mp.cpu_count(), 8))
+    if total < min_parallel:
+        workers = 1
+    n_jobs = 1 if workers == 1 else workers * jobs_per_worker
+    cuts = np.searchsorted(weight, np.linspace(0, total, n_jobs + 1)[1:-1]) if n_jobs > 1 else []
+    bounds = [0] + [int(x) + 1 for x in cuts] + [len(items)]
+    jobs = [([it[1] for it in items[a:b]], spec, batch) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
+    job = _UnionJob(jobs, workers, _union_sweep)
+    job.n_capsules = len(items)
+    return job
 
 
 def start_capsule_unions(c0: np.ndarray, c1: np.ndarray, cutter: np.ndarray, *,
@@ -613,7 +815,7 @@ def finish_manifold_cut(stock: m3d.Manifold, job: _UnionJob) -> ManifoldCut:
             peaks[o["pid"]] = max(peaks.get(o["pid"], 0.0), o["peak_rss_mb"])
     return ManifoldCut(result, v, f, cut_face, float(stock.volume()), float(result.volume()), job.n_capsules,
                        job.workers, sum(o["skipped"] for o in outs), time.perf_counter() - job.t0,
-                       tuple(sorted(peaks.values())))
+                       tuple(sorted(peaks.values())), max((o.get("tube_error", 0.0) for o in outs), default=0.0))
 
 
 def manifold_cut(stock: m3d.Manifold, c0: np.ndarray, c1: np.ndarray, cutter: np.ndarray, *,
@@ -883,7 +1085,7 @@ class CutResult:
     scallop_mean_mm: float
     removed_volume_mm3: float
     chord_error_mm: float
-    sphere_frequency: int
+    tube_sides: int  # corners of the ball tube's rings (psk_verify.sweep.TubeSpec.sides)
     region_margin_mm: float
     manifold: MethodNumbers
     zmap: MethodNumbers
@@ -950,6 +1152,59 @@ class CutResult:
         }
 
 
+@dataclass(frozen=True)
+class SweepPlan:
+    """What :func:`start_sweep` decided: the tube faceting, the path merging and the flute hulls."""
+
+    spec: "sweep.TubeSpec"
+    ball_shrink_mm: float  # straight runs of the ball path merged within this
+    flute_shrink_mm: float
+    flute_error_mm: float
+    flute_hulls: int  # moves whose flutes reach under their clip plane
+    tube_pieces: int
+
+    def faceting(self, mc: ManifoldCut) -> float:
+        """The cut's one-sided chord error: tubes (measured) or flutes, each with its merging."""
+        return max(self.ball_shrink_mm + mc.tube_error_mm,
+                   self.flute_shrink_mm + self.flute_error_mm if self.flute_hulls else 0.0)
+
+
+def start_sweep(path_pts: np.ndarray, path_axes: np.ndarray, surface, tool: Tool, stock: Stock, tol: Tolerances, *,
+                grid: float = CLIP_GRID_MM, workers: int | None = None) -> tuple[_UnionJob, SweepPlan]:
+    """Start the unions of the swept volume of ``tool`` along the ball path (``ball_path``).
+
+    The ball's as tubes around the path (:mod:`psk_verify.sweep`; straight runs
+    merged within a quarter of the chord budget; the ball turns into itself,
+    so the axes play no part), the flutes' as hulls of the two posed flute
+    polytopes of each move (runs merged with the axis turn times the flute
+    lever), cut by a plane above the initial stock (``grid``: its map's node
+    spacing), for the moves whose flutes reach under it. Collect with
+    :func:`finish_manifold_cut`.
+    """
+    R = float(tool.radius)
+    fl = float(tool.flute_length)
+    j0, j1, shrink_b = merge_straight_runs(path_pts, 0.25 * tol.chord_mm)
+    used_b = float(np.max(shrink_b, initial=0.0))
+    ball_pos = np.r_[j0, j1[-1:]] if len(j0) else np.zeros(1, int)
+    ball_pos = ball_pos[sweep.dedupe(path_pts[ball_pos], 1e-6)]
+    spec = sweep.tube_spec(R - used_b, tol.chord_mm - used_b)
+    pieces = sweep.split_pieces(path_pts[ball_pos], spec)
+    near = _initial_zmap(stock, surface, path_pts, R + fl, grid)
+    reach_pt = R + fl * np.hypot(path_axes[:, 0], path_axes[:, 1])
+    top_pt = RangeMax(near).query(path_pts[:, :2] - reach_pt[:, None], path_pts[:, :2] + reach_pt[:, None])
+    lever = flute_lever(path_pts, path_axes, top_pt + near.g, R, fl)
+    i0, i1, shrink = merge_straight_runs(path_pts, 0.25 * tol.chord_mm, path_axes, lever=lever)
+    used_f = float(np.max(shrink, initial=0.0))
+    corners, flute_err = flute_polytope(tool, tol.chord_mm - used_f)
+    c0, c1, a0, a1 = path_pts[i0], path_pts[i1], path_axes[i0], path_axes[i1]
+    planes = plane_clips(c0, c1, a0, a1, near, R, fl)
+    f_moves, f_items = flute_items(c0, c1, a0, a1, (R - shrink) / R, planes, corners)
+    del near
+    job = start_sweep_unions(path_pts[ball_pos], pieces, spec, ball_pos, [int(i0[k]) for k in f_moves], f_items,
+                             workers=workers)
+    return job, SweepPlan(spec, used_b, used_f, flute_err, len(f_moves), len(pieces))
+
+
 # ----------------------------------------------------------------------------- entry point
 def simulate_cut(motion, surface, tool: Tool, stock: Stock, tolerances: Tolerances = DEFAULT_TOLERANCES, *,
                  progress: Callable[[str, float], None] | None = None, workers: int | None = None,
@@ -991,32 +1246,12 @@ def simulate_cut(motion, surface, tool: Tool, stock: Stock, tolerances: Toleranc
     outer_max = RangeMax(outer)
     timings["setup"] = time.perf_counter() - t
 
-    # 2. capsules: merge straight runs (up to a quarter of the chord budget), the cutter gets the rest;
-    #    each swept cutter is clipped above the highest stock under it (+ one polytope edge + one map cell).
-    #    Their unions start in worker processes; this process runs the z-map meanwhile (both cores busy).
+    # 2. the sweep's unions start in worker processes; this process runs the z-map meanwhile
     report("manifold", 0.1)
     t = time.perf_counter()
-    fl = float(tool.flute_length)
-    reach_pt = R + fl * np.hypot(path_axes[:, 0], path_axes[:, 1])
-    # the initial stock over the cutter's reach at CLIP_GRID_MM: the clip heights' bound (half the
-    # coarse map's cell: lower clips keep fewer corners, whose hulls overlap their neighbours')
-    near = _initial_zmap(stock, surface, path_pts, R + fl, min(CLIP_GRID_MM, outer.g))
-    near_max = RangeMax(near)
-    top_pt = near_max.query(path_pts[:, :2] - reach_pt[:, None], path_pts[:, :2] + reach_pt[:, None])
-    edge_max = cutter_polytope(tool, tol.chord_mm)[3]  # the coarsest cutter allowed has the longest edges
-    margin = edge_max + near.g
-    lever = flute_lever(path_pts, path_axes, top_pt + margin, R, fl)
-    i0, i1, shrink = merge_straight_runs(path_pts, 0.25 * tol.chord_mm, path_axes, lever=lever)
-    used = float(np.max(shrink, initial=0.0))
-    cutter, chord_err, nu, edge = cutter_polytope(tool, tol.chord_mm - used)
-    c0, c1 = path_pts[i0], path_pts[i1]
-    reach = np.maximum(reach_pt[i0], reach_pt[i1])
-    top = near_max.query(np.minimum(c0, c1)[:, :2] - reach[:, None], np.maximum(c0, c1)[:, :2] + reach[:, None])
-    clip_z = _footprint_clip(top + margin, c0, c1, path_axes[i0], path_axes[i1], R, fl, near_max, margin)
-    del near, near_max
-    faceting = chord_err + used
-    job = start_capsule_unions(c0, c1, cutter, axes0=path_axes[i0], axes1=path_axes[i1], scale=(R - shrink) / R,
-                               clip_z=clip_z, workers=workers)
+    job, sw = start_sweep(path_pts, path_axes, surface, tool, stock, tol, grid=min(CLIP_GRID_MM, outer.g),
+                          workers=workers)
+    nu = sw.spec.sides
     timings["manifold_start"] = time.perf_counter() - t
     try:
         # 3. gouge attribution (analytic, per move)
@@ -1053,6 +1288,7 @@ def simulate_cut(motion, surface, tool: Tool, stock: Stock, tolerances: Toleranc
         job.abort()
         raise
     timings["manifold"] = mc.seconds
+    faceting = sw.faceting(mc)
     t = time.perf_counter()
     dev_m = mesh_deviation(mc.vertices, mc.faces, mc.cut_face, surface, cc, w)
     timings["deviation_manifold"] = time.perf_counter() - t
@@ -1085,40 +1321,12 @@ def simulate_cut(motion, surface, tool: Tool, stock: Stock, tolerances: Toleranc
         shank_penetration_mm=pen["shank"], holder_penetration_mm=pen["holder"],
         max_gouge_mm=mn.max_gouge_mm, max_excess_mm=mn.max_excess_mm,
         scallop_max_mm=mn.scallop_max_mm, scallop_mean_mm=mn.scallop_mean_mm,
-        removed_volume_mm3=mn.removed_volume_mm3, chord_error_mm=faceting, sphere_frequency=nu,
+        removed_volume_mm3=mn.removed_volume_mm3, chord_error_mm=faceting, tube_sides=nu,
         region_margin_mm=float(w), manifold=mn, zmap=zn, agreement_mm=float(agreement),
         agreement_bound_mm=float(bound), methods_agree=bool(agreement <= bound), tolerances=tol,
         part_failures=tuple(failures), machined=mc.manifold, deviation_points=P, deviation_mm=D,
         timings_s=timings, compared_fraction=float(dev_z.gentle_fraction), worker_peak_rss_mb=mc.worker_peak_rss_mb,
     )
-
-
-def _footprint_clip(clip_z, c0, c1, a0, a1, R, flute, stock_max: RangeMax, margin, rounds: int = 3):
-    """Lower each capsule's clip height to the highest stock under the part of the cutter below it.
-
-    The cutter (ball, flutes of radius R up to ``flute`` above CL along the
-    axis t) below height h reaches in plan at most ``rho(h) = R + s z'(h)``
-    from CL, ``s = |t_xy|`` the tilt's sine and ``z'(h) = (h - z_CL + R s) / t_z``
-    (clamped to ``0..flute``) the highest flute height that can lie below h.
-    A clip ``h`` is valid when the stock under ``rho(h)`` (``stock_max`` plus
-    ``margin``) is below it; starting from the full reach, each round
-    ``h' = max stock under rho(h) + margin`` is valid again (``rho(h') <=
-    rho(h)``: the region shrinks, so does its maximum). Both poses' worst case
-    (largest tilt, lowest CL, smallest t_z) covers the hull between them; for
-    a move that turns the axis that is first order like the hull itself. A
-    clip too low would only leave material (excess), never gouge.
-    """
-    s = np.maximum(np.hypot(a0[:, 0], a0[:, 1]), np.hypot(a1[:, 0], a1[:, 1]))
-    tz = np.minimum(a0[:, 2], a1[:, 2])
-    cz = np.minimum(c0[:, 2], c1[:, 2])
-    lo = np.minimum(c0, c1)[:, :2]
-    hi = np.maximum(c0, c1)[:, :2]
-    h = np.asarray(clip_z, float).copy()
-    for _ in range(rounds):
-        zf = np.where(tz > 1e-9, np.clip((h - cz + R * s) / np.maximum(tz, 1e-9), 0.0, flute), flute)
-        rho = R + s * zf
-        h = np.minimum(h, stock_max.query(lo - rho[:, None], hi + rho[:, None]) + margin)
-    return h
 
 
 def _initial_zmap(stock: Stock, surface, path_pts: np.ndarray, reach: float, grid: float) -> ZMap:

@@ -330,46 +330,6 @@ def test_convex_hull_is_the_hull_of_cospherical_points():
         assert h.volume() == pytest.approx(vol, rel=1e-5)
 
 
-def test_footprint_clip_stays_above_the_stock_under_the_cutter():
-    """Every cutter point below its capsule's clip sees stock at most clip - margin under it."""
-    from psk_verify.cut import _footprint_clip, _rotations
-    from psk_verify.zmap import RangeMax
-
-    rng = np.random.default_rng(5)
-    g = 0.1
-    xs = np.arange(-12, 12 + 1e-9, g)
-    X, Y = np.meshgrid(xs, xs)
-    Z = 1.5 * np.sin(0.4 * X) + 0.8 * np.cos(0.3 * Y) + 0.2 * X  # a wavy slope
-    zm = ZMap(xs[0], xs[0], g, Z)
-    rmax = RangeMax(zm)
-    tool = Tool(radius=R)
-    fl = tool.flute_length
-    K = 200
-    c0 = np.c_[rng.uniform(-3, 3, (K, 2)), rng.uniform(0.0, 6.0, K)]
-    c1 = c0 + rng.normal(size=(K, 3)) * 0.4
-    ax0 = rng.normal(size=(K, 3)) * 0.4 + [0, 0, 1]
-    ax0 /= np.linalg.norm(ax0, axis=1)[:, None]
-    ax1 = ax0 + rng.normal(size=(K, 3)) * 0.02
-    ax1 /= np.linalg.norm(ax1, axis=1)[:, None]
-    margin = 0.05
-    clip = _footprint_clip(np.full(K, np.inf), c0, c1, ax0, ax1, R, fl, rmax, margin)
-    assert np.all(clip < np.inf)
-    # dense points of the cutter (ball and flute cylinder, solid) at both poses
-    u = rng.uniform(size=(4000, 3))
-    zt = -R + (R + fl) * u[:, 0]
-    rr = R * np.sqrt(u[:, 1])
-    rr = np.where(zt < 0, np.minimum(rr, np.sqrt(np.maximum(R * R - zt * zt, 0))), rr)
-    ang = 2 * np.pi * u[:, 2]
-    body = np.c_[rr * np.cos(ang), rr * np.sin(ang), zt]
-    for c, a in ((c0, ax0), (c1, ax1)):
-        pts = c[:, None, :] + np.einsum("kij,vj->kvi", _rotations(a), body)
-        below = pts[..., 2] <= clip[:, None]
-        k, v = np.nonzero(below)
-        p = pts[k, v]
-        top = rmax.query(p[:, :2], p[:, :2])
-        assert np.all(top <= clip[k] - margin + 1e-12)
-
-
 def test_body_patches_give_the_verdicts_of_testing_every_point():
     """The patch bound (body_contacts) against one patch per body (the body-level bound alone)."""
     from psk_verify.cut import body_contacts, RangeMax, _initial_zmap

@@ -1,0 +1,217 @@
+"""The ball's sweep as tube pieces (psk_verify.sweep): inscribed, embedded, and within the stated chord error.
+
+Checked against independent computations: exact point-to-polyline distances of
+dense samples on the surfaces, the generalized winding number of sample points
+(an embedded closed surface has winding 0 or 1 everywhere, a self-overlapping one
+reaches 2), and the capsule reference cut.
+"""
+from __future__ import annotations
+
+import math
+
+import manifold3d as m3d
+import numpy as np
+import pytest
+
+from psk_verify import sweep
+from psk_verify.cut import Stock, manifold_cut, sphere_polytope, start_sweep_unions, finish_manifold_cut, stock_manifold
+from psk_verify.surface import Plane
+
+R = 2.5
+
+
+def polyline_distance(X: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """Exact distance of points X (n, 3) to the polyline P (m, 3)."""
+    best = np.full(len(X), np.inf)
+    for a, b in zip(P[:-1], P[1:]):
+        d = b - a
+        t = np.clip((X - a) @ d / max(d @ d, 1e-300), 0.0, 1.0)
+        best = np.minimum(best, np.linalg.norm(X - (a + t[:, None] * d), axis=1))
+    return best
+
+
+def surface_samples(V: np.ndarray, F: np.ndarray, per_face: int, rng) -> np.ndarray:
+    u = rng.random((len(F), per_face, 2))
+    flip = u.sum(-1) > 1
+    u[flip] = 1 - u[flip]
+    A, B, C = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+    X = A[:, None] + u[..., :1] * (B - A)[:, None] + u[..., 1:] * (C - A)[:, None]
+    return np.concatenate([X.reshape(-1, 3), V])
+
+
+def winding(X: np.ndarray, V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """Generalized winding number (van Oosterom and Strackee solid angles)."""
+    w = np.zeros(len(X))
+    for s in range(0, len(F), 2000):
+        f = F[s:s + 2000]
+        a = V[f[:, 0]][None] - X[:, None]
+        b = V[f[:, 1]][None] - X[:, None]
+        c = V[f[:, 2]][None] - X[:, None]
+        la, lb, lc = (np.linalg.norm(v, axis=-1) for v in (a, b, c))
+        num = np.einsum("...i,...i", a, np.cross(b, c))
+        den = la * lb * lc + np.einsum("...i,...i", a, b) * lc + np.einsum("...i,...i", b, c) * la \
+            + np.einsum("...i,...i", c, a) * lb
+        w += 2 * np.arctan2(num, den).sum(axis=1)
+    return w / (4 * math.pi)
+
+
+def wavy_path(n=120, seed=0):
+    rng = np.random.default_rng(seed)
+    s = np.linspace(0, 30, n)
+    P = np.c_[s, 3 * np.sin(s / 5), 2 * np.cos(s / 7)] + 0.01 * rng.standard_normal((n, 3))
+    P[60:] += np.array([0.0, 0.0, 0.0])
+    P = np.concatenate([P, P[-1] + np.c_[np.zeros(5), np.linspace(0.5, 2.5, 5), np.zeros(5)]])  # a sharp corner
+    return P
+
+
+@pytest.mark.parametrize("radius, chord", [(2.5, 0.015), (1.0, 0.005), (6.0, 0.05)])
+def test_tube_spec_meets_its_budget(radius, chord):
+    spec = sweep.tube_spec(radius, chord)
+    assert spec.cap_error <= 0.9 * chord
+    assert radius * (1 - math.cos(math.pi / spec.sides) * math.cos(spec.max_turn / 2)) <= 0.9 * chord + 1e-12
+
+
+def test_pieces_cover_the_path_once_and_split_at_sharp_turns():
+    P = wavy_path()
+    spec = sweep.tube_spec(R, 0.015)
+    pcs = sweep.split_pieces(P, spec)
+    assert pcs[0][0] == 0 and pcs[-1][1] == len(P) - 1
+    assert all(a[1] == b[0] for a, b in zip(pcs[:-1], pcs[1:]))
+    assert all(e > s for s, e in pcs)
+    T = np.diff(P, axis=0)
+    T /= np.linalg.norm(T, axis=1)[:, None]
+    sharp = np.flatnonzero(np.einsum("ij,ij->i", T[:-1], T[1:]) < math.cos(spec.max_turn)) + 1
+    assert set(sharp) <= {s for s, _ in pcs}
+
+
+def test_tube_union_is_inscribed_and_within_its_stated_chord_error():
+    P = wavy_path()
+    spec = sweep.tube_spec(R, 0.015)
+    rng = np.random.default_rng(1)
+    parts, err = [], 0.0
+    for s, e in sweep.split_pieces(P, spec):
+        V, F = sweep.tube_mesh(P[s:e + 1], spec)
+        err = max(err, sweep.tube_error(P[s:e + 1], V, spec))
+        # inscribed: every surface point within R of the path (exact distances)
+        X = surface_samples(V, F, 2, rng)
+        assert polyline_distance(X, P[s:e + 1]).max() <= R + 1e-9
+        m = m3d.Manifold(m3d.Mesh(vert_properties=V.astype(np.float32), tri_verts=F.astype(np.uint32)))
+        assert m.status() == m3d.Error.NoError and m.volume() > 0 and m.genus() == 0
+        parts.append(m)
+    assert err <= 0.015
+    U = m3d.Manifold.batch_boolean(parts, m3d.OpType.Add)
+    me = U.to_mesh()
+    V, F = np.asarray(me.vert_properties, float)[:, :3], np.asarray(me.tri_verts)
+    X = surface_samples(V, F, 3, rng)
+    d = polyline_distance(X, P)
+    # the union's surface lies between the stated error inside the true sweep and the sweep itself
+    # (float32 vertices: 4e-6 mm at 30 mm)
+    assert d.max() <= R + 1e-5
+    assert d.min() >= R - err - 1e-5
+    assert R - d.min() > 0.3 * err  # the bound is not loose by orders of magnitude
+
+
+def test_ring_test_splits_a_turn_tighter_than_the_ball():
+    # a U-turn of radius 1.2 mm < R: one tube around it would fold into itself on the inside
+    a = np.linspace(0, math.pi, 40)
+    P = np.c_[1.2 * np.cos(a), 1.2 * np.sin(a), np.zeros_like(a)]
+    P = np.concatenate([np.c_[np.full(6, 1.2), np.linspace(-5, -0.25, 6), np.zeros(6)], P,
+                        np.c_[np.full(6, -1.2), np.linspace(-0.25, -5, 6), np.zeros(6)]])
+    spec = sweep.tube_spec(R, 0.05)
+    spec = sweep.TubeSpec(spec.radius, spec.sides, spec.cap_steps, math.pi, spec.cap_error)  # no turn splits
+    grid = np.stack(np.meshgrid(np.linspace(-4, 4, 17), np.linspace(-6, 4, 21), np.linspace(-2, 2, 5)), -1).reshape(-1, 3)
+    near = grid[polyline_distance(grid, P) < R - 0.1]
+    # the negative control: one tube around the whole turn overlaps itself
+    V, F = sweep.tube_mesh(P, spec)
+    assert winding(near, V, F).max() > 1.5
+    assert sweep._embedded(P, R) is not None
+    pcs = sweep.split_pieces(P, spec)
+    assert len(pcs) > 1
+    # every piece of more than one segment, and a few single ones, has winding 0 or 1 everywhere
+    for s, e in [p for p in pcs if p[1] - p[0] > 1] + pcs[1:4]:
+        V, F = sweep.tube_mesh(P[s:e + 1], spec)
+        w = winding(near, V, F)
+        assert np.all((np.abs(w) < 1e-6) | (np.abs(w - 1) < 1e-6)), np.unique(np.round(w, 3))
+
+
+def test_tubes_and_capsules_cut_the_same_part_within_their_chord_errors():
+    # a zig-zag raster over a flat stock: the tube cut and the capsule reference cut are both
+    # inscribed in the true sweep, so each removes at most the exact volume and at least that less
+    # its chord error times the cut area; they differ by at most the sum
+    xs = np.arange(0.0, 10.01, 0.5)
+    P = np.concatenate([np.c_[xs if k % 2 == 0 else xs[::-1], np.full_like(xs, y), np.full_like(xs, R - 0.4)]
+                        for k, y in enumerate([0.0, 1.0, 2.0])])
+    stock = stock_manifold(Stock(box=np.array([[-4, -4, -3], [14, 6, 0.0]])), Plane(), 0.02)
+    spec = sweep.tube_spec(R, 0.015)
+    keep = sweep.dedupe(P, 1e-6)
+    Q = P[keep]
+    pcs = sweep.split_pieces(Q, spec)
+    tube = finish_manifold_cut(stock, start_sweep_unions(Q, pcs, spec, keep, [], [], workers=1))
+    tube2 = finish_manifold_cut(stock, start_sweep_unions(Q, pcs, spec, keep, [], [], workers=2, min_parallel=0))
+    assert tube2.workers == 2 and tube2.volume_after == pytest.approx(tube.volume_after, rel=1e-6)
+    unit, cerr, _ = sphere_polytope(R, 0.015)
+    caps = manifold_cut(stock, P[:-1], P[1:], unit, workers=1)
+    area = 12.0 * 5.0  # plan area of the cut, generous
+    removed_t = tube.volume_before - tube.volume_after
+    removed_c = caps.volume_before - caps.volume_after
+    assert tube.tube_error_mm <= 0.015
+    assert abs(removed_t - removed_c) <= (tube.tube_error_mm + cerr) * area
+    assert tube.manifold.status() == m3d.Error.NoError and tube.manifold.genus() == 0
+
+
+def test_flute_clip_keeps_every_part_of_the_flute_hull_under_the_stock():
+    """Random tilted moves over an allowance stock on an ellipsoid: points of the full flute hull
+    (both poses) that lie in the stock (exact stock top) are inside the hull cut by the move's
+    plane, and moves left out have no such point."""
+    from scipy.spatial import ConvexHull
+
+    from psk_verify.cut import _initial_zmap, flute_items, flute_polytope, plane_clips, stock_top
+    from psk_verify.surface import Ellipsoid
+    from psk_verify.tool import Tool
+
+    rng = np.random.default_rng(3)
+    E = Ellipsoid((25.0, 50.0, 20.0))
+    stock = Stock(allowance=0.3)
+    tool = Tool(radius=R)
+    n = 60
+    xy = rng.uniform(-15, 15, (n, 2))
+    z, _ = E.height(xy[:, 0], xy[:, 1])
+    _, _, nrm = E.surface_signed_distance(np.c_[xy, z])
+    c0 = np.c_[xy, z] + (R + rng.uniform(-1.0, 0.1, n))[:, None] * nrm  # some below the allowance
+    step = rng.normal(size=(n, 3))
+    step -= np.einsum("ij,ij->i", step, nrm)[:, None] * nrm
+    c1 = c0 + 0.5 * step / np.linalg.norm(step, axis=1)[:, None]
+    tilt = np.radians(rng.uniform(0, 85, (n, 1)))  # up to side milling
+    side = rng.normal(size=(n, 3))
+    a0 = nrm + np.tan(tilt) * (side - np.einsum("ij,ij->i", side, nrm)[:, None] * nrm) / np.linalg.norm(side, axis=1)[:, None]
+    a0 /= np.linalg.norm(a0, axis=1)[:, None]
+    a1 = a0 + 0.05 * rng.normal(size=(n, 3))
+    a1 /= np.linalg.norm(a1, axis=1)[:, None]
+    near = _initial_zmap(stock, E, np.r_[c0, c1], R + tool.flute_length, 0.25)
+    corners, _ = flute_polytope(tool, 0.015)
+    planes = plane_clips(c0, c1, a0, a1, near, R, tool.flute_length)
+    moves, items = flute_items(c0, c1, a0, a1, np.ones(n), planes, corners)
+    kept_by = dict(zip(moves, items))
+    from psk_verify.cut import _posed, convex_hull
+
+    checked = 0
+    for k in range(n):
+        full = np.concatenate([_posed(c0[k:k + 1], a0[k:k + 1], np.ones(1), corners)[0],
+                               _posed(c1[k:k + 1], a1[k:k + 1], np.ones(1), corners)[0]])
+        hf = ConvexHull(full)
+        lo, hi = full.min(axis=0), full.max(axis=0)
+        hi[2] = min(hi[2], lo[2] + 3.0)  # the stock is near the hull's bottom
+        X = lo + (hi - lo) * rng.random((20000, 3))
+        X = X[np.all(X @ hf.equations[:, :3].T + hf.equations[:, 3] <= 0, axis=1)]
+        top = stock_top(stock, E, X[:, 0], X[:, 1])
+        inside = X[:, 2] < top - 1e-9
+        if k not in kept_by:
+            assert not inside.any(), k
+            continue
+        if inside.any():
+            q, normal, offset = kept_by[k]
+            cutm = convex_hull(q).trim_by_plane(list(-normal), -offset)  # as the sweep worker does
+            h = ConvexHull(np.asarray(cutm.to_mesh().vert_properties, float)[:, :3])
+            assert np.all(X[inside] @ h.equations[:, :3].T + h.equations[:, 3] <= 2e-5), k  # float32 corners
+            checked += 1
+    assert checked >= 5 and len(moves) < n  # both kinds occur
