@@ -208,6 +208,8 @@ class LegStrut:
         dmin, dmax = stroke
         if self.stages < 2:
             raise InputError(file, key + ".stages", f"expected at least 2 stages, got {self.stages}")
+        if self.stages > MAX_STAGES:
+            raise InputError(file, key + ".stages", f"expected at most {MAX_STAGES} stages, got {self.stages}")
         if self.stages * self.stage_length < dmax:
             raise InputError(file, key, f"stages * stage_length = {self.stages * self.stage_length:g} < d_max = {dmax:g}: "
                              "the strut comes apart at full extension")
@@ -277,10 +279,25 @@ def _z_cylinder(body: str, frame: str, radius: float, z0: float, z1: float, xy=(
                  np.array([xy[0], xy[1], 0.5 * (z0 + z1)], float))
 
 
-def default_struts(stroke: tuple[float, float], diameter: float) -> LegStrut:
-    """The documented default: stage_length = d_min, stages = max(2, ceil(d_max / d_min))."""
+MAX_STAGES = 100
+"""Most telescoping stages a leg strut may have (real struts have 2-5): a stroke whose default
+(``d_max / d_min``) or given ``stage_length`` needs more is refused rather than built."""
+
+
+def strut_stages(dmax: float, stage_length: float) -> int | None:
+    """``max(2, ceil(d_max / stage_length))``, or None when that exceeds :data:`MAX_STAGES`."""
+    ratio = float(dmax) / float(stage_length)
+    if not ratio <= MAX_STAGES:  # also inf / nan
+        return None
+    return max(2, int(np.ceil(ratio - 1e-12)))
+
+
+def default_struts(stroke: tuple[float, float], diameter: float) -> LegStrut | None:
+    """The documented default: stage_length = d_min, stages = max(2, ceil(d_max / d_min));
+    None when that is more than :data:`MAX_STAGES` stages."""
     dmin, dmax = stroke
-    return LegStrut(float(diameter), max(2, int(np.ceil(dmax / dmin - 1e-12))), float(dmin))
+    n = strut_stages(dmax, dmin)
+    return None if n is None else LegStrut(float(diameter), n, float(dmin))
 
 
 def tool_pieces_from(tool, ell: float) -> list[Piece]:
@@ -341,9 +358,13 @@ def scene_geometry_from_case(
 
     # legs
     legs_sec = mach.table("legs")
-    dflt = default_struts(m.stroke, D)
-    ls = legs_sec.number("stage_length", dflt.stage_length, positive=True, unit="mm")
-    n = legs_sec.integer("stages", max(2, int(np.ceil(m.stroke[1] / ls - 1e-12))), minimum=2)
+    ls = legs_sec.number("stage_length", float(m.stroke[0]), positive=True, unit="mm")
+    n_default = strut_stages(m.stroke[1], ls)
+    if n_default is None and not legs_sec.has("stages"):
+        where = legs_sec.key("stage_length") if legs_sec.has("stage_length") else "machine.hexapod.stroke"
+        raise InputError(root.doc.file, where, f"d_max / stage_length = {m.stroke[1] / ls:g}: a leg strut of more than "
+                         f"{MAX_STAGES} telescoping stages is not modelled (stage_length defaults to d_min)")
+    n = legs_sec.integer("stages", n_default if n_default is not None else 2, minimum=2)
     legs = LegStrut(D, n, ls)
     legs.check(m.stroke, root.doc.file, legs_sec.prefix)
 

@@ -81,6 +81,8 @@ BAD_CASES = [
     ("unknown surface", 'surface = "ellipsoid"', 'surface = "torus"', "workpiece.surface"),
     ("unequal offsets", "platform_angles_deg = [315, 45, 75, 165, 195, 285]", "platform_angles_deg = [315, 45, 75, 165, 195, 290]", "machine.hexapod"),
     ("bad shape", "base_origin = [0.0, 0.0, 1100.0]", "base_origin = [0.0, 1100.0]", "machine.hexapod.base_origin"),
+    # the default strut (stage_length = d_min) would need d_max / d_min = inf stages (found by the fuzz suite)
+    ("tiny d_min", "stroke = [250.0, 950.0]", "stroke = [2.2250738585072014e-308, 950.0]", "machine.hexapod.stroke"),
 ]
 
 
