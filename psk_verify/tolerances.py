@@ -23,7 +23,8 @@ class Tolerances:
     """Largest allowed scallop height; ``None`` means no part-level scallop limit."""
     chord_mm: float = 0.02
     """Geometric error budget of the manifold cut (one-sided, adds excess only):
-    sphere faceting gets 3/4 of it, merging straight path runs 1/4 (``cut.py``)."""
+    merging straight path runs takes at most 1/4, the ball's tube faceting
+    (measured) and the flute polytope the rest (``cut.py``, ``sweep.py``)."""
     zmap_grid_mm: float = 0.05
     """Node spacing of the z-map (second method and in-process stock)."""
     contact_mm: float = 0.01
@@ -39,8 +40,12 @@ class Tolerances:
     # --- numerical (fixed, documented) ---
     unit_axis: float = 1.0e-6
     """A CL-file tool axis must satisfy ``| |t| - 1 | <= unit_axis`` (SPEC 8)."""
-    antipodal: float = 1.0e-12
-    """``1 + t.t0 <= antipodal`` means ``t = -t0``: no unique minimal rotation."""
+    antipodal: float = 1.0e-6
+    """``1 + t.t0 <= antipodal`` means ``t = -t0``: no unique minimal rotation
+    (``unreachable``). The minimal rotation's entries carry a rounding error of
+    about ``2 eps / (1 + t.t0)``: at 1e-12 an axis 1e-8 from antipodal (drawn by
+    the fuzz suite) broke the ``M t0 = t`` check at 8.6e-9; at 1e-6 (0.08 deg
+    from flipped, far outside any joint cone) the error stays below 3e-10."""
     zero_angle: float = 1.0e-15
     """``|t x t0| <= zero_angle`` (and ``t.t0 > 0``) means ``alpha = 0``: M = I."""
     parallel: float = 1.0e-12

@@ -109,3 +109,22 @@ def test_zero_steps_and_mismatched_rows():
     assert k.poses.legs.shape == (0, 6, 3) and k.legs.segment_distance.shape == (0, 15) and k.rcond.shape == (0,)
     with pytest.raises(ValueError, match="cl has 2 rows, axis 1"):
         evaluate_program(m, np.zeros((2, 3)), np.array([[0.0, 0.0, 1.0]]))
+
+
+@pytest.mark.parametrize("delta, reachable", [(1.36353847e-04, False), (3e-3, True)])
+def test_axes_next_to_antipodal(delta, reachable):
+    """An axis 1e-8 from t = -t0 (the fuzz suite's find) is unreachable, not an assertion error;
+    one 4.5e-6 from it is posed with M t0 = t to 1e-9 by both forms."""
+    from psk_verify.hexapod import platform_rotation
+
+    m = paper_machine()
+    t = np.array([[delta, 0.0, -1.0]])
+    t /= np.linalg.norm(t, axis=1)[:, None]
+    cl = m.cl0[None] + np.array([[0.0, -10.0, 0.0]])
+    k = evaluate_program(m, cl, t)
+    ref = inverse_kinematics(m, cl, t)
+    assert k.poses.reachable[0] == reachable == ref.reachable[0]
+    if reachable:
+        M, _ = platform_rotation(t)
+        assert np.abs(M[0, :, 2] - t[0]).max() <= 1e-9
+        assert np.allclose(k.poses.lengths, ref.lengths, rtol=0, atol=1e-9)
