@@ -289,26 +289,12 @@ def flute_polytope(tool: Tool, chord_mm: float) -> tuple[np.ndarray, float]:
     return pts, R * (1.0 - math.cos(math.pi / n))
 
 
-def plane_clips(c0: np.ndarray, c1: np.ndarray, a0: np.ndarray, a1: np.ndarray, stock_map: ZMap,
-                R: float, flute: float, chunk: int = 64) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per move a plane ``z = a + b x + c y`` above the stock under the flutes' reach: ``(b, c, a)``.
-
-    Over the plan rectangle the flutes can reach (the move's box widened by
-    ``R + |t_xy| flute``), ``(b, c)`` is the least-squares slope of the stock
-    map's nodes (0 with fewer than three) and ``a`` the largest ``z - b x - c y``
-    among them plus one map cell times ``1 + |b| + |c|`` for what lies between
-    nodes; ``-inf`` where no stock is under the reach. The stock map (initial
-    stock) bounds the in-process stock from above. A plane following the slope
-    clips far more of a tilted tool's flutes than a level one at the highest
-    stock (on the 4k-step benchmark, 64 % of the moves kept flute corners under
-    the level clip; none under these planes). The map's slope at the move's
-    midpoint was tried first: at the rim of an allowance stock it has no
-    neighbours, and the level planes there kept 5k flute hulls at 16k steps.
-    """
+def _fit_planes(c0: np.ndarray, c1: np.ndarray, rho: np.ndarray, stock_map: ZMap,
+                chunk: int = 64) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Least-squares planes ``z = a + b x + c y`` over the stock map's nodes in each move's box widened
+    by ``rho``, lifted to the highest node plus one cell times ``1 + |b| + |c|``: ``(b, c, a)``."""
     g = stock_map.g
     ny, nx = stock_map.z.shape
-    s = np.maximum(np.hypot(a0[:, 0], a0[:, 1]), np.hypot(a1[:, 0], a1[:, 1]))
-    rho = R + s * flute
     lo = np.minimum(c0, c1)[:, :2] - rho[:, None]
     hi = np.maximum(c0, c1)[:, :2] + rho[:, None]
     i0 = np.clip(np.floor((lo[:, 0] - stock_map.x0) / g), 0, nx - 1).astype(int)
@@ -322,8 +308,9 @@ def plane_clips(c0: np.ndarray, c1: np.ndarray, a0: np.ndarray, a1: np.ndarray, 
     a = np.full(n, -np.inf)
     b = np.zeros(n)
     c = np.zeros(n)
+    order = np.argsort((i1 - i0 + 1) * (j1 - j0 + 1), kind="stable")  # chunks of like windows: little padding
     for s0 in range(0, n, chunk):
-        sl = slice(s0, min(s0 + chunk, n))
+        sl = order[s0:s0 + chunk]
         wx = int(np.max(i1[sl] - i0[sl])) + 1
         wy = int(np.max(j1[sl] - j0[sl])) + 1
         I = i0[sl, None] + np.arange(wx)
@@ -351,6 +338,87 @@ def plane_clips(c0: np.ndarray, c1: np.ndarray, a0: np.ndarray, a1: np.ndarray, 
         res = z - bs[:, None, None] * xw - cs[:, None, None] * yw
         a[sl] = np.max(np.where(ok, res, -np.inf), axis=(1, 2))
     a = np.where(outside, -np.inf, a + g * (1.0 + np.abs(b) + np.abs(c)))
+    return b, c, a
+
+
+def plane_clips(c0: np.ndarray, c1: np.ndarray, a0: np.ndarray, a1: np.ndarray, stock_map: ZMap,
+                R: float, flute: float, rounds: int = 3) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per move a plane ``z = a + b x + c y`` above the stock under the flutes' reach: ``(b, c, a)``.
+
+    A plane fitted over a plan rectangle (the move's box widened by ``rho``;
+    :func:`_fit_planes`: least-squares slope of the stock map's nodes, lifted
+    to the highest node plus one cell times ``1 + |b| + |c|`` for what lies
+    between nodes, ``-inf`` where no stock is under it) is valid for the move
+    when the part of the move's flute hull under it lies inside that rectangle:
+    a hull point lies within ``D`` (the move's length plus its axis turn times
+    the flute's farthest point from CL) of a cylinder point of either pose
+    at most ``D |m|`` higher (``m = (-b, -c, 1)``), and cylinder points at
+    axial height h have ``z - b x - c y >= r(CL) + h m.t - R |m x t|``, which
+    bounds h and so their plan distance ``R + h |t_xy|`` from CL. The
+    rectangle of flutes at the ball's level (``rho = R + D``) is tried first;
+    where its plane fails the test, the whole reach (always valid); then, for
+    moves whose flutes still reach under their plane, up to ``rounds``
+    tighter fits. The stock map (initial stock) bounds the in-process stock
+    from above. Measured: a level clip at the highest stock kept flute corners
+    on 64 % of the 4k-step benchmark's moves, one plane over the whole reach
+    kept 3,497 flute hulls at 16k steps (the slope at the midpoint alone: 5k,
+    it has no neighbours at an allowance stock's rim); these planes: 1 and 1,321.
+    """
+    s = np.maximum(np.hypot(a0[:, 0], a0[:, 1]), np.hypot(a1[:, 0], a1[:, 1]))
+    turn = np.arccos(np.clip(np.einsum("ij,ij->i", a0, a1), -1, 1))
+    D = np.linalg.norm(c1 - c0, axis=1) + turn * math.hypot(flute, R)  # pose 1 is pose 0 moved by <= D
+
+    m_of = lambda b, c: np.c_[-b, -c, np.ones_like(b)]  # noqa: E731
+
+    def lowest(b, c, sel):
+        """Lowest residual ``z - b x - c y`` of the true fluted cylinder over both poses of the moves ``sel``."""
+        m = m_of(b, c)
+        low = np.full(len(b), np.inf)
+        for cl, t in ((c0[sel], a0[sel]), (c1[sel], a1[sel])):
+            mt = np.einsum("ij,ij->i", m, t)
+            low = np.minimum(low, np.einsum("ij,ij->i", m, cl) + np.minimum(0.0, flute * mt)
+                             - R * np.linalg.norm(np.cross(m, t), axis=1))
+        return low
+
+    def reach(b, c, a, sel):
+        """Footprint radius of the hull's part under the plane: a hull point under it lies within D of
+        a pose-0 (or pose-1) cylinder point at most D |m| higher, m = (-b, -c, 1); cylinder points at
+        axial height h have residual >= r(CL) + h m.t - R |m x t|, which bounds h."""
+        m = m_of(b, c)
+        lim = a + D[sel] * np.linalg.norm(m, axis=1)
+        h = np.zeros(len(b))
+        for cl, t in ((c0[sel], a0[sel]), (c1[sel], a1[sel])):
+            mt = np.einsum("ij,ij->i", m, t)
+            lat = np.linalg.norm(np.cross(m, t), axis=1)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                hk = np.where(mt > 1e-9, (lim - np.einsum("ij,ij->i", m, cl) + R * lat) / mt, flute)
+            h = np.maximum(h, np.clip(np.nan_to_num(hk, nan=flute, posinf=flute, neginf=0.0), 0.0, flute))
+        return R + s[sel] * h + D[sel]
+
+    n = len(c0)
+    b, c, a = np.zeros(n), np.zeros(n), np.full(n, -np.inf)
+    rho = np.zeros(n)
+    # first the footprint of flutes that stay at the ball's level (h = 0): valid wherever the plane
+    # fitted there keeps its own reach inside it, which is most moves of a finishing path
+    rho0 = R + D
+    b0, c0_, a0_ = _fit_planes(c0, c1, rho0, stock_map)
+    ok = reach(b0, c0_, a0_, np.arange(n)) <= rho0 + 1e-12
+    b[ok], c[ok], a[ok], rho[ok] = b0[ok], c0_[ok], a0_[ok], rho0[ok]
+    rest = np.flatnonzero(~ok)
+    if len(rest):  # the whole reach: always valid
+        rho[rest] = R + s[rest] * flute + D[rest]
+        b[rest], c[rest], a[rest] = _fit_planes(c0[rest], c1[rest], rho[rest], stock_map)
+    for _ in range(rounds):
+        # only moves whose flutes reach under their plane are worth a tighter one
+        sel = np.flatnonzero(np.isfinite(a))
+        sel = sel[lowest(b[sel], c[sel], sel) <= a[sel]]
+        if not len(sel):
+            break
+        rho_k = np.minimum(reach(b[sel], c[sel], a[sel], sel), rho[sel])
+        bk, ck, ak = _fit_planes(c0[sel], c1[sel], rho_k, stock_map)
+        good = reach(bk, ck, ak, sel) <= rho_k + 1e-12  # the new plane's own footprint lies inside its fit
+        sel, rho_k, bk, ck, ak = sel[good], rho_k[good], bk[good], ck[good], ak[good]
+        b[sel], c[sel], a[sel], rho[sel] = bk, ck, ak, rho_k
     return b, c, a
 
 
@@ -426,9 +494,30 @@ def merge_straight_runs(points: np.ndarray, delta: float, axes: np.ndarray | Non
             d += lv * float(np.arccos(min(ca, cb)))
         return d
 
+    # span 2 for every start at once: where even that fails, the run is the single segment
+    no2 = np.ones(M, bool)
+    if M >= 3:
+        a, q, b = P[:-2], P[1:-1], P[2:]
+        d = b - a
+        dd = np.einsum("ij,ij->i", d, d)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            t = np.clip(np.einsum("ij,ij->i", q - a, d) / dd, 0, 1)
+        d2 = np.where(dd > 0, np.linalg.norm(q - (a + t[:, None] * d), axis=1), np.linalg.norm(q - a, axis=1))
+        if A is not None:
+            lv = np.maximum.reduce([lev[:-2], lev[1:-1], lev[2:]])
+            ca = np.minimum(np.einsum("ij,ij->i", A[1:-1], A[:-2]), np.einsum("ij,ij->i", A[2:], A[:-2]))
+            cb = np.minimum(np.einsum("ij,ij->i", A[:-2], A[2:]), np.einsum("ij,ij->i", A[1:-1], A[2:]))
+            d2 = d2 + np.where(lv > 0, lv * np.arccos(np.clip(np.minimum(ca, cb), -1, 1)), 0.0)
+        no2[:-2] = d2 > delta * (1 + 1e-9) + 1e-15
     starts, ends, shr = [], [], []
     i = 0
     while i < M - 1:
+        if no2[i]:
+            starts.append(i)
+            ends.append(i + 1)
+            shr.append(0.0)
+            i += 1
+            continue
         best, best_dev = i + 1, 0.0
         span = 2
         lo_ok = i + 1
@@ -656,32 +745,44 @@ class ManifoldCut:
 
 
 class _UnionJob:
-    """The capsule unions under way: in worker processes, or done in-process (one worker)."""
+    """Unions under way: in worker processes, or done in-process (one worker).
+
+    More runs can be handed over with :meth:`submit` until :meth:`result`
+    collects every run's output, in submission order.
+    """
 
     def __init__(self, jobs: list, workers: int, fn=None):
-        fn = _union_capsules if fn is None else fn
+        self.fn = _union_capsules if fn is None else fn
         self.t0 = time.perf_counter()
         self.pool = None
-        self.pending = None
-        self.outs = None
+        self.pending: list = []
+        self.outs: list[dict] | None = None
+        self.done: list[dict] = []
         self.workers = workers
-        if len(jobs) > 1:
+        if workers > 1 and len(jobs) > 1:
             # forked now, while the parent is small: a worker's resident set is its own work
             self.pool = mp.get_context("fork").Pool(workers)
-            self.pending = self.pool.map_async(fn, jobs, chunksize=1)
+        self.submit(jobs)
+
+    def submit(self, jobs: list) -> None:
+        if self.pool is not None:
+            self.pending.append(self.pool.map_async(self.fn, jobs, chunksize=1))
         else:
-            self.outs = [fn(j) for j in jobs]
+            self.done += [self.fn(j) for j in jobs]
 
     def result(self) -> list[dict]:
         if self.outs is None:
-            try:
-                self.outs = self.pending.get()
-                self.pool.close()
-            except BaseException:
-                self.pool.terminate()
-                raise
-            finally:
-                self.pool.join()
+            if self.pool is None:
+                self.outs = self.done
+            else:
+                try:
+                    self.outs = [o for p in self.pending for o in p.get()]
+                    self.pool.close()
+                except BaseException:
+                    self.pool.terminate()
+                    raise
+                finally:
+                    self.pool.join()
         return self.outs
 
     def abort(self) -> None:
@@ -723,35 +824,55 @@ def flute_items(c0, c1, a0, a1, scale, planes, corners: np.ndarray,
     return moves, items
 
 
+def _sweep_runs(items: list, spec, n_jobs: int, batch: int) -> list:
+    """``items`` ``(path position, item, triangles)`` sorted along the path, cut into ``n_jobs``
+    contiguous runs of about equal triangle counts: the worker arguments of :func:`_union_sweep`."""
+    items = sorted(items, key=lambda it: it[0])
+    if not items:
+        return []
+    weight = np.cumsum([it[2] for it in items])
+    cuts = np.searchsorted(weight, np.linspace(0, weight[-1], n_jobs + 1)[1:-1]) if n_jobs > 1 else []
+    bounds = [0] + [int(x) + 1 for x in cuts] + [len(items)]
+    return [([it[1] for it in items[a:b]], spec, batch) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
+
+
 def start_sweep_unions(ball_pts: np.ndarray, pieces: list[tuple[int, int]], spec, ball_pos: np.ndarray,
-                       flute_pos: list[int], flute_corners: list[np.ndarray], *, workers: int | None = None,
+                       flute_pos: list[int] = (), flute_hulls: list = (), *, workers: int | None = None,
                        batch: int = 4, jobs_per_worker: int = 2, min_parallel: int = 50_000) -> _UnionJob:
-    """Start the union of the ball's tube pieces and the flutes' hulls (in worker processes) and return at once.
+    """Start the union of the ball's tube pieces (and flute hulls) in worker processes and return at once.
 
     ``pieces``: ``(first, last)`` into ``ball_pts`` (:func:`psk_verify.sweep.split_pieces`),
-    ``ball_pos``: each ball point's index on the path, ``flute_pos``: each
-    flute hull's. The items are sorted along the path and split into
-    ``workers * jobs_per_worker`` contiguous runs of about equal triangle
-    counts (with at least ``min_parallel`` triangles in all; else one run here).
-    Union is commutative and associative: the split changes only rounding.
+    ``ball_pos``: each ball point's index on the path. The tubes are split
+    into ``workers * jobs_per_worker`` contiguous runs of about equal triangle
+    counts (with at least ``min_parallel`` triangles in all; else one run, here).
+    Flute hulls (:func:`flute_items`) given here or later to
+    :func:`submit_flute_hulls` are unioned in runs of their own. Union is
+    commutative and associative: the split changes only rounding.
     """
     items = [(int(ball_pos[s]), ("tube", ball_pts[s:e + 1]), 2 * spec.sides * (e - s + 2 * spec.cap_steps))
              for s, e in pieces]
-    items += [(int(p), ("hull", q), 2 * len(q[0])) for p, q in zip(flute_pos, flute_corners)]
-    items.sort(key=lambda it: it[0])
-    weight = np.cumsum([it[2] for it in items]) if items else np.zeros(0)
-    total = float(weight[-1]) if len(weight) else 0.0
+    total = sum(it[2] for it in items)
     if workers is None:
         workers = max(1, min(mp.cpu_count(), 8))
     if total < min_parallel:
         workers = 1
-    n_jobs = 1 if workers == 1 else workers * jobs_per_worker
-    cuts = np.searchsorted(weight, np.linspace(0, total, n_jobs + 1)[1:-1]) if n_jobs > 1 else []
-    bounds = [0] + [int(x) + 1 for x in cuts] + [len(items)]
-    jobs = [([it[1] for it in items[a:b]], spec, batch) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
-    job = _UnionJob(jobs, workers, _union_sweep)
+    job = _UnionJob(_sweep_runs(items, spec, 1 if workers == 1 else workers * jobs_per_worker, batch), workers,
+                    _union_sweep)
     job.n_capsules = len(items)
+    job.sweep_args = (spec, batch, jobs_per_worker)
+    submit_flute_hulls(job, flute_pos, flute_hulls)
     return job
+
+
+def submit_flute_hulls(job: _UnionJob, flute_pos, flute_hulls) -> None:
+    """Hand the flutes' hulls (:func:`flute_items`; ``flute_pos``: their path positions) to ``job``."""
+    if not len(flute_hulls):
+        return
+    spec, batch, per = job.sweep_args
+    items = [(int(p), ("hull", q), 2 * len(q[0])) for p, q in zip(flute_pos, flute_hulls)]
+    n_jobs = 1 if job.pool is None or len(items) < 64 else job.workers * per
+    job.submit(_sweep_runs(items, spec, n_jobs, batch))
+    job.n_capsules += len(items)
 
 
 def start_capsule_unions(c0: np.ndarray, c1: np.ndarray, cutter: np.ndarray, *,
@@ -1189,19 +1310,24 @@ def start_sweep(path_pts: np.ndarray, path_axes: np.ndarray, surface, tool: Tool
     ball_pos = ball_pos[sweep.dedupe(path_pts[ball_pos], 1e-6)]
     spec = sweep.tube_spec(R - used_b, tol.chord_mm - used_b)
     pieces = sweep.split_pieces(path_pts[ball_pos], spec)
-    near = _initial_zmap(stock, surface, path_pts, R + fl, grid)
-    reach_pt = R + fl * np.hypot(path_axes[:, 0], path_axes[:, 1])
-    top_pt = RangeMax(near).query(path_pts[:, :2] - reach_pt[:, None], path_pts[:, :2] + reach_pt[:, None])
-    lever = flute_lever(path_pts, path_axes, top_pt + near.g, R, fl)
-    i0, i1, shrink = merge_straight_runs(path_pts, 0.25 * tol.chord_mm, path_axes, lever=lever)
-    used_f = float(np.max(shrink, initial=0.0))
-    corners, flute_err = flute_polytope(tool, tol.chord_mm - used_f)
-    c0, c1, a0, a1 = path_pts[i0], path_pts[i1], path_axes[i0], path_axes[i1]
-    planes = plane_clips(c0, c1, a0, a1, near, R, fl)
-    f_moves, f_items = flute_items(c0, c1, a0, a1, (R - shrink) / R, planes, corners)
-    del near
-    job = start_sweep_unions(path_pts[ball_pos], pieces, spec, ball_pos, [int(i0[k]) for k in f_moves], f_items,
-                             workers=workers)
+    # the tubes' unions start now; the flutes are planned meanwhile
+    job = start_sweep_unions(path_pts[ball_pos], pieces, spec, ball_pos, workers=workers)
+    try:
+        near = _initial_zmap(stock, surface, path_pts, R + fl, grid)
+        reach_pt = R + fl * np.hypot(path_axes[:, 0], path_axes[:, 1])
+        top_pt = RangeMax(near).query(path_pts[:, :2] - reach_pt[:, None], path_pts[:, :2] + reach_pt[:, None])
+        lever = flute_lever(path_pts, path_axes, top_pt + near.g, R, fl)
+        i0, i1, shrink = merge_straight_runs(path_pts, 0.25 * tol.chord_mm, path_axes, lever=lever)
+        used_f = float(np.max(shrink, initial=0.0))
+        corners, flute_err = flute_polytope(tool, tol.chord_mm - used_f)
+        c0, c1, a0, a1 = path_pts[i0], path_pts[i1], path_axes[i0], path_axes[i1]
+        planes = plane_clips(c0, c1, a0, a1, near, R, fl)
+        f_moves, f_items = flute_items(c0, c1, a0, a1, (R - shrink) / R, planes, corners)
+        del near
+        submit_flute_hulls(job, [int(i0[k]) for k in f_moves], f_items)
+    except BaseException:
+        job.abort()
+        raise
     return job, SweepPlan(spec, used_b, used_f, flute_err, len(f_moves), len(pieces))
 
 

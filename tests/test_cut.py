@@ -72,6 +72,30 @@ def test_merged_runs_stay_inside_the_path_sweep():
         assert d.max() <= sh + 1e-9
 
 
+@pytest.mark.parametrize("with_axes", [False, True])
+def test_merge_keeps_single_segments_only_where_two_do_not_merge(with_axes):
+    """The vectorized span-2 pre-check refuses a start only where the run's own deviation does."""
+    from psk_verify.cut import _max_chord_dev
+
+    rng = np.random.default_rng(5)
+    t = np.linspace(0, 6, 400)
+    P = np.c_[10 * t, 3 * np.sin(t), 0.004 * rng.normal(size=len(t))]
+    A = np.c_[0.1 * np.sin(3 * t), np.zeros_like(t), np.ones_like(t)]
+    A /= np.linalg.norm(A, axis=1)[:, None]
+    lever = rng.uniform(0, 5, len(t)) * (rng.random(len(t)) < 0.5)
+    delta = 0.01
+    i0, i1, shrink = merge_straight_runs(P, delta, A if with_axes else None, lever=lever if with_axes else 0.0)
+    singles = i0[(i1 - i0 == 1) & (i0 + 2 < len(P))]
+    assert 0 < len(singles) < len(i0)
+    for i in singles:
+        d = _max_chord_dev(P, i, i + 2)
+        if with_axes and lever[i:i + 3].max() > 0:
+            ca = np.clip(A[i:i + 3] @ A[i], -1, 1).min()
+            cb = np.clip(A[i:i + 3] @ A[i + 2], -1, 1).min()
+            d += lever[i:i + 3].max() * np.arccos(min(ca, cb))
+        assert d > delta
+
+
 # ------------------------------------------------------------------ known answers
 def test_flat_raster_scallop_is_bounded_by_analytic_from_both_sides():
     s = 2.0
