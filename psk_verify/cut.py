@@ -289,7 +289,43 @@ def flute_polytope(tool: Tool, chord_mm: float) -> tuple[np.ndarray, float]:
     return pts, R * (1.0 - math.cos(math.pi / n))
 
 
-def _fit_planes(c0: np.ndarray, c1: np.ndarray, rho: np.ndarray, stock_map: ZMap,
+class _Moments:
+    """Summed-area tables of a stock map's finite nodes (count, x, y, z and their products, in node
+    units about the map's origin and mean height): least-squares planes over any node rectangle in O(1)."""
+
+    def __init__(self, stock_map: ZMap):
+        z = stock_map.z
+        fin = np.isfinite(z)
+        self.z0 = float(z[fin].mean()) if fin.any() else 0.0
+        Y, X = np.indices(z.shape, dtype=float)
+        W = fin.astype(float)
+        Z = np.where(fin, z - self.z0, 0.0)
+        self.t = {}
+        for name, q in (("w", W), ("x", W * X), ("y", W * Y), ("xx", W * X * X), ("yy", W * Y * Y),
+                        ("xy", W * X * Y), ("z", Z), ("xz", Z * X), ("yz", Z * Y)):
+            t = np.zeros((z.shape[0] + 1, z.shape[1] + 1))
+            t[1:, 1:] = q.cumsum(0).cumsum(1)
+            self.t[name] = t
+
+    def slopes(self, i0, i1, j0, j1) -> tuple[np.ndarray, np.ndarray]:
+        """Least-squares ``dz/di, dz/dj`` (per node) over the inclusive node rectangles; 0 with < 3 nodes."""
+        S = {k: t[j1 + 1, i1 + 1] - t[j0, i1 + 1] - t[j1 + 1, i0] + t[j0, i0] for k, t in self.t.items()}
+        n = S["w"]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            mx, my, mz = S["x"] / n, S["y"] / n, S["z"] / n
+            sxx = S["xx"] - n * mx * mx
+            syy = S["yy"] - n * my * my
+            sxy = S["xy"] - n * mx * my
+            sxz = S["xz"] - n * mx * mz
+            syz = S["yz"] - n * my * mz
+            det = sxx * syy - sxy * sxy
+            good = (n >= 3) & (det > 1e-9 * np.maximum(sxx * syy, 1e-300))
+            b = np.where(good, (sxz * syy - syz * sxy) / np.where(good, det, 1.0), 0.0)
+            c = np.where(good, (syz * sxx - sxz * sxy) / np.where(good, det, 1.0), 0.0)
+        return b, c
+
+
+def _fit_planes(c0: np.ndarray, c1: np.ndarray, rho: np.ndarray, stock_map: ZMap, moments: _Moments | None = None,
                 chunk: int = 64) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Least-squares planes ``z = a + b x + c y`` over the stock map's nodes in each move's box widened
     by ``rho``, lifted to the highest node plus one cell times ``1 + |b| + |c|``: ``(b, c, a)``."""
@@ -303,11 +339,12 @@ def _fit_planes(c0: np.ndarray, c1: np.ndarray, rho: np.ndarray, stock_map: ZMap
     j1 = np.clip(np.ceil((hi[:, 1] - stock_map.y0) / g), 0, ny - 1).astype(int)
     outside = (hi[:, 0] < stock_map.x0) | (hi[:, 1] < stock_map.y0) | \
         (lo[:, 0] > stock_map.x0 + (nx - 1) * g) | (lo[:, 1] > stock_map.y0 + (ny - 1) * g)
+    moments = _Moments(stock_map) if moments is None else moments
+    b, c = moments.slopes(i0, i1, j0, j1)
+    b, c = b / g, c / g
     Zf = np.where(np.isfinite(stock_map.z), stock_map.z, -np.inf)
     n = len(c0)
     a = np.full(n, -np.inf)
-    b = np.zeros(n)
-    c = np.zeros(n)
     order = np.argsort((i1 - i0 + 1) * (j1 - j0 + 1), kind="stable")  # chunks of like windows: little padding
     for s0 in range(0, n, chunk):
         sl = order[s0:s0 + chunk]
@@ -317,25 +354,7 @@ def _fit_planes(c0: np.ndarray, c1: np.ndarray, rho: np.ndarray, stock_map: ZMap
         J = j0[sl, None] + np.arange(wy)
         ok = (I[:, None, :] <= i1[sl, None, None]) & (J[:, :, None] <= j1[sl, None, None])
         z = Zf[np.minimum(J, ny - 1)[:, :, None], np.minimum(I, nx - 1)[:, None, :]]
-        ok &= np.isfinite(z)
-        # least squares z ~ z0 + b x + c y over the finite nodes, in node units about the window corner
-        X = np.broadcast_to(np.arange(wx, dtype=float)[None, None, :], ok.shape)
-        Y = np.broadcast_to(np.arange(wy, dtype=float)[None, :, None], ok.shape)
-        w = ok.astype(float)
-        zz = np.where(ok, z, 0.0)
-        cnt = w.sum(axis=(1, 2))
-        S = lambda q: (w * q).sum(axis=(1, 2))  # noqa: E731
-        mx, my, mz = (S(q) / np.maximum(cnt, 1) for q in (X, Y, zz))
-        dx, dy, dz = X - mx[:, None, None], Y - my[:, None, None], zz - mz[:, None, None]
-        sxx, syy, sxy, sxz, syz = S(dx * dx), S(dy * dy), S(dx * dy), S(dx * dz), S(dy * dz)
-        det = sxx * syy - sxy * sxy
-        good = (cnt >= 3) & (det > 1e-9 * np.maximum(sxx * syy, 1e-300))
-        bs = np.where(good, (sxz * syy - syz * sxy) / np.where(good, det, 1.0), 0.0) / g
-        cs = np.where(good, (syz * sxx - sxz * sxy) / np.where(good, det, 1.0), 0.0) / g
-        b[sl], c[sl] = bs, cs
-        xw = stock_map.x0 + g * I[:, None, :]
-        yw = stock_map.y0 + g * J[:, :, None]
-        res = z - bs[:, None, None] * xw - cs[:, None, None] * yw
+        res = z - b[sl, None, None] * (stock_map.x0 + g * I[:, None, :]) - c[sl, None, None] * (stock_map.y0 + g * J[:, :, None])
         a[sl] = np.max(np.where(ok, res, -np.inf), axis=(1, 2))
     a = np.where(outside, -np.inf, a + g * (1.0 + np.abs(b) + np.abs(c)))
     return b, c, a
@@ -401,13 +420,14 @@ def plane_clips(c0: np.ndarray, c1: np.ndarray, a0: np.ndarray, a1: np.ndarray, 
     # first the footprint of flutes that stay at the ball's level (h = 0): valid wherever the plane
     # fitted there keeps its own reach inside it, which is most moves of a finishing path
     rho0 = R + D
-    b0, c0_, a0_ = _fit_planes(c0, c1, rho0, stock_map)
+    mom = _Moments(stock_map)
+    b0, c0_, a0_ = _fit_planes(c0, c1, rho0, stock_map, mom)
     ok = reach(b0, c0_, a0_, np.arange(n)) <= rho0 + 1e-12
     b[ok], c[ok], a[ok], rho[ok] = b0[ok], c0_[ok], a0_[ok], rho0[ok]
     rest = np.flatnonzero(~ok)
     if len(rest):  # the whole reach: always valid
         rho[rest] = R + s[rest] * flute + D[rest]
-        b[rest], c[rest], a[rest] = _fit_planes(c0[rest], c1[rest], rho[rest], stock_map)
+        b[rest], c[rest], a[rest] = _fit_planes(c0[rest], c1[rest], rho[rest], stock_map, mom)
     for _ in range(rounds):
         # only moves whose flutes reach under their plane are worth a tighter one
         sel = np.flatnonzero(np.isfinite(a))
@@ -415,7 +435,7 @@ def plane_clips(c0: np.ndarray, c1: np.ndarray, a0: np.ndarray, a1: np.ndarray, 
         if not len(sel):
             break
         rho_k = np.minimum(reach(b[sel], c[sel], a[sel], sel), rho[sel])
-        bk, ck, ak = _fit_planes(c0[sel], c1[sel], rho_k, stock_map)
+        bk, ck, ak = _fit_planes(c0[sel], c1[sel], rho_k, stock_map, mom)
         good = reach(bk, ck, ak, sel) <= rho_k + 1e-12  # the new plane's own footprint lies inside its fit
         sel, rho_k, bk, ck, ak = sel[good], rho_k[good], bk[good], ck[good], ak[good]
         b[sel], c[sel], a[sel], rho[sel] = bk, ck, ak, rho_k

@@ -215,3 +215,24 @@ def test_flute_clip_keeps_every_part_of_the_flute_hull_under_the_stock():
             assert np.all(X[inside] @ h.equations[:, :3].T + h.equations[:, 3] <= 2e-5), k  # float32 corners
             checked += 1
     assert checked >= 5 and len(moves) < n  # both kinds occur
+
+
+def test_plane_moments_give_the_least_squares_slope_of_any_rectangle():
+    from psk_verify.cut import _Moments
+    from psk_verify.zmap import ZMap
+
+    rng = np.random.default_rng(11)
+    z = 40 + 0.3 * np.arange(60)[None, :] - 0.2 * np.arange(50)[:, None] + rng.normal(0, 0.5, (50, 60))
+    z[rng.random(z.shape) < 0.2] = -np.inf  # holes: no stock
+    m = _Moments(ZMap(-3.0, 7.0, 0.25, z))
+    i0 = rng.integers(0, 50, 40)
+    j0 = rng.integers(0, 40, 40)
+    i1 = i0 + rng.integers(1, 10, 40)
+    j1 = j0 + rng.integers(1, 10, 40)
+    b, c = m.slopes(i0, i1, j0, j1)
+    for k in range(40):
+        J, I = np.mgrid[j0[k]:j1[k] + 1, i0[k]:i1[k] + 1]
+        f = np.isfinite(z[J, I])
+        M = np.c_[np.ones(f.sum()), I[f], J[f]]
+        sol = np.linalg.lstsq(M, z[J, I][f], rcond=None)[0]
+        assert (b[k], c[k]) == pytest.approx((sol[1], sol[2]), abs=1e-8)
