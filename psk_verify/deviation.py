@@ -24,6 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from .parallel import for_blocks
+
 __all__ = [
     "DeviationStats",
     "gouge_attribution",
@@ -271,12 +273,15 @@ def zmap_deviation(zmap, z_initial, surface, cc, w) -> DeviationStats:
     wts = np.empty(len(pts))
     ok = np.empty(len(pts), bool)
     tree = cKDTree(cc) if len(cc) else None
-    for s in range(0, len(pts), 100_000):
-        db, cb, nb = surface.surface_signed_distance(pts[s:s + 100_000])
-        d[s:s + 100_000] = db
-        reg[s:s + 100_000] = _in_region(np.asarray(cb, float), cc, w, tree)
-        wts[s:s + 100_000] = 1.0 / np.maximum(np.abs(np.asarray(nb, float)[:, 2]), 0.05)  # node area -> surface area
-        ok[s:s + 100_000] = _gentle(nb)
+
+    def block(a: int, b: int) -> None:  # disjoint rows: both cores, the same values for any blocking
+        db, cb, nb = surface.surface_signed_distance(pts[a:b])
+        d[a:b] = db
+        reg[a:b] = _in_region(np.asarray(cb, float), cc, w, tree)
+        wts[a:b] = 1.0 / np.maximum(np.abs(np.asarray(nb, float)[:, 2]), 0.05)  # node area -> surface area
+        ok[a:b] = _gentle(nb)
+
+    for_blocks(block, len(pts), 50_000)
     gy, gx = np.gradient(np.where(np.isfinite(zmap.z), zmap.z, np.nan), zmap.g)
     slope = np.hypot(gx[iy, ix], gy[iy, ix])
     rk = reg & ok

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .parallel import for_blocks
 from .rotations import minimal_rotation_from_z
 
 __all__ = [
@@ -118,7 +119,7 @@ class ZMap:
         self.ny, self.nx = self.z.shape
 
     @classmethod
-    def over(cls, lo_xy, hi_xy, grid: float, top, block_nodes: int = 100_000) -> "ZMap":
+    def over(cls, lo_xy, hi_xy, grid: float, top, block_nodes: int = 100_000, threads: int | None = None) -> "ZMap":
         """A grid covering ``lo_xy..hi_xy``; ``top(x, y) -> z`` gives the initial stock (node-wise).
 
         ``top`` is called on blocks of whole rows of about ``block_nodes`` nodes:
@@ -130,10 +131,14 @@ class ZMap:
         x = lo_xy[0] + grid * np.arange(nx)
         y = lo_xy[1] + grid * np.arange(ny)
         z = np.empty((ny, nx))
-        rows = max(1, block_nodes // max(nx, 1))
-        for r in range(0, ny, rows):
-            X, Y = np.meshgrid(x, y[r:r + rows])
-            z[r:r + rows] = np.asarray(top(X, Y), float)
+
+        def rows_of(a: int, b: int) -> None:
+            X, Y = np.meshgrid(x, y[a:b])
+            z[a:b] = np.asarray(top(X, Y), float)
+
+        # row blocks on both cores (``top`` is a pure function of the nodes: the map does not
+        # depend on the blocking)
+        for_blocks(rows_of, ny, max(1, block_nodes // max(nx, 1)), threads)
         return cls(lo_xy[0], lo_xy[1], grid, z)
 
     @property

@@ -58,3 +58,14 @@ def test_zmap_deviation_judges_only_gentle_slopes(monkeypatch):
     monkeypatch.undo()
     zm.z[row, int(np.argmin(np.abs(zm.xs)))] += 0.5  # over the crown: judged
     assert zmap_deviation(zm, z0, E, cc, 2.0).max_excess > 0.45
+
+
+def test_initial_map_does_not_depend_on_blocks_or_threads():
+    from psk_verify.cut import Stock, stock_top
+    from psk_verify.surface import Ellipsoid
+
+    E = Ellipsoid((25.0, 50.0, 20.0))
+    top = lambda X, Y: stock_top(Stock(allowance=0.3), E, X, Y)  # noqa: E731
+    a = ZMap.over((-10.0, -12.0), (10.0, 12.0), 0.1, top, threads=1)
+    b = ZMap.over((-10.0, -12.0), (10.0, 12.0), 0.1, top, block_nodes=3000, threads=2)
+    assert np.array_equal(a.z, b.z) and np.isfinite(a.z).any()
