@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .parallel import for_blocks
+from .parallel import default_threads, for_blocks
 from .rotations import minimal_rotation_from_z
 
 __all__ = [
@@ -152,7 +152,8 @@ class ZMap:
     def copy(self) -> "ZMap":
         return ZMap(self.x0, self.y0, self.g, self.z.copy())
 
-    def cut_segments(self, c0: np.ndarray, c1: np.ndarray, radius: float, chunk_cells: int = 250_000) -> None:
+    def cut_segments(self, c0: np.ndarray, c1: np.ndarray, radius: float, chunk_cells: int = 250_000,
+                     threads: int | None = None) -> None:
         """Lower the field by the capsules ``seg(c0[k], c1[k]) (+) ball(radius)`` (in place).
 
         Vectorized over segments in chunks whose windows hold about
@@ -176,20 +177,29 @@ class ZMap:
         zflat = self.z.reshape(-1)
         n = len(c0)
         wmax = max(int(wx.max()) * int(wy.max()), 1)
-        step = max(1, chunk_cells // wmax)
-        for s in range(0, n, step):
-            sl = slice(s, min(n, s + step))
-            W, H = int(wx[sl].max()), int(wy[sl].max())
-            if W == 0 or H == 0:
-                continue
-            jx = ix0[sl, None, None] + np.arange(W)[None, None, :]
-            jy = iy0[sl, None, None] + np.arange(H)[None, :, None]
-            inside = (jx < ix1[sl, None, None]) & (jy < iy1[sl, None, None])
-            zb = capsule_bottom(self.x0 + self.g * jx, self.y0 + self.g * jy, c0[sl, None, None, :], c1[sl, None, None, :],
-                                radius)
-            hit = inside & np.isfinite(zb)
-            idx = (np.broadcast_to(jy, hit.shape) * self.nx + np.broadcast_to(jx, hit.shape))[hit]
-            np.minimum.at(zflat, idx, zb[hit])
+        nthreads = default_threads() if threads is None else max(1, int(threads))
+        step = max(1, min(chunk_cells // wmax, -(-n // nthreads)))  # at least one chunk per thread
+        starts = list(range(0, n, step))
+        found: list = [None] * len(starts)
+
+        def chunks(a: int, b: int) -> None:  # the capsules' bottoms, on both cores
+            for k in range(a, b):
+                sl = slice(starts[k], min(n, starts[k] + step))
+                W, H = int(wx[sl].max()), int(wy[sl].max())
+                if W == 0 or H == 0:
+                    continue
+                jx = ix0[sl, None, None] + np.arange(W)[None, None, :]
+                jy = iy0[sl, None, None] + np.arange(H)[None, :, None]
+                inside = (jx < ix1[sl, None, None]) & (jy < iy1[sl, None, None])
+                zb = capsule_bottom(self.x0 + self.g * jx, self.y0 + self.g * jy, c0[sl, None, None, :],
+                                    c1[sl, None, None, :], radius)
+                hit = inside & np.isfinite(zb)
+                found[k] = ((np.broadcast_to(jy, hit.shape) * self.nx + np.broadcast_to(jx, hit.shape))[hit], zb[hit])
+
+        for_blocks(chunks, len(starts), 1, threads)
+        for f in found:  # lowered here, one chunk at a time (min is order-free)
+            if f is not None:
+                np.minimum.at(zflat, f[0], f[1])
 
     def lookup_max(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Largest node height among the (up to) four nodes around each (x, y).

@@ -69,3 +69,13 @@ def test_initial_map_does_not_depend_on_blocks_or_threads():
     a = ZMap.over((-10.0, -12.0), (10.0, 12.0), 0.1, top, threads=1)
     b = ZMap.over((-10.0, -12.0), (10.0, 12.0), 0.1, top, block_nodes=3000, threads=2)
     assert np.array_equal(a.z, b.z) and np.isfinite(a.z).any()
+
+
+def test_cut_does_not_depend_on_threads_or_chunks():
+    rng = np.random.default_rng(2)
+    P = np.cumsum(rng.normal(0, 0.4, (60, 3)), axis=0) + [0, 0, 3.0]
+    base = ZMap(-8.0, -8.0, 0.05, np.full((321, 321), 5.0))
+    a, b = base.copy(), base.copy()
+    a.cut_segments(P[:-1], P[1:], 2.5, threads=1)
+    b.cut_segments(P[:-1], P[1:], 2.5, chunk_cells=20_000, threads=2)
+    assert np.array_equal(a.z, b.z) and (a.z < 5.0).any()
