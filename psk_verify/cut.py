@@ -930,19 +930,23 @@ def start_capsule_unions(c0: np.ndarray, c1: np.ndarray, cutter: np.ndarray, *,
 
 
 def finish_manifold_cut(stock: m3d.Manifold, job: _UnionJob) -> ManifoldCut:
-    """Wait for the unions of ``job`` and subtract them from ``stock`` in one ``batch_boolean``."""
+    """Wait for the unions of ``job`` and subtract them from ``stock`` one run's union at a time.
+
+    Measured at 10k steps: one ``batch_boolean`` of the stock and all runs'
+    unions took the parent from 360 MB to 769 MB; one at a time it peaks lower
+    and costs about the same."""
     stock = stock.as_original() if stock.original_id() < 0 else stock
     stock_id = stock.original_id()
     outs = job.result()
-    unions = []
-    for o in outs:  # each worker's mesh arrays are dropped once its Manifold holds them
+    result = stock
+    for o in outs:  # one run's union at a time: its arrays and Manifold are dropped once subtracted
         if not o["empty"]:
-            unions.append(_from_arrays(o))
+            u = _from_arrays(o)
             for key in ("v", "f", "run_index", "run_id"):
                 o.pop(key)
-    result = m3d.Manifold.batch_boolean([stock] + unions, m3d.OpType.Subtract) if unions else stock
-    result.num_tri()
-    del unions
+            result = result - u
+            result.num_tri()
+            del u
     ra = _arrays(result)
     v = ra["v"].astype(np.float64)
     f = ra["f"].astype(np.int64)
