@@ -149,9 +149,15 @@ def test_tubes_and_capsules_cut_the_same_part_within_their_chord_errors():
     tube = finish_manifold_cut(stock, start_sweep_unions(Q, pcs, spec, keep, [], [], workers=1))
     tube2 = finish_manifold_cut(stock, start_sweep_unions(Q, pcs, spec, keep, [], [], workers=2, min_parallel=0))
     assert tube2.workers == 2 and tube2.volume_after == pytest.approx(tube.volume_after, rel=1e-6)
+    # the path reversed: other ring frames and caps, the same set up to the faceting
+    Qr = Q[::-1].copy()
+    back = finish_manifold_cut(stock, start_sweep_unions(Qr, sweep.split_pieces(Qr, spec), spec, np.arange(len(Qr)),
+                                                         workers=1))
+    area = 12.0 * 5.0  # plan area of the cut, generous
+    assert abs(back.volume_after - tube.volume_after) <= max(back.tube_error_mm, tube.tube_error_mm) * area
+    assert (tube.manifold - back.manifold).volume() <= tube.tube_error_mm * area
     unit, cerr, _ = sphere_polytope(R, 0.015)
     caps = manifold_cut(stock, P[:-1], P[1:], unit, workers=1)
-    area = 12.0 * 5.0  # plan area of the cut, generous
     removed_t = tube.volume_before - tube.volume_after
     removed_c = caps.volume_before - caps.volume_after
     assert tube.tube_error_mm <= 0.015
