@@ -162,11 +162,12 @@ def _reason_codes() -> list[str]:
 
 
 CHECKS = ("scene", "cut")
-MAX_CUT_STEPS = 25_000
-"""The manifold3d cut keeps the swept volumes of a whole program in memory (measured:
-1.0 GB plus 0.5 GB per worker at 11,273 steps, growing faster than linearly): longer
-programs are refused with a clear message rather than running out of memory. The kinematics and the scene
-have no such limit (``--checks scene`` or ``--checks none``)."""
+MAX_CUT_STEPS = 50_000
+"""The cut keeps the swept volumes and the z-map of a whole program in memory
+(measured, parent + two workers: 0.90 GB at 16,186 steps, 1.19 GB at 32,357, about
+linear; with capsules it was 1.5 GB at 11,273): longer programs are refused with a
+clear message rather than running out of memory. The kinematics and the scene have
+no such limit (``--checks scene`` or ``--checks none``)."""
 
 
 def verify(
