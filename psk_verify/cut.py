@@ -50,6 +50,7 @@ from .tolerances import DEFAULT_TOLERANCES, Tolerances
 from .tool import Tool
 from .rotations import minimal_rotation_from_z
 from . import sweep
+from .parallel import for_blocks
 from .zmap import RangeMax, ZMap, body_surface_points, dilated_max, posed_points, zmap_sampling_error
 
 __all__ = [
@@ -346,18 +347,52 @@ def _fit_planes(c0: np.ndarray, c1: np.ndarray, rho: np.ndarray, stock_map: ZMap
     n = len(c0)
     a = np.full(n, -np.inf)
     order = np.argsort((i1 - i0 + 1) * (j1 - j0 + 1), kind="stable")  # chunks of like windows: little padding
-    for s0 in range(0, n, chunk):
-        sl = order[s0:s0 + chunk]
-        wx = int(np.max(i1[sl] - i0[sl])) + 1
-        wy = int(np.max(j1[sl] - j0[sl])) + 1
-        I = i0[sl, None] + np.arange(wx)
-        J = j0[sl, None] + np.arange(wy)
-        ok = (I[:, None, :] <= i1[sl, None, None]) & (J[:, :, None] <= j1[sl, None, None])
-        z = Zf[np.minimum(J, ny - 1)[:, :, None], np.minimum(I, nx - 1)[:, None, :]]
-        res = z - b[sl, None, None] * (stock_map.x0 + g * I[:, None, :]) - c[sl, None, None] * (stock_map.y0 + g * J[:, :, None])
-        a[sl] = np.max(np.where(ok, res, -np.inf), axis=(1, 2))
+    starts = list(range(0, n, chunk))
+
+    def chunks(k0: int, k1: int) -> None:  # each chunk writes its own moves: both cores
+        for s0 in starts[k0:k1]:
+            sl = order[s0:s0 + chunk]
+            wx = int(np.max(i1[sl] - i0[sl])) + 1
+            wy = int(np.max(j1[sl] - j0[sl])) + 1
+            I = i0[sl, None] + np.arange(wx)
+            J = j0[sl, None] + np.arange(wy)
+            ok = (I[:, None, :] <= i1[sl, None, None]) & (J[:, :, None] <= j1[sl, None, None])
+            z = Zf[np.minimum(J, ny - 1)[:, :, None], np.minimum(I, nx - 1)[:, None, :]]
+            res = z - b[sl, None, None] * (stock_map.x0 + g * I[:, None, :]) \
+                - c[sl, None, None] * (stock_map.y0 + g * J[:, :, None])
+            a[sl] = np.max(np.where(ok, res, -np.inf), axis=(1, 2))
+
+    for_blocks(chunks, len(starts), 4)
     a = np.where(outside, -np.inf, a + g * (1.0 + np.abs(b) + np.abs(c)))
     return b, c, a
+
+
+def flute_reach(b, c, a, c0, c1, a0, a1, R: float, flute: float) -> np.ndarray:
+    """Plan radius about each move's box (of its two CLs) that holds the part of its flute hull
+    under the plane ``z - b x - c y <= a`` (per move; ``a = -inf``: none, radius ``R + E``).
+
+    A hull point is ``X = Y + (1 - l)(d + e)``: Y in the pose-0 cylinder, d the
+    move, ``|e| <= E = turn * hypot(flute, R)`` the axis turn's displacement, l in
+    [0, 1] (likewise from pose 1 with ``-l (d + e)``). So X lies within
+    ``R + |t_xy| h + E`` of the box, h the axial height of Y, and ``r(Y) <= r(X) +
+    max(0, -m.d) + E |m|`` (residual r = m.x, m = (-b, -c, 1)); cylinder points at
+    height h have ``r >= r(CL) + h m.t - R |m x t|``, which bounds h. Either
+    pose's bound holds, so the smaller is taken.
+    """
+    turn = np.arccos(np.clip(np.einsum("ij,ij->i", a0, a1), -1, 1))
+    E = turn * math.hypot(flute, R)
+    m = np.c_[-b, -c, np.ones_like(b)]
+    md = np.einsum("ij,ij->i", m, c1 - c0)
+    em = E * np.linalg.norm(m, axis=1)
+    out = np.full(len(b), np.inf)
+    for cl, t, lift in ((c0, a0, np.maximum(0.0, -md)), (c1, a1, np.maximum(0.0, md))):
+        mt = np.einsum("ij,ij->i", m, t)
+        lat = np.linalg.norm(np.cross(m, t), axis=1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            hk = np.where(mt > 1e-9, (a + lift + em - np.einsum("ij,ij->i", m, cl) + R * lat) / mt, flute)
+        hk = np.clip(np.nan_to_num(hk, nan=flute, posinf=flute, neginf=0.0), 0.0, flute)
+        out = np.minimum(out, R + np.hypot(t[:, 0], t[:, 1]) * hk)
+    return out + E
 
 
 def plane_clips(c0: np.ndarray, c1: np.ndarray, a0: np.ndarray, a1: np.ndarray, stock_map: ZMap,
@@ -368,15 +403,13 @@ def plane_clips(c0: np.ndarray, c1: np.ndarray, a0: np.ndarray, a1: np.ndarray, 
     :func:`_fit_planes`: least-squares slope of the stock map's nodes, lifted
     to the highest node plus one cell times ``1 + |b| + |c|`` for what lies
     between nodes, ``-inf`` where no stock is under it) is valid for the move
-    when the part of the move's flute hull under it lies inside that rectangle:
-    a hull point lies within ``D`` (the move's length plus its axis turn times
-    the flute's farthest point from CL) of a cylinder point of either pose
-    at most ``D |m|`` higher (``m = (-b, -c, 1)``), and cylinder points at
-    axial height h have ``z - b x - c y >= r(CL) + h m.t - R |m x t|``, which
-    bounds h and so their plan distance ``R + h |t_xy|`` from CL. The
-    rectangle of flutes at the ball's level (``rho = R + D``) is tried first;
-    where its plane fails the test, the whole reach (always valid); then, for
-    moves whose flutes still reach under their plane, up to ``rounds``
+    when the part of the move's flute hull under it lies inside that rectangle
+    (``reach``: from the cylinder's lowest residual per axial height, the
+    move's direction against the plane and its axis turn; the move's length
+    costs nothing, the box already spans it). The rectangle of flutes at the
+    ball's level (``rho = R + turn * lever``) is tried first; where its plane
+    fails the test, the whole reach (always valid); then, for moves whose
+    flutes still reach under their plane, up to ``rounds``
     tighter fits. The stock map (initial stock) bounds the in-process stock
     from above. Measured: a level clip at the highest stock kept flute corners
     on 64 % of the 4k-step benchmark's moves, one plane over the whole reach
@@ -385,7 +418,7 @@ def plane_clips(c0: np.ndarray, c1: np.ndarray, a0: np.ndarray, a1: np.ndarray, 
     """
     s = np.maximum(np.hypot(a0[:, 0], a0[:, 1]), np.hypot(a1[:, 0], a1[:, 1]))
     turn = np.arccos(np.clip(np.einsum("ij,ij->i", a0, a1), -1, 1))
-    D = np.linalg.norm(c1 - c0, axis=1) + turn * math.hypot(flute, R)  # pose 1 is pose 0 moved by <= D
+    E = turn * math.hypot(flute, R)  # the turn moves a cylinder point by at most this
 
     m_of = lambda b, c: np.c_[-b, -c, np.ones_like(b)]  # noqa: E731
 
@@ -400,34 +433,23 @@ def plane_clips(c0: np.ndarray, c1: np.ndarray, a0: np.ndarray, a1: np.ndarray, 
         return low
 
     def reach(b, c, a, sel):
-        """Footprint radius of the hull's part under the plane: a hull point under it lies within D of
-        a pose-0 (or pose-1) cylinder point at most D |m| higher, m = (-b, -c, 1); cylinder points at
-        axial height h have residual >= r(CL) + h m.t - R |m x t|, which bounds h."""
-        m = m_of(b, c)
-        lim = a + D[sel] * np.linalg.norm(m, axis=1)
-        h = np.zeros(len(b))
-        for cl, t in ((c0[sel], a0[sel]), (c1[sel], a1[sel])):
-            mt = np.einsum("ij,ij->i", m, t)
-            lat = np.linalg.norm(np.cross(m, t), axis=1)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                hk = np.where(mt > 1e-9, (lim - np.einsum("ij,ij->i", m, cl) + R * lat) / mt, flute)
-            h = np.maximum(h, np.clip(np.nan_to_num(hk, nan=flute, posinf=flute, neginf=0.0), 0.0, flute))
-        return R + s[sel] * h + D[sel]
+        return flute_reach(b, c, a, c0[sel], c1[sel], a0[sel], a1[sel], R, flute)
 
+    # a window is valid when it holds every hull point that can be in the stock. The whole reach
+    # is; so is the reach under the highest stock in a valid window (the level rounds, O(1) each
+    # with the range maximum), and the reach under a plane fitted over a valid window (the rounds)
     n = len(c0)
-    b, c, a = np.zeros(n), np.zeros(n), np.full(n, -np.inf)
-    rho = np.zeros(n)
-    # first the footprint of flutes that stay at the ball's level (h = 0): valid wherever the plane
-    # fitted there keeps its own reach inside it, which is most moves of a finishing path
-    rho0 = R + D
+    idx = np.arange(n)
+    zero = np.zeros(n)
+    rho = R + s * flute + E
+    top = RangeMax(stock_map)
+    lo = np.minimum(c0, c1)[:, :2]
+    hi = np.maximum(c0, c1)[:, :2]
+    for _ in range(3):
+        level = top.query(lo - rho[:, None], hi + rho[:, None]) + stock_map.g
+        rho = np.minimum(rho, np.where(np.isfinite(level), reach(zero, zero, level, idx), rho))
     mom = _Moments(stock_map)
-    b0, c0_, a0_ = _fit_planes(c0, c1, rho0, stock_map, mom)
-    ok = reach(b0, c0_, a0_, np.arange(n)) <= rho0 + 1e-12
-    b[ok], c[ok], a[ok], rho[ok] = b0[ok], c0_[ok], a0_[ok], rho0[ok]
-    rest = np.flatnonzero(~ok)
-    if len(rest):  # the whole reach: always valid
-        rho[rest] = R + s[rest] * flute + D[rest]
-        b[rest], c[rest], a[rest] = _fit_planes(c0[rest], c1[rest], rho[rest], stock_map, mom)
+    b, c, a = _fit_planes(c0, c1, rho, stock_map, mom)
     for _ in range(rounds):
         # only moves whose flutes reach under their plane are worth a tighter one
         sel = np.flatnonzero(np.isfinite(a))
@@ -435,10 +457,8 @@ def plane_clips(c0: np.ndarray, c1: np.ndarray, a0: np.ndarray, a1: np.ndarray, 
         if not len(sel):
             break
         rho_k = np.minimum(reach(b[sel], c[sel], a[sel], sel), rho[sel])
-        bk, ck, ak = _fit_planes(c0[sel], c1[sel], rho_k, stock_map, mom)
-        good = reach(bk, ck, ak, sel) <= rho_k + 1e-12  # the new plane's own footprint lies inside its fit
-        sel, rho_k, bk, ck, ak = sel[good], rho_k[good], bk[good], ck[good], ak[good]
-        b[sel], c[sel], a[sel], rho[sel] = bk, ck, ak, rho_k
+        b[sel], c[sel], a[sel] = _fit_planes(c0[sel], c1[sel], rho_k, stock_map, mom)
+        rho[sel] = rho_k
     return b, c, a
 
 

@@ -186,12 +186,14 @@ def test_flute_clip_keeps_every_part_of_the_flute_hull_under_the_stock():
     c0 = np.c_[xy, z] + (R + rng.uniform(-1.0, 0.1, n))[:, None] * nrm  # some below the allowance
     step = rng.normal(size=(n, 3))
     step -= np.einsum("ij,ij->i", step, nrm)[:, None] * nrm
-    c1 = c0 + 0.5 * step / np.linalg.norm(step, axis=1)[:, None]
+    length = np.where(rng.random(n) < 0.2, rng.uniform(2, 12, n), 0.5)  # some long moves
+    c1 = c0 + length[:, None] * step / np.linalg.norm(step, axis=1)[:, None]
+    c1[::7, 2] -= 0.8  # some plunge into the stock
     tilt = np.radians(rng.uniform(0, 85, (n, 1)))  # up to side milling
     side = rng.normal(size=(n, 3))
     a0 = nrm + np.tan(tilt) * (side - np.einsum("ij,ij->i", side, nrm)[:, None] * nrm) / np.linalg.norm(side, axis=1)[:, None]
     a0 /= np.linalg.norm(a0, axis=1)[:, None]
-    a1 = a0 + 0.05 * rng.normal(size=(n, 3))
+    a1 = a0 + np.where(rng.random((n, 1)) < 0.3, 0.4, 0.05) * rng.normal(size=(n, 3))  # some large turns
     a1 /= np.linalg.norm(a1, axis=1)[:, None]
     near = _initial_zmap(stock, E, np.r_[c0, c1], R + tool.flute_length, 0.25)
     corners, _ = flute_polytope(tool, 0.015)
@@ -242,3 +244,111 @@ def test_plane_moments_give_the_least_squares_slope_of_any_rectangle():
         M = np.c_[np.ones(f.sum()), I[f], J[f]]
         sol = np.linalg.lstsq(M, z[J, I][f], rcond=None)[0]
         assert (b[k], c[k]) == pytest.approx((sol[1], sol[2]), abs=1e-8)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_flute_planes_hold_the_stock_next_to_pillars(seed):
+    """A flat stock map with pillars next to the moves (the stock between nodes is their highest
+    neighbour): every point of a flute hull that is in the stock lies in the cut hull. Sensitive
+    to the reach bound: pillars just outside a too small footprint break it (checked by mutation:
+    leaving out the turn or the move's direction against the plane fails this test)."""
+    from scipy.spatial import ConvexHull
+
+    from psk_verify.cut import _posed, convex_hull, flute_items, flute_polytope, plane_clips
+    from psk_verify.tool import Tool
+    from psk_verify.zmap import ZMap
+
+    rng = np.random.default_rng(seed)
+    g = 0.25
+    z = np.zeros((161, 161))  # [-20, 20]^2, top at 0
+    for _ in range(60):  # pillars 0.5 - 1 mm wide, 1 - 8 mm tall
+        i, j = rng.integers(4, 156, 2)
+        w = rng.integers(2, 5)
+        z[j:j + w, i:i + w] = rng.uniform(1, 8)
+    zmap = ZMap(-20.0, -20.0, g, z)
+
+    def top(X):
+        fx, fy = (X[:, 0] + 20) / g, (X[:, 1] + 20) / g
+        i, j = np.clip(np.floor(fx).astype(int), 0, 159), np.clip(np.floor(fy).astype(int), 0, 159)
+        return np.maximum.reduce([z[j, i], z[j, i + 1], z[j + 1, i], z[j + 1, i + 1]])
+
+    tool = Tool(radius=R)
+    n = 80
+    c0 = np.c_[rng.uniform(-12, 12, (n, 2)), rng.uniform(R - 0.3, R + 6, n)]
+    step = rng.normal(size=(n, 3))
+    step[:, 2] *= 0.3
+    length = np.where(rng.random(n) < 0.3, rng.uniform(2, 8, n), 0.5)
+    ramp = rng.random(n) < 0.3  # steep ramps up and down: the move's direction against the plane
+    step[ramp, 2] = np.sign(step[ramp, 2]) * 2.0 * np.linalg.norm(step[ramp, :2], axis=1)
+    c1 = c0 + length[:, None] * step / np.linalg.norm(step, axis=1)[:, None]
+    tilt = np.radians(rng.uniform(0, 80, n))
+    az = rng.uniform(0, 2 * np.pi, n)
+    a0 = np.c_[np.sin(tilt) * np.cos(az), np.sin(tilt) * np.sin(az), np.cos(tilt)]
+    a1 = a0 + np.where(rng.random((n, 1)) < 0.4, 0.5, 0.02) * rng.normal(size=(n, 3))
+    a1[a1[:, 2] < 0.05, 2] = 0.05
+    a1 /= np.linalg.norm(a1, axis=1)[:, None]
+    corners, _ = flute_polytope(tool, 0.015)
+    planes = plane_clips(c0, c1, a0, a1, zmap, R, tool.flute_length)
+    moves, items = flute_items(c0, c1, a0, a1, np.ones(n), planes, corners)
+    kept_by = dict(zip(moves, items))
+    hit = 0
+    for k in range(n):
+        full = np.concatenate([_posed(c0[k:k + 1], a0[k:k + 1], np.ones(1), corners)[0],
+                               _posed(c1[k:k + 1], a1[k:k + 1], np.ones(1), corners)[0]])
+        hf = ConvexHull(full)
+        lo, hi = full.min(axis=0), full.max(axis=0)
+        hi[2] = min(hi[2], 8.0)
+        if hi[2] <= lo[2]:
+            continue
+        X = lo + (hi - lo) * rng.random((30000, 3))
+        X = X[np.all(X @ hf.equations[:, :3].T + hf.equations[:, 3] <= 0, axis=1)]
+        X = X[X[:, 2] < top(X) - 1e-9]
+        if not len(X):
+            continue
+        assert k in kept_by, k
+        q, normal, offset = kept_by[k]
+        h = ConvexHull(np.asarray(convex_hull(q).trim_by_plane(list(-normal), -offset).to_mesh().vert_properties,
+                                  float)[:, :3])
+        assert np.all(X @ h.equations[:, :3].T + h.equations[:, 3] <= 2e-5), k
+        hit += 1
+    assert hit >= 10 and len(moves) < n
+
+
+def test_flute_reach_holds_every_hull_point_under_the_plane():
+    """Random moves (long, ramped, turned) and random planes: every point of the flute hull of
+    the two poses under the plane lies within flute_reach of the box of the two CLs."""
+    from scipy.spatial import ConvexHull
+
+    from psk_verify.cut import _posed, flute_polytope, flute_reach
+    from psk_verify.tool import Tool
+
+    rng = np.random.default_rng(8)
+    tool = Tool(radius=R)
+    n = 300
+    c0 = rng.uniform(-5, 5, (n, 3))
+    d = rng.normal(size=(n, 3)) * np.where(rng.random((n, 1)) < 0.5, 3.0, 0.3)
+    c1 = c0 + d
+    tilt = np.radians(rng.uniform(0, 85, n))
+    az = rng.uniform(0, 2 * np.pi, n)
+    a0 = np.c_[np.sin(tilt) * np.cos(az), np.sin(tilt) * np.sin(az), np.cos(tilt)]
+    a1 = a0 + np.where(rng.random((n, 1)) < 0.5, 1.0, 0.03) * rng.normal(size=(n, 3))
+    a1[a1[:, 2] < 0.05, 2] = 0.05
+    a1 /= np.linalg.norm(a1, axis=1)[:, None]
+    b, c = rng.normal(0, 1.0, n), rng.normal(0, 1.0, n)
+    corners, _ = flute_polytope(tool, 0.01)
+    worst = -np.inf
+    for k in range(n):
+        full = np.concatenate([_posed(c0[k:k + 1], a0[k:k + 1], np.ones(1), corners)[0],
+                               _posed(c1[k:k + 1], a1[k:k + 1], np.ones(1), corners)[0]])
+        res_c = full[:, 2] - b[k] * full[:, 0] - c[k] * full[:, 1]
+        a = np.quantile(res_c, rng.uniform(0.02, 0.5))  # a plane through the hull's lower part
+        w = rng.dirichlet(np.full(len(full), 0.02), 4000)
+        X = np.concatenate([w @ full, full])
+        X = X[X[:, 2] - b[k] * X[:, 0] - c[k] * X[:, 1] <= a]
+        r = flute_reach(b[k:k + 1], c[k:k + 1], np.array([a]), c0[k:k + 1], c1[k:k + 1], a0[k:k + 1], a1[k:k + 1],
+                        R, tool.flute_length)[0]
+        lo, hi = np.minimum(c0[k], c1[k])[:2], np.maximum(c0[k], c1[k])[:2]
+        out = np.maximum(np.maximum(lo - X[:, :2], X[:, :2] - hi), 0).max(axis=1)  # Chebyshev distance to the box
+        worst = max(worst, float((out - r).max(initial=-np.inf)))
+    assert worst <= 1e-9
+    assert worst > -0.5  # the bound is not loose everywhere
