@@ -402,19 +402,22 @@ def plane_clips(c0: np.ndarray, c1: np.ndarray, a0: np.ndarray, a1: np.ndarray, 
     A plane fitted over a plan rectangle (the move's box widened by ``rho``;
     :func:`_fit_planes`: least-squares slope of the stock map's nodes, lifted
     to the highest node plus one cell times ``1 + |b| + |c|`` for what lies
-    between nodes, ``-inf`` where no stock is under it) is valid for the move
-    when the part of the move's flute hull under it lies inside that rectangle
-    (``reach``: from the cylinder's lowest residual per axial height, the
-    move's direction against the plane and its axis turn; the move's length
-    costs nothing, the box already spans it). The rectangle of flutes at the
-    ball's level (``rho = R + turn * lever``) is tried first; where its plane
-    fails the test, the whole reach (always valid); then, for moves whose
-    flutes still reach under their plane, up to ``rounds``
-    tighter fits. The stock map (initial stock) bounds the in-process stock
-    from above. Measured: a level clip at the highest stock kept flute corners
-    on 64 % of the 4k-step benchmark's moves, one plane over the whole reach
-    kept 3,497 flute hulls at 16k steps (the slope at the midpoint alone: 5k,
-    it has no neighbours at an allowance stock's rim); these planes: 1 and 1,321.
+    between nodes, ``-inf`` where no stock is under it) bounds the stock in
+    that rectangle; it is valid for the move when the rectangle holds every
+    point of the move's flute hull that can be in the stock. The whole reach
+    (``R + |t_xy| flute + turn * lever``) does; so does the reach
+    (:func:`flute_reach`) of the hull's part under the highest stock in a valid
+    rectangle (three range-maximum rounds), and the reach of its part under a
+    plane fitted over a valid rectangle (up to ``rounds`` refits, for the moves
+    whose flutes still reach under their plane). The stock map (initial stock)
+    bounds the in-process stock from above. A first version fitted over the
+    flutes' ball-level footprint and checked only that the hull's part under
+    the plane stayed there: a pillar of stock just outside rose above that
+    plane into the flutes (test). Measured: a level clip at the highest stock
+    kept flute corners on 64 % of the 4k-step benchmark's moves, one plane over
+    the whole reach kept 3,497 flute hulls at 16k steps (the slope at the
+    midpoint alone: 5k, it has no neighbours at an allowance stock's rim);
+    these planes: 0 and 787.
     """
     s = np.maximum(np.hypot(a0[:, 0], a0[:, 1]), np.hypot(a1[:, 0], a1[:, 1]))
     turn = np.arccos(np.clip(np.einsum("ij,ij->i", a0, a1), -1, 1))
