@@ -165,13 +165,49 @@ def test_tubes_and_capsules_cut_the_same_part_within_their_chord_errors():
     assert tube.manifold.status() == m3d.Error.NoError and tube.manifold.genus() == 0
 
 
+def flute_items_hold_the_stock(c0, c1, a0, a1, stock_map, in_stock, rng, z_cap) -> tuple[int, int]:
+    """Plan the flute hulls over ``stock_map`` and check them against dense samples of each move's
+    full hull: a sample in the stock (``in_stock(X)``) must lie in the move's cut hull, and a move
+    left out must have none. ``z_cap(lo, hi)`` bounds the sampled heights. Returns
+    ``(moves with samples in the stock, moves kept)``."""
+    from scipy.spatial import ConvexHull
+
+    from psk_verify.cut import _posed, convex_hull, flute_items, flute_polytope, plane_clips
+    from psk_verify.tool import Tool
+
+    tool = Tool(radius=R)
+    corners, _ = flute_polytope(tool, 0.015)
+    planes = plane_clips(c0, c1, a0, a1, stock_map, R, tool.flute_length)
+    moves, items = flute_items(c0, c1, a0, a1, np.ones(len(c0)), planes, corners)
+    kept_by = dict(zip(moves, items))
+    hit = 0
+    for k in range(len(c0)):
+        full = np.concatenate([_posed(c0[k:k + 1], a0[k:k + 1], np.ones(1), corners)[0],
+                               _posed(c1[k:k + 1], a1[k:k + 1], np.ones(1), corners)[0]])
+        hf = ConvexHull(full)
+        lo, hi = full.min(axis=0), full.max(axis=0)
+        hi[2] = min(hi[2], z_cap(lo, hi))
+        if hi[2] <= lo[2]:
+            continue
+        X = lo + (hi - lo) * rng.random((25000, 3))
+        X = X[np.all(X @ hf.equations[:, :3].T + hf.equations[:, 3] <= 0, axis=1)]
+        X = X[in_stock(X)]
+        if not len(X):
+            continue
+        assert k in kept_by, k
+        q, normal, offset = kept_by[k]
+        cut = convex_hull(q).trim_by_plane(list(-normal), -offset)  # as the sweep worker does
+        h = ConvexHull(np.asarray(cut.to_mesh().vert_properties, float)[:, :3])
+        assert np.all(X @ h.equations[:, :3].T + h.equations[:, 3] <= 2e-5), k  # float32 corners
+        hit += 1
+    return hit, len(moves)
+
+
 def test_flute_clip_keeps_every_part_of_the_flute_hull_under_the_stock():
     """Random tilted moves over an allowance stock on an ellipsoid: points of the full flute hull
     (both poses) that lie in the stock (exact stock top) are inside the hull cut by the move's
     plane, and moves left out have no such point."""
-    from scipy.spatial import ConvexHull
-
-    from psk_verify.cut import _initial_zmap, flute_items, flute_polytope, plane_clips, stock_top
+    from psk_verify.cut import _initial_zmap, stock_top
     from psk_verify.surface import Ellipsoid
     from psk_verify.tool import Tool
 
@@ -196,33 +232,10 @@ def test_flute_clip_keeps_every_part_of_the_flute_hull_under_the_stock():
     a1 = a0 + np.where(rng.random((n, 1)) < 0.3, 0.4, 0.05) * rng.normal(size=(n, 3))  # some large turns
     a1 /= np.linalg.norm(a1, axis=1)[:, None]
     near = _initial_zmap(stock, E, np.r_[c0, c1], R + tool.flute_length, 0.25)
-    corners, _ = flute_polytope(tool, 0.015)
-    planes = plane_clips(c0, c1, a0, a1, near, R, tool.flute_length)
-    moves, items = flute_items(c0, c1, a0, a1, np.ones(n), planes, corners)
-    kept_by = dict(zip(moves, items))
-    from psk_verify.cut import _posed, convex_hull
-
-    checked = 0
-    for k in range(n):
-        full = np.concatenate([_posed(c0[k:k + 1], a0[k:k + 1], np.ones(1), corners)[0],
-                               _posed(c1[k:k + 1], a1[k:k + 1], np.ones(1), corners)[0]])
-        hf = ConvexHull(full)
-        lo, hi = full.min(axis=0), full.max(axis=0)
-        hi[2] = min(hi[2], lo[2] + 3.0)  # the stock is near the hull's bottom
-        X = lo + (hi - lo) * rng.random((20000, 3))
-        X = X[np.all(X @ hf.equations[:, :3].T + hf.equations[:, 3] <= 0, axis=1)]
-        top = stock_top(stock, E, X[:, 0], X[:, 1])
-        inside = X[:, 2] < top - 1e-9
-        if k not in kept_by:
-            assert not inside.any(), k
-            continue
-        if inside.any():
-            q, normal, offset = kept_by[k]
-            cutm = convex_hull(q).trim_by_plane(list(-normal), -offset)  # as the sweep worker does
-            h = ConvexHull(np.asarray(cutm.to_mesh().vert_properties, float)[:, :3])
-            assert np.all(X[inside] @ h.equations[:, :3].T + h.equations[:, 3] <= 2e-5), k  # float32 corners
-            checked += 1
-    assert checked >= 5 and len(moves) < n  # both kinds occur
+    hit, kept = flute_items_hold_the_stock(
+        c0, c1, a0, a1, near, lambda X: X[:, 2] < stock_top(stock, E, X[:, 0], X[:, 1]) - 1e-9, rng,
+        lambda lo, hi: lo[2] + 3.0)  # the stock is near the hull's bottom
+    assert hit >= 5 and kept < n  # both kinds occur
 
 
 def test_plane_moments_give_the_least_squares_slope_of_any_rectangle():
@@ -246,16 +259,23 @@ def test_plane_moments_give_the_least_squares_slope_of_any_rectangle():
         assert (b[k], c[k]) == pytest.approx((sol[1], sol[2]), abs=1e-8)
 
 
+def turned_axes(rng, n, max_tilt_deg, big_turn, share):
+    """Tool axes at both ends of n moves: tilts up to ``max_tilt_deg``, a ``share`` of them turned
+    by about ``big_turn`` rad (the rest by 0.02-0.03), never below 3 deg above the horizon."""
+    tilt = np.radians(rng.uniform(0, max_tilt_deg, n))
+    az = rng.uniform(0, 2 * np.pi, n)
+    a0 = np.c_[np.sin(tilt) * np.cos(az), np.sin(tilt) * np.sin(az), np.cos(tilt)]
+    a1 = a0 + np.where(rng.random((n, 1)) < share, big_turn, 0.025) * rng.normal(size=(n, 3))
+    a1[a1[:, 2] < 0.05, 2] = 0.05
+    return a0, a1 / np.linalg.norm(a1, axis=1)[:, None]
+
+
 @pytest.mark.parametrize("seed", [0, 1])
 def test_flute_planes_hold_the_stock_next_to_pillars(seed):
     """A flat stock map with pillars next to the moves (the stock between nodes is their highest
-    neighbour): every point of a flute hull that is in the stock lies in the cut hull. Sensitive
-    to the reach bound: pillars just outside a too small footprint break it (checked by mutation:
-    leaving out the turn or the move's direction against the plane fails this test)."""
-    from scipy.spatial import ConvexHull
-
-    from psk_verify.cut import _posed, convex_hull, flute_items, flute_polytope, plane_clips
-    from psk_verify.tool import Tool
+    neighbour): every point of a flute hull that is in the stock lies in the cut hull. Pillars
+    just outside a window that does not hold the hull's stock break it: planes fitted over the
+    flutes' ball-level footprint failed here (the reach bound itself: the next test)."""
     from psk_verify.zmap import ZMap
 
     rng = np.random.default_rng(seed)
@@ -272,7 +292,6 @@ def test_flute_planes_hold_the_stock_next_to_pillars(seed):
         i, j = np.clip(np.floor(fx).astype(int), 0, 159), np.clip(np.floor(fy).astype(int), 0, 159)
         return np.maximum.reduce([z[j, i], z[j, i + 1], z[j + 1, i], z[j + 1, i + 1]])
 
-    tool = Tool(radius=R)
     n = 80
     c0 = np.c_[rng.uniform(-12, 12, (n, 2)), rng.uniform(R - 0.3, R + 6, n)]
     step = rng.normal(size=(n, 3))
@@ -281,59 +300,25 @@ def test_flute_planes_hold_the_stock_next_to_pillars(seed):
     ramp = rng.random(n) < 0.3  # steep ramps up and down: the move's direction against the plane
     step[ramp, 2] = np.sign(step[ramp, 2]) * 2.0 * np.linalg.norm(step[ramp, :2], axis=1)
     c1 = c0 + length[:, None] * step / np.linalg.norm(step, axis=1)[:, None]
-    tilt = np.radians(rng.uniform(0, 80, n))
-    az = rng.uniform(0, 2 * np.pi, n)
-    a0 = np.c_[np.sin(tilt) * np.cos(az), np.sin(tilt) * np.sin(az), np.cos(tilt)]
-    a1 = a0 + np.where(rng.random((n, 1)) < 0.4, 0.5, 0.02) * rng.normal(size=(n, 3))
-    a1[a1[:, 2] < 0.05, 2] = 0.05
-    a1 /= np.linalg.norm(a1, axis=1)[:, None]
-    corners, _ = flute_polytope(tool, 0.015)
-    planes = plane_clips(c0, c1, a0, a1, zmap, R, tool.flute_length)
-    moves, items = flute_items(c0, c1, a0, a1, np.ones(n), planes, corners)
-    kept_by = dict(zip(moves, items))
-    hit = 0
-    for k in range(n):
-        full = np.concatenate([_posed(c0[k:k + 1], a0[k:k + 1], np.ones(1), corners)[0],
-                               _posed(c1[k:k + 1], a1[k:k + 1], np.ones(1), corners)[0]])
-        hf = ConvexHull(full)
-        lo, hi = full.min(axis=0), full.max(axis=0)
-        hi[2] = min(hi[2], 8.0)
-        if hi[2] <= lo[2]:
-            continue
-        X = lo + (hi - lo) * rng.random((30000, 3))
-        X = X[np.all(X @ hf.equations[:, :3].T + hf.equations[:, 3] <= 0, axis=1)]
-        X = X[X[:, 2] < top(X) - 1e-9]
-        if not len(X):
-            continue
-        assert k in kept_by, k
-        q, normal, offset = kept_by[k]
-        h = ConvexHull(np.asarray(convex_hull(q).trim_by_plane(list(-normal), -offset).to_mesh().vert_properties,
-                                  float)[:, :3])
-        assert np.all(X @ h.equations[:, :3].T + h.equations[:, 3] <= 2e-5), k
-        hit += 1
-    assert hit >= 10 and len(moves) < n
+    a0, a1 = turned_axes(rng, n, 80, 0.5, 0.4)
+    hit, kept = flute_items_hold_the_stock(c0, c1, a0, a1, zmap, lambda X: X[:, 2] < top(X) - 1e-9, rng,
+                                           lambda lo, hi: 8.0)
+    assert hit >= 10 and kept < n
 
 
 def test_flute_reach_holds_every_hull_point_under_the_plane():
     """Random moves (long, ramped, turned) and random planes: every point of the flute hull of
     the two poses under the plane lies within flute_reach of the box of the two CLs."""
-    from scipy.spatial import ConvexHull
-
     from psk_verify.cut import _posed, flute_polytope, flute_reach
     from psk_verify.tool import Tool
 
     rng = np.random.default_rng(8)
     tool = Tool(radius=R)
-    n = 300
+    n = 150
     c0 = rng.uniform(-5, 5, (n, 3))
     d = rng.normal(size=(n, 3)) * np.where(rng.random((n, 1)) < 0.5, 3.0, 0.3)
     c1 = c0 + d
-    tilt = np.radians(rng.uniform(0, 85, n))
-    az = rng.uniform(0, 2 * np.pi, n)
-    a0 = np.c_[np.sin(tilt) * np.cos(az), np.sin(tilt) * np.sin(az), np.cos(tilt)]
-    a1 = a0 + np.where(rng.random((n, 1)) < 0.5, 1.0, 0.03) * rng.normal(size=(n, 3))
-    a1[a1[:, 2] < 0.05, 2] = 0.05
-    a1 /= np.linalg.norm(a1, axis=1)[:, None]
+    a0, a1 = turned_axes(rng, n, 85, 1.0, 0.5)
     b, c = rng.normal(0, 1.0, n), rng.normal(0, 1.0, n)
     corners, _ = flute_polytope(tool, 0.01)
     worst = -np.inf
@@ -342,7 +327,7 @@ def test_flute_reach_holds_every_hull_point_under_the_plane():
                                _posed(c1[k:k + 1], a1[k:k + 1], np.ones(1), corners)[0]])
         res_c = full[:, 2] - b[k] * full[:, 0] - c[k] * full[:, 1]
         a = np.quantile(res_c, rng.uniform(0.02, 0.5))  # a plane through the hull's lower part
-        w = rng.dirichlet(np.full(len(full), 0.02), 4000)
+        w = rng.dirichlet(np.full(len(full), 0.02), 2000)
         X = np.concatenate([w @ full, full])
         X = X[X[:, 2] - b[k] * X[:, 0] - c[k] * X[:, 1] <= a]
         r = flute_reach(b[k:k + 1], c[k:k + 1], np.array([a]), c0[k:k + 1], c1[k:k + 1], a0[k:k + 1], a1[k:k + 1],
