@@ -738,7 +738,7 @@ def _posed(c: np.ndarray, axes: np.ndarray, scale: np.ndarray, corners: np.ndarr
 def _union_sweep(args) -> dict:
     """Worker: the union of the ball's tube pieces and the flutes' swept hulls, in path order, as arrays.
 
-    ``items``: ``("tube", Q)`` (polyline, :func:`psk_verify.sweep.tube_mesh` with
+    ``items``: ``("tube", (Q, start_cap))`` (polyline, :func:`psk_verify.sweep.tube_mesh` with
     ``spec``) or ``("hull", (corners, normal, offset))`` (convex hull of posed
     corners cut to ``normal . x <= offset``, :func:`flute_items`).
     """
@@ -748,8 +748,9 @@ def _union_sweep(args) -> dict:
     err = 0.0
     for kind, data in items:
         if kind == "tube":
-            V, F = sweep.tube_mesh(data, spec)
-            err = max(err, sweep.tube_error(data, V, spec))
+            Q, start_cap = data
+            V, F = sweep.tube_mesh(Q, spec, start_cap)
+            err = max(err, sweep.tube_error(Q, V, spec))
             tree.add(m3d.Manifold(m3d.Mesh(vert_properties=np.ascontiguousarray(V, np.float32),
                                            tri_verts=np.ascontiguousarray(F, np.uint32))))
         else:
@@ -892,8 +893,9 @@ def start_sweep_unions(ball_pts: np.ndarray, pieces: list[tuple[int, int]], spec
     :func:`submit_flute_hulls` are unioned in runs of their own. Union is
     commutative and associative: the split changes only rounding.
     """
-    items = [(int(ball_pos[s]), ("tube", ball_pts[s:e + 1]), 2 * spec.sides * (e - s + 2 * spec.cap_steps))
-             for s, e in pieces]
+    # a piece that starts where the previous one ended closes with a flat ring (tube_mesh)
+    items = [(int(ball_pos[s]), ("tube", (ball_pts[s:e + 1], k == 0 or pieces[k - 1][1] != s)),
+              2 * spec.sides * (e - s + 2 * spec.cap_steps)) for k, (s, e) in enumerate(pieces)]
     total = sum(it[2] for it in items)
     if workers is None:
         workers = max(1, min(mp.cpu_count(), 8))

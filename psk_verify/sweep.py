@@ -177,8 +177,16 @@ def split_pieces(P: np.ndarray, spec: TubeSpec) -> list[tuple[int, int]]:
     return out
 
 
-def tube_mesh(Q: np.ndarray, spec: TubeSpec) -> tuple[np.ndarray, np.ndarray]:
-    """Vertices (n, 3) and outward triangles (f, 3) of the tube around the polyline ``Q`` (m >= 2)."""
+def tube_mesh(Q: np.ndarray, spec: TubeSpec, start_cap: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices (n, 3) and outward triangles (f, 3) of the tube around the polyline ``Q`` (m >= 2).
+
+    ``start_cap=False`` closes the start with the flat first ring instead of a
+    hemisphere: for a piece that starts where the previous one ended, whose
+    band and end cap already hold the ball there to within the chord error
+    (the disk lies in that ball; where it shows, it is within the chord error
+    of the sweep). Half the caps of a split path, ~1,000 triangles each at
+    R = 2.5 mm and chord 0.015 mm.
+    """
     m = len(Q)
     K = spec.sides
     r = spec.radius
@@ -200,7 +208,10 @@ def tube_mesh(Q: np.ndarray, spec: TubeSpec) -> tuple[np.ndarray, np.ndarray]:
     verts = [rings.reshape(-1, 3)]
     nxt = m * K
     lat, _ = _cap_unit(K, spec.cap_steps)
-    for end, sign in ((0, -1.0), (m - 1, 1.0)):
+    if not start_cap:  # the first ring as a flat fan facing -n_0
+        k = np.arange(1, K - 1)
+        faces.append(np.stack([np.zeros_like(k), k + 1, k], -1))
+    for end, sign in ((0, -1.0), (m - 1, 1.0)) if start_cap else ((m - 1, 1.0),):
         prev = idx[end]
         for la in lat[1:]:
             ring = Q[end] + r * (math.cos(la) * (cph[:, None] * U[end] + sph[:, None] * W[end]) + sign * math.sin(la) * N[end])

@@ -84,13 +84,15 @@ def test_pieces_cover_the_path_once_and_split_at_sharp_turns():
     assert set(sharp) <= {s for s, _ in pcs}
 
 
-def test_tube_union_is_inscribed_and_within_its_stated_chord_error():
+@pytest.mark.parametrize("flat_starts", [False, True])
+def test_tube_union_is_inscribed_and_within_its_stated_chord_error(flat_starts):
+    """Also with every piece after the first closed by its flat first ring (as the cut builds them)."""
     P = wavy_path()
     spec = sweep.tube_spec(R, 0.015)
     rng = np.random.default_rng(1)
     parts, err = [], 0.0
-    for s, e in sweep.split_pieces(P, spec):
-        V, F = sweep.tube_mesh(P[s:e + 1], spec)
+    for k, (s, e) in enumerate(sweep.split_pieces(P, spec)):
+        V, F = sweep.tube_mesh(P[s:e + 1], spec, start_cap=not flat_starts or k == 0)
         err = max(err, sweep.tube_error(P[s:e + 1], V, spec))
         # inscribed: every surface point within R of the path (exact distances)
         X = surface_samples(V, F, 2, rng)
