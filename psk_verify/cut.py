@@ -780,7 +780,7 @@ class ManifoldCut:
     cut_face: np.ndarray  # (F,) bool: the face was made by the tool
     volume_before: float
     volume_after: float
-    n_capsules: int
+    n_pieces: int  # swept pieces unioned: capsules, or tube pieces and flute hulls
     workers: int
     skipped: int  # capsules that reach no stock
     seconds: float
@@ -903,7 +903,7 @@ def start_sweep_unions(ball_pts: np.ndarray, pieces: list[tuple[int, int]], spec
         workers = 1
     job = _UnionJob(_sweep_runs(items, spec, 1 if workers == 1 else workers * jobs_per_worker, batch), workers,
                     _union_sweep)
-    job.n_capsules = len(items)
+    job.n_pieces = len(items)
     job.sweep_args = (spec, batch, jobs_per_worker)
     submit_flute_hulls(job, flute_pos, flute_hulls)
     return job
@@ -917,7 +917,7 @@ def submit_flute_hulls(job: _UnionJob, flute_pos, flute_hulls) -> None:
     items = [(int(p), ("hull", q), 2 * len(q[0])) for p, q in zip(flute_pos, flute_hulls)]
     n_jobs = 1 if job.pool is None or len(items) < 64 else job.workers * per
     job.submit(_sweep_runs(items, spec, n_jobs, batch))
-    job.n_capsules += len(items)
+    job.n_pieces += len(items)
 
 
 def start_capsule_unions(c0: np.ndarray, c1: np.ndarray, cutter: np.ndarray, *,
@@ -950,7 +950,7 @@ def start_capsule_unions(c0: np.ndarray, c1: np.ndarray, cutter: np.ndarray, *,
     jobs = [(c0[a:b], c1[a:b], a0[a:b], a1[a:b], sc[a:b], cz[a:b], cutter, batch)
             for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
     job = _UnionJob(jobs, workers)
-    job.n_capsules = K
+    job.n_pieces = K
     return job
 
 
@@ -983,7 +983,7 @@ def finish_manifold_cut(stock: m3d.Manifold, job: _UnionJob) -> ManifoldCut:
     if job.pool is not None:
         for o in outs:
             peaks[o["pid"]] = max(peaks.get(o["pid"], 0.0), o["peak_rss_mb"])
-    return ManifoldCut(result, v, f, cut_face, float(stock.volume()), float(result.volume()), job.n_capsules,
+    return ManifoldCut(result, v, f, cut_face, float(stock.volume()), float(result.volume()), job.n_pieces,
                        job.workers, sum(o["skipped"] for o in outs), time.perf_counter() - job.t0,
                        tuple(sorted(peaks.values())), max((o.get("tube_error", 0.0) for o in outs), default=0.0))
 
@@ -1003,8 +1003,8 @@ def manifold_cut(stock: m3d.Manifold, c0: np.ndarray, c1: np.ndarray, cutter: np
 
     The capsules are split into contiguous runs, unioned in worker processes
     (default all cores, when there are at least ``min_parallel``), ``batch`` at
-    a time and then as a tree (:func:`_union_capsules`); the parent subtracts the runs' unions from the stock in one
-    ``batch_boolean(Subtract)``. Union is commutative and associative, so the
+    a time and then as a tree (:func:`_union_capsules`); the parent subtracts the runs' unions from the stock
+    one at a time (:func:`finish_manifold_cut`). Union is commutative and associative, so the
     split changes nothing but rounding. :func:`start_capsule_unions` and
     :func:`finish_manifold_cut` are the two halves, for callers that work
     while the unions run.
