@@ -51,6 +51,36 @@ def _signed_distance(surface, points: np.ndarray, block: int = 100_000):
 
 
 # ----------------------------------------------------------------------------- gouge per move
+def _piece_lower_bound(pa, pb, da, db, na, nb, convex: bool) -> np.ndarray:
+    """Lower bound of the signed distance on the chords ``pa -> pb`` from its ends' values and normals.
+
+    Always the Lipschitz bound ``(d_a + d_b - L) / 2`` (d is 1-Lipschitz). On a
+    ``convex`` surface also the tangent bound: ``max(d, 0)`` is convex, with
+    gradient n at a point outside, so on the chord ``max(d, 0) >= m = max(d_a +
+    n_a.(x - p_a), d_b + n_b.(x - p_b))``, smallest at an end or where the two
+    lines cross; where ``m > 0`` the chord is outside and ``d >= m``. For a move almost parallel to the surface (every
+    finishing pass) it stays within the sagitta of the true minimum, where the
+    Lipschitz bound is short by half the chord: the bisection stops after a few
+    rounds instead of refining every 0.5 mm move to 0.02 mm.
+    """
+    L = np.linalg.norm(pb - pa, axis=1)
+    lb = 0.5 * (da + db - L)
+    if not convex:
+        return lb
+    D = pb - pa
+    al = np.einsum("ij,ij->i", na, D)  # slope of the tangent line from a, per unit of the chord parameter
+    be = np.einsum("ij,ij->i", nb, D)
+    f1 = lambda s: da + s * al  # noqa: E731
+    f2 = lambda s: db - (1.0 - s) * be  # noqa: E731
+    m = np.minimum(np.maximum(f1(0.0), f2(0.0)), np.maximum(f1(1.0), f2(1.0)))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        sx = (db - be - da) / (al - be)
+    inside = np.isfinite(sx) & (sx > 0.0) & (sx < 1.0)
+    m = np.where(inside, np.minimum(m, f1(np.where(inside, sx, 0.0))), m)
+    # max(d, 0) >= m; so d >= m wherever m > 0 (the whole chord is then outside); m <= 0 bounds nothing
+    return np.where((da > 0) & (db > 0) & (m > 0), np.maximum(lb, m), lb)
+
+
 def gouge_attribution(motion, surface, radius: float, gouge_tol: float, *, resolution: float = 1e-4,
                       initial_samples: int = 8, max_rounds: int = 40) -> tuple[np.ndarray, np.ndarray]:
     """Which moves bring the ball centre closer to the design surface than ``R - gouge_tol``.
@@ -84,12 +114,15 @@ def gouge_attribution(motion, surface, radius: float, gouge_tol: float, *, resol
     d0, _, _ = surface.surface_signed_distance(motion.steps.cl_workpiece[:1])
     best = np.full(N, np.inf)
     best[0] = float(np.asarray(d0)[0])
+    convex = bool(getattr(surface, "convex", False))
     if N > 1:
         P = motion.between(steps, fracs).cl_workpiece
-        d = _signed_distance(surface, P)[0].reshape(N - 1, k + 1)
+        d, _, n = _signed_distance(surface, P)
+        d = d.reshape(N - 1, k + 1)
+        n = n.reshape(N - 1, k + 1, 3)
         P = P.reshape(N - 1, k + 1, 3)
         np.minimum.at(best, np.arange(1, N), d.min(axis=1))
-        # intervals (move, fa, fb, da, db, pa, pb)
+        # intervals (move, fa, fb, da, db, pa, pb, na, nb)
         mv = np.repeat(np.arange(1, N), k)
         fa = np.tile(fr[:-1], N - 1)
         fb = np.tile(fr[1:], N - 1)
@@ -97,22 +130,24 @@ def gouge_attribution(motion, surface, radius: float, gouge_tol: float, *, resol
         db = d[:, 1:].ravel()
         pa = P[:, :-1].reshape(-1, 3)
         pb = P[:, 1:].reshape(-1, 3)
+        na = n[:, :-1].reshape(-1, 3)
+        nb = n[:, 1:].reshape(-1, 3)
         for _ in range(max_rounds):
-            L = np.linalg.norm(pb - pa, axis=1)
-            lb = 0.5 * (da + db - L)
+            lb = _piece_lower_bound(pa, pb, da, db, na, nb, convex)
             wit = best[mv]
             need = np.where(wit < thr, lb < wit - resolution, lb < thr) & (fb - fa > 1e-12)
             if not np.any(need):
                 break
-            mv, fa, fb, da, db, pa, pb = (x[need] for x in (mv, fa, fb, da, db, pa, pb))
+            mv, fa, fb, da, db, pa, pb, na, nb = (x[need] for x in (mv, fa, fb, da, db, pa, pb, na, nb))
             fm = 0.5 * (fa + fb)
             pm = motion.between(mv, fm).cl_workpiece
-            dm = _signed_distance(surface, pm)[0]
+            dm, _, nm = _signed_distance(surface, pm)
             np.minimum.at(best, mv, dm)
             mv = np.r_[mv, mv]
             fa, fb = np.r_[fa, fm], np.r_[fm, fb]
             da, db = np.r_[da, dm], np.r_[dm, db]
             pa, pb = np.r_[pa, pm], np.r_[pm, pb]
+            na, nb = np.r_[na, nm], np.r_[nm, nb]
     depth = R - best
     return best < thr, depth
 

@@ -261,6 +261,9 @@ class Surface(ABC):
     """
 
     kind: ClassVar[str] = ""
+    convex: ClassVar[bool] = False
+    """True when ``surface_signed_distance``, where positive, is the distance to a convex
+    set (then ``max(d, 0)`` is convex: its tangent planes bound it from below)."""
 
     @property
     @abstractmethod
@@ -351,6 +354,7 @@ class Ellipsoid(Surface):
 
     semi_axes: tuple[float, float, float] = (25.0, 50.0, 20.0)
     kind: ClassVar[str] = "ellipsoid"
+    convex: ClassVar[bool] = True  # outside, the distance to the (convex) solid ellipsoid
 
     def __post_init__(self):
         e = tuple(float(x) for x in np.asarray(self.semi_axes, float).reshape(-1))
@@ -632,6 +636,7 @@ class Plane(Surface):
     extent: tuple[tuple[float, float], tuple[float, float]] = ((-50.0, -50.0), (50.0, 50.0))
     depth: float = 10.0
     kind: ClassVar[str] = "plane"
+    convex: ClassVar[bool] = True  # d = z, linear
 
     def __post_init__(self):
         ext = np.asarray(self.extent, float)

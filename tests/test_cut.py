@@ -413,3 +413,52 @@ def test_flute_lever_covers_every_flute_point_that_reaches_the_stock():
     assert np.all(need <= lever + 1e-9)
     old = np.clip(top - centres[:, 2], 0.0, fl)  # the vertical gap, as used before
     assert np.any(need > old + 0.5)
+
+
+def test_tangent_bound_holds_on_convex_surfaces_and_cuts_the_bisection():
+    """The convex tangent bound never exceeds the true minimum on a chord (dense exact samples,
+    chords near, along and through an ellipsoid), and on a tangential finishing raster the
+    attribution needs far fewer distance evaluations than with the Lipschitz bound alone, with
+    the same verdicts."""
+    from psk_verify.deviation import _piece_lower_bound
+
+    E = Ellipsoid((25.0, 50.0, 20.0))
+    rng = np.random.default_rng(4)
+    n = 3000
+    pa = rng.uniform([-30, -50, -5], [30, 50, 30], (n, 3))
+    pb = pa + rng.normal(0, 3.0, (n, 3))
+    da, _, na = E.surface_signed_distance(pa)
+    db, _, nb = E.surface_signed_distance(pb)
+    lb = _piece_lower_bound(pa, pb, da, db, na, nb, True)
+    s = np.linspace(0, 1, 201)
+    X = pa[:, None] + s[None, :, None] * (pb - pa)[:, None]
+    dmin = E.surface_signed_distance(X.reshape(-1, 3))[0].reshape(n, -1).min(axis=1)
+    assert np.all(lb <= dmin + 1e-9)
+    lip = _piece_lower_bound(pa, pb, da, db, na, nb, False)
+    assert np.mean(lb > lip + 1e-6) > 0.3  # tighter on many chords
+
+    # a finishing raster on the crown: the same flags and depths, fewer evaluations
+    xs = np.arange(-6.0, 6.01, 0.5)
+    rows = []
+    for k, y in enumerate(np.arange(-4.0, 4.01, 1.0)):
+        x = xs if k % 2 == 0 else xs[::-1]
+        z, _ = E.height(x, np.full_like(x, y))
+        _, _, nn = E.surface_signed_distance(np.c_[x, np.full_like(x, y), z])
+        rows.append(np.c_[x, np.full_like(x, y), z] + (R - 0.02 * (k == 3)) * nn)  # one pass 0.02 too deep
+    mo = motion_from_cl(np.concatenate(rows))
+    calls = {}
+
+    class Counting:
+        def __init__(self, convex):
+            self.convex = convex
+            calls[convex] = 0
+
+        def surface_signed_distance(self, p):
+            calls[self.convex] += len(p)
+            return E.surface_signed_distance(p)
+
+    g1, d1 = gouge_attribution(mo, Counting(True), R, 0.01)
+    g0, d0 = gouge_attribution(mo, Counting(False), R, 0.01)
+    assert np.array_equal(g1, g0) and g1.any() and not g1.all()
+    assert np.allclose(d1, d0, atol=1e-4)  # both within the resolution of the true depth
+    assert calls[True] * 3 < calls[False]
