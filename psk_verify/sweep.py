@@ -6,9 +6,11 @@ unioning those overlaps is most of a capsule cut's cost. A tube around a run of
 the path has one surface: rings of ``K`` corners on the ball at every path
 point, in the plane through it normal to the path (the bisector of the two
 segments at an interior point), consecutive rings joined by triangle bands,
-each end closed by a polygonal hemisphere. Its pieces overlap only where passes
-do. Measured on the 4k-step benchmark: the ball's sweep unions in 2.7 s in one
-process against ~15 s for the capsules (hulls 7 s, unions 8 s).
+the end closed by a polygonal hemisphere, the start too unless the previous
+piece ended there (then by the flat first ring: :func:`tube_mesh`). Pieces
+overlap only where passes do. Measured on the 4k-step benchmark: the ball's
+sweep unions in 2.7 s in one process against ~15 s for the capsules (hulls
+7 s, unions 8 s); ~1.4 s with the flat starts.
 
 Inscribed: every corner lies on a ball of radius ``r`` about a path point; a
 band triangle has its corners on two consecutive balls, so it lies in their
