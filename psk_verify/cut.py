@@ -1157,7 +1157,7 @@ def body_contacts(motion, tool: Tool, zmap: ZMap, path_pts: np.ndarray, owner: n
             np.maximum.at(pen[body], step_of[cand[ki]], depth)
         s, e = seg_start[a], seg_start[b]
         if e > s:
-            zmap.cut_segments(path_pts[s:e], path_pts[s + 1:e + 1], R)
+            zmap.cut_segments(path_pts[s:e], path_pts[s + 1:e + 1], R, continues=s > 0)
             if outer_max is None:
                 zmax_global = max(np.max(zmap.z), outer_top)
     return pen, zmap

@@ -32,13 +32,15 @@ __all__ = [
 ]
 
 
-def capsule_bottom(px, py, c0, c1, radius):
+def capsule_bottom(px, py, c0, c1, radius, start_ball=True):
     """Lowest z of the capsule ``seg(c0, c1) (+) ball(radius)`` on vertical lines.
 
     ``px, py`` (...,) broadcast with ``c0, c1`` (..., 3). Returns z (...,), ``+inf``
     where the line misses the capsule. Exact: the capsule is the union of the
     two end balls and the finite cylinder, and a lowest point on an end disk
-    lies inside an end ball.
+    lies inside an end ball. ``start_ball`` (bool, or broadcast with the
+    segments): where False the ball at ``c0`` is left out (a path's previous
+    segment, which ended there, has it).
     """
     px = np.asarray(px, float)
     py = np.asarray(py, float)
@@ -46,10 +48,14 @@ def capsule_bottom(px, py, c0, c1, radius):
     c1 = np.asarray(c1, float)
     R2 = float(radius) ** 2
     out = np.full(np.broadcast_shapes(px.shape, c0.shape[:-1]), np.inf)
-    for c in (c0, c1):
+    start = np.asarray(start_ball, bool)
+    for c, use in ((c0, start), (c1, True)):
+        if use is not True and not use.any():
+            continue
         r2 = (px - c[..., 0]) ** 2 + (py - c[..., 1]) ** 2
         z = c[..., 2] - np.sqrt(np.maximum(R2 - r2, 0.0))
-        out = np.where(r2 <= R2, np.minimum(out, z), out)
+        hit = r2 <= R2 if use is True or use.all() else (r2 <= R2) & use
+        out = np.where(hit, np.minimum(out, z), out)
     d = c1 - c0
     L = np.linalg.norm(d, axis=-1)
     Ls = np.where(L > 0, L, 1.0)
@@ -153,18 +159,22 @@ class ZMap:
         return ZMap(self.x0, self.y0, self.g, self.z.copy())
 
     def cut_segments(self, c0: np.ndarray, c1: np.ndarray, radius: float, chunk_cells: int = 250_000,
-                     threads: int | None = None) -> None:
+                     threads: int | None = None, continues: bool = False) -> None:
         """Lower the field by the capsules ``seg(c0[k], c1[k]) (+) ball(radius)`` (in place).
 
         Vectorized over segments in chunks whose windows hold about
         ``chunk_cells`` nodes (a dozen float64 temporaries each: 250k nodes
         measured 17 % faster than 4M, and 30 MB instead of 0.5 GB); the order of
-        the segments does not matter (min).
+        the segments does not matter (min). A segment that starts where the one
+        before it ended skips its start ball (that one's end ball, over the same
+        nodes, is the same set: the field is bit-identical); ``continues``: the
+        first segment starts where the last one of the previous call ended.
         """
         c0 = np.atleast_2d(np.asarray(c0, float))
         c1 = np.atleast_2d(np.asarray(c1, float))
         if len(c0) == 0:
             return
+        start_ball = np.r_[not continues, np.any(c0[1:] != c1[:-1], axis=1)]
         lo = np.minimum(c0, c1)[:, :2] - radius
         hi = np.maximum(c0, c1)[:, :2] + radius
         ix0 = np.clip(np.ceil((lo[:, 0] - self.x0) / self.g), 0, self.nx).astype(int)
@@ -192,7 +202,7 @@ class ZMap:
                 jy = iy0[sl, None, None] + np.arange(H)[None, :, None]
                 inside = (jx < ix1[sl, None, None]) & (jy < iy1[sl, None, None])
                 zb = capsule_bottom(self.x0 + self.g * jx, self.y0 + self.g * jy, c0[sl, None, None, :],
-                                    c1[sl, None, None, :], radius)
+                                    c1[sl, None, None, :], radius, start_ball[sl, None, None])
                 hit = inside & np.isfinite(zb)
                 found[k] = ((np.broadcast_to(jy, hit.shape) * self.nx + np.broadcast_to(jx, hit.shape))[hit], zb[hit])
 

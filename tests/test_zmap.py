@@ -79,3 +79,19 @@ def test_cut_does_not_depend_on_threads_or_chunks():
     a.cut_segments(P[:-1], P[1:], 2.5, threads=1)
     b.cut_segments(P[:-1], P[1:], 2.5, chunk_cells=20_000, threads=2)
     assert np.array_equal(a.z, b.z) and (a.z < 5.0).any()
+
+
+def test_joined_segments_skip_their_start_balls_without_changing_the_map():
+    rng = np.random.default_rng(6)
+    P = np.cumsum(rng.normal(0, 0.4, (40, 3)), axis=0) + [0, 0, 3.0]
+    base = ZMap(-8.0, -8.0, 0.05, np.full((321, 321), 5.0))
+    whole, parts = base.copy(), base.copy()
+    for k in range(len(P) - 1):  # each capsule alone: both balls
+        whole.cut_segments(P[k:k + 1], P[k + 1:k + 2], 2.5)
+    parts.cut_segments(P[:20], P[1:21], 2.5)  # joined within a call and across calls
+    parts.cut_segments(P[20:-1], P[21:], 2.5, continues=True)
+    assert np.array_equal(whole.z, parts.z) and (whole.z < 5.0).any()
+    # without the first segment's start ball the map differs: the flag is honoured
+    skipped = base.copy()
+    skipped.cut_segments(P[:-1], P[1:], 2.5, continues=True)
+    assert not np.array_equal(skipped.z, whole.z)
