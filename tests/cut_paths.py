@@ -30,3 +30,15 @@ def flat_raster(x0, x1, y_levels, spacing, z):
         x = xs if k % 2 == 0 else xs[::-1]
         rows.append(np.c_[x, np.full_like(x, y), np.full_like(x, z)])
     return np.concatenate(rows)
+
+
+def surface_raster(surface, xs, ys, offset):
+    """Zig-zag passes over ``surface`` at plan positions ``xs`` along x, one pass per y in ``ys``:
+    ball centres ``offset(k)`` along the design normal above the surface point (pass k)."""
+    rows = []
+    for k, y in enumerate(ys):
+        x = xs if k % 2 == 0 else xs[::-1]
+        z, _ = surface.height(x, np.full_like(x, y))
+        _, _, n = surface.surface_signed_distance(np.c_[x, np.full_like(x, y), z])
+        rows.append(np.c_[x, np.full_like(x, y), z] + offset(k) * n)
+    return np.concatenate(rows)

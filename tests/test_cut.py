@@ -12,7 +12,7 @@ from psk_verify.tolerances import Tolerances
 from psk_verify.tool import Tool
 from psk_verify.zmap import ZMap, capsule_bottom
 
-from .cut_paths import flat_raster, motion_from_cl
+from .cut_paths import flat_raster, motion_from_cl, surface_raster
 
 R = 2.5
 PLANE = Plane(((-40.0, -40.0), (40.0, 40.0)), 10.0)
@@ -245,14 +245,7 @@ def test_tilted_shank_clears_a_normal_finishing_allowance():
 
 def test_methods_agree_on_an_ellipsoid_patch():
     E = Ellipsoid((25.0, 50.0, 20.0))
-    xs = np.arange(-3.0, 3.01, 0.5)
-    rows = []
-    for k, y in enumerate(np.arange(-2.0, 2.01, 1.0)):
-        x = xs if k % 2 == 0 else xs[::-1]
-        z, _ = E.height(x, np.full_like(x, y))
-        _, _, n = E.surface_signed_distance(np.c_[x, np.full_like(x, y), z])
-        rows.append(np.c_[x, np.full_like(x, y), z] + R * n)
-    cl = np.concatenate(rows)
+    cl = surface_raster(E, np.arange(-3.0, 3.01, 0.5), np.arange(-2.0, 2.01, 1.0), lambda k: R)
     res = simulate_cut(motion_from_cl(cl), E, Tool(radius=R), Stock(allowance=0.3), Tolerances(), workers=1)
     assert not res.gouge.any() and res.max_gouge_mm < 1e-4
     # the straight chord between two CLs on a convex cap dips ~p^2/(8 rho) ~ 0.001 mm: the z-map sees
@@ -438,14 +431,8 @@ def test_tangent_bound_holds_on_convex_surfaces_and_cuts_the_bisection():
     assert np.mean(lb > lip + 1e-6) > 0.3  # tighter on many chords
 
     # a finishing raster on the crown: the same flags and depths, fewer evaluations
-    xs = np.arange(-6.0, 6.01, 0.5)
-    rows = []
-    for k, y in enumerate(np.arange(-4.0, 4.01, 1.0)):
-        x = xs if k % 2 == 0 else xs[::-1]
-        z, _ = E.height(x, np.full_like(x, y))
-        _, _, nn = E.surface_signed_distance(np.c_[x, np.full_like(x, y), z])
-        rows.append(np.c_[x, np.full_like(x, y), z] + (R - 0.02 * (k == 3)) * nn)  # one pass 0.02 too deep
-    mo = motion_from_cl(np.concatenate(rows))
+    mo = motion_from_cl(surface_raster(E, np.arange(-6.0, 6.01, 0.5), np.arange(-4.0, 4.01, 1.0),
+                                       lambda k: R - 0.02 * (k == 3)))  # one pass 0.02 too deep
     calls = {}
 
     class Counting:
