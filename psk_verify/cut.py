@@ -484,12 +484,16 @@ def ball_path(motion, chord_mm: float, max_sub: int = 64) -> tuple[np.ndarray, n
     are exact with one piece.
 
     Returns ``points (M, 3)``, ``axes (M, 3)`` and ``owner (M - 1,)``: segment k
-    (points k..k+1) is part of the move into step ``owner[k]``.
+    (points k..k+1) is part of the move into step ``owner[k]``. A single pose is
+    returned twice, a move of length zero owned by step 0 (so both methods cut
+    the tool there).
     """
     cl = np.asarray(motion.steps.cl_workpiece, float)
     ax = np.asarray(motion.steps.axis, float)
     N = len(cl)
-    if N < 2:
+    if N == 1:  # one pose: a move of length zero into step 0, so that it cuts like any other
+        return np.repeat(cl, 2, axis=0), np.repeat(ax, 2, axis=0), np.zeros(1, int)
+    if N < 1:
         return cl.copy(), ax.copy(), np.zeros(0, int)
     steps = np.arange(1, N)
     mid = motion.between(steps, np.full(N - 1, 0.5)).cl_workpiece
@@ -1367,6 +1371,8 @@ def start_sweep(path_pts: np.ndarray, path_axes: np.ndarray, surface, tool: Tool
     ball_pos = ball_pos[sweep.dedupe(path_pts[ball_pos], 1e-6)]
     spec = sweep.tube_spec(R - used_b, tol.chord_mm - used_b)
     pieces = sweep.split_pieces(path_pts[ball_pos], spec)
+    if not pieces and len(ball_pos):  # the whole path is one point: its tube is the ball there
+        pieces = [(0, 0)]
     # the tubes' unions start now; the flutes are planned meanwhile
     job = start_sweep_unions(path_pts[ball_pos], pieces, spec, ball_pos, workers=workers)
     try:

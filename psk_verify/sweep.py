@@ -107,7 +107,10 @@ def _dirs(Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def ring_normals(Q: np.ndarray) -> np.ndarray:
-    """Ring plane normals: the segment direction at the ends, the bisector of the two segments inside."""
+    """Ring plane normals: the segment direction at the ends, the bisector of the two segments inside
+    (a single point: +z, its tube is the ball)."""
+    if len(Q) == 1:
+        return np.array([[0.0, 0.0, 1.0]])
     T, _ = _dirs(Q)
     N = np.empty((len(Q), 3))
     N[0], N[-1] = T[0], T[-1]
@@ -180,7 +183,8 @@ def split_pieces(P: np.ndarray, spec: TubeSpec) -> list[tuple[int, int]]:
 
 
 def tube_mesh(Q: np.ndarray, spec: TubeSpec, start_cap: bool = True) -> tuple[np.ndarray, np.ndarray]:
-    """Vertices (n, 3) and outward triangles (f, 3) of the tube around the polyline ``Q`` (m >= 2).
+    """Vertices (n, 3) and outward triangles (f, 3) of the tube around the polyline ``Q`` (m >= 1;
+    one point: the ball, the two caps on one ring).
 
     ``start_cap=False`` closes the start with the flat first ring instead of a
     hemisphere: for a piece that starts where the previous one ended, whose

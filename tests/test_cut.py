@@ -449,3 +449,17 @@ def test_tangent_bound_holds_on_convex_surfaces_and_cuts_the_bisection():
     assert np.array_equal(g1, g0) and g1.any() and not g1.all()
     assert np.allclose(d1, d0, atol=1e-4)  # both within the resolution of the true depth
     assert calls[True] * 3 < calls[False]
+
+
+@pytest.mark.parametrize("cl", [[[0.0, 0.0, 0.0]], [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]], ids=["one pose", "a dwell"])
+def test_a_path_of_one_point_cuts_the_tool_there(cl):
+    """A single pose (and a program that never moves) cut the ball and the flutes where they stand:
+    both methods, within their errors, the exact lower hemisphere plus flute cylinder up to the stock top."""
+    box = np.array([[-10.0, -10.0, -5.0], [10.0, 10.0, 5.0]])
+    res = simulate_cut(motion_from_cl(np.array(cl)), PLANE, Tool(radius=R), Stock(box=box), Tolerances(), workers=1)
+    V = 2 / 3 * math.pi * R**3 + math.pi * R * R * 5.0
+    area = 2 * math.pi * R * R + 2 * math.pi * R * 5.0
+    assert V - res.chord_error_mm * area <= res.removed_volume_mm3 <= V + 1e-3
+    assert res.zmap.removed_volume_mm3 == pytest.approx(V, rel=0.005)
+    assert res.machined.status() == m3d.Error.NoError and res.machined.genus() == 0
+    assert res.gouge.all()  # the ball centre on the design plane: R below it
