@@ -78,7 +78,6 @@ __all__ = [
     "scene_geometry_from_case",
     "scene_geometry_for",
     "tool_pieces_from",
-    "default_struts",
     "DEFAULT_CLEARANCE_MM",
 ]
 
@@ -290,14 +289,6 @@ def strut_stages(dmax: float, stage_length: float) -> int | None:
     if not ratio <= MAX_STAGES:  # also inf / nan
         return None
     return max(2, int(np.ceil(ratio - 1e-12)))
-
-
-def default_struts(stroke: tuple[float, float], diameter: float) -> LegStrut | None:
-    """The documented default: stage_length = d_min, stages = max(2, ceil(d_max / d_min));
-    None when that is more than :data:`MAX_STAGES` stages."""
-    dmin, dmax = stroke
-    n = strut_stages(dmax, dmin)
-    return None if n is None else LegStrut(float(diameter), n, float(dmin))
 
 
 def tool_pieces_from(tool, ell: float) -> list[Piece]:

@@ -75,8 +75,8 @@ __all__ = [
 
 
 CLIP_GRID_MM = 0.25
-"""Node spacing of the initial-stock map that bounds the clip heights (``simulate_cut``): half the
-body map's. Its range-maximum table holds ~log2(nx) log2(ny) copies of the map (87 MB at 16k
+"""Node spacing of the initial-stock map the flutes' clip planes are fitted to (``start_sweep``): half
+the body map's. Its range-maximum table holds ~log2(nx) log2(ny) copies of the map (87 MB at 16k
 steps; 0.125 mm would take 0.4 GB for clips ~0.1 mm lower)."""
 
 # ----------------------------------------------------------------------------- stock
@@ -334,7 +334,7 @@ class _Moments:
         return b, c
 
 
-def _fit_planes(c0: np.ndarray, c1: np.ndarray, rho: np.ndarray, stock_map: ZMap, moments: _Moments | None = None,
+def _fit_planes(c0: np.ndarray, c1: np.ndarray, rho: np.ndarray, stock_map: ZMap, moments: _Moments,
                 chunk: int = 64) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Least-squares planes ``z = a + b x + c y`` over the stock map's nodes in each move's box widened
     by ``rho``, lifted to the highest node plus one cell times ``1 + |b| + |c|``: ``(b, c, a)``."""
@@ -348,7 +348,6 @@ def _fit_planes(c0: np.ndarray, c1: np.ndarray, rho: np.ndarray, stock_map: ZMap
     j1 = np.clip(np.ceil((hi[:, 1] - stock_map.y0) / g), 0, ny - 1).astype(int)
     outside = (hi[:, 0] < stock_map.x0) | (hi[:, 1] < stock_map.y0) | \
         (lo[:, 0] > stock_map.x0 + (nx - 1) * g) | (lo[:, 1] > stock_map.y0 + (ny - 1) * g)
-    moments = _Moments(stock_map) if moments is None else moments
     b, c = moments.slopes(i0, i1, j0, j1)
     b, c = b / g, c / g
     Zf = np.where(np.isfinite(stock_map.z), stock_map.z, -np.inf)
@@ -404,7 +403,8 @@ def flute_reach(b, c, a, c0, c1, a0, a1, R: float, flute: float) -> np.ndarray:
 
 
 def plane_clips(c0: np.ndarray, c1: np.ndarray, a0: np.ndarray, a1: np.ndarray, stock_map: ZMap,
-                R: float, flute: float, rounds: int = 3) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                R: float, flute: float, rounds: int = 3,
+                stock_max: RangeMax | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per move a plane ``z = a + b x + c y`` above the stock under the flutes' reach: ``(b, c, a)``.
 
     A plane fitted over a plan rectangle (the move's box widened by ``rho``;
@@ -425,7 +425,8 @@ def plane_clips(c0: np.ndarray, c1: np.ndarray, a0: np.ndarray, a1: np.ndarray, 
     kept flute corners on 64 % of the 4k-step benchmark's moves, one plane over
     the whole reach kept 3,497 flute hulls at 16k steps (the slope at the
     midpoint alone: 5k, it has no neighbours at an allowance stock's rim);
-    these planes: 0 and 787.
+    these planes: 0 and 787. ``stock_max``: the map's :class:`RangeMax`, if the
+    caller has one.
     """
     s = np.maximum(np.hypot(a0[:, 0], a0[:, 1]), np.hypot(a1[:, 0], a1[:, 1]))
     turn = np.arccos(np.clip(np.einsum("ij,ij->i", a0, a1), -1, 1))
@@ -453,7 +454,7 @@ def plane_clips(c0: np.ndarray, c1: np.ndarray, a0: np.ndarray, a1: np.ndarray, 
     idx = np.arange(n)
     zero = np.zeros(n)
     rho = R + s * flute + E
-    top = RangeMax(stock_map)
+    top = RangeMax(stock_map) if stock_max is None else stock_max
     lo = np.minimum(c0, c1)[:, :2]
     hi = np.maximum(c0, c1)[:, :2]
     for _ in range(3):
@@ -1283,10 +1284,10 @@ class CutResult:
     deviation_mm: np.ndarray = field(repr=False)  # (S,) signed deviation (+ above design)
     timings_s: dict = field(default_factory=dict)
     worker_peak_rss_mb: tuple[float, ...] = ()
+    """Peak resident set of each union worker process (MB; empty when the unions ran in-process)."""
     compared_fraction: float = 1.0
     """Share of the machined region where the two methods are compared (design slope within
     ``deviation.ZMAP_MAX_SLOPE_DEG``; steeper parts are the manifold's alone)."""
-    """Peak resident set of each union worker process (MB; empty when the unions ran in-process)."""
 
     def step_reasons(self) -> list[list[str]]:
         """Reason codes per step (SPEC 8): ``gouge``, ``collision:shank-stock``, ``collision:holder-stock``."""
@@ -1378,15 +1379,16 @@ def start_sweep(path_pts: np.ndarray, path_axes: np.ndarray, surface, tool: Tool
     try:
         near = _initial_zmap(stock, surface, path_pts, R + fl, grid)
         reach_pt = R + fl * np.hypot(path_axes[:, 0], path_axes[:, 1])
-        top_pt = RangeMax(near).query(path_pts[:, :2] - reach_pt[:, None], path_pts[:, :2] + reach_pt[:, None])
+        near_max = RangeMax(near)
+        top_pt = near_max.query(path_pts[:, :2] - reach_pt[:, None], path_pts[:, :2] + reach_pt[:, None])
         lever = flute_lever(path_pts, path_axes, top_pt + near.g, R, fl)
         i0, i1, shrink = merge_straight_runs(path_pts, 0.25 * tol.chord_mm, path_axes, lever=lever)
         used_f = float(np.max(shrink, initial=0.0))
         corners, flute_err = flute_polytope(tool, tol.chord_mm - used_f)
         c0, c1, a0, a1 = path_pts[i0], path_pts[i1], path_axes[i0], path_axes[i1]
-        planes = plane_clips(c0, c1, a0, a1, near, R, fl)
+        planes = plane_clips(c0, c1, a0, a1, near, R, fl, stock_max=near_max)
         f_moves, f_items = flute_items(c0, c1, a0, a1, (R - shrink) / R, planes, corners)
-        del near
+        del near, near_max
         submit_flute_hulls(job, [int(i0[k]) for k in f_moves], f_items)
     except BaseException:
         job.abort()
@@ -1415,6 +1417,7 @@ def simulate_cut(motion, surface, tool: Tool, stock: Stock, tolerances: Toleranc
         ``contact_mm``, ``region_margin_mm``, ``body_sample_mm``, ``gouge_resolution_mm``).
     progress : callable, optional
         ``progress(stage, fraction)`` between stages.
+
     Returns
     -------
     CutResult

@@ -36,17 +36,18 @@ __all__ = [
 ]
 
 
-def _signed_distance(surface, points: np.ndarray, block: int = 100_000):
-    """``surface.surface_signed_distance`` in blocks of ``block`` points (bounded temporaries)."""
+def _signed_distance(surface, points: np.ndarray, block: int = 50_000):
+    """``surface.surface_signed_distance`` in blocks of ``block`` points (bounded temporaries), on
+    both cores (each point's value is its own: the same for any blocking)."""
     P = np.asarray(points, float)
-    if len(P) <= block:
-        d, c, n = surface.surface_signed_distance(P)
-        return np.asarray(d, float), np.asarray(c, float), np.asarray(n, float)
     d = np.empty(len(P))
     c = np.empty((len(P), 3))
     n = np.empty((len(P), 3))
-    for s in range(0, len(P), block):
-        d[s:s + block], c[s:s + block], n[s:s + block] = surface.surface_signed_distance(P[s:s + block])
+
+    def rows(a: int, b: int) -> None:
+        d[a:b], c[a:b], n[a:b] = surface.surface_signed_distance(P[a:b])
+
+    for_blocks(rows, len(P), block)
     return d, c, n
 
 

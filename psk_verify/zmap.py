@@ -49,12 +49,12 @@ def capsule_bottom(px, py, c0, c1, radius, start_ball=True):
     R2 = float(radius) ** 2
     out = np.full(np.broadcast_shapes(px.shape, c0.shape[:-1]), np.inf)
     start = np.asarray(start_ball, bool)
-    for c, use in ((c0, start), (c1, True)):
-        if use is not True and not use.any():
+    for c, use in ((c0, start), (c1, None)):  # use: where the ball counts (None: everywhere)
+        if use is not None and not use.any():
             continue
         r2 = (px - c[..., 0]) ** 2 + (py - c[..., 1]) ** 2
         z = c[..., 2] - np.sqrt(np.maximum(R2 - r2, 0.0))
-        hit = r2 <= R2 if use is True or use.all() else (r2 <= R2) & use
+        hit = r2 <= R2 if use is None else (r2 <= R2) & use
         out = np.where(hit, np.minimum(out, z), out)
     d = c1 - c0
     L = np.linalg.norm(d, axis=-1)

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from psk_verify import sweep
+from psk_verify.geometry import point_segment_distance
 from psk_verify.cut import Stock, manifold_cut, sphere_polytope, start_sweep_unions, finish_manifold_cut, stock_manifold
 from psk_verify.surface import Plane
 
@@ -22,12 +23,7 @@ R = 2.5
 
 def polyline_distance(X: np.ndarray, P: np.ndarray) -> np.ndarray:
     """Exact distance of points X (n, 3) to the polyline P (m, 3)."""
-    best = np.full(len(X), np.inf)
-    for a, b in zip(P[:-1], P[1:]):
-        d = b - a
-        t = np.clip((X - a) @ d / max(d @ d, 1e-300), 0.0, 1.0)
-        best = np.minimum(best, np.linalg.norm(X - (a + t[:, None] * d), axis=1))
-    return best
+    return np.min([point_segment_distance(X, a, b) for a, b in zip(P[:-1], P[1:])], axis=0)
 
 
 def surface_samples(V: np.ndarray, F: np.ndarray, per_face: int, rng) -> np.ndarray:
@@ -59,7 +55,6 @@ def wavy_path(n=120, seed=0):
     rng = np.random.default_rng(seed)
     s = np.linspace(0, 30, n)
     P = np.c_[s, 3 * np.sin(s / 5), 2 * np.cos(s / 7)] + 0.01 * rng.standard_normal((n, 3))
-    P[60:] += np.array([0.0, 0.0, 0.0])
     P = np.concatenate([P, P[-1] + np.c_[np.zeros(5), np.linspace(0.5, 2.5, 5), np.zeros(5)]])  # a sharp corner
     return P
 
