@@ -192,7 +192,9 @@ def nearest_feasible_offset(
             return (None if best is None else np.array(best[2:])), cells, True
         k = min(min(batch << (rounds // 16), max_batch), len(los))
         rounds += 1
-        sel = np.argpartition(lb, k - 1)[:k] if k < len(los) else np.arange(len(los))
+        # a stable sort, not argpartition: its choice among equal bounds depends on the
+        # CPU's SIMD kernel, and with it the boxes examined (never the answer)
+        sel = np.argsort(lb, kind="stable")[:k] if k < len(los) else np.arange(len(los))
         rest = np.ones(len(los), bool)
         rest[sel] = False
         lo, hi = los[sel], his[sel]
