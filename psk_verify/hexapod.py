@@ -34,7 +34,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from .parallel import for_blocks
-from .rotations import E_Z, axis_angle, minimal_rotation_from_z, rodrigues
+from .rotations import E_Z, axis_angle, minimal_rotation_from_z, rodrigues, unit_axes
 from .tolerances import DEFAULT_TOLERANCES, Tolerances
 
 __all__ = [
@@ -209,11 +209,14 @@ class Poses:
 def platform_rotation(axis: np.ndarray, twist: float | np.ndarray = 0.0, tol: Tolerances = DEFAULT_TOLERANCES) -> tuple[np.ndarray, np.ndarray]:
     """``M = R(t, twist) M_min(t)`` for unit axes (N, 3); returns (M (N,3,3), reachable (N,)).
 
-    ``t = -t0`` (``1 + t_z <= tol.antipodal``) has no unique minimal rotation:
-    those rows are NaN and ``reachable`` is False (erratum (d)). Asserts
-    ``M t0 = t`` on every reachable row (erratum (a)).
+    The axes are first scaled to unit length (:func:`~psk_verify.rotations.unit_axes`:
+    within ``tol.unit_axis``, else ValueError), so that both the minimal rotation
+    and the twist's Rodrigues matrix about t are rotations. ``t = -t0``
+    (``1 + t_z <= tol.antipodal``) has no unique minimal rotation: those rows
+    are NaN and ``reachable`` is False (erratum (d)); so are non-finite rows.
+    Asserts ``M t0 = t`` on every reachable row (erratum (a)).
     """
-    t = np.asarray(axis, float)
+    t = unit_axes(axis, tol.unit_axis, finite_only=True)
     reachable = (1.0 + t[..., 2]) > tol.antipodal
     tt = np.where(reachable[..., None], t, E_Z)
     M = minimal_rotation_from_z(tt)
@@ -230,6 +233,7 @@ def inverse_kinematics(machine: Machine, cl: np.ndarray, axis: np.ndarray, tol: 
     """Leg lengths for tool poses (CL in H0 (N,3), unit tool axis t (N,3)).
 
     ``A_j = CL + M (A_j^HD + ell e_z)``, ``d_j = |A_j - B_j|`` (eqs 14, 17-20 corrected).
+    Axes within ``tol.unit_axis`` of unit length are normalised (:func:`platform_rotation`).
     """
     cl = np.asarray(cl, float).reshape(-1, 3)
     R, reachable = platform_rotation(np.asarray(axis, float).reshape(-1, 3), machine.twist, tol)

@@ -33,6 +33,7 @@ import numpy as np
 from .constraints import EQ34_PAIRS, LegConstraints, _angle, leg_pair_distances_components
 from .hexapod import Machine, Poses, jacobian_rcond
 from .parallel import for_blocks
+from .rotations import unit_axes
 from .tolerances import DEFAULT_TOLERANCES, Tolerances
 
 __all__ = ["BLOCK", "ProgramKinematics", "evaluate_program"]
@@ -77,10 +78,12 @@ def evaluate_program(
     corrected for the poses, eqs 22-34 for the constraints (eq 34 as printed
     beside the exact leg-pair distances), the scaled Jacobian's reciprocal
     condition number (values below 1e-6 refined by SVD, as in
-    :func:`~psk_verify.hexapod.jacobian_rcond`).
+    :func:`~psk_verify.hexapod.jacobian_rcond`). Axes within ``tol.unit_axis``
+    of unit length are normalised first (:func:`~psk_verify.rotations.unit_axes`;
+    farther off: ValueError), as in :func:`~psk_verify.hexapod.platform_rotation`.
     """
     cl = np.ascontiguousarray(np.asarray(cl, float).reshape(-1, 3))
-    t = np.ascontiguousarray(np.asarray(axis, float).reshape(-1, 3))
+    t = np.ascontiguousarray(unit_axes(np.asarray(axis, float).reshape(-1, 3), tol.unit_axis, finite_only=True))
     if len(cl) != len(t):
         raise ValueError(f"cl has {len(cl)} rows, axis {len(t)}")
     n = len(cl)

@@ -17,6 +17,8 @@ __all__ = [
     "minimal_rotation_from_z",
     "rotation_angle",
     "slerp",
+    "unit_axes",
+    "NonUnitAxisError",
 ]
 
 E_Z = np.array([0.0, 0.0, 1.0])
@@ -32,6 +34,61 @@ def skew(w: np.ndarray) -> np.ndarray:
     out[..., 1, 2] = -w[..., 0]
     out[..., 2, 0] = -w[..., 1]
     out[..., 2, 1] = w[..., 0]
+    return out
+
+
+class NonUnitAxisError(ValueError):
+    """A tool axis whose length is off 1 by more than the tolerance (or zero/not finite).
+
+    ``index`` is the position of the first such row (a tuple over the leading
+    axes; for an (N, 3) array ``index[0]`` is the 0-based step), ``norm`` its length.
+    """
+
+    def __init__(self, index: tuple, norm: float, max_deviation: float):
+        self.index = index
+        self.norm = norm
+        self.max_deviation = max_deviation
+        where = index[0] if len(index) == 1 else index
+        super().__init__(f"tool axis {where}: expected a unit vector with | |t| - 1 | <= {max_deviation:g}, got |t| = {norm:.9g}")
+
+
+_UNIT_EXACT = 8.0 * np.finfo(float).eps
+"""Rows whose length is already within this of 1 are returned bit for bit: dividing
+by |t| leaves a length error of a few ulp, so this makes :func:`unit_axes`
+idempotent (a CL file written at repr precision reads back unchanged)."""
+
+
+def unit_axes(t: np.ndarray, max_deviation: float, *, finite_only: bool = False) -> np.ndarray:
+    """Tool axes (..., 3) scaled to unit length, refusing any that are not unit within ``max_deviation``.
+
+    Every tool axis enters the verifier through here (CL files, the raster, the
+    kinematics' entry points, the twist about the axis): a CL file printed to 6
+    decimals has ``| |t| - 1 |`` up to ~1e-6, which the documented tolerance
+    (``Tolerances.unit_axis``, SPEC 8) accepts, but the minimal rotation of an
+    unnormalised axis is not a rotation (its ``M t0`` misses ``t`` by the length
+    error) and leg lengths would carry it. Rows within the tolerance are divided
+    by their length (the direction is kept, which is the closest unit vector);
+    rows already unit to a few ulp are returned unchanged (``_UNIT_EXACT``).
+
+    A row that is finite but off by more than ``max_deviation`` (or zero) raises
+    :class:`NonUnitAxisError`: refused, never silently repaired. A non-finite row
+    raises too, unless ``finite_only`` is set, in which case it is returned as it
+    is (the kinematics report such a row ``unreachable``).
+    """
+    t = np.asarray(t, dtype=float)
+    n = np.sqrt(np.einsum("...i,...i->...", t, t))
+    finite = np.isfinite(n)
+    bad = ~(np.abs(n - 1.0) <= max_deviation)
+    if finite_only:
+        bad &= finite
+    if np.any(bad):
+        idx = tuple(int(i) for i in np.argwhere(bad)[0])
+        raise NonUnitAxisError(idx, float(n[idx]), max_deviation)
+    fix = finite & (np.abs(n - 1.0) > _UNIT_EXACT)
+    if not np.any(fix):
+        return t
+    out = t.copy()
+    out[fix] = t[fix] / n[fix][..., None]
     return out
 
 

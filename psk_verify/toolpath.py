@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError
+from .rotations import unit_axes
 from .tolerances import DEFAULT_TOLERANCES
 
 __all__ = [
@@ -79,7 +80,11 @@ class Toolpath:
     tool_radius : ball radius R used to build it, or None (CL files).
 
     Arrays are read-only copies. Equality is identity (``eq=False``): compare the
-    arrays explicitly.
+    arrays explicitly. ``axis`` is normalised on construction: every row must be
+    unit within ``Tolerances.unit_axis`` (1e-6, the CL file's tolerance, so a
+    file printed to 6 decimals is accepted) and is divided by its length
+    (:func:`psk_verify.rotations.unit_axes`); a row farther off, zero or not
+    finite raises ``ValueError`` naming the 0-based step.
     """
 
     cl: np.ndarray
@@ -102,6 +107,9 @@ class Toolpath:
             arr = _frozen_array(val, (3,), name)
             if arr.shape[0] != n:
                 raise ValueError(f"{name} has {arr.shape[0]} rows, cl has {n}")
+            if name == "axis":
+                arr = unit_axes(arr, DEFAULT_TOLERANCES.unit_axis)
+                arr.setflags(write=False)
             object.__setattr__(self, name, arr)
         pi = _frozen_array(self.pass_index, (), "pass_index", dtype=np.int64)
         if pi.shape[0] != n:
@@ -378,7 +386,7 @@ def raster(surface, spec: RasterSpec, tool_radius: float) -> Toolpath:
     tau_tt = np.concatenate(tt_l)
     tau_tp = np.cross(n, tau_tt)
     t = tool_axis(tau_tt, tau_tp, n, beta, theta)
-    t /= np.linalg.norm(t, axis=1, keepdims=True)  # already unit; removes rounding
+    t /= np.linalg.norm(t, axis=1, keepdims=True)  # already unit; removes rounding (Toolpath checks it)
     source = (
         f"raster({surface.kind}, feed_axis={fa}, pattern={spec.pattern}, stepover={spec.stepover:g}, "
         f"spacing={spec.spacing:g}, lead_deg={spec.lead_deg:g}, turn_deg={spec.turn_deg:g}, "
