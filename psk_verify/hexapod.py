@@ -34,7 +34,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from .parallel import for_blocks
-from .rotations import E_Z, axis_angle, minimal_rotation_from_z, rodrigues, unit_axes
+from .rotations import E_Z, axis_angle, minimal_rotation_from_z, rodrigues, rotation_angle, unit_axes
 from .tolerances import DEFAULT_TOLERANCES, Tolerances
 
 __all__ = [
@@ -49,6 +49,8 @@ __all__ = [
     "jacobian_rcond",
     "ForwardSolutions",
     "forward_kinematics",
+    "AssemblyCheck",
+    "commanded_assembly",
     "paper_rotation_axis",
     "paper_rotation",
     "paper_eq18_platform_joints",
@@ -312,6 +314,7 @@ def forward_kinematics(
     *,
     threads: int | None = None,
     block: int | None = None,
+    mirror_check: bool = True,
 ) -> ForwardSolutions:
     """Newton on the six leg lengths, batched, with a correct rotation update.
 
@@ -321,7 +324,9 @@ def forward_kinematics(
     rate updates). Steps are capped (|dp| <= dmax/4, |dw| <= 0.5 rad) far from the
     solution. A solve diverges when its residual exceeds the stroke's span or
     keeps growing. The converged pose must have the platform below the base and
-    the tool axis pointing down-to-up (t_z > 0), else it is the mirror mode.
+    the tool axis pointing down-to-up (t_z > 0), else it is the mirror mode;
+    ``mirror_check=False`` drops that test, for solves whose assembly is judged
+    against a known pose instead (:func:`commanded_assembly`).
 
     Solved in blocks of :data:`FK_BLOCK` poses on ``threads`` threads (default:
     every core, :mod:`psk_verify.parallel`); every solve is independent, so
@@ -333,12 +338,12 @@ def forward_kinematics(
     sR = np.asarray(seed_R, float).reshape(-1, 3, 3)
     sp = np.asarray(seed_p, float).reshape(-1, 3)
     if n <= block:
-        return _forward_block(machine, L, sR, sp, tol)
+        return _forward_block(machine, L, sR, sp, tol, mirror_check)
     out = ForwardSolutions(np.empty((n, 3, 3)), np.empty((n, 3)), np.empty(n, bool), np.empty(n, int),
                            np.empty(n), np.empty(n, dtype="<U16"))
 
     def run(a: int, b: int) -> None:
-        part = _forward_block(machine, L[a:b], sR[a:b], sp[a:b], tol)
+        part = _forward_block(machine, L[a:b], sR[a:b], sp[a:b], tol, mirror_check)
         for f in fields(ForwardSolutions):
             getattr(out, f.name)[a:b] = getattr(part, f.name)
 
@@ -351,7 +356,7 @@ FK_BLOCK = 4096
 cores). Every solve is independent, so the blocking changes no value."""
 
 
-def _forward_block(machine, L, seed_R, seed_p, tol) -> ForwardSolutions:
+def _forward_block(machine, L, seed_R, seed_p, tol, mirror_check=True) -> ForwardSolutions:
     n = len(L)
     R = np.array(seed_R, float).reshape(n, 3, 3)
     p = np.array(seed_p, float).reshape(n, 3)
@@ -413,7 +418,7 @@ def _forward_block(machine, L, seed_R, seed_p, tol) -> ForwardSolutions:
     # assembly mode: platform below the base, tool axis with t_z > 0
     t = R[:, :, 2]
     below = p[:, 2] < B[:, 2].min()
-    mirror = converged & ~(below & (t[:, 2] > 0))
+    mirror = converged & ~(below & (t[:, 2] > 0)) if mirror_check else np.zeros(n, bool)
     converged &= ~mirror
     reason[mirror] = "mirror"
     fail = ~converged
@@ -421,6 +426,95 @@ def _forward_block(machine, L, seed_R, seed_p, tol) -> ForwardSolutions:
     p[fail] = np.nan
     resid = np.where(np.isfinite(resid), resid, np.nan)
     return ForwardSolutions(R, p, converged, iters, resid, reason.astype(str))
+
+
+@dataclass(frozen=True)
+class AssemblyCheck:
+    """Forward kinematics of written leg lengths, compared with the commanded poses.
+
+    ``fk`` is the solve (seeded from the commanded pose); the errors are those of
+    the recovered pose against the commanded one, 0 on rows without a commanded
+    pose and NaN where the solve failed (no recovered pose to compare).
+    ``branch`` is True on a row with a commanded pose whose lengths do not
+    reproduce it: the solve failed, or CL or a platform joint lies farther than
+    ``tol.fk_branch_mm`` from its commanded position (reason code ``fk_branch``).
+    """
+
+    fk: ForwardSolutions
+    position_error_mm: np.ndarray  # (N,) |CL_fk - CL_cmd|
+    angle_error: np.ndarray  # (N,) rotation angle of R_fk^T R_cmd, rad
+    pose_error_mm: np.ndarray  # (N,) max(|CL_fk - CL_cmd|, max_j |A_j,fk - A_j,cmd|)
+    branch: np.ndarray  # (N,) bool
+
+
+def commanded_assembly(
+    machine: Machine,
+    lengths: np.ndarray,
+    R_cmd: np.ndarray,
+    p_cmd: np.ndarray,
+    tol: Tolerances = DEFAULT_TOLERANCES,
+    *,
+    threads: int | None = None,
+) -> AssemblyCheck:
+    """The pose the machine takes for the written ``lengths`` (N, 6), checked against the commanded one.
+
+    Why the seed is the commanded pose. A Gough-Stewart platform has up to 40
+    assemblies for one set of leg lengths; the machine takes the one that is
+    *continuous with its motion*: the legs move continuously and the platform
+    follows them, and two assemblies meet only where the leg Jacobian is
+    singular, so the platform can change assembly only by passing through a
+    singular configuration. The program is computed by inverse kinematics from
+    commanded poses; between steps the controller runs the commanded motion
+    (``"pose"`` interpolation: IK along the Cartesian path, so the legs follow
+    the commanded poses), and a commanded motion that passes no singularity
+    keeps the platform on the commanded assembly. So the pose the machine takes
+    at a step is the solution of the written lengths *continuous with the
+    commanded pose*, and Newton started at the commanded pose finds exactly that
+    one (it is the nearest solution; with a non-singular Jacobian Newton
+    converges to it quadratically from the written lengths' rounding error).
+
+    Seeding from the *previous* step's pose (the first build's choice, and
+    genhexkins's) is Newton's basin of attraction, not continuity: after a far
+    or infeasible step Newton converged to another assembly of the same lengths
+    on 1.6 % of 2,937 random far-then-feasible step pairs of the paper machine
+    (136-255 mm away; an independent check found ~10 % on its paths), and
+    the scene and the cut then judged a pose the machine is not commanded to
+    take (issue 19 item 3). The previous pose is not needed: IK is known.
+
+    The check. The recovered pose must put CL and every platform joint within
+    ``tol.fk_branch_mm`` of their commanded positions. It fails (``branch``)
+    where the written lengths do not pin the commanded pose: near a singular
+    configuration, where rounding the lengths to the program's precision moves
+    the solution far or Newton finds no solution nearby, i.e. exactly where a
+    real machine may switch assembly; or where the lengths are not those of the
+    commanded pose at all. Rows without a commanded pose (NaN ``R_cmd``,
+    ``p_cmd`` or ``lengths``: ``unreachable``) are neither solved nor flagged.
+    The assembly is judged by this comparison, not by
+    :func:`forward_kinematics`'s mirror test (platform below the base, t_z > 0):
+    a commanded pose with a horizontal or downward tool (an infeasible step of
+    a steep raster) is reproduced exactly and is not a branch change.
+    """
+    L = np.asarray(lengths, float).reshape(-1, 6)
+    Rc = np.asarray(R_cmd, float).reshape(-1, 3, 3)
+    pc = np.asarray(p_cmd, float).reshape(-1, 3)
+    has = np.isfinite(L).all(axis=1) & np.isfinite(Rc).all(axis=(1, 2)) & np.isfinite(pc).all(axis=1)
+    fk = forward_kinematics(machine, np.where(has[:, None], L, np.nan), Rc, pc, tol, threads=threads, mirror_check=False)
+    good = fk.converged & has
+    Rf = np.where(good[:, None, None], fk.platform2machine, Rc)
+    pf = np.where(good[:, None], fk.platform_origin, pc)
+    Rf, pf = np.nan_to_num(Rf), np.nan_to_num(pf)
+    Rc0, pc0 = np.nan_to_num(Rc), np.nan_to_num(pc)
+    cl_err = np.linalg.norm((pf - machine.ell * Rf[:, :, 2]) - (pc0 - machine.ell * Rc0[:, :, 2]), axis=1)
+    a = machine.platform_joints
+    joint_err = np.linalg.norm((pf - pc0)[:, None, :] + a @ np.swapaxes(Rf - Rc0, 1, 2), axis=-1).max(axis=1)
+    ang = np.where(has, rotation_angle(np.swapaxes(Rf, 1, 2) @ Rc0), 0.0)
+    failed = has & ~fk.converged
+    pose_err = np.maximum(cl_err, joint_err)
+    pos = np.where(failed, np.nan, cl_err)
+    ang = np.where(failed, np.nan, ang)
+    pose_err = np.where(failed, np.nan, pose_err)
+    branch = has & ~(pose_err <= tol.fk_branch_mm)  # NaN (failed) is a branch
+    return AssemblyCheck(fk, pos, ang, pose_err, branch)
 
 
 def _solve6(J: np.ndarray, rhs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -64,6 +64,13 @@ def program_header(result: Result) -> list[str]:
     return cols
 
 
+def _nanmax(values) -> float:
+    """Largest finite value (0.0 when there is none): NaN marks a value not computed."""
+    v = np.asarray(values if values is not None else [], float)
+    v = v[np.isfinite(v)]
+    return float(v.max()) if v.size else 0.0
+
+
 def _column(values: np.ndarray, nd: int, blank: np.ndarray | None = None) -> list[str]:
     """``values`` as fixed-decimal strings (``_fmt``'s format, vectorized): empty where
     not finite or ``blank``, never ``-0.000``."""
@@ -240,8 +247,11 @@ def summary(result: Result) -> dict:
         "forward_kinematics": {
             "converged_steps": int((result.fk.converged & reach).sum()),
             "failed_steps": int((~fk_ok).sum()),
-            "max_position_error_mm": float(result.fk_position_error.max()) if result.steps else 0.0,
-            "max_angle_error_rad": float(result.fk_angle_error.max()) if result.steps else 0.0,
+            "max_position_error_mm": _nanmax(result.fk_position_error),
+            "max_angle_error_rad": _nanmax(result.fk_angle_error),
+            "max_pose_error_mm": _nanmax(result.fk_pose_error),
+            "branch_tolerance_mm": case.tolerances.fk_branch_mm,
+            "seed": "commanded pose",
             "max_iterations": int(result.fk.iterations.max()) if result.steps else 0,
             "leg_length_decimals": LENGTH_DECIMALS,
         },

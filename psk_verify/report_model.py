@@ -307,6 +307,9 @@ def _code_values(result, rows: np.ndarray) -> dict[str, tuple[np.ndarray, str]]:
     for c, name in enumerate(LEG_PAIR_NAMES):
         out[f"leg_leg:{name}"] = (legs[:, c], unit)
     out["singular"] = (np.asarray(result.rcond)[rows], "rcond")
+    fpe = getattr(result, "fk_pose_error", None)
+    if fpe is not None:
+        out["fk_branch"] = (np.asarray(fpe, float)[rows], "mm off the commanded pose (FK of the written lengths)")
     pairs = getattr(scene, "pairs", None)
     dist = getattr(scene, "distance", None)
     if pairs is not None and dist is not None:
@@ -333,6 +336,8 @@ def _bodies(code: str) -> list[str]:
         return ["table"]
     if kind == "gouge":
         return ["ball", "part"]
+    if kind == "fk_branch":
+        return ["platform"]
     return []
 
 

@@ -57,6 +57,16 @@ class Tolerances:
     fk_residual_mm: float = 1.0e-11
     """Forward kinematics stops when every leg length matches to this."""
     fk_max_iterations: int = 50
+    fk_branch_mm: float = 1.0e-4
+    """``fk_branch``: forward kinematics of the leg lengths as written (program.csv,
+    9 decimals), seeded from the commanded pose, must put CL and every platform
+    joint within this of their commanded positions (``hexapod.commanded_assembly``).
+    Far above what the rounding to 9 decimals moves a pose the conditioning check
+    accepts (measured: at most 3e-9 mm on the passing cases, 1.5e-7 mm on the
+    paper-ellipsoid steps with rcond >= 1e-3; the rounding reaches 1e-4 mm near
+    rcond 6e-7), far below the scene's ``gjk_margin_mm`` and the ``gouge_mm``
+    default, so a pose inside it is the commanded pose for every check; the other
+    assemblies of the same lengths found after far steps were 136-255 mm away."""
     gjk_margin_mm: float = 2.0e-3
     """Subtracted from every FCL distance in the scene: FCL's GJK reads curved
     primitives high (optimistic), measured up to 1.3e-3 mm for sphere-ellipsoid and

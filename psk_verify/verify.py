@@ -10,8 +10,11 @@ top to bottom:
 3. inverse kinematics (eqs 14-20, corrected) gives the pose and six leg lengths;
 4. the constraints (eqs 22-35) and the Jacobian's conditioning are checked;
 5. forward kinematics recovers the pose the *program* produces from its leg
-   lengths (as written, to the printed precision): the scene and the cut judge
-   those poses, not the intended ones;
+   lengths (as written, to the printed precision), seeded from the commanded
+   pose so that it finds the assembly the machine is on
+   (:func:`~psk_verify.hexapod.commanded_assembly`); where the written lengths
+   do not reproduce the commanded pose the step gets ``fk_branch``. The scene
+   and the cut judge the recovered poses, not the intended ones;
 6. every failed check becomes a reason code on its step.
 """
 from __future__ import annotations
@@ -25,11 +28,10 @@ import numpy as np
 
 from .case import Case
 from .constraints import EQ34_PAIRS, LEG_PAIRS, LegConstraints, travel_margin
-from .hexapod import ForwardSolutions, Poses, forward_kinematics
+from .hexapod import ForwardSolutions, Poses, commanded_assembly, forward_kinematics
 from .kinematics import evaluate_program
 from .motion import Motion, PoseSamples
 from .progress import NullProgress
-from .rotations import rotation_angle
 from .table import Plan, plan_offsets
 
 __all__ = ["ReasonTable", "Result", "verify", "load_toolpath", "LENGTH_DECIMALS"]
@@ -83,13 +85,14 @@ class Result:
     program_lengths: np.ndarray  # (N, 6) as written to program.csv
     fk: ForwardSolutions
     fk_position_error: np.ndarray  # (N,) |CL_fk - CL| mm (0 where FK failed or unreachable)
-    fk_angle_error: np.ndarray  # (N,) rotation angle between R_fk and R, rad
+    fk_angle_error: np.ndarray  # (N,) rotation angle between R_fk and R, rad (NaN where FK failed)
     reasons: ReasonTable
     part_failures: dict[str, int] = field(default_factory=dict)  # excess, scallop
     scene: Any | None = None
     cut: Any | None = None
     timings: dict[str, float] = field(default_factory=dict)
     notes: tuple[str, ...] = ()
+    fk_pose_error: np.ndarray | None = None  # (N,) max |x_fk - x_cmd| over CL and the platform joints, mm (NaN where FK failed); > fk_branch_mm is ``fk_branch``
 
     @property
     def steps(self) -> int:
@@ -106,13 +109,16 @@ class Result:
     def motion(self) -> Motion:
         """The motion the program produces (FK poses), under the case's interpolation.
 
-        Where forward kinematics failed the commanded pose stands in; a step with
-        no pose at all (``unreachable``) holds the previous step's pose (the zero
-        pose before the first), so later checks always have a pose. Those steps
-        already carry their own reason codes.
+        Where forward kinematics failed, or found a pose off the commanded one
+        (``fk_branch``: the lengths do not pin the pose), the commanded pose
+        stands in; a step with no pose at all (``unreachable``) holds the
+        previous step's pose (the zero pose before the first), so later checks
+        always have a pose. Those steps already carry their own reason codes.
         """
         m = self.case.machine
         good = self.fk.converged & self.poses.reachable
+        if self.fk_pose_error is not None:
+            good &= self.fk_pose_error <= self.case.tolerances.fk_branch_mm
         R = np.where(good[:, None, None], np.nan_to_num(self.fk.platform2machine), np.nan_to_num(self.poses.platform2machine))
         p = np.where(good[:, None], np.nan_to_num(self.fk.platform_origin), np.nan_to_num(self.poses.platform_origin))
         held = ~self.poses.reachable
@@ -158,6 +164,7 @@ def _reason_codes() -> list[str]:
     codes += ["orientation"]
     codes += [f"leg_leg:{j + 1}-{k + 1}" for j, k in LEG_PAIRS]
     codes += ["singular"]
+    codes += ["fk_branch"]
     return codes
 
 
@@ -212,16 +219,15 @@ def verify(
     trav = travel_margin(plan.offsets, case.table.travel)
     timings["kinematics_s"] = time.perf_counter() - t0
 
-    # forward kinematics of the program as written, seeded from the previous step's pose
+    # forward kinematics of the program as written, seeded from the commanded pose
+    # (the assembly the machine is on: hexapod.commanded_assembly says why)
     t0 = time.perf_counter()
     program_lengths = np.round(np.where(reach[:, None], poses.lengths, 0.0), LENGTH_DECIMALS)
-    seed_R = np.concatenate([np.eye(3)[None], R_safe[:-1]])
-    seed_p = np.concatenate([m.platform_origin0[None], np.where(reach[:, None], poses.platform_origin, m.platform_origin0)[:-1]])
-    fk = forward_kinematics(m, np.where(reach[:, None], program_lengths, np.nan), seed_R, seed_p, tol)
-    good = fk.converged & reach
-    cl_fk = np.where(good[:, None], fk.platform_origin - m.ell * np.nan_to_num(fk.platform2machine[:, :, 2]), cl)
-    fk_pos = np.where(good, np.linalg.norm(np.nan_to_num(cl_fk - cl), axis=1), 0.0)
-    fk_ang = np.where(good, rotation_angle(np.swapaxes(np.nan_to_num(fk.platform2machine), 1, 2) @ R_safe), 0.0)
+    p_cmd = np.where(reach[:, None], poses.platform_origin, np.nan)
+    asm = commanded_assembly(m, np.where(reach[:, None], program_lengths, np.nan), R_safe, p_cmd, tol)
+    fk = asm.fk
+    fk_pos = np.where(reach, asm.position_error_mm, 0.0)
+    fk_ang = np.where(reach, asm.angle_error, 0.0)
     timings["forward_kinematics_s"] = time.perf_counter() - t0
 
     # every test is written so that a NaN fails it (``~(margin >= 0)``, not
@@ -244,6 +250,8 @@ def verify(
     flags[:, col : col + 15] = r & ~(lc.capsule_clearance > 0)
     col += 15
     flags[:, col] = reach & ~(rcond >= 1.0 / tol.max_condition)
+    col += 1
+    flags[:, col] = reach & asm.branch
     reasons = ReasonTable(tuple(_reason_codes()), flags)
     notes = []
     if plan.truncated:
@@ -265,6 +273,7 @@ def verify(
         reasons=reasons,
         timings=timings,
         notes=tuple(notes),
+        fk_pose_error=np.where(reach, asm.pose_error_mm, 0.0),
     )
     return _later_checks(result, checks, progress)
 

@@ -143,7 +143,7 @@ def test_long_case_is_thinned_but_keeps_extremes(paper):
     reasons = dataclasses.replace(r.reasons, flags=tile(r.reasons.flags))
     big = dataclasses.replace(
         r, legs=legs, poses=poses, plan=plan, reasons=reasons, cl_machine=tile(r.cl_machine), axis=tile(r.axis), travel=tile(r.travel),
-        rcond=tile(r.rcond), program_lengths=tile(r.program_lengths), fk_position_error=tile(r.fk_position_error), fk_angle_error=tile(r.fk_angle_error),
+        rcond=tile(r.rcond), program_lengths=tile(r.program_lengths), fk_position_error=tile(r.fk_position_error), fk_angle_error=tile(r.fk_angle_error), fk_pose_error=tile(r.fk_pose_error),
         fk=dataclasses.replace(r.fk, **{f.name: tile(getattr(r.fk, f.name)) for f in dataclasses.fields(r.fk) if np.ndim(getattr(r.fk, f.name)) >= 1}),
     )
     n = big.steps
@@ -417,7 +417,7 @@ def _tiled(r, reps):
     return dataclasses.replace(
         r, legs=rep(r.legs), poses=rep(r.poses), plan=rep(r.plan), reasons=dataclasses.replace(r.reasons, flags=tile(r.reasons.flags)), fk=rep(r.fk),
         cl_machine=tile(r.cl_machine), axis=tile(r.axis), travel=tile(r.travel), rcond=tile(r.rcond), program_lengths=tile(r.program_lengths),
-        fk_position_error=tile(r.fk_position_error), fk_angle_error=tile(r.fk_angle_error),
+        fk_position_error=tile(r.fk_position_error), fk_angle_error=tile(r.fk_angle_error), fk_pose_error=tile(r.fk_pose_error),
     )
 
 
