@@ -95,8 +95,9 @@ first_failure_step = 5
     r.assert_outcomes(failed=1)
     out = r.stdout.str()
     assert re.search(r"must_exclude 'singular': occurred: singular \(\d+\)", out)
-    assert "first_failure_step: expected 5, got 0 (singular)" in out
-    assert "first failing steps:" in out and "step 0: singular" in out
+    # every step is also fk_branch: the self-motion means the lengths do not pin the pose
+    assert "first_failure_step: expected 5, got 0 (singular;fk_branch)" in out
+    assert "first failing steps:" in out and "step 0: singular;fk_branch" in out
 
 
 @pytest.mark.parametrize(
