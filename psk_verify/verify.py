@@ -32,6 +32,7 @@ from .hexapod import ForwardSolutions, Poses, commanded_assembly, forward_kinema
 from .kinematics import evaluate_program
 from .motion import Motion, PoseSamples
 from .progress import NullProgress
+from .rotations import unit_axes
 from .table import Plan, plan_offsets
 
 __all__ = ["ReasonTable", "Result", "verify", "load_toolpath", "LENGTH_DECIMALS"]
@@ -202,7 +203,7 @@ def verify(
     tp = toolpath if toolpath is not None else load_toolpath(case, toolpath_override)
     timings["toolpath_s"] = time.perf_counter() - t0
     n = len(tp)
-    axis = np.asarray(tp.axis, float)
+    axis = unit_axes(tp.axis, tol.unit_axis, finite_only=True)  # a Toolpath's already are; any other object's too
     cl_zero = np.asarray(tp.cl, float) + case.workpiece_origin
 
     t0 = time.perf_counter()
