@@ -85,7 +85,7 @@ class Result:
     rcond: np.ndarray  # (N,) scaled Jacobian sigma_min / sigma_max (0 where unreachable)
     program_lengths: np.ndarray  # (N, 6) as written to program.csv
     fk: ForwardSolutions
-    fk_position_error: np.ndarray  # (N,) |CL_fk - CL| mm (0 where FK failed or unreachable)
+    fk_position_error: np.ndarray  # (N,) |CL_fk - CL| mm (0 where unreachable, NaN where FK failed)
     fk_angle_error: np.ndarray  # (N,) rotation angle between R_fk and R, rad (NaN where FK failed)
     reasons: ReasonTable
     part_failures: dict[str, int] = field(default_factory=dict)  # excess, scallop
