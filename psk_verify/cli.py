@@ -1,8 +1,9 @@
 """Command line: a thin ``main(argv) -> int`` over the library.
 
 Exit status: 0 the case verifies; 1 it does not (the outputs say where and
-why); 2 the input is bad (one line on stderr naming file and key or line, and
-nothing written).
+why); 2 the input is bad or the outputs cannot be written (one line on stderr
+naming file and key or line, or the folder and the operating system's reason, and
+nothing written); 128 + N when signal N interrupts the run (see ``EPILOG``).
 """
 from __future__ import annotations
 
@@ -26,22 +27,64 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(EXIT_INPUT)
 
 
+EPILOG = """\
+exit status:
+  0    the case verifies (every step feasible and safe, the part within tolerance)
+  1    it does not (summary.json, program.csv and report.html say where and why)
+  2    bad input, or the outputs cannot be written: one line on stderr naming the
+       file and the key (or 1-based line), and nothing written
+  130  interrupted by SIGINT (Ctrl-C); 128 + N for signal N (SIGTERM 143, SIGHUP 129):
+       the output folder is as it was, or complete if the run had finished
+
+environment:
+  PSK_VERIFY_THREADS=N  threads of the blocked kinematics and forward kinematics
+                        (default: the cores this process may use; results do not
+                        depend on it)
+
+examples:
+  psk-verify run cases/paper-ellipsoid-cap.toml
+  psk-verify run case.toml --toolpath cl.csv --out result --checks scene
+  psk-verify run case.toml --format json --quiet && echo verified
+  psk-verify scene case.toml --step 120 --out step120.glb
+"""
+
+
+SCENE_EPILOG = """\
+exit status:
+  0    the file is written (its step's reason codes are printed: the scene is
+       posed even where a check fails)
+  2    bad input (or --step outside the program), or the file cannot be written:
+       one line on stderr, and nothing written (no temporary file left)
+  130  interrupted by SIGINT; 128 + N for signal N
+
+examples:
+  psk-verify scene cases/paper-ellipsoid-cap.toml --step 0 --out step0.glb
+  psk-verify scene case.toml --toolpath cl.csv --step 57 --out views/step57.stl
+"""
+
+
 def _parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="psk-verify", description="Verify a PSK (hexapod + 3-axis table) milling program.")
-    sub = p.add_subparsers(dest="command", required=True)
-    r = sub.add_parser("run", help="verify one case and write summary.json, program.csv, report.html")
+    from . import __version__
+
+    fmt = argparse.RawDescriptionHelpFormatter
+    p = _Parser(prog="psk-verify", description="Verify a PSK (hexapod + 3-axis table) milling program.", epilog=EPILOG, formatter_class=fmt)
+    p.add_argument("--version", action="version", version=f"psk-verify {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="{run,scene}")
+    r = sub.add_parser("run", help="verify one case and write summary.json, program.csv, report.html", epilog=EPILOG, formatter_class=fmt,
+                       description="Verify one case: kinematics and constraints at every step, then the collision scene and the cut.")
     r.add_argument("case", help="case file (TOML)")
     r.add_argument("--toolpath", help="CL file (CSV x,y,z,i,j,k) replacing the case's toolpath")
-    r.add_argument("--out", help="output folder (default out/<case name>)")
+    r.add_argument("--out", help="output folder (default out/<case name>); replaced as a whole, never a folder holding other files unless --force")
     r.add_argument("--format", action="append", choices=("json", "csv", "html", "stl"), help="write only these (repeatable; default all: summary.json, program.csv, report.html, machined.stl)")
     r.add_argument("--checks", default="scene,cut", help="checks after the kinematics: 'scene,cut' (default), 'scene', 'cut' or 'none'")
-    r.add_argument("--force", action="store_true", help="allow --out to replace a non-empty folder that holds no psk_verify result")
+    r.add_argument("--force", action="store_true", help="write into a --out folder that holds other files too: replace only the files psk_verify wrote there (listed in its .psk_verify marker), leave the rest")
     r.add_argument("--quiet", action="store_true", help="no progress, no console summary (errors still go to stderr)")
-    sc = sub.add_parser("scene", help="write the machine and part at one step as .glb or .stl (kinematics only)")
+    sc = sub.add_parser("scene", help="write the machine and part at one step as .glb or .stl (kinematics only)", epilog=SCENE_EPILOG, formatter_class=fmt,
+                        description="Write the machine, tool and part posed at one step of the program (no scene or cut checks run).")
     sc.add_argument("case", help="case file (TOML)")
-    sc.add_argument("--step", type=int, default=0, help="step number (0-based, as in program.csv)")
+    sc.add_argument("--step", type=int, default=0, help="step number (0-based, as in program.csv; default 0)")
     sc.add_argument("--toolpath", help="CL file replacing the case's toolpath")
-    sc.add_argument("--out", required=True, help="output file, .glb (bodies as named nodes) or .stl (one mesh)")
+    sc.add_argument("--out", required=True, help="output file, .glb (bodies as named nodes) or .stl (one mesh); its folder is created if missing")
     return p
 
 
@@ -69,6 +112,10 @@ def main(argv: list[str] | None = None) -> int:
             return _scene(args)
     except InputError as exc:
         sys.stderr.write(f"psk-verify: error: {exc}\n")
+        return EXIT_INPUT
+    except OSError as exc:  # an operating-system error no reader or writer turned into one line
+        where = exc.filename if exc.filename is not None else "psk-verify"
+        sys.stderr.write(f"psk-verify: error: {where}: {' '.join((exc.strerror or str(exc)).split())}\n")
         return EXIT_INPUT
     except KeyboardInterrupt:
         sys.stderr.write("psk-verify: interrupted (SIGINT); the output folder is as it was (or complete, if the run had finished)\n")
@@ -109,18 +156,18 @@ def _run(args) -> int:
     from .progress import NullProgress, Progress
     from .verify import verify
 
-    from .outputs import check_out_dir
+    from .outputs import check_out_dir, input_files, output_names
 
     case = load_case(args.case)
     out = Path(args.out) if args.out else Path("out") / _safe_name(case.name)
-    check_out_dir(out, args.force)
+    checks = _checks(args.checks)
+    formats = tuple(args.format) if args.format else ("json", "csv", "html", "stl")
+    check_out_dir(out, args.force, names=output_names(formats, cut="cut" in checks), inputs=input_files(case, args.toolpath))
     if not args.quiet:
         for w in case.warnings:
             sys.stderr.write(f"psk-verify: warning: {w}\n")
     progress = NullProgress() if args.quiet else Progress()
-    checks = _checks(args.checks)
     result = verify(case, toolpath_override=args.toolpath, progress=progress, checks=checks)
-    formats = tuple(args.format) if args.format else ("json", "csv", "html", "stl")
     write_outputs(result, out, force=args.force, formats=formats)
     if not args.quiet:
         sys.stdout.write(console_summary(result, out))
@@ -133,16 +180,25 @@ def _scene(args) -> int:
     from .scene import export_scene, write_scene
     from .verify import verify
 
+    from .outputs import check_out_file, input_files
+
     out = Path(args.out)
     if out.suffix.lower() not in (".glb", ".stl"):
         raise InputError("--out", None, f"expected a .glb or .stl file name, got {out.name!r}")
     case = load_case(args.case)
+    check_out_file(out, inputs=input_files(case, args.toolpath))
     result = verify(case, toolpath_override=args.toolpath, checks=())
     if not 0 <= args.step < result.steps:
         raise InputError("--step", None, f"expected a step in 0..{result.steps - 1}, got {args.step}")
     motion = result.motion()
     scene = export_scene(case.scene_geometry, MachineArrays.coerce(case.machine, case.workpiece_origin), motion.steps, args.step)
-    write_scene(scene, out)
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        write_scene(scene, out)
+    except OSError as exc:
+        from .outputs import _output_error
+
+        raise _output_error(out, f"writing {out.name}", exc, f"{out.name} is as it was") from None
     sys.stdout.write(f"{out}: step {args.step} of {case.name} ({'; '.join(result.reasons.step(args.step)) or 'ok'})\n")
     return EXIT_PASS
 
@@ -175,9 +231,11 @@ def _table(headers: list[str], rows: list[list[str]], right: set[int] = frozense
     return [line(headers), "  ".join("-" * w for w in widths)] + [line(r) for r in rows]
 
 
-def console_summary(result, out: Path) -> str:
-    """The run in a few plain-text tables: verdict, worst margins, failures by kind."""
-    from .outputs import summary
+def console_summary(result, out: Path, written: list[str] | None = None) -> str:
+    """The run in a few plain-text tables: verdict, worst margins, failures by kind;
+    last the outputs, exactly those written (``written``, default: as the marker in
+    ``out`` lists them)."""
+    from .outputs import summary, written_outputs
 
     s = summary(result)
     lines = [
@@ -228,7 +286,7 @@ def console_summary(result, out: Path) -> str:
     lines.append(f"  eq 34 (as printed) fails on {eq['literal_fail_steps']} step(s); the true distance on those pairs on {eq['true_fail_steps_same_pairs']} (reported, never decides)")
     for n in s["notes"]:
         lines.append(f"  note: {n}")
-    lines.append(f"  outputs: {out}/ (summary.json, program.csv, report.html{', machined.stl' if result.cut is not None else ''})")
+    lines.append(f"  outputs: {out}/ ({', '.join(written_outputs(out) if written is None else written)})")
     return "\n".join(lines) + "\n"
 
 

@@ -6,7 +6,7 @@ exits with status 2. Everything else is a bug and keeps its traceback.
 """
 from __future__ import annotations
 
-__all__ = ["InputError", "PskError"]
+__all__ = ["InputError", "OutputError", "PskError"]
 
 
 class PskError(Exception):
@@ -32,3 +32,11 @@ class InputError(PskError):
 
     def __str__(self) -> str:  # one line, always
         return " ".join(super().__str__().split())
+
+
+class OutputError(InputError):
+    """The outputs cannot be written where ``--out`` points (a full or read-only file
+    system, no permission, a name too long, a file in the way). SPEC 8 has one status
+    for "the run could not be done as asked", so the CLI treats it like bad input:
+    one line naming the folder and the operating system's reason, exit 2, and the
+    output folder as it was."""

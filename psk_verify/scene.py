@@ -866,6 +866,21 @@ def write_scene(scene, path) -> None:
         data = mesh.export(file_type="stl")
     else:
         raise ValueError(f"unsupported scene format {suffix!r} (use .glb or .stl)")
-    tmp = path.with_name(path.name + ".part")
-    tmp.write_bytes(data)
-    tmp.replace(path)
+    import os
+    import tempfile
+
+    # a unique sibling, removed whatever fails: no ``.part`` is ever left behind
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        mask = os.umask(0o022)
+        os.umask(mask)
+        os.chmod(tmp, 0o666 & ~mask)  # mkstemp makes it 0600; an exported scene is for reading
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
