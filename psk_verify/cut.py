@@ -50,7 +50,7 @@ from .tolerances import DEFAULT_TOLERANCES, Tolerances
 from .tool import Tool
 from .rotations import minimal_rotation_from_z
 from . import sweep
-from .parallel import for_blocks
+from .parallel import for_blocks, forking_quietly, quiet_worker
 from .zmap import RangeMax, ZMap, body_surface_points, dilated_max, posed_points, zmap_sampling_error
 
 __all__ = [
@@ -818,7 +818,8 @@ class _UnionJob:
         self.workers = workers
         if workers > 1 and len(jobs) > 1:
             # forked now, while the parent is small: a worker's resident set is its own work
-            self.pool = mp.get_context("fork").Pool(workers)
+            with forking_quietly():  # workers end quietly on Ctrl-C / SIGTERM (issue 18)
+                self.pool = mp.get_context("fork").Pool(workers, initializer=quiet_worker)
         self.submit(jobs)
 
     def submit(self, jobs: list) -> None:

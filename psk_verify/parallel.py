@@ -9,11 +9,43 @@ single-threaded run (tested).
 """
 from __future__ import annotations
 
+import contextlib
 import os
+import signal
 from concurrent.futures import ThreadPoolExecutor
 from typing import Callable
 
-__all__ = ["default_threads", "for_blocks"]
+__all__ = ["default_threads", "for_blocks", "forking_quietly", "quiet_worker"]
+
+_STOP_SIGNALS = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, n))
+
+
+@contextlib.contextmanager
+def forking_quietly():
+    """Block SIGINT/SIGTERM/SIGHUP in this thread while worker processes are forked,
+    so that none reaches a child before :func:`quiet_worker` has set its handlers
+    (a child inherits the parent's handlers, which raise). Signals that arrive
+    meanwhile are delivered to the parent when the block ends."""
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, _STOP_SIGNALS)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+def quiet_worker() -> None:
+    """Initializer of the cut's worker processes: a worker ends quietly.
+
+    Ctrl-C reaches the whole process group: the worker ignores SIGINT and leaves it
+    to the parent, which stops the pool; SIGTERM (the pool's own ``terminate``, or
+    a ``kill`` of the group) and SIGHUP end it at once by their default action,
+    without a Python traceback (about 50 lines of them per interrupted run before).
+    Then the signals blocked by :func:`forking_quietly` are let through."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    for s in _STOP_SIGNALS:
+        if s != signal.SIGINT:
+            signal.signal(s, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP_SIGNALS)
 
 _POOL: ThreadPoolExecutor | None = None
 _POOL_SIZE = 0
@@ -71,5 +103,10 @@ def for_blocks(fn: Callable[[int, int], None], n: int, block: int, threads: int 
             fn(a, min(a + block, n))
         return
     futures = [_pool(threads).submit(fn, a, min(a + block, n)) for a in starts]
-    for f in futures:
-        f.result()
+    try:
+        for f in futures:
+            f.result()
+    except BaseException:  # an error or Ctrl-C: blocks not yet started are dropped, not run
+        for f in futures:
+            f.cancel()
+        raise
