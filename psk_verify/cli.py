@@ -193,7 +193,8 @@ def _scene(args) -> int:
     motion = result.motion()
     scene = export_scene(case.scene_geometry, MachineArrays.coerce(case.machine, case.workpiece_origin), motion.steps, args.step)
     try:
-        out.parent.mkdir(parents=True, exist_ok=True)
+        if not out.parent.is_dir():
+            out.parent.mkdir(parents=True, exist_ok=True)
         write_scene(scene, out)
     except OSError as exc:
         from .outputs import _output_error

@@ -600,7 +600,8 @@ def write_outputs(
     mode = _prepare_out(out_dir, force, names, inputs)
     step = "creating its parent folder"
     try:
-        out_dir.parent.mkdir(parents=True, exist_ok=True)
+        if not out_dir.parent.is_dir():
+            out_dir.parent.mkdir(parents=True, exist_ok=True)
         _clean_stale(out_dir)
         step = "creating a temporary folder beside it"
         tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.tmp-{os.getpid()}-", dir=out_dir.parent))
