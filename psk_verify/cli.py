@@ -103,9 +103,9 @@ def _raise_interrupted(signum, frame):
 def main(argv: list[str] | None = None) -> int:
     """Run the CLI; returns the exit status (0 pass, 1 fail, 2 bad input; 128 + signal
     number when interrupted, the output folder then being as it was or complete)."""
-    args = _parser().parse_args(argv)
     previous = _install_signal_handlers()
     try:
+        args = _parser().parse_args(argv)
         if args.command == "run":
             return _run(args)
         if args.command == "scene":

@@ -793,7 +793,7 @@ def _exchange(a: Path, b: Path) -> None:
 
 @contextlib.contextmanager
 def _deferred_signals():
-    """Hold SIGINT/SIGTERM until the block ends, then deliver them (main thread only)."""
+    """Hold SIGINT/SIGTERM/SIGHUP until the block ends, then deliver them (main thread only)."""
     import signal
     import threading
 
@@ -801,7 +801,7 @@ def _deferred_signals():
         yield
         return
     got: list[int] = []
-    sigs = [signal.SIGINT, signal.SIGTERM]
+    sigs = [s for s in (signal.SIGINT, signal.SIGTERM, getattr(signal, "SIGHUP", None)) if s is not None]
     old = {s: signal.getsignal(s) for s in sigs}
     for s in sigs:
         signal.signal(s, lambda signum, frame: got.append(signum))
