@@ -639,7 +639,10 @@ def write_outputs(
         except OSError as exc:
             raise _output_error(out_dir, f"writing {step}", exc) from None
         with _deferred_signals():
-            mode = _prepare_out(out_dir, force, names, inputs)  # again: files may have been saved into it meanwhile
+            try:  # again: files may have been saved into it meanwhile
+                mode = _prepare_out(out_dir, force, names, inputs)
+            except InputError as exc:
+                raise type(exc)(exc.file, exc.where, f"{exc.message}; found just before the final move: this run's result was discarded, the folder is as it was") from None
             if mode == "swap":
                 old = _swap_in(tmp, out_dir)
             else:
