@@ -714,3 +714,42 @@ def test_console_lists_exactly_the_outputs_written(tmp_path, formats, checks):
     expected = {"json": "summary.json", "csv": "program.csv", "html": "report.html", "stl": "machined.stl"}
     want = {expected[f] for f in (formats or expected)} - (set() if "cut" in checks else {"machined.stl"})
     assert set(on_disk) == want
+
+
+def test_any_other_os_error_reaching_the_cli_is_one_line(tmp_path, monkeypatch):
+    """The CLI's last net: an OSError no reader or writer turned into a message (here
+    injected into the pipeline) is one line naming its file, exit 2, no traceback."""
+    from psk_verify import verify as verify_module
+
+    def broken(*a, **k):
+        raise PermissionError(errno.EACCES, os.strerror(errno.EACCES), "/some/where/mesh.stl")
+
+    monkeypatch.setattr(verify_module, "verify", broken)
+    case = write_case(tmp_path / "in", cl_case_data(), rows=small_cl_rows(5))
+    res = run_main(["run", case, "--out", tmp_path / "o", "--quiet"])
+    line = _one_error_line(res)
+    assert res.code == 2 and "/some/where/mesh.stl" in line and "Permission denied" in line
+    assert not (tmp_path / "o").exists()
+
+
+def test_blocks_not_started_are_dropped_after_an_error():
+    """Ctrl-C or an error in one block of the thread pool: the blocks not yet started
+    are cancelled, not run to the end before the error reaches the caller."""
+    import threading
+
+    from psk_verify.parallel import for_blocks
+
+    ran = []
+    lock = threading.Lock()
+
+    def fn(a, b):
+        with lock:
+            ran.append(a)
+        if a == 0:
+            raise KeyboardInterrupt
+        time.sleep(0.01)
+
+    with pytest.raises(KeyboardInterrupt):
+        for_blocks(fn, 400, 1, threads=2)
+    time.sleep(1.0)  # uncancelled, the other thread would run ~100 more blocks meanwhile
+    assert len(ran) < 10, len(ran)
