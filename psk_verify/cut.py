@@ -71,6 +71,7 @@ __all__ = [
     "finish_manifold_cut",
     "CutResult",
     "simulate_cut",
+    "mesh_precision_mm",
 ]
 
 
@@ -654,6 +655,41 @@ def _arrays(man: m3d.Manifold) -> dict:
 def _from_arrays(a: dict) -> m3d.Manifold:
     return m3d.Manifold(m3d.Mesh(vert_properties=a["v"], tri_verts=a["f"], run_index=a["run_index"],
                                    run_original_id=a["run_id"]))
+
+
+FLOAT32_UNIT_ROUNDOFF = 2.0**-24
+"""Relative rounding error of one float32 coordinate (half an ulp): manifold3d's ``Mesh``
+carries float32 vertices, and every mesh handed to or taken from it here is one."""
+
+
+def mesh_precision_mm(man: m3d.Manifold, booleans: int = 1, roundings: int = 1) -> float:
+    """How far manifold3d's own arithmetic may have moved a surface of ``man`` (mm).
+
+    Two sources, both from the library, neither from our faceting:
+
+    * **epsilon** of each boolean: Manifold treats features within epsilon as
+      coincident and collapses edges whose removal moves the surface by less
+      (its results are epsilon-valid). manifold3d >= 4 derives it from the
+      operand's immediate bounding box, ``get_precision()`` (relative: float
+      epsilon for a Manifold made from a float32 ``Mesh``) times the box's scale
+      (largest absolute coordinate); 3.x kept an absolute ``get_tolerance()``
+      with a history (manifold PR #1836 removed it). ``booleans``: how many
+      booleans a surface went through (a tree union's depth plus the subtraction).
+    * **float32 storage**: each round trip through a float32 ``Mesh`` rounds
+      every coordinate by at most ``FLOAT32_UNIT_ROUNDOFF`` times its size, a
+      point by ``sqrt(3)`` times that. ``roundings``: how many round trips.
+
+    At 16 mm both are ~2e-6 mm: far below the chord budget, but a test
+    that bounds a manifold number by an analytic one must allow for them.
+    """
+    if man.is_empty():
+        return 0.0
+    scale = float(np.max(np.abs(np.asarray(man.bounding_box(), float))))
+    if hasattr(man, "get_precision"):  # manifold3d >= 4: relative precision
+        eps = float(man.get_precision()) * scale
+    else:  # manifold3d 3.x: absolute tolerance
+        eps = float(man.get_tolerance())
+    return booleans * eps + roundings * math.sqrt(3.0) * FLOAT32_UNIT_ROUNDOFF * scale
 
 
 def _rotations(axes: np.ndarray) -> np.ndarray:

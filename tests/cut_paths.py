@@ -42,3 +42,14 @@ def surface_raster(surface, xs, ys, offset):
         _, _, n = surface.surface_signed_distance(np.c_[x, np.full_like(x, y), z])
         rows.append(np.c_[x, np.full_like(x, y), z] + offset(k) * n)
     return np.concatenate(rows)
+
+
+def faceted_ridge_rise(e, w, r):
+    """How much higher than the true sweep's ridge the manifold cut's ridge can lie.
+
+    The tube facets lie between the ball of radius ``r`` (corners on it) and the ball
+    shrunk by the chord error ``e``, so a ridge at lateral distance ``w`` from the
+    ball centres lies below the shrunk sweep's ridge: ``sqrt(r^2 - w^2) - sqrt((r - e)^2 - w^2)``
+    above the true one, which is more than ``e`` (the two flanks meet at an angle:
+    the ridge rises by about ``e / cos``)."""
+    return float(np.sqrt(r * r - w * w) - np.sqrt((r - e) ** 2 - w * w))

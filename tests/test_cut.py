@@ -5,14 +5,14 @@ import manifold3d as m3d
 import numpy as np
 import pytest
 
-from psk_verify.cut import Stock, ball_path, merge_straight_runs, simulate_cut, sphere_polytope
+from psk_verify.cut import Stock, ball_path, merge_straight_runs, mesh_precision_mm, simulate_cut, sphere_polytope
 from psk_verify.deviation import gouge_attribution
 from psk_verify.surface import Ellipsoid, Plane
 from psk_verify.tolerances import Tolerances
 from psk_verify.tool import Tool
 from psk_verify.zmap import ZMap, capsule_bottom
 
-from .cut_paths import flat_raster, motion_from_cl, surface_raster
+from .cut_paths import faceted_ridge_rise, flat_raster, motion_from_cl, surface_raster
 
 R = 2.5
 PLANE = Plane(((-40.0, -40.0), (40.0, 40.0)), 10.0)
@@ -104,8 +104,16 @@ def test_flat_raster_scallop_is_bounded_by_analytic_from_both_sides():
                        Tolerances(), workers=1)
     h = scallop(s)
     assert h == pytest.approx(0.2087, abs=1e-4)
-    # manifold: faceting only leaves material, so it reads high, by at most its chord error
-    assert h - 1e-5 <= res.manifold.scallop_max_mm <= h + res.chord_error_mm
+    # manifold: faceting only leaves material, so it reads high: its facets lie between the true
+    # ball (corners on it) and the ball shrunk by the chord error e, so the cut ridge lies below the
+    # ridge of the shrunk sweep, e + scallop(s, R - e). That is more than h + e: the ridge rises by
+    # e / cos(flank angle) (0.2262 was read for h + e = 0.2260 with manifold3d 4.0, whose union
+    # keeps other ridge vertices than 3.5's). Plus manifold3d's own epsilon and float32 rounding.
+    e = res.chord_error_mm
+    assert e + scallop(s, R - e) > h + e
+    prec = mesh_precision_mm(res.machined, booleans=math.ceil(math.log2(len(cl))) + 1, roundings=3)
+    assert prec < 1e-4  # far below the faceting it is added to
+    assert h - 1e-5 <= res.manifold.scallop_max_mm <= e + scallop(s, R - e) + prec
     # z-map: exact heights at nodes (the ridge lies on nodes here), never above the truth
     assert h - res.zmap.error_bound_mm <= res.zmap.scallop_max_mm <= h + 1e-9
     assert res.zmap.scallop_max_mm == pytest.approx(h, abs=1e-9)
@@ -149,7 +157,8 @@ def test_too_deep_run_gouges_exactly_those_moves():
     assert np.array_equal(res.gouge, expect)
     assert np.allclose(res.gouge_depth_mm[10:16], 0.3, atol=1e-9)
     assert np.all(res.gouge_depth_mm[~expect] <= 1e-9)
-    assert 0.3 - res.chord_error_mm <= res.max_gouge_mm <= 0.3 + 1e-5
+    prec = mesh_precision_mm(res.machined, booleans=math.ceil(math.log2(len(cl))) + 1, roundings=3)
+    assert 0.3 - res.chord_error_mm <= res.max_gouge_mm <= 0.3 + prec  # the tubes lie inside the true sweep
     assert res.zmap.max_gouge_mm == pytest.approx(0.3, abs=1e-9)
     assert res.step_reasons()[12] == ["gouge"] and res.step_reasons()[9] == []
 
@@ -260,7 +269,11 @@ def test_methods_agree_on_an_ellipsoid_patch():
     assert w == pytest.approx(0.5, abs=0.01)
     bound = w * w / 2 * (1 / R + 1 / 31.25)
     assert scallop(1.0) <= res.zmap.scallop_max_mm <= 1.02 * bound
-    assert res.zmap.scallop_max_mm - 1e-6 <= res.manifold.scallop_max_mm <= res.zmap.scallop_max_mm + res.agreement_bound_mm
+    # the z-map reads exact heights at its nodes (never above the true surface, at most its error below);
+    # the manifold ridge at most faceted_ridge_rise above the truth (not just the chord error), plus its precision
+    rise = faceted_ridge_rise(res.chord_error_mm, w, R)
+    prec = mesh_precision_mm(res.machined, booleans=math.ceil(math.log2(len(cl))) + 1, roundings=3)
+    assert res.zmap.scallop_max_mm - 1e-6 <= res.manifold.scallop_max_mm <= res.zmap.scallop_max_mm + res.zmap.error_bound_mm + rise + prec
     assert res.machined.status() == m3d.Error.NoError and res.machined.genus() == 0
 
 
@@ -313,7 +326,8 @@ def test_bent_legs_interpolation_is_what_gets_cut():
     assert np.array_equal(res.gouge, want)
     assert np.allclose(res.gouge_depth_mm[1:], dip, atol=1e-4)
     assert res.zmap.max_gouge_mm == pytest.approx(dip, abs=0.005)
-    assert dip - res.chord_error_mm - 0.005 <= res.max_gouge_mm <= dip + 1e-5
+    prec = mesh_precision_mm(res.machined, booleans=math.ceil(math.log2(len(pts))) + 1, roundings=3)
+    assert dip - res.chord_error_mm - 0.005 <= res.max_gouge_mm <= dip + prec
 
 
 # ------------------------------------------------------------------ speed-ups that must not change answers

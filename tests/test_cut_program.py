@@ -1,13 +1,17 @@
 """The cut judges the program (FK of the leg lengths), not the intended path: paper cap case."""
+import math
+
 import numpy as np
 import pytest
 
 from psk_verify.case import load_case
-from psk_verify.cut import simulate_cut
+from psk_verify.cut import mesh_precision_mm, simulate_cut
 from psk_verify.deviation import gouge_attribution
 from psk_verify.hexapod import forward_kinematics, leg_jacobian
 from psk_verify.motion import Motion, PoseSamples
 from psk_verify.verify import verify
+
+from .cut_paths import faceted_ridge_rise
 
 CASE = "cases/paper-ellipsoid-cap.toml"
 
@@ -97,7 +101,10 @@ def test_cap_case_cut_has_no_gouge_and_scallop_within_its_curvature_bound(cap):
     R = case.tool.radius
     bound = (s / 2) ** 2 / 2 * (1 / R + 1 / 31.25) + (R - np.sqrt(R * R - 0.25**2))
     assert cut.zmap.scallop_max_mm <= bound + cut.zmap.error_bound_mm
-    assert cut.manifold.scallop_max_mm <= bound + cut.chord_error_mm + cut.zmap.error_bound_mm
+    # the manifold's ridge lies up to faceted_ridge_rise (more than the chord error) above the truth
+    rise = faceted_ridge_rise(cut.chord_error_mm, s / 2, R)
+    prec = mesh_precision_mm(cut.machined, booleans=math.ceil(math.log2(len(mo.steps.cl_workpiece))) + 1, roundings=3)
+    assert cut.manifold.scallop_max_mm <= bound + rise + prec + cut.zmap.error_bound_mm
     assert cut.machined.genus() == 0
 
 
