@@ -53,6 +53,7 @@ class Case:
     tolerances: Tolerances
     expect: dict = field(default_factory=dict)
     warnings: tuple[str, ...] = ()
+    unknown_keys: tuple[str, ...] = ()  # dotted keys nobody reads (each also in ``warnings``)
     document: CaseDocument | None = None
     scene_geometry: Any | None = None  # psk_verify.bodies.SceneGeometry (bodies, meshes, clearance)
 
@@ -165,8 +166,9 @@ def load_case(path: str | Path) -> Case:
     from .bodies import scene_geometry_for  # reads the scene's keys ([machine.spindle], meshes, ...)
 
     case = replace(case, scene_geometry=scene_geometry_for(case))
-    warnings = tuple(f"{doc.file}: unknown key {k} (ignored)" for k in doc.unused_keys())
-    return replace(case, warnings=warnings)
+    unknown = tuple(doc.unused_keys())
+    warnings = tuple(f"{doc.file}: unknown key {k} (ignored)" for k in unknown)
+    return replace(case, warnings=warnings, unknown_keys=unknown)
 
 
 def _expect(root: Section) -> dict:

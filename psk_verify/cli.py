@@ -36,7 +36,7 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--format", action="append", choices=("json", "csv", "html", "stl"), help="write only these (repeatable; default all: summary.json, program.csv, report.html, machined.stl)")
     r.add_argument("--checks", default="scene,cut", help="checks after the kinematics: 'scene,cut' (default), 'scene', 'cut' or 'none'")
     r.add_argument("--force", action="store_true", help="allow --out to replace a non-empty folder that holds no psk_verify result")
-    r.add_argument("--quiet", action="store_true", help="no progress, no console summary (errors still go to stderr)")
+    r.add_argument("--quiet", action="store_true", help="no progress, no console summary (warnings, e.g. unknown case keys, and errors still go to stderr)")
     sc = sub.add_parser("scene", help="write the machine and part at one step as .glb or .stl (kinematics only)")
     sc.add_argument("case", help="case file (TOML)")
     sc.add_argument("--step", type=int, default=0, help="step number (0-based, as in program.csv)")
@@ -114,9 +114,8 @@ def _run(args) -> int:
     case = load_case(args.case)
     out = Path(args.out) if args.out else Path("out") / _safe_name(case.name)
     check_out_dir(out, args.force)
-    if not args.quiet:
-        for w in case.warnings:
-            sys.stderr.write(f"psk-verify: warning: {w}\n")
+    for w in case.warnings:  # also under --quiet: a misspelt key must never pass unseen
+        sys.stderr.write(f"psk-verify: warning: {w}\n")
     progress = NullProgress() if args.quiet else Progress()
     checks = _checks(args.checks)
     result = verify(case, toolpath_override=args.toolpath, progress=progress, checks=checks)
@@ -177,11 +176,12 @@ def _table(headers: list[str], rows: list[list[str]], right: set[int] = frozense
 
 def console_summary(result, out: Path) -> str:
     """The run in a few plain-text tables: verdict, worst margins, failures by kind."""
-    from .outputs import summary
+    from .outputs import summary, verdict_scope
 
     s = summary(result)
+    scope = verdict_scope(s["checks_run"])
     lines = [
-        f"{s['case']}: {s['verdict'].upper()}",
+        f"{s['case']}: {s['verdict'].upper()}" + (f" {_dash()} {scope}" if scope else ""),
         f"  {s['steps']} steps, {s['failed_steps']} failed; planner {s['planner']}, interpolation {s['interpolation']}; "
         f"table {s['table']['moves']} move(s), offsets {_vec(s['table']['offset_min'])} .. {_vec(s['table']['offset_max'])} mm",
     ]
@@ -230,6 +230,15 @@ def console_summary(result, out: Path) -> str:
         lines.append(f"  note: {n}")
     lines.append(f"  outputs: {out}/ (summary.json, program.csv, report.html{', machined.stl' if result.cut is not None else ''})")
     return "\n".join(lines) + "\n"
+
+
+def _dash() -> str:
+    """An em dash where stdout can encode it (a C-locale terminal may not), else a hyphen."""
+    try:
+        "\u2014".encode(getattr(sys.stdout, "encoding", None) or "ascii")
+        return "\u2014"
+    except (UnicodeEncodeError, LookupError):
+        return "-"
 
 
 def _vec(v) -> str:

@@ -28,9 +28,10 @@ import numpy as np
 from . import __version__
 from .constraints import EQ34_PAIRS, LEG_PAIRS, closest_pair
 from .errors import InputError
-from .verify import LENGTH_DECIMALS, Result
+from .verify import ALL_CHECKS, LENGTH_DECIMALS, Result
 
-__all__ = ["program_header", "write_program_csv", "summary", "write_outputs", "check_out_dir", "MARKER"]
+__all__ = ["program_header", "write_program_csv", "summary", "write_outputs", "check_out_dir", "MARKER",
+           "RUNTIME_DEPENDENCIES", "dependency_versions", "verdict_scope"]
 
 MARKER = ".psk_verify"
 PROGRAM_COLUMNS = ["step", "x", "y", "z", "i", "j", "k", "dx", "dy", "dz", "d1", "d2", "d3", "d4", "d5", "d6", "ok", "reasons"]
@@ -165,6 +166,41 @@ def _finite(x: Any) -> Any:
     return x
 
 
+RUNTIME_DEPENDENCIES = ("numpy", "python-fcl", "trimesh", "manifold3d", "jinja2", "plotly", "scipy")
+"""The distributions psk_verify runs on: pyproject.toml's ``dependencies`` (a test keeps them equal)."""
+
+
+def dependency_versions() -> dict[str, str | None]:
+    """Installed version of every runtime dependency (package metadata; ``None`` if absent).
+
+    summary.json's ``run`` records them: the cut's numbers move between manifold3d
+    releases by up to its faceting (4.0 moved a ridge vertex by 4.5 um), so a result
+    names the libraries that produced it."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    out: dict[str, str | None] = {}
+    for name in RUNTIME_DEPENDENCIES:
+        try:
+            out[name] = version(name)
+        except PackageNotFoundError:
+            out[name] = None
+    return out
+
+
+def verdict_scope(checks_run) -> str:
+    """What a verdict does not cover, in words: ``""`` when every check ran, else
+    e.g. ``"kinematics only; scene and cut not run"`` or ``"cut not run"``.
+
+    The console, the report and the plugin all say it next to the verdict, so that a
+    PASS of the kinematics alone never reads as "every step is feasible and safe"."""
+    ran = [c for c in ALL_CHECKS if c in set(checks_run)]
+    missing = [c for c in ALL_CHECKS if c not in ran]
+    if not missing:
+        return ""
+    text = " and ".join(missing) + " not run"
+    return f"{ran[0]} only; {text}" if len(ran) == 1 else text
+
+
 def summary(result: Result) -> dict:
     """summary.json's content (SPEC 8 fields and more); deterministic except ``run``."""
     case = result.case
@@ -209,6 +245,7 @@ def summary(result: Result) -> dict:
         "case": case.name,
         "case_file": str(case.path),
         "verdict": result.verdict,
+        "checks_run": list(result.checks_run),
         "steps": result.steps,
         "failed_steps": int(len(failed)),
         "failures": dict(sorted(failures.items())),
@@ -282,6 +319,7 @@ def summary(result: Result) -> dict:
     out["run"] = {
         "psk_verify_version": __version__,
         "python": sys.version.split()[0],
+        "dependencies": dependency_versions(),
         "timings_s": {k: round(v, 3) for k, v in result.timings.items()},
         "scene_timing": _finite(scene_timing),
         "note": "this field alone varies between identical runs",

@@ -27,6 +27,12 @@ directories run), ``--psk-out DIR`` (keep each case's outputs: ``summary.json``,
 ``program.csv``, ``report.html`` and ``expect.txt``, the comparison, in
 ``DIR/<case name>/``).
 
+Unknown case keys (a misspelt ``clearence``) fail the item, naming them, unless the
+case sets ``[expect] allow_unknown_keys = true``; then they are shown as warnings.
+The plugin registers its marks (:data:`MARKERS`). With pytest-html active (optional,
+``--html PAGE``), each case item's row links to its report.html; without
+``--psk-out`` the outputs are then kept in ``PAGE-cases/<case name>/`` beside the page.
+
 Fixtures and helpers for users' own tests: :func:`psk_case` (a fixture returning a
 function ``path -> Result``, cached per session), :func:`machine_variants`
 (``@machine_variants("cases/variants")`` parametrizes a test's
@@ -43,6 +49,7 @@ import glob
 import inspect
 import math
 import tomllib
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable
@@ -65,6 +72,8 @@ __all__ = [
     "check_case",
     "machine_variants",
     "find_cases",
+    "MARKERS",
+    "CaseKeyWarning",
 ]
 
 EXPECT_KEYS: dict[str, str] = {
@@ -84,6 +93,7 @@ EXPECT_KEYS: dict[str, str] = {
     "max_scallop_mm": "upper bound of the cut's highest scallop, mm (needs the cut)",
     "requires": 'stages the case needs besides the core: "scene", "cut"',
     "marks": 'pytest marks for the item, e.g. ["slow"]',
+    "allow_unknown_keys": "true: keys nobody reads are warnings only (default false: the item fails on them)",
 }
 """Every key of ``[expect]``; any other key is a collection error."""
 
@@ -126,6 +136,7 @@ class Expectation:
     cut_limits: tuple[tuple[str, float], ...] = ()
     requires: tuple[str, ...] = ()
     marks: tuple[str, ...] = ()
+    allow_unknown_keys: bool = False
 
     @property
     def refused(self) -> bool:
@@ -261,13 +272,18 @@ def parse_expect(data: Any, file: str, prefix: str = "expect") -> Expectation:
         if not isinstance(v, list) or not all(isinstance(s, str) and s.isidentifier() for s in v):
             raise err("marks", f"expected a list of pytest mark names, got {v!r}")
         kw["marks"] = tuple(v)
+    if "allow_unknown_keys" in data:
+        v = data["allow_unknown_keys"]
+        if not isinstance(v, bool):
+            raise err("allow_unknown_keys", f"expected true or false, got {v!r}")
+        kw["allow_unknown_keys"] = v
 
     e = Expectation(**kw)
     # consistency between keys
     if e.error_contains and not e.refused:
         raise err("error_contains", "only meaningful with exit_status = 2 (a refused input)")
     if e.refused:
-        extra = [k for k in data if k not in ("exit_status", "error_contains", "marks")]
+        extra = [k for k in data if k not in ("exit_status", "error_contains", "marks", "allow_unknown_keys")]
         if extra:
             raise err(extra[0], "a refused case (exit_status = 2) produces no result to compare: remove this key")
     if e.exit_status is not None and e.verdict is not None and not e.refused:
@@ -529,9 +545,10 @@ def check_case(case: str | Path | CaseFileInfo, out_dir: str | Path | None = Non
     result = None
     error = None
     warnings: tuple[str, ...] = ()
+    unknown: tuple[str, ...] = ()
     try:
         c = load_case(info.path)
-        warnings = c.warnings
+        warnings, unknown = c.warnings, c.unknown_keys
         result = verify(c)
     except InputError as exc:
         error = str(exc)
@@ -552,6 +569,8 @@ def check_case(case: str | Path | CaseFileInfo, out_dir: str | Path | None = Non
             bad.append(f"exit_status: expected 2 (input refused), got {0 if result.verdict == 'pass' else 1}: the case loaded and ran")
         else:
             bad = compare_result(e, result)
+        if unknown and not e.allow_unknown_keys:
+            bad.append(unknown_keys_mismatch(unknown))
         available = {"scene": result.scene is not None, "cut": result.cut is not None}
         missing = tuple(st for st in e.stages() if not available[st])
         failed = [int(i) for i in (~result.ok).nonzero()[0][:FIRST_FAILURES_SHOWN]]
@@ -573,6 +592,12 @@ def check_case(case: str | Path | CaseFileInfo, out_dir: str | Path | None = Non
     if report.mismatches:
         raise CaseMismatch(report)
     return report
+
+
+def unknown_keys_mismatch(keys) -> str:
+    """The mismatch line for case keys nobody reads (a misspelt key would otherwise pass unseen)."""
+    return (f"unknown key{'s' if len(keys) > 1 else ''} {', '.join(keys)} (ignored by psk_verify): "
+            "fix the spelling, or set [expect] allow_unknown_keys = true")
 
 
 def _keep_outputs(report: CaseReport, result: Any, out_dir: Path) -> CaseReport:
@@ -600,8 +625,18 @@ def pytest_addoption(parser: pytest.Parser) -> None:
                 help="keep each case's outputs and its expect.txt in DIR/<case name>/")
 
 
+MARKERS = {
+    "psk_case": "a psk_verify case file collected as a test",
+    "slow": "a long case or suite (a case sets it with [expect] marks = [\"slow\"]); deselect with -m 'not slow'",
+}
+"""The marks this plugin puts on items, registered in every session that loads it (so that
+``--strict-markers`` and ``-m`` work outside this repository). Other names in ``[expect]
+marks`` are the user's: register them in the project's pytest configuration."""
+
+
 def pytest_configure(config: pytest.Config) -> None:
-    config.addinivalue_line("markers", "psk_case: a psk_verify case file collected as a test")
+    for name, text in MARKERS.items():
+        config.addinivalue_line("markers", f"{name}: {text}")
     dirs = []
     for d in config.getoption("psk_cases") or []:
         p = Path(d).expanduser().resolve()
@@ -663,15 +698,20 @@ class CaseFile(pytest.File):
         return super().repr_failure(excinfo, style)
 
 
+class CaseKeyWarning(UserWarning):
+    """A case key nobody reads, in a case that allows them (``[expect] allow_unknown_keys``)."""
+
+
 class CaseItem(pytest.Item):
     """Verify one case and compare with its ``[expect]``."""
 
     def __init__(self, *, info: CaseFileInfo, **kw):
         super().__init__(**kw)
         self.info = info
+        self.psk_out_dir: Path | None = None  # where runtest kept the outputs, if it did
 
     def runtest(self) -> None:
-        out = self.config.getoption("psk_out")
+        out = self.config.getoption("psk_out") or _html_side_dir(self.config)
         out_dir = None
         if out:
             names = self.config.stash[_OUT_NAMES]
@@ -679,10 +719,13 @@ class CaseItem(pytest.Item):
             k = names.get(base, 0)
             names[base] = k + 1
             out_dir = Path(out) / (base if k == 0 else f"{base}-{k + 1}")
+        self.psk_out_dir = out_dir
         try:
-            check_case(self.info, out_dir)
+            report = check_case(self.info, out_dir)
         except StageMissing as exc:
             pytest.xfail(str(exc))
+        for w in report.warnings:  # allowed (allow_unknown_keys), still shown
+            warnings.warn(CaseKeyWarning(w))
 
     def repr_failure(self, excinfo, style=None):
         if excinfo.errisinstance(CaseMismatch):
@@ -696,6 +739,46 @@ class CaseItem(pytest.Item):
 def _safe_name(name: str) -> str:
     keep = "".join(c if c.isalnum() or c in "-_." else "_" for c in name).strip("._")
     return keep or "case"
+
+
+# ----------------------------------------------------------------------------- pytest-html (optional)
+def _html_path(config: pytest.Config) -> Path | None:
+    """pytest-html's page (``--html PATH``) when that plugin is active, else None
+    (the option exists only when pytest-html added it, under any plugin name)."""
+    path = getattr(config.option, "htmlpath", None)
+    return Path(path).expanduser().resolve() if path else None
+
+
+def _html_side_dir(config: pytest.Config) -> Path | None:
+    """With ``--html PAGE`` and no ``--psk-out``, the cases' outputs go to ``PAGE-cases/``
+    beside the page, so that its link to each case's report.html has something to open."""
+    page = _html_path(config)
+    return page.with_name(page.stem + "-cases") if page is not None else None
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_makereport(item: pytest.Item, call):
+    """Add a link to the case's report.html to pytest-html's row of a case item.
+
+    Only when pytest-html is active and the outputs were kept; the href is relative to
+    the page's folder when the report lies below it (the two can be moved together)."""
+    rep = yield
+    if rep.when != "call" or not isinstance(item, CaseItem) or item.psk_out_dir is None:
+        return rep
+    page = _html_path(item.config)
+    target = (item.psk_out_dir / "report.html").resolve()
+    if page is None or not target.is_file():
+        return rep
+    import os
+
+    import pytest_html  # present: its plugin is active
+
+    try:
+        href = Path(os.path.relpath(target, page.parent)).as_posix()
+    except ValueError:  # another drive: an absolute link
+        href = target.as_uri()
+    rep.extras = [*getattr(rep, "extras", []), pytest_html.extras.url(href, name=f"{item.info.name}: report.html")]
+    return rep
 
 
 # ----------------------------------------------------------------------------- fixtures / helpers

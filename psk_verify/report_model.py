@@ -7,8 +7,9 @@ record), NaN-free (a value that does not exist, e.g. at an unreachable step, is
 
 Sections (``None`` when the stage did not run)
 ----------------------------------------------
-``case``, ``verdict``, ``checked``
-    the case, the verdict and what was checked (and what was not).
+``case``, ``verdict``, ``verdict_scope``, ``checked``
+    the case, the verdict, the checks it does not cover in words ("" when all
+    ran, else e.g. "kinematics only; scene and cut not run") and what was checked.
 ``failures``
     one row per failing step, **every** failing step (never thinned): step, reason
     codes, the bodies they name and each code's value (margin, distance) and unit.
@@ -684,7 +685,7 @@ def report_model(result, *, scene_exporter: Callable[[int], Any] | None = None) 
         that step, in H0. Defaults to ``result.export_scene`` or ``result.scene.export``
         when present; without one the 3D view draws the kinematic skeleton only.
     """
-    from .outputs import summary
+    from .outputs import summary, verdict_scope
 
     case = result.case
     s = summary(result)
@@ -703,6 +704,7 @@ def report_model(result, *, scene_exporter: Callable[[int], Any] | None = None) 
             "toolpath": str(getattr(result.toolpath, "source", "")),
         },
         "verdict": result.verdict,
+        "verdict_scope": verdict_scope(result.checks_run),
         "steps_total": result.steps,
         "failed_steps": int((~np.asarray(result.ok)).sum()),
         "checked": _checked(result),

@@ -32,7 +32,7 @@ from .progress import NullProgress
 from .rotations import rotation_angle
 from .table import Plan, plan_offsets
 
-__all__ = ["ReasonTable", "Result", "verify", "load_toolpath", "LENGTH_DECIMALS"]
+__all__ = ["ReasonTable", "Result", "verify", "load_toolpath", "LENGTH_DECIMALS", "CHECKS", "ALL_CHECKS"]
 
 LENGTH_DECIMALS = 9  # program.csv writes leg lengths to this many decimals; FK reads them back so
 
@@ -103,6 +103,14 @@ class Result:
     def verdict(self) -> str:
         return "pass" if self.steps > 0 and bool(self.ok.all()) and not self.part_failures else "fail"
 
+    @property
+    def checks_run(self) -> tuple[str, ...]:
+        """The checks whose records this result holds, in :data:`ALL_CHECKS` order:
+        ``"kinematics"`` always, ``"scene"`` and ``"cut"`` when they ran (a verdict
+        covers these only)."""
+        ran = {"kinematics": True, "scene": self.scene is not None, "cut": self.cut is not None}
+        return tuple(c for c in ALL_CHECKS if ran[c])
+
     def motion(self) -> Motion:
         """The motion the program produces (FK poses), under the case's interpolation.
 
@@ -162,6 +170,9 @@ def _reason_codes() -> list[str]:
 
 
 CHECKS = ("scene", "cut")
+"""The checks after the kinematics that ``verify(checks=...)`` and ``--checks`` choose from."""
+ALL_CHECKS = ("kinematics",) + CHECKS
+"""Everything a verdict can cover: the kinematics always run (``Result.checks_run``)."""
 MAX_CUT_STEPS = 50_000
 """The cut keeps the swept volumes and the z-map of a whole program in memory
 (measured, parent + two workers: 0.90 GB at 16,186 steps, 1.19 GB at 32,357, about

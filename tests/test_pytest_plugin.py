@@ -314,3 +314,86 @@ def test_cut_limits_read_the_cut_figures(cap_result):
     # without a cut record the limits are not compared here; check_case reports the stage missing
     assert compare_result(e, replace(cap_result, cut=None)) == []
     assert e.stages() == ("cut",)
+
+
+# ----------------------------------------------------------------------------- unknown keys, marks, pytest-html
+# a short toolpath on the cap machine (18 steps at the crown): every stage runs in seconds
+SMALL = CAP.replace("max_surface_tilt_deg = 12.0", "region_box = [[-1.0, -1.0], [1.0, 1.0]]", 1)
+assert SMALL != CAP
+
+
+def test_unknown_key_fails_the_item_unless_allowed(pytester, run):
+    """A misspelt key (clearence) would leave the default clearance in force unseen: the item
+    fails naming it; a case that allows unknown keys passes with the key shown as a warning."""
+    typo = SMALL.replace("clearance = 1.0", "clearance = 1.0\nclearence = 5.0", 1)
+    write(pytester, "cases/typo.toml", typo)
+    r = run("cases")
+    r.assert_outcomes(failed=1)
+    out = r.stdout.str()
+    assert "unknown key machine.clearence (ignored by psk_verify)" in out and "allow_unknown_keys = true" in out
+    (pytester.path / "cases" / "typo.toml").unlink()
+    write(pytester, "cases/allowed.toml", with_expect(typo, 'verdict = "pass"\nallow_unknown_keys = true'))
+    r = run("cases", "-W", "default")
+    r.assert_outcomes(passed=1, warnings=1)
+    assert "CaseKeyWarning" in r.stdout.str() and "unknown key machine.clearence" in r.stdout.str()
+
+
+def test_allow_unknown_keys_is_a_boolean():
+    assert parse_expect({"verdict": "pass", "allow_unknown_keys": True}, "f.toml").allow_unknown_keys is True
+    assert parse_expect({"verdict": "pass"}, "f.toml").allow_unknown_keys is False
+    with pytest.raises(InputError, match=r"expect\.allow_unknown_keys: expected true or false"):
+        parse_expect({"verdict": "pass", "allow_unknown_keys": "yes"}, "f.toml")
+
+
+def test_plugin_registers_its_marks(pytester, run):
+    """Outside this repository (no ini declaring markers) the plugin's marks work under
+    --strict-markers, and -m selects on them."""
+    assert not (pytester.path / "pyproject.toml").exists() and not (pytester.path / "pytest.ini").exists()
+    write(pytester, "cases/slow.toml", with_expect(SMALL, 'verdict = "pass"\nmarks = ["slow"]'))
+    r = run("cases", "--strict-markers", "-m", "not slow")
+    assert r.ret == pytest.ExitCode.NO_TESTS_COLLECTED, r.stdout.str()
+    r.assert_outcomes(deselected=1)
+    r = run("cases", "--strict-markers", "-m", "psk_case and slow", "--collect-only", "-q")
+    assert "cases/slow.toml::paper-ellipsoid-cap" in r.stdout.str() and "error" not in r.stdout.str().lower()
+    r = run("--markers")
+    r.stdout.fnmatch_lines(["@pytest.mark.psk_case: *", "@pytest.mark.slow: *"])
+
+
+def test_pytest_html_page_links_each_case_report(pytester, run):
+    """With pytest-html's --html PAGE, each case row links its report.html (relative to the
+    page); without --psk-out the outputs are kept in PAGE-cases/ beside the page."""
+    import html as html_mod
+
+    write(pytester, "cases/small.toml", SMALL)
+    plugins = ("-p", "pytest_metadata.plugin", "-p", "pytest_html.plugin")
+    r = run("cases", *plugins, "--html", "site/page.html")
+    r.assert_outcomes(passed=1)
+    target = pytester.path / "site" / "page-cases" / "paper-ellipsoid-cap" / "report.html"
+    assert target.is_file() and 'id="verdict-text">PASS<' in target.read_text()
+    page = html_mod.unescape((pytester.path / "site" / "page.html").read_text())
+    assert '"content": "page-cases/paper-ellipsoid-cap/report.html"' in page
+    # an explicit --psk-out is where the link points
+    r = run("cases", *plugins, "--html", "site/again.html", "--psk-out", "kept")
+    r.assert_outcomes(passed=1)
+    page = html_mod.unescape((pytester.path / "site" / "again.html").read_text())
+    assert '"content": "../kept/paper-ellipsoid-cap/report.html"' in page
+    assert not (pytester.path / "site" / "again-cases").exists()
+    # pytest-html loaded but no page asked for: nothing kept
+    before = sorted(p.relative_to(pytester.path) for p in pytester.path.rglob("*"))
+    r = run("cases", *plugins)
+    r.assert_outcomes(passed=1)
+    assert sorted(p.relative_to(pytester.path) for p in pytester.path.rglob("*")) == before
+
+
+def test_plugin_runs_where_pytest_html_cannot_be_imported(tmp_path):
+    """pytest-html is optional: with its import blocked the plugin loads and a case passes."""
+    import os
+
+    (tmp_path / "cases").mkdir()
+    (tmp_path / "cases" / "small.toml").write_text(SMALL)
+    code = ("import sys; sys.modules['pytest_html'] = None; import pytest; "
+            "sys.exit(pytest.main(['-p', 'psk_verify.pytest_plugin', '-p', 'no:cacheprovider', '-q', 'cases']))")
+    env = dict(os.environ, PYTEST_DISABLE_PLUGIN_AUTOLOAD="1")
+    p = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert "1 passed" in p.stdout

@@ -210,6 +210,27 @@ def test_cut_section_deviation_and_marks(paper):
     assert m["verdict"] == "fail" and m["failures"]["part_level"] == {"excess": 1}
 
 
+def test_verdict_names_the_checks_that_did_not_run():
+    """The banner names what a verdict does not cover; only with every check run does the
+    page say that every step is feasible and safe."""
+    base = cap_result()
+    assert base.checks_run == ("kinematics",)
+    both = with_scene(base, collide_steps=())
+    both, _ = with_cut(both, n_gouge=0, n_excess=0, gouge_steps=())
+    for r, scope in ((base, "kinematics only; scene and cut not run"), (with_scene(base, collide_steps=()), "cut not run"),
+                     (with_cut(base, n_gouge=0, n_excess=0, gouge_steps=())[0], "scene not run"), (both, "")):
+        m = report_model(r)
+        assert m["verdict_scope"] == scope and m["summary"]["checks_run"] == list(r.checks_run)
+        page = render_report(m)
+        assert ('id="verdict-scope"' in page) == bool(scope)
+        if scope:
+            assert f'id="verdict-scope">{scope}<' in page
+        header = page.split('<header id="verdict"')[1].split(">")[0]
+        assert ("partial" in header) == bool(scope)
+        assert m["failures"]["count"] == 0
+        assert ("Every step is feasible and safe." in page) == (scope == "")
+
+
 def test_without_scene_and_cut_the_page_says_so(paper):
     m = report_model(paper)
     assert m["scene"] is None and m["cut"] is None and m["view"]["scene"] is None
@@ -333,7 +354,9 @@ def test_write_report_cap_case(tmp_path):
     p = write_report(r, tmp_path / "report.html")
     page = p.read_text(encoding="utf-8")
     assert 'id="verdict-text">PASS<' in page
-    assert "Every step is feasible and safe." in page
+    # the cap result ran the kinematics alone: the page says so and never claims every step is safe
+    assert 'id="verdict-scope">kinematics only; scene and cut not run<' in page
+    assert "Every step is feasible and safe." not in page and "No step failed the checks that ran" in page
     assert [f.name for f in tmp_path.iterdir()] == ["report.html"]  # no temporary left
     umask = os.umask(0)
     os.umask(umask)
@@ -393,7 +416,8 @@ def test_console_summary_tables(paper, tmp_path):
                 by_kind[kind] = by_kind.get(kind, 0) + 1
     text = console_summary(paper, out)
     lines = text.splitlines()
-    assert lines[0] == f"{paper.case.name}: FAIL"
+    # the paper fixture ran the kinematics alone: the verdict line says so
+    assert lines[0] in (f"{paper.case.name}: FAIL {d} kinematics only; scene and cut not run" for d in ("\u2014", "-"))
     start = next(i for i, l in enumerate(lines) if l.split() == ["failure", "steps"])
     assert set(lines[start + 1].strip()) <= {"-", " "}
     got = {}
