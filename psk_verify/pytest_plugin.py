@@ -758,16 +758,17 @@ def _html_side_dir(config: pytest.Config) -> Path | None:
 
 @pytest.hookimpl(wrapper=True)
 def pytest_runtest_makereport(item: pytest.Item, call):
-    """Add a link to the case's report.html to pytest-html's row of a case item.
+    """Add a link to the case's report.html to pytest-html's row of a case item (to its
+    expect.txt for a refused case, which has no report).
 
     Only when pytest-html is active and the outputs were kept; the href is relative to
-    the page's folder when the report lies below it (the two can be moved together)."""
+    the page's folder, so that the page and the outputs can be moved together."""
     rep = yield
     if rep.when != "call" or not isinstance(item, CaseItem) or item.psk_out_dir is None:
         return rep
     page = _html_path(item.config)
-    target = (item.psk_out_dir / "report.html").resolve()
-    if page is None or not target.is_file():
+    target = next((t.resolve() for t in (item.psk_out_dir / "report.html", item.psk_out_dir / "expect.txt") if t.is_file()), None)
+    if page is None or target is None:
         return rep
     import os
 
@@ -777,7 +778,7 @@ def pytest_runtest_makereport(item: pytest.Item, call):
         href = Path(os.path.relpath(target, page.parent)).as_posix()
     except ValueError:  # another drive: an absolute link
         href = target.as_uri()
-    rep.extras = [*getattr(rep, "extras", []), pytest_html.extras.url(href, name=f"{item.info.name}: report.html")]
+    rep.extras = [*getattr(rep, "extras", []), pytest_html.extras.url(href, name=f"{item.info.name}: {target.name}")]
     return rep
 
 

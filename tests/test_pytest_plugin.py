@@ -365,13 +365,17 @@ def test_pytest_html_page_links_each_case_report(pytester, run):
     import html as html_mod
 
     write(pytester, "cases/small.toml", SMALL)
+    write(pytester, "cases/printed.toml", PRINTED)  # refused: no report, its expect.txt is linked
     plugins = ("-p", "pytest_metadata.plugin", "-p", "pytest_html.plugin")
     r = run("cases", *plugins, "--html", "site/page.html")
-    r.assert_outcomes(passed=1)
+    r.assert_outcomes(passed=2)
     target = pytester.path / "site" / "page-cases" / "paper-ellipsoid-cap" / "report.html"
     assert target.is_file() and 'id="verdict-text">PASS<' in target.read_text()
     page = html_mod.unescape((pytester.path / "site" / "page.html").read_text())
     assert '"content": "page-cases/paper-ellipsoid-cap/report.html"' in page
+    assert '"content": "page-cases/paper-table-as-printed/expect.txt"' in page
+    assert (pytester.path / "site" / "page-cases" / "paper-table-as-printed" / "expect.txt").is_file()
+    (pytester.path / "cases" / "printed.toml").unlink()
     # an explicit --psk-out is where the link points
     r = run("cases", *plugins, "--html", "site/again.html", "--psk-out", "kept")
     r.assert_outcomes(passed=1)
