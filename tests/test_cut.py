@@ -205,7 +205,9 @@ def test_straight_line_cut_removes_the_analytic_swept_volume():
     assert tool.flute_length > h
     V = L * (math.pi * R * R / 2 + 2 * R * h) + (2 / 3 * math.pi * R**3 + math.pi * R * R * h)
     area = L * (math.pi * R + 2 * h) + 2 * math.pi * R * R + 2 * math.pi * R * h  # the cut surface
-    assert V - res.chord_error_mm * area <= res.removed_volume_mm3 <= V + 1e-3
+    # the swept tubes lie inside the true sweep: removed volume at most V, plus manifold3d's precision over the cut area
+    prec = mesh_precision_mm(res.machined, booleans=math.ceil(math.log2(len(cl))) + 1, roundings=3)
+    assert V - res.chord_error_mm * area <= res.removed_volume_mm3 <= V + prec * area
     assert res.zmap.removed_volume_mm3 == pytest.approx(V, rel=0.005)
     # a box with a blind slot: valid manifold, genus 0, volume adds up
     assert res.machined.status() == m3d.Error.NoError and res.machined.genus() == 0
@@ -473,7 +475,9 @@ def test_a_path_of_one_point_cuts_the_tool_there(cl):
     res = simulate_cut(motion_from_cl(np.array(cl)), PLANE, Tool(radius=R), Stock(box=box), Tolerances(), workers=1)
     V = 2 / 3 * math.pi * R**3 + math.pi * R * R * 5.0
     area = 2 * math.pi * R * R + 2 * math.pi * R * 5.0
-    assert V - res.chord_error_mm * area <= res.removed_volume_mm3 <= V + 1e-3
+    # the swept tubes lie inside the true sweep: removed volume at most V, plus manifold3d's precision over the cut area
+    prec = mesh_precision_mm(res.machined, booleans=math.ceil(math.log2(len(cl))) + 1, roundings=3)
+    assert V - res.chord_error_mm * area <= res.removed_volume_mm3 <= V + prec * area
     assert res.zmap.removed_volume_mm3 == pytest.approx(V, rel=0.005)
     assert res.machined.status() == m3d.Error.NoError and res.machined.genus() == 0
     assert res.gouge.all()  # the ball centre on the design plane: R below it
