@@ -78,7 +78,7 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--format", action="append", choices=("json", "csv", "html", "stl"), help="write only these (repeatable; default all: summary.json, program.csv, report.html, machined.stl)")
     r.add_argument("--checks", default="scene,cut", help="checks after the kinematics: 'scene,cut' (default), 'scene', 'cut' or 'none'")
     r.add_argument("--force", action="store_true", help="write into a --out folder that holds other files too: replace only the files psk_verify wrote there (listed in its .psk_verify marker), leave the rest")
-    r.add_argument("--quiet", action="store_true", help="no progress, no console summary (errors still go to stderr)")
+    r.add_argument("--quiet", action="store_true", help="no progress, no console summary (warnings, e.g. unknown case keys, and errors still go to stderr)")
     sc = sub.add_parser("scene", help="write the machine and part at one step as .glb or .stl (kinematics only)", epilog=SCENE_EPILOG, formatter_class=fmt,
                         description="Write the machine, tool and part posed at one step of the program (no scene or cut checks run).")
     sc.add_argument("case", help="case file (TOML)")
@@ -163,9 +163,8 @@ def _run(args) -> int:
     checks = _checks(args.checks)
     formats = tuple(args.format) if args.format else ("json", "csv", "html", "stl")
     check_out_dir(out, args.force, names=output_names(formats, cut="cut" in checks), inputs=input_files(case, args.toolpath))
-    if not args.quiet:
-        for w in case.warnings:
-            sys.stderr.write(f"psk-verify: warning: {w}\n")
+    for w in case.warnings:  # also under --quiet: a misspelt key must never pass unseen
+        sys.stderr.write(f"psk-verify: warning: {w}\n")
     progress = NullProgress() if args.quiet else Progress()
     result = verify(case, toolpath_override=args.toolpath, progress=progress, checks=checks)
     write_outputs(result, out, force=args.force, formats=formats)
@@ -236,11 +235,12 @@ def console_summary(result, out: Path, written: list[str] | None = None) -> str:
     """The run in a few plain-text tables: verdict, worst margins, failures by kind;
     last the outputs, exactly those written (``written``, default: as the marker in
     ``out`` lists them)."""
-    from .outputs import summary, written_outputs
+    from .outputs import summary, verdict_scope, written_outputs
 
     s = summary(result)
+    scope = verdict_scope(s["checks_run"])
     lines = [
-        f"{s['case']}: {s['verdict'].upper()}",
+        f"{s['case']}: {s['verdict'].upper()}" + (f" {_dash()} {scope}" if scope else ""),
         f"  {s['steps']} steps, {s['failed_steps']} failed; planner {s['planner']}, interpolation {s['interpolation']}; "
         f"table {s['table']['moves']} move(s), offsets {_vec(s['table']['offset_min'])} .. {_vec(s['table']['offset_max'])} mm",
     ]
@@ -289,6 +289,15 @@ def console_summary(result, out: Path, written: list[str] | None = None) -> str:
         lines.append(f"  note: {n}")
     lines.append(f"  outputs: {out}/ ({', '.join(written_outputs(out) if written is None else written)})")
     return "\n".join(lines) + "\n"
+
+
+def _dash() -> str:
+    """An em dash where stdout can encode it (a C-locale terminal may not), else a hyphen."""
+    try:
+        "\u2014".encode(getattr(sys.stdout, "encoding", None) or "ascii")
+        return "\u2014"
+    except (UnicodeEncodeError, LookupError):
+        return "-"
 
 
 def _vec(v) -> str:
