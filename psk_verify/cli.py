@@ -212,17 +212,14 @@ def console_summary(result, out: Path) -> str:
         lines += ["  " + x for x in _table(["worst", "value", "limit", "step", "where"], rows, right={1, 3})]
     failures = dict(s["failures_by_kind"])
     for k, v in s["failures"].items():
-        if k in ("excess", "scallop"):
+        if k in PART_LEVEL_CODES:
             failures[k] = v
     if failures:
         lines.append("")
         lines += ["  " + x for x in _table(["failure", "steps"], [[k, str(v)] for k, v in failures.items()], right={1})]
     cut = s.get("cut") or {}
     if cut:
-        keys = [k for k in ("max_gouge_mm", "max_excess_mm", "scallop_max_mm") if isinstance(cut.get(k), (int, float))]
-        if keys:
-            lines.append("")
-            lines += ["  " + x for x in _table(["cut", "mm"], [[k.removesuffix("_mm").replace("_", " "), f"{cut[k]:.4f}"] for k in keys], right={1})]
+        lines += _cut_lines(cut)
     eq = s["eq34"]
     lines.append("")
     lines.append(f"  eq 34 (as printed) fails on {eq['literal_fail_steps']} step(s); the true distance on those pairs on {eq['true_fail_steps_same_pairs']} (reported, never decides)")
@@ -230,6 +227,48 @@ def console_summary(result, out: Path) -> str:
         lines.append(f"  note: {n}")
     lines.append(f"  outputs: {out}/ (summary.json, program.csv, report.html{', machined.stl' if result.cut is not None else ''})")
     return "\n".join(lines) + "\n"
+
+
+PART_LEVEL_CODES = ("excess", "scallop", "no_contact")
+"""Part-level failure codes (summary.json ``failures``; no step is to blame)."""
+
+
+def _cut_lines(cut: dict) -> list[str]:
+    """The console's cut table: the headline numbers with their bounds, each method's reading, and
+    whether the two methods agree within their stated errors (issue 17)."""
+    def num(k):
+        v = cut.get(k)
+        return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else None
+
+    meth = cut.get("methods") or {}
+    man, zm = meth.get("manifold") or {}, meth.get("zmap") or {}
+
+    def reading(d, k):
+        v = d.get(k)
+        return f"{v:.4f}" if isinstance(v, (int, float)) else ""
+
+    rows = []
+    g = num("max_gouge_mm")
+    if g is not None:
+        ge = num("max_gouge_error_mm") or 0.0
+        rows.append(["max gouge", f"{g:.4f}", f"upper bound (truth >= {max(0.0, g - ge):.4f})",
+                     reading(man, "max_gouge_mm"), reading(zm, "max_gouge_mm")])
+    sc = num("scallop_max_mm")
+    if sc is not None:
+        se = num("scallop_error_mm")
+        rows.append(["max excess / scallop", f"{sc:.4f}", f"+- {se:.4f}" if se is not None else "",
+                     reading(man, "max_excess_mm"), reading(zm, "max_excess_mm")])
+    if not rows:
+        return []
+    out = [""] + ["  " + x for x in _table(["cut", "mm", "bound", "manifold", "z-map"], rows, right={1, 3, 4})]
+    if isinstance(cut.get("methods_agree"), bool):
+        a, b = num("agreement_mm"), num("agreement_bound_mm")
+        diff = f" (differ by {a:.4f} mm, allowed {b:.4f})" if a is not None and b is not None else ""
+        frac = (cut.get("compared_region") or {}).get("fraction")
+        where = f" where the design slope is within 60 deg ({100 * frac:.0f} % of the region)" if isinstance(frac, (int, float)) else ""
+        verdict = "agree" if cut["methods_agree"] else "DISAGREE"
+        out.append(f"  cut methods {verdict}{diff}{where}")
+    return out
 
 
 def _vec(v) -> str:

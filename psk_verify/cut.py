@@ -41,7 +41,7 @@ from .deviation import (
     DeviationStats,
     cc_samples,
     estimate_region_margin,
-    gouge_attribution,
+    gouge_bounds,
     mesh_deviation,
     zmap_deviation,
 )
@@ -1248,12 +1248,32 @@ class CutResult:
     parts with the in-process stock at the step or during the move into it)
     and their penetrations.
 
-    Part level: ``max_gouge_mm`` (deepest machined point below the design
-    surface, manifold method), ``max_excess_mm`` / ``scallop_max_mm`` /
-    ``scallop_mean_mm`` (machined surface above design inside the machined
-    region), both methods' numbers, their agreement, ``chord_error_mm`` (the
-    manifold's faceting + path merging, one-sided), ``removed_volume_mm3``.
-    ``part_failures`` lists the part-level codes (``excess``, ``scallop``).
+    Part level, the headline numbers (each a bound of the truth, see
+    :func:`simulate_cut`):
+
+    - ``max_gouge_mm``: an **upper bound** of the deepest point the tool left
+      below the design surface: the largest of the ball's analytic bound
+      (:func:`psk_verify.deviation.gouge_bounds`) and both methods' readings
+      (each a real machined point: lower bounds). The truth lies in
+      ``[max_gouge_mm - max_gouge_error_mm, max_gouge_mm]``. (The manifold
+      alone reads low by up to its chord error: a true 0.020 mm gouge read
+      0.0067 mm, issue 19.)
+    - ``max_excess_mm`` = ``scallop_max_mm``: a **two-sided estimate** of the
+      highest machined point above the design surface inside the machined
+      region, the middle of ``scallop_bounds_mm`` (the intersection of the
+      manifold's interval ``[m - chord error, m]`` and the z-map's ``[z, z +
+      sampling error]``, the z-map refined locally where a limit falls inside
+      it); ``scallop_error_mm`` is its half-width: ``|estimate - truth| <=
+      scallop_error_mm``. The ``excess`` and ``scallop`` verdicts compare it with
+      ``excess_mm`` / ``scallop_mm``, so each follows the truth whenever the
+      truth is farther than that error from the limit.
+    - ``scallop_mean_mm`` (the manifold's, reads high), both methods' numbers,
+      their agreement, ``chord_error_mm`` (the manifold's faceting + path
+      merging, one-sided), ``removed_volume_mm3`` (manifold).
+
+    ``part_failures`` lists the part-level codes: ``excess``, ``scallop``, and
+    ``no_contact`` (neither method removed any material: the program never
+    touches the stock, so nothing of the part was machined or checked).
     """
 
     gouge: np.ndarray
@@ -1288,6 +1308,15 @@ class CutResult:
     compared_fraction: float = 1.0
     """Share of the machined region where the two methods are compared (design slope within
     ``deviation.ZMAP_MAX_SLOPE_DEG``; steeper parts are the manifold's alone)."""
+    max_gouge_error_mm: float = 0.0
+    """``max_gouge_mm`` minus the deepest gouge actually seen (the largest lower bound): the truth
+    lies within this below ``max_gouge_mm`` (the ball's bound is refined to ``gouge_resolution_mm``)."""
+    scallop_error_mm: float = 0.0
+    """Half-width of ``scallop_bounds_mm``: ``scallop_max_mm`` is within this of the truth."""
+    scallop_bounds_mm: tuple[float, float] = (0.0, 0.0)
+    """Lower and upper bound of the true highest excess in the machined region (mm)."""
+    scallop_refinement: dict = field(default_factory=dict)
+    """What the local z-map refinement did (empty when no limit fell inside the bounds)."""
 
     def step_reasons(self) -> list[list[str]]:
         """Reason codes per step (SPEC 8): ``gouge``, ``collision:shank-stock``, ``collision:holder-stock``."""
@@ -1314,8 +1343,14 @@ class CutResult:
 
         return {
             "max_gouge_mm": self.max_gouge_mm,
+            "max_gouge_error_mm": self.max_gouge_error_mm,
             "max_excess_mm": self.max_excess_mm,
             "scallop_max_mm": self.scallop_max_mm,
+            "scallop_error_mm": self.scallop_error_mm,
+            "scallop_bounds_mm": [float(x) for x in self.scallop_bounds_mm],
+            "bounds": {"max_gouge_mm": "upper bound (true gouge in [max_gouge_mm - max_gouge_error_mm, max_gouge_mm])",
+                       "scallop_max_mm": "estimate within scallop_error_mm of the truth (scallop_bounds_mm)",
+                       "max_excess_mm": "the same estimate as scallop_max_mm"},
             "scallop_mean_mm": self.scallop_mean_mm,
             "removed_volume_mm3": self.removed_volume_mm3,
             "chord_error_mm": self.chord_error_mm,
@@ -1332,6 +1367,7 @@ class CutResult:
             "methods_agree": self.methods_agree,
             "compared_region": {"max_slope_deg": ZMAP_MAX_SLOPE_DEG, "fraction": self.compared_fraction},
             "part_failures": list(self.part_failures),
+            "scallop_refinement": dict(self.scallop_refinement),
         }
 
 
@@ -1449,7 +1485,8 @@ def simulate_cut(motion, surface, tool: Tool, stock: Stock, tolerances: Toleranc
         # 3. gouge attribution (analytic, per move)
         report("gouge", 0.2)
         t = time.perf_counter()
-        gouge, depth = gouge_attribution(motion, surface, R, tol.gouge_mm, resolution=tol.gouge_resolution_mm)
+        gb = gouge_bounds(motion, surface, R, tol.gouge_mm, resolution=tol.gouge_resolution_mm)
+        gouge, depth = gb.gouge, gb.depth
         timings["gouge"] = time.perf_counter() - t
 
         # 4. z-map cut with the in-process body check, on the fine map over the ball's reach
@@ -1495,11 +1532,28 @@ def simulate_cut(motion, surface, tool: Tool, stock: Stock, tolerances: Toleranc
     # compared where both judge: design slopes within ZMAP_MAX_SLOPE_DEG (deviation module)
     agreement = max(abs(dev_m.max_gouge_gentle - dev_z.max_gouge_gentle), abs(dev_m.max_excess_gentle - dev_z.max_excess_gentle))
     bound = faceting + z_err + 1e-6
+    # headline gouge: an upper bound. The ball's analytic bound, and each method's reading (a real
+    # machined point, so a lower bound of the truth; the manifold's may show the flutes' own gouge)
+    seen = max(gb.max_depth, mn.max_gouge_mm, zn.max_gouge_mm)
+    max_gouge = max(gb.max_depth_bound, seen)
+    # headline excess/scallop: two-sided, refined where a limit falls inside the bounds
+    limits = [x for x in (tol.excess_mm, tol.scallop_mm) if x is not None]
+    zl, zu = dev_z.max_excess, dev_z.max_excess + z_err
+    lo, hi = excess_bounds(dev_m, zl, zu, faceting)
+    refinement: dict = {}
+    if any(lo < x < hi for x in limits) and dev_z.samples:
+        t = time.perf_counter()
+        zl, zu, refinement = refine_zmap_excess(zm, dev_z, z_err, lo, surface, stock, path_pts, R, cc, w)
+        lo, hi = excess_bounds(dev_m, zl, zu, faceting)
+        refinement["seconds"] = time.perf_counter() - t
+    excess_est = 0.5 * (lo + hi)
     failures = []
-    if dev_m.max_excess > tol.excess_mm:
+    if excess_est > tol.excess_mm:
         failures.append("excess")
-    if tol.scallop_mm is not None and dev_m.max_excess > tol.scallop_mm:
+    if tol.scallop_mm is not None and excess_est > tol.scallop_mm:
         failures.append("scallop")
+    if not mc.cut_face.any() and removed_z <= 0.0:
+        failures.append("no_contact")
     # decimated deviation samples for the report
     P, D = dev_m.points, dev_m.deviation
     if len(P) > max_deviation_samples:
@@ -1511,14 +1565,110 @@ def simulate_cut(motion, surface, tool: Tool, stock: Stock, tolerances: Toleranc
         gouge=gouge, gouge_depth_mm=depth,
         shank_stock=pen["shank"] > tol.contact_mm, holder_stock=pen["holder"] > tol.contact_mm,
         shank_penetration_mm=pen["shank"], holder_penetration_mm=pen["holder"],
-        max_gouge_mm=mn.max_gouge_mm, max_excess_mm=mn.max_excess_mm,
-        scallop_max_mm=mn.scallop_max_mm, scallop_mean_mm=mn.scallop_mean_mm,
+        max_gouge_mm=float(max_gouge), max_excess_mm=float(excess_est),
+        scallop_max_mm=float(excess_est), scallop_mean_mm=mn.scallop_mean_mm,
         removed_volume_mm3=mn.removed_volume_mm3, chord_error_mm=faceting, tube_sides=nu,
         region_margin_mm=float(w), manifold=mn, zmap=zn, agreement_mm=float(agreement),
         agreement_bound_mm=float(bound), methods_agree=bool(agreement <= bound), tolerances=tol,
         part_failures=tuple(failures), machined=mc.manifold, deviation_points=P, deviation_mm=D,
         timings_s=timings, compared_fraction=float(dev_z.gentle_fraction), worker_peak_rss_mb=mc.worker_peak_rss_mb,
+        max_gouge_error_mm=float(max_gouge - seen), scallop_error_mm=float(0.5 * (hi - lo)),
+        scallop_bounds_mm=(float(lo), float(hi)), scallop_refinement=refinement,
     )
+
+
+def excess_bounds(dev_m: DeviationStats, z_low: float, z_high: float, faceting: float) -> tuple[float, float]:
+    """Lower and upper bound of the true highest excess in the machined region (mm).
+
+    The manifold's surface lies above the true one by at most ``faceting``
+    (inscribed tubes and flutes, one-sided), so its maximum ``m`` bounds the
+    truth within ``[m - faceting, m]``; over the gentle part (design slope
+    within ``deviation.ZMAP_MAX_SLOPE_DEG``) the z-map bounds it within
+    ``[z_low, z_high]`` (exact node heights plus the sampling error); the
+    steeper part is the manifold's alone. So the truth ``T = max(T_gentle,
+    T_steep)`` lies in ``[max(z_low, m - faceting), min(m, max(min(m_gentle,
+    z_high), m_steep))]``. Should the methods contradict each other (an
+    empty intersection), the hull of the two readings is returned, which
+    ``methods_agree`` also reports.
+    """
+    m = float(dev_m.max_excess)
+    lo = max(float(z_low), m - faceting, 0.0)
+    hi = min(m, max(min(float(dev_m.max_excess_gentle), float(z_high)), float(dev_m.max_excess_steep)))
+    return (lo, hi) if lo <= hi else (hi, lo)
+
+
+REFINE_FACTOR = 4
+"""Local z-map refinement (:func:`refine_zmap_excess`): node spacing divided by this."""
+REFINE_TILE = 48
+"""Coarse nodes per side of one refined tile."""
+REFINE_MAX_NODES = 12_000_000
+"""Fine nodes in all the refined tiles (bounded work; tiles beyond keep the coarse bound)."""
+
+
+def refine_zmap_excess(zm: ZMap, dev_z: DeviationStats, z_err: float, lo: float, surface, stock: Stock,
+                       path_pts: np.ndarray, radius: float, cc: np.ndarray, w: float, *,
+                       factor: int = REFINE_FACTOR, tile: int = REFINE_TILE,
+                       max_nodes: int = REFINE_MAX_NODES) -> tuple[float, float, dict]:
+    """Tighter z-map bounds of the highest gentle excess, by exact heights on finer local grids.
+
+    A point whose true excess is at least ``lo`` (a lower bound of the
+    maximum) has a coarse node within half a cell diagonal reading at least
+    ``lo - z_err``: only cells with such a **candidate** node can hold the
+    maximum. Their tiles (``tile`` coarse nodes a side, widened by one cell)
+    are cut again on a grid ``factor`` times finer, from the initial stock by
+    every path segment that reaches them (the same exact capsule bottoms), and
+    judged the same way (:func:`psk_verify.deviation.zmap_deviation`), highest
+    candidates first, until ``max_nodes`` fine nodes. Returns ``(low, high,
+    info)``: the highest exact excess seen and an upper bound of the gentle
+    maximum (refined tiles: their maximum plus the fine sampling error;
+    tiles left out: the coarse bound), with what was done.
+    """
+    g = zm.g
+    sel = dev_z.in_region & (dev_z.deviation >= lo - z_err)
+    info = {"factor": int(factor), "tiles": 0, "tiles_left": 0, "fine_nodes": 0}
+    low, high = float(dev_z.max_excess), float(lo)
+    if not np.any(sel):
+        return low, max(high, low + z_err), info
+    P, D = dev_z.points[sel], dev_z.deviation[sel]
+    ix = np.rint((P[:, 0] - zm.x0) / g).astype(np.int64)
+    iy = np.rint((P[:, 1] - zm.y0) / g).astype(np.int64)
+    key = (iy // tile) * (zm.nx // tile + 1) + ix // tile
+    keys, inv = np.unique(key, return_inverse=True)
+    top = np.full(len(keys), -np.inf)
+    np.maximum.at(top, inv, D)
+    c0, c1 = np.asarray(path_pts[:-1], float), np.asarray(path_pts[1:], float)
+    if len(c0) == 0:
+        c0 = c1 = np.asarray(path_pts, float)
+    seg_lo = np.minimum(c0, c1)[:, :2] - radius
+    seg_hi = np.maximum(c0, c1)[:, :2] + radius
+    gf = g / factor
+    used = 0
+    for t in np.argsort(-top, kind="stable"):
+        mine = inv == t
+        i0, i1 = max(int(ix[mine].min()) - 1, 0), min(int(ix[mine].max()) + 1, zm.nx - 1)
+        j0, j1 = max(int(iy[mine].min()) - 1, 0), min(int(iy[mine].max()) + 1, zm.ny - 1)
+        n_fine = ((i1 - i0) * factor + 1) * ((j1 - j0) * factor + 1)
+        if used + n_fine > max_nodes:
+            info["tiles_left"] += 1
+            high = max(high, float(top[t]) + z_err)
+            continue
+        used += n_fine
+        lo_xy = np.array([zm.x0 + g * i0, zm.y0 + g * j0])
+        hi_xy = np.array([zm.x0 + g * i1, zm.y0 + g * j1])
+        fine = ZMap.over(lo_xy, hi_xy + 0.5 * gf, gf, lambda X, Y: stock_top(stock, surface, X, Y))
+        z0 = fine.z.copy()
+        near = np.all((seg_hi >= lo_xy) & (seg_lo <= hi_xy), axis=1)
+        if np.any(near):
+            fine.cut_segments(c0[near], c1[near], radius)
+        reach = w + g + max(abs(high), 1.0) + 1.0  # a node's closest design point lies within |deviation| of it
+        cc_near = cc[np.all((cc[:, :2] >= lo_xy - reach) & (cc[:, :2] <= hi_xy + reach), axis=1)]
+        dv = zmap_deviation(fine, z0, surface, cc_near, w)
+        if dv.samples:
+            low = max(low, dv.max_excess)
+            high = max(high, dv.max_excess + zmap_sampling_error(gf, dv.max_slope_tan))
+        info["tiles"] += 1
+    info["fine_nodes"] = int(used)
+    return low, max(high, low), info
 
 
 def _initial_zmap(stock: Stock, surface, path_pts: np.ndarray, reach: float, grid: float) -> ZMap:

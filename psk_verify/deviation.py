@@ -28,7 +28,9 @@ from .parallel import for_blocks
 
 __all__ = [
     "DeviationStats",
+    "GougeBounds",
     "gouge_attribution",
+    "gouge_bounds",
     "cc_samples",
     "estimate_region_margin",
     "mesh_deviation",
@@ -82,9 +84,46 @@ def _piece_lower_bound(pa, pb, da, db, na, nb, convex: bool) -> np.ndarray:
     return np.where((da > 0) & (db > 0) & (m > 0), np.maximum(lb, m), lb)
 
 
+@dataclass(frozen=True)
+class GougeBounds:
+    """What :func:`gouge_bounds` found, per move and for the whole path (mm).
+
+    ``gouge`` (N,) bool and ``depth`` (N,): as :func:`gouge_attribution`
+    (``depth = R - `` the smallest *sampled* distance of the ball centre, a
+    lower bound of the move's true depth). ``depth_bound`` (N,): an upper
+    bound of each move's true depth (``R -`` the smallest lower bound of the
+    distance over the move's pieces; tight only where it was refined).
+    ``max_depth``, ``max_depth_bound``: the path's deepest sampled depth and
+    an upper bound of its true deepest depth (both ``>= 0``: 0 means the ball
+    never went below the design surface); refined until they are within
+    ``resolution`` of each other unless ``complete`` is False (the work cap
+    was reached: the bound still holds, it is only looser).
+    """
+
+    gouge: np.ndarray
+    depth: np.ndarray
+    depth_bound: np.ndarray
+    max_depth: float
+    max_depth_bound: float
+    resolution: float
+    complete: bool
+
+
 def gouge_attribution(motion, surface, radius: float, gouge_tol: float, *, resolution: float = 1e-4,
                       initial_samples: int = 8, max_rounds: int = 40) -> tuple[np.ndarray, np.ndarray]:
     """Which moves bring the ball centre closer to the design surface than ``R - gouge_tol``.
+
+    ``(gouge (N,) bool, depth (N,))`` of :func:`gouge_bounds` (see there for the
+    method and the guarantee).
+    """
+    b = gouge_bounds(motion, surface, radius, gouge_tol, resolution=resolution, initial_samples=initial_samples,
+                     max_rounds=max_rounds)
+    return b.gouge, b.depth
+
+
+def gouge_bounds(motion, surface, radius: float, gouge_tol: float, *, resolution: float = 1e-4,
+                 initial_samples: int = 8, max_rounds: int = 40, max_extra_samples: int | None = None) -> GougeBounds:
+    """Gouge per move, and the deepest the ball goes below the design surface, bounded from both sides.
 
     The move into step n (step 0: its pose) is sampled with ``motion.between``
     and the exact signed distance ``d`` of the ball centre to the design
@@ -92,17 +131,28 @@ def gouge_attribution(motion, surface, radius: float, gouge_tol: float, *, resol
     of path of length ``L`` between samples with distances ``d_a, d_b`` the
     minimum is at least ``(d_a + d_b - L) / 2`` (L taken as the chord of the two
     samples: exact for the linear ``"pose"`` model, to second order for the bent
-    ``"legs"`` path). Pieces whose bound falls below the threshold are bisected
+    ``"legs"`` path; on a convex surface also the tangent bound,
+    :func:`_piece_lower_bound`). Pieces whose bound falls below the threshold are bisected
     until the bound clears it or a sample falls below it; a flagged move's
     depth is refined until the bound is within ``resolution`` of its witness.
 
-    Guarantee: every move whose ball centre comes closer than
+    Guarantee (per move): every move whose ball centre comes closer than
     ``R - gouge_tol - resolution`` at any instant is flagged, and every
     flagged move has a sampled instant closer than ``R - gouge_tol`` (no false
     alarm). A dip shorter than the sample spacing is not missed.
 
-    Returns ``gouge (N,) bool`` and ``depth (N,)``: ``R - min d`` over the move
-    (> 0: the ball went below the design surface by that much).
+    Guarantee (the path): pieces that could hold a point deeper than the
+    deepest sample so far (bound below ``min(R, witness) - resolution``) are
+    bisected too, so ``max_depth <= true deepest depth <= max_depth_bound <=
+    max_depth + resolution`` (``complete``). The true deepest depth is the
+    ball's true gouge: a point of the ball lies at most ``R - d(centre)``
+    inside the surface (d is 1-Lipschitz), attained where the inward normal
+    line through the nearest point is straight that deep (depths below the
+    surface's smallest inner curvature radius). That refinement stops when it
+    has cost ``max_extra_samples`` distance evaluations (default 64 per
+    initial sample): the bound then still holds, looser (``complete`` False).
+    On a convex surface the tangent bound makes it cheap (a finishing move's
+    bound is within its pieces' sagitta, ~1e-5 mm at 0.5 mm steps).
     """
     R = float(radius)
     thr = R - float(gouge_tol)
@@ -115,8 +165,12 @@ def gouge_attribution(motion, surface, radius: float, gouge_tol: float, *, resol
     d0, _, _ = surface.surface_signed_distance(motion.steps.cl_workpiece[:1])
     best = np.full(N, np.inf)
     best[0] = float(np.asarray(d0)[0])
+    lower = np.full(N, np.inf)  # smallest lower bound of d over each move's retired pieces
+    lower[0] = best[0]  # step 0 is one pose: exact
+    complete = True
     convex = bool(getattr(surface, "convex", False))
     if N > 1:
+        budget = 64 * len(steps) if max_extra_samples is None else int(max_extra_samples)
         P = motion.between(steps, fracs).cl_workpiece
         d, _, n = _signed_distance(surface, P)
         d = d.reshape(N - 1, k + 1)
@@ -133,12 +187,24 @@ def gouge_attribution(motion, surface, radius: float, gouge_tol: float, *, resol
         pb = P[:, 1:].reshape(-1, 3)
         na = n[:, :-1].reshape(-1, 3)
         nb = n[:, 1:].reshape(-1, 3)
+        spent = 0  # midpoints spent on the path bound alone
+        lb = _piece_lower_bound(pa, pb, da, db, na, nb, convex)
         for _ in range(max_rounds):
-            lb = _piece_lower_bound(pa, pb, da, db, na, nb, convex)
             wit = best[mv]
-            need = np.where(wit < thr, lb < wit - resolution, lb < thr) & (fb - fa > 1e-12)
+            splittable = fb - fa > 1e-12
+            need = np.where(wit < thr, lb < wit - resolution, lb < thr) & splittable
+            # the path's deepest point: a piece that could go deeper than every sample so far
+            deeper = (lb < min(R, float(best.min())) - resolution) & splittable
+            extra = np.count_nonzero(deeper & ~need)  # one midpoint each, for the bound alone
+            if extra and spent + extra > budget:
+                complete = False
+                deeper[:] = False
+                extra = 0
+            spent += extra
+            need |= deeper
             if not np.any(need):
                 break
+            np.minimum.at(lower, mv[~need], lb[~need])
             mv, fa, fb, da, db, pa, pb, na, nb = (x[need] for x in (mv, fa, fb, da, db, pa, pb, na, nb))
             fm = 0.5 * (fa + fb)
             pm = motion.between(mv, fm).cl_workpiece
@@ -149,8 +215,16 @@ def gouge_attribution(motion, surface, radius: float, gouge_tol: float, *, resol
             da, db = np.r_[da, dm], np.r_[dm, db]
             pa, pb = np.r_[pa, pm], np.r_[pm, pb]
             na, nb = np.r_[na, nm], np.r_[nm, nb]
+            lb = _piece_lower_bound(pa, pb, da, db, na, nb, convex)
+        else:
+            complete = complete and not np.any(lb < min(R, float(best.min())) - resolution)
+        np.minimum.at(lower, mv, lb)
     depth = R - best
-    return best < thr, depth
+    depth_bound = np.maximum(R - lower, depth)
+    return GougeBounds(gouge=best < thr, depth=depth, depth_bound=depth_bound,
+                       max_depth=float(max(0.0, depth.max(initial=0.0))),
+                       max_depth_bound=float(max(0.0, depth_bound.max(initial=0.0))),
+                       resolution=float(resolution), complete=bool(complete))
 
 
 # ----------------------------------------------------------------------------- region
@@ -232,6 +306,7 @@ class DeviationStats:
     max_gouge_gentle: float = 0.0  # the maxima over samples whose design normal is within
     max_excess_gentle: float = 0.0  # ZMAP_MAX_SLOPE_DEG of +z: what the two methods compare
     gentle_fraction: float = 1.0  # share of the region samples there
+    max_excess_steep: float = 0.0  # the region's highest excess over the other (steeper) samples
 
 
 def _in_region(closest: np.ndarray, cc: np.ndarray, w: float, tree: cKDTree | None = None) -> np.ndarray:
@@ -289,6 +364,7 @@ def mesh_deviation(vertices, faces, cut_face, surface, cc, w) -> DeviationStats:
         samples=int(reg.sum()),
         points=pts, deviation=d, in_region=reg,
         max_gouge_gentle=gg, max_excess_gentle=ge, gentle_fraction=gf,
+        max_excess_steep=_maxima(d, reg, ~_gentle(nrm))[1],
     )
 
 

@@ -94,6 +94,7 @@ STAGE_OF_FAMILY: dict[str, str] = {
     "gouge": "cut",
     "excess": "cut",
     "scallop": "cut",
+    "no_contact": "cut",
 }
 """Code families produced by a later stage: a pattern naming one requires that stage."""
 

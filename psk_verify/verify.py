@@ -85,7 +85,7 @@ class Result:
     fk_position_error: np.ndarray  # (N,) |CL_fk - CL| mm (0 where FK failed or unreachable)
     fk_angle_error: np.ndarray  # (N,) rotation angle between R_fk and R, rad
     reasons: ReasonTable
-    part_failures: dict[str, int] = field(default_factory=dict)  # excess, scallop
+    part_failures: dict[str, int] = field(default_factory=dict)  # excess, scallop, no_contact
     scene: Any | None = None
     cut: Any | None = None
     timings: dict[str, float] = field(default_factory=dict)
@@ -304,6 +304,7 @@ def _later_checks(result: Result, checks: tuple[str, ...], progress) -> Result:
     timings = dict(result.timings)
     scene_res = cut_res = None
     part_failures = dict(result.part_failures)
+    notes = list(result.notes)
     if "scene" in checks:
         from .bodies import MachineArrays
         from .scene import check_scene
@@ -345,5 +346,13 @@ def _later_checks(result: Result, checks: tuple[str, ...], progress) -> Result:
         reasons = reasons.extend(codes, flags)
         for code in cut_res.part_failures:
             part_failures[code] = part_failures.get(code, 0) + 1
+        if "no_contact" in cut_res.part_failures:
+            notes.append(NO_CONTACT_NOTE)
         timings["cut_s"] = time.perf_counter() - t0
-    return replace(result, reasons=reasons, scene=scene_res, cut=cut_res, part_failures=part_failures, timings=timings)
+    return replace(result, reasons=reasons, scene=scene_res, cut=cut_res, part_failures=part_failures, timings=timings,
+                   notes=tuple(notes))
+
+
+NO_CONTACT_NOTE = ("no_contact: the cut removed no material (neither method): the program never touches the "
+                   "stock, so no part of the design surface was machined or checked")
+"""The note a ``no_contact`` part-level failure adds (summary.json ``notes``, console, report)."""
