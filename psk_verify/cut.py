@@ -1580,19 +1580,27 @@ def simulate_cut(motion, surface, tool: Tool, stock: Stock, tolerances: Toleranc
 def excess_bounds(dev_m: DeviationStats, z_low: float, z_high: float, faceting: float) -> tuple[float, float]:
     """Lower and upper bound of the true highest excess in the machined region (mm).
 
-    The manifold's surface lies above the true one by at most ``faceting``
-    (inscribed tubes and flutes, one-sided), so its maximum ``m`` bounds the
-    truth within ``[m - faceting, m]``; over the gentle part (design slope
+    The manifold's faces lie inside the true sweep by at most ``faceting``
+    along their own normals (inscribed tubes and flutes, one-sided), so its
+    maximum ``m`` is above the truth, and the true surface lies at most
+    ``faceting / cos`` below that sample along the design normal, ``cos`` the
+    smallest cosine between the design normal and the faces there
+    (``DeviationStats.excess_normal_cos``: a scallop ridge is the meeting of
+    two tilted faces, whose meeting line rises by ``e / cos`` when each lies
+    ``e`` inside; with ``faceting`` alone a 2 mm flat raster's bound missed the
+    truth by 0.2 um). So the manifold bounds the truth within ``[m -
+    faceting / cos, m]`` (nothing from below where ``cos < 0.1``); over the gentle part (design slope
     within ``deviation.ZMAP_MAX_SLOPE_DEG``) the z-map bounds it within
     ``[z_low, z_high]`` (exact node heights plus the sampling error); the
     steeper part is the manifold's alone. So the truth ``T = max(T_gentle,
-    T_steep)`` lies in ``[max(z_low, m - faceting), min(m, max(min(m_gentle,
+    T_steep)`` lies in ``[max(z_low, m - faceting / cos), min(m, max(min(m_gentle,
     z_high), m_steep))]``. Should the methods contradict each other (an
     empty intersection), the hull of the two readings is returned, which
     ``methods_agree`` also reports.
     """
     m = float(dev_m.max_excess)
-    lo = max(float(z_low), m - faceting, 0.0)
+    cos = float(dev_m.excess_normal_cos)
+    lo = max(float(z_low), m - faceting / cos if cos >= 0.1 else 0.0, 0.0)
     hi = min(m, max(min(float(dev_m.max_excess_gentle), float(z_high)), float(dev_m.max_excess_steep)))
     return (lo, hi) if lo <= hi else (hi, lo)
 

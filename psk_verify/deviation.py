@@ -307,6 +307,11 @@ class DeviationStats:
     max_excess_gentle: float = 0.0  # ZMAP_MAX_SLOPE_DEG of +z: what the two methods compare
     gentle_fraction: float = 1.0  # share of the region samples there
     max_excess_steep: float = 0.0  # the region's highest excess over the other (steeper) samples
+    excess_normal_cos: float = 1.0
+    """Mesh only: the smallest cosine between the design normal and the normals of the faces at the
+    highest excess sample. A face lying ``e`` inside the true sweep along its own normal puts the
+    true surface up to ``e / cos`` below that sample along the design normal (a scallop ridge is
+    where two tilted faces meet: ``1 / cos`` = 1.09 on a 2 mm flat raster, R = 2.5)."""
 
 
 def _in_region(closest: np.ndarray, cc: np.ndarray, w: float, tree: cKDTree | None = None) -> np.ndarray:
@@ -355,6 +360,13 @@ def mesh_deviation(vertices, faces, cut_face, surface, cc, w) -> DeviationStats:
     rv = np.zeros(len(V), bool)
     rv[vid] = reg[: len(vid)]
     face_reg = rv[F].all(axis=1)
+    ncos = 1.0
+    if np.any(reg):
+        k = int(np.flatnonzero(reg)[np.argmax(d[reg])])
+        at = np.any(F == vid[k], axis=1) if k < len(vid) else (np.arange(len(F)) == k - len(vid))
+        fn = np.cross(V[F[at, 1]] - V[F[at, 0]], V[F[at, 2]] - V[F[at, 0]])
+        fn /= np.maximum(np.linalg.norm(fn, axis=1), 1e-300)[:, None]
+        ncos = float(np.min(fn @ np.asarray(nrm, float)[k], initial=1.0))
     face_dev = np.maximum(dv[F], 0).mean(axis=1)
     mean = float(np.sum(face_dev[face_reg] * area[face_reg]) / np.sum(area[face_reg])) if np.any(face_reg) else 0.0
     return DeviationStats(
@@ -364,7 +376,7 @@ def mesh_deviation(vertices, faces, cut_face, surface, cc, w) -> DeviationStats:
         samples=int(reg.sum()),
         points=pts, deviation=d, in_region=reg,
         max_gouge_gentle=gg, max_excess_gentle=ge, gentle_fraction=gf,
-        max_excess_steep=_maxima(d, reg, ~_gentle(nrm))[1],
+        max_excess_steep=_maxima(d, reg, ~_gentle(nrm))[1], excess_normal_cos=ncos,
     )
 
 

@@ -247,9 +247,11 @@ def test_methods_agree_on_an_ellipsoid_patch():
     E = Ellipsoid((25.0, 50.0, 20.0))
     cl = surface_raster(E, np.arange(-3.0, 3.01, 0.5), np.arange(-2.0, 2.01, 1.0), lambda k: R)
     res = simulate_cut(motion_from_cl(cl), E, Tool(radius=R), Stock(allowance=0.3), Tolerances(), workers=1)
-    assert not res.gouge.any() and res.max_gouge_mm < 1e-4
     # the straight chord between two CLs on a convex cap dips ~p^2/(8 rho) ~ 0.001 mm: the z-map sees
-    # exactly the ball-centre dip that the analytic attribution measured (below the 0.01 tolerance)
+    # exactly the ball-centre dip that the analytic attribution measured (below the 0.01 tolerance),
+    # and the headline gouge (an upper bound) reads it, within its resolution
+    assert not res.gouge.any() and res.max_gouge_mm < res.tolerances.gouge_mm
+    assert res.gouge_depth_mm.max() <= res.max_gouge_mm <= res.gouge_depth_mm.max() + res.max_gouge_error_mm + 1e-12
     assert 0 < res.zmap.max_gouge_mm <= res.gouge_depth_mm.max() + 1e-9
     assert res.zmap.max_gouge_mm == pytest.approx(res.gouge_depth_mm.max(), abs=res.zmap.error_bound_mm)
     assert res.methods_agree, (res.agreement_mm, res.agreement_bound_mm)

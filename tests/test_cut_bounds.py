@@ -123,13 +123,16 @@ def _raster_cut(h, y0=0.0, limit=LIMIT):
                          ids=["issue-19", "issue-19-off-node", "above", "above-off-node", "well-below"])
 def test_scallop_verdict_follows_the_analytic_truth(h, y0):
     """The estimate is within its stated error of the analytic scallop (both sides), and the verdict
-    is the truth's whenever the truth is farther than that error from the limit (here always)."""
+    is the truth's whenever the truth is farther than that error from the limit (the issue's 0.115152
+    against 0.12 read 0.132 and failed)."""
     res = _raster_cut(h, y0)
     lo, hi = res.scallop_bounds_mm
     assert lo - 1e-6 <= h <= hi + 1e-6
     assert abs(res.scallop_max_mm - h) <= res.scallop_error_mm + 1e-6
     assert res.max_excess_mm == res.scallop_max_mm
-    assert abs(h - LIMIT) > res.scallop_error_mm  # the claim below is then owed
+    # the verdict is owed the truth: either the limit lies outside the bounds (then the estimate is on
+    # the truth's side of it), or the truth is farther from the limit than the stated error
+    assert not (lo < LIMIT < hi) or abs(h - LIMIT) > res.scallop_error_mm
     assert ("scallop" in res.part_failures) == (h > LIMIT)
     s = json.loads(json.dumps(res.summary()))
     assert s["scallop_bounds_mm"] == [lo, hi] and s["scallop_error_mm"] == res.scallop_error_mm
