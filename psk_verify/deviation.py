@@ -334,14 +334,19 @@ def _maxima(d: np.ndarray, reg: np.ndarray, keep: np.ndarray) -> tuple[float, fl
     return g, e, (float(rk.sum() / reg.sum()) if np.any(reg) else 1.0)
 
 
-def mesh_deviation(vertices, faces, cut_face, surface, cc, w) -> DeviationStats:
+def mesh_deviation(vertices, faces, cut_face, surface, cc, w, *, sample_mm: float = 0.25,
+                   max_points: int = 2_000_000) -> DeviationStats:
     """Deviation over the tool-made faces of a machined mesh.
 
     Samples every vertex of a tool-made face (the excess maximum of a planar
     facet over a convex or flat design surface is at a corner, since the
     signed distance of a convex solid is convex) and every such face's
-    centroid (the gouge minimum can lie inside a facet, by at most the
-    facet's sagitta over the design curvature).
+    centroid; the gouge minimum can lie inside a facet, by at most the
+    facet's sagitta over the design curvature, so faces longer than
+    ``sample_mm`` are also sampled on a barycentric grid of that spacing (a
+    straight 6 mm tube facet over the ellipsoid crown hid a 0.02 mm gouge
+    under its corners, 0.144 mm of sagitta). ``max_points`` bounds those
+    extra samples (longest faces first).
     """
     V = np.asarray(vertices, float)
     F = np.asarray(faces)[np.asarray(cut_face, bool)]
@@ -349,7 +354,9 @@ def mesh_deviation(vertices, faces, cut_face, surface, cc, w) -> DeviationStats:
         return DeviationStats(0.0, 0.0, 0.0, 0, np.zeros((0, 3)), np.zeros(0), np.zeros(0, bool))
     vid = np.unique(F)
     cen = V[F].mean(axis=1)
-    pts = np.r_[V[vid], cen]
+    extra, extra_face = _face_grid(V, F, sample_mm, max_points)
+    pts = np.r_[V[vid], cen, extra]
+    owner_face = np.r_[np.arange(len(F)), extra_face]  # the face of each non-vertex sample
     d, c, nrm = _signed_distance(surface, pts)
     d = np.asarray(d, float)
     reg = _in_region(np.asarray(c, float), cc, w)
@@ -363,7 +370,7 @@ def mesh_deviation(vertices, faces, cut_face, surface, cc, w) -> DeviationStats:
     ncos = 1.0
     if np.any(reg):
         k = int(np.flatnonzero(reg)[np.argmax(d[reg])])
-        at = np.any(F == vid[k], axis=1) if k < len(vid) else (np.arange(len(F)) == k - len(vid))
+        at = np.any(F == vid[k], axis=1) if k < len(vid) else (np.arange(len(F)) == owner_face[k - len(vid)])
         fn = np.cross(V[F[at, 1]] - V[F[at, 0]], V[F[at, 2]] - V[F[at, 0]])
         fn /= np.maximum(np.linalg.norm(fn, axis=1), 1e-300)[:, None]
         ncos = float(np.min(fn @ np.asarray(nrm, float)[k], initial=1.0))
@@ -378,6 +385,28 @@ def mesh_deviation(vertices, faces, cut_face, surface, cc, w) -> DeviationStats:
         max_gouge_gentle=gg, max_excess_gentle=ge, gentle_fraction=gf,
         max_excess_steep=_maxima(d, reg, ~_gentle(nrm))[1], excess_normal_cos=ncos,
     )
+
+
+def _face_grid(V: np.ndarray, F: np.ndarray, spacing: float, max_points: int) -> tuple[np.ndarray, np.ndarray]:
+    """Interior barycentric grid points of the faces whose longest edge exceeds ``spacing``:
+    ``(points (P, 3), face index (P,))``, ``ceil(edge / spacing)`` divisions a side, at most
+    ``max_points`` (longest faces first)."""
+    T = V[F]
+    edge = np.max(np.linalg.norm(T - np.roll(T, 1, axis=1), axis=2), axis=1)
+    div = np.ceil(edge / spacing).astype(np.int64)
+    long = np.flatnonzero(div >= 3)  # below 3 divisions the grid has no interior point but the centroid
+    long = long[np.argsort(-edge[long], kind="stable")]
+    cost = np.cumsum((div[long] - 1) * (div[long] - 2) // 2)
+    long = long[cost <= max_points]
+    pts, owner = [np.zeros((0, 3))], [np.zeros(0, np.int64)]
+    for k in np.unique(div[long]):
+        fk = long[div[long] == k]
+        i, j = np.meshgrid(np.arange(1, k), np.arange(1, k), indexing="ij")
+        keep = i + j < k
+        b = np.c_[i[keep], j[keep], k - i[keep] - j[keep]] / k  # (m, 3) barycentric
+        pts.append(np.einsum("mb,fbd->fmd", b, T[fk]).reshape(-1, 3))
+        owner.append(np.repeat(fk, len(b)))
+    return np.concatenate(pts), np.concatenate(owner)
 
 
 def zmap_deviation(zmap, z_initial, surface, cc, w) -> DeviationStats:
