@@ -610,7 +610,7 @@ def _cut_section(result) -> dict | None:
         return None
     tol = result.case.tolerances
     out: dict[str, Any] = {"numbers": {}, "methods": [], "part_failures": _clean(list(getattr(cut, "part_failures", ()) or ()))}
-    for k in ("max_gouge_mm", "max_excess_mm", "scallop_max_mm", "scallop_mean_mm", "removed_volume_mm3", "chord_error_mm", "agreement_mm", "agreement_bound_mm", "methods_agree"):
+    for k in ("max_gouge_mm", "max_gouge_error_mm", "max_excess_mm", "scallop_max_mm", "scallop_error_mm", "scallop_mean_mm", "removed_volume_mm3", "chord_error_mm", "agreement_mm", "agreement_bound_mm", "methods_agree"):
         if hasattr(cut, k):
             out["numbers"][k] = _clean(getattr(cut, k))
     for label in ("manifold", "zmap"):
