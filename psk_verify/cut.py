@@ -51,7 +51,7 @@ from .tool import Tool
 from .rotations import minimal_rotation_from_z
 from . import sweep
 from .parallel import for_blocks
-from .zmap import RangeMax, ZMap, body_surface_points, dilated_max, posed_points, zmap_sampling_error
+from .zmap import RangeMax, ZMap, body_surface_points, capsule_bottom, dilated_max, posed_points, zmap_sampling_error
 
 __all__ = [
     "Stock",
@@ -1545,7 +1545,7 @@ def simulate_cut(motion, surface, tool: Tool, stock: Stock, tolerances: Toleranc
         t = time.perf_counter()
         zl, zu, refinement = refine_zmap_excess(zm, dev_z, z_err, lo, surface, stock, path_pts, R, cc, w)
         lo, hi = excess_bounds(dev_m, zl, zu, faceting)
-        refinement["seconds"] = time.perf_counter() - t
+        timings["scallop_refinement"] = time.perf_counter() - t  # wall clock: not in the summary
     excess_est = 0.5 * (lo + hi)
     failures = []
     if excess_est > tol.excess_mm:
@@ -1607,75 +1607,97 @@ def excess_bounds(dev_m: DeviationStats, z_low: float, z_high: float, faceting: 
 
 REFINE_FACTOR = 4
 """Local z-map refinement (:func:`refine_zmap_excess`): node spacing divided by this."""
-REFINE_TILE = 48
-"""Coarse nodes per side of one refined tile."""
-REFINE_MAX_NODES = 12_000_000
-"""Fine nodes in all the refined tiles (bounded work; tiles beyond keep the coarse bound)."""
+REFINE_MAX_POINTS = 2_000_000
+"""Fine points in all (bounded work; candidates beyond keep the coarse bound)."""
+_LOOKUP_PIECE_MM = 0.5
+"""Path segments are split into pieces no longer than this to find the ones over a point (the
+union of the pieces' capsules is the segment's: the heights are unchanged)."""
 
 
 def refine_zmap_excess(zm: ZMap, dev_z: DeviationStats, z_err: float, lo: float, surface, stock: Stock,
                        path_pts: np.ndarray, radius: float, cc: np.ndarray, w: float, *,
-                       factor: int = REFINE_FACTOR, tile: int = REFINE_TILE,
-                       max_nodes: int = REFINE_MAX_NODES) -> tuple[float, float, dict]:
-    """Tighter z-map bounds of the highest gentle excess, by exact heights on finer local grids.
+                       factor: int = REFINE_FACTOR, max_points: int = REFINE_MAX_POINTS) -> tuple[float, float, dict]:
+    """Tighter z-map bounds of the highest gentle excess, from exact heights on a finer local lattice.
 
     A point whose true excess is at least ``lo`` (a lower bound of the
     maximum) has a coarse node within half a cell diagonal reading at least
-    ``lo - z_err``: only cells with such a **candidate** node can hold the
-    maximum. Their tiles (``tile`` coarse nodes a side, widened by one cell)
-    are cut again on a grid ``factor`` times finer, from the initial stock by
-    every path segment that reaches them (the same exact capsule bottoms), and
-    judged the same way (:func:`psk_verify.deviation.zmap_deviation`), highest
-    candidates first, until ``max_nodes`` fine nodes. Returns ``(low, high,
-    info)``: the highest exact excess seen and an upper bound of the gentle
-    maximum (refined tiles: their maximum plus the fine sampling error;
-    tiles left out: the coarse bound), with what was done.
+    ``lo - z_err``: only the cells around such **candidate** nodes can hold the
+    maximum. Those cells are sampled on a lattice ``factor`` times finer, at
+    which the machined height is computed exactly as the z-map does it (the
+    initial stock lowered by the lowest capsule bottom of every path segment
+    over the point: :func:`psk_verify.zmap.capsule_bottom`), and judged the
+    same way (exact signed distance, region, design slope within
+    ``ZMAP_MAX_SLOPE_DEG``), highest candidates first, up to ``max_points``.
+    The sampling error shrinks by ``factor`` (the same slope statistic).
+    Returns ``(low, high, info)``: the highest exact excess seen and an upper
+    bound of the gentle maximum (refined cells: their maximum plus the fine
+    sampling error; candidates left out: the coarse bound).
     """
+    from scipy.spatial import cKDTree
+
+    from .deviation import _gentle, _in_region
+
     g = zm.g
+    f = int(factor)
     sel = dev_z.in_region & (dev_z.deviation >= lo - z_err)
-    info = {"factor": int(factor), "tiles": 0, "tiles_left": 0, "fine_nodes": 0}
+    info = {"factor": f, "candidates": int(np.count_nonzero(sel)), "candidates_left": 0, "points": 0}
     low, high = float(dev_z.max_excess), float(lo)
     if not np.any(sel):
         return low, max(high, low + z_err), info
     P, D = dev_z.points[sel], dev_z.deviation[sel]
+    order = np.argsort(-D, kind="stable")
+    P, D = P[order], D[order]
+    per = (2 * f + 1) ** 2  # fine points of the four cells around a node
+    take = min(len(P), max(1, max_points // per))
+    if take < len(P):
+        info["candidates_left"] = int(len(P) - take)
+        high = max(high, float(D[take]) + z_err)
+        P = P[:take]
     ix = np.rint((P[:, 0] - zm.x0) / g).astype(np.int64)
     iy = np.rint((P[:, 1] - zm.y0) / g).astype(np.int64)
-    key = (iy // tile) * (zm.nx // tile + 1) + ix // tile
-    keys, inv = np.unique(key, return_inverse=True)
-    top = np.full(len(keys), -np.inf)
-    np.maximum.at(top, inv, D)
-    c0, c1 = np.asarray(path_pts[:-1], float), np.asarray(path_pts[1:], float)
-    if len(c0) == 0:
-        c0 = c1 = np.asarray(path_pts, float)
-    seg_lo = np.minimum(c0, c1)[:, :2] - radius
-    seg_hi = np.maximum(c0, c1)[:, :2] + radius
-    gf = g / factor
-    used = 0
-    for t in np.argsort(-top, kind="stable"):
-        mine = inv == t
-        i0, i1 = max(int(ix[mine].min()) - 1, 0), min(int(ix[mine].max()) + 1, zm.nx - 1)
-        j0, j1 = max(int(iy[mine].min()) - 1, 0), min(int(iy[mine].max()) + 1, zm.ny - 1)
-        n_fine = ((i1 - i0) * factor + 1) * ((j1 - j0) * factor + 1)
-        if used + n_fine > max_nodes:
-            info["tiles_left"] += 1
-            high = max(high, float(top[t]) + z_err)
+    off = np.arange(-f, f + 1)
+    shape = (len(ix), 2 * f + 1, 2 * f + 1)
+    FX = np.broadcast_to(ix[:, None, None] * f + off[None, None, :], shape).ravel()
+    FY = np.broadcast_to(iy[:, None, None] * f + off[None, :, None], shape).ravel()
+    span = int(zm.nx) * f + 2 * f + 1
+    key = np.unique((FY + f) * span + (FX + f))  # one integer per fine lattice point
+    x = zm.x0 + (key % span - f) * (g / f)
+    y = zm.y0 + (key // span - f) * (g / f)
+    z0 = np.asarray(stock_top(stock, surface, x, y), float).ravel()
+    z = z0.copy()
+    # path segments in pieces of at most _LOOKUP_PIECE_MM, found over each point by their midpoints
+    pts = np.asarray(path_pts, float)
+    c0, c1 = (pts[:-1], pts[1:]) if len(pts) > 1 else (pts, pts)
+    L = np.linalg.norm(c1 - c0, axis=1)
+    n = np.maximum(1, np.ceil(L / _LOOKUP_PIECE_MM)).astype(np.int64)
+    seg = np.repeat(np.arange(len(c0)), n)
+    t0 = np.concatenate([np.arange(k) / k for k in n])
+    t1 = np.concatenate([np.arange(1, k + 1) / k for k in n])
+    a0 = c0[seg] + t0[:, None] * (c1 - c0)[seg]
+    a1 = c0[seg] + t1[:, None] * (c1 - c0)[seg]
+    half = 0.5 * float(np.max(np.linalg.norm((a1 - a0)[:, :2], axis=1), initial=0.0))
+    tree = cKDTree(0.5 * (a0 + a1)[:, :2])
+    chunk = 20_000
+    for s0 in range(0, len(x), chunk):
+        q = np.c_[x[s0:s0 + chunk], y[s0:s0 + chunk]]
+        pairs = cKDTree(q).sparse_distance_matrix(tree, radius + half + 1e-9, output_type="ndarray")
+        if not len(pairs):
             continue
-        used += n_fine
-        lo_xy = np.array([zm.x0 + g * i0, zm.y0 + g * j0])
-        hi_xy = np.array([zm.x0 + g * i1, zm.y0 + g * j1])
-        fine = ZMap.over(lo_xy, hi_xy + 0.5 * gf, gf, lambda X, Y: stock_top(stock, surface, X, Y))
-        z0 = fine.z.copy()
-        near = np.all((seg_hi >= lo_xy) & (seg_lo <= hi_xy), axis=1)
-        if np.any(near):
-            fine.cut_segments(c0[near], c1[near], radius)
-        reach = w + g + max(abs(high), 1.0) + 1.0  # a node's closest design point lies within |deviation| of it
-        cc_near = cc[np.all((cc[:, :2] >= lo_xy - reach) & (cc[:, :2] <= hi_xy + reach), axis=1)]
-        dv = zmap_deviation(fine, z0, surface, cc_near, w)
-        if dv.samples:
-            low = max(low, dv.max_excess)
-            high = max(high, dv.max_excess + zmap_sampling_error(gf, dv.max_slope_tan))
-        info["tiles"] += 1
-    info["fine_nodes"] = int(used)
+        pi, si = pairs["i"].astype(np.int64), pairs["j"].astype(np.int64)
+        zb = capsule_bottom(q[pi, 0], q[pi, 1], a0[si], a1[si], radius)
+        low_z = np.full(len(q), np.inf)
+        np.minimum.at(low_z, pi, zb)
+        z[s0:s0 + chunk] = np.minimum(z[s0:s0 + chunk], low_z)
+    cut = np.isfinite(z0) & (z < z0 - 1e-9)
+    info["points"] = int(len(x))
+    if np.any(cut):
+        Q = np.c_[x[cut], y[cut], z[cut]]
+        d, c, nrm = surface.surface_signed_distance(Q)
+        keep = _in_region(np.asarray(c, float), cc, w) & _gentle(nrm)
+        if np.any(keep):
+            best = float(np.max(np.asarray(d, float)[keep]))
+            low = max(low, best)
+            high = max(high, best + z_err / f)
     return low, max(high, low), info
 
 
