@@ -256,7 +256,7 @@ def _cut_lines(cut: dict) -> list[str]:
     sc = num("scallop_max_mm")
     if sc is not None:
         se = num("scallop_error_mm")
-        rows.append(["max excess / scallop", f"{sc:.4f}", f"+- {se:.4f}" if se is not None else "",
+        rows.append(["max excess / scallop", f"{sc:.4f}", f"upper bound (truth >= {max(0.0, sc - se):.4f})" if se is not None else "",
                      reading(man, "max_excess_mm"), reading(zm, "max_excess_mm")])
     if not rows:
         return []

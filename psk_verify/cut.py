@@ -1258,15 +1258,18 @@ class CutResult:
       ``[max_gouge_mm - max_gouge_error_mm, max_gouge_mm]``. (The manifold
       alone reads low by up to its chord error: a true 0.020 mm gouge read
       0.0067 mm, issue 19.)
-    - ``max_excess_mm`` = ``scallop_max_mm``: a **two-sided estimate** of the
-      highest machined point above the design surface inside the machined
-      region, the middle of ``scallop_bounds_mm`` (the intersection of the
-      manifold's interval ``[m - chord error, m]`` and the z-map's ``[z, z +
-      sampling error]``, the z-map refined locally where a limit falls inside
-      it); ``scallop_error_mm`` is its half-width: ``|estimate - truth| <=
-      scallop_error_mm``. The ``excess`` and ``scallop`` verdicts compare it with
-      ``excess_mm`` / ``scallop_mm``, so each follows the truth whenever the
-      truth is farther than that error from the limit.
+    - ``max_excess_mm`` = ``scallop_max_mm``: an **upper bound** of the highest
+      machined point above the design surface inside the machined region, the
+      top of ``scallop_bounds_mm``, a two-sided bracket of the truth (the
+      intersection of the manifold's interval ``[m - chord error / cos, m]``
+      and the z-map's ``[z, z + sampling error]``, the z-map refined locally
+      where a limit falls inside it: :func:`excess_bounds`,
+      :func:`refine_zmap_excess`); ``scallop_error_mm`` is its width: the truth
+      lies within it below ``scallop_max_mm``. The ``excess`` and ``scallop``
+      verdicts compare the upper bound with ``excess_mm`` / ``scallop_mm``: never
+      a wrong pass, and the verdict follows the truth whenever the truth is
+      farther than that error from the limit (a false alarm needs a truth
+      within ``scallop_error_mm`` below the limit, after refinement).
     - ``scallop_mean_mm`` (the manifold's, reads high), both methods' numbers,
       their agreement, ``chord_error_mm`` (the manifold's faceting + path
       merging, one-sided), ``removed_volume_mm3`` (manifold).
@@ -1312,7 +1315,7 @@ class CutResult:
     """``max_gouge_mm`` minus the deepest gouge actually seen (the largest lower bound): the truth
     lies within this below ``max_gouge_mm`` (the ball's bound is refined to ``gouge_resolution_mm``)."""
     scallop_error_mm: float = 0.0
-    """Half-width of ``scallop_bounds_mm``: ``scallop_max_mm`` is within this of the truth."""
+    """Width of ``scallop_bounds_mm``: the truth lies within this below ``scallop_max_mm``."""
     scallop_bounds_mm: tuple[float, float] = (0.0, 0.0)
     """Lower and upper bound of the true highest excess in the machined region (mm)."""
     scallop_refinement: dict = field(default_factory=dict)
@@ -1349,8 +1352,8 @@ class CutResult:
             "scallop_error_mm": self.scallop_error_mm,
             "scallop_bounds_mm": [float(x) for x in self.scallop_bounds_mm],
             "bounds": {"max_gouge_mm": "upper bound (true gouge in [max_gouge_mm - max_gouge_error_mm, max_gouge_mm])",
-                       "scallop_max_mm": "estimate within scallop_error_mm of the truth (scallop_bounds_mm)",
-                       "max_excess_mm": "the same estimate as scallop_max_mm"},
+                       "scallop_max_mm": "upper bound (true scallop in [scallop_max_mm - scallop_error_mm, scallop_max_mm] = scallop_bounds_mm)",
+                       "max_excess_mm": "the same upper bound as scallop_max_mm"},
             "scallop_mean_mm": self.scallop_mean_mm,
             "removed_volume_mm3": self.removed_volume_mm3,
             "chord_error_mm": self.chord_error_mm,
@@ -1536,7 +1539,7 @@ def simulate_cut(motion, surface, tool: Tool, stock: Stock, tolerances: Toleranc
     # machined point, so a lower bound of the truth; the manifold's may show the flutes' own gouge)
     seen = max(gb.max_depth, mn.max_gouge_mm, zn.max_gouge_mm)
     max_gouge = max(gb.max_depth_bound, seen)
-    # headline excess/scallop: two-sided, refined where a limit falls inside the bounds
+    # headline excess/scallop: the upper end of a two-sided bracket, refined where a limit falls inside it
     limits = [x for x in (tol.excess_mm, tol.scallop_mm) if x is not None]
     zl, zu = dev_z.max_excess, dev_z.max_excess + z_err
     lo, hi = excess_bounds(dev_m, zl, zu, faceting)
@@ -1546,7 +1549,7 @@ def simulate_cut(motion, surface, tool: Tool, stock: Stock, tolerances: Toleranc
         zl, zu, refinement = refine_zmap_excess(zm, dev_z, z_err, lo, surface, stock, path_pts, R, cc, w)
         lo, hi = excess_bounds(dev_m, zl, zu, faceting)
         timings["scallop_refinement"] = time.perf_counter() - t  # wall clock: not in the summary
-    excess_est = 0.5 * (lo + hi)
+    excess_est = hi  # never a wrong pass; a false alarm only within hi - lo below the limit
     failures = []
     if excess_est > tol.excess_mm:
         failures.append("excess")
@@ -1572,7 +1575,7 @@ def simulate_cut(motion, surface, tool: Tool, stock: Stock, tolerances: Toleranc
         agreement_bound_mm=float(bound), methods_agree=bool(agreement <= bound), tolerances=tol,
         part_failures=tuple(failures), machined=mc.manifold, deviation_points=P, deviation_mm=D,
         timings_s=timings, compared_fraction=float(dev_z.gentle_fraction), worker_peak_rss_mb=mc.worker_peak_rss_mb,
-        max_gouge_error_mm=float(max_gouge - seen), scallop_error_mm=float(0.5 * (hi - lo)),
+        max_gouge_error_mm=float(max_gouge - seen), scallop_error_mm=float(hi - lo),
         scallop_bounds_mm=(float(lo), float(hi)), scallop_refinement=refinement,
     )
 

@@ -3,9 +3,9 @@
 - ``max_gouge_mm`` is never below the true gouge and at most ``max_gouge_error_mm`` above it:
   planted gouges of 0.005-0.2 mm on a flat design plane (true depth = R - ball-centre height,
   exact) and a dip between samples over the ellipsoid crown (true depth by dense exact samples).
-- ``scallop_max_mm`` is within ``scallop_error_mm`` of the analytic flat-raster scallop
-  ``h = R - sqrt(R^2 - s^2/4)``, and the ``scallop`` verdict follows the truth whenever the truth
-  is farther than that error from the limit (step-overs chosen just below and just above it,
+- ``scallop_max_mm`` is an upper bound at most ``scallop_error_mm`` above the analytic flat-raster
+  scallop ``h = R - sqrt(R^2 - s^2/4)`` (``scallop_bounds_mm`` hold it from both sides), and the
+  ``scallop`` verdict follows the truth whenever the truth is farther than that error from the limit (step-overs chosen just below and just above it,
   ridges on and between the z-map's nodes).
 - A program that never touches the stock fails with the part-level code ``no_contact`` and a note.
 """
@@ -108,7 +108,7 @@ def test_path_gouge_bound_holds_when_its_work_cap_is_reached():
     assert not gb.complete and gb.max_depth_bound >= truth >= gb.max_depth
 
 
-# ------------------------------------------------------------------ scallop: two-sided
+# ------------------------------------------------------------------ scallop: bracketed from both sides
 LIMIT = 0.12
 
 
@@ -122,16 +122,17 @@ def _raster_cut(h, y0=0.0, limit=LIMIT):
 @pytest.mark.parametrize("h,y0", [(0.115152, 0.0), (0.115152, 0.013), (0.1245, 0.0), (0.1245, 0.021), (0.105, 0.0)],
                          ids=["issue-19", "issue-19-off-node", "above", "above-off-node", "well-below"])
 def test_scallop_verdict_follows_the_analytic_truth(h, y0):
-    """The estimate is within its stated error of the analytic scallop (both sides), and the verdict
-    is the truth's whenever the truth is farther than that error from the limit (the issue's 0.115152
-    against 0.12 read 0.132 and failed)."""
+    """The bounds hold the analytic scallop from both sides, the headline is their top (at most the
+    stated error above the truth), and the verdict is the truth's whenever the truth is farther than
+    that error from the limit (the issue's 0.115152 against 0.12 read 0.132 and failed)."""
     res = _raster_cut(h, y0)
     lo, hi = res.scallop_bounds_mm
     assert lo - 1e-6 <= h <= hi + 1e-6
-    assert abs(res.scallop_max_mm - h) <= res.scallop_error_mm + 1e-6
-    assert res.max_excess_mm == res.scallop_max_mm
-    # the verdict is owed the truth: either the limit lies outside the bounds (then the estimate is on
-    # the truth's side of it), or the truth is farther from the limit than the stated error
+    # an upper bound, at most its stated error above the truth
+    assert h - 1e-6 <= res.scallop_max_mm <= h + res.scallop_error_mm + 1e-6
+    assert res.max_excess_mm == res.scallop_max_mm == hi and res.scallop_error_mm == pytest.approx(hi - lo)
+    # the verdict is owed the truth: either the limit lies outside the bounds, or the truth is
+    # farther from the limit than the stated error (true for every case here, the issue's included)
     assert not (lo < LIMIT < hi) or abs(h - LIMIT) > res.scallop_error_mm
     assert ("scallop" in res.part_failures) == (h > LIMIT)
     s = json.loads(json.dumps(res.summary()))
@@ -188,6 +189,6 @@ def test_console_shows_the_headline_gouge_and_whether_the_methods_agree():
            "compared_region": {"fraction": 0.85}}
     text = "\n".join(_cut_lines(cut))
     assert "0.0200" in text and "upper bound" in text and "0.0067" in text
-    assert "+- 0.0014" in text and "DISAGREE" in text and "1.3610" in text
+    assert "truth >= 0.1151" in text and "DISAGREE" in text and "1.3610" in text
     cut["methods_agree"] = True
     assert "cut methods agree" in "\n".join(_cut_lines(cut))
