@@ -56,6 +56,23 @@ def test_planted_gouge_is_never_under_reported(planted):
     assert s["max_gouge_mm"] == res.max_gouge_mm and s["max_gouge_error_mm"] == res.max_gouge_error_mm
 
 
+def test_several_planted_gouges_under_a_tilted_tool_read_the_deepest():
+    """Random depths planted at random runs of two passes, the tool tilted 20 deg (the ball is the
+    same; the flutes stay above it): the headline brackets the deepest planted depth."""
+    rng = np.random.default_rng(19)
+    cl = flat_raster(0.0, 12.0, [0.0, 1.0], 0.5, R)
+    depths = rng.uniform(0.005, 0.2, 4)
+    starts = rng.choice(np.arange(2, len(cl) - 4), 4, replace=False)
+    for d, s0 in zip(depths, starts):
+        cl[s0:s0 + 3, 2] = np.minimum(cl[s0:s0 + 3, 2], R - d)
+    truth = R - cl[:, 2].min()
+    axis = np.tile([np.sin(np.radians(20.0)), 0.0, np.cos(np.radians(20.0))], (len(cl), 1))
+    res = simulate_cut(motion_from_cl(cl, axis), PLANE, Tool(radius=R),
+                       Stock(box=np.array([[-4, -4, -5], [16, 5, 0.5]])), Tolerances(), workers=1)
+    assert truth - 1e-12 <= res.max_gouge_mm <= truth + res.max_gouge_error_mm + 1e-9
+    assert res.max_gouge_error_mm <= Tolerances().gouge_resolution_mm + 1e-9
+
+
 def test_issue_19_gouge_reads_above_the_tolerance():
     """The issue's figure: a true 0.020 mm gouge read 0.0067 mm (the manifold), below the 0.01
     tolerance, while its steps were flagged; the headline now reads >= 0.020."""
