@@ -41,6 +41,7 @@ from .deviation import (
     DeviationStats,
     cc_samples,
     estimate_region_margin,
+    gentle_region_deviation,
     gouge_bounds,
     mesh_deviation,
     zmap_deviation,
@@ -71,6 +72,8 @@ __all__ = [
     "finish_manifold_cut",
     "CutResult",
     "simulate_cut",
+    "excess_bounds",
+    "refine_zmap_excess",
 ]
 
 
@@ -1248,8 +1251,7 @@ class CutResult:
     parts with the in-process stock at the step or during the move into it)
     and their penetrations.
 
-    Part level, the headline numbers (each a bound of the truth, see
-    :func:`simulate_cut`):
+    Part level, the headline numbers (each a bound of the truth):
 
     - ``max_gouge_mm``: an **upper bound** of the deepest point the tool left
       below the design surface: the largest of the ball's analytic bound
@@ -1638,8 +1640,6 @@ def refine_zmap_excess(zm: ZMap, dev_z: DeviationStats, z_err: float, lo: float,
     """
     from scipy.spatial import cKDTree
 
-    from .deviation import _gentle, _in_region
-
     g = zm.g
     f = int(factor)
     sel = dev_z.in_region & (dev_z.deviation >= lo - z_err)
@@ -1694,11 +1694,9 @@ def refine_zmap_excess(zm: ZMap, dev_z: DeviationStats, z_err: float, lo: float,
     cut = np.isfinite(z0) & (z < z0 - 1e-9)
     info["points"] = int(len(x))
     if np.any(cut):
-        Q = np.c_[x[cut], y[cut], z[cut]]
-        d, c, nrm = surface.surface_signed_distance(Q)
-        keep = _in_region(np.asarray(c, float), cc, w) & _gentle(nrm)
+        d, keep = gentle_region_deviation(surface, np.c_[x[cut], y[cut], z[cut]], cc, w)
         if np.any(keep):
-            best = float(np.max(np.asarray(d, float)[keep]))
+            best = float(np.max(d[keep]))
             low = max(low, best)
             high = max(high, best + z_err / f)
     return low, max(high, low), info

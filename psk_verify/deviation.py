@@ -33,6 +33,7 @@ __all__ = [
     "gouge_bounds",
     "cc_samples",
     "estimate_region_margin",
+    "gentle_region_deviation",
     "mesh_deviation",
     "zmap_deviation",
 ]
@@ -385,6 +386,14 @@ def mesh_deviation(vertices, faces, cut_face, surface, cc, w, *, sample_mm: floa
         max_gouge_gentle=gg, max_excess_gentle=ge, gentle_fraction=gf,
         max_excess_steep=_maxima(d, reg, ~_gentle(nrm))[1], excess_normal_cos=ncos,
     )
+
+
+def gentle_region_deviation(surface, points: np.ndarray, cc: np.ndarray, w: float) -> tuple[np.ndarray, np.ndarray]:
+    """Signed deviation of machined ``points`` (P, 3), and whether each is judged as the z-map's
+    nodes are (:func:`zmap_deviation`: in the machined region, design slope within
+    :data:`ZMAP_MAX_SLOPE_DEG`): ``(d (P,), judged (P,) bool)``."""
+    d, c, nrm = _signed_distance(surface, np.asarray(points, float))
+    return np.asarray(d, float), _in_region(np.asarray(c, float), cc, w) & _gentle(nrm)
 
 
 def _face_grid(V: np.ndarray, F: np.ndarray, spacing: float, max_points: int) -> tuple[np.ndarray, np.ndarray]:
