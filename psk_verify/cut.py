@@ -1256,7 +1256,11 @@ class CutResult:
     - ``max_gouge_mm``: an **upper bound** of the deepest point the tool left
       below the design surface: the largest of the ball's analytic bound
       (:func:`psk_verify.deviation.gouge_bounds`) and both methods' readings
-      (each a real machined point: lower bounds). The truth lies in
+      (each a real machined point: lower bounds); where the manifold reads
+      deeper than the ball can reach (the flutes' own gouge), its reading
+      plus its chord error. A flute gouge shallower than the ball's bound
+      plus the chord error can go unseen by that rule, by at most the chord
+      error (only the manifold models the flutes). The truth lies in
       ``[max_gouge_mm - max_gouge_error_mm, max_gouge_mm]``. (The manifold
       alone reads low by up to its chord error: a true 0.020 mm gouge read
       0.0067 mm, issue 19.)
@@ -1541,6 +1545,9 @@ def simulate_cut(motion, surface, tool: Tool, stock: Stock, tolerances: Toleranc
     # machined point, so a lower bound of the truth; the manifold's may show the flutes' own gouge)
     seen = max(gb.max_depth, mn.max_gouge_mm, zn.max_gouge_mm)
     max_gouge = max(gb.max_depth_bound, seen)
+    if mn.max_gouge_mm > gb.max_depth_bound + FLUTE_GOUGE_MARGIN_MM:
+        # deeper than the ball can go: the flutes cut it; the manifold reads low by up to its chord error
+        max_gouge = max(max_gouge, mn.max_gouge_mm + faceting)
     # headline excess/scallop: the upper end of a two-sided bracket, refined where a limit falls inside it
     limits = [x for x in (tol.excess_mm, tol.scallop_mm) if x is not None]
     zl, zu = dev_z.max_excess, dev_z.max_excess + z_err
@@ -1580,6 +1587,11 @@ def simulate_cut(motion, surface, tool: Tool, stock: Stock, tolerances: Toleranc
         max_gouge_error_mm=float(max_gouge - seen), scallop_error_mm=float(hi - lo),
         scallop_bounds_mm=(float(lo), float(hi)), scallop_refinement=refinement,
     )
+
+
+FLUTE_GOUGE_MARGIN_MM = 1.0e-4
+"""A manifold gouge reading this much deeper than the ball's upper bound is the flutes' own
+(float32 corners at 100 mm carry 7.6e-6 mm): the headline then adds the manifold's chord error."""
 
 
 def excess_bounds(dev_m: DeviationStats, z_low: float, z_high: float, faceting: float) -> tuple[float, float]:

@@ -73,6 +73,24 @@ def test_several_planted_gouges_under_a_tilted_tool_read_the_deepest():
     assert res.max_gouge_error_mm <= Tolerances().gouge_resolution_mm + 1e-9
 
 
+def test_flute_gouge_deeper_than_the_ball_is_bounded_by_the_manifold_plus_its_chord_error():
+    """The axis tipped below the horizontal (t_z = -0.2), the ball just touching the plane: the ball
+    bound is 0, but the fluted cylinder's lowest point is ``R + F t_z - R sqrt(1 - t_z^2)`` below the
+    plane. Only the manifold models the flutes; the headline is its reading plus its chord error."""
+    tool = Tool(radius=R)
+    F = tool.flute_length
+    t = np.array([math.sqrt(1 - 0.04), 0.0, -0.2])
+    truth = -(R + F * t[2] - R * math.sqrt(1 - t[2] ** 2))
+    assert truth > 1.0
+    cl = np.c_[np.zeros(9), np.linspace(0.0, 4.0, 9), np.full(9, R)]
+    res = simulate_cut(motion_from_cl(cl, np.tile(t, (9, 1))), PLANE, tool,
+                       Stock(box=np.array([[-4, -4, -5], [14, 8, 0.5]])), Tolerances(), workers=1)
+    assert res.gouge_depth_mm.max() <= 1e-9 and not res.gouge.any()  # the ball is clear
+    assert res.manifold.max_gouge_mm <= truth + 1e-4  # inscribed: a lower bound
+    assert truth - 1e-9 <= res.max_gouge_mm <= truth + res.max_gouge_error_mm + 1e-9
+    assert res.max_gouge_error_mm <= res.chord_error_mm + 1e-12
+
+
 def test_issue_19_gouge_reads_above_the_tolerance():
     """The issue's figure: a true 0.020 mm gouge read 0.0067 mm (the manifold), below the 0.01
     tolerance, while its steps were flagged; the headline now reads >= 0.020."""
