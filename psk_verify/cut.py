@@ -41,7 +41,8 @@ from .deviation import (
     DeviationStats,
     cc_samples,
     estimate_region_margin,
-    gouge_attribution,
+    gentle_region_deviation,
+    gouge_bounds,
     mesh_deviation,
     zmap_deviation,
 )
@@ -51,7 +52,7 @@ from .tool import Tool
 from .rotations import minimal_rotation_from_z
 from . import sweep
 from .parallel import for_blocks, forking_quietly, quiet_worker
-from .zmap import RangeMax, ZMap, body_surface_points, dilated_max, posed_points, zmap_sampling_error
+from .zmap import RangeMax, ZMap, body_surface_points, capsule_bottom, dilated_max, posed_points, zmap_sampling_error
 
 __all__ = [
     "Stock",
@@ -72,6 +73,8 @@ __all__ = [
     "CutResult",
     "simulate_cut",
     "mesh_precision_mm",
+    "excess_bounds",
+    "refine_zmap_excess",
 ]
 
 
@@ -1285,12 +1288,38 @@ class CutResult:
     parts with the in-process stock at the step or during the move into it)
     and their penetrations.
 
-    Part level: ``max_gouge_mm`` (deepest machined point below the design
-    surface, manifold method), ``max_excess_mm`` / ``scallop_max_mm`` /
-    ``scallop_mean_mm`` (machined surface above design inside the machined
-    region), both methods' numbers, their agreement, ``chord_error_mm`` (the
-    manifold's faceting + path merging, one-sided), ``removed_volume_mm3``.
-    ``part_failures`` lists the part-level codes (``excess``, ``scallop``).
+    Part level, the headline numbers (each a bound of the truth):
+
+    - ``max_gouge_mm``: an **upper bound** of the deepest point the tool left
+      below the design surface: the largest of the ball's analytic bound
+      (:func:`psk_verify.deviation.gouge_bounds`) and both methods' readings
+      (each a real machined point: lower bounds); where the manifold reads
+      deeper than the ball can reach (the flutes' own gouge), its reading
+      plus its chord error. A flute gouge shallower than the ball's bound
+      plus the chord error can go unseen by that rule, by at most the chord
+      error (only the manifold models the flutes). The truth lies in
+      ``[max_gouge_mm - max_gouge_error_mm, max_gouge_mm]``. (The manifold
+      alone reads low by up to its chord error: a true 0.020 mm gouge read
+      0.0067 mm, issue 19.)
+    - ``max_excess_mm`` = ``scallop_max_mm``: an **upper bound** of the highest
+      machined point above the design surface inside the machined region, the
+      top of ``scallop_bounds_mm``, a two-sided bracket of the truth (the
+      intersection of the manifold's interval ``[m - chord error / cos, m]``
+      and the z-map's ``[z, z + sampling error]``, the z-map refined locally
+      where a limit falls inside it: :func:`excess_bounds`,
+      :func:`refine_zmap_excess`); ``scallop_error_mm`` is its width: the truth
+      lies within it below ``scallop_max_mm``. The ``excess`` and ``scallop``
+      verdicts compare the upper bound with ``excess_mm`` / ``scallop_mm``: never
+      a wrong pass, and the verdict follows the truth whenever the truth is
+      farther than that error from the limit (a false alarm needs a truth
+      within ``scallop_error_mm`` below the limit, after refinement).
+    - ``scallop_mean_mm`` (the manifold's, reads high), both methods' numbers,
+      their agreement, ``chord_error_mm`` (the manifold's faceting + path
+      merging, one-sided), ``removed_volume_mm3`` (manifold).
+
+    ``part_failures`` lists the part-level codes: ``excess``, ``scallop``, and
+    ``no_contact`` (neither method removed any material: the program never
+    touches the stock, so nothing of the part was machined or checked).
     """
 
     gouge: np.ndarray
@@ -1325,6 +1354,15 @@ class CutResult:
     compared_fraction: float = 1.0
     """Share of the machined region where the two methods are compared (design slope within
     ``deviation.ZMAP_MAX_SLOPE_DEG``; steeper parts are the manifold's alone)."""
+    max_gouge_error_mm: float = 0.0
+    """``max_gouge_mm`` minus the deepest gouge actually seen (the largest lower bound): the truth
+    lies within this below ``max_gouge_mm`` (the ball's bound is refined to ``gouge_resolution_mm``)."""
+    scallop_error_mm: float = 0.0
+    """Width of ``scallop_bounds_mm``: the truth lies within this below ``scallop_max_mm``."""
+    scallop_bounds_mm: tuple[float, float] = (0.0, 0.0)
+    """Lower and upper bound of the true highest excess in the machined region (mm)."""
+    scallop_refinement: dict = field(default_factory=dict)
+    """What the local z-map refinement did (empty when no limit fell inside the bounds)."""
 
     def step_reasons(self) -> list[list[str]]:
         """Reason codes per step (SPEC 8): ``gouge``, ``collision:shank-stock``, ``collision:holder-stock``."""
@@ -1351,8 +1389,14 @@ class CutResult:
 
         return {
             "max_gouge_mm": self.max_gouge_mm,
+            "max_gouge_error_mm": self.max_gouge_error_mm,
             "max_excess_mm": self.max_excess_mm,
             "scallop_max_mm": self.scallop_max_mm,
+            "scallop_error_mm": self.scallop_error_mm,
+            "scallop_bounds_mm": [float(x) for x in self.scallop_bounds_mm],
+            "bounds": {"max_gouge_mm": "upper bound (true gouge in [max_gouge_mm - max_gouge_error_mm, max_gouge_mm])",
+                       "scallop_max_mm": "upper bound (true scallop in [scallop_max_mm - scallop_error_mm, scallop_max_mm] = scallop_bounds_mm)",
+                       "max_excess_mm": "the same upper bound as scallop_max_mm"},
             "scallop_mean_mm": self.scallop_mean_mm,
             "removed_volume_mm3": self.removed_volume_mm3,
             "chord_error_mm": self.chord_error_mm,
@@ -1369,6 +1413,7 @@ class CutResult:
             "methods_agree": self.methods_agree,
             "compared_region": {"max_slope_deg": ZMAP_MAX_SLOPE_DEG, "fraction": self.compared_fraction},
             "part_failures": list(self.part_failures),
+            "scallop_refinement": dict(self.scallop_refinement),
         }
 
 
@@ -1486,7 +1531,8 @@ def simulate_cut(motion, surface, tool: Tool, stock: Stock, tolerances: Toleranc
         # 3. gouge attribution (analytic, per move)
         report("gouge", 0.2)
         t = time.perf_counter()
-        gouge, depth = gouge_attribution(motion, surface, R, tol.gouge_mm, resolution=tol.gouge_resolution_mm)
+        gb = gouge_bounds(motion, surface, R, tol.gouge_mm, resolution=tol.gouge_resolution_mm)
+        gouge, depth = gb.gouge, gb.depth
         timings["gouge"] = time.perf_counter() - t
 
         # 4. z-map cut with the in-process body check, on the fine map over the ball's reach
@@ -1532,11 +1578,31 @@ def simulate_cut(motion, surface, tool: Tool, stock: Stock, tolerances: Toleranc
     # compared where both judge: design slopes within ZMAP_MAX_SLOPE_DEG (deviation module)
     agreement = max(abs(dev_m.max_gouge_gentle - dev_z.max_gouge_gentle), abs(dev_m.max_excess_gentle - dev_z.max_excess_gentle))
     bound = faceting + z_err + 1e-6
+    # headline gouge: an upper bound. The ball's analytic bound, and each method's reading (a real
+    # machined point, so a lower bound of the truth; the manifold's may show the flutes' own gouge)
+    seen = max(gb.max_depth, mn.max_gouge_mm, zn.max_gouge_mm)
+    max_gouge = max(gb.max_depth_bound, seen)
+    if mn.max_gouge_mm > gb.max_depth_bound + FLUTE_GOUGE_MARGIN_MM:
+        # deeper than the ball can go: the flutes cut it; the manifold reads low by up to its chord error
+        max_gouge = max(max_gouge, mn.max_gouge_mm + faceting)
+    # headline excess/scallop: the upper end of a two-sided bracket, refined where a limit falls inside it
+    limits = [x for x in (tol.excess_mm, tol.scallop_mm) if x is not None]
+    zl, zu = dev_z.max_excess, dev_z.max_excess + z_err
+    lo, hi = excess_bounds(dev_m, zl, zu, faceting)
+    refinement: dict = {}
+    if any(lo < x < hi for x in limits) and dev_z.samples:
+        t = time.perf_counter()
+        zl, zu, refinement = refine_zmap_excess(zm, dev_z, z_err, lo, surface, stock, path_pts, R, cc, w)
+        lo, hi = excess_bounds(dev_m, zl, zu, faceting)
+        timings["scallop_refinement"] = time.perf_counter() - t  # wall clock: not in the summary
+    excess_est = hi  # never a wrong pass; a false alarm only within hi - lo below the limit
     failures = []
-    if dev_m.max_excess > tol.excess_mm:
+    if excess_est > tol.excess_mm:
         failures.append("excess")
-    if tol.scallop_mm is not None and dev_m.max_excess > tol.scallop_mm:
+    if tol.scallop_mm is not None and excess_est > tol.scallop_mm:
         failures.append("scallop")
+    if not mc.cut_face.any() and removed_z <= 0.0:
+        failures.append("no_contact")
     # decimated deviation samples for the report
     P, D = dev_m.points, dev_m.deviation
     if len(P) > max_deviation_samples:
@@ -1548,14 +1614,141 @@ def simulate_cut(motion, surface, tool: Tool, stock: Stock, tolerances: Toleranc
         gouge=gouge, gouge_depth_mm=depth,
         shank_stock=pen["shank"] > tol.contact_mm, holder_stock=pen["holder"] > tol.contact_mm,
         shank_penetration_mm=pen["shank"], holder_penetration_mm=pen["holder"],
-        max_gouge_mm=mn.max_gouge_mm, max_excess_mm=mn.max_excess_mm,
-        scallop_max_mm=mn.scallop_max_mm, scallop_mean_mm=mn.scallop_mean_mm,
+        max_gouge_mm=float(max_gouge), max_excess_mm=float(excess_est),
+        scallop_max_mm=float(excess_est), scallop_mean_mm=mn.scallop_mean_mm,
         removed_volume_mm3=mn.removed_volume_mm3, chord_error_mm=faceting, tube_sides=nu,
         region_margin_mm=float(w), manifold=mn, zmap=zn, agreement_mm=float(agreement),
         agreement_bound_mm=float(bound), methods_agree=bool(agreement <= bound), tolerances=tol,
         part_failures=tuple(failures), machined=mc.manifold, deviation_points=P, deviation_mm=D,
         timings_s=timings, compared_fraction=float(dev_z.gentle_fraction), worker_peak_rss_mb=mc.worker_peak_rss_mb,
+        max_gouge_error_mm=float(max_gouge - seen), scallop_error_mm=float(hi - lo),
+        scallop_bounds_mm=(float(lo), float(hi)), scallop_refinement=refinement,
     )
+
+
+FLUTE_GOUGE_MARGIN_MM = 1.0e-4
+"""A manifold gouge reading this much deeper than the ball's upper bound is the flutes' own
+(float32 corners at 100 mm carry 7.6e-6 mm): the headline then adds the manifold's chord error."""
+
+
+def excess_bounds(dev_m: DeviationStats, z_low: float, z_high: float, faceting: float) -> tuple[float, float]:
+    """Lower and upper bound of the true highest excess in the machined region (mm).
+
+    The manifold's faces lie inside the true sweep by at most ``faceting``
+    along their own normals (inscribed tubes and flutes, one-sided), so its
+    maximum ``m`` is above the truth, and the true surface lies at most
+    ``faceting / cos`` below that sample along the design normal, ``cos`` the
+    smallest cosine between the design normal and the faces there
+    (``DeviationStats.excess_normal_cos``: a scallop ridge is the meeting of
+    two tilted faces, whose meeting line rises by ``e / cos`` when each lies
+    ``e`` inside; with ``faceting`` alone a 2 mm flat raster's bound missed the
+    truth by 0.2 um). So the manifold bounds the truth within ``[m -
+    faceting / cos, m]`` (nothing from below where ``cos < 0.1``); over the gentle part (design slope
+    within ``deviation.ZMAP_MAX_SLOPE_DEG``) the z-map bounds it within
+    ``[z_low, z_high]`` (exact node heights plus the sampling error); the
+    steeper part is the manifold's alone. So the truth ``T = max(T_gentle,
+    T_steep)`` lies in ``[max(z_low, m - faceting / cos), min(m, max(min(m_gentle,
+    z_high), m_steep))]``. Should the methods contradict each other (an
+    empty intersection), the hull of the two readings is returned, which
+    ``methods_agree`` also reports.
+    """
+    m = float(dev_m.max_excess)
+    cos = float(dev_m.excess_normal_cos)
+    lo = max(float(z_low), m - faceting / cos if cos >= 0.1 else 0.0, 0.0)
+    hi = min(m, max(min(float(dev_m.max_excess_gentle), float(z_high)), float(dev_m.max_excess_steep)))
+    return (lo, hi) if lo <= hi else (hi, lo)
+
+
+REFINE_FACTOR = 4
+"""Local z-map refinement (:func:`refine_zmap_excess`): node spacing divided by this."""
+REFINE_MAX_POINTS = 2_000_000
+"""Fine points in all (bounded work; candidates beyond keep the coarse bound)."""
+_LOOKUP_PIECE_MM = 0.5
+"""Path segments are split into pieces no longer than this to find the ones over a point (the
+union of the pieces' capsules is the segment's: the heights are unchanged)."""
+
+
+def refine_zmap_excess(zm: ZMap, dev_z: DeviationStats, z_err: float, lo: float, surface, stock: Stock,
+                       path_pts: np.ndarray, radius: float, cc: np.ndarray, w: float, *,
+                       factor: int = REFINE_FACTOR, max_points: int = REFINE_MAX_POINTS) -> tuple[float, float, dict]:
+    """Tighter z-map bounds of the highest gentle excess, from exact heights on a finer local lattice.
+
+    A point whose true excess is at least ``lo`` (a lower bound of the
+    maximum) has a coarse node within half a cell diagonal reading at least
+    ``lo - z_err``: only the cells around such **candidate** nodes can hold the
+    maximum. Those cells are sampled on a lattice ``factor`` times finer, at
+    which the machined height is computed exactly as the z-map does it (the
+    initial stock lowered by the lowest capsule bottom of every path segment
+    over the point: :func:`psk_verify.zmap.capsule_bottom`), and judged the
+    same way (exact signed distance, region, design slope within
+    ``ZMAP_MAX_SLOPE_DEG``), highest candidates first, up to ``max_points``.
+    The sampling error shrinks by ``factor`` (the same slope statistic).
+    Returns ``(low, high, info)``: the highest exact excess seen and an upper
+    bound of the gentle maximum (refined cells: their maximum plus the fine
+    sampling error; candidates left out: the coarse bound).
+    """
+    from scipy.spatial import cKDTree
+
+    g = zm.g
+    f = int(factor)
+    sel = dev_z.in_region & (dev_z.deviation >= lo - z_err)
+    info = {"factor": f, "candidates": int(np.count_nonzero(sel)), "candidates_left": 0, "points": 0}
+    low, high = float(dev_z.max_excess), float(lo)
+    if not np.any(sel):
+        return low, max(high, low + z_err), info
+    P, D = dev_z.points[sel], dev_z.deviation[sel]
+    order = np.argsort(-D, kind="stable")
+    P, D = P[order], D[order]
+    per = (2 * f + 1) ** 2  # fine points of the four cells around a node
+    take = min(len(P), max(1, max_points // per))
+    if take < len(P):
+        info["candidates_left"] = int(len(P) - take)
+        high = max(high, float(D[take]) + z_err)
+        P = P[:take]
+    ix = np.rint((P[:, 0] - zm.x0) / g).astype(np.int64)
+    iy = np.rint((P[:, 1] - zm.y0) / g).astype(np.int64)
+    off = np.arange(-f, f + 1)
+    shape = (len(ix), 2 * f + 1, 2 * f + 1)
+    FX = np.broadcast_to(ix[:, None, None] * f + off[None, None, :], shape).ravel()
+    FY = np.broadcast_to(iy[:, None, None] * f + off[None, :, None], shape).ravel()
+    span = int(zm.nx) * f + 2 * f + 1
+    key = np.unique((FY + f) * span + (FX + f))  # one integer per fine lattice point
+    x = zm.x0 + (key % span - f) * (g / f)
+    y = zm.y0 + (key // span - f) * (g / f)
+    z0 = np.asarray(stock_top(stock, surface, x, y), float).ravel()
+    z = z0.copy()
+    # path segments in pieces of at most _LOOKUP_PIECE_MM, found over each point by their midpoints
+    pts = np.asarray(path_pts, float)
+    c0, c1 = (pts[:-1], pts[1:]) if len(pts) > 1 else (pts, pts)
+    L = np.linalg.norm(c1 - c0, axis=1)
+    n = np.maximum(1, np.ceil(L / _LOOKUP_PIECE_MM)).astype(np.int64)
+    seg = np.repeat(np.arange(len(c0)), n)
+    t0 = np.concatenate([np.arange(k) / k for k in n])
+    t1 = np.concatenate([np.arange(1, k + 1) / k for k in n])
+    a0 = c0[seg] + t0[:, None] * (c1 - c0)[seg]
+    a1 = c0[seg] + t1[:, None] * (c1 - c0)[seg]
+    half = 0.5 * float(np.max(np.linalg.norm((a1 - a0)[:, :2], axis=1), initial=0.0))
+    tree = cKDTree(0.5 * (a0 + a1)[:, :2])
+    chunk = 20_000
+    for s0 in range(0, len(x), chunk):
+        q = np.c_[x[s0:s0 + chunk], y[s0:s0 + chunk]]
+        pairs = cKDTree(q).sparse_distance_matrix(tree, radius + half + 1e-9, output_type="ndarray")
+        if not len(pairs):
+            continue
+        pi, si = pairs["i"].astype(np.int64), pairs["j"].astype(np.int64)
+        zb = capsule_bottom(q[pi, 0], q[pi, 1], a0[si], a1[si], radius)
+        low_z = np.full(len(q), np.inf)
+        np.minimum.at(low_z, pi, zb)
+        z[s0:s0 + chunk] = np.minimum(z[s0:s0 + chunk], low_z)
+    cut = np.isfinite(z0) & (z < z0 - 1e-9)
+    info["points"] = int(len(x))
+    if np.any(cut):
+        d, keep = gentle_region_deviation(surface, np.c_[x[cut], y[cut], z[cut]], cc, w)
+        if np.any(keep):
+            best = float(np.max(d[keep]))
+            low = max(low, best)
+            high = max(high, best + z_err / f)
+    return low, max(high, low), info
 
 
 def _initial_zmap(stock: Stock, surface, path_pts: np.ndarray, reach: float, grid: float) -> ZMap:

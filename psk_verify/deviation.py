@@ -28,9 +28,12 @@ from .parallel import for_blocks
 
 __all__ = [
     "DeviationStats",
+    "GougeBounds",
     "gouge_attribution",
+    "gouge_bounds",
     "cc_samples",
     "estimate_region_margin",
+    "gentle_region_deviation",
     "mesh_deviation",
     "zmap_deviation",
 ]
@@ -82,9 +85,46 @@ def _piece_lower_bound(pa, pb, da, db, na, nb, convex: bool) -> np.ndarray:
     return np.where((da > 0) & (db > 0) & (m > 0), np.maximum(lb, m), lb)
 
 
+@dataclass(frozen=True)
+class GougeBounds:
+    """What :func:`gouge_bounds` found, per move and for the whole path (mm).
+
+    ``gouge`` (N,) bool and ``depth`` (N,): as :func:`gouge_attribution`
+    (``depth = R - `` the smallest *sampled* distance of the ball centre, a
+    lower bound of the move's true depth). ``depth_bound`` (N,): an upper
+    bound of each move's true depth (``R -`` the smallest lower bound of the
+    distance over the move's pieces; tight only where it was refined).
+    ``max_depth``, ``max_depth_bound``: the path's deepest sampled depth and
+    an upper bound of its true deepest depth (both ``>= 0``: 0 means the ball
+    never went below the design surface); refined until they are within
+    ``resolution`` of each other unless ``complete`` is False (the work cap
+    was reached: the bound still holds, it is only looser).
+    """
+
+    gouge: np.ndarray
+    depth: np.ndarray
+    depth_bound: np.ndarray
+    max_depth: float
+    max_depth_bound: float
+    resolution: float
+    complete: bool
+
+
 def gouge_attribution(motion, surface, radius: float, gouge_tol: float, *, resolution: float = 1e-4,
                       initial_samples: int = 8, max_rounds: int = 40) -> tuple[np.ndarray, np.ndarray]:
     """Which moves bring the ball centre closer to the design surface than ``R - gouge_tol``.
+
+    ``(gouge (N,) bool, depth (N,))`` of :func:`gouge_bounds` (see there for the
+    method and the guarantee).
+    """
+    b = gouge_bounds(motion, surface, radius, gouge_tol, resolution=resolution, initial_samples=initial_samples,
+                     max_rounds=max_rounds)
+    return b.gouge, b.depth
+
+
+def gouge_bounds(motion, surface, radius: float, gouge_tol: float, *, resolution: float = 1e-4,
+                 initial_samples: int = 8, max_rounds: int = 40, max_extra_samples: int | None = None) -> GougeBounds:
+    """Gouge per move, and the deepest the ball goes below the design surface, bounded from both sides.
 
     The move into step n (step 0: its pose) is sampled with ``motion.between``
     and the exact signed distance ``d`` of the ball centre to the design
@@ -92,17 +132,28 @@ def gouge_attribution(motion, surface, radius: float, gouge_tol: float, *, resol
     of path of length ``L`` between samples with distances ``d_a, d_b`` the
     minimum is at least ``(d_a + d_b - L) / 2`` (L taken as the chord of the two
     samples: exact for the linear ``"pose"`` model, to second order for the bent
-    ``"legs"`` path). Pieces whose bound falls below the threshold are bisected
+    ``"legs"`` path; on a convex surface also the tangent bound,
+    :func:`_piece_lower_bound`). Pieces whose bound falls below the threshold are bisected
     until the bound clears it or a sample falls below it; a flagged move's
     depth is refined until the bound is within ``resolution`` of its witness.
 
-    Guarantee: every move whose ball centre comes closer than
+    Guarantee (per move): every move whose ball centre comes closer than
     ``R - gouge_tol - resolution`` at any instant is flagged, and every
     flagged move has a sampled instant closer than ``R - gouge_tol`` (no false
     alarm). A dip shorter than the sample spacing is not missed.
 
-    Returns ``gouge (N,) bool`` and ``depth (N,)``: ``R - min d`` over the move
-    (> 0: the ball went below the design surface by that much).
+    Guarantee (the path): pieces that could hold a point deeper than the
+    deepest sample so far (bound below ``min(R, witness) - resolution``) are
+    bisected too, so ``max_depth <= true deepest depth <= max_depth_bound <=
+    max_depth + resolution`` (``complete``). The true deepest depth is the
+    ball's true gouge: a point of the ball lies at most ``R - d(centre)``
+    inside the surface (d is 1-Lipschitz), attained where the inward normal
+    line through the nearest point is straight that deep (depths below the
+    surface's smallest inner curvature radius). That refinement stops when it
+    has cost ``max_extra_samples`` distance evaluations (default 64 per
+    initial sample): the bound then still holds, looser (``complete`` False).
+    On a convex surface the tangent bound makes it cheap (a finishing move's
+    bound is within its pieces' sagitta, ~1e-5 mm at 0.5 mm steps).
     """
     R = float(radius)
     thr = R - float(gouge_tol)
@@ -115,8 +166,12 @@ def gouge_attribution(motion, surface, radius: float, gouge_tol: float, *, resol
     d0, _, _ = surface.surface_signed_distance(motion.steps.cl_workpiece[:1])
     best = np.full(N, np.inf)
     best[0] = float(np.asarray(d0)[0])
+    lower = np.full(N, np.inf)  # smallest lower bound of d over each move's retired pieces
+    lower[0] = best[0]  # step 0 is one pose: exact
+    complete = True
     convex = bool(getattr(surface, "convex", False))
     if N > 1:
+        budget = 64 * len(steps) if max_extra_samples is None else int(max_extra_samples)
         P = motion.between(steps, fracs).cl_workpiece
         d, _, n = _signed_distance(surface, P)
         d = d.reshape(N - 1, k + 1)
@@ -133,12 +188,24 @@ def gouge_attribution(motion, surface, radius: float, gouge_tol: float, *, resol
         pb = P[:, 1:].reshape(-1, 3)
         na = n[:, :-1].reshape(-1, 3)
         nb = n[:, 1:].reshape(-1, 3)
+        spent = 0  # midpoints spent on the path bound alone
+        lb = _piece_lower_bound(pa, pb, da, db, na, nb, convex)
         for _ in range(max_rounds):
-            lb = _piece_lower_bound(pa, pb, da, db, na, nb, convex)
             wit = best[mv]
-            need = np.where(wit < thr, lb < wit - resolution, lb < thr) & (fb - fa > 1e-12)
+            splittable = fb - fa > 1e-12
+            need = np.where(wit < thr, lb < wit - resolution, lb < thr) & splittable
+            # the path's deepest point: a piece that could go deeper than every sample so far
+            deeper = (lb < min(R, float(best.min())) - resolution) & splittable
+            extra = np.count_nonzero(deeper & ~need)  # one midpoint each, for the bound alone
+            if extra and spent + extra > budget:
+                complete = False
+                deeper[:] = False
+                extra = 0
+            spent += extra
+            need |= deeper
             if not np.any(need):
                 break
+            np.minimum.at(lower, mv[~need], lb[~need])
             mv, fa, fb, da, db, pa, pb, na, nb = (x[need] for x in (mv, fa, fb, da, db, pa, pb, na, nb))
             fm = 0.5 * (fa + fb)
             pm = motion.between(mv, fm).cl_workpiece
@@ -149,8 +216,16 @@ def gouge_attribution(motion, surface, radius: float, gouge_tol: float, *, resol
             da, db = np.r_[da, dm], np.r_[dm, db]
             pa, pb = np.r_[pa, pm], np.r_[pm, pb]
             na, nb = np.r_[na, nm], np.r_[nm, nb]
+            lb = _piece_lower_bound(pa, pb, da, db, na, nb, convex)
+        else:
+            complete = complete and not np.any(lb < min(R, float(best.min())) - resolution)
+        np.minimum.at(lower, mv, lb)
     depth = R - best
-    return best < thr, depth
+    depth_bound = np.maximum(R - lower, depth)
+    return GougeBounds(gouge=best < thr, depth=depth, depth_bound=depth_bound,
+                       max_depth=float(max(0.0, depth.max(initial=0.0))),
+                       max_depth_bound=float(max(0.0, depth_bound.max(initial=0.0))),
+                       resolution=float(resolution), complete=bool(complete))
 
 
 # ----------------------------------------------------------------------------- region
@@ -232,6 +307,12 @@ class DeviationStats:
     max_gouge_gentle: float = 0.0  # the maxima over samples whose design normal is within
     max_excess_gentle: float = 0.0  # ZMAP_MAX_SLOPE_DEG of +z: what the two methods compare
     gentle_fraction: float = 1.0  # share of the region samples there
+    max_excess_steep: float = 0.0  # the region's highest excess over the other (steeper) samples
+    excess_normal_cos: float = 1.0
+    """Mesh only: the smallest cosine between the design normal and the normals of the faces at the
+    highest excess sample. A face lying ``e`` inside the true sweep along its own normal puts the
+    true surface up to ``e / cos`` below that sample along the design normal (a scallop ridge is
+    where two tilted faces meet: ``1 / cos`` = 1.09 on a 2 mm flat raster, R = 2.5)."""
 
 
 def _in_region(closest: np.ndarray, cc: np.ndarray, w: float, tree: cKDTree | None = None) -> np.ndarray:
@@ -254,14 +335,19 @@ def _maxima(d: np.ndarray, reg: np.ndarray, keep: np.ndarray) -> tuple[float, fl
     return g, e, (float(rk.sum() / reg.sum()) if np.any(reg) else 1.0)
 
 
-def mesh_deviation(vertices, faces, cut_face, surface, cc, w) -> DeviationStats:
+def mesh_deviation(vertices, faces, cut_face, surface, cc, w, *, sample_mm: float = 0.25,
+                   max_points: int = 2_000_000) -> DeviationStats:
     """Deviation over the tool-made faces of a machined mesh.
 
     Samples every vertex of a tool-made face (the excess maximum of a planar
     facet over a convex or flat design surface is at a corner, since the
     signed distance of a convex solid is convex) and every such face's
-    centroid (the gouge minimum can lie inside a facet, by at most the
-    facet's sagitta over the design curvature).
+    centroid; the gouge minimum can lie inside a facet, by at most the
+    facet's sagitta over the design curvature, so faces longer than
+    ``sample_mm`` are also sampled on a barycentric grid of that spacing (a
+    straight 6 mm tube facet over the ellipsoid crown hid a 0.02 mm gouge
+    under its corners, 0.144 mm of sagitta). ``max_points`` bounds those
+    extra samples (longest faces first).
     """
     V = np.asarray(vertices, float)
     F = np.asarray(faces)[np.asarray(cut_face, bool)]
@@ -269,7 +355,9 @@ def mesh_deviation(vertices, faces, cut_face, surface, cc, w) -> DeviationStats:
         return DeviationStats(0.0, 0.0, 0.0, 0, np.zeros((0, 3)), np.zeros(0), np.zeros(0, bool))
     vid = np.unique(F)
     cen = V[F].mean(axis=1)
-    pts = np.r_[V[vid], cen]
+    extra, extra_face = _face_grid(V, F, sample_mm, max_points)
+    pts = np.r_[V[vid], cen, extra]
+    owner_face = np.r_[np.arange(len(F)), extra_face]  # the face of each non-vertex sample
     d, c, nrm = _signed_distance(surface, pts)
     d = np.asarray(d, float)
     reg = _in_region(np.asarray(c, float), cc, w)
@@ -280,6 +368,13 @@ def mesh_deviation(vertices, faces, cut_face, surface, cc, w) -> DeviationStats:
     rv = np.zeros(len(V), bool)
     rv[vid] = reg[: len(vid)]
     face_reg = rv[F].all(axis=1)
+    ncos = 1.0
+    if np.any(reg):
+        k = int(np.flatnonzero(reg)[np.argmax(d[reg])])
+        at = np.any(F == vid[k], axis=1) if k < len(vid) else (np.arange(len(F)) == owner_face[k - len(vid)])
+        fn = np.cross(V[F[at, 1]] - V[F[at, 0]], V[F[at, 2]] - V[F[at, 0]])
+        fn /= np.maximum(np.linalg.norm(fn, axis=1), 1e-300)[:, None]
+        ncos = float(np.min(fn @ np.asarray(nrm, float)[k], initial=1.0))
     face_dev = np.maximum(dv[F], 0).mean(axis=1)
     mean = float(np.sum(face_dev[face_reg] * area[face_reg]) / np.sum(area[face_reg])) if np.any(face_reg) else 0.0
     return DeviationStats(
@@ -289,7 +384,38 @@ def mesh_deviation(vertices, faces, cut_face, surface, cc, w) -> DeviationStats:
         samples=int(reg.sum()),
         points=pts, deviation=d, in_region=reg,
         max_gouge_gentle=gg, max_excess_gentle=ge, gentle_fraction=gf,
+        max_excess_steep=_maxima(d, reg, ~_gentle(nrm))[1], excess_normal_cos=ncos,
     )
+
+
+def gentle_region_deviation(surface, points: np.ndarray, cc: np.ndarray, w: float) -> tuple[np.ndarray, np.ndarray]:
+    """Signed deviation of machined ``points`` (P, 3), and whether each is judged as the z-map's
+    nodes are (:func:`zmap_deviation`: in the machined region, design slope within
+    :data:`ZMAP_MAX_SLOPE_DEG`): ``(d (P,), judged (P,) bool)``."""
+    d, c, nrm = _signed_distance(surface, np.asarray(points, float))
+    return np.asarray(d, float), _in_region(np.asarray(c, float), cc, w) & _gentle(nrm)
+
+
+def _face_grid(V: np.ndarray, F: np.ndarray, spacing: float, max_points: int) -> tuple[np.ndarray, np.ndarray]:
+    """Interior barycentric grid points of the faces whose longest edge exceeds ``spacing``:
+    ``(points (P, 3), face index (P,))``, ``ceil(edge / spacing)`` divisions a side, at most
+    ``max_points`` (longest faces first)."""
+    T = V[F]
+    edge = np.max(np.linalg.norm(T - np.roll(T, 1, axis=1), axis=2), axis=1)
+    div = np.ceil(edge / spacing).astype(np.int64)
+    long = np.flatnonzero(div >= 3)  # below 3 divisions the grid has no interior point but the centroid
+    long = long[np.argsort(-edge[long], kind="stable")]
+    cost = np.cumsum((div[long] - 1) * (div[long] - 2) // 2)
+    long = long[cost <= max_points]
+    pts, owner = [np.zeros((0, 3))], [np.zeros(0, np.int64)]
+    for k in np.unique(div[long]):
+        fk = long[div[long] == k]
+        i, j = np.meshgrid(np.arange(1, k), np.arange(1, k), indexing="ij")
+        keep = i + j < k
+        b = np.c_[i[keep], j[keep], k - i[keep] - j[keep]] / k  # (m, 3) barycentric
+        pts.append(np.einsum("mb,fbd->fmd", b, T[fk]).reshape(-1, 3))
+        owner.append(np.repeat(fk, len(b)))
+    return np.concatenate(pts), np.concatenate(owner)
 
 
 def zmap_deviation(zmap, z_initial, surface, cc, w) -> DeviationStats:
