@@ -61,6 +61,7 @@ import numpy as np
 from .bodies import BODY_INDEX, BODY_NAMES, LEG_PAIRS, MachineArrays, Piece, SceneGeometry, allowed_pairs, pair_name
 from .geometry import segment_distance
 from .motion import Motion, PoseSamples
+from .penetration import Solid, contained, mtd_bounds
 from .rotations import minimal_rotation_from_z, rotation_angle
 from .tolerances import DEFAULT_TOLERANCES
 
@@ -79,7 +80,6 @@ SWEEP_TOLERANCE_MM = DEFAULT_TOLERANCES.sweep_mm
 GJK_MARGIN_MM = DEFAULT_TOLERANCES.gjk_margin_mm
 LEG_PAIR_NAMES = tuple(f"{j + 1}-{k + 1}" for j, k in LEG_PAIRS)
 _REQ = fcl.DistanceRequest(enable_nearest_points=False, enable_signed_distance=True)
-_COLLIDE_REQ = fcl.CollisionRequest(num_max_contacts=64, enable_contact=True)
 
 
 @dataclass(frozen=True)
@@ -108,6 +108,7 @@ class SceneResult:
     timing: SceneTiming | None = None
     eq34: dict | None = None  # eq34_disagreement(...) when check_scene got the core's eq 34 values
     legs: str = ""  # the leg model used, for the report
+    mesh_depth: dict | None = None  # penetration depths of mesh pieces: how many, how many exact, widest bracket
 
     @property
     def ok(self) -> np.ndarray:
@@ -140,6 +141,8 @@ class SceneResult:
                              "sweep_fcl_calls": t.sweep_fcl_calls, "sweep_samples": t.sweep_samples}
         if self.eq34 is not None:
             out["eq34_vs_true"] = self.eq34
+        if self.mesh_depth is not None:
+            out["mesh_depth"] = self.mesh_depth
         return out
 
 
@@ -200,6 +203,11 @@ class Scene:
         self._leg_state = [None] * 6
         geoms = [stage] * nL + [_fcl_geometry(p) for p in self.others]
         self.objects = [fcl.CollisionObject(g, fcl.Transform()) for g in geoms]
+        # the same shapes for penetration depth (psk_verify.penetration): own FCL objects,
+        # convex pieces of a mesh built on first need
+        self.solids = [Solid("cylinder", (L.radius, L.stage_length), geometry=stage)] * nL + [
+            Solid(p.kind, p.dims, p.mesh, geometry=gm) for p, gm in zip(self.others, geoms[nL:])]
+        self.depth_log: list = []  # DepthBounds of every mesh penetration measured
         self._obj_state = [None] * len(self.objects)
         self.frames = [p.frame for p in self.others]
         aabbs = [p.local_aabb() for p in self.others]
@@ -319,7 +327,10 @@ class Scene:
 
         Minus ``GJK_MARGIN_MM`` (unless ``raw``), so that it is a lower bound. FCL
         returns -1 for an overlapping mesh pair even with signed distance
-        requested; then the depth is the deepest of ``collide``'s contacts.
+        requested, and a positive surface distance when one solid lies inside
+        the other; for a mesh pair the overlap is therefore judged on the solids
+        (:func:`psk_verify.penetration.contained`) and its depth is the upper
+        bound of the minimum translation distance (:func:`psk_verify.penetration.mtd_bounds`).
         """
         return self._fcl(qa, qb, X, i, tag) - (0.0 if raw else GJK_MARGIN_MM)
 
@@ -352,13 +363,19 @@ class Scene:
         self._set(qb, X, i, tag)
         res = fcl.DistanceResult()
         dist = fcl.distance(self.objects[qa], self.objects[qb], _REQ, res)
-        if dist <= 0.0 and (self.piece_is_mesh[qa] or self.piece_is_mesh[qb]):
-            cr = fcl.CollisionResult()
-            if fcl.collide(self.objects[qa], self.objects[qb], _COLLIDE_REQ, cr):
-                depth = max((c.penetration_depth for c in cr.contacts), default=0.0)
-                return -float(depth) if depth > 0 else -1e-9
-            return 0.0
-        return float(dist)
+        if not (self.piece_is_mesh[qa] or self.piece_is_mesh[qb]):
+            return float(dist)
+        sa, sb = self.solids[qa], self.solids[qb]
+        if dist > 0.0:
+            sa.place(X.R[i, qa], X.t[i, qa], parts=False)
+            sb.place(X.R[i, qb], X.t[i, qb], parts=False)
+            if not contained(sa, sb):
+                return float(dist)
+        sa.place(X.R[i, qa], X.t[i, qa])
+        sb.place(X.R[i, qb], X.t[i, qb])
+        bounds = mtd_bounds(sa, sb)
+        self.depth_log.append(bounds)
+        return -bounds.upper
 
     def _capsule(self, X: _Transforms, sample: np.ndarray, pp: np.ndarray):
         """Capsule distance of leg stage piece pairs and whether both closest points are interior."""
@@ -601,6 +618,7 @@ def check_scene(geometry: SceneGeometry, machine, motion: Motion, *, progress=No
                         motion._legs_to_poses, motion._leg_lengths)
     P = len(scene.pairs)
     clearance = float(g.clearance)
+    scene.depth_log = []
     t0 = time.perf_counter()
     dist = np.empty((N, P))
     exact = np.zeros((N, P), bool)
@@ -688,7 +706,17 @@ def check_scene(geometry: SceneGeometry, machine, motion: Motion, *, progress=No
         timing=SceneTiming(steps_s, sweep_s, calls, sweep_calls, sweep_samples),
         eq34=None if eq34_signed is None else eq34_disagreement(eq34_signed, dist[:, scene.leg_pair_col], g.legs.diameter),
         legs=f"telescopic strut, {g.legs.stages} stages of {g.legs.stage_length:g} mm, diameter {g.legs.diameter:g} mm",
+        mesh_depth=_mesh_depth_summary(scene) if np.any(scene.piece_is_mesh) else None,
     )
+
+
+def _mesh_depth_summary(scene: Scene) -> dict:
+    """How the penetration depths of mesh pieces were bounded (``psk_verify.penetration``)."""
+    log = scene.depth_log
+    gaps = [b.upper - b.lower for b in log if not b.certified]
+    return {"measured": len(log), "certified": sum(b.certified for b in log),
+            "max_bracket_mm": max(gaps) if gaps else 0.0,
+            "reported": "upper bound of the minimum translation distance (-D_up)"}
 
 
 def _slice(st: PoseSamples, a: int, b: int) -> PoseSamples:
