@@ -34,14 +34,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .tolerances import DEFAULT_TOLERANCES
+
 __all__ = ["ConvexDecomposition", "convex_decomposition", "winding_inside", "MAX_CONVEX_PARTS", "REFLEX_ANGLE"]
 
 MAX_CONVEX_PARTS = 64
 """Most convex pieces one mesh is split into (each costs one EPA call per overlapping query)."""
-REFLEX_ANGLE = 1.0e-4
-"""A dihedral turn below this (rad) is flat: one planar face's triangles, or rounding (a float32 STL
-of a 96-segment revolve shows turns of ~1e-5 rad inside its planar trapezoids). A piece is also
-checked against its hull (volume within 1e-6), so a hidden concavity is refused, not ignored."""
+REFLEX_ANGLE = DEFAULT_TOLERANCES.reflex_angle  # rad: a smaller dihedral turn is flat
 
 
 @dataclass(frozen=True)

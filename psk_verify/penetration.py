@@ -41,13 +41,12 @@ import fcl
 import numpy as np
 
 from .convex import ConvexDecomposition, convex_decomposition, winding_inside
+from .tolerances import DEFAULT_TOLERANCES
 
 __all__ = ["Solid", "DepthBounds", "mtd_bounds", "convex_geometry", "CERTIFY_MM", "BRACKET_MM"]
 
-CERTIFY_MM = 1.0e-6
-"""A piece pair overlapping by less than this counts as apart in the clear test (touching at the MTD)."""
-BRACKET_MM = 1.0e-3
-"""Bisection of an uncertified upper bound stops when its bracket is this narrow."""
+CERTIFY_MM = DEFAULT_TOLERANCES.depth_certify_mm
+BRACKET_MM = DEFAULT_TOLERANCES.depth_bracket_mm
 _REQ = fcl.DistanceRequest(enable_nearest_points=True, enable_signed_distance=True)
 _COLLIDE = fcl.CollisionRequest()
 
@@ -205,8 +204,9 @@ def _clear(a: Solid, b: Solid, Rb, tb, shift) -> bool:
     b.place(Rb, tb + shift)
     if a.exact and b.exact:
         for pa in a.parts:
-            for pb in b.parts:
-                if fcl.distance(pa, pb, _REQ, fcl.DistanceResult()) < -CERTIFY_MM:
+            for pb in b.parts:  # GJK's boolean first: EPA (the depth) only where they touch
+                if fcl.collide(pa, pb, _COLLIDE, fcl.CollisionResult()) and \
+                        fcl.distance(pa, pb, _REQ, fcl.DistanceResult()) < -CERTIFY_MM:
                     return False
         return True
     if fcl.collide(a.bvh, b.bvh, _COLLIDE, fcl.CollisionResult()):

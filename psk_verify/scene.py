@@ -17,8 +17,11 @@ Per step (:func:`check_scene`)
   capsule ``[B_j, A_j]``).
 * Every other pair that is not an allowed contact: AABB distance first (a
   lower bound), FCL signed distance (``enable_signed_distance``; primitives use
-  GJK/EPA, an overlapping mesh pair gives -1 in FCL, so the depth is taken from
-  ``collide``'s deepest contact) only for pairs whose lower bound is below
+  GJK/EPA; a mesh pair that overlaps -- FCL gives -1 -- or lies one inside the
+  other -- FCL gives the positive surface distance -- is measured on the mesh's
+  convex pieces, :mod:`psk_verify.penetration`: the value is minus an upper
+  bound of the minimum translation distance, exact for convex meshes) only for
+  pairs whose lower bound is below
   ``max(clearance, the step's best distance so far)`` -- pairs that could be the
   nearest or could flag. The ellipsoid part is FCL's ellipsoid primitive
   (exact up to GJK's tolerance, ~1e-6 mm measured), never a tessellation; a
@@ -205,7 +208,7 @@ class Scene:
         self.objects = [fcl.CollisionObject(g, fcl.Transform()) for g in geoms]
         # the same shapes for penetration depth (psk_verify.penetration): own FCL objects,
         # convex pieces of a mesh built on first need
-        self.solids = [Solid("cylinder", (L.radius, L.stage_length), geometry=stage)] * nL + [
+        self.solids = [Solid("cylinder", (L.radius, L.stage_length), geometry=stage) for _ in range(nL)] + [
             Solid(p.kind, p.dims, p.mesh, geometry=gm) for p, gm in zip(self.others, geoms[nL:])]
         self.depth_log: list = []  # DepthBounds of every mesh penetration measured
         self._obj_state = [None] * len(self.objects)

@@ -63,6 +63,15 @@ class Tolerances:
     1.5e-4 mm for cylinder-cylinder, so scene distances stay lower bounds."""
     sweep_mm: float = 1.0e-3
     """Between steps the scene proves no pair penetrates deeper than this."""
+    depth_certify_mm: float = 1.0e-6
+    """Mesh penetration depth (``penetration.py``): convex pieces overlapping by less than
+    this count as apart when a translation is checked to free two bodies (touching at the MTD)."""
+    depth_bracket_mm: float = 1.0e-3
+    """Mesh penetration depth: bisection of an uncertified upper bound stops at this bracket."""
+    reflex_angle: float = 1.0e-4
+    """Convex decomposition (``convex.py``): a dihedral turn below this (rad) is flat -- one planar
+    face's triangles, or rounding (a float32 STL of a 96-segment revolve shows turns of ~1e-5 rad
+    inside its planar trapezoids). Each piece is also checked against its hull (volume within 1e-6)."""
     max_abs_mm: float = 1.0e7
     """Every length read from a case or CL file must satisfy ``|x| <= max_abs_mm``
     (10 km): far beyond any machine, and small enough that squared lengths and
