@@ -36,10 +36,15 @@ import numpy as np
 
 from .tolerances import DEFAULT_TOLERANCES
 
-__all__ = ["ConvexDecomposition", "convex_decomposition", "winding_inside", "MAX_CONVEX_PARTS", "REFLEX_ANGLE"]
+__all__ = ["ConvexDecomposition", "convex_decomposition", "winding_inside", "MAX_CONVEX_PARTS", "MAX_DECOMPOSE_FACES",
+           "REFLEX_ANGLE"]
 
 MAX_CONVEX_PARTS = 64
 """Most convex pieces one mesh is split into (each costs one EPA call per overlapping query)."""
+MAX_DECOMPOSE_FACES = 5000
+"""A non-convex mesh with more triangles is not decomposed (each cut re-reads the piece, and a
+curved 11k-triangle bowl took 11 s to reach the piece cap): its depth is then bounded by its hull,
+the triangle test and a winding-number point test only (``exact = False``, no lower bound)."""
 REFLEX_ANGLE = DEFAULT_TOLERANCES.reflex_angle  # rad: a smaller dihedral turn is flat
 
 
@@ -110,8 +115,9 @@ def _reflex_edges(V: np.ndarray, F: np.ndarray):
     return edges, normals, t
 
 
-def _best_plane(edges: np.ndarray, normals: np.ndarray, scale: float):
-    """The cut plane (unit normal, offset) through a reflex edge that validly splits the most reflex edges."""
+def _cut_planes(edges: np.ndarray, normals: np.ndarray, scale: float, top: int = 4):
+    """Cut planes (unit normal, offset) through reflex edges that validly split them, the ones
+    that resolve the most reflex edges first (at most ``top``, each with a positive score)."""
     p0, p1 = edges[:, 0], edges[:, 1]
     e = p1 - p0
     e /= np.linalg.norm(e, axis=1, keepdims=True)
@@ -127,29 +133,30 @@ def _best_plane(edges: np.ndarray, normals: np.ndarray, scale: float):
     P = np.concatenate(cand_p)
     off = np.einsum("ij,ij->i", N, P)
     # dedupe (sign-normalised, rounded)
-    sgn = np.where(np.abs(N).argmax(1)[:, None] == np.arange(3), N, 0).sum(1)
-    N = N * np.sign(sgn)[:, None]
-    off = off * np.sign(sgn)
+    sgn = np.sign(N[np.arange(len(N)), np.abs(N).argmax(1)])
+    N = N * sgn[:, None]
+    off = off * sgn
     key = np.round(np.c_[N * 1e6, off / scale * 1e6])
     _, first = np.unique(key, axis=0, return_index=True)
+    first = np.sort(first)
+    if len(first) > 400:  # keep the work bounded on finely faceted meshes (axis planes come last)
+        first = np.r_[first[:200], first[-200:]]
     N, off = N[first], off[first]
-    if len(N) > 400:  # keep the work bounded on finely faceted meshes
-        N, off = N[:400], off[:400]
     tol = 1e-7 * scale
-    on0 = np.abs(N @ p0.T - off[:, None]) <= tol  # (C, E)
-    on1 = np.abs(N @ p1.T - off[:, None]) <= tol
-    v = np.cross(e[None, :, :], N[:, None, :])  # (C, E, 3) the cut's trace in the edge's cross-section
-    v /= np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-300)
-    a = np.einsum("cek,ek->ce", v, normals[:, 0])
-    b = np.einsum("cek,ek->ce", v, normals[:, 1])
+    on = (np.abs(N @ p0.T - off[:, None]) <= tol) & (np.abs(N @ p1.T - off[:, None]) <= tol)  # (C, E)
+    ci, ei = np.nonzero(on)
+    v = np.cross(e[ei], N[ci])  # the cut's trace in the edge's cross-section
+    v /= np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-300)
+    a = np.einsum("ij,ij->i", v, normals[ei, 0])
+    b = np.einsum("ij,ij->i", v, normals[ei, 1])
     t = 1e-9
     valid = ((a >= -t) & (b >= -t)) | ((a <= t) & (b <= t))  # trace inside the exterior wedge's closure
-    score = (on0 & on1 & valid).sum(axis=1)
-    c = int(np.argmax(score))
-    return N[c], float(off[c]), int(score[c])
+    score = np.bincount(ci[valid], minlength=len(N))
+    order = np.argsort(-score, kind="stable")[:top]
+    return [(N[c], float(off[c])) for c in order if score[c] > 0]
 
 
-def convex_decomposition(mesh, *, max_parts: int = MAX_CONVEX_PARTS) -> ConvexDecomposition:
+def convex_decomposition(mesh, *, max_parts: int = MAX_CONVEX_PARTS, max_faces: int = MAX_DECOMPOSE_FACES) -> ConvexDecomposition:
     """Split a closed, outward-wound triangle mesh (``vertices``, ``faces``) into convex pieces.
 
     See the module docstring for the method and what ``exact`` promises.
@@ -162,10 +169,16 @@ def convex_decomposition(mesh, *, max_parts: int = MAX_CONVEX_PARTS) -> ConvexDe
 
     volume = float(trimesh.Trimesh(V0, F0, process=False).volume)
     edges, normals, _ = _reflex_edges(V0, F0)
-    if not len(edges):
+    if not len(edges) and hull_vol - volume <= 1e-6 * hull_vol:  # convex (and in one piece)
         _, eq, _ = _hull(V0)
         return ConvexDecomposition((hull_v,), (eq,), hull_v, True)
-    queue = list(_to_manifold(V0, F0).decompose())
+    if len(F0) > max_faces:
+        return ConvexDecomposition((), (), hull_v, False, f"{len(F0)} faces > {max_faces}: not decomposed (hull only)")
+    solid = _to_manifold(V0, F0)
+    status = getattr(solid.status(), "name", str(solid.status()))
+    if status != "NoError" or solid.is_empty():
+        return ConvexDecomposition((), (), hull_v, False, f"manifold3d refuses the mesh ({status}): hull only")
+    queue = list(solid.decompose())
     parts, planes = [], []
     note = ""
     vol_sum = 0.0
@@ -188,14 +201,13 @@ def convex_decomposition(mesh, *, max_parts: int = MAX_CONVEX_PARTS) -> ConvexDe
         if len(parts) + len(queue) + 2 > max_parts or splits > 4 * max_parts:
             note = f"more than {max_parts} convex pieces needed: the pieces found lie inside the solid but do not cover it"
             continue  # drop this non-convex remainder (inscribed pieces stay valid lower-bound sets)
-        n, off, score = _best_plane(edges, normals, scale)
         splits += 1
-        if score == 0:
-            note = "no valid cut plane found through a reflex edge"
-            continue
-        pos, neg = m.split_by_plane(tuple(n), off)
-        if pos.is_empty() or neg.is_empty():
-            note = "a cut through a reflex edge left one side empty (rounding)"
+        for n, off in _cut_planes(edges, normals, scale):
+            pos, neg = m.split_by_plane(tuple(n), off)
+            if not (pos.is_empty() or neg.is_empty()):
+                break
+        else:
+            note = "no cut plane through a reflex edge splits a piece"
             continue
         # a side may fall apart into several solids: each is its own part
         queue.extend(c for q in (pos, neg) for c in q.decompose() if c.volume() > 1e-12 * scale ** 3)

@@ -146,7 +146,7 @@ class Solid:
         u = self.R.T @ n
         k, d = self.kind, self.dims
         if k == "mesh":
-            h = float(np.max(self.decomposition.hull @ u))
+            h = float(np.max(self.hull_points @ u))
         elif k == "cylinder":
             h = d[0] * float(np.hypot(u[0], u[1])) + 0.5 * d[1] * abs(float(u[2]))
         elif k == "box":
@@ -158,6 +158,30 @@ class Solid:
         else:  # pragma: no cover
             raise ValueError(k)
         return float(n @ self.t) + h
+
+    @cached_property
+    def hull_points(self) -> np.ndarray:
+        """A mesh's convex-hull vertices (its own coordinates): what its AABB and support need."""
+        from scipy.spatial import ConvexHull
+
+        return self.V[ConvexHull(self.V).vertices]
+
+    def aabb(self) -> tuple[np.ndarray, np.ndarray]:
+        """The exact world AABB (lo, hi) of the placed solid."""
+        k, d, R = self.kind, self.dims, self.R
+        if k == "mesh":
+            W = self.hull_points @ R.T + self.t
+            return W.min(axis=0), W.max(axis=0)
+        if k == "cylinder":
+            a = R[:, 2]
+            h = 0.5 * d[1] * np.abs(a) + d[0] * np.sqrt(np.clip(1.0 - a * a, 0.0, 1.0))
+        elif k == "box":
+            h = np.abs(R) @ (0.5 * np.asarray(d))
+        elif k == "sphere":
+            h = np.full(3, d[0])
+        else:  # ellipsoid: support in direction e_i is |diag(d) R^T e_i|
+            h = np.linalg.norm(R * np.asarray(d), axis=1)
+        return self.t - h, self.t + h
 
     def point(self) -> np.ndarray:
         """A point of the solid (world): a mesh's first vertex, a primitive's centre."""
@@ -184,8 +208,15 @@ class Solid:
 
 
 def contained(a: Solid, b: Solid) -> bool:
-    """One solid inside the other, given that their surfaces do not meet (placed solids)."""
-    return a.contains(b.point()) or b.contains(a.point())
+    """One solid inside the other, given that their surfaces do not meet (placed solids).
+
+    Then either holds for all points or none: one point of each is tested, after the
+    necessary condition that the inner one's AABB lies in the outer one's."""
+    lo_a, hi_a = a.aabb()
+    lo_b, hi_b = b.aabb()
+    if np.all(lo_b >= lo_a) and np.all(hi_b <= hi_a) and a.contains(b.point()):
+        return True
+    return bool(np.all(lo_a >= lo_b) and np.all(hi_a <= hi_b) and b.contains(a.point()))
 
 
 def _pair_mtd(oa, ob):

@@ -302,3 +302,33 @@ def test_a_body_inside_a_mesh_is_a_collision_by_its_depth(tall):
     assert "collision:holder-fixture" in r.reasons[0]
     md = r.summary()["mesh_depth"]
     assert md["measured"] >= 1 and md["certified"] == md["measured"]
+
+
+def test_disjoint_convex_pieces_in_one_file_are_two_pieces():
+    """No reflex edge, yet not convex: two boxes 100 mm apart must not become one hull."""
+    b = trimesh.util.concatenate([trimesh.creation.box(extents=[10, 10, 10]),
+                                  trimesh.creation.box(extents=[10, 10, 10]).apply_translation([100, 0, 0])])
+    dec = convex_decomposition(b)
+    assert dec.exact and len(dec.parts) == 2
+    assert not dec.inside(np.array([50.0, 0.0, 0.0]))
+    A = mesh_solid(b)
+    B = prim("sphere", (3.0,), t=[50.0, 0.0, 0.0])  # between the boxes: apart, not inside a hull
+    assert mtd_bounds(A, B).upper == 0.0
+
+
+def test_an_undecomposed_mesh_still_brackets_the_depth():
+    """Above the face cap a mesh keeps no pieces: no lower bound (0), but the upper bound from
+    its hull, push-out and bisection (FCL's triangle test and the winding number) still frees
+    it. The L's corner cube: true MTD 10 sqrt 2. A 10 mm cube at (60, 10, 10), wholly inside
+    the x bar (0..100 x 0..20 x 0..20), meeting no triangle: 15 mm out by +-y or +-z, 45 by x."""
+    L = _l_shape()
+    A = Solid("mesh", mesh=L, geometry=bvh(L))
+    A.__dict__["decomposition"] = convex_decomposition(L, max_faces=4)  # as a too-large mesh would be
+    A.place(np.eye(3), np.zeros(3))
+    assert not A.exact and A.decomposition.parts == ()
+    B = prim("box", (10.0, 10.0, 10.0), t=[15.0, 15.0, 10.0])
+    b = mtd_bounds(A, B)
+    assert b.lower == 0.0 and 10 * np.sqrt(2) - EPA <= b.upper <= 20.0 + BRACKET_MM
+    B.place(np.eye(3), np.array([60.0, 10.0, 10.0]))
+    b = mtd_bounds(A, B)
+    assert b.lower == 0.0 and 15.0 - EPA <= b.upper <= 15.0 + 2 * BRACKET_MM
