@@ -109,8 +109,9 @@ def test_fixture_mesh_gives_the_primitive_box_distances(tmp_path):
     # cylinder vs mesh: same value where apart (the box mesh is exact)
     np.testing.assert_allclose(d_mesh[clear, 0], gap[clear], atol=GJK_MARGIN_MM + 1e-4)
     np.testing.assert_allclose(d_mesh[:, 1], d_box[:, 1], atol=2 * GJK_MARGIN_MM + 1e-4)
-    # overlapping with a mesh: FCL's -1 is replaced by a contact depth, negative either way
+    # overlapping: the mesh's penetration depth is the box primitive's (EPA, a convex mesh is one piece)
     assert np.all(d_mesh[~clear, 0] < 0)
+    np.testing.assert_allclose(d_mesh[~clear, 0], d_box[~clear, 0], atol=1e-5)
     r = check_scene(g_mesh, m, motion(st))
     assert [i for i, rs in enumerate(r.reasons) if "collision:spindle-fixture" in rs] == list(np.nonzero(~clear)[0])
 

@@ -332,3 +332,33 @@ def test_an_undecomposed_mesh_still_brackets_the_depth():
     B.place(np.eye(3), np.array([60.0, 10.0, 10.0]))
     b = mtd_bounds(A, B)
     assert b.lower == 0.0 and 15.0 - EPA <= b.upper <= 15.0 + 2 * BRACKET_MM
+
+
+def test_tall_fixture_case_depths_are_the_support_function_minimum():
+    """The case's own program (FK poses): at colliding steps of platform-, spindle- and
+    holder-fixture the scene's value is minus the independent minimum (cylinder vs block)."""
+    from psk_verify.verify import verify
+
+    case = load_case(str(TALL))
+    motion = verify(case, checks=()).motion()  # the kinematics' program; the scene is run here
+    m = MachineArrays.coerce(case.machine, case.workpiece_origin)
+    sc = Scene(scene_geometry_for(case), m)
+    r = check_scene(sc, None, motion, sweep=False)
+    fix = next(p for p in sc.others if p.body == "fixture")
+    qf = sc.nL + sc.others.index(fix)
+    for body in ("platform", "spindle", "holder"):
+        piece = next(p for p in sc.others if p.body == body)
+        q = sc.nL + sc.others.index(piece)
+        col = r.column(f"{body}-fixture")
+        hit = np.nonzero(col < 0)[0]
+        assert len(hit) > 50, body
+        for n in hit[np.linspace(0, len(hit) - 1, 4).astype(int)]:
+            X = sc.transforms(PoseSamples(*(a[n:n + 1] for a in (motion.steps.platform2machine, motion.steps.platform_origin,
+                                                                  motion.steps.table_offset, motion.steps.cl_machine,
+                                                                  motion.steps.cl_workpiece, motion.steps.axis))))
+            R, t = X.R[0, q], X.t[0, q]
+            V = np.asarray(fix.mesh.vertices) @ X.R[0, qf].T + X.t[0, qf]
+            want = support_depth(h_points(V), h_cylinder(t, R[:, 2], piece.dims[0], piece.dims[1] / 2))
+            assert abs(col[n] - (-want - GJK_MARGIN_MM)) < EPA, (body, n, col[n], want)
+    md = r.summary()["mesh_depth"]
+    assert md["measured"] == md["certified"] > 0  # a convex block: every depth exact
