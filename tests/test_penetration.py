@@ -148,7 +148,7 @@ def test_rotated_box_mesh_against_a_box_is_the_separating_axis_answer():
 def test_convex_mesh_against_curved_shapes_is_the_support_function_minimum(seed):
     rng = np.random.default_rng(seed)
     box = trimesh.creation.box(extents=[60, 240, 150])  # the tall fixture's block
-    for kind in ("cylinder", "sphere"):
+    for kind in ("cylinder", "sphere", "ellipsoid"):
         R1 = Rotation.random(random_state=rng).as_matrix()
         t1 = rng.normal(0, 5, 3)
         R2 = Rotation.random(random_state=rng).as_matrix()
@@ -158,9 +158,14 @@ def test_convex_mesh_against_curved_shapes_is_the_support_function_minimum(seed)
         if kind == "cylinder":
             B = prim("cylinder", (50.0, 100.0), R2, t2)
             hB = h_cylinder(t2, R2[:, 2], 50.0, 50.0)
-        else:
+        elif kind == "sphere":
             B = prim("sphere", (30.0,), R2, t2)
             hB = h_sphere(t2, 30.0)
+        else:  # the part: semi-axes (25, 50, 20); h(n) = c.n + |diag(a) R^T n|
+            ax = np.array([25.0, 50.0, 20.0])
+            B = Solid("ellipsoid", ax, geometry=fcl.Ellipsoid(*ax))
+            B.place(R2, t2)
+            hB = lambda n, R2=R2, t2=t2: np.atleast_2d(n) @ t2 + np.linalg.norm((np.atleast_2d(n) @ R2) * ax, axis=1)  # noqa: E731
         want = support_depth(h_points(box.vertices @ R1.T + t1), hB)
         assert want > 0
         b = mtd_bounds(A, B)
@@ -287,6 +292,21 @@ def test_tall_fixture_tilted_platform_is_the_support_function_minimum(tall):
         centre = cl + m.ell * t + R @ plate.t_local
         want = support_depth(h_points(np.asarray(fix.mesh.vertices)), h_cylinder(centre, R @ plate.R_local[:, 2], r, L / 2))
         assert want > 1.0, tilt  # these poses do overlap
+        assert abs(got - (-want - GJK_MARGIN_MM)) < EPA, (tilt, got, want)
+
+
+def test_tall_fixture_tilted_spindle_over_the_top_edge_is_the_support_function_minimum(tall):
+    """Spindles leaning into the block with their upper rim above its top (z 150): the deepest
+    point is no longer one face's, and FCL's triangle contacts read -26.00 and -35.37 mm at the
+    2nd and 3rd poses where the minimum is -24.83 and -30.26 (measured before this change)."""
+    sc, m = tall
+    fix = next(p for p in sc.others if p.body == "fixture")
+    for tilt, cx, cz in ((15.0, -30.0, 40.0), (20.0, -35.0, 45.0), (25.0, -40.0, 35.0)):
+        a = np.radians(tilt)
+        t = np.array([np.sin(a), 0.0, np.cos(a)])
+        got = sc.distances(_poses(m, [[cx, 0.0, cz]], t), ["spindle-fixture"])[0, 0]
+        # spindle: r 50 from 62.5 to 130 above CL along t, i.e. centre CL + 96.25 t, half length 33.75
+        want = support_depth(h_points(np.asarray(fix.mesh.vertices)), h_cylinder(np.array([cx, 0.0, cz]) + 96.25 * t, t, 50.0, 33.75))
         assert abs(got - (-want - GJK_MARGIN_MM)) < EPA, (tilt, got, want)
 
 
