@@ -8,8 +8,9 @@ minimisation of the Minkowski support function (``docs/decisions.md``) it is
 exact to 4e-7 mm for box, cylinder, sphere and capsule against convex meshes
 (``fcl.Convex``), and reads low (never deep) on curved shapes. A triangle mesh
 (``BVHModel``) has no such answer: FCL returns -1 when surfaces cross, and its
-triangle contacts measure nothing of the solid (152-312 mm for a 26.8 mm
-overlap, issue 19). So a mesh piece is also held as convex pieces
+triangle contacts measure nothing of the solid (issue 19: -152...-176 mm
+where the depth is 26.80; -63 and -160 mm for a platform 5 and 8 mm into a
+block, measured), and a solid wholly inside a mesh reads as apart. So a mesh piece is also held as convex pieces
 (:mod:`psk_verify.convex`), and for two overlapping pieces A, B:
 
 * **lower bound** ``D_low = max_ij MTD(A_i, B_j)`` over the convex pieces: any
