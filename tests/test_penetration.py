@@ -101,6 +101,8 @@ def mesh_solid(mesh, R=np.eye(3), t=np.zeros(3)):
 def prim(kind, dims, R=np.eye(3), t=np.zeros(3)):
     geom = {"cylinder": lambda: fcl.Cylinder(*dims), "box": lambda: fcl.Box(*dims),
             "sphere": lambda: fcl.Sphere(*dims), "capsule": lambda: fcl.Capsule(*dims)}[kind]()
+    # (a capsule is only used against convex meshes here, where the EPA answer is returned
+    # directly; its Solid kind matters only for support and point tests, which it never reaches)
     s = Solid(kind if kind != "capsule" else "cylinder", dims, geometry=geom)
     s.place(R, np.asarray(t, float))
     return s
