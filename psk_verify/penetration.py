@@ -44,7 +44,7 @@ import numpy as np
 from .convex import ConvexDecomposition, convex_decomposition, winding_inside
 from .tolerances import DEFAULT_TOLERANCES
 
-__all__ = ["Solid", "DepthBounds", "mtd_bounds", "convex_geometry", "CERTIFY_MM", "BRACKET_MM"]
+__all__ = ["Solid", "DepthBounds", "mtd_bounds", "contained", "convex_geometry", "CERTIFY_MM", "BRACKET_MM"]
 
 CERTIFY_MM = DEFAULT_TOLERANCES.depth_certify_mm
 BRACKET_MM = DEFAULT_TOLERANCES.depth_bracket_mm
