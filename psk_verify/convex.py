@@ -174,7 +174,10 @@ def convex_decomposition(mesh, *, max_parts: int = MAX_CONVEX_PARTS, max_faces: 
         return ConvexDecomposition((hull_v,), (eq,), hull_v, True)
     if len(F0) > max_faces:
         return ConvexDecomposition((), (), hull_v, False, f"{len(F0)} faces > {max_faces}: not decomposed (hull only)")
-    solid = _to_manifold(V0, F0)
+    try:
+        solid = _to_manifold(V0, F0)
+    except Exception as exc:  # manifold3d refuses some meshes trimesh calls watertight
+        return ConvexDecomposition((), (), hull_v, False, f"manifold3d cannot read the mesh ({type(exc).__name__}): hull only")
     status = getattr(solid.status(), "name", str(solid.status()))
     if status != "NoError" or solid.is_empty():
         return ConvexDecomposition((), (), hull_v, False, f"manifold3d refuses the mesh ({status}): hull only")
@@ -190,7 +193,11 @@ def convex_decomposition(mesh, *, max_parts: int = MAX_CONVEX_PARTS, max_faces: 
             continue
         edges, normals, _ = _reflex_edges(V, F)
         if not len(edges):
-            hv, eq, hvol = _hull(V)
+            try:
+                hv, eq, hvol = _hull(V)
+            except Exception:  # scipy's QhullError: a flat sliver left by rounding
+                note = "a piece is too thin for a hull (rounding sliver)"
+                continue
             if hvol - float(m.volume()) > 1e-6 * hvol:  # no reflex edge yet not convex: not a single closed solid
                 note = "a piece without reflex edges is not convex (open or self-touching piece)"
                 continue
