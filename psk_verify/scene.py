@@ -53,7 +53,7 @@ FCL's ``continuousCollide`` is not used (it segfaults in python-fcl 0.7).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import fcl
 import numpy as np
@@ -62,11 +62,12 @@ from .bodies import BODY_INDEX, BODY_NAMES, LEG_PAIRS, MachineArrays, Piece, Sce
 from .geometry import segment_distance
 from .motion import Motion, PoseSamples
 from .rotations import minimal_rotation_from_z, rotation_angle
-from .tolerances import DEFAULT_TOLERANCES
+from .tolerances import DEFAULT_TOLERANCES, Tolerances
 
 __all__ = [
     "SceneResult",
     "SceneTiming",
+    "SweepWork",
     "Scene",
     "check_scene",
     "eq34_disagreement",
@@ -78,6 +79,10 @@ __all__ = [
 SWEEP_TOLERANCE_MM = DEFAULT_TOLERANCES.sweep_mm
 GJK_MARGIN_MM = DEFAULT_TOLERANCES.gjk_margin_mm
 LEG_PAIR_NAMES = tuple(f"{j + 1}-{k + 1}" for j, k in LEG_PAIRS)
+LEGS_MODEL_PIECES = 8
+"""Legs interpolation: pieces per move whose chords estimate the speeds (first order)."""
+SWEEP_CHUNK = 4096
+"""Frontier items evaluated at once (bounds the poses' transforms held in memory)."""
 _REQ = fcl.DistanceRequest(enable_nearest_points=False, enable_signed_distance=True)
 _COLLIDE_REQ = fcl.CollisionRequest(num_max_contacts=64, enable_contact=True)
 
@@ -89,6 +94,34 @@ class SceneTiming:
     fcl_calls: int  # FCL distance calls at the steps
     sweep_fcl_calls: int  # FCL distance calls between steps
     sweep_samples: int  # intermediate poses evaluated
+
+
+@dataclass(frozen=True)
+class SweepWork:
+    """What the between-step proof did, and where it stopped (deterministic counts)."""
+
+    items: int  # (sub-interval midpoint, body pair) distance evaluations
+    samples: int  # intermediate poses evaluated
+    fcl_calls: int
+    items_per_move_cap: int
+    items_total_cap: int
+    unproven_moves: tuple[int, ...] = ()  # steps whose move into them has an unproven pair
+    total_cap_reached: bool = False
+
+    def summary(self) -> dict:
+        return {"items": self.items, "samples": self.samples, "items_per_move_cap": self.items_per_move_cap,
+                "items_total_cap": self.items_total_cap, "unproven_moves": len(self.unproven_moves),
+                "first_unproven_step": self.unproven_moves[0] if self.unproven_moves else None,
+                "total_cap_reached": self.total_cap_reached}
+
+    def note(self) -> str | None:
+        if not self.unproven_moves:
+            return None
+        k = len(self.unproven_moves)
+        why = ("the program's cap was reached" if self.total_cap_reached else "the per-move cap was reached")
+        return (f"between-step collision proof not finished on {k} move(s) (first: into step {self.unproven_moves[0]}): "
+                f"{why} (sweep_items_per_move = {self.items_per_move_cap}, sweep_items_total = {self.items_total_cap} "
+                f"distance evaluations); their open pairs are reported unproven:<a>-<b>, not clear")
 
 
 @dataclass(frozen=True)
@@ -108,6 +141,9 @@ class SceneResult:
     timing: SceneTiming | None = None
     eq34: dict | None = None  # eq34_disagreement(...) when check_scene got the core's eq 34 values
     legs: str = ""  # the leg model used, for the report
+    unproven: np.ndarray | None = None  # (N, P) bool: the between-step proof stopped at its work cap
+    sweep: SweepWork | None = None
+    notes: tuple[str, ...] = ()  # for summary.json ``notes`` (e.g. moves left unproven)
 
     @property
     def ok(self) -> np.ndarray:
@@ -140,6 +176,8 @@ class SceneResult:
                              "sweep_fcl_calls": t.sweep_fcl_calls, "sweep_samples": t.sweep_samples}
         if self.eq34 is not None:
             out["eq34_vs_true"] = self.eq34
+        if self.sweep is not None:
+            out["sweep"] = self.sweep.summary()
         return out
 
 
@@ -255,6 +293,7 @@ class Scene:
         # non-leg-leg piece pairs of each body pair
         self.pair_pp = [np.nonzero((self.pp_pair == c) & ~self.pp_legleg)[0] for c in range(len(pairs))]
         self.body_pieces = [np.array(pieces_of[n], int) for n in names]
+        self.body_leg = np.array([int(n[3:]) - 1 if n.startswith("leg") else -1 for n in names], int)  # leg of a body, or -1
 
     # ---------------------------------------------------------------- transforms
     def transforms(self, poses: PoseSamples) -> _Transforms:
@@ -490,49 +529,111 @@ class Scene:
         return v.reshape(k, len(cols))
 
     # ---------------------------------------------------------------- displacement bounds
-    def displacement_bounds(self, motion: Motion) -> np.ndarray:
-        """(N, n_bodies): bound on any point's displacement during the move into each step (row 0 = 0)."""
+    def speeds(self, motion: Motion) -> tuple[np.ndarray, np.ndarray]:
+        """Path-length rates of the move into each step (row 0 = 0), per unit of the move's fraction.
+
+        Returns ``(v_body (N, n_bodies), v_joint (N, 6))``: ``v_body`` bounds how far
+        any point of a rigid body travels during a fraction w of the move (``w
+        v_body``; 0 for legs and fixed bodies), ``v_joint`` the same for the six
+        platform joints A_j (legs are bounded from it in :meth:`interval_bounds`).
+        Pose model (CL linear, slerp, offsets linear): the speeds are constant and
+        these are exact bounds, ``|dCL| + theta rho`` (rho the radius about CL) and
+        ``|d offset|``. Legs model: the move is cut into 8 pieces and the fastest
+        piece's chord times 8 is used (first order: a chord under-estimates an arc).
+        """
         st = motion.steps
         N = len(st)
         nb = len(self.body_names)
-        out = np.zeros((N, nb))
+        vb = np.zeros((N, nb))
+        va = np.zeros((N, 6))
         if N < 2:
-            return out
+            return vb, va
         if motion.interpolation == "pose":
             dcl = np.linalg.norm(np.diff(st.cl_machine, axis=0), axis=1)
             theta = rotation_angle(np.swapaxes(st.platform2machine[:-1], -1, -2) @ st.platform2machine[1:])
             doff = np.linalg.norm(np.diff(st.table_offset, axis=0), axis=1)
         else:
-            M = 8
+            M = LEGS_MODEL_PIECES
             fr = np.linspace(0.0, 1.0, M + 1)
             smp = motion.between(np.repeat(np.arange(1, N), M + 1), np.tile(fr, N - 1))
             cl = smp.cl_machine.reshape(N - 1, M + 1, 3)
             Rs = smp.platform2machine.reshape(N - 1, M + 1, 3, 3)
-            dcl = np.linalg.norm(np.diff(cl, axis=1), axis=2).sum(1)
-            theta = rotation_angle(np.swapaxes(Rs[:, :-1], -1, -2) @ Rs[:, 1:]).sum(1)
-            doff = np.linalg.norm(np.diff(smp.table_offset.reshape(N - 1, M + 1, 3), axis=1), axis=2).sum(1)
-        dA = dcl[:, None] + theta[:, None] * self.rho_aj  # (N-1, 6)
-        L = self.geometry.legs
-        A = st.platform_joints(self.a_hd)
-        d = np.linalg.norm(A - self.B, axis=-1)
-        lmin = np.minimum(d[:-1], d[1:]) - dA
-        phi = np.where(lmin > 0, dA / np.where(lmin > 0, lmin, 1.0), np.inf)  # leg direction turn
-        rho = np.hypot(np.maximum(d[:-1], d[1:]) + dA, L.radius)
-        # a stage's start moves by <= i/(n-1) |dd| <= dA; every point turns about B by <= phi rho
-        leg = dA + phi * rho
+            dcl = M * np.linalg.norm(np.diff(cl, axis=1), axis=2).max(1)
+            theta = M * rotation_angle(np.swapaxes(Rs[:, :-1], -1, -2) @ Rs[:, 1:]).max(1)
+            doff = M * np.linalg.norm(np.diff(smp.table_offset.reshape(N - 1, M + 1, 3), axis=1), axis=2).max(1)
+        va[1:] = dcl[:, None] + theta[:, None] * self.rho_aj
         names = self.body_names
         for b, name in enumerate(names):
             if name.startswith("leg"):
-                out[1:, b] = leg[:, int(name[3:]) - 1]
                 continue
             pieces = self.body_pieces[b] - self.nL
             if len(pieces) == 0:  # virtual stock moves with the part
                 pieces = self.body_pieces[names.index("part")] - self.nL
             fr = self.frames[pieces[0]]
             if fr == "platform":
-                out[1:, b] = dcl + theta * self.rho_cl[pieces].max()
+                vb[1:, b] = dcl + theta * self.rho_cl[pieces].max()
             elif fr == "table":
-                out[1:, b] = doff
+                vb[1:, b] = doff
+        return vb, va
+
+    def interval_bounds(self, body: np.ndarray, w: np.ndarray, v_body: np.ndarray, v_joint: np.ndarray,
+                        d_end: np.ndarray, d_other: np.ndarray) -> np.ndarray:
+        """Bound on any point's displacement of ``body`` from one end of a piece of a move.
+
+        Vectorised over items: ``body`` (m,) body indices, ``w`` (m,) the piece's
+        fraction of its move, ``v_body`` / ``v_joint`` (m,) the move's rates of the body
+        (rigid) or of its leg's platform joint (:meth:`speeds`), ``d_end`` / ``d_other``
+        (m,) the leg's length at this end and at the other end of the piece
+        (ignored for rigid bodies).
+
+        Rigid bodies: ``w v_body``. A leg j is a set of coaxial cylinders along
+        ``s = (A_j - B_j)/|A_j - B_j|``: its stages slide by at most the change of the
+        length, ``<= |dA| <= w v_joint``, and every point y (about B_j, ``|y| <= rho =
+        hypot(max(d_end, stage_length - d_end), radius)``) turns with s by
+        ``|s' - s| |y|`` (the minimal rotation s -> s'). The turn is bounded three
+        ways and the smallest is used, so the bound is finite for **any** move:
+        ``|s' - s| <= 2``; ``<= 2 |dA| / d_end`` (``|a/|a| - b/|b|| <= 2|a - b|/|a|``);
+        and by the arc ``<= |dA| / l_min`` while the leg stays longer than
+        ``l_min = (d_end + d_other - w v_joint) / 2`` on the piece (> 0). The old
+        whole-move arc bound alone (phi = dA / (min d - dA)) was infinite as soon as a
+        move was longer than a leg (issue 19 item 2).
+        """
+        w = np.asarray(w, float)
+        out = w * np.asarray(v_body, float)
+        leg = self.body_leg[body] >= 0
+        if np.any(leg):
+            L = self.geometry.legs
+            dA = w[leg] * v_joint[leg]
+            de, do = d_end[leg], d_other[leg]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                lmin = 0.5 * (de + do - dA)
+                arc = np.where(lmin > 0, dA / np.where(lmin > 0, lmin, 1.0), np.inf)
+                chord = np.where(de > 0, 2.0 * dA / np.where(de > 0, de, 1.0), np.inf)
+            turn = np.minimum(np.minimum(arc, chord), 2.0)
+            rho = np.hypot(np.maximum(de, L.stage_length - de), L.radius)
+            out[leg] = dA + turn * rho
+        return out
+
+    def displacement_bounds(self, motion: Motion) -> np.ndarray:
+        """(N, n_bodies): bound on any point's displacement during the whole move into each
+        step from either of its ends (row 0 = 0); finite for any move (:meth:`interval_bounds`)."""
+        st = motion.steps
+        N = len(st)
+        vb, va = self.speeds(motion)
+        out = np.zeros_like(vb)
+        if N < 2:
+            return out
+        d = np.linalg.norm(st.platform_joints(self.a_hd) - self.B, axis=-1)
+        nb = len(self.body_names)
+        body = np.tile(np.arange(nb), N - 1)
+        j = np.maximum(self.body_leg[body], 0)
+        n = np.repeat(np.arange(1, N), nb)
+        v_b, v_j = vb[n, body], va[n, j]
+        d0, d1 = d[n - 1, j], d[n, j]
+        one = np.ones(len(body))
+        b0 = self.interval_bounds(body, one, v_b, v_j, d0, d1)
+        b1 = self.interval_bounds(body, one, v_b, v_j, d1, d0)
+        out[1:] = np.maximum(b0, b1).reshape(N - 1, nb)
         return out
 
 
@@ -573,7 +674,8 @@ def _interior(s, t, eps: float = 1e-9):
 
 # --------------------------------------------------------------------------- entry point
 def check_scene(geometry: SceneGeometry, machine, motion: Motion, *, progress=None, sweep: bool = True,
-                chunk: int = 4096, eq34_signed: np.ndarray | None = None) -> SceneResult:
+                chunk: int = 4096, eq34_signed: np.ndarray | None = None,
+                tolerances: Tolerances = DEFAULT_TOLERANCES) -> SceneResult:
     """Check every step of ``motion`` and (``sweep``) every move between steps.
 
     ``eq34_signed`` (N, 3), the core's literal eq 34 values for pairs (1,2), (3,4),
@@ -582,6 +684,8 @@ def check_scene(geometry: SceneGeometry, machine, motion: Motion, *, progress=No
     ``geometry`` may be a compiled :class:`Scene` (reuse it across calls).
     See the module docstring for the method and the between-step guarantee.
     ``progress(done, total)`` is called after each chunk of steps.
+    ``tolerances``: ``sweep_mm`` and the proof's work caps ``sweep_items_per_move``,
+    ``sweep_items_total`` (a move left open at a cap is ``unproven:<a>-<b>``, with a note).
     """
     scene = geometry if isinstance(geometry, Scene) else Scene(geometry, machine)
     g = scene.geometry
@@ -661,9 +765,10 @@ def check_scene(geometry: SceneGeometry, machine, motion: Motion, *, progress=No
 
     t1 = time.perf_counter()
     swept = np.zeros((N, P), bool)
-    sweep_calls = sweep_samples = 0
+    unproven = np.zeros((N, P), bool)
+    work = None
     if sweep and N > 1:
-        swept, sweep_calls, sweep_samples = _sweep(scene, motion, dist)
+        swept, unproven, work = _sweep(scene, motion, dist, tolerances)
     sweep_s = time.perf_counter() - t1
 
     if np.any(bad):
@@ -671,8 +776,12 @@ def check_scene(geometry: SceneGeometry, machine, motion: Motion, *, progress=No
         exact[bad] = False
         swept[bad] = False
         swept[np.r_[False, bad[:-1]]] = False  # the move out of a pose-less step is not judged either
+        unproven[bad] = False
+        unproven[np.r_[False, bad[:-1]]] = False
+        if work is not None:
+            work = replace(work, unproven_moves=tuple(int(i) for i in np.nonzero(unproven.any(axis=1))[0]))
         leg_cap[bad] = np.nan
-    reasons = _reasons(scene, dist, exact, swept, clearance)
+    reasons = _reasons(scene, dist, exact, swept, clearance, unproven)
     imin = np.argmin(np.nan_to_num(dist, nan=np.inf), axis=1) if P else np.zeros(N, int)
     min_clear = dist[np.arange(N), imin] if P else np.full(N, np.inf)
     return SceneResult(
@@ -685,9 +794,12 @@ def check_scene(geometry: SceneGeometry, machine, motion: Motion, *, progress=No
         leg_leg=dist[:, scene.leg_pair_col].copy(),
         leg_leg_capsule=leg_cap,
         clearance=clearance,
-        timing=SceneTiming(steps_s, sweep_s, calls, sweep_calls, sweep_samples),
+        timing=SceneTiming(steps_s, sweep_s, calls, work.fcl_calls if work else 0, work.samples if work else 0),
         eq34=None if eq34_signed is None else eq34_disagreement(eq34_signed, dist[:, scene.leg_pair_col], g.legs.diameter),
         legs=f"telescopic strut, {g.legs.stages} stages of {g.legs.stage_length:g} mm, diameter {g.legs.diameter:g} mm",
+        unproven=unproven,
+        sweep=work,
+        notes=() if work is None or work.note() is None else (work.note(),),
     )
 
 
@@ -696,70 +808,140 @@ def _slice(st: PoseSamples, a: int, b: int) -> PoseSamples:
                        st.cl_machine[a:b], st.cl_workpiece[a:b], st.axis[a:b])
 
 
-def _reasons(scene: Scene, dist, exact, swept, clearance) -> tuple[tuple[str, ...], ...]:
+def _reasons(scene: Scene, dist, exact, swept, clearance, unproven=None) -> tuple[tuple[str, ...], ...]:
     codes = []
     for name in scene.pairs:
         a, b = name.split("-")
         hit = f"leg_leg:{a[3:]}-{b[3:]}" if a.startswith("leg") and b.startswith("leg") else f"collision:{name}"
-        codes.append((hit, f"near_miss:{name}", f"swept:{name}"))
+        codes.append((hit, f"near_miss:{name}", f"swept:{name}", f"unproven:{name}"))
     coll = exact & (dist < 0)
     near = exact & (dist >= 0) & (dist < clearance) if clearance > 0 else np.zeros_like(coll)
     sw = swept & ~coll
+    un = np.zeros_like(coll) if unproven is None else unproven & ~coll & ~swept
     out = []
     for n in range(dist.shape[0]):
         r = [codes[j][0] for j in np.nonzero(coll[n])[0]]
         r += [codes[j][1] for j in np.nonzero(near[n])[0]]
         r += [codes[j][2] for j in np.nonzero(sw[n])[0]]
+        r += [codes[j][3] for j in np.nonzero(un[n])[0]]
         out.append(tuple(sorted(r)))
     return tuple(out)
 
 
-def _sweep(scene: Scene, motion: Motion, dist: np.ndarray):
-    """Conservative advancement over every move; returns swept (N, P) bool and counters."""
+def _sweep(scene: Scene, motion: Motion, dist: np.ndarray, tol=DEFAULT_TOLERANCES):
+    """Conservative advancement over every move, within the work caps of ``tol``.
+
+    Returns ``(swept, unproven, work)``: (N, P) bool each and a :class:`SweepWork`.
+    An item is a piece ``[s0, s1]`` of the move into step n and a body pair c, with
+    lower bounds ``da, db`` of the pair's distance at its ends. It is settled when
+    ``da - bound_0 > 0`` or ``db - bound_1 > 0`` (``bound_e``: both bodies'
+    :meth:`Scene.interval_bounds` from that end: proven clear), when ``min(bound_0,
+    bound_1) <= sweep_mm`` (no penetration deeper than that), or when the midpoint
+    distance is negative (``swept``); otherwise it is halved. Each piece is bounded
+    from its own end poses (leg lengths there), so the bounds are finite for every
+    piece and shrink with it: the halving ends for any move. Items are evaluated
+    level by level in move order; before a level, a move whose items would pass
+    ``sweep_items_per_move``, and every move beyond ``sweep_items_total``, stop: their
+    open pairs are ``unproven`` (reported, never clear).
+    """
     N, P = dist.shape
-    delta = scene.displacement_bounds(motion)  # (N, n_bodies)
-    dd = delta[:, scene.pair_a] + delta[:, scene.pair_b]  # (N, P) bound for the whole move
-    d0, d1 = dist[:-1], dist[1:]
-    unsafe = (d0 >= 0) & (d1 >= 0) & (np.maximum(d0, d1) - dd[1:] <= 0)
-    swept = np.zeros((N, P), bool)
-    n_idx, c_idx = np.nonzero(unsafe)
-    n_idx = n_idx + 1
-    s0 = np.zeros(len(n_idx))
-    s1 = np.ones(len(n_idx))
-    da = dist[n_idx - 1, c_idx]
-    db = dist[n_idx, c_idx]
-    calls = samples = 0
+    empty = np.zeros((N, P), bool)
+    cap_move, cap_total = int(tol.sweep_items_per_move), int(tol.sweep_items_total)
+    if N < 2 or P == 0:
+        return empty, empty.copy(), SweepWork(0, 0, 0, cap_move, cap_total)
+    st = motion.steps
+    vb, va = scene.speeds(motion)
+    dlen = np.linalg.norm(st.platform_joints(scene.a_hd) - scene.B, axis=-1)  # (N, 6)
+    pa, pb = scene.pair_a, scene.pair_b
+    ja, jb = np.maximum(scene.body_leg[pa], 0), np.maximum(scene.body_leg[pb], 0)  # leg index (0 for rigid: unused)
+    tol_mm = float(tol.sweep_mm)
+
+    def bound(n, c, w, la_e, la_o, lb_e, lb_o):
+        return (scene.interval_bounds(pa[c], w, vb[n, pa[c]], va[n, ja[c]], la_e, la_o)
+                + scene.interval_bounds(pb[c], w, vb[n, pb[c]], va[n, jb[c]], lb_e, lb_o))
+
+    def settled(da, db, b0, b1):
+        return (da - b0 > 0) | (db - b1 > 0) | (np.minimum(b0, b1) <= tol_mm)
+
+    # level 0: the whole move, in blocks of moves (bounded temporaries)
+    parts = []
+    block = max(1, 65536 // P)
+    for n0 in range(1, N, block):
+        n1 = min(N, n0 + block)
+        n = np.repeat(np.arange(n0, n1), P)
+        c = np.tile(np.arange(P), n1 - n0)
+        da, db = dist[n - 1, c], dist[n, c]
+        ok = (da >= 0) & (db >= 0)  # an end below 0 is already reported at that step
+        n, c, da, db = n[ok], c[ok], da[ok], db[ok]
+        la0, la1, lb0, lb1 = dlen[n - 1, ja[c]], dlen[n, ja[c]], dlen[n - 1, jb[c]], dlen[n, jb[c]]
+        w = np.ones(len(n))
+        open_ = ~settled(da, db, bound(n, c, w, la0, la1, lb0, lb1), bound(n, c, w, la1, la0, lb1, lb0))
+        parts.append((n[open_], c[open_], np.zeros(int(open_.sum())), np.ones(int(open_.sum())),
+                      da[open_], db[open_], la0[open_], la1[open_], lb0[open_], lb1[open_]))
+    items = [np.concatenate(x) for x in zip(*parts)]
+    swept = empty
+    unproven = empty.copy()
+    used = np.zeros(N, np.int64)
+    total = calls = samples = 0
+    total_hit = False
     tag = object()
     level = 0
-    while len(n_idx) and level < 64:
+    while len(items[0]):
+        n = items[0]
+        order = np.lexsort((items[2], items[1], n))
+        items = [x[order] for x in items]
+        n, c = items[0], items[1]
+        # work caps, decided per move before the level (deterministic)
+        cnt = np.bincount(n, minlength=N)
+        stop = used + cnt > cap_move
+        moves = np.nonzero((cnt > 0) & ~stop)[0]
+        over = moves[total + np.cumsum(cnt[moves]) > cap_total]
+        if len(over):
+            total_hit = True
+            stop[over] = True
+        if level >= 64:  # cannot happen with finite bounds (each level halves them); a last guard
+            stop[:] = True
+        drop = stop[n]
+        if np.any(drop):
+            unproven[n[drop], c[drop]] = True
+            items = [x[~drop] for x in items]
+        n = items[0]
+        if not len(n):
+            break
         level += 1
-        mid = 0.5 * (s0 + s1)
-        uniq, inv = np.unique(np.stack([n_idx, mid], 1), axis=0, return_inverse=True)
-        inv = inv.reshape(-1)
-        X = scene.transforms(motion.between(uniq[:, 0].astype(int), uniq[:, 1]))
-        samples += len(uniq)
-        w = 0.5 * (s1 - s0)
-        bound = w * dd[n_idx, c_idx]
-        # the midpoint value must be exact below max(bound, 0) to decide both halves
-        dm, c = scene.pair_values(X, inv, c_idx, np.maximum(bound, 0.0) + 1e-12, (tag, level))
-        calls += c
-        hit = dm < 0
-        swept[n_idx[hit], c_idx[hit]] = True
-        small = bound <= SWEEP_TOLERANCE_MM
-        left = ~hit & ~small & (np.maximum(da, dm) - bound <= 0)
-        right = ~hit & ~small & (np.maximum(dm, db) - bound <= 0)
-        done = swept[n_idx, c_idx]
-        left &= ~done
-        right &= ~done
-        n_idx, c_idx, s0, s1, da, db = (
-            np.concatenate([n_idx[left], n_idx[right]]),
-            np.concatenate([c_idx[left], c_idx[right]]),
-            np.concatenate([s0[left], mid[right]]),
-            np.concatenate([mid[left], s1[right]]),
-            np.concatenate([da[left], dm[right]]),
-            np.concatenate([dm[left], db[right]]),
-        )
-    return swept, calls, samples
+        used += np.bincount(n, minlength=N)
+        total += len(n)
+        nxt = []
+        for k0 in range(0, len(n), SWEEP_CHUNK):
+            n, c, s0, s1, da, db, la0, la1, lb0, lb1 = (x[k0:k0 + SWEEP_CHUNK] for x in items)
+            mid = 0.5 * (s0 + s1)
+            wh = 0.5 * (s1 - s0)
+            uniq, inv = np.unique(np.stack([n, mid], 1), axis=0, return_inverse=True)
+            inv = inv.reshape(-1)
+            X = scene.transforms(motion.between(uniq[:, 0].astype(int), uniq[:, 1]))
+            samples += len(uniq)
+            lam, lbm = X.leg_len[inv, ja[c]], X.leg_len[inv, jb[c]]
+            bl0 = bound(n, c, wh, la0, lam, lb0, lbm)  # left piece [s0, mid], from s0
+            bl1 = bound(n, c, wh, lam, la0, lbm, lb0)  # ... from mid
+            br0 = bound(n, c, wh, lam, la1, lbm, lb1)  # right piece [mid, s1], from mid
+            br1 = bound(n, c, wh, la1, lam, lb1, lbm)  # ... from s1
+            # the midpoint value must be exact below the bounds that use it
+            need = np.maximum(np.nan_to_num(np.maximum(bl1, br0), nan=np.inf), 0.0) + 1e-12
+            dm, nc = scene.pair_values(X, inv, c, need, (tag, level, k0))
+            calls += nc
+            hit = dm < 0
+            swept[n[hit], c[hit]] = True
+            left = ~hit & ~settled(da, dm, bl0, bl1)
+            right = ~hit & ~settled(dm, db, br0, br1)
+            nxt.append((n[left], c[left], s0[left], mid[left], da[left], dm[left], la0[left], lam[left], lb0[left], lbm[left]))
+            nxt.append((n[right], c[right], mid[right], s1[right], dm[right], db[right], lam[right], la1[right], lbm[right], lb1[right]))
+        items = [np.concatenate(x) for x in zip(*nxt)]
+        if len(items[0]):  # a pair found swept needs no more work on its move
+            keep = ~swept[items[0], items[1]]
+            items = [x[keep] for x in items]
+    unproven &= ~swept
+    moves = tuple(int(i) for i in np.nonzero(unproven.any(axis=1))[0])
+    return swept, unproven, SweepWork(total, samples, calls, cap_move, cap_total, moves, total_hit)
 
 
 # --------------------------------------------------------------------------- eq 34 vs true

@@ -63,6 +63,18 @@ class Tolerances:
     1.5e-4 mm for cylinder-cylinder, so scene distances stay lower bounds."""
     sweep_mm: float = 1.0e-3
     """Between steps the scene proves no pair penetrates deeper than this."""
+    sweep_items_per_move: int = 20_000
+    """Work cap of the between-step proof, per move: at most this many (sub-interval
+    midpoint, body pair) distance evaluations. A pair the proof has not settled when
+    its move reaches the cap is ``unproven:<a>-<b>`` (a failing code, with a note),
+    never clear. Measured: a shank grazing the part (0.05 mm over an 80 mm move) needs
+    358, the paper machine's 360 mm retract 399, the whole ``paper-ellipsoid-cap``
+    program 5,477 (``docs/scene.md``)."""
+    sweep_items_total: int = 500_000
+    """Work cap of the between-step proof over the whole program (bounds its time, about
+    80 us per item measured on a move with many open pairs, so <= ~40 s, and its memory:
+    the frontier is processed in chunks of ``scene.SWEEP_CHUNK``).
+    Once reached, every pair still open is ``unproven:<a>-<b>``."""
     max_abs_mm: float = 1.0e7
     """Every length read from a case or CL file must satisfy ``|x| <= max_abs_mm``
     (10 km): far beyond any machine, and small enough that squared lengths and

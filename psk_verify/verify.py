@@ -316,6 +316,7 @@ def _later_checks(result: Result, checks: tuple[str, ...], progress) -> Result:
             motion,
             progress=(lambda done, total: stage(done)) if stage else None,
             eq34_signed=result.legs.eq34_signed,
+            tolerances=case.tolerances,
         )
         if progress:
             progress.done()
@@ -346,4 +347,6 @@ def _later_checks(result: Result, checks: tuple[str, ...], progress) -> Result:
         for code in cut_res.part_failures:
             part_failures[code] = part_failures.get(code, 0) + 1
         timings["cut_s"] = time.perf_counter() - t0
-    return replace(result, reasons=reasons, scene=scene_res, cut=cut_res, part_failures=part_failures, timings=timings)
+    notes = tuple(result.notes) + tuple(getattr(scene_res, "notes", ()) or ())
+    return replace(result, reasons=reasons, scene=scene_res, cut=cut_res, part_failures=part_failures, timings=timings,
+                   notes=notes)
