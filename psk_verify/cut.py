@@ -46,6 +46,7 @@ from .deviation import (
     zmap_deviation,
 )
 from .errors import InputError
+from .geometry import clip_segments_to_box
 from .tolerances import DEFAULT_TOLERANCES, Tolerances
 from .tool import Tool
 from .rotations import minimal_rotation_from_z
@@ -1039,6 +1040,63 @@ def manifold_cut(stock: m3d.Manifold, c0: np.ndarray, c1: np.ndarray, cutter: np
 
 
 # ----------------------------------------------------------------------------- non-cutting bodies
+def stock_reach_box(zmap: ZMap, outer: ZMap | None, r_body: float) -> tuple[np.ndarray, np.ndarray]:
+    """The box (lo (3,), hi (3,)) in P that CL must enter for a body within ``r_body`` of CL to
+    reach any material of the maps: their plan extents plus one node spacing (``lookup_max``
+    reads the nodes around a point), up to the highest initial top; empty (lo > hi) when
+    there is no material."""
+    los, his, tops = [], [], []
+    for m in (zmap, outer):
+        if m is None or not m.z.size or not np.isfinite(m.z).any():
+            continue
+        los.append([m.x0 - m.g, m.y0 - m.g])
+        his.append([m.x0 + m.nx * m.g, m.y0 + m.ny * m.g])
+        tops.append(float(np.max(m.z[np.isfinite(m.z)])))
+    if not los:
+        return np.full(3, np.inf), np.full(3, -np.inf)
+    lo = np.r_[np.min(los, axis=0) - r_body, -np.inf]
+    hi = np.r_[np.max(his, axis=0) + r_body, max(tops) + r_body]
+    return lo, hi
+
+
+def contact_sample_plan(motion, reach: float, sample_mm: float, box) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Where to sample each move for the body check: ``(f_lo, f_hi, counts, with_lo)`` per step.
+
+    Samples are needed only while CL is inside ``box`` (:func:`stock_reach_box`: elsewhere
+    no body point can reach material), so each move is clipped to the fractions
+    ``[f_lo, f_hi]`` where its CL is in the box and sampled there so that no body
+    point moves more than ``sample_mm`` between samples (CL displacement plus
+    ``reach`` times the tilt change, pro rata). The count is thus bounded by the
+    stock's size over the resolution, not by the move's length: two CL rows 2e7 mm
+    apart cost a few hundred samples, not 7e7 (issue 18). Pose model: CL moves on
+    the chord, so the clip is exact. Legs model: the box is widened by twice the
+    move's midpoint deviation from its chord (first order, like ``ball_path``).
+    Sample i of move n (``counts[n]`` of them) is at ``f_lo + (f_hi - f_lo) (i + 1 -
+    with_lo) / (counts - with_lo)``: the clipped range's end always, its start when
+    it is interior (fraction 0 is the previous step, sampled by its own move).
+    A move entirely outside has no sample (its bodies are clear).
+    """
+    cl = np.asarray(motion.steps.cl_workpiece, float)
+    ax = np.asarray(motion.steps.axis, float)
+    N = len(cl)
+    lo, hi = (np.asarray(v, float) for v in box)
+    if N == 0:
+        return np.zeros(0), np.ones(0), np.zeros(0, int), np.zeros(0, int)
+    p0 = np.concatenate([cl[:1], cl[:-1]])  # step 0: a move of length zero at its pose
+    d = cl - p0
+    widen = np.zeros(N)
+    if N > 1 and getattr(motion, "interpolation", "pose") != "pose":
+        mid = motion.between(np.arange(1, N), np.full(N - 1, 0.5)).cl_workpiece
+        widen[1:] = 2.0 * np.linalg.norm(mid - 0.5 * (cl[:-1] + cl[1:]), axis=1)
+    f_lo, f_hi, hit = clip_segments_to_box(p0, d, lo[None, :] - widen[:, None], hi[None, :] + widen[:, None])
+    tilt = np.r_[0.0, np.arccos(np.clip(np.einsum("ij,ij->i", ax[1:], ax[:-1]), -1, 1))]
+    disp = (np.linalg.norm(d, axis=1) + reach * tilt) * (f_hi - f_lo)
+    with_lo = (hit & (f_lo > 0)).astype(int)
+    counts = np.where(hit, np.maximum(1, np.ceil(disp / sample_mm)).astype(np.int64) + with_lo, 0)
+    counts[0] = 1 if hit[0] else 0
+    return f_lo, f_hi, counts, with_lo
+
+
 def body_contacts(motion, tool: Tool, zmap: ZMap, path_pts: np.ndarray, owner: np.ndarray, *,
                   contact_mm: float, sample_mm: float, chunk: int = 16, outer: ZMap | None = None,
                   outer_max: RangeMax | None = None, patch_mm: float = 4.0) -> tuple[dict[str, np.ndarray], ZMap]:
@@ -1082,17 +1140,10 @@ def body_contacts(motion, tool: Tool, zmap: ZMap, path_pts: np.ndarray, owner: n
     pts_tool = {b: (np.concatenate([body_surface_points(p.z_from, p.z_to, p.radius, sample_mm) for p in ps])
                     if ps else np.zeros((0, 3))) for b, ps in bodies.items()}
     reach = tool.length_to_spindle_mm + 0.5 * tool.holder_diameter
-    # pose samples per move
-    cl = motion.steps.cl_workpiece
-    ax = motion.steps.axis
-    disp = np.r_[0.0, np.linalg.norm(np.diff(cl, axis=0), axis=1)
-                 + reach * np.arccos(np.clip(np.einsum("ij,ij->i", ax[1:], ax[:-1]), -1, 1))]
-    nf = np.maximum(1, np.ceil(disp / sample_mm)).astype(int)
-    nf[0] = 1
+    # pose samples per move, only where the bodies can reach the stock (the job's needs, not the coordinates)
+    r_body = max((float(np.linalg.norm(P, axis=1).max()) for P in pts_tool.values() if len(P)), default=0.0)
+    f_lo, f_hi, nf, with_lo = contact_sample_plan(motion, reach, sample_mm, stock_reach_box(zmap, outer, r_body))
     step_of = np.repeat(np.arange(N), nf)
-    frac = np.concatenate([np.arange(1, n + 1) / n for n in nf])
-    poses = motion.between(step_of, frac)
-    pcl, pax = poses.cl_workpiece, poses.axis
     pen = {b: np.full(N, -np.inf) for b in bodies}
     # segments of the cut, by owner step (segment k: path_pts[k] -> path_pts[k+1])
     seg_owner = owner
@@ -1117,22 +1168,29 @@ def body_contacts(motion, tool: Tool, zmap: ZMap, path_pts: np.ndarray, owner: n
     for a in range(0, N, chunk):
         b = min(N, a + chunk)
         ps, pe = pose_start[a], pose_start[b]
+        if pe > ps:  # this chunk's poses only: memory bounded by the chunk, not the program
+            k_of = step_of[ps:pe]
+            i_in = np.arange(pe - ps) - (pose_start[k_of] - ps)  # sample index within its move
+            span = (f_hi - f_lo)[k_of]
+            frac = f_lo[k_of] + span * (i_in + 1 - with_lo[k_of]) / np.maximum(nf[k_of] - with_lo[k_of], 1)
+            poses = motion.between(k_of, frac)
+            pcl, pax = poses.cl_workpiece, poses.axis  # indexed from ps
         for body, P in pts_tool.items():
-            if not len(P):
+            if not len(P) or pe <= ps:
                 continue
             # quick reject: the body's lowest possible point above every node
-            low = pcl[ps:pe, 2] + np.minimum(P[:, 2].min() * pax[ps:pe, 2], P[:, 2].max() * pax[ps:pe, 2]) \
-                - np.abs(P[:, :2]).max() * np.sqrt(np.maximum(0.0, 1 - pax[ps:pe, 2] ** 2)) - 1e-9
+            low = pcl[:, 2] + np.minimum(P[:, 2].min() * pax[:, 2], P[:, 2].max() * pax[:, 2]) \
+                - np.abs(P[:, :2]).max() * np.sqrt(np.maximum(0.0, 1 - pax[:, 2] ** 2)) - 1e-9
             if outer_max is not None:  # the initial stock bounds the current one: local maximum under the body
-                rad = np.abs(P[:, :2]).max() + np.abs(P[:, 2]).max() * np.sqrt(np.maximum(0.0, 1 - pax[ps:pe, 2] ** 2))
-                loc = outer_max.query(pcl[ps:pe, :2] - rad[:, None], pcl[ps:pe, :2] + rad[:, None])
+                rad = np.abs(P[:, :2]).max() + np.abs(P[:, 2]).max() * np.sqrt(np.maximum(0.0, 1 - pax[:, 2] ** 2))
+                loc = outer_max.query(pcl[:, :2] - rad[:, None], pcl[:, :2] + rad[:, None])
                 loc = loc + (0.0 if outer is None else outer.g)  # peaks between the coarse nodes
             else:
                 loc = np.full(pe - ps, zmax_global)
             ci = np.nonzero(low - loc < contact_mm)[0]
             if not len(ci):
                 continue
-            cand = ci + ps
+            cand = ci  # local sample index (global: + ps)
             M = _rotations(pax[cand])
             # patches first: a patch whose lowest possible point clears the stock bound around it is dropped
             Ps, pstart, pcen, prad = patches[body]
@@ -1158,7 +1216,7 @@ def body_contacts(motion, tool: Tool, zmap: ZMap, path_pts: np.ndarray, owner: n
             hot = np.nonzero(depth > contact_mm)[0]
             if len(hot):
                 # exact state before each move: apply the chunk's earlier segments point-wise
-                n_of = step_of[cand[ki[hot]]]
+                n_of = k_of[cand[ki[hot]]]
                 s0 = seg_start[a]
                 for n in np.unique(n_of):
                     h = hot[n_of == n]
@@ -1167,7 +1225,7 @@ def body_contacts(motion, tool: Tool, zmap: ZMap, path_pts: np.ndarray, owner: n
                         c1 = path_pts[s0 + 1:seg_start[n] + 1]
                         zb = np.min(_bottom_max4(zmap, xy[h, 0], xy[h, 1], c0, c1, R), axis=1)
                         depth[h] = np.minimum(top[h], zb) - qz[h]
-            np.maximum.at(pen[body], step_of[cand[ki]], depth)
+            np.maximum.at(pen[body], k_of[cand[ki]], depth)
         s, e = seg_start[a], seg_start[b]
         if e > s:
             zmap.cut_segments(path_pts[s:e], path_pts[s + 1:e + 1], R, continues=s > 0)

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from .geometry import clip_segments_to_box
 from .parallel import for_blocks
 
 __all__ = [
@@ -160,6 +161,12 @@ def cc_samples(path_pts: np.ndarray, owner: np.ndarray, surface, spacing: float 
     Returns ``cc (S, 3)`` and a pass label per sample. Passes break where the
     path turns by more than 60 degrees or a segment is over 3x the median
     length; a "pass" of fewer than 3 segments is a link move and labelled -1.
+
+    Each segment is resampled only where it lies within the design's bounding box
+    widened by the box's diagonal (a ball centre farther away touches nothing): the
+    count is bounded by the design's size over ``spacing``, not by the segment's
+    length (two CL rows 2e7 mm apart gave 2e8 samples, issue 18); programs near the
+    part are unaffected.
     """
     P = np.asarray(path_pts, float)
     if len(P) < 2:
@@ -175,9 +182,14 @@ def cc_samples(path_pts: np.ndarray, owner: np.ndarray, surface, spacing: float 
     label = np.cumsum(brk)
     size = np.bincount(label)
     label = np.where(size[label] < 3, -1, label)
-    n = np.maximum(1, np.ceil(L / spacing)).astype(int)
+    blo, bhi = (np.asarray(v, float) for v in surface.bounds())
+    diag = float(np.linalg.norm(bhi - blo))
+    f0, f1, hit = clip_segments_to_box(P[:-1], seg, blo - diag, bhi + diag)
+    f0 = np.where(hit, f0, 0.0)
+    f1 = np.where(hit, f1, 0.0)
+    n = np.maximum(1, np.ceil(L * (f1 - f0) / spacing)).astype(int)
     segi = np.repeat(np.arange(len(L)), n)
-    t = np.concatenate([np.arange(m) / m for m in n])
+    t = np.repeat(f0, n) + np.repeat(f1 - f0, n) * np.concatenate([np.arange(m) / m for m in n])
     Q = np.r_[P[segi] + t[:, None] * seg[segi], P[-1:]]
     lab = np.r_[label[segi], label[-1:]]
     _, c, _ = _signed_distance(surface, Q)

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["segment_distance", "point_segment_distance"]
+__all__ = ["segment_distance", "point_segment_distance", "clip_segments_to_box"]
 
 
 def segment_distance(p1, q1, p2, q2, *, return_params: bool = False):
@@ -82,3 +82,27 @@ def _segment_closest(p1, d1, p2, d2):
     dy = ry + s * d1[1] - t * d2[1]
     dz = rz + s * d1[2] - t * d2[2]
     return np.sqrt(dx * dx + dy * dy + dz * dz), s, t
+
+
+def clip_segments_to_box(p0, d, lo, hi) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Fractions ``[f0, f1]`` of the segments ``p0 + f d`` (f in [0, 1]; arrays (N, 3)) inside the
+    box ``lo <= x <= hi`` (broadcastable to (N, 3); infinite sides allowed), by slab clipping.
+
+    Returns ``(f0, f1, hit)``; where ``hit`` is False the segment misses the box and
+    ``f0 = f1 = 1``. Used to sample moves only where they can matter (issue 18: work
+    bounded by the job, not by the coordinates).
+    """
+    p0, d = np.asarray(p0, float), np.asarray(d, float)
+    lo, hi = np.broadcast_to(np.asarray(lo, float), p0.shape), np.broadcast_to(np.asarray(hi, float), p0.shape)
+    n = len(p0)
+    t0, t1 = np.zeros(n), np.ones(n)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for k in range(p0.shape[1]):
+            still = d[:, k] == 0
+            inside = (p0[:, k] >= lo[:, k]) & (p0[:, k] <= hi[:, k])
+            a = (lo[:, k] - p0[:, k]) / np.where(still, 1.0, d[:, k])
+            b = (hi[:, k] - p0[:, k]) / np.where(still, 1.0, d[:, k])
+            t0 = np.where(still, np.where(inside, t0, 2.0), np.maximum(t0, np.nan_to_num(np.minimum(a, b), nan=-np.inf)))
+            t1 = np.where(still, np.where(inside, t1, -1.0), np.minimum(t1, np.nan_to_num(np.maximum(a, b), nan=np.inf)))
+    hit = t0 <= t1
+    return np.where(hit, np.clip(t0, 0.0, 1.0), 1.0), np.where(hit, np.clip(t1, 0.0, 1.0), 1.0), hit
