@@ -1040,6 +1040,10 @@ def manifold_cut(stock: m3d.Manifold, c0: np.ndarray, c1: np.ndarray, cutter: np
 
 
 # ----------------------------------------------------------------------------- non-cutting bodies
+CONTACT_POINT_BUDGET = 1_000_000
+"""Body-contact check: (pose, body point) tests held at once (about 100 MB of temporaries)."""
+
+
 def stock_reach_box(zmap: ZMap, outer: ZMap | None, r_body: float) -> tuple[np.ndarray, np.ndarray]:
     """The box (lo (3,), hi (3,)) in P that CL must enter for a body within ``r_body`` of CL to
     reach any material of the maps: their plan extents plus one node spacing (``lookup_max``
@@ -1190,42 +1194,43 @@ def body_contacts(motion, tool: Tool, zmap: ZMap, path_pts: np.ndarray, owner: n
             ci = np.nonzero(low - loc < contact_mm)[0]
             if not len(ci):
                 continue
-            cand = ci  # local sample index (global: + ps)
-            M = _rotations(pax[cand])
-            # patches first: a patch whose lowest possible point clears the stock bound around it is dropped
-            Ps, pstart, pcen, prad = patches[body]
-            cw = pcl[cand][:, None, :] + np.matmul(M, pcen.T).transpose(0, 2, 1)  # (k, patches, 3)
-            bnd = loc[ci][:, None] if dil is None else np.minimum(loc[ci][:, None], dil.lookup_max(cw[..., 0], cw[..., 1]))
-            kp, pp = np.nonzero(cw[..., 2] - prad[None, :] < bnd + contact_mm)
-            if not len(kp):
-                continue
-            # then the points of the kept patches below their patch's bound: z first, then x, y for those
-            cnt = pstart[pp + 1] - pstart[pp]
-            rep = np.repeat(np.arange(len(kp)), cnt)
-            pi = np.arange(int(cnt.sum())) - np.repeat(np.cumsum(cnt) - cnt - pstart[pp], cnt)
-            ki = kp[rep]
-            zp = pcl[cand[ki], 2] + np.einsum("nj,nj->n", M[ki, 2, :], Ps[pi])
-            low_pt = np.nonzero(zp < bnd[kp, pp][rep] + contact_mm)[0] if dil is not None else \
-                np.nonzero(zp < loc[ci][ki] + contact_mm)[0]
-            if not len(low_pt):
-                continue
-            ki, pi, qz = ki[low_pt], pi[low_pt], zp[low_pt]
-            xy = pcl[cand[ki], :2] + np.einsum("nij,nj->ni", M[ki, :2, :], Ps[pi])
-            top = top_at(xy[:, 0], xy[:, 1])
-            depth = top - qz
-            hot = np.nonzero(depth > contact_mm)[0]
-            if len(hot):
-                # exact state before each move: apply the chunk's earlier segments point-wise
-                n_of = k_of[cand[ki[hot]]]
-                s0 = seg_start[a]
-                for n in np.unique(n_of):
-                    h = hot[n_of == n]
-                    if seg_start[n] > s0:
-                        c0 = path_pts[s0:seg_start[n]]
-                        c1 = path_pts[s0 + 1:seg_start[n] + 1]
-                        zb = np.min(_bottom_max4(zmap, xy[h, 0], xy[h, 1], c0, c1, R), axis=1)
-                        depth[h] = np.minimum(top[h], zb) - qz[h]
-            np.maximum.at(pen[body], k_of[cand[ki]], depth)
+            # poses in slices of at most CONTACT_POINT_BUDGET point tests: memory bounded for a buried body
+            for cand in np.array_split(ci, -(-len(ci) * len(P) // CONTACT_POINT_BUDGET)):  # local sample indices
+                M = _rotations(pax[cand])
+                # patches first: a patch whose lowest possible point clears the stock bound around it is dropped
+                Ps, pstart, pcen, prad = patches[body]
+                cw = pcl[cand][:, None, :] + np.matmul(M, pcen.T).transpose(0, 2, 1)  # (k, patches, 3)
+                bnd = loc[cand][:, None] if dil is None else np.minimum(loc[cand][:, None], dil.lookup_max(cw[..., 0], cw[..., 1]))
+                kp, pp = np.nonzero(cw[..., 2] - prad[None, :] < bnd + contact_mm)
+                if not len(kp):
+                    continue
+                # then the points of the kept patches below their patch's bound: z first, then x, y for those
+                cnt = pstart[pp + 1] - pstart[pp]
+                rep = np.repeat(np.arange(len(kp)), cnt)
+                pi = np.arange(int(cnt.sum())) - np.repeat(np.cumsum(cnt) - cnt - pstart[pp], cnt)
+                ki = kp[rep]
+                zp = pcl[cand[ki], 2] + np.einsum("nj,nj->n", M[ki, 2, :], Ps[pi])
+                low_pt = np.nonzero(zp < bnd[kp, pp][rep] + contact_mm)[0] if dil is not None else \
+                    np.nonzero(zp < loc[cand][ki] + contact_mm)[0]
+                if not len(low_pt):
+                    continue
+                ki, pi, qz = ki[low_pt], pi[low_pt], zp[low_pt]
+                xy = pcl[cand[ki], :2] + np.einsum("nij,nj->ni", M[ki, :2, :], Ps[pi])
+                top = top_at(xy[:, 0], xy[:, 1])
+                depth = top - qz
+                hot = np.nonzero(depth > contact_mm)[0]
+                if len(hot):
+                    # exact state before each move: apply the chunk's earlier segments point-wise
+                    n_of = k_of[cand[ki[hot]]]
+                    s0 = seg_start[a]
+                    for n in np.unique(n_of):
+                        h = hot[n_of == n]
+                        if seg_start[n] > s0:
+                            c0 = path_pts[s0:seg_start[n]]
+                            c1 = path_pts[s0 + 1:seg_start[n] + 1]
+                            zb = np.min(_bottom_max4(zmap, xy[h, 0], xy[h, 1], c0, c1, R), axis=1)
+                            depth[h] = np.minimum(top[h], zb) - qz[h]
+                np.maximum.at(pen[body], k_of[cand[ki]], depth)
         s, e = seg_start[a], seg_start[b]
         if e > s:
             zmap.cut_segments(path_pts[s:e], path_pts[s + 1:e + 1], R, continues=s > 0)
