@@ -90,6 +90,7 @@ EXPECT_KEYS: dict[str, str] = {
 STAGE_OF_FAMILY: dict[str, str] = {
     "collision": "scene",
     "swept": "scene",
+    "unproven": "scene",
     "near_miss": "scene",
     "gouge": "cut",
     "excess": "cut",

@@ -312,7 +312,7 @@ def _code_values(result, rows: np.ndarray) -> dict[str, tuple[np.ndarray, str]]:
     if pairs is not None and dist is not None:
         dist = np.asarray(dist, float)[rows]
         for c, p in enumerate(pairs):
-            for kind in ("collision", "near_miss", "swept"):
+            for kind in ("collision", "near_miss", "swept", "unproven"):
                 out[f"{kind}:{p}"] = (dist[:, c], "mm distance at the step")
     cut = result.cut
     gd = getattr(cut, "gouge_depth_mm", None)
@@ -327,7 +327,7 @@ def _bodies(code: str) -> list[str]:
         return [f"leg{arg}"]
     if kind == "leg_leg":
         return [f"leg{a}" for a in arg.split("-")]
-    if kind in ("collision", "swept", "near_miss"):
+    if kind in ("collision", "swept", "near_miss", "unproven"):
         return arg.split("-")
     if kind == "table_travel":
         return ["table"]
@@ -440,7 +440,7 @@ def _charts(result) -> list[dict]:
         "traces": [tr],
         "pair_names": pair_names,
         "limits": [_limit("contact", 0.0)] + ([_limit("near-miss clearance", limit)] if limit > 0 else []),
-        "bands": runs_of("collision") + runs_of("swept") + runs_of("leg_leg") + runs_of("near_miss"),
+        "bands": runs_of("collision") + runs_of("swept") + runs_of("unproven") + runs_of("leg_leg") + runs_of("near_miss"),
         "band_label": "collision / near miss",
     })
     # eq 34 against the true distance, pairs (1,2), (3,4), (5,6)

@@ -19,8 +19,10 @@ Per step (:func:`check_scene`)
   lower bound), FCL signed distance (``enable_signed_distance``; primitives use
   GJK/EPA, an overlapping mesh pair gives -1 in FCL, so the depth is taken from
   ``collide``'s deepest contact) only for pairs whose lower bound is below
-  ``max(clearance, the step's best distance so far)`` -- pairs that could be the
-  nearest or could flag. The ellipsoid part is FCL's ellipsoid primitive
+  ``max(clearance, the step's best distance so far)`` or is 0 (overlapping boxes)
+  -- pairs that could be the nearest or could flag. (Before, a bound of 0 was
+  skipped once the step's best went negative, so with ``clearance = 0`` a second
+  collision at the same step could go unreported; found by the sweep property test.) The ellipsoid part is FCL's ellipsoid primitive
   (exact up to GJK's tolerance, ~1e-6 mm measured), never a tessellation; a
   stock given as ``stock_allowance`` is the part grown by the allowance, so its
   distance is the part's minus the allowance (exact outside it).
@@ -734,7 +736,8 @@ def check_scene(geometry: SceneGeometry, machine, motion: Motion, *, progress=No
         best = real.reshape(k, 15).min(axis=1)
         lbo = scene.aabb_lower_bound(X, pp=other)  # (k, non-leg-leg piece pairs)
         thr = np.maximum(np.maximum(clearance, best), 0.0)
-        ci, cj = np.nonzero(lbo < thr[:, None])
+        # a bound of 0 (overlapping boxes) can hide a collision even when clearance = 0
+        ci, cj = np.nonzero((lbo < thr[:, None]) | (lbo <= 0.0))
         val = lbo.copy()
         asked = np.zeros_like(lbo, bool)
         if len(ci):
@@ -744,7 +747,7 @@ def check_scene(geometry: SceneGeometry, machine, motion: Motion, *, progress=No
             lbl = lbo[ci, cj].tolist()
             bestl = best.tolist()
             for i, j, l in zip(ci.tolist(), cj.tolist(), lbl):
-                if l >= max(clearance, bestl[i], 0.0):
+                if l >= max(clearance, bestl[i], 0.0) and l > 0.0:
                     continue
                 v = scene.fcl_distance(qa[j], qb[j], X, i, ((tag, c0), i)) - off[j]
                 calls += 1
