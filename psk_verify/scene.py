@@ -31,25 +31,31 @@ Per step (:func:`check_scene`)
 
 Between steps (the guarantee)
 -----------------------------
-For the move into step n, every point of a piece moves by at most ``delta``:
-platform pieces ``|CL_n - CL_(n-1)| + theta rho`` (theta the rotation angle
-between the two platform rotations, rho the piece's bounding radius about
-CL); table pieces ``|offset_n - offset_(n-1)|``; a rod ``delta_A + phi rho_rod``
-and a housing ``phi rho_housing``, with ``delta_A`` the platform joint's bound and
-``phi <= delta_A / (min(d_j) - delta_A)`` the leg direction's turn. Under the
-``pose`` interpolation (CL linear, rotation by slerp, offsets linear) these are
-true bounds of the path, and a sub-interval of fraction length w moves at most
-``w delta``. For a pair at distances ``d0, d1`` at the interval ends (exact, or
-the AABB lower bound), the distance inside is ``>= max(d0, d1) - w (delta_a +
-delta_b)``; where that is not positive the interval is bisected and the pair
-measured at the midpoint (poses from ``motion.between``), until it is proven or a
-midpoint is below 0 (``swept:a-b``; ``leg_leg`` pairs too, as ``swept:legj-legk``).
+For the move into step n the rates per unit fraction are: platform pieces
+``|CL_n - CL_(n-1)| + theta rho`` (theta the rotation angle between the two
+platform rotations, rho the piece's bounding radius about CL), table pieces
+``|offset_n - offset_(n-1)|``, platform joints ``|dCL| + theta |A_j - CL|``
+(:meth:`Scene.speeds`). Under the ``pose`` interpolation (CL linear, rotation by
+slerp, offsets linear) a piece of fraction w moves a rigid body by at most ``w
+rate``. A leg is bounded per piece from the leg lengths at the piece's ends
+(:meth:`Scene.interval_bounds`): slide ``<= w v_A`` plus a turn of its direction
+``|ds| <= min(2, 2 w v_A / d_end, w v_A / l_min)`` times its radius about B_j --
+finite for every piece, however long the move (the old whole-move
+``phi = dA / (min d - dA)`` was infinite once a move was longer than a leg, so
+nothing was ever proven: issue 19 item 2). For a pair at (lower-bounded) distances
+``d0, d1`` at a piece's ends, the distance inside is ``>= max(d0 - bound_0, d1 -
+bound_1)``; where that is not positive and the bounds exceed ``sweep_mm`` the piece
+is halved and the pair measured at the midpoint (poses from ``motion.between``),
+until it is proven or a midpoint is below 0 (``swept:a-b``; ``leg_leg`` pairs too,
+as ``swept:legj-legk``). The work is capped (``Tolerances.sweep_items_per_move``,
+``sweep_items_total``): a pair still open at a cap is ``unproven:a-b`` (failing,
+with a note in ``SceneResult.notes``), never clear.
 
-**Guarantee** (pose interpolation): if a move reports no ``swept:`` code, no
-checked pair penetrates by more than ``sweep_tolerance_mm`` (1e-3 mm) at any
-instant of it. For ``legs`` interpolation the path is the forward kinematics of
-linear leg lengths; delta is the chord length of 8 sub-samples of the move, so
-the bound is first-order (a chord under-estimates the arc by O(step^2)).
+**Guarantee** (pose interpolation): if a move reports no ``swept:`` or
+``unproven:`` code, no checked pair penetrates by more than ``sweep_tolerance_mm``
+(1e-3 mm) at any instant of it. For ``legs`` interpolation the path is the forward
+kinematics of linear leg lengths; the rates are the fastest of 8 chords of the move
+times 8, so the bound is first-order (a chord under-estimates the arc by O(step^2)).
 FCL's ``continuousCollide`` is not used (it segfaults in python-fcl 0.7).
 """
 from __future__ import annotations

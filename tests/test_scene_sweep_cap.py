@@ -256,13 +256,19 @@ def test_property_the_proof_terminates_within_its_cap_and_never_calls_a_collisio
 
 
 # ----------------------------------------------------------------------------- whole runs in a subprocess
-_RUNNER = textwrap.dedent("""
+RUN_LIMIT_S = 180.0  # was > 600 s (far rows); a regression fails here, not at a global timeout
+
+_RUNNER = textwrap.dedent(f"""
     import json, resource, subprocess, sys, time
     t = time.perf_counter()
-    p = subprocess.run([sys.executable, "-m", "psk_verify", "run", *sys.argv[1:], "--quiet"],
-                       capture_output=True, text=True, timeout=900)
-    print(json.dumps({"rc": p.returncode, "s": time.perf_counter() - t, "stderr": p.stderr[-2000:],
-                      "rss_mb": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024}))
+    try:
+        p = subprocess.run([sys.executable, "-m", "psk_verify", "run", *sys.argv[1:], "--quiet"],
+                           capture_output=True, text=True, timeout={RUN_LIMIT_S})
+        rc, err = p.returncode, p.stderr[-2000:]
+    except subprocess.TimeoutExpired:
+        rc, err = None, "timed out"
+    print(json.dumps({{"rc": rc, "s": time.perf_counter() - t, "stderr": err,
+                      "rss_mb": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024}}))
 """)
 
 
@@ -272,9 +278,11 @@ def _run(tmp_path: Path, case: Path, cl_rows: list[str]) -> tuple[dict, dict, li
     out = tmp_path / "out"
     env = dict(os.environ, PYTHONPATH=str(REPO))
     p = subprocess.run([sys.executable, "-c", _RUNNER, str(case), "--toolpath", str(cl), "--out", str(out)],
-                       capture_output=True, text=True, env=env, timeout=1200)
+                       capture_output=True, text=True, env=env, timeout=RUN_LIMIT_S + 60)
     assert p.returncode == 0, p.stderr
     run = json.loads(p.stdout.strip().splitlines()[-1])
+    print(case.name, {k: run[k] for k in ("rc", "s", "rss_mb")})
+    assert run["rc"] is not None, f"psk-verify did not finish within {RUN_LIMIT_S} s"
     summary = json.loads((out / "summary.json").read_text())
     rows = (out / "program.csv").read_text().splitlines()
     return run, summary, rows
@@ -286,7 +294,7 @@ def test_cl_rows_ten_thousand_km_apart_finish_quickly_with_bounded_memory(tmp_pa
     run, s, rows = _run(tmp_path, REPO / "cases" / "paper-ellipsoid-cap.toml",
                         ["-10000000,0,30,0,0,1", "10000000,0,30,0,0,1"])
     assert run["rc"] == 1, run["stderr"]
-    assert run["s"] < 180.0 and run["rss_mb"] < 1500.0, run
+    assert run["s"] < RUN_LIMIT_S and run["rss_mb"] < 1500.0, run
     assert s["verdict"] == "fail" and s["failed_steps"] == 2
     assert any(k.startswith("stroke:") for k in s["failures"])
     # the move between them is either proven or says it is not: never a silent pass
@@ -308,6 +316,6 @@ def test_twist_180_with_the_scene_finishes_with_bounded_memory(tmp_path):
     case.write_text(text.replace("platform_cone_deg = 45.0\n", "platform_cone_deg = 45.0\ntwist_deg = 180.0\n", 1))
     run, s, rows = _run(tmp_path, case, [f"{-10 + 2 * k},0,25,0,0,1" for k in range(12)])
     assert run["rc"] == 1, run["stderr"]
-    assert run["s"] < 180.0 and run["rss_mb"] < 1500.0, run
+    assert run["s"] < RUN_LIMIT_S and run["rss_mb"] < 1500.0, run
     assert s["verdict"] == "fail" and s["failed_steps"] == 12 and s["steps"] == 12
     assert s["scene"]["sweep"]["items"] <= DEFAULT_TOLERANCES.sweep_items_total
