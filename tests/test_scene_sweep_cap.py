@@ -165,6 +165,46 @@ def test_long_move_over_the_part_is_clear_only_when_the_dense_check_agrees(face_
             assert dense[:, c].min() >= -(TOL.sweep_mm + GJK_MARGIN_MM), pair
 
 
+@pytest.mark.parametrize("face_above_top", [40.0, 15.0, 1.0, -1.0])
+def test_long_move_under_legs_interpolation_terminates_and_agrees_with_dense_sampling(face_above_top):
+    """Legs model (FK of linear leg lengths, first-order bounds): a 300 mm move that also
+    tilts the tool by 20 deg, across the crown; the verdict matches dense sampling. The
+    legs path sags below the chord (a 1 mm chord clearance is a 12.7 mm penetration,
+    15 mm is 1.03 mm clear), so only the sampled truth decides the expectation."""
+    from psk_verify.bodies import MachineArrays
+    from psk_verify.hexapod import forward_kinematics
+
+    from .conftest import paper_machine as core_machine
+
+    cm = core_machine()
+    m = MachineArrays.coerce(cm, WO)
+    zc = 20.0 + face_above_top - FLUTE
+    t = np.array([[np.sin(np.radians(10)), 0.0, np.cos(np.radians(10))], [-np.sin(np.radians(10)), 0.0, np.cos(np.radians(10))]])
+    # both ends far off the part (|x| = 150), so only the move can touch it
+    st0 = poses(np.array([[-150.0, 0.0, zc], [150.0, 0.0, zc]]), t)
+    L = np.linalg.norm(st0.platform_joints(m.platform_joints) - m.base_joints, axis=-1)
+
+    def legs_to_poses(Lk, seed):
+        sol = forward_kinematics(cm, Lk, st0.platform2machine[seed], st0.platform_origin[seed])
+        assert np.all(sol.converged)
+        return sol.platform2machine, sol.platform_origin
+
+    mo = Motion(st0, ELL, WO, "legs", legs_to_poses, L)
+    sc = Scene(geometry(m, extra={"machine": {"clearance": 0.0}}), m)
+    r = check_scene(sc, m, mo)
+    codes = move_codes(r)
+    dense_st = dense_poses(mo, 1, 401)
+    dense = sc.distances(dense_st)
+    c = sc.pairs.index("shank-part")
+    assert r.reasons[0] == () and not any(x.startswith("unproven:") for x in codes)
+    truth = dense[:, c].min()
+    assert abs(truth) > 0.5  # well clear of the first-order error on both sides
+    assert ("swept:shank-part" in codes) == (truth < 0)
+    for k, pair in enumerate(sc.pairs):
+        if not pair_flagged(codes, pair):
+            assert dense[:, k].min() >= -(TOL.sweep_mm + GJK_MARGIN_MM), pair
+
+
 # ----------------------------------------------------------------------------- the cap
 def test_a_move_left_open_at_the_cap_fails_with_a_note_and_the_run_goes_on():
     """The 0.05 mm grazing move needs a few hundred items: with a cap of 50 it is not proven,
@@ -212,7 +252,8 @@ _moves = st.tuples(
 PROPERTY_CAP = 3000
 
 
-@settings(max_examples=int(os.environ.get("PSK_SWEEP_EXAMPLES", "20")), deadline=None,
+@settings(max_examples=int(os.environ.get("PSK_SWEEP_EXAMPLES", "100" if os.environ.get("PSK_SLOW") == "1" else "12")),
+          deadline=None,
           suppress_health_check=[HealthCheck.too_slow], print_blob=True)
 @given(_moves)
 def test_property_the_proof_terminates_within_its_cap_and_never_calls_a_collision_clear(move):
