@@ -360,3 +360,45 @@ def test_twist_180_with_the_scene_finishes_with_bounded_memory(tmp_path):
     assert run["s"] < RUN_LIMIT_S and run["rss_mb"] < 1500.0, run
     assert s["verdict"] == "fail" and s["failed_steps"] == 12 and s["steps"] == 12
     assert s["scene"]["sweep"]["items"] <= DEFAULT_TOLERANCES.sweep_items_total
+
+
+# ----------------------------------------------------------------------------- the cut's body contacts
+@pytest.mark.parametrize("half_length", [60.0, 5.0e6])
+def test_body_contacts_on_a_long_move_sample_only_near_the_stock_and_find_the_analytic_depth(half_length):
+    """A move from x = -L to +L at CL z = R crosses a stock box of top 30 (both ends far
+    outside it): the shank (from CL + 7.5) and the holder (from CL + 22.5) pass through it,
+    penetrating 30 - 10 = 20 and 30 - 25 = 5 mm, at L = 60 mm as at L = 5e6 mm (issue 18:
+    sampling followed the coordinates, 2e7 poses here), with a number of samples set by the
+    stock's size over the 0.5 mm spacing."""
+    from psk_verify.cut import Stock, contact_sample_plan, simulate_cut, stock_reach_box
+    from psk_verify.surface import Plane
+    from psk_verify.tool import Tool
+    from psk_verify.zmap import ZMap
+
+    from .cut_paths import motion_from_cl
+
+    R = 2.5
+    tool = Tool(radius=R)
+    box = np.array([[-10.0, -20.0, -5.0], [16.0, 20.0, 30.0]])
+    cl = np.array([[-half_length, 0.0, R], [half_length, 0.0, R]])
+    mo = motion_from_cl(cl)
+    t = time.perf_counter()
+    res = simulate_cut(mo, Plane(((-40.0, -40.0), (40.0, 40.0)), 10.0), tool, Stock(box=box), TOL, workers=1)
+    assert time.perf_counter() - t < 120.0
+    assert res.shank_penetration_mm[1] == pytest.approx(30.0 - (R + tool.flute_length), abs=1e-9)
+    assert res.holder_penetration_mm[1] == pytest.approx(30.0 - (R + tool.gauge_length), abs=1e-9)
+    assert "collision:holder-stock" in res.step_reasons()[1] and "collision:shank-stock" in res.step_reasons()[1]
+    assert res.step_reasons()[0] == [] or all("stock" not in c for c in res.step_reasons()[0])
+    # the plan: samples only while CL is within reach of the material, at the stated spacing
+    zmap = ZMap.over(box[0, :2], box[1, :2], 0.5, lambda X, Y: np.full(X.shape, 30.0))
+    reach = tool.length_to_spindle_mm + 0.5 * tool.holder_diameter
+    r_body = float(np.hypot(0.5 * tool.holder_diameter, tool.length_to_spindle_mm))
+    lo, hi = stock_reach_box(zmap, None, r_body)
+    assert np.all(lo[:2] <= box[0, :2] - r_body) and np.all(hi[:2] >= box[1, :2] + r_body) and hi[2] >= 30.0
+    f_lo, f_hi, counts, _ = contact_sample_plan(mo, reach, 0.5, (lo, hi))
+    inside = (hi[0] - lo[0]) / (2 * half_length)  # the fraction of the move over the reach box
+    assert f_hi[1] - f_lo[1] == pytest.approx(min(1.0, inside), rel=1e-9)
+    assert counts[1] <= np.ceil((hi[0] - lo[0]) / 0.5) + 2
+    # a move that never comes near the material has no sample at all
+    far = motion_from_cl(np.array([[-half_length, 500.0, R], [half_length, 500.0, R]]))
+    assert contact_sample_plan(far, reach, 0.5, (lo, hi))[2].sum() == 0
