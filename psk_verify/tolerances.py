@@ -82,6 +82,18 @@ class Tolerances:
     """Convex decomposition (``convex.py``): a dihedral turn below this (rad) is flat -- one planar
     face's triangles, or rounding (a float32 STL of a 96-segment revolve shows turns of ~1e-5 rad
     inside its planar trapezoids). Each piece is also checked against its hull (volume within 1e-6)."""
+    sweep_items_per_move: int = 20_000
+    """Work cap of the between-step proof, per move: at most this many (sub-interval
+    midpoint, body pair) distance evaluations. A pair the proof has not settled when
+    its move reaches the cap is ``unproven:<a>-<b>`` (a failing code, with a note),
+    never clear. Measured: a shank grazing the part (0.05 mm over an 80 mm move) needs
+    358, the paper machine's 360 mm retract 399, the whole ``paper-ellipsoid-cap``
+    program 5,477 (``docs/scene.md``)."""
+    sweep_items_total: int = 500_000
+    """Work cap of the between-step proof over the whole program (bounds its time, about
+    80 us per item measured on a move with many open pairs, so <= ~40 s, and its memory:
+    the frontier is processed in chunks of ``scene.SWEEP_CHUNK``).
+    Once reached, every pair still open is ``unproven:<a>-<b>``."""
     max_abs_mm: float = 1.0e7
     """Every length read from a case or CL file must satisfy ``|x| <= max_abs_mm``
     (10 km): far beyond any machine, and small enough that squared lengths and

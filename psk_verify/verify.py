@@ -338,6 +338,7 @@ def _later_checks(result: Result, checks: tuple[str, ...], progress) -> Result:
             motion,
             progress=(lambda done, total: stage(done)) if stage else None,
             eq34_signed=result.legs.eq34_signed,
+            tolerances=case.tolerances,
         )
         if progress:
             progress.done()
@@ -371,7 +372,7 @@ def _later_checks(result: Result, checks: tuple[str, ...], progress) -> Result:
             notes.append(NO_CONTACT_NOTE)
         timings["cut_s"] = time.perf_counter() - t0
     return replace(result, reasons=reasons, scene=scene_res, cut=cut_res, part_failures=part_failures, timings=timings,
-                   notes=tuple(notes))
+                   notes=tuple(notes) + tuple(getattr(scene_res, "notes", ()) or ()))
 
 
 NO_CONTACT_NOTE = ("no_contact: the cut removed no material (neither method): the program never touches the "
