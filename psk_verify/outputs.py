@@ -49,6 +49,9 @@ EXTRA_COLUMNS = [
     "rcond",  # scaled Jacobian sigma_min/sigma_max
     "fk_error_mm",  # |CL(FK of the written lengths) - CL|
 ]
+# with the scene: real-shape leg-leg distance (mm, surface to surface) on eq 34's pairs,
+# the per-step data behind summary.json's scene.eq34_vs_true digest
+SCENE_EQ34_COLUMNS = ["leg_leg_12", "leg_leg_34", "leg_leg_56"]
 
 
 def _fmt(x: float, nd: int) -> str:
@@ -64,6 +67,7 @@ def program_header(result: Result) -> list[str]:
         cols.append("twist_deg")
     if result.scene is not None:
         cols += ["min_clearance", "min_clearance_pair"]
+        cols += SCENE_EQ34_COLUMNS  # the true distance beside eq34_h12.. (SPEC 8)
     return cols
 
 
@@ -151,6 +155,8 @@ def write_program_csv(result: Result, stream: io.TextIOBase) -> None:
         if scene is not None:
             columns.append(_column(np.asarray(scene.min_clearance[sl], float), 6))
             columns.append([str(x) for x in list(scene.min_pair[sl])])
+            ll = np.asarray(scene.leg_leg[sl], float)
+            columns += [_column(ll[:, LEG_PAIRS.index(p)], 6) for p in EQ34_PAIRS]
         stream.write("\n".join(map(",".join, zip(*columns))) + "\n")
 
 

@@ -82,6 +82,7 @@ __all__ = [
     "Scene",
     "check_scene",
     "eq34_disagreement",
+    "eq34_disagreement_masks",
     "export_scene",
     "write_scene",
     "SWEEP_TOLERANCE_MM",
@@ -987,8 +988,8 @@ def _sweep(scene: Scene, motion: Motion, dist: np.ndarray, tol=DEFAULT_TOLERANCE
 EQ34_PAIRS = ("1-2", "3-4", "5-6")
 
 
-def eq34_disagreement(eq34_h: np.ndarray, leg_leg: np.ndarray, leg_diameter: float) -> dict:
-    """Where the paper's eq 34 and the true leg-leg distance disagree.
+def eq34_disagreement_masks(eq34_h: np.ndarray, leg_leg: np.ndarray, leg_diameter: float) -> tuple[np.ndarray, np.ndarray]:
+    """Where the paper's eq 34 and the true leg-leg distance disagree, per step and pair.
 
     Parameters
     ----------
@@ -997,36 +998,66 @@ def eq34_disagreement(eq34_h: np.ndarray, leg_leg: np.ndarray, leg_diameter: flo
     leg_leg : (N, 15) true (real-shape) leg distances, surface to surface, pairs
         in :data:`LEG_PAIR_NAMES` order; the true verdict is ``distance >= 0``.
 
-    Returns a JSON-ready dict: ``rows`` (one per step and pair that disagree:
-    ``step``, ``pair``, ``eq34_h`` (null for the pairs eq 34 never checks),
-    ``eq34_ok``, ``true_mm``, ``true_ok``, ``kind`` = ``"eq34_only"`` (eq 34 fails,
-    the legs are clear) or ``"true_only"`` (the legs collide, eq 34 passes or does
-    not look)), and ``counts`` per kind.
+    Returns ``(eq34_only, true_only)``, two (N, 15) bool arrays: eq 34 fails where
+    the legs are clear (only eq 34's three pairs can hold it), and the legs collide
+    where eq 34 passes or does not look (its other twelve pairs). A step whose true
+    distance is not finite (no pose: never measured) disagrees nowhere.
     """
     h = np.asarray(eq34_h, float)
     true = np.asarray(leg_leg, float)
-    rows = []
+    measured = np.isfinite(true)
+    tok = true >= 0
+    eok = np.ones(true.shape, bool)  # eq 34 does not look at the other pairs
+    for col, name in enumerate(EQ34_PAIRS):
+        eok[:, LEG_PAIR_NAMES.index(name)] = h[:, col] > leg_diameter
+    return measured & tok & ~eok, measured & ~tok & eok
+
+
+def eq34_disagreement(eq34_h: np.ndarray, leg_leg: np.ndarray, leg_diameter: float) -> dict:
+    """The digest of :func:`eq34_disagreement_masks` for summary.json's ``scene.eq34_vs_true``.
+
+    Sized by the pairs, never by the steps (issue 17: the former one row per step and
+    pair was 5.6 MB of the paper case's summary.json). Keys:
+
+    ``counts``  (step, pair) disagreements per kind, ``eq34_only`` (eq 34 fails, the
+                legs are clear) and ``true_only`` (the legs collide, eq 34 passes or
+                does not look at the pair);
+    ``steps``   steps with at least one disagreement of each kind;
+    ``pairs``   per pair with any disagreement (``"j-k"``, :data:`LEG_PAIR_NAMES` order),
+                per kind: ``count``, ``first_step``, ``last_step`` and ``worst`` -- for
+                ``eq34_only`` the step where h is smallest (eq 34 most wrong), for
+                ``true_only`` the step where the true distance is smallest (the
+                deepest collision eq 34 misses); each with ``eq34_h`` (null for the
+                pairs eq 34 never checks) and ``true_mm``; ties: the first step.
+
+    The per-step values stay in program.csv: ``eq34_h12``, ``eq34_h34``, ``eq34_h56``
+    beside the true ``leg_leg_12``, ``leg_leg_34``, ``leg_leg_56``; collisions of the
+    other pairs are their ``leg_leg:<j>-<k>`` reason codes.
+    """
+    h = np.asarray(eq34_h, float)
+    true = np.asarray(leg_leg, float)
+    masks = dict(zip(("eq34_only", "true_only"), eq34_disagreement_masks(h, true, leg_diameter)))
+    pairs: dict[str, dict] = {}
     for c, name in enumerate(LEG_PAIR_NAMES):
-        tok = true[:, c] >= 0
-        if name in EQ34_PAIRS:
-            e = h[:, EQ34_PAIRS.index(name)]
-            eok = e > leg_diameter
-        else:
-            e = None
-            eok = np.ones(len(true), bool)  # eq 34 does not look at this pair
-        for n in np.nonzero(eok != tok)[0]:
-            rows.append({
-                "step": int(n),
-                "pair": name,
-                "eq34_h": None if e is None else float(e[n]),
-                "eq34_ok": None if e is None else bool(eok[n]),
-                "true_mm": float(true[n, c]),
-                "true_ok": bool(tok[n]),
-                "kind": "eq34_only" if tok[n] else "true_only",
-            })
-    rows.sort(key=lambda r: (r["step"], LEG_PAIR_NAMES.index(r["pair"])))
-    counts = {"eq34_only": sum(r["kind"] == "eq34_only" for r in rows), "true_only": sum(r["kind"] == "true_only" for r in rows)}
-    return {"rows": rows, "counts": counts}
+        e = h[:, EQ34_PAIRS.index(name)] if name in EQ34_PAIRS else None
+        for kind, mask in masks.items():
+            idx = np.flatnonzero(mask[:, c])
+            if not len(idx):
+                continue
+            key = e if kind == "eq34_only" else true[:, c]
+            n = int(idx[np.argmin(key[idx])])  # argmin: the first of equal values
+            pairs.setdefault(name, {})[kind] = {
+                "count": int(len(idx)),
+                "first_step": int(idx[0]),
+                "last_step": int(idx[-1]),
+                "worst": {"step": n, "eq34_h": None if e is None else float(e[n]), "true_mm": float(true[n, c])},
+            }
+    return {
+        "counts": {k: int(m.sum()) for k, m in masks.items()},
+        "steps": {k: int(m.any(axis=1).sum()) for k, m in masks.items()},
+        "pairs": pairs,
+        "per_step": "program.csv: eq34_h12, eq34_h34, eq34_h56 beside leg_leg_12, leg_leg_34, leg_leg_56; the other pairs' collisions are leg_leg:<j>-<k> reason codes",
+    }
 
 
 # --------------------------------------------------------------------------- export

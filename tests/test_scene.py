@@ -127,8 +127,13 @@ def test_eq34_disagreement_at_zero_pose_mirror_pairs():
     h = np.array([h])
     np.testing.assert_allclose(h, 0.0, atol=1e-9)
     table = eq34_disagreement(h, r.leg_leg, m.leg_diameter)
-    assert [(row["pair"], row["kind"]) for row in table["rows"]] == [("1-2", "eq34_only"), ("3-4", "eq34_only"), ("5-6", "eq34_only")]
-    assert table["counts"] == {"eq34_only": 3, "true_only": 0}
+    assert {p: sorted(v) for p, v in table["pairs"].items()} == {"1-2": ["eq34_only"], "3-4": ["eq34_only"], "5-6": ["eq34_only"]}
+    assert table["counts"] == {"eq34_only": 3, "true_only": 0} and table["steps"] == {"eq34_only": 1, "true_only": 0}
+    for c, p in enumerate(("1-2", "3-4", "5-6")):
+        e = table["pairs"][p]["eq34_only"]
+        assert (e["count"], e["first_step"], e["last_step"], e["worst"]["step"]) == (1, 0, 0, 0)
+        assert e["worst"]["eq34_h"] == pytest.approx(h[0, c], abs=1e-12)
+        assert e["worst"]["true_mm"] == pytest.approx(r.leg_leg[0, LEG_PAIR_NAMES.index(p)]) and e["worst"]["true_mm"] > 0
 
 
 def test_thick_legs_collide_on_platform_side_pairs_only():
@@ -140,9 +145,11 @@ def test_thick_legs_collide_on_platform_side_pairs_only():
     assert np.all(r.leg_leg_capsule[0, [LEG_PAIR_NAMES.index(p) for p in ("2-3", "4-5", "1-6")]] < 0)
     # eq 34 never looks at these pairs: they appear as true_only rows
     h = np.zeros((1, 3))
-    rows = eq34_disagreement(h, r.leg_leg, m.leg_diameter)["rows"]
-    assert sorted(row["pair"] for row in rows if row["kind"] == "true_only") == ["1-6", "2-3", "4-5"]
-    assert all(row["eq34_h"] is None for row in rows if row["kind"] == "true_only")
+    pairs = eq34_disagreement(h, r.leg_leg, m.leg_diameter)["pairs"]
+    true_only = sorted(p for p, v in pairs.items() if "true_only" in v)
+    assert true_only == ["1-6", "2-3", "4-5"]
+    assert all(pairs[p]["true_only"]["worst"]["eq34_h"] is None for p in true_only)
+    assert all(pairs[p]["true_only"]["worst"]["true_mm"] < 0 for p in true_only)
 
 
 # ----------------------------------------------------------------------------- FCL cross-checks
