@@ -1426,6 +1426,12 @@ class CutResult:
     """Lower and upper bound of the true highest excess in the machined region (mm)."""
     scallop_refinement: dict = field(default_factory=dict)
     """What the local z-map refinement did (empty when no limit fell inside the bounds)."""
+    machined_cut_face: np.ndarray | None = field(default=None, repr=False)
+    """(F,) bool per face of :meth:`machined_trimesh`: made by the tool (else the stock's own
+    surface, untouched). The report draws and scales its deviation map by it."""
+    deviation_in_region: np.ndarray | None = field(default=None, repr=False)
+    """(S,) bool per ``deviation_points`` sample: inside the machined region, where excess
+    is judged (gouge is judged at every sample). The report's colour scale comes from it."""
 
     def step_reasons(self) -> list[list[str]]:
         """Reason codes per step (SPEC 8): ``gouge``, ``collision:shank-stock``, ``collision:holder-stock``."""
@@ -1667,11 +1673,14 @@ def simulate_cut(motion, surface, tool: Tool, stock: Stock, tolerances: Toleranc
     if not mc.cut_face.any() and removed_z <= 0.0:
         failures.append("no_contact")
     # decimated deviation samples for the report
-    P, D = dev_m.points, dev_m.deviation
+    P, D, G = dev_m.points, dev_m.deviation, dev_m.in_region
     if len(P) > max_deviation_samples:
         keep = np.random.default_rng(0).choice(len(P), max_deviation_samples, replace=False)
-        keep = np.union1d(keep, [int(np.argmax(D)), int(np.argmin(D))])
-        P, D = P[keep], D[keep]
+        extremes = [int(np.argmax(D)), int(np.argmin(D))]
+        if np.any(G):  # the region's own maximum too: the report's colour scale ends there
+            extremes.append(int(np.flatnonzero(G)[np.argmax(D[G])]))
+        keep = np.union1d(keep, extremes)
+        P, D, G = P[keep], D[keep], G[keep]
     report("done", 1.0)
     return CutResult(
         gouge=gouge, gouge_depth_mm=depth,
@@ -1686,6 +1695,7 @@ def simulate_cut(motion, surface, tool: Tool, stock: Stock, tolerances: Toleranc
         timings_s=timings, compared_fraction=float(dev_z.gentle_fraction), worker_peak_rss_mb=mc.worker_peak_rss_mb,
         max_gouge_error_mm=float(max_gouge - seen), scallop_error_mm=float(hi - lo),
         scallop_bounds_mm=(float(lo), float(hi)), scallop_refinement=refinement,
+        machined_cut_face=np.asarray(mc.cut_face, bool), deviation_in_region=np.asarray(G, bool),
     )
 
 

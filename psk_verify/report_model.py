@@ -54,6 +54,8 @@ __all__ = [
     "m4_indices",
     "decimate_mesh",
     "mesh_record",
+    "part_record",
+    "deviation_scale",
     "scene_bodies",
     "SCHEMA",
     "THIN_ABOVE",
@@ -283,6 +285,79 @@ def scene_bodies(scene: Any, max_faces: int = MESH_FACES) -> list[dict]:
         rec.update(mesh_record(v, f, max_faces))
         out.append(rec)
     return out
+
+
+def part_record(vertices: np.ndarray, faces: np.ndarray, machined: np.ndarray, max_faces: int = PART_MESH_FACES) -> dict:
+    """The machined part for the deviation map: the tool-made faces and the untouched
+    ones decimated apart, the tool-made first (``machined_faces`` of them, on the first
+    ``machined_vertices`` vertices), in :func:`mesh_record`'s layout.
+
+    Apart, so that the face budget goes where the scallops are: decimated as one,
+    the cap case's part (mostly untouched sides and base) got cells of about 1.3 mm,
+    more than its 1 mm step-over. The untouched faces get at most a quarter of
+    ``max_faces`` (all of what the tool-made ones leave)."""
+    v0 = np.asarray(vertices, float)
+    f0 = np.asarray(faces, np.int64)
+    made = np.asarray(machined, bool)
+    fm, fu = f0[made], f0[~made]
+    bu = min(len(fu), max_faces // 4)
+    bm = max_faces - bu
+    if len(fm) < bm:
+        bm, bu = len(fm), max_faces - len(fm)
+    parts = []
+    for f, budget in ((fm, bm), (fu, bu)):
+        used = np.unique(f)
+        remap = np.full(len(v0), -1, np.int64)
+        remap[used] = np.arange(len(used))
+        parts.append(decimate_mesh(v0[used], remap[f], max(budget, 1)) if len(f) else (np.zeros((0, 3)), np.zeros((0, 3), np.int64)))
+    (vm, fm2), (vu, fu2) = parts
+    v = np.concatenate([vm, vu])
+    f = np.concatenate([fm2, fu2 + len(vm)]).astype(np.int64)
+    return {
+        "x": _r(v[:, 0], 3), "y": _r(v[:, 1], 3), "z": _r(v[:, 2], 3),
+        "i": f[:, 0].tolist(), "j": f[:, 1].tolist(), "k": f[:, 2].tolist(),
+        "faces_in": int(len(f0)), "faces": int(len(f)),
+        "machined_faces": int(len(fm2)), "machined_vertices": int(len(vm)),
+    }
+
+
+COLOUR_FLOOR_MM = 1e-3  # the deviation map's smallest half-range: a perfect part still gets a scale
+
+
+def deviation_scale(cut: Any, vertex_dev: np.ndarray, machined_vertices: int) -> dict:
+    """The deviation map's colour scale: symmetric about 0, ``[-L, L]``.
+
+    ``L`` is the largest deviation the cut found in the machined region (at least
+    :data:`COLOUR_FLOOR_MM`): over its deviation samples (the tool-made faces), the
+    deepest point below the design anywhere and the highest above it inside the
+    region (``cut.deviation_in_region``; every sample when the cut gives no region),
+    the same rule as the cut's own max gouge and max excess. Untouched stock and
+    walls never set it (issue 17: they did, and the scallops vanished).
+
+    Returns ``limits``, ``source`` and what lies outside: tool-made vertices of the
+    drawn mesh beyond ``±L`` (drawn saturated: where a pass ends the ball's flank
+    rises to the allowance) and the untouched vertices (drawn grey) with their range.
+    """
+    d = np.asarray(getattr(cut, "deviation_mm", np.zeros(0)), float).reshape(-1)
+    reg = getattr(cut, "deviation_in_region", None)
+    reg = np.ones(len(d), bool) if reg is None or len(reg) != len(d) else np.asarray(reg, bool)
+    judged = np.isfinite(d) & ((d < 0) | reg)
+    L = max(float(np.max(np.abs(d[judged]), initial=0.0)), COLOUR_FLOOR_MM)
+    vd = np.asarray(vertex_dev, float)
+    dm, du = vd[:machined_vertices], vd[machined_vertices:]
+    def rng(x):
+        return [_f(x.min(), 4), _f(x.max(), 4)] if len(x) else None
+    return {
+        "limits": [-L, L],
+        "source": "largest deviation the cut found in the machined region: max gouge (any tool-made face) and max excess (inside the region)",
+        "samples": int(judged.sum()),
+        "machined_vertices": int(len(dm)),
+        "saturated_below": int((dm < -L).sum()),
+        "saturated_above": int((dm > L).sum()),
+        "machined_range": rng(dm),
+        "untouched_vertices": int(len(du)),
+        "untouched_range": rng(du),
+    }
 
 
 # ----------------------------------------------------------------------------- failures
@@ -632,13 +707,17 @@ def _cut_section(result) -> dict | None:
     mesh = _cut_mesh(cut)
     out["mesh"] = None
     if mesh is not None:
-        rec = mesh_record(mesh[0], mesh[1], PART_MESH_FACES)
+        V, F = mesh
+        made = getattr(cut, "machined_cut_face", None)
+        made = np.ones(len(F), bool) if made is None or len(made) != len(F) else np.asarray(made, bool)
+        rec = part_record(V, F, made)
         v = np.stack([rec["x"], rec["y"], rec["z"]], axis=1).astype(float)
         surf = result.case.surface
         dev = np.asarray(surf.surface_signed_distance(v)[0], float) if len(v) else np.zeros(0)
         rec["deviation"] = _r(dev, 4)
         rec["frame"] = "P"
         rec["deviation_source"] = "exact signed distance of each (decimated) vertex to the design surface, + above"
+        rec["colour_scale"] = deviation_scale(cut, dev, rec["machined_vertices"])
         out["mesh"] = rec
     pts = getattr(cut, "deviation_points", None)
     dev = getattr(cut, "deviation_mm", None)

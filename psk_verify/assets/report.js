@@ -16,6 +16,9 @@
   function stored(i) { return INDEX ? INDEX[slot(i)] : i; }
   var COLOURS = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b"];
   var CONFIG = {displaylogo: false, responsive: true, showLink: false, showSendToCloud: false, showEditInChartStudio: false};
+  // ColorBrewer RdBu (11 classes), reversed: blue below the design, white at 0, red above; symmetric
+  var DIVERGING = [[0, "#053061"], [0.1, "#2166ac"], [0.2, "#4393c3"], [0.3, "#92c5de"], [0.4, "#d1e5f0"], [0.5, "#f7f7f7"],
+                   [0.6, "#fddbc7"], [0.7, "#f4a582"], [0.8, "#d6604d"], [0.9, "#b2182b"], [1, "#67001f"]];
   var charts = [];
 
   // ---------------------------------------------------------------- rotations (package conventions)
@@ -175,14 +178,17 @@
   function drawCut() {
     var el = document.getElementById("cut3d");
     if (!el || !D.cut || !D.cut.mesh) return;
-    var M = D.cut.mesh, tol = D.cut.tolerances;
-    // white at 0; the blue side reaches the deepest gouge (at least 4x the gouge tolerance),
-    // the red side the largest excess (at most twice the excess tolerance: beyond is saturated)
-    var lo = Math.min(-4 * (tol.gouge_mm || 0.01), Math.min.apply(null, M.deviation.concat([0])));
-    var hi = Math.max(1e-3, Math.min(Math.max.apply(null, M.deviation.concat([0])), 2 * (tol.excess_mm || 0.5)));
-    var traces = [{type: "mesh3d", name: "machined part", x: M.x, y: M.y, z: M.z, i: M.i, j: M.j, k: M.k, intensity: M.deviation, intensitymode: "vertex",
-                   colorscale: "RdBu", reversescale: false, cmin: lo, cmax: hi, cmid: 0, colorbar: {title: {text: "deviation, mm<br>+ above design (red)<br>− below: gouge (blue)"}},
-                   hovertemplate: "%{intensity:.4f} mm<extra></extra>", flatshading: false}];
+    var M = D.cut.mesh, S = M.colour_scale, L = S.limits[1];
+    // symmetric about 0 (zero = neutral white), set by the machined region's deviations
+    // (report_model.deviation_scale); beyond +-L saturated; faces the tool never made in grey
+    var nm = M.machined_faces;
+    var traces = [{type: "mesh3d", name: "machined (tool-made) surface", x: M.x, y: M.y, z: M.z, i: M.i.slice(0, nm), j: M.j.slice(0, nm), k: M.k.slice(0, nm),
+                   intensity: M.deviation, intensitymode: "vertex", colorscale: DIVERGING, cmin: -L, cmax: L, cauto: false,
+                   colorbar: {title: {text: "deviation, mm<br>+ above design (red)<br>− below: gouge (blue)<br>±" + L.toFixed(4) + ", beyond: saturated<br>grey: untouched, off the scale"}},
+                   hovertemplate: "%{intensity:.4f} mm<extra></extra>", flatshading: false, showlegend: true}];
+    if (M.i.length > nm)
+      traces.push({type: "mesh3d", name: "untouched (not on the scale)", x: M.x, y: M.y, z: M.z, i: M.i.slice(nm), j: M.j.slice(nm), k: M.k.slice(nm),
+                   color: "#8c8c8c", opacity: 1, hoverinfo: "name", flatshading: false, showlegend: true});
     var marks = D.cut.marks;
     if (marks) {
       [["gouge", "#000", "x"], ["excess", "#ff7f0e", "circle"]].forEach(function (m) {
