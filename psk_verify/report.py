@@ -3,7 +3,8 @@
 The page is rendered from :func:`psk_verify.report_model.report_model` through the
 Jinja2 template ``templates/report.html.j2`` with autoescape on, so case names and
 any user text appear as text. The charts and 3D views are drawn in the browser by
-plotly (its offline bundle, inlined from the installed ``plotly`` package) and
+plotly (its offline bundle from the installed ``plotly`` package, inlined
+gzip-compressed and base64-encoded, decompressed by the page: :func:`plotly_gz_base64`) and
 ``assets/report.js`` from the model's data, passed as JSON in a
 ``<script type="application/json">`` block in which every ``<``, ``>`` and ``&`` is
 written as a ``\\u00XX`` escape (so neither ``</script>`` nor ``<!--`` can occur).
@@ -14,6 +15,8 @@ browser refuse any network or file load the page might still attempt.
 """
 from __future__ import annotations
 
+import base64
+import gzip
 import json
 import math
 import os
@@ -23,11 +26,12 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Callable
 
-__all__ = ["write_report", "render_report", "default_scene_exporter", "CSP", "json_for_script"]
+__all__ = ["write_report", "render_report", "default_scene_exporter", "CSP", "json_for_script", "plotly_gz_base64"]
 
 # No network, no other files: inline scripts/styles, data: and blob: images (plotly's
 # downloads), workers from blob: (plotly's WebGL code does not need them, but allows it).
-# 'unsafe-eval': the plotly bundle compiles shader code with new Function().
+# 'unsafe-eval': the plotly bundle compiles shader code with new Function(), and the page
+# evaluates the bundle itself once it has decompressed it.
 CSP = (
     "default-src 'none'; script-src 'unsafe-inline' 'unsafe-eval'; style-src 'unsafe-inline'; "
     "img-src data: blob:; font-src data:; connect-src 'none'; worker-src blob:; "
@@ -46,9 +50,18 @@ def json_for_script(data: Any) -> str:
 def _plotly_js() -> str:
     from plotly.offline import get_plotlyjs
 
-    js = get_plotlyjs()
-    # a closing script tag inside the bundle would end the inline <script>
-    return js.replace("</script", "<\\/script")
+    return get_plotlyjs()
+
+
+@lru_cache(maxsize=1)
+def plotly_gz_base64() -> str:
+    """plotly's offline bundle, gzip-compressed (level 9, no timestamp: deterministic)
+    and base64-encoded, for the page's ``#plotly-gz`` block (the page decompresses it).
+
+    The bundle was 4.8 MB of every report (plotly 6/7), 48 % of the paper case's 9.9 MB
+    once the eq 34 rows were gone (issue 17); compressed it is 2.0 MB. Base64 holds no
+    ``<``, so nothing in it can close the block."""
+    return base64.b64encode(gzip.compress(_plotly_js().encode("utf-8"), 9, mtime=0)).decode("ascii")
 
 
 def _asset(name: str) -> str:
@@ -114,7 +127,7 @@ def render_report(model: dict) -> str:
         csp=CSP,
         css=_asset("report.css"),
         app_js=_asset("report.js").replace("</script", "<\\/script"),
-        plotly_js=_plotly_js(),
+        plotly_gz=plotly_gz_base64(),
         data_json=json_for_script(_page_data(model)),
         fmt=_fmt,
         details=_details,

@@ -125,3 +125,30 @@ def test_real_cut_colour_scale_recomputed_from_the_mesh_and_the_path(tmp_path):
     # the walls and the allowance left where passes end are outside it
     assert cs["untouched_range"][1] > 3 * hi and cs["saturated_above"] > 0
     assert cs["untouched_range"][1] == pytest.approx(case.stock.allowance, abs=0.01)
+
+
+@pytest.mark.browser
+def test_deviation_map_in_the_browser_is_centred_on_zero(tmp_path):
+    """In headless Chromium: plotly (decompressed by the page) draws the tool-made faces
+    with cmin = -cmax = the model's limit on a diverging scale whose middle is white, and
+    the untouched wall as a separate grey trace; no console error."""
+    from psk_verify.report import write_report
+
+    from .browser import Browser
+
+    r, _, dev, region = _with_walls(cap_result())
+    L = max(-dev[dev < 0].min(), dev[region].max())
+    write_report(r, tmp_path / "report.html")
+    b = Browser()
+    try:
+        page = b.open(tmp_path / "report.html", ready="document.body.getAttribute('data-rendered') === 'ok'")
+        assert page.errors() == [] and page.offpage_requests() == []
+        t = b.eval("(function(){var d=document.getElementById('cut3d').data;return d.map(function(x){return {name:x.name,cmin:x.cmin,cmax:x.cmax,cs:x.colorscale,color:x.color||null,n:x.i ? x.i.length : null};});})()")
+        made, wall = t[0], t[1]
+        assert made["cmin"] == pytest.approx(-L, abs=1e-9) and made["cmax"] == pytest.approx(L, abs=1e-9)
+        cs = made["cs"]
+        assert cs[0][0] == 0 and cs[-1][0] == 1 and [0.5, "#f7f7f7"] in cs
+        assert all(abs(a[0] + b_[0] - 1) < 1e-12 for a, b_ in zip(cs, cs[::-1]))  # stops symmetric about the middle
+        assert "untouched" in wall["name"] and wall["color"] == "#8c8c8c" and wall["n"] == 8
+    finally:
+        b.close()

@@ -1,6 +1,6 @@
 /* psk_verify report page: draws the charts and 3D views from the JSON data block.
    Nothing here fetches anything; the page is one file. */
-(function () {
+function pskReport() {
   "use strict";
   var D = JSON.parse(document.getElementById("report-data").textContent);
   var N = D.steps_total;
@@ -235,4 +235,31 @@
   document.getElementById("step-input").addEventListener("change", function (e) { location.hash = "step=" + e.target.value; });
   document.getElementById("step-range").addEventListener("change", function (e) { location.hash = "step=" + e.target.value; });
   document.body.setAttribute("data-rendered", "ok");
+}
+
+/* plotly's offline bundle is inlined gzip-compressed (base64 in #plotly-gz: 2.0 MB
+   instead of 4.8 MB, the larger part of every report); it is decompressed here with the
+   browser's own DecompressionStream (no network: a Blob's stream), evaluated, then the
+   page is drawn. */
+(function () {
+  "use strict";
+  var gz = document.getElementById("plotly-gz");
+  function fail(msg) {
+    var p = document.getElementById("plotly-error");
+    if (p) { p.textContent = msg; p.hidden = false; }
+    document.body.setAttribute("data-rendered", "error");
+    console.error(msg);
+  }
+  if (window.Plotly || !gz) { pskReport(); return; }
+  if (typeof DecompressionStream === "undefined" || typeof Response === "undefined") {
+    fail("This browser cannot decompress the page's embedded charting library (DecompressionStream): the charts and 3D views need a current browser; the tables above are complete.");
+    return;
+  }
+  var bin = atob(gz.textContent.replace(/\s+/g, ""));
+  var bytes = new Uint8Array(bin.length);
+  for (var i = 0; i < bin.length; i++) bytes[i] = bin.charCodeAt(i);
+  new Response(new Blob([bytes]).stream().pipeThrough(new DecompressionStream("gzip"))).text().then(function (src) {
+    (0, eval)(src);  // global scope: the UMD bundle defines window.Plotly
+    pskReport();
+  }).catch(function (e) { fail("The page could not load its charting library: " + e); });
 })();
