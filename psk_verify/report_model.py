@@ -73,7 +73,7 @@ CHART_DECIMALS = 3
 MESH_FACES = 6000  # per body / machined part, after decimation
 PART_MESH_FACES = 20000
 VIEW_STEPS_MAX = 20000  # per-step arrays for the 3D view: above this, every k-th step + failing ones
-TABLE_ROWS_MAX = 50000  # failure table rows listed (all of them in every case we ship; program.csv has all)
+TABLE_ROWS_MAX = 10000  # failure table rows listed (all of them in every case we ship; program.csv has all); ~0.2-0.9 KB each
 
 LEG_PAIRS = tuple((j, k) for j in range(6) for k in range(j + 1, 6))
 LEG_PAIR_NAMES = tuple(f"{j + 1}-{k + 1}" for j, k in LEG_PAIRS)

@@ -229,3 +229,36 @@ def test_eq34_digest_equals_the_brute_force_rows_aggregated(rng):
         worst = min(rs, key=lambda r: (r[key], r[0]))  # smallest value, first step on ties
         assert e["worst"] == {"step": worst[0], "eq34_h": worst[2], "true_mm": worst[3]}
     assert json.loads(json.dumps(d)) == d  # JSON-ready as it is
+
+
+REPORT_MAX_BYTES = 8 * 1024 * 1024
+
+
+def test_report_of_a_long_failing_program_is_bounded(tmp_path, capsys):
+    """50,950 steps, every one failing (``singular``: max_condition = 1 makes any pose
+    fail, and leaves the table planner alone): report.html stays under 8 MB, lists the
+    first TABLE_ROWS_MAX failing steps and says so, and the compressed plotly block is
+    the installed bundle, byte for byte."""
+    import base64
+    import gzip
+    import re
+
+    from plotly.offline import get_plotlyjs
+
+    from psk_verify.report_model import TABLE_ROWS_MAX
+
+    cl = tmp_path / "long.csv"
+    n = _cap_cl_file(cl, 50)
+    case = tmp_path / "singular.toml"
+    case.write_text(CAP.read_text().replace("[expect]", "[tolerance]\nmax_condition = 1.0\n\n[expect]", 1))
+    out = tmp_path / "out"
+    assert _run(["run", case, "--toolpath", cl, "--out", out, "--checks", "none", "--quiet", "--format", "html", "--format", "json"], capsys) == 1
+    s = json.loads((out / "summary.json").read_text())
+    assert s["failed_steps"] == n and s["failures"] == {"singular": n}
+    size = (out / "report.html").stat().st_size
+    assert size <= REPORT_MAX_BYTES, size
+    page = (out / "report.html").read_text(encoding="utf-8")
+    assert page.count('<tr id="fail-') == TABLE_ROWS_MAX < n
+    assert f"The first {TABLE_ROWS_MAX} of {n} failing steps are listed" in page
+    blob = re.search(r'<script type="application/octet-stream" id="plotly-gz">(.*?)</script>', page, re.S).group(1)
+    assert gzip.decompress(base64.b64decode(blob)).decode("utf-8") == get_plotlyjs()
