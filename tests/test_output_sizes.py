@@ -262,3 +262,26 @@ def test_report_of_a_long_failing_program_is_bounded(tmp_path, capsys):
     assert f"The first {TABLE_ROWS_MAX} of {n} failing steps are listed" in page
     blob = re.search(r'<script type="application/octet-stream" id="plotly-gz">(.*?)</script>', page, re.S).group(1)
     assert gzip.decompress(base64.b64decode(blob)).decode("utf-8") == get_plotlyjs()
+
+
+def test_scene_columns_match_the_reference_writer_and_the_scene(tmp_path):
+    """With the scene, program.csv's leg_leg_12/34/56 are the scene's real-shape distances
+    of those pairs (6 decimals), as the per-field reference writer writes them."""
+    import io
+
+    from psk_verify.outputs import write_program_csv
+    from psk_verify.verify import verify
+
+    from .test_reliability_csv import reference_program_csv
+
+    cl = tmp_path / "short.csv"
+    _cap_cl_file(cl, 1, first=120)
+    r = verify(load_case(CAP), toolpath_override=cl, checks=("scene",))
+    a, b = io.StringIO(), io.StringIO()
+    write_program_csv(r, a)
+    reference_program_csv(r, b)
+    assert a.getvalue() == b.getvalue()
+    rows = list(csv.DictReader(io.StringIO(a.getvalue())))
+    for pair, (_, col) in EQ34_COLS.items():
+        want = r.scene.leg_leg[:, LEG_PAIR_NAMES.index(pair)]
+        np.testing.assert_allclose(_col(rows, col), want, atol=5e-7)
