@@ -468,4 +468,7 @@ def test_huge_case_bounds_the_view_arrays_and_bands(paper):
     for a, b in bands:
         covered[a:b + 1] = True
     assert covered[fail].all()
-    assert m["failures"]["count"] == m["failures"]["listed"] == len(fail)
+    from psk_verify.report_model import TABLE_ROWS_MAX
+
+    assert m["failures"]["count"] == len(fail) and m["failures"]["listed"] == min(len(fail), TABLE_ROWS_MAX)
+    assert [r["step"] for r in m["failures"]["rows"]] == fail[:TABLE_ROWS_MAX].tolist()  # the first ones
