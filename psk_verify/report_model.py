@@ -331,8 +331,10 @@ def deviation_scale(cut: Any, vertex_dev: np.ndarray, machined_vertices: int) ->
     :data:`COLOUR_FLOOR_MM`): over its deviation samples (the tool-made faces), the
     deepest point below the design anywhere and the highest above it inside the
     region (``cut.deviation_in_region``; every sample when the cut gives no region),
-    the same rule as the cut's own max gouge and max excess. Untouched stock and
-    walls never set it (issue 17: they did, and the scallops vanished).
+    the rule of the manifold method's own max gouge and max excess (the cut's headline
+    numbers are upper bounds above those readings; the map draws the manifold's mesh, so
+    its scale ends at what that mesh holds). Untouched stock and walls never set it
+    (issue 17: they did, and the scallops vanished).
 
     Returns ``limits``, ``source`` and what lies outside: tool-made vertices of the
     drawn mesh beyond ``±L`` (drawn saturated: where a pass ends the ball's flank
@@ -349,7 +351,7 @@ def deviation_scale(cut: Any, vertex_dev: np.ndarray, machined_vertices: int) ->
         return [_f(x.min(), 4), _f(x.max(), 4)] if len(x) else None
     return {
         "limits": [-L, L],
-        "source": "largest deviation the cut found in the machined region: max gouge (any tool-made face) and max excess (inside the region)",
+        "source": "largest deviation of the drawn (manifold) cut in the machined region: deepest gouge on any tool-made face, highest excess inside the region",
         "samples": int(judged.sum()),
         "machined_vertices": int(len(dm)),
         "saturated_below": int((dm < -L).sum()),
