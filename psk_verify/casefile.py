@@ -180,8 +180,17 @@ class Section:
             x = math.inf
         if not math.isfinite(x):
             raise self.error(name, f"expected a finite number{index}, got {_describe(value)}")
-        if unit == "mm" and not abs(x) <= DEFAULT_TOLERANCES.max_abs_mm:
-            raise self.error(name, f"expected a length within +-{DEFAULT_TOLERANCES.max_abs_mm:g} mm{index}, got {_describe(value)}")
+        tol = DEFAULT_TOLERANCES
+        if unit == "mm" and not abs(x) <= tol.max_abs_mm:
+            raise self.error(name, f"expected a length within +-{tol.max_abs_mm:g} mm{index}, got {_describe(value)}")
+        if unit == "deg" and not abs(x) <= tol.max_abs_deg:
+            raise self.error(name, f"expected an angle within +-{tol.max_abs_deg:g} deg{index}, got {_describe(value)}")
+        # a size (positive or >= 0) is 0 or at least the smallest one the checks can square and
+        # divide by without underflow (1e-300 mm gave ZeroDivisionError, issue 18)
+        smallest = tol.min_length_mm if unit == "mm" else tol.min_angle_deg if unit == "deg" else None
+        if smallest is not None and (positive or nonnegative) and 0 < abs(x) < smallest:
+            raise self.error(name, f"expected {'a positive number' if positive else 'a number >= 0'} of at least {smallest:g} {unit}"
+                                   f"{' (or 0)' if nonnegative and not positive else ''}{index}, got {_describe(value)}")
         if positive and not x > 0:
             raise self.error(name, f"expected a positive number{index}, got {value}")
         if nonnegative and not x >= 0:

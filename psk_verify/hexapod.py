@@ -186,11 +186,27 @@ def build_machine(
 
 
 def _unit_rows(v, key: str) -> np.ndarray:
+    """Mounting axes as unit rows: any finite non-zero vector names a direction.
+
+    Each row is divided by its largest component magnitude *before* the norm, so that
+    the norm neither overflows (components of 1e308 made it inf, the axis (0, 0, 0),
+    and a cone check read 0 deg: a wrong PASS, issue 18) nor underflows. A row whose
+    largest component is zero or subnormal (below 2.2e-308, too few bits to carry a
+    direction) is refused.
+    """
     v = np.asarray(v, float)
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
-    if np.any(n < 1e-12):
-        raise MachineError(key, "mounting axes must be non-zero vectors")
-    return v / n
+    if not np.all(np.isfinite(v)):
+        raise MachineError(key, "mounting axes must be finite vectors")
+    big = np.max(np.abs(v), axis=-1, keepdims=True)
+    bad = ~(big >= np.finfo(float).tiny)
+    if np.any(bad):
+        row = int(np.nonzero(bad.ravel())[0][0])
+        raise MachineError(key, f"mounting axes must be non-zero vectors (row {row}: largest component "
+                                f"{float(big.ravel()[row]):g}, need at least {np.finfo(float).tiny:g})")
+    s = v / big
+    u = s / np.linalg.norm(s, axis=-1, keepdims=True)
+    assert np.all(np.isfinite(u)) and np.allclose(np.linalg.norm(u, axis=-1), 1.0, rtol=0, atol=1e-12)
+    return u
 
 
 # --------------------------------------------------------------------------- IK

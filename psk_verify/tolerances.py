@@ -67,6 +67,16 @@ class Tolerances:
     """Every length read from a case or CL file must satisfy ``|x| <= max_abs_mm``
     (10 km): far beyond any machine, and small enough that squared lengths and
     their differences keep the precision the checks need (no overflow to inf)."""
+    min_length_mm: float = 1.0e-6
+    """A size read from a case (a key that must be positive or >= 0, in mm) is 0 or at
+    least this (a nanometre, below any machine's resolution): its square (1e-12) and
+    its ratio to ``max_abs_mm`` (1e13, under 1/eps = 4.5e15) keep the checks finite
+    and meaningful. 1e-300 mm semi-axes divided by zero (issue 18)."""
+    max_abs_deg: float = 360.0
+    """Every angle read from a case satisfies ``|angle| <= max_abs_deg``."""
+    min_angle_deg: float = 1.0e-6
+    """A positive angle (cones, ``max_surface_tilt_deg``) is at least this: ``tan^2`` of
+    1e-300 deg is 0 and the tilt region's axes divided by it (issue 18)."""
     rank_rcond: float = 1.0e-12
     """Reciprocal condition below this is reported as rank deficient."""
     gouge_resolution_mm: float = 1.0e-4

@@ -45,6 +45,7 @@ __all__ = [
     "paper_binormal",
     "tool_axis",
     "raster",
+    "MAX_RASTER_STEPS",
     "read_cl_file",
     "write_cl_file",
     "CL_HEADER",
@@ -305,6 +306,12 @@ class _Arc:
         return s
 
 
+MAX_RASTER_STEPS = 1_000_000
+"""Most points a raster may have: the scale the pipeline is tested at
+(``test_million_steps``). A ``stepover`` or ``spacing`` implying more is refused
+before the points are generated, naming the key."""
+
+
 def raster(surface, spec: RasterSpec, tool_radius: float) -> Toolpath:
     """Parallel, equally spaced planar passes over the surface (paper section 6).
 
@@ -342,18 +349,39 @@ def raster(surface, spec: RasterSpec, tool_radius: float) -> Toolpath:
     if cross is None:
         raise fail("the raster region (region_box, max_surface_tilt_deg) contains no point of the surface")
     lo, hi = cross
-    npass = int(math.floor((hi - lo) / spec.stepover + 1e-9)) + 1
-    levels = 0.5 * (lo + hi) + (np.arange(npass) - 0.5 * (npass - 1)) * spec.stepover
 
-    cc_l, n_l, tt_l, pi_l = [], [], [], []
-    k = 0
+    def too_many(key, count):
+        msg = (f"the raster would have {'' if key == 'stepover' else 'over '}{count:.3g} {'passes' if key == 'stepover' else 'points'} "
+               f"(stepover = {spec.stepover:g} mm, spacing = {spec.spacing:g} mm), more than the "
+               f"{MAX_RASTER_STEPS:,} steps a program may have: use a larger {key}")
+        if spec.case_file is not None:
+            return InputError(spec.case_file, f"toolpath.{key}", msg)
+        return ValueError(msg)
+
+    # the work the spec implies is counted before anything is allocated (a stepover of
+    # 1e-9 mm asked for 350 GiB, one of 5e-324 overflowed int(): issue 18)
+    passes = (hi - lo) / spec.stepover
+    if not passes < MAX_RASTER_STEPS:
+        raise too_many("stepover", passes)
+    npass = int(math.floor(passes + 1e-9)) + 1
+    levels = 0.5 * (lo + hi) + (np.arange(npass) - 0.5 * (npass - 1)) * spec.stepover
+    arcs = []
+    total = 0.0
     for level in levels:
         iv = surface.section_interval(fa, float(level), tilt, box)
         if iv is None:
             continue
         s0, s1 = iv
-        if s1 > s0:
-            arc = _Arc(surface, fa, float(level), s0, s1)
+        arc = _Arc(surface, fa, float(level), s0, s1) if s1 > s0 else None
+        total += 1.0 + (0.0 if arc is None else math.ceil(arc.length / spec.spacing))
+        if not total <= MAX_RASTER_STEPS:
+            raise too_many("spacing", total)
+        arcs.append((level, s0, s1, arc))
+
+    cc_l, n_l, tt_l, pi_l = [], [], [], []
+    k = 0
+    for level, s0, s1, arc in arcs:
+        if arc is not None:
             m = max(1, int(math.ceil(arc.length / spec.spacing)))
             s = arc.invert(np.linspace(0.0, arc.length, m + 1))
             s[0], s[-1] = s0, s1
