@@ -17,7 +17,7 @@ import numpy as np
 from .casefile import CaseDocument, Section
 from .errors import InputError
 from .hexapod import Machine, MachineError, build_machine, joints_on_circle
-from .table import Table
+from .table import MAX_LATTICE_STEPS, Table
 from .tolerances import Tolerances, tolerances_from_case
 from .tool import Tool, tool_from_case
 
@@ -113,6 +113,10 @@ def load_case(path: str | Path) -> Case:
         if not lo < hi:
             raise ts.error("travel", f"expected [min, max] with min < max for axis {ax}, got [{lo:g}, {hi:g}]")
     inc = ts.array("increment", (3,), np.array([1.0, 1.0, 1.0]), unit="mm", positive=True)
+    for ax, (lo, hi), dd in zip("xyz", travel, inc):
+        if not (hi - lo) / dd <= MAX_LATTICE_STEPS:  # the planner's work grows with it
+            raise ts.error("increment", f"axis {ax}: the travel [{lo:g}, {hi:g}] holds {(hi - lo) / dd:.3g} increments of {dd:g} mm, "
+                                        f"more than the {MAX_LATTICE_STEPS:,} the table planner searches: use a larger increment")
     planner = ts.string("planner", "nearest", choices=PLANNERS)
     table = Table(travel, inc, planner)
 

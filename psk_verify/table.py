@@ -56,9 +56,16 @@ from .kinematics import evaluate_program
 from .hexapod import Machine, inverse_kinematics, platform_rotation
 from .tolerances import DEFAULT_TOLERANCES, Tolerances
 
-__all__ = ["Table", "Plan", "plan_offsets", "feasible_offsets", "nearest_feasible_offset", "cones_disjoint", "MAX_CELLS"]
+__all__ = ["Table", "Plan", "plan_offsets", "feasible_offsets", "nearest_feasible_offset", "cones_disjoint", "MAX_CELLS", "MAX_LATTICE_STEPS"]
 
 MAX_CELLS = 400_000
+MAX_LATTICE_STEPS = 100_000
+"""Most increments ``dd`` an axis's travel may hold (``(max - min) / dd``). The exact
+search refines boxes down to single lattice points, so its work grows with this
+count: on a 50-step path that moves the table at every step (600 mm travel), 2.6 s
+at 600 points per axis, 4.3 s at 6,000, 11.8 s at 60,000 and 143 s at 600,000 (the
+box cap then cuts searches short); ``increment = 1e-9`` ran for minutes (issue 18).
+A finer lattice is refused naming ``machine.table.increment``."""
 CHUNK = 2048
 
 CASE_HEXAPOD = 1  # Table 2, case 1: the hexapod alone moves
