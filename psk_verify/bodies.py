@@ -278,6 +278,45 @@ def _z_cylinder(body: str, frame: str, radius: float, z0: float, z1: float, xy=(
                  np.array([xy[0], xy[1], 0.5 * (z0 + z1)], float))
 
 
+MAX_BODY_RADIUS_MM = 1000.0
+MAX_BODY_MM = 5000.0
+"""Largest primitive scene bodies: cylinders of radius up to ``MAX_BODY_RADIUS_MM``,
+every other dimension (cylinder length, box side, ellipsoid semi-axis) up to
+``MAX_BODY_MM``. FCL's signed distance (GJK/EPA) segfaults near contact on larger
+cylinders: a spindle of diameter 1e6 mm killed the process (exit 139, issue 18); in
+near-contact poses against the 800 mm table slab, radius 5,000 and 10,000 crashed in
+some runs of 5,000 poses, radius 2,000 x 1 mm once, radius 1,000 never in 20,000
+(docs/decisions.md). A body beyond them is refused naming the key that sizes it."""
+
+_BODY_KEYS = {
+    "leg": ("machine.hexapod.leg_diameter", "machine.legs.stage_length"),
+    "base": ("machine.base.plate_radius", "machine.base.plate_thickness"),
+    "platform": ("machine.platform.plate_radius", "machine.platform.plate_thickness"),
+    "spindle": ("machine.spindle.diameter", "machine.spindle.diameter"),
+    "part": ("workpiece.semi_axes", "workpiece.semi_axes"),
+    "stock": ("workpiece.stock_box", "workpiece.stock_box"),
+    "fixture": ("machine.table.fixture_size", "machine.table.fixture_size"),
+    "table": ("machine.table.slab_size", "machine.table.slab_size"),
+}
+
+
+def check_body_sizes(pieces, legs, file: str) -> None:
+    """Refuse primitive bodies beyond :data:`MAX_BODY_RADIUS_MM` / :data:`MAX_BODY_MM`,
+    naming the key that sizes the body (``tool`` for the tool's pieces)."""
+    items = [("leg", "cylinder", (legs.radius, legs.stage_length))]
+    items += [(p.body, p.kind, tuple(float(d) for d in p.dims)) for p in pieces if p.kind != "mesh"]
+    for body, kind, dims in items:
+        radius_key, size_key = _BODY_KEYS.get(body, ("tool", "tool"))
+        if kind == "cylinder" and not dims[0] <= MAX_BODY_RADIUS_MM:
+            raise InputError(file, radius_key, f"the {body} body is a cylinder of radius {dims[0]:.6g} mm, over the "
+                             f"{MAX_BODY_RADIUS_MM:g} mm the collision library handles reliably")
+        size = max(dims[1:] if kind == "cylinder" else dims)
+        if not size <= MAX_BODY_MM:
+            raise InputError(file, size_key,
+                             f"the {body} body ({kind}) has a dimension of {size:.6g} mm, over the {MAX_BODY_MM:g} mm "
+                             "the collision library handles reliably")
+
+
 MAX_STAGES = 100
 """Most telescoping stages a leg strut may have (real struts have 2-5): a stroke whose default
 (``d_max / d_min``) or given ``stage_length`` needs more is refused rather than built."""
@@ -453,6 +492,7 @@ def scene_geometry_from_case(
     sxy = tab.array("slab_center_xy", (2,), centre_xy, unit="mm")
     pieces.append(Piece("table", "box", "table", tuple(ssize), np.eye(3), np.r_[sxy, f_lo[2] - 0.5 * ssize[2]]))
 
+    check_body_sizes(pieces, legs, root.doc.file)
     return SceneGeometry(legs=legs, pieces=tuple(pieces), clearance=float(clearance), stock_allowance=allowance,
                          part_surface=surface, ball_radius=R)
 

@@ -142,6 +142,8 @@ def load_case(path: str | Path) -> Case:
     raster = None
     if ps.has("file"):
         rel = ps.string("file")
+        if not rel.strip() or "\x00" in rel:
+            raise ps.error("file", f"expected a CL file name (relative to the case file), got {rel[:60]!r}")
         cl_file = (path.parent / rel).resolve()
     else:
         raster = raster_spec_from_case(ps)

@@ -61,6 +61,8 @@ class CaseDocument:
         self.path = Path(path)
         self.file = str(path)
         if data is None:
+            if "\x00" in self.file:
+                raise InputError(self.file.encode("unicode_escape").decode("ascii"), None, "a file name cannot contain a NUL byte")
             try:
                 if not stat.S_ISREG(os.stat(self.path).st_mode):  # a FIFO or device would block or never end
                     raise InputError(self.file, None, "not a regular file")

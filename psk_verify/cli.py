@@ -63,6 +63,9 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     previous = _install_signal_handlers()
     try:
+        from .parallel import threads_from_environment
+
+        threads_from_environment()  # a bad PSK_VERIFY_THREADS is exit 2 before any work
         if args.command == "run":
             return _run(args)
         if args.command == "scene":

@@ -13,17 +13,40 @@ import os
 from concurrent.futures import ThreadPoolExecutor
 from typing import Callable
 
-__all__ = ["default_threads", "for_blocks"]
+__all__ = ["default_threads", "for_blocks", "threads_from_environment", "MAX_THREADS"]
 
 _POOL: ThreadPoolExecutor | None = None
 _POOL_SIZE = 0
 
 
+MAX_THREADS = 256
+"""Most threads ``PSK_VERIFY_THREADS`` may ask for: the blocks are rounded up to a
+multiple of the threads, so 100,000 threads made 100,000 blocks of a few rows
+(issue 18); no machine this runs on has more cores."""
+
+
+def threads_from_environment() -> int | None:
+    """``PSK_VERIFY_THREADS`` as an integer in 1..MAX_THREADS, None when unset or empty.
+
+    Anything else (0, -1, "abc", 100000) raises :class:`InputError` naming the
+    variable: exit 2 before any work, never a silent default.
+    """
+    from .errors import InputError
+
+    env = os.environ.get("PSK_VERIFY_THREADS", "").strip()
+    if not env:
+        return None
+    if not (env.isascii() and env.isdigit() and 1 <= int(env) <= MAX_THREADS):
+        shown = env if len(env) <= 20 else env[:17] + "..."
+        raise InputError("environment", "PSK_VERIFY_THREADS", f"expected an integer from 1 to {MAX_THREADS} (or unset: every core), got {shown!r}")
+    return int(env)
+
+
 def default_threads() -> int:
     """The cores this process may run on (``PSK_VERIFY_THREADS`` overrides; at least 1)."""
-    env = os.environ.get("PSK_VERIFY_THREADS", "").strip()
-    if env.isdigit() and int(env) > 0:
-        return int(env)
+    env = threads_from_environment()
+    if env is not None:
+        return env
     try:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # pragma: no cover - not Linux

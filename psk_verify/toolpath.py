@@ -24,6 +24,7 @@ tilt about n.
 """
 from __future__ import annotations
 
+import io
 import itertools
 import math
 import os
@@ -497,13 +498,19 @@ def _scan(path, file, tol):
     """Chunked reading that names the first bad line: each chunk of 65,536 lines is
     parsed fast, and only a chunk that fails is read line by line."""
     out = []
-    with open(path, "r", encoding="utf-8-sig", newline="") as fh:
+    with open(path, "rb") as fh:
         fh.readline()  # the header, already checked
         lineno = 1  # lines consumed so far
         while True:
-            lines = list(itertools.islice(fh, _CHUNK_LINES))
-            if not lines:
+            raw = list(itertools.islice(fh, _CHUNK_LINES))
+            if not raw:
                 break
+            lines = []
+            for k, b in enumerate(raw):  # decoded line by line, so that a bad byte is named by its line
+                try:
+                    lines.append(b.decode("utf-8"))
+                except UnicodeDecodeError as exc:
+                    raise InputError(file, f"line {lineno + 1 + k}", f"not UTF-8 text (byte 0x{b[exc.start]:02x} at column {exc.start + 1})") from None
             arr = _parse_chunk(lines, tol)
             if arr is None:
                 rows = [_check_row(line.rstrip("\r\n").split(","), file, lineno + 1 + k, tol)
@@ -512,6 +519,11 @@ def _scan(path, file, tol):
             out.append(arr)
             lineno += len(lines)
     return np.concatenate(out) if out else np.zeros((0, 6))
+
+
+def _printable(name: str) -> str:
+    """A file name as shown in a message: control characters escaped, so the error stays one line."""
+    return name.encode("unicode_escape").decode("ascii") if not name.isprintable() else name
 
 
 def read_cl_file(path) -> Toolpath:
@@ -530,16 +542,20 @@ def read_cl_file(path) -> Toolpath:
     """
     file = str(path)
     tol = DEFAULT_TOLERANCES.unit_axis
+    if "\x00" in file:
+        raise InputError(_printable(file), None, "a file name cannot contain a NUL byte")
     try:
         if not stat.S_ISREG(os.stat(path).st_mode):  # /dev/zero or a FIFO would never end
             raise InputError(file, None, "not a regular file")
-        fh = open(path, "r", encoding="utf-8-sig", newline="")
+        fh = open(path, "rb")
     except OSError as exc:
         raise InputError(file, None, f"cannot read file ({exc.strerror or exc})") from None
     try:
         with fh:
+            # the header is decoded alone: a text reader decodes 8 KB at a time, and a bad
+            # byte on line 6 was reported on line 1 (issue 18)
             try:
-                header = fh.readline(4096)
+                header = fh.readline(4096).decode("utf-8-sig")
             except UnicodeDecodeError:
                 raise InputError(file, "line 1", "not UTF-8 text") from None
             if not header.strip():
@@ -550,7 +566,8 @@ def read_cl_file(path) -> Toolpath:
             try:
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore", UserWarning)  # "input contained no data"
-                    data = np.loadtxt(fh, delimiter=",", comments=None, dtype=float, ndmin=2)
+                    data = np.loadtxt(io.TextIOWrapper(fh, encoding="utf-8", newline=""), delimiter=",",
+                                      comments=None, dtype=float, ndmin=2)
                 fast_ok = data.shape[1] == 6 if data.size else True
             except (ValueError, UnicodeDecodeError):
                 data, fast_ok = None, False
@@ -567,8 +584,8 @@ def read_cl_file(path) -> Toolpath:
     # slow path: name the first bad line
     try:
         rows = _scan(path, file, tol)
-    except UnicodeDecodeError:
-        raise InputError(file, None, "not UTF-8 text") from None
+    except OSError as exc:
+        raise InputError(file, None, f"cannot read file ({exc.strerror or exc})") from None
     if len(rows) == 0:
         raise InputError(file, "line 2", "expected at least one row x,y,z,i,j,k after the header, got none")
     return _cl_toolpath(rows, file)
