@@ -18,7 +18,7 @@ from .casefile import CaseDocument, Section
 from .errors import InputError
 from .hexapod import Machine, MachineError, build_machine, joints_on_circle
 from .table import MAX_LATTICE_STEPS, Table
-from .tolerances import Tolerances, tolerances_from_case
+from .tolerances import MAX_ZMAP_NODES, Tolerances, tolerances_from_case
 from .tool import Tool, tool_from_case
 
 __all__ = ["Case", "StockSpec", "load_case", "INTERPOLATIONS", "PLANNERS"]
@@ -149,6 +149,7 @@ def load_case(path: str | Path) -> Case:
         raster = raster_spec_from_case(ps)
 
     tol = tolerances_from_case(root.table("tolerance"))
+    _check_cut_resolution(root.table("tolerance"), tol, tool, surface, stock)
     expect = _expect(root)
     case = Case(
         name=name,
@@ -173,6 +174,28 @@ def load_case(path: str | Path) -> Case:
     case = replace(case, scene_geometry=scene_geometry_for(case))
     warnings = tuple(f"{doc.file}: unknown key {k} (ignored)" for k in doc.unused_keys())
     return replace(case, warnings=warnings)
+
+
+def _check_cut_resolution(sec: Section, tol: Tolerances, tool: Tool, surface, stock: StockSpec) -> None:
+    """The cut's resolutions against the numbers they imply: ``chord_mm`` and
+    ``zmap_grid_mm`` at most the ball radius, and the z-map over the stock's plan
+    footprint (the maps are clipped to it) at most ``MAX_ZMAP_NODES`` nodes."""
+    R = float(tool.radius)
+    for key in ("chord_mm", "zmap_grid_mm"):
+        v = getattr(tol, key)
+        if not v <= R:
+            raise sec.error(key, f"expected at most the ball radius {R:g} mm, got {v:g}")
+    if stock.box is not None:
+        lo, hi = np.asarray(stock.box, float)[:, :2]
+    else:
+        b = np.asarray(surface.bounds(), float).reshape(2, 3)
+        a = float(stock.allowance or 0.0)
+        lo, hi = b[0, :2] - a, b[1, :2] + a
+    g = tol.zmap_grid_mm
+    nodes = float(np.prod(np.floor((hi - lo) / g) + 2.0))
+    if not nodes <= MAX_ZMAP_NODES:
+        raise sec.error("zmap_grid_mm", f"a {g:g} mm z-map over the stock's {hi[0] - lo[0]:g} x {hi[1] - lo[1]:g} mm footprint has "
+                                        f"{nodes:.3g} nodes, more than {MAX_ZMAP_NODES:,} (memory): use a coarser grid")
 
 
 def _expect(root: Section) -> dict:

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
-__all__ = ["Tolerances", "DEFAULT_TOLERANCES", "tolerances_from_case", "CASE_KEYS"]
+__all__ = ["Tolerances", "DEFAULT_TOLERANCES", "tolerances_from_case", "CASE_KEYS", "MIN_CHORD_MM", "MAX_ZMAP_NODES"]
 
 
 @dataclass(frozen=True)
@@ -89,6 +89,19 @@ class Tolerances:
 DEFAULT_TOLERANCES = Tolerances()
 
 
+MIN_CHORD_MM = 0.002
+"""Smallest ``chord_mm`` a case may set. The cut's sphere and ring facets grow as
+``1/sqrt(chord_mm)``; the cap case's cut took 27 s at 0.02, 56 s at 0.005, 72 s and
+480 MB at 0.002 (2 cores, load ~3), and did not finish in 120 s at 1e-9 (issue 18).
+Its upper limit is the tool radius (``case.load_case``): a budget larger than the
+ball means nothing, and ``acos(1 - chord/R)`` has no value beyond 2R."""
+MAX_ZMAP_NODES = 60_000_000
+"""Most nodes the z-map may have over the stock's plan footprint (``footprint area /
+zmap_grid_mm^2``): the cap case's cut peaked at 0.35 GB and 46 s with a 0.02 mm grid
+(12.7 M nodes) and 1.0 GB and 113 s with 0.01 mm (51 M, inside the limit); 1e-6 mm asked for 7 PiB
+(issue 18). A finer grid is refused naming ``tolerance.zmap_grid_mm``; its upper
+limit is the tool radius (a coarser grid cannot see the ball's scallops)."""
+
 CASE_KEYS = ("gouge_mm", "excess_mm", "scallop_mm", "chord_mm", "zmap_grid_mm", "contact_mm", "region_margin_mm")
 """The ``[tolerance]`` keys (mm, each > 0) a case may set, named as the fields; plus ``max_condition`` (>= 1)."""
 
@@ -104,6 +117,9 @@ def tolerances_from_case(sec) -> Tolerances:
     for key in CASE_KEYS:
         v = sec.number(key, None, positive=True, unit="mm")
         if v is not None:
+            if key == "chord_mm" and v < MIN_CHORD_MM:
+                raise sec.error(key, f"expected a chord error budget of at least {MIN_CHORD_MM:g} mm, got {v:g} "
+                                     "(the cut's facets grow as 1/sqrt(chord_mm): 1e-9 ran for minutes)")
             kw[key] = v
     mc = sec.number("max_condition", None, minimum=1.0)
     if mc is not None:
