@@ -76,6 +76,12 @@ class _NotRegular(Exception):
     """A file a mesh references (glTF buffer, OBJ material, texture) is not a regular file."""
 
 
+def _shown(name: str) -> str:
+    """A mesh name as echoed in a message: its repr, at most 60 characters (one line)."""
+    r = repr(name)
+    return r if len(r) <= 60 else r[:57] + "..."
+
+
 def _one_line(exc: BaseException) -> str:
     text = " ".join(str(exc).split())
     return text if len(text) <= 120 else text[:117] + "..."
@@ -88,12 +94,12 @@ def _read_regular(path: Path, file: str, key: str, name: str) -> bytes:
         with open(path, "rb", opener=lambda p, f: os.open(p, f | os.O_NONBLOCK)) as fh:
             st = os.fstat(fh.fileno())
             if not stat.S_ISREG(st.st_mode):
-                raise InputError(file, key, f"mesh {name!r} is not a regular file")
+                raise InputError(file, key, f"mesh {_shown(name)} is not a regular file")
             if st.st_size > MAX_MESH_BYTES:
-                raise InputError(file, key, f"mesh {name!r} is {st.st_size} bytes, over the {MAX_MESH_BYTES >> 20} MiB a mesh may have")
+                raise InputError(file, key, f"mesh {_shown(name)} is {st.st_size} bytes, over the {MAX_MESH_BYTES >> 20} MiB a mesh may have")
             return fh.read(MAX_MESH_BYTES + 1)
     except OSError as exc:
-        raise InputError(file, key, f"mesh {name!r} cannot be read ({exc.strerror or exc})") from None
+        raise InputError(file, key, f"mesh {_shown(name)} cannot be read ({exc.strerror or exc})") from None
 
 
 def _resolver_base():
@@ -157,55 +163,55 @@ def load_mesh(
     import trimesh
 
     if units is None:
-        raise InputError(file, key + "_units", f"mesh {name!r}: state its units ({', '.join(UNITS_TO_MM)})")
+        raise InputError(file, key + "_units", f"mesh {_shown(name)}: state its units ({', '.join(UNITS_TO_MM)})")
     if units not in UNITS_TO_MM:
         raise InputError(file, key + "_units", f"expected one of {', '.join(UNITS_TO_MM)}, got {units!r}")
     path = resolve_mesh_path(name, case_dir)
     if path is None:
-        raise InputError(file, key, f"mesh file {name!r} not found (relative to the case directory or meshes/)")
+        raise InputError(file, key, f"mesh file {_shown(name)} not found (relative to the case directory or meshes/)")
     if path.suffix.lower() not in _SUFFIXES:
-        raise InputError(file, key, f"mesh {name!r}: unsupported format {path.suffix!r} (STL, OBJ, PLY, GLB)")
+        raise InputError(file, key, f"mesh {_shown(name)}: unsupported format {path.suffix!r} (STL, OBJ, PLY, GLB)")
     data = _read_regular(path, file, key, name)
     try:
         loaded = trimesh.load(io.BytesIO(data), file_type=path.suffix.lower().lstrip("."), process=False,
                               resolver=_RegularFileResolver(str(path)))
     except _NotRegular as exc:
-        raise InputError(file, key, f"mesh {name!r} references {exc.args[0]!r}: {exc.args[1]}") from None
+        raise InputError(file, key, f"mesh {_shown(name)} references {exc.args[0]!r}: {exc.args[1]}") from None
     except Exception as exc:  # trimesh raises many types for bad files
-        raise InputError(file, key, f"mesh {name!r} cannot be read ({type(exc).__name__}: {_one_line(exc)})") from None
+        raise InputError(file, key, f"mesh {_shown(name)} cannot be read ({type(exc).__name__}: {_one_line(exc)})") from None
     if isinstance(loaded, trimesh.Scene):
         if not loaded.geometry:
-            raise InputError(file, key, f"mesh {name!r} contains no geometry")
+            raise InputError(file, key, f"mesh {_shown(name)} contains no geometry")
         loaded = loaded.to_geometry() if hasattr(loaded, "to_geometry") else loaded.dump(concatenate=True)
     if not isinstance(loaded, trimesh.Trimesh):
-        raise InputError(file, key, f"mesh {name!r} is not a triangle mesh (got {type(loaded).__name__})")
+        raise InputError(file, key, f"mesh {_shown(name)} is not a triangle mesh (got {type(loaded).__name__})")
     V = np.asarray(loaded.vertices, float)
     F = np.asarray(loaded.faces)
     if len(F) == 0 or len(V) < 4:
-        raise InputError(file, key, f"mesh {name!r} has no faces")
+        raise InputError(file, key, f"mesh {_shown(name)} has no faces")
     if F.ndim != 2 or F.shape[1] != 3 or not np.issubdtype(F.dtype, np.integer):
-        raise InputError(file, key, f"mesh {name!r} is not a triangle mesh (faces of shape {list(F.shape)})")
+        raise InputError(file, key, f"mesh {_shown(name)} is not a triangle mesh (faces of shape {list(F.shape)})")
     if F.min() < 0 or F.max() >= len(V):
-        raise InputError(file, key, f"mesh {name!r} has a face index outside 0..{len(V) - 1} (found {int(F.min())}..{int(F.max())})")
+        raise InputError(file, key, f"mesh {_shown(name)} has a face index outside 0..{len(V) - 1} (found {int(F.min())}..{int(F.max())})")
     if not np.all(np.isfinite(V)):
-        raise InputError(file, key, f"mesh {name!r} has non-finite vertices")
+        raise InputError(file, key, f"mesh {_shown(name)} has non-finite vertices")
     # the limit holds for the numbers as used: in mm, after the unit scaling (an OBJ in
     # metres near 1e306 overflowed to inf when scaled; +-1e12 mm read as "flat": issue 18)
     with np.errstate(over="ignore"):
         V = V * UNITS_TO_MM[units]
     big = float(np.max(np.abs(V))) if np.all(np.isfinite(V)) else math.inf
     if not big <= MAX_MESH_COORD_MM:
-        raise InputError(file, key, f"mesh {name!r}: a vertex lies {big:.3g} mm from the origin (in mm, scaled from {units}), "
+        raise InputError(file, key, f"mesh {_shown(name)}: a vertex lies {big:.3g} mm from the origin (in mm, scaled from {units}), "
                                     f"more than the {MAX_MESH_COORD_MM:g} mm a body may reach")
     mesh = trimesh.Trimesh(V, F.astype(np.int64), process=True)  # merge duplicate vertices only
     ext = mesh.extents
     if not np.all(ext > 0):
-        raise InputError(file, key, f"mesh {name!r} is flat (extents {np.round(ext, 6).tolist()} mm)")
+        raise InputError(file, key, f"mesh {_shown(name)} is flat (extents {np.round(ext, 6).tolist()} mm)")
     if watertight:
         if not mesh.is_watertight:
-            raise InputError(file, key, f"mesh {name!r} is not watertight (open edges): a solid is needed here")
+            raise InputError(file, key, f"mesh {_shown(name)} is not watertight (open edges): a solid is needed here")
         if not mesh.is_winding_consistent:
-            raise InputError(file, key, f"mesh {name!r} has inconsistent face winding")
+            raise InputError(file, key, f"mesh {_shown(name)} has inconsistent face winding")
         if not mesh.volume > 0:
-            raise InputError(file, key, f"mesh {name!r} has non-positive volume {mesh.volume:.6g} mm^3 (faces inverted?)")
+            raise InputError(file, key, f"mesh {_shown(name)} has non-positive volume {mesh.volume:.6g} mm^3 (faces inverted?)")
     return mesh

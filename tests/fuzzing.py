@@ -41,7 +41,9 @@ def _scalar(v) -> str:
             return "inf" if v > 0 else "-inf"
         return repr(v)
     if isinstance(v, str):
-        return json.dumps(v)  # a JSON string is a valid TOML basic string
+        # a JSON string is a TOML basic string, but for characters beyond the BMP (JSON
+        # escapes them as surrogate pairs, TOML refuses those) and DEL (TOML escapes it)
+        return json.dumps(v, ensure_ascii=False).replace("\x7f", "\\u007f")
     if isinstance(v, (list, tuple)):
         return "[" + ", ".join(_scalar(x) for x in v) + "]"
     if isinstance(v, dict):  # inline table (inside arrays only)

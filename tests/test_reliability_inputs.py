@@ -564,3 +564,327 @@ def test_usage_errors_are_one_line_exit_2(argv):
     assert res.code == 2
     lines = res.stderr.splitlines()
     assert len(lines) == 1 and lines[0].startswith("psk-verify: error: ") and "--help" in lines[0], res.stderr
+
+
+# --------------------------------------------------------------------------------------
+# issue 18 / 17: every key judged by the numbers it implies (after normalisation, squaring,
+# unit scaling) and by the work it implies; mesh, path and environment errors
+# --------------------------------------------------------------------------------------
+import os
+import time
+
+from psk_verify.tolerances import DEFAULT_TOLERANCES, MAX_ZMAP_NODES, MIN_CHORD_MM
+
+IMPLIED = settings(max_examples=int(os.environ.get("PSK_IMPLIED_EXAMPLES", "300" if os.environ.get("PSK_SLOW") else "15")),
+                   deadline=None, suppress_health_check=[HealthCheck.too_slow], print_blob=True)
+TIME_LIMIT_S = 30.0
+"""No input, valid or not, may keep the loader and kinematics (``--checks none``) longer than this."""
+
+
+@st.composite
+def magnitudes(draw, signed: bool = True):
+    """Numbers across the whole float range: 10^e for e in -300..308 (log-uniform), the
+    subnormals, 0, NaN and inf, with either sign."""
+    kind = draw(st.sampled_from(["log", "log", "log", "subnormal", "special"]))
+    if kind == "log":
+        x = draw(st.floats(0.0, 1.0)) * 10.0 ** draw(st.integers(-300, 307))
+    elif kind == "subnormal":
+        x = draw(st.sampled_from([5e-324, 1e-320, 2.2e-308, 1e-310]))
+    else:
+        x = draw(st.sampled_from([0.0, float("nan"), float("inf"), 1.7976931348623157e308]))
+    if signed and draw(st.booleans()):
+        x = -x
+    return x
+
+
+def _timed_case(data, rows=ROWS, extra_args=()):
+    t = time.perf_counter()
+    out = _run_case(data, rows=rows, extra_args=extra_args)
+    elapsed = time.perf_counter() - t
+    assert elapsed < TIME_LIMIT_S, f"{elapsed:.1f} s"
+    return out
+
+
+def _direction_case(scale: float) -> dict:
+    data = copy.deepcopy(BASE)
+    data["machine"]["hexapod"]["base_mount_axes"] = [[-1.0 * scale, -1.0 * scale, -0.3 * scale]] * 6
+    return data
+
+
+def test_mount_axes_of_1e308_fail_like_their_direction():
+    """Components of 1e308 overflowed the norm: the axis became (0, 0, 0) and a case that
+    fails every base cone at 96 deg passed (issue 18). The same direction at any scale must
+    give the same program.csv, byte for byte, as the direction at scale 1, and fail."""
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        outs = {}
+        for scale in (1.0, 1e308, 1e-300):
+            case = write_case(tmp / f"in{scale}", _direction_case(scale), rows=ROWS)
+            res = run_main(["run", str(case), "--out", str(tmp / f"o{scale}"), "--quiet"])
+            assert res.code == 1, (scale, res)
+            outs[scale] = (tmp / f"o{scale}" / "program.csv").read_text()
+        assert outs[1.0] == outs[1e308] == outs[1e-300]
+        # independent: the angle between every zero-pose leg and the axis is over 90 deg
+        rows = [ln.split(",") for ln in outs[1.0].splitlines()]
+        reasons = rows[0].index("reasons")
+        assert all(any(c.startswith("base_cone:") for c in r[reasons].split(";")) for r in rows[1:]), rows[1]
+        case = write_case(tmp / "x", _direction_case(1.0), rows=ROWS)
+        one = run_main(["run", str(case), "--out", str(tmp / "ox"), "--quiet", "--format", "json"])
+        import json
+
+        axes = np.array(json.loads((tmp / "ox" / "summary.json").read_text())["machine"]["base_mount_axes"])
+        want = np.array([-1.0, -1.0, -0.3]) / math.sqrt(2.09)
+        assert one.code == 1 and np.allclose(axes, want, atol=1e-12)
+        data = copy.deepcopy(BASE)
+        data["machine"]["hexapod"]["base_mount_axes"] = [[1e308, 0.0, 0.0]] * 6
+        c2 = write_case(tmp / "y", data, rows=ROWS)
+        res = run_main(["run", str(c2), "--out", str(tmp / "oy"), "--quiet", "--format", "json"])
+        axes = np.array(json.loads((tmp / "oy" / "summary.json").read_text())["machine"]["base_mount_axes"])
+        assert np.array_equal(axes, np.tile([1.0, 0.0, 0.0], (6, 1))), axes
+
+
+@given(st.sampled_from(["base_mount_axes", "platform_mount_axes"]), st.integers(0, 5), st.lists(magnitudes(), min_size=3, max_size=3))
+@IMPLIED
+def test_mount_axes_any_magnitude(key, row, comps):
+    """Exit 0/1 with outputs that do not depend on the scale, or exit 2 naming the key."""
+    data = copy.deepcopy(BASE)
+    axes = np.tile([0.0, 0.0, 1.0], (6, 1)).tolist()  # straight up: a valid default-like axis
+    axes[row] = comps
+    data["machine"]["hexapod"][key] = axes
+    res, case, *rest = _timed_case(data)
+    check_common(res, case, *rest)
+    big = max(abs(c) for c in comps)
+    if not all(math.isfinite(c) for c in comps) or not big >= 2.2250738585072014e-308:
+        assert res.code == 2
+        assert_names_key(res, case, f"machine.hexapod.{key}")
+
+
+POSITIVE_MM = [
+    ("machine", "hexapod", "ell"), ("machine", "hexapod", "leg_diameter"), ("machine", "hexapod", "base_radius"),
+    ("tool", "radius"), ("toolpath", "stepover"), ("toolpath", "spacing"), ("machine", "clearance"),
+    ("workpiece", "stock_allowance"), ("tolerance", "gouge_mm"), ("tolerance", "chord_mm"), ("tolerance", "zmap_grid_mm"),
+    ("tolerance", "excess_mm"), ("tolerance", "contact_mm"), ("machine", "spindle", "diameter"),
+    ("machine", "base", "plate_thickness"), ("machine", "platform", "plate_radius"),
+]
+
+
+@given(st.sampled_from(POSITIVE_MM), magnitudes())
+@IMPLIED
+def test_sizes_any_magnitude(path, value):
+    """A size anywhere from 1e-300 to 1e308 (and subnormal, NaN, inf, negative): a verdict
+    with finite outputs, or exit 2 naming the key; never a traceback, never slow."""
+    data = cap_data() if path[0] == "toolpath" else copy.deepcopy(BASE)
+    set_path(data, path, value)
+    res, case, *rest = _timed_case(data)
+    check_common(res, case, *rest)
+    if not math.isfinite(value) or value < 0 or 0 < abs(value) < DEFAULT_TOLERANCES.min_length_mm or abs(value) > DEFAULT_TOLERANCES.max_abs_mm:
+        assert res.code == 2, f"{dotted(path)} = {value!r}: exit {res.code}"
+        assert_names_key(res, case, dotted(path))
+    elif res.code == 2:
+        assert_names_some_key(res, case)
+
+
+@given(st.sampled_from([("toolpath", "max_surface_tilt_deg"), ("machine", "hexapod", "base_cone_deg"), ("toolpath", "lead_deg"),
+                        ("toolpath", "turn_deg"), ("machine", "hexapod", "twist_deg")]), magnitudes())
+@IMPLIED
+def test_angles_any_magnitude(path, value):
+    data = cap_data()
+    set_path(data, path, value)
+    res, case, *rest = _timed_case(data)
+    check_common(res, case, *rest)
+    if not math.isfinite(value) or abs(value) > DEFAULT_TOLERANCES.max_abs_deg:
+        assert res.code == 2
+        assert_names_key(res, case, dotted(path))
+    elif res.code == 2:
+        assert_names_some_key(res, case)
+
+
+@pytest.mark.parametrize("path, value, key", [
+    (("toolpath", "stepover"), 1e-9, "toolpath.stepover"),
+    (("toolpath", "stepover"), 1e-5, "toolpath.stepover"),
+    (("toolpath", "spacing"), 5e-324, "toolpath.spacing"),
+    (("toolpath", "spacing"), 1e-4, "toolpath.spacing"),
+    (("toolpath", "max_surface_tilt_deg"), 1e-300, "toolpath.max_surface_tilt_deg"),
+    (("workpiece", "semi_axes"), [1e-300, 50.0, 20.0], "workpiece.semi_axes"),
+    (("tolerance", "zmap_grid_mm"), 1e-6, "tolerance.zmap_grid_mm"),
+    (("tolerance", "zmap_grid_mm"), 1e3, "tolerance.zmap_grid_mm"),
+    (("tolerance", "chord_mm"), 1e-9, "tolerance.chord_mm"),
+    (("tolerance", "chord_mm"), MIN_CHORD_MM / 2, "tolerance.chord_mm"),
+    (("tolerance", "chord_mm"), 1e7, "tolerance.chord_mm"),
+    (("machine", "table", "increment"), [1e-9, 1.0, 1.0], "machine.table.increment"),
+    (("machine", "spindle", "diameter"), 5e6, "machine.spindle.diameter"),
+    (("machine", "spindle", "diameter"), 2001.0, "machine.spindle.diameter"),
+    (("machine", "table", "slab_size"), [8000.0, 800.0, 50.0], "machine.table.slab_size"),
+    (("machine", "platform", "plate_radius"), 1e6, "machine.platform.plate_radius"),
+])
+def test_known_failures_are_one_line_exit_2_quickly(path, value, key):
+    """The issue 18 attack's inputs: tracebacks (MemoryError, OverflowError,
+    ZeroDivisionError, math domain error), minutes of work or a segfault inside FCL
+    before; now exit 2 within seconds, one line naming the key."""
+    data = cap_data()
+    set_path(data, path, value)
+    t = time.perf_counter()
+    res, case, *rest = _run_case(data)
+    assert time.perf_counter() - t < 10.0
+    check_common(res, case, *rest)
+    assert res.code == 2, res
+    assert_names_key(res, case, key)
+
+
+def test_zmap_grid_limit_is_the_node_count():
+    """Independent count: the cap stock's footprint (the half-ellipsoid's plan box grown by
+    the allowance) over the grid, squared; just inside the limit runs, just outside is refused."""
+    a, b, allow = 25.0, 50.0, 0.3
+    area = (2 * a + 2 * allow) * (2 * b + 2 * allow)
+    g_edge = math.sqrt(area / MAX_ZMAP_NODES)
+    for g, code in ((g_edge * 0.98, 2), (g_edge * 1.05, 0)):
+        data = copy.deepcopy(BASE)
+        data["tolerance"] = {"zmap_grid_mm": g}
+        res, case, *rest = _run_case(data)
+        check_common(res, case, *rest)
+        assert res.code == code, (g, res)
+
+
+@given(st.sampled_from(["file", "mesh"]),
+       st.text(alphabet=st.characters(codec="utf-8"), min_size=0, max_size=40) | st.sampled_from(["a\x00b.csv", "~nosuchuser/x.csv", "~/x", "x" * 300, "/" * 5000, "\n", "..", "/dev/zero", "/proc/self/fd/0", ".\x7f"]))
+@IMPLIED
+def test_odd_paths_are_exit_2_naming_the_key(which, name):
+    """A path with a NUL byte, an unknown ~user, control characters, a name over 255
+    bytes, a device or a folder: one line naming the key, never a traceback."""
+    data = copy.deepcopy(BASE)
+    if which == "file":
+        data["toolpath"] = {"file": name}
+        key = "toolpath.file"
+    else:
+        data["machine"]["table"]["fixture_mesh"] = name
+        data["machine"]["table"]["fixture_mesh_units"] = "mm"
+        key = "machine.table.fixture_mesh"
+    res, case, *rest = _timed_case(data, rows=None)
+    check_common(res, case, *rest)
+    assert res.code == 2, res
+    line = res.error_lines[0]
+    assert key in line or (which == "file" and "cl.csv" not in line and "line" not in line), line
+
+
+def _mesh_case(tmp: Path, mesh_name: str, units: str = "mm") -> Path:
+    data = copy.deepcopy(BASE)
+    data["machine"]["table"]["fixture_mesh"] = mesh_name
+    data["machine"]["table"]["fixture_mesh_units"] = units
+    return write_case(tmp, data, rows=ROWS)
+
+
+def _run_with_deadline(argv, seconds=30.0):
+    """run_main in a thread; a blocked open (a FIFO) fails the test instead of hanging it."""
+    import threading
+
+    box = {}
+    th = threading.Thread(target=lambda: box.setdefault("res", run_main(argv)), daemon=True)
+    th.start()
+    th.join(seconds)
+    assert not th.is_alive(), f"still running after {seconds} s: {argv}"
+    return box["res"]
+
+
+def _box_mesh(scale=1.0):
+    import trimesh
+
+    m = trimesh.creation.box((40.0, 40.0, 30.0))
+    m.vertices = m.vertices * scale
+    return m
+
+
+@pytest.mark.parametrize("kind", ["ply_index", "obj_overflow_m", "stl_1e12", "gltf_fifo_buffer", "obj_fifo_mtl", "fifo_mesh", "folder_mesh"])
+def test_bad_meshes_are_one_line_exit_2(tmp_path, kind):
+    name, units = "m.stl", "mm"
+    if kind == "ply_index":
+        _box_mesh().export(tmp_path / "m.ply", encoding="ascii")
+        lines = (tmp_path / "m.ply").read_text().splitlines()
+        i = next(k for k, ln in enumerate(lines) if ln.startswith("3 "))
+        lines[i] = "3 0 1 99"
+        (tmp_path / "m.ply").write_text("\n".join(lines) + "\n")
+        name, want = "m.ply", "face index"
+    elif kind == "obj_overflow_m":
+        _box_mesh(1e306).export(tmp_path / "m.obj")
+        name, units, want = "m.obj", "m", "from the origin"
+    elif kind == "stl_1e12":
+        _box_mesh(1e12 / 20.0).export(tmp_path / "m.stl")
+        want = "from the origin"
+    elif kind == "gltf_fifo_buffer":
+        _box_mesh().export(tmp_path / "m.gltf")
+        import json
+
+        uri = json.loads((tmp_path / "m.gltf").read_text())["buffers"][0]["uri"]
+        (tmp_path / uri).unlink()
+        os.mkfifo(tmp_path / uri)
+        name, want = "m.gltf", "not a regular file"
+    elif kind == "obj_fifo_mtl":
+        obj = "mtllib f.mtl\nusemtl a\n" + _box_mesh().export(file_type="obj")
+        (tmp_path / "m.obj").write_text(obj)
+        os.mkfifo(tmp_path / "f.mtl")
+        name, want = "m.obj", ""
+    elif kind == "fifo_mesh":
+        os.mkfifo(tmp_path / "m.stl")
+        want = "not a regular file"
+    else:
+        (tmp_path / "m.stl").mkdir()
+        want = "cannot be read"
+    case = _mesh_case(tmp_path, name, units)
+    res = _run_with_deadline(["run", str(case), "--out", str(tmp_path / "out"), "--quiet", "--checks", "none"])
+    if kind == "obj_fifo_mtl":  # the material is optional: refused or skipped, never waited on
+        assert res.code in (0, 1, 2), res
+        if res.code != 2:
+            return
+    assert res.code == 2 and len(res.error_lines) == 1 and not res.other_stderr_lines, res
+    assert "machine.table.fixture_mesh" in res.error_lines[0] and want in res.error_lines[0], res.error_lines[0]
+    assert not (tmp_path / "out").exists()
+
+
+@given(st.integers(2, len(ROWS) + 1), st.integers(0, 5), st.sampled_from([b"\xff", b"\xc3", b"\xe2\x82", b"\x80", b"\xed\xa0\x80"]))
+@IMPLIED
+def test_non_utf8_byte_is_reported_on_its_line(line, col, bad):
+    """A bad byte on line N is reported on line N (it was line 1: the text reader decodes
+    8 KB at a time)."""
+    lines = cl_text(ROWS).encode().split(b"\n")
+    fields = lines[line - 1].split(b",")
+    fields[col] = fields[col][:1] + bad + fields[col][1:]
+    lines[line - 1] = b",".join(fields)
+    with tempfile.TemporaryDirectory() as tmp:
+        case = write_case(Path(tmp), copy.deepcopy(BASE))
+        (Path(tmp) / "cl.csv").write_bytes(b"\n".join(lines))
+        res = run_main(["run", str(case), "--out", str(Path(tmp) / "o"), "--quiet"])
+    assert res.code == 2 and len(res.error_lines) == 1, res
+    assert f"cl.csv: line {line}: not UTF-8" in res.error_lines[0], res.error_lines[0]
+
+
+@given(st.sampled_from(["100000", "0", "-1", "abc", "1e3", "257", "2.5", "\u0663", "99999999999999999999"]) | st.text(max_size=8))
+@IMPLIED
+def test_thread_variable_is_validated(value):
+    """PSK_VERIFY_THREADS: an integer 1..256 or unset/empty; anything else exit 2 naming it."""
+    from psk_verify.parallel import MAX_THREADS
+
+    assume("\x00" not in value)
+    old = os.environ.get("PSK_VERIFY_THREADS")
+    os.environ["PSK_VERIFY_THREADS"] = value
+    try:
+        res, case, *rest = _run_case(copy.deepcopy(BASE))
+    finally:
+        if old is None:
+            os.environ.pop("PSK_VERIFY_THREADS")
+        else:
+            os.environ["PSK_VERIFY_THREADS"] = old
+    check_common(res, case, *rest)
+    v = value.strip()
+    ok = v == "" or (v.isascii() and v.isdigit() and 1 <= int(v) <= MAX_THREADS)
+    assert res.code == (0 if ok else 2), (value, res)
+    if not ok:
+        assert res.error_lines[0].startswith("psk-verify: error: environment: PSK_VERIFY_THREADS: "), res.error_lines
+
+
+def test_thread_variable_at_its_limit_gives_the_same_outputs(tmp_path):
+    outs = []
+    for v in ("1", "256"):
+        res = run_subprocess(["run", str(write_case(tmp_path / v, copy.deepcopy(BASE), rows=small_cl_rows(5000))),
+                              "--out", str(tmp_path / f"o{v}"), "--quiet"], env_extra={"PSK_VERIFY_THREADS": v})
+        assert res.code == 0, res
+        outs.append((tmp_path / f"o{v}" / "program.csv").read_bytes())
+    assert outs[0] == outs[1]
