@@ -63,9 +63,6 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     previous = _install_signal_handlers()
     try:
-        from .parallel import threads_from_environment
-
-        threads_from_environment()  # a bad PSK_VERIFY_THREADS is exit 2 before any work
         if args.command == "run":
             return _run(args)
         if args.command == "scene":
@@ -107,6 +104,9 @@ def _restore_signal_handlers(previous: dict) -> None:
 
 
 def _run(args) -> int:
+    from .parallel import threads_from_environment
+
+    threads_from_environment()  # a bad PSK_VERIFY_THREADS is exit 2 before any work
     from .case import load_case
     from .outputs import write_outputs
     from .progress import NullProgress, Progress
@@ -131,6 +131,9 @@ def _run(args) -> int:
 
 
 def _scene(args) -> int:
+    from .parallel import threads_from_environment
+
+    threads_from_environment()  # a bad PSK_VERIFY_THREADS is exit 2 before any work
     from .bodies import MachineArrays
     from .case import load_case
     from .scene import export_scene, write_scene

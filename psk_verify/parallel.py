@@ -13,7 +13,7 @@ import os
 from concurrent.futures import ThreadPoolExecutor
 from typing import Callable
 
-__all__ = ["default_threads", "for_blocks", "threads_from_environment", "MAX_THREADS"]
+__all__ = ["default_threads", "for_blocks"]
 
 _POOL: ThreadPoolExecutor | None = None
 _POOL_SIZE = 0
