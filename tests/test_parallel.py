@@ -32,8 +32,14 @@ def test_an_error_in_a_block_is_raised():
 def test_threads_from_the_environment(monkeypatch):
     monkeypatch.setenv("PSK_VERIFY_THREADS", "3")
     assert default_threads() == 3
-    monkeypatch.setenv("PSK_VERIFY_THREADS", "zero")
+    monkeypatch.setenv("PSK_VERIFY_THREADS", "")
     assert default_threads() >= 1
+    from psk_verify.errors import InputError
+
+    for bad in ("zero", "0", "-1", "257", "100000"):  # refused, never a silent default (issue 18)
+        monkeypatch.setenv("PSK_VERIFY_THREADS", bad)
+        with pytest.raises(InputError, match="PSK_VERIFY_THREADS"):
+            default_threads()
 
 
 def _child_sum(n):
