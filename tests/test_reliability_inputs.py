@@ -888,3 +888,40 @@ def test_thread_variable_at_its_limit_gives_the_same_outputs(tmp_path):
         assert res.code == 0, res
         outs.append((tmp_path / f"o{v}" / "program.csv").read_bytes())
     assert outs[0] == outs[1]
+
+
+@given(magnitudes(signed=False), st.sampled_from(["mm", "cm", "m", "in"]), st.sampled_from(["stl", "obj", "ply"]))
+@IMPLIED
+def test_mesh_scale_any_magnitude(scale, units, fmt):
+    """A closed box mesh scaled by 10^-300..10^308 (and subnormal, 0, inf), in any unit:
+    either a watertight mesh whose vertices, in mm, are finite and within the limit and
+    equal the file's times the unit (independent product), or one line naming the key."""
+    from psk_verify.errors import InputError
+    from psk_verify.meshes import MAX_MESH_COORD_MM, UNITS_TO_MM, load_mesh
+
+    m = _box_mesh()
+    with np.errstate(over="ignore", invalid="ignore"):
+        V = m.vertices * scale
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / f"m.{fmt}"
+        import trimesh
+
+        import warnings
+
+        with warnings.catch_warnings(), np.errstate(all="ignore"):  # the writer's own overflow (float32 files)
+            warnings.simplefilter("ignore", RuntimeWarning)
+            trimesh.Trimesh(V, m.faces, process=False).export(path)
+
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            try:
+                got = load_mesh(path.name, units=units, file="case.toml", key="machine.table.fixture_mesh", case_dir=tmp)
+            except InputError as exc:
+                msg = str(exc)
+                assert "\n" not in msg and msg.startswith("case.toml: machine.table.fixture_mesh") and len(msg) < 300, msg
+                got = None
+        assert not [w for w in caught if issubclass(w.category, RuntimeWarning)], [str(w.message) for w in caught]
+    if got is not None:
+        assert np.all(np.isfinite(got.vertices)) and np.max(np.abs(got.vertices)) <= MAX_MESH_COORD_MM
+        want = np.unique(np.round(np.abs(m.vertices * scale * UNITS_TO_MM[units]), 9))
+        assert np.allclose(np.unique(np.round(np.abs(np.asarray(got.vertices)), 9)), want, rtol=1e-6, atol=1e-6)
