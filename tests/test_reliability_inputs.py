@@ -137,7 +137,8 @@ def test_base_case_passes_cleanly():
 # case-file mutations
 # --------------------------------------------------------------------------------------
 NON_FINITE = st.sampled_from([float("nan"), float("inf"), -float("inf")])
-EXTREME = st.sampled_from([10**400, -(10**30), 0, -0.0, 1e-300, -1e-300, 1e-9, 1e308, -1e308, 1.7976931348623157e308, 2**63 - 1, -(2**63), 1e15, -1e15, 1e6, -1e6])
+EXTREME = st.sampled_from([10**400, -(10**30), 0, -0.0, 1e-300, -1e-300, 1e-9, 1e308, -1e308, 1.7976931348623157e308, 2**63 - 1, -(2**63), 1e15, -1e15, 1e6, -1e6,
+                           5e-324, -5e-324, 1e-310, 2.2250738585072014e-308, 1e-7, 1e-6, 1e7, 1.0000001e7])
 WRONG_TYPE = st.sampled_from(["text", "", True, [], [[]], {"a": 1}, [True, False], ["1", "2"]])
 
 
@@ -925,3 +926,21 @@ def test_mesh_scale_any_magnitude(scale, units, fmt):
         assert np.all(np.isfinite(got.vertices)) and np.max(np.abs(got.vertices)) <= MAX_MESH_COORD_MM
         want = np.unique(np.round(np.abs(m.vertices * scale * UNITS_TO_MM[units]), 9))
         assert np.allclose(np.unique(np.round(np.abs(np.asarray(got.vertices)), 9)), want, rtol=1e-6, atol=1e-6)
+
+
+@pytest.mark.slow
+@given(st.sampled_from([("machine", "spindle", "diameter"), ("machine", "platform", "plate_radius"), ("machine", "base", "plate_thickness"),
+                        ("machine", "table", "slab_size")]), st.floats(1e-6, 1e7))
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow], print_blob=True)
+def test_slow_body_sizes_never_crash_the_collision_library(path, value):
+    """In a real process with the scene on: a body of any accepted size gives a verdict (FCL
+    segfaulted, exit 139, on a 1e6 mm spindle), a larger one exit 2 naming the key."""
+    data = copy.deepcopy(BASE)
+    set_path(data, path, [value, 800.0, 50.0] if path[-1] == "slab_size" else value)
+    with tempfile.TemporaryDirectory() as tmp:
+        case = write_case(Path(tmp), data, rows=ROWS)
+        res = run_subprocess(["run", str(case), "--out", str(Path(tmp) / "o"), "--quiet"], checks="scene", timeout=600)
+    assert res.code in (0, 1, 2), res
+    assert "Traceback" not in res.stderr
+    if res.code == 2:
+        assert len(res.stderr.splitlines()) == 1 and str(case) in res.stderr, res.stderr
