@@ -36,7 +36,7 @@ MAX_MESH_BYTES = 256 << 20
 scene's distance queries grow with the triangles (LIBRARY-NOTES), far past any
 useful collision mesh."""
 MAX_MESH_COORD_MM = 1.0e5
-"""Every mesh vertex, in mm after unit scaling, lies within this of the origin of its
+"""Every mesh vertex coordinate, in mm after unit scaling, is within +-this in its
 frame: the scene's largest body size (``bodies.MAX_BODY_MM``) plus room to place it."""
 
 UNITS_TO_MM = {"mm": 1.0, "cm": 10.0, "m": 1000.0, "in": 25.4}
@@ -201,7 +201,7 @@ def load_mesh(
         V = V * UNITS_TO_MM[units]
     big = float(np.max(np.abs(V))) if np.all(np.isfinite(V)) else math.inf
     if not big <= MAX_MESH_COORD_MM:
-        raise InputError(file, key, f"mesh {_shown(name)}: a vertex lies {big:.3g} mm from the origin (in mm, scaled from {units}), "
+        raise InputError(file, key, f"mesh {_shown(name)}: a vertex coordinate reaches {big:.3g} mm (scaled from {units}), "
                                     f"more than the {MAX_MESH_COORD_MM:g} mm a body may reach")
     mesh = trimesh.Trimesh(V, F.astype(np.int64), process=True)  # merge duplicate vertices only
     ext = mesh.extents

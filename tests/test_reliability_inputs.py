@@ -806,10 +806,10 @@ def test_bad_meshes_are_one_line_exit_2(tmp_path, kind):
         name, want = "m.ply", "face index"
     elif kind == "obj_overflow_m":
         _box_mesh(1e306).export(tmp_path / "m.obj")
-        name, units, want = "m.obj", "m", "from the origin"
+        name, units, want = "m.obj", "m", "vertex coordinate reaches"
     elif kind == "stl_1e12":
         _box_mesh(1e12 / 20.0).export(tmp_path / "m.stl")
-        want = "from the origin"
+        want = "vertex coordinate reaches"
     elif kind == "gltf_fifo_buffer":
         _box_mesh().export(tmp_path / "m.gltf")
         import json
