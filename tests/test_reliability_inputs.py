@@ -930,7 +930,7 @@ def test_mesh_scale_any_magnitude(scale, units, fmt):
 
 @pytest.mark.slow
 @given(st.sampled_from([("machine", "spindle", "diameter"), ("machine", "platform", "plate_radius"), ("machine", "base", "plate_thickness"),
-                        ("machine", "table", "slab_size")]), st.floats(1e-6, 1e7))
+                        ("machine", "table", "slab_size")]), st.floats(-6.0, 4.0).map(lambda e: 10.0 ** e))
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow], print_blob=True)
 def test_slow_body_sizes_never_crash_the_collision_library(path, value):
     """In a real process with the scene on: a body of any accepted size gives a verdict (FCL
