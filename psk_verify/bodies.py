@@ -300,20 +300,25 @@ _BODY_KEYS = {
 }
 
 
-def check_body_sizes(pieces, legs, file: str) -> None:
+def check_body_sizes(pieces, legs, file: str, given: set[str] | frozenset = frozenset()) -> None:
     """Refuse primitive bodies beyond :data:`MAX_BODY_RADIUS_MM` / :data:`MAX_BODY_MM`,
-    naming the key that sizes the body (``tool`` for the tool's pieces)."""
+    naming the key that sizes the body (``tool`` for the tool's pieces); ``given``: the
+    keys the case set, so that a size that came from a default says so."""
     items = [("leg", "cylinder", (legs.radius, legs.stage_length))]
     items += [(p.body, p.kind, tuple(float(d) for d in p.dims)) for p in pieces if p.kind != "mesh"]
+
+    def note(key):
+        return "" if key in given or key == "tool" else " (its default, derived from other keys)"
+
     for body, kind, dims in items:
         radius_key, size_key = _BODY_KEYS.get(body, ("tool", "tool"))
         if kind == "cylinder" and not dims[0] <= MAX_BODY_RADIUS_MM:
-            raise InputError(file, radius_key, f"the {body} body is a cylinder of radius {dims[0]:.6g} mm, over the "
+            raise InputError(file, radius_key, f"the {body} body is a cylinder of radius {dims[0]:.6g} mm{note(radius_key)}, over the "
                              f"{MAX_BODY_RADIUS_MM:g} mm the collision library handles reliably")
         size = max(dims[1:] if kind == "cylinder" else dims)
         if not size <= MAX_BODY_MM:
             raise InputError(file, size_key,
-                             f"the {body} body ({kind}) has a dimension of {size:.6g} mm, over the {MAX_BODY_MM:g} mm "
+                             f"the {body} body ({kind}) has a dimension of {size:.6g} mm{note(size_key)}, over the {MAX_BODY_MM:g} mm "
                              "the collision library handles reliably")
 
 
@@ -492,7 +497,7 @@ def scene_geometry_from_case(
     sxy = tab.array("slab_center_xy", (2,), centre_xy, unit="mm")
     pieces.append(Piece("table", "box", "table", tuple(ssize), np.eye(3), np.r_[sxy, f_lo[2] - 0.5 * ssize[2]]))
 
-    check_body_sizes(pieces, legs, root.doc.file)
+    check_body_sizes(pieces, legs, root.doc.file, set(root.doc.used))
     return SceneGeometry(legs=legs, pieces=tuple(pieces), clearance=float(clearance), stock_allowance=allowance,
                          part_surface=surface, ball_radius=R)
 
