@@ -17,8 +17,8 @@ import numpy as np
 from .casefile import CaseDocument, Section
 from .errors import InputError
 from .hexapod import Machine, MachineError, build_machine, joints_on_circle
-from .table import Table
-from .tolerances import Tolerances, tolerances_from_case
+from .table import MAX_LATTICE_STEPS, Table
+from .tolerances import MAX_ZMAP_NODES, Tolerances, tolerances_from_case
 from .tool import Tool, tool_from_case
 
 __all__ = ["Case", "StockSpec", "load_case", "INTERPOLATIONS", "PLANNERS"]
@@ -114,6 +114,10 @@ def load_case(path: str | Path) -> Case:
         if not lo < hi:
             raise ts.error("travel", f"expected [min, max] with min < max for axis {ax}, got [{lo:g}, {hi:g}]")
     inc = ts.array("increment", (3,), np.array([1.0, 1.0, 1.0]), unit="mm", positive=True)
+    for ax, (lo, hi), dd in zip("xyz", travel, inc):
+        if not (hi - lo) / dd <= MAX_LATTICE_STEPS:  # the planner's work grows with it
+            raise ts.error("increment", f"axis {ax}: the travel [{lo:g}, {hi:g}] holds {(hi - lo) / dd:.3g} increments of {dd:g} mm, "
+                                        f"more than the {MAX_LATTICE_STEPS:,} the table planner searches: use a larger increment")
     planner = ts.string("planner", "nearest", choices=PLANNERS)
     table = Table(travel, inc, planner)
 
@@ -139,11 +143,14 @@ def load_case(path: str | Path) -> Case:
     raster = None
     if ps.has("file"):
         rel = ps.string("file")
+        if not rel.strip() or "\x00" in rel:
+            raise ps.error("file", f"expected a CL file name (relative to the case file), got {rel[:60]!r}")
         cl_file = (path.parent / rel).resolve()
     else:
         raster = raster_spec_from_case(ps)
 
     tol = tolerances_from_case(root.table("tolerance"))
+    _check_cut_resolution(root.table("tolerance"), tol, tool, surface, stock)
     expect = _expect(root)
     case = Case(
         name=name,
@@ -169,6 +176,28 @@ def load_case(path: str | Path) -> Case:
     unknown = tuple(doc.unused_keys())
     warnings = tuple(f"{doc.file}: unknown key {k} (ignored)" for k in unknown)
     return replace(case, warnings=warnings, unknown_keys=unknown)
+
+
+def _check_cut_resolution(sec: Section, tol: Tolerances, tool: Tool, surface, stock: StockSpec) -> None:
+    """The cut's resolutions against the numbers they imply: ``chord_mm`` and
+    ``zmap_grid_mm`` at most the ball radius, and the z-map over the stock's plan
+    footprint (the maps are clipped to it) at most ``MAX_ZMAP_NODES`` nodes."""
+    R = float(tool.radius)
+    for key in ("chord_mm", "zmap_grid_mm"):
+        v = getattr(tol, key)
+        if not v <= R:
+            raise sec.error(key, f"expected at most the ball radius {R:g} mm, got {v:g}")
+    if stock.box is not None:
+        lo, hi = np.asarray(stock.box, float)[:, :2]
+    else:
+        b = np.asarray(surface.bounds(), float).reshape(2, 3)
+        a = float(stock.allowance or 0.0)
+        lo, hi = b[0, :2] - a, b[1, :2] + a
+    g = tol.zmap_grid_mm
+    nodes = float(np.prod(np.floor((hi - lo) / g) + 2.0))
+    if not nodes <= MAX_ZMAP_NODES:
+        raise sec.error("zmap_grid_mm", f"a {g:g} mm z-map over the stock's {hi[0] - lo[0]:g} x {hi[1] - lo[1]:g} mm footprint has "
+                                        f"{nodes:.3g} nodes, more than {MAX_ZMAP_NODES:,} (memory): use a coarser grid")
 
 
 def _expect(root: Section) -> dict:

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
-__all__ = ["Tolerances", "DEFAULT_TOLERANCES", "tolerances_from_case", "CASE_KEYS"]
+__all__ = ["Tolerances", "DEFAULT_TOLERANCES", "tolerances_from_case", "CASE_KEYS", "MIN_CHORD_MM", "MAX_ZMAP_NODES"]
 
 
 @dataclass(frozen=True)
@@ -98,6 +98,16 @@ class Tolerances:
     """Every length read from a case or CL file must satisfy ``|x| <= max_abs_mm``
     (10 km): far beyond any machine, and small enough that squared lengths and
     their differences keep the precision the checks need (no overflow to inf)."""
+    min_length_mm: float = 1.0e-6
+    """A size read from a case (a key that must be positive or >= 0, in mm) is 0 or at
+    least this (a nanometre, below any machine's resolution): its square (1e-12) and
+    its ratio to ``max_abs_mm`` (1e13, under 1/eps = 4.5e15) keep the checks finite
+    and meaningful. 1e-300 mm semi-axes divided by zero (issue 18)."""
+    max_abs_deg: float = 360.0
+    """Every angle read from a case satisfies ``|angle| <= max_abs_deg``."""
+    min_angle_deg: float = 1.0e-6
+    """A positive angle (cones, ``max_surface_tilt_deg``) is at least this: ``tan^2`` of
+    1e-300 deg is 0 and the tilt region's axes divided by it (issue 18)."""
     rank_rcond: float = 1.0e-12
     """Reciprocal condition below this is reported as rank deficient."""
     gouge_resolution_mm: float = 1.0e-4
@@ -109,6 +119,19 @@ class Tolerances:
 
 DEFAULT_TOLERANCES = Tolerances()
 
+
+MIN_CHORD_MM = 0.002
+"""Smallest ``chord_mm`` a case may set. The cut's sphere and ring facets grow as
+``1/sqrt(chord_mm)``; the cap case's cut took 27 s at 0.02, 56 s at 0.005, 72 s and
+480 MB at 0.002 (2 cores, load ~3), and did not finish in 120 s at 1e-9 (issue 18).
+Its upper limit is the tool radius (``case.load_case``): a budget larger than the
+ball means nothing, and ``acos(1 - chord/R)`` has no value beyond 2R."""
+MAX_ZMAP_NODES = 60_000_000
+"""Most nodes the z-map may have over the stock's plan footprint (``footprint area /
+zmap_grid_mm^2``): the cap case's cut peaked at 0.35 GB and 46 s with a 0.02 mm grid
+(12.7 M nodes) and 1.0 GB and 113 s with 0.01 mm (51 M, inside the limit); 1e-6 mm asked for 7 PiB
+(issue 18). A finer grid is refused naming ``tolerance.zmap_grid_mm``; its upper
+limit is the tool radius (a coarser grid cannot see the ball's scallops)."""
 
 CASE_KEYS = ("gouge_mm", "excess_mm", "scallop_mm", "chord_mm", "zmap_grid_mm", "contact_mm", "region_margin_mm")
 """The ``[tolerance]`` keys (mm, each > 0) a case may set, named as the fields; plus ``max_condition`` (>= 1)."""
@@ -125,6 +148,9 @@ def tolerances_from_case(sec) -> Tolerances:
     for key in CASE_KEYS:
         v = sec.number(key, None, positive=True, unit="mm")
         if v is not None:
+            if key == "chord_mm" and v < MIN_CHORD_MM:
+                raise sec.error(key, f"expected a chord error budget of at least {MIN_CHORD_MM:g} mm, got {v:g} "
+                                     "(the cut's facets grow as 1/sqrt(chord_mm): 1e-9 ran for minutes)")
             kw[key] = v
     mc = sec.number("max_condition", None, minimum=1.0)
     if mc is not None:

@@ -24,6 +24,7 @@ tilt about n.
 """
 from __future__ import annotations
 
+import io
 import itertools
 import math
 import os
@@ -46,6 +47,7 @@ __all__ = [
     "paper_binormal",
     "tool_axis",
     "raster",
+    "MAX_RASTER_STEPS",
     "read_cl_file",
     "write_cl_file",
     "CL_HEADER",
@@ -313,6 +315,12 @@ class _Arc:
         return s
 
 
+MAX_RASTER_STEPS = 1_000_000
+"""Most points a raster may have: the scale the pipeline is tested at
+(``test_million_steps``). A ``stepover`` or ``spacing`` implying more is refused
+before the points are generated, naming the key."""
+
+
 def raster(surface, spec: RasterSpec, tool_radius: float) -> Toolpath:
     """Parallel, equally spaced planar passes over the surface (paper section 6).
 
@@ -350,18 +358,39 @@ def raster(surface, spec: RasterSpec, tool_radius: float) -> Toolpath:
     if cross is None:
         raise fail("the raster region (region_box, max_surface_tilt_deg) contains no point of the surface")
     lo, hi = cross
-    npass = int(math.floor((hi - lo) / spec.stepover + 1e-9)) + 1
-    levels = 0.5 * (lo + hi) + (np.arange(npass) - 0.5 * (npass - 1)) * spec.stepover
 
-    cc_l, n_l, tt_l, pi_l = [], [], [], []
-    k = 0
+    def too_many(key, count):
+        msg = (f"the raster would have {'' if key == 'stepover' else 'over '}{count:.3g} {'passes' if key == 'stepover' else 'points'} "
+               f"(stepover = {spec.stepover:g} mm, spacing = {spec.spacing:g} mm), more than the "
+               f"{MAX_RASTER_STEPS:,} steps a program may have: use a larger {key}")
+        if spec.case_file is not None:
+            return InputError(spec.case_file, f"toolpath.{key}", msg)
+        return ValueError(msg)
+
+    # the work the spec implies is counted before anything is allocated (a stepover of
+    # 1e-9 mm asked for 350 GiB, one of 5e-324 overflowed int(): issue 18)
+    passes = (hi - lo) / spec.stepover
+    if not passes < MAX_RASTER_STEPS:
+        raise too_many("stepover", passes)
+    npass = int(math.floor(passes + 1e-9)) + 1
+    levels = 0.5 * (lo + hi) + (np.arange(npass) - 0.5 * (npass - 1)) * spec.stepover
+    arcs = []
+    total = 0.0
     for level in levels:
         iv = surface.section_interval(fa, float(level), tilt, box)
         if iv is None:
             continue
         s0, s1 = iv
-        if s1 > s0:
-            arc = _Arc(surface, fa, float(level), s0, s1)
+        arc = _Arc(surface, fa, float(level), s0, s1) if s1 > s0 else None
+        total += 1.0 + (0.0 if arc is None else math.ceil(arc.length / spec.spacing))
+        if not total <= MAX_RASTER_STEPS:
+            raise too_many("spacing", total)
+        arcs.append((level, s0, s1, arc))
+
+    cc_l, n_l, tt_l, pi_l = [], [], [], []
+    k = 0
+    for level, s0, s1, arc in arcs:
+        if arc is not None:
             m = max(1, int(math.ceil(arc.length / spec.spacing)))
             s = arc.invert(np.linspace(0.0, arc.length, m + 1))
             s[0], s[-1] = s0, s1
@@ -477,13 +506,19 @@ def _scan(path, file, tol):
     """Chunked reading that names the first bad line: each chunk of 65,536 lines is
     parsed fast, and only a chunk that fails is read line by line."""
     out = []
-    with open(path, "r", encoding="utf-8-sig", newline="") as fh:
+    with open(path, "rb") as fh:
         fh.readline()  # the header, already checked
         lineno = 1  # lines consumed so far
         while True:
-            lines = list(itertools.islice(fh, _CHUNK_LINES))
-            if not lines:
+            raw = list(itertools.islice(fh, _CHUNK_LINES))
+            if not raw:
                 break
+            lines = []
+            for k, b in enumerate(raw):  # decoded line by line, so that a bad byte is named by its line
+                try:
+                    lines.append(b.decode("utf-8"))
+                except UnicodeDecodeError as exc:
+                    raise InputError(file, f"line {lineno + 1 + k}", f"not UTF-8 text (byte 0x{b[exc.start]:02x} at column {exc.start + 1})") from None
             arr = _parse_chunk(lines, tol)
             if arr is None:
                 rows = [_check_row(line.rstrip("\r\n").split(","), file, lineno + 1 + k, tol)
@@ -492,6 +527,11 @@ def _scan(path, file, tol):
             out.append(arr)
             lineno += len(lines)
     return np.concatenate(out) if out else np.zeros((0, 6))
+
+
+def _printable(name: str) -> str:
+    """A file name as shown in a message: control characters escaped, so the error stays one line."""
+    return name.encode("unicode_escape").decode("ascii") if not name.isprintable() else name
 
 
 def read_cl_file(path) -> Toolpath:
@@ -510,16 +550,20 @@ def read_cl_file(path) -> Toolpath:
     """
     file = str(path)
     tol = DEFAULT_TOLERANCES.unit_axis
+    if "\x00" in file:
+        raise InputError(_printable(file), None, "a file name cannot contain a NUL byte")
     try:
         if not stat.S_ISREG(os.stat(path).st_mode):  # /dev/zero or a FIFO would never end
             raise InputError(file, None, "not a regular file")
-        fh = open(path, "r", encoding="utf-8-sig", newline="")
+        fh = open(path, "rb")
     except OSError as exc:
         raise InputError(file, None, f"cannot read file ({exc.strerror or exc})") from None
     try:
         with fh:
+            # the header is decoded alone: a text reader decodes 8 KB at a time, and a bad
+            # byte on line 6 was reported on line 1 (issue 18)
             try:
-                header = fh.readline(4096)
+                header = fh.readline(4096).decode("utf-8-sig")
             except UnicodeDecodeError:
                 raise InputError(file, "line 1", "not UTF-8 text") from None
             if not header.strip():
@@ -530,7 +574,8 @@ def read_cl_file(path) -> Toolpath:
             try:
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore", UserWarning)  # "input contained no data"
-                    data = np.loadtxt(fh, delimiter=",", comments=None, dtype=float, ndmin=2)
+                    data = np.loadtxt(io.TextIOWrapper(fh, encoding="utf-8", newline=""), delimiter=",",
+                                      comments=None, dtype=float, ndmin=2)
                 fast_ok = data.shape[1] == 6 if data.size else True
             except (ValueError, UnicodeDecodeError):
                 data, fast_ok = None, False
@@ -547,8 +592,8 @@ def read_cl_file(path) -> Toolpath:
     # slow path: name the first bad line
     try:
         rows = _scan(path, file, tol)
-    except UnicodeDecodeError:
-        raise InputError(file, None, "not UTF-8 text") from None
+    except OSError as exc:
+        raise InputError(file, None, f"cannot read file ({exc.strerror or exc})") from None
     if len(rows) == 0:
         raise InputError(file, "line 2", "expected at least one row x,y,z,i,j,k after the header, got none")
     return _cl_toolpath(rows, file)
