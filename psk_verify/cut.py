@@ -55,6 +55,7 @@ from .zmap import RangeMax, ZMap, body_surface_points, dilated_max, posed_points
 
 __all__ = [
     "Stock",
+    "cut_region",
     "sphere_polytope",
     "ball_path",
     "merge_straight_runs",
@@ -105,16 +106,62 @@ def _to_manifold(mesh) -> m3d.Manifold:
     return out
 
 
-def stock_manifold(stock: Stock, surface, chord_mm: float) -> m3d.Manifold:
-    """The stock as a Manifold (ids: the stock keeps its own ``original_id``)."""
+def _box_manifold(lo, hi) -> m3d.Manifold:
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    return m3d.Manifold.cube(list(hi - lo)).translate(list(lo))
+
+
+def stock_manifold(stock: Stock, surface, chord_mm: float, region=None) -> m3d.Manifold:
+    """The stock as a Manifold (ids: the stock keeps its own ``original_id``).
+
+    ``region`` (optional ``(lo (3,), hi (3,))`` in P): build only the stock's part inside
+    that box, for a cut whose removal stays inside it (:func:`cut_region`): the rest of the
+    part costs work but changes no number of the cut. Allowance stock: the Minkowski
+    sum ``S (+) B`` of the design solid ``S`` with the allowance polytope ``B`` (inside the
+    ball of radius ``a``) is taken of ``S`` clipped to the region grown by ``a`` plus a
+    margin, then clipped to the region: a point ``p`` of the region is ``s + b`` with
+    ``|b| <= a``, so its ``s`` lies in the grown box, and ``((S ^ grown) (+) B) ^ region
+    = (S (+) B) ^ region`` exactly (test_cut.py checks it against the whole-part sum).
+    The cost is then proportional to the design triangles near the path, not to the
+    part's (cap case: 0.33 s -> 0.02 s CPU, docs/decisions.md).
+    """
     if stock.box is not None:
         lo, hi = np.asarray(stock.box, float)
-        return m3d.Manifold.cube(list(hi - lo)).translate(list(lo)).as_original()
+        if region is not None:
+            lo, hi = np.maximum(lo, region[0]), np.minimum(hi, region[1])
+            if np.any(hi <= lo):
+                return m3d.Manifold().as_original()
+        return _box_manifold(lo, hi).as_original()
     solid = _to_manifold(surface.solid_mesh(chord_mm))
-    if not stock.allowance:
-        return solid.as_original()
-    pts, _, _ = sphere_polytope(stock.allowance, max(chord_mm, 0.02 * stock.allowance))
-    return solid.minkowski_sum(convex_hull(pts)).as_original()
+    a = float(stock.allowance or 0.0)
+    if region is not None:
+        grow = a + max(1.0, a)  # the margin keeps the clip faces' sums strictly outside the region
+        solid = solid ^ _box_manifold(np.asarray(region[0], float) - grow, np.asarray(region[1], float) + grow)
+    if a:
+        pts, _, _ = sphere_polytope(a, max(chord_mm, 0.02 * a))
+        solid = solid.minkowski_sum(convex_hull(pts))
+    if region is not None:
+        solid = solid ^ _box_manifold(region[0], region[1])
+    return solid.as_original()
+
+
+def cut_region(path_pts: np.ndarray, tool: Tool, surface, stock: Stock, margin: float = 1.0):
+    """A box ``(lo, hi)`` in P holding everything the cut can remove: the ball path's plan
+    extent widened by the flutes' reach ``R + flute_length`` (the fluted cylinder about an
+    axis at any tilt) plus ``margin``, over the whole height of the stock. The tubes (the
+    ball, ``R`` around the path) and the flute hulls (hulls of the fluted cylinder at two
+    poses) lie inside it, so the stock outside it is never touched."""
+    reach = float(tool.radius) + float(tool.flute_length) + float(margin)
+    lo = np.r_[path_pts[:, :2].min(axis=0) - reach, -np.inf]
+    hi = np.r_[path_pts[:, :2].max(axis=0) + reach, np.inf]
+    if stock.box is not None:
+        zb = np.asarray(stock.box, float)[:, 2]
+    else:
+        sb = np.asarray(surface.bounds(), float).reshape(2, 3)[:, 2]
+        a = float(stock.allowance or 0.0)
+        zb = np.array([sb[0] - a, sb[1] + a])
+    lo[2], hi[2] = zb[0] - 1.0 - margin, zb[1] + 1.0 + margin
+    return lo, hi
 
 
 def stock_top(stock: Stock, surface, X: np.ndarray, Y: np.ndarray) -> np.ndarray:
@@ -1473,7 +1520,7 @@ def simulate_cut(motion, surface, tool: Tool, stock: Stock, tolerances: Toleranc
         # 6. the manifold: collect the unions, one subtraction, deviation of the tool-made faces
         report("manifold", 0.7)
         t = time.perf_counter()
-        stock_m = stock_manifold(stock, surface, tol.chord_mm)
+        stock_m = stock_manifold(stock, surface, tol.chord_mm, region=cut_region(path_pts, tool, surface, stock))
         mc = finish_manifold_cut(stock_m, job)
         timings["manifold_finish"] = time.perf_counter() - t
     except BaseException:
