@@ -2,9 +2,22 @@
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 import pytest
+import scipy.linalg  # noqa: F401  (loads scipy's BLAS, so that the limit below reaches it too)
+from threadpoolctl import threadpool_limits
+
+# One BLAS thread in the test processes (and, through the environment, in the CLI processes
+# they start; a test that sets the variables itself still does). The suite runs on 2 loaded
+# cores, where OpenBLAS's second thread spins instead of working: the flute tests of
+# test_sweep.py took 4.6 s CPU with 2 BLAS threads and 1.1 s with one (docs/decisions.md).
+# The library's own parallelism (psk_verify.parallel) is unchanged, and
+# test_reliability_outputs.py checks that BLAS thread counts do not change the bytes.
+threadpool_limits(limits=1, user_api="blas")
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
 from psk_verify.hexapod import build_machine, joints_on_circle
 

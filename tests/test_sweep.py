@@ -162,6 +162,19 @@ def test_tubes_and_capsules_cut_the_same_part_within_their_chord_errors():
     assert tube.manifold.status() == m3d.Error.NoError and tube.manifold.genus() == 0
 
 
+def _in_hull(X, equations, block=16):
+    """``np.all(X @ eq[:, :3].T + eq[:, 3] <= 0, axis=1)``, the facets taken a block at a time
+    on the points still inside: the same mask, without testing every facet on the (many)
+    box samples an early facet already rejects."""
+    keep = np.arange(len(X))
+    for a in range(0, len(equations), block):
+        e = equations[a:a + block]
+        keep = keep[np.all(X[keep] @ e[:, :3].T + e[:, 3] <= 0, axis=1)]
+    mask = np.zeros(len(X), bool)
+    mask[keep] = True
+    return mask
+
+
 def flute_items_hold_the_stock(c0, c1, a0, a1, stock_map, in_stock, rng, z_cap) -> tuple[int, int]:
     """Plan the flute hulls over ``stock_map`` and check them against dense samples of each move's
     full hull: a sample in the stock (``in_stock(X)``) must lie in the move's cut hull, and a move
@@ -187,7 +200,7 @@ def flute_items_hold_the_stock(c0, c1, a0, a1, stock_map, in_stock, rng, z_cap) 
         if hi[2] <= lo[2]:
             continue
         X = lo + (hi - lo) * rng.random((25000, 3))
-        X = X[np.all(X @ hf.equations[:, :3].T + hf.equations[:, 3] <= 0, axis=1)]
+        X = X[_in_hull(X, hf.equations)]
         X = X[in_stock(X)]
         if not len(X):
             continue
