@@ -379,6 +379,30 @@ def test_round_trip_is_exact(tmp_path, paper_path):
     assert p.read_text().splitlines()[0] == "x,y,z,i,j,k"
 
 
+@pytest.mark.parametrize("n", [2000, 2499, 2999])  # the bad line n + 2: first of the 3rd chunk, inside it, its last
+def test_late_error_located_across_chunks(tmp_path, monkeypatch, n):
+    """What the million-row test checks (exact round trip; a bad last line named by its
+    1-based number), with chunks of 1,000 lines instead of 65,536: the same chunked scan
+    crosses chunk boundaries at 1/400 of the work (the million rows: slow suite)."""
+    import psk_verify.toolpath as toolpath_mod
+
+    monkeypatch.setattr(toolpath_mod, "_CHUNK_LINES", 1000)
+    rng = np.random.default_rng(6)
+    axis = rng.normal(size=(n, 3))
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    tp = Toolpath(cl=rng.uniform(-50, 50, (n, 3)), axis=axis, pass_index=np.zeros(n, int))
+    p = tmp_path / "big.csv"
+    write_cl_file(p, tp)
+    back = read_cl_file(p)
+    assert len(back) == n and np.array_equal(back.cl, tp.cl) and np.array_equal(back.axis, tp.axis)
+    with open(p, "a") as fh:
+        fh.write("1,2,3,0,0,0.5\n")
+    with pytest.raises(InputError) as ei:
+        read_cl_file(p)
+    assert str(ei.value).startswith(f"{p}: line {n + 2}: ")
+
+
+@pytest.mark.slow  # 52 s on the loaded 2-core machine; the chunk logic: test_late_error_located_across_chunks
 def test_million_rows_fast_and_late_error_located(tmp_path):
     n = 1_000_000
     rng = np.random.default_rng(5)
