@@ -49,6 +49,19 @@ def setup(tmp_path_factory):
     return root, case, big
 
 
+@pytest.fixture(scope="module")
+def setup_writing(setup):
+    """As ``setup``, with a CL file for the runs killed while writing: those must first
+    compute the whole program, so 60,000 steps cost 12-17 s per test on the loaded
+    machine; 6,000 still give a writing phase of program.csv, summary and report that
+    the kill 0.05 s after the temporary folder appears falls into (the random-moment
+    kills of the slow suite keep the big file)."""
+    root, case, _ = setup
+    mid = root / "mid.csv"
+    _big_cl(mid, int(os.environ.get("PSK_ATOMIC_WRITE_STEPS", "6000")))
+    return root, case, mid
+
+
 def _start(case: Path, big: Path, out: Path) -> subprocess.Popen:
     env = dict(os.environ, PYTHONPATH=str(REPO))
     return subprocess.Popen([sys.executable, "-m", "psk_verify", "run", str(case), "--toolpath", str(big), "--out", str(out), "--quiet", "--checks", "scene"],
@@ -101,8 +114,8 @@ def _n(big: Path) -> int:
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
-def test_kill_during_writing_leaves_dir_as_before_or_complete(setup, sig):
-    root, case, big = setup
+def test_kill_during_writing_leaves_dir_as_before_or_complete(setup_writing, sig):
+    root, case, big = setup_writing
     out = root / f"result-w{int(sig)}"
     before = _previous_result(case, out)
     proc = _start(case, big, out)
@@ -145,10 +158,10 @@ def test_kill_at_random_moments(setup, k):
     _check_after_kill(out, before, proc, _n(big))
 
 
-def test_sigkill_leftovers_are_cleaned_by_the_next_run(setup):
+def test_sigkill_leftovers_are_cleaned_by_the_next_run(setup_writing):
     """SIGKILL cannot be caught: DIR stays as before (the move is one rename), the
     temporary folder is left, and the next run beside it removes it."""
-    root, case, big = setup
+    root, case, big = setup_writing
     out = root / "result-k"
     before = _previous_result(case, out)
     proc = _start(case, big, out)
