@@ -51,7 +51,7 @@ from .tool import Tool
 from .rotations import minimal_rotation_from_z
 from . import sweep
 from .parallel import for_blocks
-from .zmap import RangeMax, ZMap, body_surface_points, dilated_max, posed_points, zmap_sampling_error
+from .zmap import RangeMax, ZMap, body_surface_points, dilated_max, near_path_mask, posed_points, zmap_sampling_error
 
 __all__ = [
     "Stock",
@@ -1502,7 +1502,7 @@ def simulate_cut(motion, surface, tool: Tool, stock: Stock, tolerances: Toleranc
         # 4. z-map cut with the in-process body check, on the fine map over the ball's reach
         report("zmap", 0.3)
         t = time.perf_counter()
-        zm = _initial_zmap(stock, surface, path_pts, R + 4 * tol.zmap_grid_mm, tol.zmap_grid_mm)
+        zm = _initial_zmap(stock, surface, path_pts, R + 4 * tol.zmap_grid_mm, tol.zmap_grid_mm, fill=outer)
         z0 = zm.z.copy()
         timings["zmap_setup"] = time.perf_counter() - t
         t = time.perf_counter()
@@ -1568,8 +1568,16 @@ def simulate_cut(motion, surface, tool: Tool, stock: Stock, tolerances: Toleranc
     )
 
 
-def _initial_zmap(stock: Stock, surface, path_pts: np.ndarray, reach: float, grid: float) -> ZMap:
-    """A z-map over the path footprint widened by ``reach``, clipped to the stock."""
+def _initial_zmap(stock: Stock, surface, path_pts: np.ndarray, reach: float, grid: float,
+                  fill: ZMap | None = None) -> ZMap:
+    """A z-map over the path footprint widened by ``reach``, clipped to the stock.
+
+    ``fill`` (optional, a coarser map of the same initial stock): the exact stock top
+    is computed only at the nodes within ``reach`` of the path in plan
+    (:func:`~psk_verify.zmap.near_path_mask`: the cost follows the path, not its
+    bounding box); the other nodes take ``fill``'s value (its largest of the four
+    nodes around), what a point outside this map would be answered with anyway.
+    """
     lo = path_pts[:, :2].min(axis=0) - reach
     hi = path_pts[:, :2].max(axis=0) + reach
     if stock.box is not None:
@@ -1582,4 +1590,8 @@ def _initial_zmap(stock: Stock, surface, path_pts: np.ndarray, reach: float, gri
         hi = np.minimum(hi, sb[1, :2] + a)
     # align nodes to the grid origin so equal-spaced passes land on nodes
     lo = np.floor(lo / grid) * grid
-    return ZMap.over(lo, hi, grid, lambda X, Y: stock_top(stock, surface, X, Y))
+    top = lambda X, Y: stock_top(stock, surface, X, Y)  # noqa: E731
+    if fill is None:
+        return ZMap.over(lo, hi, grid, top)
+    return ZMap.over(lo, hi, grid, top, keep=lambda xs, ys: near_path_mask(xs, ys, path_pts[:, :2], reach),
+                     fill=fill.lookup_max)

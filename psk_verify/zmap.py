@@ -29,6 +29,7 @@ __all__ = [
     "zmap_sampling_error",
     "RangeMax",
     "dilated_max",
+    "near_path_mask",
 ]
 
 
@@ -125,22 +126,36 @@ class ZMap:
         self.ny, self.nx = self.z.shape
 
     @classmethod
-    def over(cls, lo_xy, hi_xy, grid: float, top, block_nodes: int = 100_000, threads: int | None = None) -> "ZMap":
+    def over(cls, lo_xy, hi_xy, grid: float, top, block_nodes: int = 100_000, threads: int | None = None,
+             keep=None, fill=None) -> "ZMap":
         """A grid covering ``lo_xy..hi_xy``; ``top(x, y) -> z`` gives the initial stock (node-wise).
 
         ``top`` is called on blocks of whole rows of about ``block_nodes`` nodes:
         an exact stock top (Newton on a signed distance) needs a dozen
         temporaries per node, 0.5 GB for the 1M nodes of a 4k-step path at once.
+        ``keep(xs, ys) -> (ny, nx) bool`` (optional): only those nodes get ``top``;
+        the others get ``fill(x, y)`` (1-D arrays; default ``-inf``), for maps whose
+        exact values matter only near a path (:func:`near_path_mask`).
         """
         nx = int(np.floor((hi_xy[0] - lo_xy[0]) / grid)) + 1
         ny = int(np.floor((hi_xy[1] - lo_xy[1]) / grid)) + 1
         x = lo_xy[0] + grid * np.arange(nx)
         y = lo_xy[1] + grid * np.arange(ny)
         z = np.empty((ny, nx))
+        mask = None if keep is None else np.asarray(keep(x, y), bool)
 
         def rows_of(a: int, b: int) -> None:
             X, Y = np.meshgrid(x, y[a:b])
-            z[a:b] = np.asarray(top(X, Y), float)
+            if mask is None:
+                z[a:b] = np.asarray(top(X, Y), float)
+                return
+            m = mask[a:b]
+            zb = np.empty(X.shape)
+            if m.any():
+                zb[m] = np.asarray(top(X[m], Y[m]), float)
+            if not m.all():
+                zb[~m] = -np.inf if fill is None else np.asarray(fill(X[~m], Y[~m]), float)
+            z[a:b] = zb
 
         # row blocks on both cores (``top`` is a pure function of the nodes: the map does not
         # depend on the blocking)
@@ -230,6 +245,50 @@ class ZMap:
                 v = np.where(ok, self.z[np.clip(j, 0, self.ny - 1), np.clip(i, 0, self.nx - 1)], -np.inf)
                 out = np.maximum(out, v)
         return out
+
+
+def near_path_mask(xs: np.ndarray, ys: np.ndarray, path_xy: np.ndarray, reach: float) -> np.ndarray:
+    """``(ny, nx)`` bool: the grid nodes within (at least) ``reach`` in plan of the polyline
+    ``path_xy`` (K, 2) -- a superset: every node within ``reach`` of a segment is True.
+
+    The segments are sampled at spacing ``s <= reach / 2`` and every node within
+    ``reach + s / 2`` of a sample is marked (a node within ``reach`` of a segment is
+    within ``reach + s / 2`` of its nearest sample), row by row as x-intervals, so the
+    work is the samples times the rows of a disc: proportional to the path's length,
+    not to its bounding box.
+    """
+    xs = np.asarray(xs, float)
+    ys = np.asarray(ys, float)
+    nx, ny = len(xs), len(ys)
+    mask = np.zeros((ny, nx), bool)
+    P = np.asarray(path_xy, float).reshape(-1, 2)
+    if not len(P) or nx == 0 or ny == 0:
+        return mask
+    s = 0.5 * float(reach) if reach > 0 else 1.0
+    seg = np.linalg.norm(np.diff(P, axis=0), axis=1)
+    k = np.maximum(1, np.ceil(seg / s)).astype(int)
+    seg_of = np.repeat(np.arange(len(seg)), k)
+    frac = (np.arange(len(seg_of)) - np.repeat(np.cumsum(k) - k, k)) / np.repeat(k, k)
+    samples = np.concatenate([P[seg_of] + frac[:, None] * (P[seg_of + 1] - P[seg_of]), P[-1:]])
+    r = float(reach) + 0.5 * s + 1e-9 * (1.0 + float(reach))  # the margin: rounding of the interval ends
+    x0, y0 = xs[0], ys[0]
+    g = (xs[-1] - x0) / (nx - 1) if nx > 1 else ((ys[-1] - y0) / (ny - 1) if ny > 1 else 1.0)
+    diff = np.zeros((ny, nx + 1), np.int32)
+    n_rows = int(np.ceil(r / g)) + 1
+    dj = np.arange(-n_rows, n_rows + 1)
+    for a in range(0, len(samples), 4096):  # bounded temporaries: 4096 samples x the disc's rows
+        c = samples[a:a + 4096]
+        j = np.round((c[:, 1] - y0) / g).astype(np.int64)[:, None] + dj[None, :]
+        dy = ys[np.clip(j, 0, ny - 1)] - c[:, 1:2]
+        half2 = r * r - dy * dy
+        ok = (j >= 0) & (j < ny) & (half2 >= 0)
+        half = np.sqrt(np.where(ok, half2, 0.0))
+        i0 = np.clip(np.ceil((c[:, :1] - half - x0) / g), 0, nx).astype(np.int64)
+        i1 = np.clip(np.floor((c[:, :1] + half - x0) / g) + 1, 0, nx).astype(np.int64)
+        ok &= i1 > i0
+        np.add.at(diff, (j[ok], i0[ok]), 1)
+        np.add.at(diff, (j[ok], i1[ok]), -1)
+    return np.cumsum(diff[:, :nx], axis=1) > 0
 
 
 def posed_points(points_tool: np.ndarray, cl: np.ndarray, axis: np.ndarray) -> np.ndarray:
