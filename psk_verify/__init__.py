@@ -38,9 +38,18 @@ Arrays
     step numbers are 0-based inside the code and in program.csv's ``step``, legs
     1-based in reason codes (``stroke:3``) and column names (``d3``).
 """
-from importlib.metadata import PackageNotFoundError, version as _version
 
-try:
-    __version__ = _version("psk-verify")
-except PackageNotFoundError:  # running from a source tree without install
-    __version__ = "0.0.0+local"
+
+def __getattr__(name: str):
+    """``__version__`` on first use (PEP 562): importlib.metadata costs ~60 ms at import,
+    paid by every ``--help`` and bad-input exit otherwise."""
+    if name == "__version__":
+        from importlib.metadata import PackageNotFoundError, version
+
+        try:
+            value = version("psk-verify")
+        except PackageNotFoundError:  # running from a source tree without install
+            value = "0.0.0+local"
+        globals()["__version__"] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

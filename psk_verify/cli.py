@@ -11,8 +11,6 @@ import math
 import sys
 from pathlib import Path
 
-import numpy as np
-
 from .errors import InputError
 
 __all__ = ["main"]
