@@ -159,7 +159,10 @@ def test_thread_and_core_count_do_not_change_the_bytes(tmp_path):
         env.update({v: threads for v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")})
         out = tmp_path / f"t{threads}{'-pinned' if pin else ''}"
         pre = (lambda: os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})) if pin else None
-        p = subprocess.run([sys.executable, "-m", "psk_verify", "run", str(CAP), "--out", str(out), "--quiet"], env=env, capture_output=True, text=True, preexec_fn=pre, timeout=600)
+        # the bytes compared are program.csv and summary.json: the report and the STL are not written
+        p = subprocess.run([sys.executable, "-m", "psk_verify", "run", str(CAP), "--out", str(out), "--quiet",
+                            "--format", "csv", "--format", "json"], env=env, capture_output=True, text=True,
+                           preexec_fn=pre, timeout=600)
         assert p.returncode == 0, p.stderr
         outs.append(out)
     for other in outs[1:]:
