@@ -51,7 +51,8 @@ from .tool import Tool
 from .rotations import minimal_rotation_from_z
 from . import sweep
 from .parallel import for_blocks
-from .zmap import RangeMax, ZMap, body_surface_points, dilated_max, near_path_mask, posed_points, zmap_sampling_error
+from .zmap import RangeMax, ZMap, body_surface_points, dilated_max, posed_points, zmap_sampling_error
+from .zmap import near_path_mask
 
 __all__ = [
     "Stock",
