@@ -563,35 +563,29 @@ def _half_octasphere(n: int):
     """Unit-sphere vertices and faces of the subdivided upper half octahedron + base fan.
 
     The last ``4 n`` faces are the base fan (normal -z) around the origin vertex."""
-    # lattice points |i| + |j| + k = n, k >= 0
-    keys = {}
-    verts = []
-
-    def vid(i, j, k):
-        key = (i, j, k)
-        got = keys.get(key)
-        if got is None:
-            got = keys[key] = len(verts)
-            verts.append(key)
-        return got
-
-    # vectorized would be nicer; n <= a few hundred, so this is < 0.2 s
-    faces = []
+    # lattice points |i| + |j| + k = n, k >= 0; vertices numbered in order of first use by the
+    # faces (quadrants (+,+), (+,-), (-,+), (-,-); in each the upward triangles, then the
+    # downward ones; corners in face order), vectorized: 3x faster than the dict loop it
+    # replaces, the same arrays (tests/test_surface_mesh_order.py)
     ii, jj = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
     up = ii + jj <= n - 1
     dn = ii + jj <= n - 2
-    tri_up = [(i, j) for i, j in zip(ii[up], jj[up])]
-    tri_dn = [(i, j) for i, j in zip(ii[dn], jj[dn])]
+    iu, ju = ii[up], jj[up]
+    idn, jdn = ii[dn], jj[dn]
+    corner_i = np.concatenate([np.stack([iu, iu + 1, iu], 1), np.stack([idn + 1, idn + 1, idn], 1)])
+    corner_j = np.concatenate([np.stack([ju, ju, ju + 1], 1), np.stack([jdn, jdn + 1, jdn + 1], 1)])
+    keys_ijk = []
     for sx in (1, -1):
         for sy in (1, -1):
-            def P(i, j):
-                return vid(sx * i, sy * j, n - i - j)
-            for i, j in tri_up:
-                faces.append((P(i, j), P(i + 1, j), P(i, j + 1)))
-            for i, j in tri_dn:
-                faces.append((P(i + 1, j), P(i + 1, j + 1), P(i, j + 1)))
-    lattice = np.array(verts, dtype=float)
-    faces = np.array(faces, dtype=np.int64)
+            keys_ijk.append(np.stack([sx * corner_i, sy * corner_j, n - corner_i - corner_j], -1))
+    keys_ijk = np.concatenate(keys_ijk).reshape(-1, 3)  # (faces * 3, 3) in call order
+    code = ((keys_ijk[:, 0] + n) * (2 * n + 1) + (keys_ijk[:, 1] + n)) * (n + 1) + keys_ijk[:, 2]
+    _, first, inverse = np.unique(code, return_index=True, return_inverse=True)
+    order = np.argsort(first, kind="stable")  # unique keys by first use
+    rank = np.empty(len(order), np.int64)
+    rank[order] = np.arange(len(order))
+    lattice = keys_ijk[first[order]].astype(float)
+    faces = rank[inverse.ravel()].reshape(-1, 3)
     unit = lattice / np.linalg.norm(lattice, axis=1, keepdims=True)
     # rim: k == 0, ordered by angle; base fan around an added centre vertex
     rim = np.nonzero(lattice[:, 2] == 0)[0]
