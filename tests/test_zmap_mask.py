@@ -47,8 +47,8 @@ def test_mask_holds_every_node_within_reach_of_the_path(seed):
     d = _dist_to_polyline(X, Y, P)
     assert np.all(m[d <= reach])  # superset
     assert not np.any(m[d > 1.5 * reach + 1e-9])  # and not much more: reach + spacing / 2 at most
-    one = near_path_mask(xs, ys, P[:1], reach)
-    assert np.array_equal(one[_dist_to_polyline(X, Y, P[:1]) <= reach], np.ones(int((_dist_to_polyline(X, Y, P[:1]) <= reach).sum()), bool))
+    one = near_path_mask(xs, ys, P[:1], reach)  # a path of one point: its disc
+    assert np.all(one[_dist_to_polyline(X, Y, P[:1]) <= reach])
 
 
 def test_a_diagonal_path_computes_few_nodes_of_its_box():
