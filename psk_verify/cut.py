@@ -36,6 +36,7 @@ from typing import Callable
 import numpy as np
 import manifold3d as m3d
 
+from .zmap import near_path_mask  # the fine z-map's nodes near the path (the other zmap names below)
 from .deviation import (
     ZMAP_MAX_SLOPE_DEG,
     DeviationStats,
@@ -52,7 +53,6 @@ from .rotations import minimal_rotation_from_z
 from . import sweep
 from .parallel import for_blocks
 from .zmap import RangeMax, ZMap, body_surface_points, dilated_max, posed_points, zmap_sampling_error
-from .zmap import near_path_mask
 
 __all__ = [
     "Stock",
