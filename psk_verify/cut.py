@@ -36,6 +36,7 @@ from typing import Callable
 import numpy as np
 import manifold3d as m3d
 
+from .zmap import near_path_mask  # the fine z-map's nodes near the path (the other zmap names below)
 from .deviation import (
     ZMAP_MAX_SLOPE_DEG,
     DeviationStats,
@@ -57,6 +58,7 @@ from .zmap import RangeMax, ZMap, body_surface_points, capsule_bottom, dilated_m
 
 __all__ = [
     "Stock",
+    "cut_region",
     "sphere_polytope",
     "ball_path",
     "merge_straight_runs",
@@ -110,16 +112,62 @@ def _to_manifold(mesh) -> m3d.Manifold:
     return out
 
 
-def stock_manifold(stock: Stock, surface, chord_mm: float) -> m3d.Manifold:
-    """The stock as a Manifold (ids: the stock keeps its own ``original_id``)."""
+def _box_manifold(lo, hi) -> m3d.Manifold:
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    return m3d.Manifold.cube(list(hi - lo)).translate(list(lo))
+
+
+def stock_manifold(stock: Stock, surface, chord_mm: float, region=None) -> m3d.Manifold:
+    """The stock as a Manifold (ids: the stock keeps its own ``original_id``).
+
+    ``region`` (optional ``(lo (3,), hi (3,))`` in P): build only the stock's part inside
+    that box, for a cut whose removal stays inside it (:func:`cut_region`): the rest of the
+    part costs work but changes no number of the cut. Allowance stock: the Minkowski
+    sum ``S (+) B`` of the design solid ``S`` with the allowance polytope ``B`` (inside the
+    ball of radius ``a``) is taken of ``S`` clipped to the region grown by ``a`` plus a
+    margin, then clipped to the region: a point ``p`` of the region is ``s + b`` with
+    ``|b| <= a``, so its ``s`` lies in the grown box, and ``((S ^ grown) (+) B) ^ region
+    = (S (+) B) ^ region`` exactly (test_cut.py checks it against the whole-part sum).
+    The cost is then proportional to the design triangles near the path, not to the
+    part's (cap case: 0.33 s -> 0.02 s CPU, docs/decisions.md).
+    """
     if stock.box is not None:
         lo, hi = np.asarray(stock.box, float)
-        return m3d.Manifold.cube(list(hi - lo)).translate(list(lo)).as_original()
+        if region is not None:
+            lo, hi = np.maximum(lo, region[0]), np.minimum(hi, region[1])
+            if np.any(hi <= lo):
+                return m3d.Manifold().as_original()
+        return _box_manifold(lo, hi).as_original()
     solid = _to_manifold(surface.solid_mesh(chord_mm))
-    if not stock.allowance:
-        return solid.as_original()
-    pts, _, _ = sphere_polytope(stock.allowance, max(chord_mm, 0.02 * stock.allowance))
-    return solid.minkowski_sum(convex_hull(pts)).as_original()
+    a = float(stock.allowance or 0.0)
+    if region is not None:
+        grow = a + max(1.0, a)  # the margin keeps the clip faces' sums strictly outside the region
+        solid = solid ^ _box_manifold(np.asarray(region[0], float) - grow, np.asarray(region[1], float) + grow)
+    if a:
+        pts, _, _ = sphere_polytope(a, max(chord_mm, 0.02 * a))
+        solid = solid.minkowski_sum(convex_hull(pts))
+    if region is not None:
+        solid = solid ^ _box_manifold(region[0], region[1])
+    return solid.as_original()
+
+
+def cut_region(path_pts: np.ndarray, tool: Tool, surface, stock: Stock, margin: float = 1.0):
+    """A box ``(lo, hi)`` in P holding everything the cut can remove: the ball path's plan
+    extent widened by the flutes' reach ``R + flute_length`` (the fluted cylinder about an
+    axis at any tilt) plus ``margin``, over the whole height of the stock. The tubes (the
+    ball, ``R`` around the path) and the flute hulls (hulls of the fluted cylinder at two
+    poses) lie inside it, so the stock outside it is never touched."""
+    reach = float(tool.radius) + float(tool.flute_length) + float(margin)
+    lo = np.r_[path_pts[:, :2].min(axis=0) - reach, -np.inf]
+    hi = np.r_[path_pts[:, :2].max(axis=0) + reach, np.inf]
+    if stock.box is not None:
+        zb = np.asarray(stock.box, float)[:, 2]
+    else:
+        sb = np.asarray(surface.bounds(), float).reshape(2, 3)[:, 2]
+        a = float(stock.allowance or 0.0)
+        zb = np.array([sb[0] - a, sb[1] + a])
+    lo[2], hi[2] = zb[0] - 1.0 - margin, zb[1] + 1.0 + margin
+    return lo, hi
 
 
 def stock_top(stock: Stock, surface, X: np.ndarray, Y: np.ndarray) -> np.ndarray:
@@ -1607,7 +1655,7 @@ def simulate_cut(motion, surface, tool: Tool, stock: Stock, tolerances: Toleranc
         # 4. z-map cut with the in-process body check, on the fine map over the ball's reach
         report("zmap", 0.3)
         t = time.perf_counter()
-        zm = _initial_zmap(stock, surface, path_pts, R + 4 * tol.zmap_grid_mm, tol.zmap_grid_mm)
+        zm = _initial_zmap(stock, surface, path_pts, R + 4 * tol.zmap_grid_mm, tol.zmap_grid_mm, fill=outer)
         z0 = zm.z.copy()
         timings["zmap_setup"] = time.perf_counter() - t
         t = time.perf_counter()
@@ -1625,7 +1673,7 @@ def simulate_cut(motion, surface, tool: Tool, stock: Stock, tolerances: Toleranc
         # 6. the manifold: collect the unions, one subtraction, deviation of the tool-made faces
         report("manifold", 0.7)
         t = time.perf_counter()
-        stock_m = stock_manifold(stock, surface, tol.chord_mm)
+        stock_m = stock_manifold(stock, surface, tol.chord_mm, region=cut_region(path_pts, tool, surface, stock))
         mc = finish_manifold_cut(stock_m, job)
         timings["manifold_finish"] = time.perf_counter() - t
     except BaseException:
@@ -1824,8 +1872,16 @@ def refine_zmap_excess(zm: ZMap, dev_z: DeviationStats, z_err: float, lo: float,
     return low, max(high, low), info
 
 
-def _initial_zmap(stock: Stock, surface, path_pts: np.ndarray, reach: float, grid: float) -> ZMap:
-    """A z-map over the path footprint widened by ``reach``, clipped to the stock."""
+def _initial_zmap(stock: Stock, surface, path_pts: np.ndarray, reach: float, grid: float,
+                  fill: ZMap | None = None) -> ZMap:
+    """A z-map over the path footprint widened by ``reach``, clipped to the stock.
+
+    ``fill`` (optional, a coarser map of the same initial stock): the exact stock top
+    is computed only at the nodes within ``reach`` of the path in plan
+    (:func:`~psk_verify.zmap.near_path_mask`: the cost follows the path, not its
+    bounding box); the other nodes take ``fill``'s value (its largest of the four
+    nodes around), what a point outside this map would be answered with anyway.
+    """
     lo = path_pts[:, :2].min(axis=0) - reach
     hi = path_pts[:, :2].max(axis=0) + reach
     if stock.box is not None:
@@ -1838,4 +1894,8 @@ def _initial_zmap(stock: Stock, surface, path_pts: np.ndarray, reach: float, gri
         hi = np.minimum(hi, sb[1, :2] + a)
     # align nodes to the grid origin so equal-spaced passes land on nodes
     lo = np.floor(lo / grid) * grid
-    return ZMap.over(lo, hi, grid, lambda X, Y: stock_top(stock, surface, X, Y))
+    top = lambda X, Y: stock_top(stock, surface, X, Y)  # noqa: E731
+    if fill is None:
+        return ZMap.over(lo, hi, grid, top)
+    return ZMap.over(lo, hi, grid, top, keep=lambda xs, ys: near_path_mask(xs, ys, path_pts[:, :2], reach),
+                     fill=fill.lookup_max)
