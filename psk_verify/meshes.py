@@ -173,8 +173,13 @@ def load_mesh(
         raise InputError(file, key, f"mesh {_shown(name)}: unsupported format {path.suffix!r} (STL, OBJ, PLY, GLB)")
     data = _read_regular(path, file, key, name)
     try:
-        loaded = trimesh.load(io.BytesIO(data), file_type=path.suffix.lower().lstrip("."), process=False,
-                              resolver=_RegularFileResolver(str(path)))
+        # trimesh checks a file's stored normals against the triangles': with coordinates
+        # near float32's limit the cross products overflow (a RuntimeWarning, no error).
+        # The vertices are judged below (finite, within MAX_MESH_COORD_MM after scaling), so
+        # the loader's floating-point warnings carry nothing and are silenced
+        with np.errstate(all="ignore"):
+            loaded = trimesh.load(io.BytesIO(data), file_type=path.suffix.lower().lstrip("."), process=False,
+                                  resolver=_RegularFileResolver(str(path)))
     except _NotRegular as exc:
         raise InputError(file, key, f"mesh {_shown(name)} references {exc.args[0]!r}: {exc.args[1]}") from None
     except Exception as exc:  # trimesh raises many types for bad files

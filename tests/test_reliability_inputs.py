@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
 from .fuzzing import (
@@ -892,6 +892,7 @@ def test_thread_variable_at_its_limit_gives_the_same_outputs(tmp_path):
 
 
 @given(magnitudes(signed=False), st.sampled_from(["mm", "cm", "m", "in"]), st.sampled_from(["stl", "obj", "ply"]))
+@example(4.890275696232835e37, "mm", "stl")  # CI found it: trimesh's normal check overflowed (a RuntimeWarning)
 @IMPLIED
 def test_mesh_scale_any_magnitude(scale, units, fmt):
     """A closed box mesh scaled by 10^-300..10^308 (and subnormal, 0, inf), in any unit:

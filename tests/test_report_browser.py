@@ -205,7 +205,11 @@ def test_real_cut_and_scene_in_the_page(browser, tmp_path):
     assert [row[0] for row in rows] == ["manifold", "zmap"]
     assert float(rows[0][2]) == pytest.approx(cut.manifold.max_excess_mm, abs=1e-4)
     assert float(rows[1][2]) == pytest.approx(cut.zmap.max_excess_mm, abs=1e-4)
-    dev = browser.eval("document.getElementById('cut3d').data[0].intensity")
+    # the trace's intensity covers every vertex; the tool-made faces use the first
+    # machined_vertices of them (the untouched ones, e.g. the stock's floor inside the
+    # part's outline, are far below the design and drawn grey)
+    dev = browser.eval("(function () { var d = document.getElementById('cut3d').data[0]; "
+                       "return d.intensity.slice(0, JSON.parse(document.getElementById('report-data').textContent).cut.mesh.machined_vertices); })()")
     assert len(dev) > 1000 and min(dev) > -case.tolerances.gouge_mm - 2e-3  # no gouge on the cap
     browser.screenshot(ARTIFACTS / "report-cap200-cut.png")
 
