@@ -199,9 +199,7 @@ def nearest_feasible_offset(
             return (None if best is None else np.array(best[2:])), cells, True
         k = min(min(batch << (rounds // 16), max_batch), len(los))
         rounds += 1
-        # a stable sort, not argpartition: its choice among equal bounds depends on the
-        # CPU's SIMD kernel, and with it the boxes examined (never the answer)
-        sel = np.argsort(lb, kind="stable")[:k] if k < len(los) else np.arange(len(los))
+        sel = _k_nearest(lb, k)
         rest = np.ones(len(los), bool)
         rest[sel] = False
         lo, hi = los[sel], his[sel]
@@ -229,6 +227,19 @@ def nearest_feasible_offset(
             los = np.concatenate([los, lo])
             his = np.concatenate([his, hi])
     return (None if best is None else np.array(best[2:])), cells, False
+
+
+def _k_nearest(lb: np.ndarray, k: int) -> np.ndarray:
+    """Indices of the ``k`` smallest bounds, ties taken in index order.
+
+    Not ``argpartition`` alone: which of several equal bounds it picks depends on the
+    CPU's SIMD kernel, and with it the boxes examined (never the answer), so the work
+    counters differed between machines. Not a full sort either: O(n) like the partition."""
+    if k >= len(lb):
+        return np.arange(len(lb))
+    kth = np.partition(lb, k - 1)[k - 1]
+    less = np.flatnonzero(lb < kth)
+    return np.concatenate([less, np.flatnonzero(lb == kth)[: k - len(less)]])
 
 
 def _split(lo: np.ndarray, hi: np.ndarray, inc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
