@@ -27,8 +27,8 @@ import numpy as np
 
 
 def _path(n_target: int):
-    from psk_verify.surface import Ellipsoid
-    from psk_verify.toolpath import RasterSpec, raster
+    from psk_verify.geometry.surface import Ellipsoid
+    from psk_verify.geometry.toolpath import RasterSpec, raster
 
     E = Ellipsoid((25.0, 50.0, 20.0))
     # a plan box around the crown, sized so the raster has about n_target steps; past the
@@ -48,9 +48,9 @@ def _path(n_target: int):
 
 def run_one(n: int, workers: int) -> dict:
     sys.path.insert(0, ".")
-    from psk_verify.cut import Stock, simulate_cut
+    from psk_verify.cut.simulate import Stock, simulate_cut
     from psk_verify.tolerances import Tolerances
-    from psk_verify.tool import Tool
+    from psk_verify.geometry.tool import Tool
     from tests.cut_paths import motion_from_cl
 
     E, tp = _path(n)
@@ -84,9 +84,9 @@ def run_one(n: int, workers: int) -> dict:
 def run_manifold(n: int, workers: int) -> dict:
     """The manifold method alone: ball path, sweep plan, unions in the workers, one subtraction."""
     sys.path.insert(0, ".")
-    from psk_verify.cut import Stock, ball_path, finish_manifold_cut, start_sweep, stock_manifold
+    from psk_verify.cut.simulate import Stock, ball_path, finish_manifold_cut, start_sweep, stock_manifold
     from psk_verify.tolerances import Tolerances
-    from psk_verify.tool import Tool
+    from psk_verify.geometry.tool import Tool
     from tests.cut_paths import motion_from_cl
 
     E, tp = _path(n)

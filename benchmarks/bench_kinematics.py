@@ -4,12 +4,12 @@ Run: ``python benchmarks/bench_kinematics.py [--sizes 10000 100000 1000000] [--t
 Prints steps/s per stage at each size (best of 3), each stage timed on its own
 (nothing is obtained by subtracting two timings):
 
-* ``IK`` -- :func:`psk_verify.hexapod.inverse_kinematics` (the reference form);
-* ``IK+str+cone+eq34`` -- :func:`psk_verify.kinematics.evaluate_program` without
+* ``IK`` -- :func:`psk_verify.kinematics.hexapod.inverse_kinematics` (the reference form);
+* ``IK+str+cone+eq34`` -- :func:`psk_verify.kinematics.program.evaluate_program` without
   the pairs and the conditioning: poses, strokes (22), both cones (23-32), eq 34;
 * ``+15 pairs`` -- the same with the 15 exact leg-pair distances;
 * ``+cond`` -- everything ``verify`` computes: also the scaled Jacobian's rcond;
-* ``FK`` -- :func:`psk_verify.hexapod.forward_kinematics` from seeds 5 mm off
+* ``FK`` -- :func:`psk_verify.kinematics.hexapod.forward_kinematics` from seeds 5 mm off
   (at most 1e5 poses).
 
 Not a test: it asserts nothing and is never timed by the test suite. Numbers
@@ -24,8 +24,13 @@ import time
 
 import numpy as np
 
-from psk_verify.hexapod import build_machine, forward_kinematics, inverse_kinematics, joints_on_circle
-from psk_verify.kinematics import evaluate_program
+from psk_verify.kinematics.hexapod import (
+    build_machine,
+    forward_kinematics,
+    inverse_kinematics,
+    joints_on_circle,
+)
+from psk_verify.kinematics.program import evaluate_program
 
 
 def paper_machine():

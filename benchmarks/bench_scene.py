@@ -3,7 +3,7 @@
     python benchmarks/bench_scene.py [CASE.toml] [--repeat 3]
 
 Runs the kinematic core on the case, builds the scene from the same case, and
-times :func:`psk_verify.scene.check_scene` on the program's FK poses:
+times :func:`psk_verify.scene.check.check_scene` on the program's FK poses:
 end-pose check (pose update + all pairs + broad phase) in steps/s, and the
 between-step sweep as a ratio to it. Numbers go in the README.
 """
@@ -18,9 +18,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from psk_verify.bodies import scene_geometry_for  # noqa: E402
-from psk_verify.case import load_case  # noqa: E402
-from psk_verify.scene import Scene, check_scene  # noqa: E402
+from psk_verify.scene.bodies import scene_geometry_for  # noqa: E402
+from psk_verify.io.case import load_case  # noqa: E402
+from psk_verify.scene.check import Scene, check_scene  # noqa: E402
 from psk_verify.verify import verify  # noqa: E402
 
 
@@ -53,7 +53,7 @@ def main(argv=None) -> int:
 
 
 def _arrays(case):
-    from psk_verify.bodies import MachineArrays
+    from psk_verify.scene.bodies import MachineArrays
 
     return MachineArrays.coerce(case.machine, case.workpiece_origin)
 

@@ -2,7 +2,7 @@
 
 All three are watertight, consistently wound solids in mm (state
 ``*_mesh_units = "mm"`` in a case). Dimensions fit the paper machine (SPEC 6:
-ell = 150) with the default tool of ``psk_verify.tool`` (R = 2.5: holder face
+ell = 150) with the default tool of ``psk_verify.geometry.tool`` (R = 2.5: holder face
 22.5 mm above CL, spindle nose 62.5 mm above CL) and the default 20 mm platform
 plate.
 

@@ -3,7 +3,7 @@
 ``pytest cases/`` collects every ``*.toml`` case under a directory named ``cases``
 (below pytest's rootdir), under any directory given with ``--psk-cases DIR``, or
 given to pytest by name, as one test item. The item loads and verifies the case
-(:func:`psk_verify.case.load_case`, :func:`psk_verify.verify.verify`) and compares
+(:func:`psk_verify.io.case.load_case`, :func:`psk_verify.verify.verify`) and compares
 the outcome with the case's ``[expect]`` table (keys: :data:`EXPECT_KEYS`,
 documented in ``docs/cases.md``). A mismatch is reported as a readable summary
 (expected vs got, the first failing steps), not a traceback; a malformed
@@ -485,7 +485,7 @@ def _cut_metric(cut: Any, key: str) -> float | None:
 
 def compare_result(e: Expectation, result: Any) -> list[str]:
     """Mismatches between an expectation and a verification result (empty: all met)."""
-    from .outputs import summary
+    from .report.outputs import summary
 
     s = summary(result)
     bad: list[str] = []
@@ -539,7 +539,7 @@ def check_case(case: str | Path | CaseFileInfo, out_dir: str | Path | None = Non
     otherwise. ``out_dir``: keep the outputs (summary.json, program.csv,
     report.html) and ``expect.txt`` (this comparison) there.
     """
-    from .case import load_case
+    from .io.case import load_case
     from .verify import verify
 
     info = case if isinstance(case, CaseFileInfo) else read_case_file(case)
@@ -563,7 +563,7 @@ def check_case(case: str | Path | CaseFileInfo, out_dir: str | Path | None = Non
                 bad.append(f"error_contains {s!r}: not in the message")
         report = CaseReport(info, "refused", error=error, mismatches=tuple(bad), warnings=warnings)
     else:
-        from .outputs import summary
+        from .report.outputs import summary
 
         s = summary(result)
         bad = []
@@ -605,7 +605,7 @@ def unknown_keys_mismatch(keys) -> str:
 def _keep_outputs(report: CaseReport, result: Any, out_dir: Path) -> CaseReport:
     from dataclasses import replace
 
-    from .outputs import MARKER, write_outputs
+    from .report.outputs import MARKER, write_outputs
 
     report = replace(report, out_dir=out_dir)
     text = report.text() + "\n"
@@ -802,7 +802,7 @@ def psk_case(request, _psk_case_cache):
     root = request.config.rootpath
 
     def run(path: str | Path | CaseFileInfo):
-        from .case import load_case
+        from .io.case import load_case
         from .verify import verify
 
         p = path.path if isinstance(path, CaseFileInfo) else Path(path)

@@ -138,7 +138,7 @@ CASE_KEYS = ("gouge_mm", "excess_mm", "scallop_mm", "chord_mm", "zmap_grid_mm", 
 
 
 def tolerances_from_case(sec) -> Tolerances:
-    """Read ``[tolerance]`` (a :class:`psk_verify.casefile.Section`, possibly empty) over the defaults.
+    """Read ``[tolerance]`` (a :class:`psk_verify.io.casefile.Section`, possibly empty) over the defaults.
 
     Every key of :data:`CASE_KEYS` is optional and must be a positive number
     (mm); ``max_condition`` must be >= 1. A bad value raises ``InputError``

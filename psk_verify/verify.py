@@ -12,7 +12,7 @@ top to bottom:
 5. forward kinematics recovers the pose the *program* produces from its leg
    lengths (as written, to the printed precision), seeded from the commanded
    pose so that it finds the assembly the machine is on
-   (:func:`~psk_verify.hexapod.commanded_assembly`); where the written lengths
+   (:func:`~psk_verify.kinematics.hexapod.commanded_assembly`); where the written lengths
    do not reproduce the commanded pose the step gets ``fk_branch``. The scene
    and the cut judge the recovered poses, not the intended ones;
 6. every failed check becomes a reason code on its step.
@@ -26,14 +26,14 @@ from typing import Any
 
 import numpy as np
 
-from .case import Case
-from .constraints import EQ34_PAIRS, LEG_PAIRS, LegConstraints, travel_margin
-from .hexapod import ForwardSolutions, Poses, commanded_assembly, forward_kinematics
-from .kinematics import evaluate_program
-from .motion import Motion, PoseSamples
+from .io.case import Case
+from .kinematics.constraints import EQ34_PAIRS, LEG_PAIRS, LegConstraints, travel_margin
+from .kinematics.hexapod import ForwardSolutions, Poses, commanded_assembly, forward_kinematics
+from .kinematics.program import evaluate_program
+from .kinematics.motion import Motion, PoseSamples
 from .progress import NullProgress
-from .rotations import unit_axes
-from .table import Plan, plan_offsets
+from .geometry.rotations import unit_axes
+from .kinematics.table import Plan, plan_offsets
 
 __all__ = ["ReasonTable", "Result", "verify", "load_toolpath", "LENGTH_DECIMALS", "CHECKS", "ALL_CHECKS"]
 
@@ -75,7 +75,7 @@ class ReasonTable:
 @dataclass(frozen=True)
 class Result:
     case: Case
-    toolpath: Any  # psk_verify.toolpath.Toolpath
+    toolpath: Any  # psk_verify.geometry.toolpath.Toolpath
     plan: Plan
     cl_machine: np.ndarray  # (N, 3) CL in H0 (with the table offsets)
     axis: np.ndarray  # (N, 3) t in H0
@@ -155,7 +155,7 @@ class Result:
 
 def load_toolpath(case: Case, override: str | Path | None = None):
     """The case's toolpath: a CL file (``--toolpath`` or ``[toolpath] file``) or a raster."""
-    from .toolpath import raster, read_cl_file
+    from .geometry.toolpath import raster, read_cl_file
 
     if override is not None:
         return read_cl_file(Path(override))
@@ -200,10 +200,10 @@ def verify(
     """Verify one case: kinematics always, then the ``checks`` asked for.
 
     ``"scene"``: the python-fcl collision scene at every step and between steps
-    (:func:`psk_verify.scene.check_scene`); its real-shape leg-leg distances then
+    (:func:`psk_verify.scene.check.check_scene`); its real-shape leg-leg distances then
     decide ``leg_leg`` (the capsule stays in the outputs as the lower bound).
     ``"cut"``: the manifold3d material removal and the part's deviation
-    (:func:`psk_verify.cut.simulate_cut`). Both judge the poses the program
+    (:func:`psk_verify.cut.simulate.simulate_cut`). Both judge the poses the program
     produces (forward kinematics of the written leg lengths).
     """
     progress = progress or NullProgress()
@@ -327,8 +327,8 @@ def _later_checks(result: Result, checks: tuple[str, ...], progress) -> Result:
     part_failures = dict(result.part_failures)
     notes = list(result.notes)
     if "scene" in checks:
-        from .bodies import MachineArrays
-        from .scene import check_scene
+        from .scene.bodies import MachineArrays
+        from .scene.check import check_scene
 
         t0 = time.perf_counter()
         stage = progress.stage("scene", n) if progress else None
@@ -349,7 +349,7 @@ def _later_checks(result: Result, checks: tuple[str, ...], progress) -> Result:
         reasons = reasons.extend(codes, flags)
         timings["scene_s"] = time.perf_counter() - t0
     if "cut" in checks:
-        from .cut import Stock, simulate_cut
+        from .cut.simulate import Stock, simulate_cut
 
         t0 = time.perf_counter()
         stage = progress.stage("cut", 100) if progress else None

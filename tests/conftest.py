@@ -19,7 +19,7 @@ threadpool_limits(limits=1, user_api="blas")
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-from psk_verify.hexapod import build_machine, joints_on_circle
+from psk_verify.kinematics.hexapod import build_machine, joints_on_circle
 
 BASE_ANGLES = [-15, 15, 105, 135, 225, 255]
 PLATFORM_ANGLES = [315, 45, 75, 165, 195, 285]

@@ -1,8 +1,8 @@
 """Test motions for the cut checks, built directly (no kinematic core)."""
 import numpy as np
 
-from psk_verify.motion import Motion, PoseSamples
-from psk_verify.rotations import minimal_rotation_from_z
+from psk_verify.kinematics.motion import Motion, PoseSamples
+from psk_verify.geometry.rotations import minimal_rotation_from_z
 
 ELL = 150.0
 ORIGIN = np.array([0.0, 0.0, 300.0])

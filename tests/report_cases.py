@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from psk_verify.case import load_case
+from psk_verify.io.case import load_case
 from psk_verify.verify import load_toolpath, verify
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -1,6 +1,6 @@
 """Small synthetic stand-ins for the collision scene and the cut, for the report tests.
 
-They carry the fields the report reads (``psk_verify.report_model`` uses ``getattr``
+They carry the fields the report reads (``psk_verify.report.model`` uses ``getattr``
 and tolerates their absence), with values whose right answers the tests know:
 
 * the scene's distances are built from the capsule leg clearances and a known

@@ -70,9 +70,9 @@ def test_hand_values_model_agrees_with_the_core():
 
     import numpy as np
 
-    from psk_verify.case import load_case
-    from psk_verify.constraints import evaluate_legs
-    from psk_verify.hexapod import inverse_kinematics
+    from psk_verify.io.case import load_case
+    from psk_verify.kinematics.constraints import evaluate_legs
+    from psk_verify.kinematics.hexapod import inverse_kinematics
 
     spec = importlib.util.spec_from_file_location("hand_values", VARIANTS / "hand_values.py")
     hv = importlib.util.module_from_spec(spec)

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from psk_verify.cli import main
-from psk_verify.rotations import minimal_rotation_from_z
+from psk_verify.geometry.rotations import minimal_rotation_from_z
 
 ROOT = Path(__file__).resolve().parents[1]
 CAP = ROOT / "cases" / "paper-ellipsoid-cap.toml"

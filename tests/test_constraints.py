@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 
-from psk_verify.constraints import EQ34_PAIRS, LEG_PAIRS, eq34, evaluate_legs, travel_margin
-from psk_verify.geometry import segment_distance
-from psk_verify.hexapod import inverse_kinematics
+from psk_verify.kinematics.constraints import EQ34_PAIRS, LEG_PAIRS, eq34, evaluate_legs, travel_margin
+from psk_verify.geometry.segments import segment_distance
+from psk_verify.kinematics.hexapod import inverse_kinematics
 
 from .conftest import paper_machine, random_axes, tilted
 
@@ -113,7 +113,7 @@ def test_travel_is_strict():
 
 
 def test_closest_pair_ignores_rounding_between_tied_pairs():
-    from psk_verify.constraints import closest_pair
+    from psk_verify.kinematics.constraints import closest_pair
 
     c = np.full((3, 15), 100.0)
     c[0, [4, 9]] = [73.5, 73.5 - 1e-13]  # tied by symmetry, split by rounding

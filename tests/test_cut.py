@@ -5,12 +5,19 @@ import manifold3d as m3d
 import numpy as np
 import pytest
 
-from psk_verify.cut import Stock, ball_path, merge_straight_runs, mesh_precision_mm, simulate_cut, sphere_polytope
-from psk_verify.deviation import gouge_attribution
-from psk_verify.surface import Ellipsoid, Plane
+from psk_verify.cut.simulate import (
+    Stock,
+    ball_path,
+    merge_straight_runs,
+    mesh_precision_mm,
+    simulate_cut,
+    sphere_polytope,
+)
+from psk_verify.cut.deviation import gouge_attribution
+from psk_verify.geometry.surface import Ellipsoid, Plane
 from psk_verify.tolerances import Tolerances
-from psk_verify.tool import Tool
-from psk_verify.zmap import ZMap, capsule_bottom
+from psk_verify.geometry.tool import Tool
+from psk_verify.cut.zmap import ZMap, capsule_bottom
 
 from .cut_paths import faceted_ridge_rise, flat_raster, motion_from_cl, surface_raster
 
@@ -65,7 +72,7 @@ def test_merged_runs_stay_inside_the_path_sweep():
     assert len(c0) < len(P) - 1 and np.all(shrink <= 0.01) and np.array_equal(i0[1:], i1[:-1])
     assert np.allclose(c0[0], P[0]) and np.allclose(c1[-1], P[-1])
     # every chord point lies within shrink of the original polyline (so ball(R - shrink) is inside the sweep)
-    from psk_verify.geometry import point_segment_distance
+    from psk_verify.geometry.segments import point_segment_distance
     for a, b, sh in zip(c0, c1, shrink):
         q = a + np.linspace(0, 1, 50)[:, None] * (b - a)
         d = point_segment_distance(q[:, None, :], P[None, :-1], P[None, 1:]).min(axis=1)
@@ -75,7 +82,7 @@ def test_merged_runs_stay_inside_the_path_sweep():
 @pytest.mark.parametrize("with_axes", [False, True])
 def test_merge_keeps_single_segments_only_where_two_do_not_merge(with_axes):
     """The vectorized span-2 pre-check refuses a start only where the run's own deviation does."""
-    from psk_verify.cut import _max_chord_dev
+    from psk_verify.cut.simulate import _max_chord_dev
 
     rng = np.random.default_rng(5)
     t = np.linspace(0, 6, 400)
@@ -215,7 +222,7 @@ def test_straight_line_cut_removes_the_analytic_swept_volume():
 
 
 def test_ball_only_sweep_matches_the_analytic_capsule_volume():
-    from psk_verify.cut import manifold_cut, stock_manifold
+    from psk_verify.cut.simulate import manifold_cut, stock_manifold
 
     # a ball fully buried in a block, moved along a straight line: removes exactly a capsule
     L = 6.0
@@ -282,7 +289,7 @@ def test_methods_agree_on_an_ellipsoid_patch():
 
 
 def test_order_batching_and_workers_do_not_change_the_cut():
-    from psk_verify.cut import manifold_cut, stock_manifold
+    from psk_verify.cut.simulate import manifold_cut, stock_manifold
 
     cl = flat_raster(0.0, 10.0, [0.0, 1.0, 2.0], 0.5, R)
     unit, _, _ = sphere_polytope(R, 0.04)
@@ -299,8 +306,8 @@ def test_order_batching_and_workers_do_not_change_the_cut():
 def test_bent_legs_interpolation_is_what_gets_cut():
     """Under "legs" interpolation the path between steps is what FK of the interpolated
     lengths gives; here a stand-in FK bends every move 0.2 mm down at its middle."""
-    from psk_verify.motion import Motion, PoseSamples
-    from psk_verify.rotations import minimal_rotation_from_z
+    from psk_verify.kinematics.motion import Motion, PoseSamples
+    from psk_verify.geometry.rotations import minimal_rotation_from_z
 
     from .cut_paths import ELL, ORIGIN
 
@@ -341,7 +348,7 @@ def test_convex_hull_is_the_hull_of_cospherical_points():
     tetrahedralization (Manifold.hull_points got such inputs wrong, see cut.convex_hull)."""
     from scipy.spatial import Delaunay
 
-    from psk_verify.cut import convex_hull, cutter_polytope
+    from psk_verify.cut.simulate import convex_hull, cutter_polytope
 
     rng = np.random.default_rng(7)
     cutter = cutter_polytope(Tool(radius=R), 0.015)[0]
@@ -367,7 +374,7 @@ def test_convex_hull_is_the_hull_of_cospherical_points():
 
 def test_body_patches_give_the_verdicts_of_testing_every_point():
     """The patch bound (body_contacts) against one patch per body (the body-level bound alone)."""
-    from psk_verify.cut import body_contacts, RangeMax, _initial_zmap
+    from psk_verify.cut.simulate import body_contacts, RangeMax, _initial_zmap
 
     # a thick allowance on the ellipsoid's flank, the shank (from 2.5 above CL) sinking into it, then lifted out
     E = Ellipsoid((25.0, 50.0, 20.0))
@@ -381,7 +388,7 @@ def test_body_patches_give_the_verdicts_of_testing_every_point():
     mo = motion_from_cl(cl, nrm)
     stock = Stock(allowance=5.5)
     tol = Tolerances()
-    from psk_verify.cut import ball_path
+    from psk_verify.cut.simulate import ball_path
 
     pts, axes, owner = ball_path(mo, 0.005)
     out = {}
@@ -401,8 +408,8 @@ def test_body_patches_give_the_verdicts_of_testing_every_point():
 def test_flute_lever_covers_every_flute_point_that_reaches_the_stock():
     """Every point of the fluted cylinder below the stock top lies within the lever of
     the ball centre (dense samples, tilts to 60 deg); the vertical gap alone does not."""
-    from psk_verify.cut import flute_lever
-    from psk_verify.rotations import minimal_rotation_from_z
+    from psk_verify.cut.simulate import flute_lever
+    from psk_verify.geometry.rotations import minimal_rotation_from_z
 
     rng = np.random.default_rng(7)
     R, fl = 2.5, 7.5
@@ -431,7 +438,7 @@ def test_tangent_bound_holds_on_convex_surfaces_and_cuts_the_bisection():
     chords near, along and through an ellipsoid), and on a tangential finishing raster the
     attribution needs far fewer distance evaluations than with the Lipschitz bound alone, with
     the same verdicts."""
-    from psk_verify.deviation import _piece_lower_bound
+    from psk_verify.cut.deviation import _piece_lower_bound
 
     E = Ellipsoid((25.0, 50.0, 20.0))
     rng = np.random.default_rng(4)

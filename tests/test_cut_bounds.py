@@ -16,11 +16,11 @@ import numpy as np
 import pytest
 
 from psk_verify.cli import _cut_lines, main
-from psk_verify.cut import Stock, simulate_cut
-from psk_verify.deviation import gouge_bounds
-from psk_verify.surface import Ellipsoid, Plane
+from psk_verify.cut.simulate import Stock, simulate_cut
+from psk_verify.cut.deviation import gouge_bounds
+from psk_verify.geometry.surface import Ellipsoid, Plane
 from psk_verify.tolerances import Tolerances
-from psk_verify.tool import Tool
+from psk_verify.geometry.tool import Tool
 
 from .cut_paths import flat_raster, motion_from_cl
 

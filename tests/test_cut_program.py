@@ -4,11 +4,11 @@ import math
 import numpy as np
 import pytest
 
-from psk_verify.case import load_case
-from psk_verify.cut import mesh_precision_mm, simulate_cut
-from psk_verify.deviation import gouge_attribution
-from psk_verify.hexapod import forward_kinematics, leg_jacobian
-from psk_verify.motion import Motion, PoseSamples
+from psk_verify.io.case import load_case
+from psk_verify.cut.simulate import mesh_precision_mm, simulate_cut
+from psk_verify.cut.deviation import gouge_attribution
+from psk_verify.kinematics.hexapod import forward_kinematics, leg_jacobian
+from psk_verify.kinematics.motion import Motion, PoseSamples
 from psk_verify.verify import verify
 
 from .cut_paths import faceted_ridge_rise
@@ -110,7 +110,7 @@ def test_cap_case_cut_has_no_gouge_and_scallop_within_its_curvature_bound(cap):
 
 @pytest.mark.slow
 def test_cl_file_too_deep_gives_gouge_in_the_program_at_exactly_those_steps(tmp_path):
-    from psk_verify.toolpath import Toolpath, write_cl_file
+    from psk_verify.geometry.toolpath import Toolpath, write_cl_file
     from psk_verify.verify import load_toolpath
 
     case = load_case(CASE)

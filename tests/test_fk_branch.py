@@ -20,11 +20,16 @@ import pytest
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
-from psk_verify.case import load_case
-from psk_verify.hexapod import commanded_assembly, forward_kinematics, inverse_kinematics, joints_on_circle
-from psk_verify.kinematics import evaluate_program
+from psk_verify.io.case import load_case
+from psk_verify.kinematics.hexapod import (
+    commanded_assembly,
+    forward_kinematics,
+    inverse_kinematics,
+    joints_on_circle,
+)
+from psk_verify.kinematics.program import evaluate_program
 from psk_verify.tolerances import DEFAULT_TOLERANCES
-from psk_verify.toolpath import Toolpath
+from psk_verify.geometry.toolpath import Toolpath
 from psk_verify.verify import LENGTH_DECIMALS, verify
 
 from .conftest import BASE_ANGLES, paper_machine

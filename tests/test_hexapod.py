@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from psk_verify.hexapod import (
+from psk_verify.kinematics.hexapod import (
     MachineError,
     compose_incremental_rotations,
     forward_kinematics,
@@ -20,7 +20,7 @@ from psk_verify.hexapod import (
     paper_rotation,
     platform_rotation,
 )
-from psk_verify.rotations import axis_angle, minimal_rotation_from_z, rotation_angle
+from psk_verify.geometry.rotations import axis_angle, minimal_rotation_from_z, rotation_angle
 
 from .conftest import BASE_ANGLES, paper_machine, random_axes, tilted
 

@@ -6,11 +6,17 @@ import math
 import numpy as np
 import pytest
 
-from psk_verify.constraints import evaluate_legs
-from psk_verify.geometry import segment_distance
-from psk_verify.hexapod import forward_kinematics, inverse_kinematics, jacobian_rcond, joints_on_circle, leg_jacobian
-from psk_verify.kinematics import evaluate_program
-from psk_verify.constraints import LEG_PAIRS
+from psk_verify.kinematics.constraints import evaluate_legs
+from psk_verify.geometry.segments import segment_distance
+from psk_verify.kinematics.hexapod import (
+    forward_kinematics,
+    inverse_kinematics,
+    jacobian_rcond,
+    joints_on_circle,
+    leg_jacobian,
+)
+from psk_verify.kinematics.program import evaluate_program
+from psk_verify.kinematics.constraints import LEG_PAIRS
 
 from .conftest import BASE_ANGLES, PLATFORM_ANGLES, paper_machine, random_axes
 
@@ -66,7 +72,7 @@ def test_fused_legs_satisfy_an_independent_forward_kinematics(rng):
     k = evaluate_program(m, cl, t)
     ok = k.poses.reachable
     axis = np.array([1.0, 1.0, 0.0]) / math.sqrt(2.0)
-    from psk_verify.rotations import rodrigues
+    from psk_verify.geometry.rotations import rodrigues
 
     seed_R = rodrigues(axis, math.radians(5.0)) @ k.poses.platform2machine[ok]
     seed_p = k.poses.platform_origin[ok] + np.array([6.0, -6.0, 6.0])
@@ -115,7 +121,7 @@ def test_zero_steps_and_mismatched_rows():
 def test_axes_next_to_antipodal(delta, reachable):
     """An axis 1e-8 from t = -t0 (the fuzz suite's find) is unreachable, not an assertion error;
     one 4.5e-6 from it is posed with M t0 = t to 1e-9 by both forms."""
-    from psk_verify.hexapod import platform_rotation
+    from psk_verify.kinematics.hexapod import platform_rotation
 
     m = paper_machine()
     t = np.array([[delta, 0.0, -1.0]])

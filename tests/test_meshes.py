@@ -10,8 +10,8 @@ import pytest
 import trimesh
 
 from psk_verify.errors import InputError
-from psk_verify.meshes import SHIPPED_MESH_DIR, load_mesh
-from psk_verify.scene import GJK_MARGIN_MM, Scene, check_scene
+from psk_verify.io.meshes import SHIPPED_MESH_DIR, load_mesh
+from psk_verify.scene.check import GJK_MARGIN_MM, Scene, check_scene
 
 from .test_scene import geometry, motion, paper_machine, poses
 

@@ -14,10 +14,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from psk_verify.case import load_case
+from psk_verify.io.case import load_case
 from psk_verify.cli import main
-from psk_verify.scene import LEG_PAIR_NAMES, eq34_disagreement
-from psk_verify.toolpath import Toolpath, write_cl_file
+from psk_verify.scene.check import LEG_PAIR_NAMES, eq34_disagreement
+from psk_verify.geometry.toolpath import Toolpath, write_cl_file
 from psk_verify.verify import load_toolpath
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -245,7 +245,7 @@ def test_report_of_a_long_failing_program_is_bounded(tmp_path, capsys):
 
     from plotly.offline import get_plotlyjs
 
-    from psk_verify.report_model import TABLE_ROWS_MAX
+    from psk_verify.report.model import TABLE_ROWS_MAX
 
     cl = tmp_path / "long.csv"
     n = _cap_cl_file(cl, 50)
@@ -269,7 +269,7 @@ def test_scene_columns_match_the_reference_writer_and_the_scene(tmp_path):
     of those pairs (6 decimals), as the per-field reference writer writes them."""
     import io
 
-    from psk_verify.outputs import write_program_csv
+    from psk_verify.report.outputs import write_program_csv
     from psk_verify.verify import verify
 
     from .test_reliability_csv import reference_program_csv

@@ -5,7 +5,7 @@ other; the separating-axis theorem for two boxes (exact for polytopes); for curv
 shapes a numerical minimisation of the Minkowski support function
 ``D = min_|n|=1 h_A(n) + h_B(-n)`` (the depth of two overlapping convex sets),
 written here from the shapes' analytic support functions, sharing no code with
-psk_verify.penetration or FCL.
+psk_verify.scene.penetration or FCL.
 """
 from __future__ import annotations
 
@@ -19,14 +19,14 @@ from manifold3d import Manifold
 from scipy.optimize import minimize
 from scipy.spatial.transform import Rotation
 
-from psk_verify.bodies import MachineArrays, scene_geometry_for
-from psk_verify.case import load_case
-from psk_verify.convex import convex_decomposition, winding_inside
-from psk_verify.meshes import load_mesh
-from psk_verify.penetration import BRACKET_MM, Solid, mtd_bounds
-from psk_verify.scene import GJK_MARGIN_MM, Scene, check_scene
-from psk_verify.rotations import minimal_rotation_from_z
-from psk_verify.motion import Motion, PoseSamples
+from psk_verify.scene.bodies import MachineArrays, scene_geometry_for
+from psk_verify.io.case import load_case
+from psk_verify.scene.convex import convex_decomposition, winding_inside
+from psk_verify.io.meshes import load_mesh
+from psk_verify.scene.penetration import BRACKET_MM, Solid, mtd_bounds
+from psk_verify.scene.check import GJK_MARGIN_MM, Scene, check_scene
+from psk_verify.geometry.rotations import minimal_rotation_from_z
+from psk_verify.kinematics.motion import Motion, PoseSamples
 
 ROOT = Path(__file__).resolve().parent.parent
 EPA = 1e-5  # FCL's EPA against the reference (measured <= 4e-7 mm, docs/decisions.md)

@@ -23,10 +23,10 @@ import fcl  # noqa: F401
 import manifold3d  # noqa: F401
 import trimesh  # noqa: F401
 
-import psk_verify.cut  # noqa: F401
-import psk_verify.outputs  # noqa: F401
-import psk_verify.report  # noqa: F401
-import psk_verify.scene  # noqa: F401
+import psk_verify.cut.simulate  # noqa: F401
+import psk_verify.report.outputs  # noqa: F401
+import psk_verify.report.html  # noqa: F401
+import psk_verify.scene.check  # noqa: F401
 from psk_verify.errors import InputError
 from psk_verify.pytest_plugin import code_matches, parse_expect
 
@@ -199,7 +199,7 @@ def test_unexpected_refusal_is_reported_not_raised(pytester, run):
 
 def test_stage_codes_need_their_stage(pytester, run):
     """Scene codes in [expect] are checked when the scene ran, else the item is XFAIL."""
-    from psk_verify.case import load_case
+    from psk_verify.io.case import load_case
     from psk_verify.verify import verify
 
     p = write(pytester, "cases/cap.toml", with_expect(CAP, 'verdict = "fail"\nmust_include = ["collision:spindle-fixture"]'))
@@ -273,7 +273,7 @@ class _FakeCut:
 
 @pytest.fixture(scope="module")
 def cap_result():
-    from psk_verify.case import load_case
+    from psk_verify.io.case import load_case
     from psk_verify.verify import verify
 
     return verify(load_case(REPO / "cases" / "paper-ellipsoid-cap.toml"))

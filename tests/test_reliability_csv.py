@@ -14,10 +14,10 @@ import math
 import numpy as np
 import pytest
 
-from psk_verify import outputs
-from psk_verify.case import load_case
-from psk_verify.constraints import LEG_PAIRS
-from psk_verify.outputs import EXTRA_COLUMNS, _fmt, program_header, write_program_csv
+from psk_verify.report import outputs
+from psk_verify.io.case import load_case
+from psk_verify.kinematics.constraints import LEG_PAIRS
+from psk_verify.report.outputs import EXTRA_COLUMNS, _fmt, program_header, write_program_csv
 from psk_verify.verify import LENGTH_DECIMALS, verify
 
 from .fuzzing import CASES, cl_case_data, small_cl_rows, tilted_axes, write_case

@@ -899,7 +899,7 @@ def test_mesh_scale_any_magnitude(scale, units, fmt):
     either a watertight mesh whose vertices, in mm, are finite and within the limit and
     equal the file's times the unit (independent product), or one line naming the key."""
     from psk_verify.errors import InputError
-    from psk_verify.meshes import MAX_MESH_COORD_MM, UNITS_TO_MM, load_mesh
+    from psk_verify.io.meshes import MAX_MESH_COORD_MM, UNITS_TO_MM, load_mesh
 
     m = _box_mesh()
     with np.errstate(over="ignore", invalid="ignore"):

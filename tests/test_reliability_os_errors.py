@@ -28,8 +28,8 @@ from pathlib import Path
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from psk_verify import outputs
-from psk_verify.outputs import MARKER
+from psk_verify.report import outputs
+from psk_verify.report.outputs import MARKER
 
 from .fuzzing import REPO, cl_case_data, run_main, small_cl_rows, write_case
 
@@ -296,7 +296,7 @@ _CALLS_FORCE: dict = {}
 @pytest.fixture(scope="module")
 def cut_result(prepared):
     """A result with the cut (machined.stl, the report's meshes), computed once."""
-    from psk_verify.case import load_case
+    from psk_verify.io.case import load_case
     from psk_verify.verify import verify
 
     return verify(load_case(prepared[1]))

@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from psk_verify import verify as verify_module
-from psk_verify.case import load_case
-from psk_verify.casefile import CaseDocument
+from psk_verify.io.case import load_case
+from psk_verify.io.casefile import CaseDocument
 from psk_verify.errors import InputError
-from psk_verify.outputs import write_outputs
+from psk_verify.report.outputs import write_outputs
 from psk_verify.tolerances import DEFAULT_TOLERANCES
 
 from .fuzzing import CASES, cl_case_data, dump_toml, non_finite_in_outputs, run_main, run_subprocess, shuffled, small_cl_rows, write_case
@@ -173,7 +173,7 @@ def test_thread_and_core_count_do_not_change_the_bytes(tmp_path):
 def test_blocked_evaluation_gives_the_same_values(monkeypatch, tmp_path):
     """Constraints and forward kinematics run in blocks (bounded memory) on two
     threads: blocks of 7 steps give exactly what one block gives."""
-    from psk_verify import hexapod, kinematics
+    from psk_verify.kinematics import hexapod, program as kinematics
 
     rows = np.tile(small_cl_rows(50), (3, 1))
     case = load_case(write_case(tmp_path, cl_case_data(), rows=rows))

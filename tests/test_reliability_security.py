@@ -145,7 +145,7 @@ def test_mangled_meshes_are_input_errors(tmp_path, mesh):
     import trimesh
 
     from psk_verify.errors import InputError
-    from psk_verify.meshes import load_mesh
+    from psk_verify.io.meshes import load_mesh
 
     suffix, blob = mesh
     path = tmp_path / f"m{suffix}"
@@ -160,7 +160,7 @@ def test_mangled_meshes_are_input_errors(tmp_path, mesh):
 
 
 def test_the_cube_itself_loads(tmp_path):
-    from psk_verify.meshes import load_mesh
+    from psk_verify.io.meshes import load_mesh
 
     (tmp_path / "c.obj").write_text(_CUBE_OBJ)
     m = load_mesh("c.obj", units="cm", file="case.toml", key="k", case_dir=tmp_path)

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from psk_verify.cli import main
-from psk_verify.report import write_report
+from psk_verify.report.html import write_report
 
 from .browser import Browser
 from .report_cases import CAP, PAPER, cap_result, paper_subset_cl, tiny_unreachable_result
@@ -147,8 +147,8 @@ def test_real_scene_in_the_page(browser, tmp_path):
     clearances drive the clearance chart and its exported meshes the 3D view."""
     import dataclasses
 
-    from psk_verify.bodies import MachineArrays, scene_geometry_for
-    from psk_verify.scene import Scene, check_scene, export_scene
+    from psk_verify.scene.bodies import MachineArrays, scene_geometry_for
+    from psk_verify.scene.check import Scene, check_scene, export_scene
 
     r = cap_result()
     machine = MachineArrays.coerce(r.case.machine, r.case.workpiece_origin)
@@ -181,10 +181,10 @@ def test_real_cut_and_scene_in_the_page(browser, tmp_path):
     the page shows both methods' numbers and the machined part coloured by deviation."""
     import dataclasses
 
-    from psk_verify.bodies import MachineArrays, scene_geometry_for
-    from psk_verify.case import load_case
-    from psk_verify.cut import simulate_cut
-    from psk_verify.scene import Scene, check_scene, export_scene
+    from psk_verify.scene.bodies import MachineArrays, scene_geometry_for
+    from psk_verify.io.case import load_case
+    from psk_verify.cut.simulate import simulate_cut
+    from psk_verify.scene.check import Scene, check_scene, export_scene
     from psk_verify.verify import load_toolpath, verify
 
     from .report_cases import write_cl
@@ -217,7 +217,7 @@ def test_real_cut_and_scene_in_the_page(browser, tmp_path):
 def test_view_of_a_huge_case_snaps_to_stored_steps(browser, tmp_path, monkeypatch):
     """Above VIEW_STEPS_MAX (lowered here to 30) the page stores every k-th step and the
     failing ones; asking for another step shows the nearest stored one, with its own pose."""
-    import psk_verify.report_model as rm
+    import psk_verify.report.model as rm
 
     monkeypatch.setattr(rm, "VIEW_STEPS_MAX", 30)
     r = paper_subset_result_for_view(tmp_path)

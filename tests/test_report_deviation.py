@@ -17,8 +17,8 @@ import pytest
 import trimesh
 from scipy.spatial import cKDTree
 
-from psk_verify.report import render_report
-from psk_verify.report_model import COLOUR_FLOOR_MM, report_model
+from psk_verify.report.html import render_report
+from psk_verify.report.model import COLOUR_FLOOR_MM, report_model
 
 from .report_cases import CAP, cap_result, write_cl
 from .report_standins import with_cut
@@ -91,7 +91,7 @@ def test_real_cut_colour_scale_recomputed_from_the_mesh_and_the_path(tmp_path):
     envelope and no untouched vertex is inside it; the limit equals the machined region's
     largest deviation rebuilt here (region: design points within the cut's margin of the
     contact path), and the allowance left on the untouched stock would have set another."""
-    from psk_verify.case import load_case
+    from psk_verify.io.case import load_case
     from psk_verify.verify import load_toolpath, verify
 
     case = load_case(CAP)
@@ -132,7 +132,7 @@ def test_deviation_map_in_the_browser_is_centred_on_zero(tmp_path):
     """In headless Chromium: plotly (decompressed by the page) draws the tool-made faces
     with cmin = -cmax = the model's limit on a diverging scale whose middle is white, and
     the untouched wall as a separate grey trace; no console error."""
-    from psk_verify.report import write_report
+    from psk_verify.report.html import write_report
 
     from .browser import Browser
 

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from psk_verify.report import json_for_script, render_report, write_report
-from psk_verify.report_model import CHART_DECIMALS, MESH_FACES, decimate_mesh, m4_indices, report_model
+from psk_verify.report.html import json_for_script, render_report, write_report
+from psk_verify.report.model import CHART_DECIMALS, MESH_FACES, decimate_mesh, m4_indices, report_model
 
 from .report_cases import cap_result, paper_subset_result
 from .report_standins import SCENE_PAIRS, scene_exporter, with_cut, with_scene
@@ -406,7 +406,7 @@ def test_console_summary_tables(paper, tmp_path):
     """The console's failure table counts, per kind, the steps whose program.csv reasons
     hold a code of that kind (counted here from the CSV text)."""
     from psk_verify.cli import console_summary
-    from psk_verify.outputs import write_outputs
+    from psk_verify.report.outputs import write_outputs
 
     out = write_outputs(paper, tmp_path / "out", formats=("csv",))
     by_kind: dict[str, int] = {}
@@ -448,7 +448,7 @@ def _tiled(r, reps):
 def test_huge_case_bounds_the_view_arrays_and_bands(paper):
     """Beyond VIEW_STEPS_MAX steps the 3D view keeps every k-th step, every failing step and
     the worst; the shaded bands merge sub-pixel gaps but still cover every failing step."""
-    from psk_verify.report_model import THIN_COLUMNS, VIEW_STEPS_MAX
+    from psk_verify.report.model import THIN_COLUMNS, VIEW_STEPS_MAX
 
     big = _tiled(paper, 400)
     n = big.steps
@@ -468,7 +468,7 @@ def test_huge_case_bounds_the_view_arrays_and_bands(paper):
     for a, b in bands:
         covered[a:b + 1] = True
     assert covered[fail].all()
-    from psk_verify.report_model import TABLE_ROWS_MAX
+    from psk_verify.report.model import TABLE_ROWS_MAX
 
     assert m["failures"]["count"] == len(fail) and m["failures"]["listed"] == min(len(fail), TABLE_ROWS_MAX)
     assert [r["step"] for r in m["failures"]["rows"]] == fail[:TABLE_ROWS_MAX].tolist()  # the first ones

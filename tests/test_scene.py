@@ -5,7 +5,7 @@ import fcl
 import numpy as np
 import pytest
 
-from psk_verify.bodies import (
+from psk_verify.scene.bodies import (
     BODY_NAMES,
     LEG_PAIRS,
     MachineArrays,
@@ -13,20 +13,28 @@ from psk_verify.bodies import (
     pair_name,
     scene_geometry_from_case,
 )
-from psk_verify.casefile import CaseDocument
+from psk_verify.io.casefile import CaseDocument
 from psk_verify.errors import InputError
-from psk_verify.geometry import segment_distance
-from psk_verify.motion import Motion, PoseSamples
-from psk_verify.rotations import minimal_rotation_from_z
-from psk_verify.scene import GJK_MARGIN_MM, LEG_PAIR_NAMES, Scene, check_scene, eq34_disagreement, export_scene, write_scene
-from psk_verify.surface import Ellipsoid
+from psk_verify.geometry.segments import segment_distance
+from psk_verify.kinematics.motion import Motion, PoseSamples
+from psk_verify.geometry.rotations import minimal_rotation_from_z
+from psk_verify.scene.check import (
+    GJK_MARGIN_MM,
+    LEG_PAIR_NAMES,
+    Scene,
+    check_scene,
+    eq34_disagreement,
+    export_scene,
+    write_scene,
+)
+from psk_verify.geometry.surface import Ellipsoid
 
 ELL = 150.0
 Z_B = 1100.0
 CL0_Z = Z_B - 727.861
 WO = np.array([0.0, 0.0, 300.0])  # frame P in H0
 SURF = Ellipsoid((25.0, 50.0, 20.0))
-# tool defaults (psk_verify.tool): flutes 7.5 above CL, shank 7.5..22.5 (r 2.5), holder 22.5..62.5 (r 15)
+# tool defaults (psk_verify.geometry.tool): flutes 7.5 above CL, shank 7.5..22.5 (r 2.5), holder 22.5..62.5 (r 15)
 FLUTE, GAUGE, NOSE = 7.5, 22.5, 62.5
 
 
@@ -392,7 +400,7 @@ def test_export_scene_places_bodies(tmp_path):
 
 # ----------------------------------------------------------------------------- parallel axes, core record, legs model
 def test_parallel_cylinders_exact_where_fcl_gjk_fails():
-    from psk_verify.scene import _parallel_cylinders
+    from psk_verify.scene.check import _parallel_cylinders
 
     e = np.array([0.0, 0.0, 1.0])
     # coaxial, 31 mm apart: FCL's GJK says 43.14 (the pitfall), the formula 31
@@ -431,7 +439,7 @@ def test_scene_accepts_the_core_machine_record():
 def test_displacement_bound_covers_the_sampled_motion(model):
     """Second method: dense sampling of every body's AABB corners along the move
     never moves farther than the bound (pose model: a proof; legs model: checked here)."""
-    from psk_verify.hexapod import forward_kinematics
+    from psk_verify.kinematics.hexapod import forward_kinematics
 
     from .conftest import paper_machine as core_machine
 

@@ -22,9 +22,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from psk_verify.motion import Motion, PoseSamples
-from psk_verify.rotations import minimal_rotation_from_z
-from psk_verify.scene import GJK_MARGIN_MM, LEG_PAIR_NAMES, Scene, check_scene
+from psk_verify.kinematics.motion import Motion, PoseSamples
+from psk_verify.geometry.rotations import minimal_rotation_from_z
+from psk_verify.scene.check import GJK_MARGIN_MM, LEG_PAIR_NAMES, Scene, check_scene
 from psk_verify.tolerances import DEFAULT_TOLERANCES
 
 from .test_scene import CL0_Z, ELL, FLUTE, WO, geometry, motion, paper_machine, poses
@@ -171,8 +171,8 @@ def test_long_move_under_legs_interpolation_terminates_and_agrees_with_dense_sam
     tilts the tool by 20 deg, across the crown; the verdict matches dense sampling. The
     legs path sags below the chord (a 1 mm chord clearance is a 12.7 mm penetration,
     15 mm is 1.03 mm clear), so only the sampled truth decides the expectation."""
-    from psk_verify.bodies import MachineArrays
-    from psk_verify.hexapod import forward_kinematics
+    from psk_verify.scene.bodies import MachineArrays
+    from psk_verify.kinematics.hexapod import forward_kinematics
 
     from .conftest import paper_machine as core_machine
 
@@ -370,10 +370,10 @@ def test_body_contacts_on_a_long_move_sample_only_near_the_stock_and_find_the_an
     penetrating 30 - 10 = 20 and 30 - 25 = 5 mm, at L = 60 mm as at L = 5e6 mm (issue 18:
     sampling followed the coordinates, 2e7 poses here), with a number of samples set by the
     stock's size over the 0.5 mm spacing."""
-    from psk_verify.cut import Stock, contact_sample_plan, simulate_cut, stock_reach_box
-    from psk_verify.surface import Plane
-    from psk_verify.tool import Tool
-    from psk_verify.zmap import ZMap
+    from psk_verify.cut.simulate import Stock, contact_sample_plan, simulate_cut, stock_reach_box
+    from psk_verify.geometry.surface import Plane
+    from psk_verify.geometry.tool import Tool
+    from psk_verify.cut.zmap import ZMap
 
     from .cut_paths import motion_from_cl
 

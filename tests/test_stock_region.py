@@ -8,10 +8,17 @@ import manifold3d as m3d
 import numpy as np
 import pytest
 
-from psk_verify.cut import (Stock, ball_path, cut_region, finish_manifold_cut, start_sweep, stock_manifold)
-from psk_verify.surface import Ellipsoid
+from psk_verify.cut.simulate import (
+    Stock,
+    ball_path,
+    cut_region,
+    finish_manifold_cut,
+    start_sweep,
+    stock_manifold,
+)
+from psk_verify.geometry.surface import Ellipsoid
 from psk_verify.tolerances import Tolerances
-from psk_verify.tool import Tool
+from psk_verify.geometry.tool import Tool
 
 from .cut_paths import motion_from_cl, surface_raster
 

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 
-from psk_verify.casefile import CaseDocument
+from psk_verify.io.casefile import CaseDocument
 from psk_verify.errors import InputError
-from psk_verify.surface import Ellipsoid, Plane, ellipsoid_closest_point, surface_from_case
+from psk_verify.geometry.surface import Ellipsoid, Plane, ellipsoid_closest_point, surface_from_case
 
 AXES = (25.0, 50.0, 20.0)
 E = Ellipsoid(AXES)

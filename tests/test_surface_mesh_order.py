@@ -4,7 +4,7 @@ and machined.stl are unchanged)."""
 import numpy as np
 import pytest
 
-from psk_verify.surface import _half_octasphere
+from psk_verify.geometry.surface import _half_octasphere
 
 
 def _reference(n):

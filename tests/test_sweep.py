@@ -1,4 +1,4 @@
-"""The ball's sweep as tube pieces (psk_verify.sweep): inscribed, embedded, and within the stated chord error.
+"""The ball's sweep as tube pieces (psk_verify.cut.sweep): inscribed, embedded, and within the stated chord error.
 
 Checked against independent computations: exact point-to-polyline distances of
 dense samples on the surfaces, the generalized winding number of sample points
@@ -13,10 +13,17 @@ import manifold3d as m3d
 import numpy as np
 import pytest
 
-from psk_verify import sweep
-from psk_verify.geometry import point_segment_distance
-from psk_verify.cut import Stock, manifold_cut, sphere_polytope, start_sweep_unions, finish_manifold_cut, stock_manifold
-from psk_verify.surface import Plane
+from psk_verify.cut import sweep
+from psk_verify.geometry.segments import point_segment_distance
+from psk_verify.cut.simulate import (
+    Stock,
+    manifold_cut,
+    sphere_polytope,
+    start_sweep_unions,
+    finish_manifold_cut,
+    stock_manifold,
+)
+from psk_verify.geometry.surface import Plane
 
 R = 2.5
 
@@ -182,8 +189,8 @@ def flute_items_hold_the_stock(c0, c1, a0, a1, stock_map, in_stock, rng, z_cap) 
     ``(moves with samples in the stock, moves kept)``."""
     from scipy.spatial import ConvexHull
 
-    from psk_verify.cut import _posed, convex_hull, flute_items, flute_polytope, plane_clips
-    from psk_verify.tool import Tool
+    from psk_verify.cut.simulate import _posed, convex_hull, flute_items, flute_polytope, plane_clips
+    from psk_verify.geometry.tool import Tool
 
     tool = Tool(radius=R)
     corners, _ = flute_polytope(tool, 0.015)
@@ -217,9 +224,9 @@ def test_flute_clip_keeps_every_part_of_the_flute_hull_under_the_stock():
     """Random tilted moves over an allowance stock on an ellipsoid: points of the full flute hull
     (both poses) that lie in the stock (exact stock top) are inside the hull cut by the move's
     plane, and moves left out have no such point."""
-    from psk_verify.cut import _initial_zmap, stock_top
-    from psk_verify.surface import Ellipsoid
-    from psk_verify.tool import Tool
+    from psk_verify.cut.simulate import _initial_zmap, stock_top
+    from psk_verify.geometry.surface import Ellipsoid
+    from psk_verify.geometry.tool import Tool
 
     rng = np.random.default_rng(3)
     E = Ellipsoid((25.0, 50.0, 20.0))
@@ -249,8 +256,8 @@ def test_flute_clip_keeps_every_part_of_the_flute_hull_under_the_stock():
 
 
 def test_plane_moments_give_the_least_squares_slope_of_any_rectangle():
-    from psk_verify.cut import _Moments
-    from psk_verify.zmap import ZMap
+    from psk_verify.cut.simulate import _Moments
+    from psk_verify.cut.zmap import ZMap
 
     rng = np.random.default_rng(11)
     z = 40 + 0.3 * np.arange(60)[None, :] - 0.2 * np.arange(50)[:, None] + rng.normal(0, 0.5, (50, 60))
@@ -286,7 +293,7 @@ def test_flute_planes_hold_the_stock_next_to_pillars(seed):
     neighbour): every point of a flute hull that is in the stock lies in the cut hull. Pillars
     just outside a window that does not hold the hull's stock break it: planes fitted over the
     flutes' ball-level footprint failed here (the reach bound itself: the next test)."""
-    from psk_verify.zmap import ZMap
+    from psk_verify.cut.zmap import ZMap
 
     rng = np.random.default_rng(seed)
     g = 0.25
@@ -319,8 +326,8 @@ def test_flute_planes_hold_the_stock_next_to_pillars(seed):
 def test_flute_reach_holds_every_hull_point_under_the_plane():
     """Random moves (long, ramped, turned) and random planes: every point of the flute hull of
     the two poses under the plane lies within flute_reach of the box of the two CLs."""
-    from psk_verify.cut import _posed, flute_polytope, flute_reach
-    from psk_verify.tool import Tool
+    from psk_verify.cut.simulate import _posed, flute_polytope, flute_reach
+    from psk_verify.geometry.tool import Tool
 
     rng = np.random.default_rng(8)
     tool = Tool(radius=R)

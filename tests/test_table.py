@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from psk_verify.hexapod import platform_rotation
-from psk_verify.table import Table, feasible_offsets, nearest_feasible_offset, plan_offsets
+from psk_verify.kinematics.hexapod import platform_rotation
+from psk_verify.kinematics.table import Table, feasible_offsets, nearest_feasible_offset, plan_offsets
 
 from .conftest import tilted
 
@@ -114,8 +114,8 @@ def test_paper_walk_moves_toward_cl0(machine):
 
 def test_feasible_offsets_equals_the_plain_constraints(machine, rng):
     """The planner's feasibility test (fused evaluation) against evaluate_legs + eq 35."""
-    from psk_verify.constraints import evaluate_legs, travel_margin
-    from psk_verify.hexapod import inverse_kinematics
+    from psk_verify.kinematics.constraints import evaluate_legs, travel_margin
+    from psk_verify.kinematics.hexapod import inverse_kinematics
 
     from .conftest import random_axes
 

@@ -1,7 +1,7 @@
 """[tolerance] reading."""
 import pytest
 
-from psk_verify.casefile import CaseDocument
+from psk_verify.io.casefile import CaseDocument
 from psk_verify.errors import InputError
 from psk_verify.tolerances import DEFAULT_TOLERANCES, tolerances_from_case
 

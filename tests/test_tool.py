@@ -1,9 +1,9 @@
 """Tool layout and [tool] reading."""
 import pytest
 
-from psk_verify.casefile import CaseDocument
+from psk_verify.io.casefile import CaseDocument
 from psk_verify.errors import InputError
-from psk_verify.tool import Tool, tool_from_case
+from psk_verify.geometry.tool import Tool, tool_from_case
 
 
 def _sec(tool_table):

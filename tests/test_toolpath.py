@@ -11,11 +11,20 @@ import pytest
 from scipy.integrate import quad
 from scipy.spatial.transform import Rotation
 
-from psk_verify.casefile import CaseDocument
+from psk_verify.io.casefile import CaseDocument
 from psk_verify.errors import InputError
-from psk_verify.surface import Ellipsoid, Plane
-from psk_verify.toolpath import (RasterSpec, Toolpath, cc_frame, paper_binormal, raster,
-                                 raster_spec_from_case, read_cl_file, tool_axis, write_cl_file)
+from psk_verify.geometry.surface import Ellipsoid, Plane
+from psk_verify.geometry.toolpath import (
+    RasterSpec,
+    Toolpath,
+    cc_frame,
+    paper_binormal,
+    raster,
+    raster_spec_from_case,
+    read_cl_file,
+    tool_axis,
+    write_cl_file,
+)
 
 A, B, C = 25.0, 50.0, 20.0
 E = Ellipsoid((A, B, C))
@@ -384,7 +393,7 @@ def test_late_error_located_across_chunks(tmp_path, monkeypatch, n):
     """What the million-row test checks (exact round trip; a bad last line named by its
     1-based number), with chunks of 1,000 lines instead of 65,536: the same chunked scan
     crosses chunk boundaries at 1/400 of the work (the million rows: slow suite)."""
-    import psk_verify.toolpath as toolpath_mod
+    import psk_verify.geometry.toolpath as toolpath_mod
 
     monkeypatch.setattr(toolpath_mod, "_CHUNK_LINES", 1000)
     rng = np.random.default_rng(6)

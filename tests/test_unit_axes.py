@@ -20,13 +20,13 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from psk_verify.case import load_case
+from psk_verify.io.case import load_case
 from psk_verify.cli import main
-from psk_verify.hexapod import inverse_kinematics, platform_rotation
-from psk_verify.kinematics import evaluate_program
-from psk_verify.rotations import NonUnitAxisError, unit_axes
+from psk_verify.kinematics.hexapod import inverse_kinematics, platform_rotation
+from psk_verify.kinematics.program import evaluate_program
+from psk_verify.geometry.rotations import NonUnitAxisError, unit_axes
 from psk_verify.tolerances import DEFAULT_TOLERANCES
-from psk_verify.toolpath import Toolpath, read_cl_file
+from psk_verify.geometry.toolpath import Toolpath, read_cl_file
 from psk_verify.verify import load_toolpath
 
 from .conftest import paper_machine

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from psk_verify.zmap import RangeMax, ZMap
+from psk_verify.cut.zmap import RangeMax, ZMap
 
 
 def test_range_max_matches_brute_force():
@@ -30,10 +30,10 @@ def test_zmap_deviation_judges_only_gentle_slopes(monkeypatch):
     """The height field's numbers cover design slopes within ZMAP_MAX_SLOPE_DEG: a column
     beside the ellipsoid's vertical flank (lowered by a ball passing beside the wall, which
     a height field cannot represent) is not the z-map's to judge; one over the crown is."""
-    from psk_verify import deviation
-    from psk_verify.deviation import zmap_deviation
-    from psk_verify.surface import Ellipsoid
-    from psk_verify.zmap import ZMap
+    from psk_verify.cut import deviation
+    from psk_verify.cut.deviation import zmap_deviation
+    from psk_verify.geometry.surface import Ellipsoid
+    from psk_verify.cut.zmap import ZMap
 
     E = Ellipsoid((25.0, 50.0, 20.0))
 
@@ -61,8 +61,8 @@ def test_zmap_deviation_judges_only_gentle_slopes(monkeypatch):
 
 
 def test_initial_map_does_not_depend_on_blocks_or_threads():
-    from psk_verify.cut import Stock, stock_top
-    from psk_verify.surface import Ellipsoid
+    from psk_verify.cut.simulate import Stock, stock_top
+    from psk_verify.geometry.surface import Ellipsoid
 
     E = Ellipsoid((25.0, 50.0, 20.0))
     top = lambda X, Y: stock_top(Stock(allowance=0.3), E, X, Y)  # noqa: E731

@@ -6,11 +6,11 @@ import math
 import numpy as np
 import pytest
 
-from psk_verify.cut import Stock, _initial_zmap, simulate_cut
-from psk_verify.surface import Ellipsoid
+from psk_verify.cut.simulate import Stock, _initial_zmap, simulate_cut
+from psk_verify.geometry.surface import Ellipsoid
 from psk_verify.tolerances import Tolerances
-from psk_verify.tool import Tool
-from psk_verify.zmap import near_path_mask
+from psk_verify.geometry.tool import Tool
+from psk_verify.cut.zmap import near_path_mask
 
 from .cut_paths import motion_from_cl, surface_raster
 
@@ -81,7 +81,7 @@ def test_a_diagonal_path_computes_few_nodes_of_its_box():
 def test_cut_numbers_do_not_depend_on_the_mask(monkeypatch):
     """An ellipsoid patch, tilted tool: the cut with the masked fine map gives the numbers of
     the cut with the whole map computed exactly."""
-    import psk_verify.cut as cut_mod
+    import psk_verify.cut.simulate as cut_mod
 
     cl = surface_raster(E, np.arange(-3.0, 3.01, 0.5), np.arange(-2.0, 2.01, 1.0), lambda k: 2.5)
     tilt = math.radians(20.0)

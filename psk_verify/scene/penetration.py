@@ -11,7 +11,7 @@ exact to 4e-7 mm for box, cylinder, sphere and capsule against convex meshes
 triangle contacts measure nothing of the solid (issue 19: -152...-176 mm
 where the depth is 26.80; -63 and -160 mm for a platform 5 and 8 mm into a
 block, measured), and a solid wholly inside a mesh reads as apart. So a mesh piece is also held as convex pieces
-(:mod:`psk_verify.convex`), and for two overlapping pieces A, B:
+(:mod:`psk_verify.scene.convex`), and for two overlapping pieces A, B:
 
 * **lower bound** ``D_low = max_ij MTD(A_i, B_j)`` over the convex pieces: any
   translation that frees B from A frees every B_j from every A_i, so the true
@@ -42,7 +42,7 @@ import fcl
 import numpy as np
 
 from .convex import ConvexDecomposition, convex_decomposition, winding_inside
-from .tolerances import DEFAULT_TOLERANCES
+from ..tolerances import DEFAULT_TOLERANCES
 
 __all__ = ["Solid", "DepthBounds", "mtd_bounds", "contained", "convex_geometry", "CERTIFY_MM", "BRACKET_MM"]
 
@@ -84,7 +84,7 @@ class DepthBounds:
 class Solid:
     """One piece's shape for penetration queries, placed by :meth:`place` (world = R local + t).
 
-    ``kind`` and ``dims`` as :class:`psk_verify.bodies.Piece` (``cylinder`` radius and
+    ``kind`` and ``dims`` as :class:`psk_verify.scene.bodies.Piece` (``cylinder`` radius and
     length along z, centred; ``box`` full sizes; ``sphere``; ``ellipsoid`` semi-axes;
     ``mesh`` with ``mesh`` a closed trimesh). ``geometry``: the FCL geometry of the
     piece (shared, never moved here).

@@ -1,10 +1,10 @@
 """The kinematic program at speed: IK, every leg constraint and the conditioning, fused.
 
 :func:`evaluate_program` computes, for N tool poses, what
-:func:`~psk_verify.hexapod.inverse_kinematics`,
-:func:`~psk_verify.constraints.evaluate_legs`,
-:func:`~psk_verify.hexapod.leg_jacobian` and
-:func:`~psk_verify.hexapod.jacobian_rcond` compute one after the other. Those
+:func:`~psk_verify.kinematics.hexapod.inverse_kinematics`,
+:func:`~psk_verify.kinematics.constraints.evaluate_legs`,
+:func:`~psk_verify.kinematics.hexapod.leg_jacobian` and
+:func:`~psk_verify.kinematics.hexapod.jacobian_rcond` compute one after the other. Those
 stay the reference forms (plain, (N, 6, 3) arrays); this one gets the same
 numbers (tested to 1e-9) in a single pass over cache-sized blocks of steps:
 
@@ -19,7 +19,7 @@ numbers (tested to 1e-9) in a single pass over cache-sized blocks of steps:
   ``t = M e_z``), a 2-D rotation of two columns instead of a 3x3 product.
 
 Unreachable steps (``t = -t0``, erratum (d)) get NaN poses, as in
-:func:`~psk_verify.hexapod.inverse_kinematics`, and their constraints and
+:func:`~psk_verify.kinematics.hexapod.inverse_kinematics`, and their constraints and
 conditioning are evaluated at the zero pose so that no NaN spreads into the
 tables (the verdict flags them ``unreachable`` anyway); ``rcond`` is 0 there.
 """
@@ -32,9 +32,9 @@ import numpy as np
 
 from .constraints import EQ34_PAIRS, LegConstraints, _angle, leg_pair_distances_components
 from .hexapod import Machine, Poses, jacobian_rcond
-from .parallel import for_blocks
-from .rotations import unit_axes
-from .tolerances import DEFAULT_TOLERANCES, Tolerances
+from ..parallel import for_blocks
+from ..geometry.rotations import unit_axes
+from ..tolerances import DEFAULT_TOLERANCES, Tolerances
 
 __all__ = ["BLOCK", "ProgramKinematics", "evaluate_program"]
 
@@ -78,9 +78,9 @@ def evaluate_program(
     corrected for the poses, eqs 22-34 for the constraints (eq 34 as printed
     beside the exact leg-pair distances), the scaled Jacobian's reciprocal
     condition number (values below 1e-6 refined by SVD, as in
-    :func:`~psk_verify.hexapod.jacobian_rcond`). Axes within ``tol.unit_axis``
-    of unit length are normalised first (:func:`~psk_verify.rotations.unit_axes`;
-    farther off: ValueError), as in :func:`~psk_verify.hexapod.platform_rotation`.
+    :func:`~psk_verify.kinematics.hexapod.jacobian_rcond`). Axes within ``tol.unit_axis``
+    of unit length are normalised first (:func:`~psk_verify.geometry.rotations.unit_axes`;
+    farther off: ValueError), as in :func:`~psk_verify.kinematics.hexapod.platform_rotation`.
     """
     cl = np.ascontiguousarray(np.asarray(cl, float).reshape(-1, 3))
     t = np.ascontiguousarray(unit_axes(np.asarray(axis, float).reshape(-1, 3), tol.unit_axis, finite_only=True))
@@ -259,7 +259,7 @@ def _block(c: _Context, cl: np.ndarray, t: np.ndarray, o: _Outputs, a: int, b: i
 
 def _rcond_block(c: _Context, ux, uy, uz, sx, sy, sz) -> np.ndarray:
     """sigma_min / sigma_max of the scaled leg Jacobian ``[s_j, (R a_j x s_j) / L]`` (rows j),
-    built from the components and passed to :func:`~psk_verify.hexapod.jacobian_rcond`."""
+    built from the components and passed to :func:`~psk_verify.kinematics.hexapod.jacobian_rcond`."""
     il = c.inv_L
     J = np.empty(sx.shape + (6,))
     J[:, :, 0], J[:, :, 1], J[:, :, 2] = sx, sy, sz

@@ -1,6 +1,6 @@
 """Collision scene in python-fcl: every body, every step, and between steps.
 
-Bodies, frames, case keys and the allowed-contact list: :mod:`psk_verify.bodies`.
+Bodies, frames, case keys and the allowed-contact list: :mod:`psk_verify.scene.bodies`.
 
 Per step (:func:`check_scene`)
 ------------------------------
@@ -19,7 +19,7 @@ Per step (:func:`check_scene`)
   lower bound), FCL signed distance (``enable_signed_distance``; primitives use
   GJK/EPA; a mesh pair that overlaps -- FCL gives -1 -- or lies one inside the
   other -- FCL gives the positive surface distance -- is measured on the mesh's
-  convex pieces, :mod:`psk_verify.penetration`: the value is minus an upper
+  convex pieces, :mod:`psk_verify.scene.penetration`: the value is minus an upper
   bound of the minimum translation distance, exact for convex meshes) only for
   pairs whose lower bound is below
   ``max(clearance, the step's best distance so far)`` or is 0 (overlapping boxes)
@@ -69,11 +69,11 @@ import fcl
 import numpy as np
 
 from .bodies import BODY_INDEX, BODY_NAMES, LEG_PAIRS, MachineArrays, Piece, SceneGeometry, allowed_pairs, pair_name
-from .geometry import segment_distance
-from .motion import Motion, PoseSamples
+from ..geometry.segments import segment_distance
+from ..kinematics.motion import Motion, PoseSamples
 from .penetration import Solid, contained, mtd_bounds
-from .rotations import minimal_rotation_from_z, rotation_angle
-from .tolerances import DEFAULT_TOLERANCES, Tolerances
+from ..geometry.rotations import minimal_rotation_from_z, rotation_angle
+from ..tolerances import DEFAULT_TOLERANCES, Tolerances
 
 __all__ = [
     "SceneResult",
@@ -252,7 +252,7 @@ class Scene:
         self._leg_state = [None] * 6
         geoms = [stage] * nL + [_fcl_geometry(p) for p in self.others]
         self.objects = [fcl.CollisionObject(g, fcl.Transform()) for g in geoms]
-        # the same shapes for penetration depth (psk_verify.penetration): own FCL objects,
+        # the same shapes for penetration depth (psk_verify.scene.penetration): own FCL objects,
         # convex pieces of a mesh built on first need
         self.solids = [Solid("cylinder", (L.radius, L.stage_length), geometry=stage) for _ in range(nL)] + [
             Solid(p.kind, p.dims, p.mesh, geometry=gm) for p, gm in zip(self.others, geoms[nL:])]
@@ -379,8 +379,8 @@ class Scene:
         returns -1 for an overlapping mesh pair even with signed distance
         requested, and a positive surface distance when one solid lies inside
         the other; for a mesh pair the overlap is therefore judged on the solids
-        (:func:`psk_verify.penetration.contained`) and its depth is the upper
-        bound of the minimum translation distance (:func:`psk_verify.penetration.mtd_bounds`).
+        (:func:`psk_verify.scene.penetration.contained`) and its depth is the upper
+        bound of the minimum translation distance (:func:`psk_verify.scene.penetration.mtd_bounds`).
         """
         return self._fcl(qa, qb, X, i, tag) - (0.0 if raw else GJK_MARGIN_MM)
 
@@ -835,7 +835,7 @@ def check_scene(geometry: SceneGeometry, machine, motion: Motion, *, progress=No
 
 
 def _mesh_depth_summary(scene: Scene) -> dict:
-    """How the penetration depths of mesh pieces were bounded (``psk_verify.penetration``)."""
+    """How the penetration depths of mesh pieces were bounded (``psk_verify.scene.penetration``)."""
     log = scene.depth_log
     gaps = [b.upper - b.lower for b in log if not b.certified]
     return {"measured": len(log), "certified": sum(b.certified for b in log),

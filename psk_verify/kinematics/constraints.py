@@ -27,9 +27,9 @@ from itertools import combinations
 
 import numpy as np
 
-from .geometry import segment_distance, segment_distance_components
+from ..geometry.segments import segment_distance, segment_distance_components
 from .hexapod import Machine
-from .tolerances import DEFAULT_TOLERANCES, Tolerances
+from ..tolerances import DEFAULT_TOLERANCES, Tolerances
 
 __all__ = [
     "LEG_PAIRS",
@@ -151,7 +151,7 @@ def evaluate_legs(machine: Machine, R: np.ndarray, legs: np.ndarray, tol: Tolera
 
     The plain reference form, built from :func:`cone_angles`, :func:`eq34` and
     :func:`leg_pair_distances`. The pipeline uses the fused form
-    :func:`psk_verify.kinematics.evaluate_program`, tested equal to this one.
+    :func:`psk_verify.kinematics.program.evaluate_program`, tested equal to this one.
     """
     legs = np.asarray(legs, float)
     R = np.asarray(R, float)

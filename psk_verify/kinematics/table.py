@@ -52,9 +52,9 @@ from typing import Callable
 import numpy as np
 
 from .constraints import _angle, cone_angles, leg_pair_distances_components, travel_margin
-from .kinematics import evaluate_program
+from .program import evaluate_program
 from .hexapod import Machine, inverse_kinematics, platform_rotation
-from .tolerances import DEFAULT_TOLERANCES, Tolerances
+from ..tolerances import DEFAULT_TOLERANCES, Tolerances
 
 __all__ = ["Table", "Plan", "plan_offsets", "feasible_offsets", "nearest_feasible_offset", "cones_disjoint", "MAX_CELLS", "MAX_LATTICE_STEPS"]
 

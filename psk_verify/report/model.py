@@ -46,8 +46,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-from . import __version__
-from .constraints import closest_pair
+from .. import __version__
+from ..kinematics.constraints import closest_pair
 
 __all__ = [
     "report_model",

@@ -196,7 +196,7 @@ def _problems(t: Tool) -> list[tuple[str, str]]:
 
 
 def tool_from_case(sec) -> Tool:
-    """Read ``[tool]`` (a :class:`psk_verify.casefile.Section`) into a :class:`Tool`.
+    """Read ``[tool]`` (a :class:`psk_verify.io.casefile.Section`) into a :class:`Tool`.
 
     ``radius`` is required; every other key has the default documented on
     :class:`Tool`. Raises :class:`~psk_verify.errors.InputError` naming

@@ -1,7 +1,7 @@
 """Case files (TOML) -> one frozen :class:`Case` record, fully validated.
 
 Every key is documented in README.md ("Case file"). Every read goes through
-:mod:`psk_verify.casefile`, so a bad value is an :class:`InputError` naming the
+:mod:`psk_verify.io.casefile`, so a bad value is an :class:`InputError` naming the
 file and the dotted key, and keys nobody reads are reported as warnings.
 Paths named in a case (CL files, meshes) are resolved relative to the case file.
 """
@@ -15,11 +15,11 @@ from typing import Any
 import numpy as np
 
 from .casefile import CaseDocument, Section
-from .errors import InputError
-from .hexapod import Machine, MachineError, build_machine, joints_on_circle
-from .table import MAX_LATTICE_STEPS, Table
-from .tolerances import MAX_ZMAP_NODES, Tolerances, tolerances_from_case
-from .tool import Tool, tool_from_case
+from ..errors import InputError
+from ..kinematics.hexapod import Machine, MachineError, build_machine, joints_on_circle
+from ..kinematics.table import MAX_LATTICE_STEPS, Table
+from ..tolerances import MAX_ZMAP_NODES, Tolerances, tolerances_from_case
+from ..geometry.tool import Tool, tool_from_case
 
 __all__ = ["Case", "StockSpec", "load_case", "INTERPOLATIONS", "PLANNERS"]
 
@@ -43,10 +43,10 @@ class Case:
     machine: Machine
     table: Table
     tool: Tool
-    surface: Any  # psk_verify.surface.Surface
+    surface: Any  # psk_verify.geometry.surface.Surface
     workpiece_origin: np.ndarray  # (3,) frame P in H0 at zero offset
     stock: StockSpec
-    raster: Any | None  # psk_verify.toolpath.RasterSpec, or None when a CL file is given
+    raster: Any | None  # psk_verify.geometry.toolpath.RasterSpec, or None when a CL file is given
     toolpath_file: Path | None
     interpolation: str
     clearance: float
@@ -55,7 +55,7 @@ class Case:
     warnings: tuple[str, ...] = ()
     unknown_keys: tuple[str, ...] = ()  # dotted keys nobody reads (each also in ``warnings``)
     document: CaseDocument | None = None
-    scene_geometry: Any | None = None  # psk_verify.bodies.SceneGeometry (bodies, meshes, clearance)
+    scene_geometry: Any | None = None  # psk_verify.scene.bodies.SceneGeometry (bodies, meshes, clearance)
 
     @property
     def file(self) -> str:
@@ -74,8 +74,8 @@ def _joints(sec: Section, which: str, radius_key: str, angles_key: str, joints_k
 
 def load_case(path: str | Path) -> Case:
     """Read and validate a case file. Raises :class:`InputError` (exit 2) on bad input."""
-    from .surface import surface_from_case
-    from .toolpath import raster_spec_from_case
+    from ..geometry.surface import surface_from_case
+    from ..geometry.toolpath import raster_spec_from_case
 
     doc = CaseDocument(path)
     root = doc.root()
@@ -170,7 +170,7 @@ def load_case(path: str | Path) -> Case:
         expect=expect,
         document=doc,
     )
-    from .bodies import scene_geometry_for  # reads the scene's keys ([machine.spindle], meshes, ...)
+    from ..scene.bodies import scene_geometry_for  # reads the scene's keys ([machine.spindle], meshes, ...)
 
     case = replace(case, scene_geometry=scene_geometry_for(case))
     unknown = tuple(doc.unused_keys())

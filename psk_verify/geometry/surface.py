@@ -12,7 +12,7 @@ Every surface offers analytic partials (:meth:`Surface.evaluate`), the unit outw
 normal of eq 3 (:meth:`Surface.normal`), exact signed distances to the surface and to
 the design solid, a watertight mesh of the solid with a proven faceting bound, a
 height field (for z-map methods), and *planar sections* used by
-:func:`psk_verify.toolpath.raster` to lay out "parallel, equally spaced" passes.
+:func:`psk_verify.geometry.toolpath.raster` to lay out "parallel, equally spaced" passes.
 
 The exact point-to-ellipsoid distance follows D. Eberly, "Distance from a Point to an
 Ellipse, an Ellipsoid, or a Hyperellipsoid" (Geometric Tools, 2013; rev. 2020),

@@ -35,9 +35,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
+from ..errors import InputError
 from .rotations import unit_axes
-from .tolerances import DEFAULT_TOLERANCES
+from ..tolerances import DEFAULT_TOLERANCES
 
 __all__ = [
     "Toolpath",
@@ -85,7 +85,7 @@ class Toolpath:
     arrays explicitly. ``axis`` is normalised on construction: every row must be
     unit within ``Tolerances.unit_axis`` (1e-6, the CL file's tolerance, so a
     file printed to 6 decimals is accepted) and is divided by its length
-    (:func:`psk_verify.rotations.unit_axes`); a row farther off, zero or not
+    (:func:`psk_verify.geometry.rotations.unit_axes`); a row farther off, zero or not
     finite raises ``ValueError`` naming the 0-based step.
     """
 
@@ -189,7 +189,7 @@ class RasterSpec:
 
 
 def raster_spec_from_case(sec) -> RasterSpec:
-    """Read the case's ``[toolpath]`` table (a :class:`psk_verify.casefile.Section`).
+    """Read the case's ``[toolpath]`` table (a :class:`psk_verify.io.casefile.Section`).
 
     Keys and defaults: ``stepover`` (mm > 0, required), ``spacing`` (mm > 0, required),
     ``lead_deg`` (0, in [0, 90)), ``turn_deg`` (0), ``max_surface_tilt_deg`` (absent:

@@ -1,6 +1,6 @@
 """report.html: the verification report, one self-contained file.
 
-The page is rendered from :func:`psk_verify.report_model.report_model` through the
+The page is rendered from :func:`psk_verify.report.model.report_model` through the
 Jinja2 template ``templates/report.html.j2`` with autoescape on, so case names and
 any user text appear as text. The charts and 3D views are drawn in the browser by
 plotly (its offline bundle from the installed ``plotly`` package, inlined
@@ -141,8 +141,8 @@ def default_scene_exporter(result) -> Callable[[int], Any] | None:
     geometry = getattr(result.case, "scene_geometry", None)
     if result.scene is None or geometry is None:
         return None
-    from .bodies import MachineArrays
-    from .scene import Scene, export_scene
+    from ..scene.bodies import MachineArrays
+    from ..scene.check import Scene, export_scene
 
     machine = MachineArrays.coerce(result.case.machine, result.case.workpiece_origin)
     compiled = Scene(geometry, machine)
@@ -154,9 +154,9 @@ def write_report(result, path: str | Path, *, scene_exporter: Callable[[int], An
     """Write ``report.html`` for a verification result (atomically: temp file, rename).
 
     ``scene_exporter(step) -> trimesh.Scene`` gives the 3D view its meshes (default:
-    :func:`default_scene_exporter`); see :func:`psk_verify.report_model.report_model`.
+    :func:`default_scene_exporter`); see :func:`psk_verify.report.model.report_model`.
     """
-    from .report_model import report_model
+    from .model import report_model
 
     path = Path(path)
     if scene_exporter is None:

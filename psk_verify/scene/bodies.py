@@ -31,7 +31,7 @@ Case keys (all optional, defaults for the paper machine in brackets; lengths mm)
 ``[machine.platform]``  plate_radius [max |A_j|_xy + leg_diameter], plate_thickness [20].
 ``[machine.spindle]``  diameter [100]; it spans from the platform's lower face to
     the nose ``Tool.length_to_spindle_mm`` above CL; or ``mesh`` + ``mesh_units`` (in HD).
-``[tool]``  read by :func:`psk_verify.tool.tool_from_case` (ball and flutes are
+``[tool]``  read by :func:`psk_verify.geometry.tool.tool_from_case` (ball and flutes are
     ``ball``, neck and shank ``shank``, then ``holder``); ``holder_mesh`` +
     ``holder_mesh_units`` (in HD) replace the holder cylinder.
 ``[machine.table]``  slab_size [800, 800, 50] (x, y, thickness), slab_center_xy (P)
@@ -63,8 +63,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .casefile import Section
-from .errors import InputError
+from ..io.casefile import Section
+from ..errors import InputError
 
 __all__ = [
     "BODY_NAMES",
@@ -354,7 +354,7 @@ def tool_pieces_from(tool, ell: float) -> list[Piece]:
 def _mesh_piece(sec: Section, key: str, body: str, frame: str, case_dir, watertight: bool = True) -> Piece | None:
     if not sec.has(key):
         return None
-    from .meshes import load_mesh
+    from ..io.meshes import load_mesh
 
     name = sec.string(key)
     units = sec.string(key + "_units", None)
@@ -375,9 +375,9 @@ def scene_geometry_from_case(
     """Read the scene's keys (module docstring) from the case's root section.
 
     ``machine``: a :class:`MachineArrays` or the core's machine record with the
-    same attributes; ``surface``: the design surface (``psk_verify.surface``
+    same attributes; ``surface``: the design surface (``psk_verify.geometry.surface``
     object, e.g. ``Ellipsoid``) or None when ``[workpiece] solid_mesh`` is given;
-    ``tool``: a ``psk_verify.tool.Tool`` or None (then ``[tool]`` is read here);
+    ``tool``: a ``psk_verify.geometry.tool.Tool`` or None (then ``[tool]`` is read here);
     ``case_dir``: where relative mesh paths start (default: the case's directory);
     ``stock``: the core's ``StockSpec`` (allowance or box) or None (then
     ``[workpiece] stock_box / stock_allowance`` are read here, no stock if absent);
@@ -422,9 +422,9 @@ def scene_geometry_from_case(
     pt = plat.number("plate_thickness", 20.0, positive=True, unit="mm")
     pieces.append(_z_cylinder("platform", "platform", pr, -pt, 0.0))
 
-    # tool (HD): ball (and flutes), shank (and neck), holder, from psk_verify.tool
+    # tool (HD): ball (and flutes), shank (and neck), holder, from psk_verify.geometry.tool
     if tool is None:
-        from .tool import tool_from_case
+        from ..geometry.tool import tool_from_case
 
         tool = tool_from_case(root.table("tool"))
     R = float(tool.radius)
@@ -503,7 +503,7 @@ def scene_geometry_from_case(
 
 
 def scene_geometry_for(case) -> SceneGeometry:
-    """The scene of a loaded case (``psk_verify.case.Case``): reads the scene keys
+    """The scene of a loaded case (``psk_verify.io.case.Case``): reads the scene keys
     from its document, with its machine, surface, tool, stock and clearance."""
     return scene_geometry_from_case(case.document.root(), MachineArrays.coerce(case.machine, case.workpiece_origin),
                                     surface=case.surface, tool=case.tool, stock=case.stock,

@@ -26,10 +26,10 @@ from typing import Any, Callable
 
 import numpy as np
 
-from . import __version__
-from .constraints import EQ34_PAIRS, LEG_PAIRS, closest_pair
-from .errors import InputError, OutputError
-from .verify import ALL_CHECKS, LENGTH_DECIMALS, Result
+from .. import __version__
+from ..kinematics.constraints import EQ34_PAIRS, LEG_PAIRS, closest_pair
+from ..errors import InputError, OutputError
+from ..verify import ALL_CHECKS, LENGTH_DECIMALS, Result
 
 __all__ = ["program_header", "write_program_csv", "summary", "write_outputs", "check_out_dir", "input_files",
            "output_names", "written_outputs", "check_out_file", "MARKER", "OUTPUT_FILES",
@@ -374,7 +374,7 @@ def input_files(case, toolpath: str | Path | None = None) -> tuple[Path, ...]:
     """Every file a run of ``case`` reads: the case file, its CL file (or ``toolpath``),
     and each string in the case that names an existing file the way a mesh key is
     resolved (relative to the case, or a shipped mesh). ``--out`` never replaces one."""
-    from .meshes import resolve_mesh_path
+    from ..io.meshes import resolve_mesh_path
 
     found = [Path(case.path)]
     for p in (toolpath, getattr(case, "toolpath_file", None)):
@@ -677,7 +677,7 @@ def write_outputs(
                 text = json.dumps(summary(result), indent=2, sort_keys=False) + "\n"
                 (tmp / "summary.json").write_text(text)
             if "html" in formats:
-                from .report import write_report
+                from .html import write_report
 
                 step = "report.html"
                 write_report(result, tmp / "report.html")

@@ -19,8 +19,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .parallel import default_threads, for_blocks
-from .rotations import minimal_rotation_from_z
+from ..parallel import default_threads, for_blocks
+from ..geometry.rotations import minimal_rotation_from_z
 
 __all__ = [
     "ZMap",

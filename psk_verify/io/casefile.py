@@ -19,8 +19,8 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
-from .errors import InputError
-from .tolerances import DEFAULT_TOLERANCES
+from ..errors import InputError
+from ..tolerances import DEFAULT_TOLERANCES
 
 __all__ = ["CaseDocument", "Section", "REQUIRED"]
 

@@ -2,7 +2,7 @@
 
 Method (manifold, the primary one)
     The ball's sweep along the ball-centre path is a set of closed **tube**
-    meshes (:mod:`psk_verify.sweep`): rings of corners on the ball at every path
+    meshes (:mod:`psk_verify.cut.sweep`): rings of corners on the ball at every path
     sample, joined by triangle bands, capped by polygonal hemispheres; pieces
     split where a turn is too sharp for the chord budget or where a ring test
     cannot prove the piece free of self-intersection. Every corner lies on the
@@ -21,9 +21,9 @@ Method (manifold, the primary one)
     :func:`manifold_cut`) is kept as the reference the tubes are tested
     against; it costs ~5x more (neighbouring capsules overlap ~10-fold).
 
-Method (z-map, the second one): :mod:`psk_verify.zmap`.
+Method (z-map, the second one): :mod:`psk_verify.cut.zmap`.
 
-Deviation and gouge attribution: :mod:`psk_verify.deviation`.
+Deviation and gouge attribution: :mod:`psk_verify.cut.deviation`.
 """
 from __future__ import annotations
 
@@ -47,13 +47,13 @@ from .deviation import (
     mesh_deviation,
     zmap_deviation,
 )
-from .errors import InputError
-from .geometry import clip_segments_to_box
-from .tolerances import DEFAULT_TOLERANCES, Tolerances
-from .tool import Tool
-from .rotations import minimal_rotation_from_z
+from ..errors import InputError
+from ..geometry.segments import clip_segments_to_box
+from ..tolerances import DEFAULT_TOLERANCES, Tolerances
+from ..geometry.tool import Tool
+from ..geometry.rotations import minimal_rotation_from_z
 from . import sweep
-from .parallel import for_blocks, forking_quietly, quiet_worker
+from ..parallel import for_blocks, forking_quietly, quiet_worker
 from .zmap import RangeMax, ZMap, body_surface_points, capsule_bottom, dilated_max, posed_points, zmap_sampling_error
 
 __all__ = [
@@ -338,7 +338,7 @@ def cutter_polytope(tool: Tool, chord_mm: float) -> tuple[np.ndarray, float, int
 def flute_polytope(tool: Tool, chord_mm: float) -> tuple[np.ndarray, float]:
     """Corners of the fluted cylinder (radius R, axial height 0 .. flute_length) in the tool frame.
 
-    The ball's sweep is the tube (:mod:`psk_verify.sweep`); the flutes' is the
+    The ball's sweep is the tube (:mod:`psk_verify.cut.sweep`); the flutes' is the
     hull of this polytope at the two poses of a move, cut by a plane above the
     stock (:func:`flute_items`). Two rings of ``n`` corners on the cylinder
     (inscribed: chord error ``R (1 - cos(pi / n))``). Returns ``(points (2n, 3), chord_error_mm)``.
@@ -839,7 +839,7 @@ def _posed(c: np.ndarray, axes: np.ndarray, scale: np.ndarray, corners: np.ndarr
 def _union_sweep(args) -> dict:
     """Worker: the union of the ball's tube pieces and the flutes' swept hulls, in path order, as arrays.
 
-    ``items``: ``("tube", (Q, start_cap))`` (polyline, :func:`psk_verify.sweep.tube_mesh` with
+    ``items``: ``("tube", (Q, start_cap))`` (polyline, :func:`psk_verify.cut.sweep.tube_mesh` with
     ``spec``) or ``("hull", (corners, normal, offset))`` (convex hull of posed
     corners cut to ``normal . x <= offset``, :func:`flute_items`).
     """
@@ -886,7 +886,7 @@ class ManifoldCut:
     skipped: int  # capsules that reach no stock
     seconds: float
     worker_peak_rss_mb: tuple[float, ...] = ()  # per worker process (empty when run in-process)
-    tube_error_mm: float = 0.0  # the tubes' chord error (psk_verify.sweep.tube_error), 0 for capsules
+    tube_error_mm: float = 0.0  # the tubes' chord error (psk_verify.cut.sweep.tube_error), 0 for capsules
 
 
 class _UnionJob:
@@ -987,7 +987,7 @@ def start_sweep_unions(ball_pts: np.ndarray, pieces: list[tuple[int, int]], spec
                        batch: int = 4, jobs_per_worker: int = 2, min_parallel: int = 50_000) -> _UnionJob:
     """Start the union of the ball's tube pieces (and flute hulls) in worker processes and return at once.
 
-    ``pieces``: ``(first, last)`` into ``ball_pts`` (:func:`psk_verify.sweep.split_pieces`),
+    ``pieces``: ``(first, last)`` into ``ball_pts`` (:func:`psk_verify.cut.sweep.split_pieces`),
     ``ball_pos``: each ball point's index on the path. The tubes are split
     into ``workers * jobs_per_worker`` contiguous runs of about equal triangle
     counts (with at least ``min_parallel`` triangles in all; else one run, here).
@@ -1212,7 +1212,7 @@ def body_contacts(motion, tool: Tool, zmap: ZMap, path_pts: np.ndarray, owner: n
     body's surface points are grouped into cubes of ``patch_mm`` (a centre
     and a radius each), and a patch is dropped when its lowest possible point
     clears the same bound taken over the patch's own plan box
-    (:func:`~psk_verify.zmap.dilated_max`); only the points of the remaining
+    (:func:`~psk_verify.cut.zmap.dilated_max`); only the points of the remaining
     patches that lie below their patch's bound are looked up. Each bound is
     the body-level one restricted to a smaller box, so it drops only points
     the body-level test would have kept with a depth at most ``contact_mm``
@@ -1403,7 +1403,7 @@ class CutResult:
 
     - ``max_gouge_mm``: an **upper bound** of the deepest point the tool left
       below the design surface: the largest of the ball's analytic bound
-      (:func:`psk_verify.deviation.gouge_bounds`) and both methods' readings
+      (:func:`psk_verify.cut.deviation.gouge_bounds`) and both methods' readings
       (each a real machined point: lower bounds); where the manifold reads
       deeper than the ball can reach (the flutes' own gouge), its reading
       plus its chord error. A flute gouge shallower than the ball's bound
@@ -1445,7 +1445,7 @@ class CutResult:
     scallop_mean_mm: float
     removed_volume_mm3: float
     chord_error_mm: float
-    tube_sides: int  # corners of the ball tube's rings (psk_verify.sweep.TubeSpec.sides)
+    tube_sides: int  # corners of the ball tube's rings (psk_verify.cut.sweep.TubeSpec.sides)
     region_margin_mm: float
     manifold: MethodNumbers
     zmap: MethodNumbers
@@ -1555,7 +1555,7 @@ def start_sweep(path_pts: np.ndarray, path_axes: np.ndarray, surface, tool: Tool
                 grid: float = CLIP_GRID_MM, workers: int | None = None) -> tuple[_UnionJob, SweepPlan]:
     """Start the unions of the swept volume of ``tool`` along the ball path (``ball_path``).
 
-    The ball's as tubes around the path (:mod:`psk_verify.sweep`; straight runs
+    The ball's as tubes around the path (:mod:`psk_verify.cut.sweep`; straight runs
     merged within a quarter of the chord budget; the ball turns into itself,
     so the axes play no part), the flutes' as hulls of the two posed flute
     polytopes of each move (runs merged with the axis turn times the flute
@@ -1603,15 +1603,15 @@ def simulate_cut(motion, surface, tool: Tool, stock: Stock, tolerances: Toleranc
 
     Parameters
     ----------
-    motion : psk_verify.motion.Motion
+    motion : psk_verify.kinematics.motion.Motion
         The poses the program really produces (FK of its leg lengths plus the
         table offsets); ``motion.steps.cl_workpiece`` are ball centres in P and
         ``motion.between`` the interpolated moves.
-    surface : psk_verify.surface.Surface
+    surface : psk_verify.geometry.surface.Surface
         The design surface: ``surface_signed_distance`` (exact), ``solid_mesh``,
         ``height``.
     tool, stock, tolerances
-        See :class:`~psk_verify.tool.Tool`, :class:`Stock`, :class:`~psk_verify.tolerances.Tolerances`
+        See :class:`~psk_verify.geometry.tool.Tool`, :class:`Stock`, :class:`~psk_verify.tolerances.Tolerances`
         (``gouge_mm``, ``excess_mm``, ``scallop_mm``, ``chord_mm``, ``zmap_grid_mm``,
         ``contact_mm``, ``region_margin_mm``, ``body_sample_mm``, ``gouge_resolution_mm``).
     progress : callable, optional
@@ -1800,7 +1800,7 @@ def refine_zmap_excess(zm: ZMap, dev_z: DeviationStats, z_err: float, lo: float,
     maximum. Those cells are sampled on a lattice ``factor`` times finer, at
     which the machined height is computed exactly as the z-map does it (the
     initial stock lowered by the lowest capsule bottom of every path segment
-    over the point: :func:`psk_verify.zmap.capsule_bottom`), and judged the
+    over the point: :func:`psk_verify.cut.zmap.capsule_bottom`), and judged the
     same way (exact signed distance, region, design slope within
     ``ZMAP_MAX_SLOPE_DEG``), highest candidates first, up to ``max_points``.
     The sampling error shrinks by ``factor`` (the same slope statistic).
@@ -1878,7 +1878,7 @@ def _initial_zmap(stock: Stock, surface, path_pts: np.ndarray, reach: float, gri
 
     ``fill`` (optional, a coarser map of the same initial stock): the exact stock top
     is computed only at the nodes within ``reach`` of the path in plan
-    (:func:`~psk_verify.zmap.near_path_mask`: the cost follows the path, not its
+    (:func:`~psk_verify.cut.zmap.near_path_mask`: the cost follows the path, not its
     bounding box); the other nodes take ``fill``'s value (its largest of the four
     nodes around), what a point outside this map would be answered with anyway.
     """

@@ -24,8 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .geometry import clip_segments_to_box
-from .parallel import for_blocks
+from ..geometry.segments import clip_segments_to_box
+from ..parallel import for_blocks
 
 __all__ = [
     "DeviationStats",

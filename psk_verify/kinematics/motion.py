@@ -22,7 +22,7 @@ from typing import Callable
 
 import numpy as np
 
-from .rotations import slerp
+from ..geometry.rotations import slerp
 
 __all__ = ["PoseSamples", "Motion"]
 

@@ -5,7 +5,7 @@ translation distance, MTD) only between *convex* shapes; for a triangle mesh
 (``BVHModel``) it returns -1 when the surfaces cross and says nothing when one
 solid lies inside the other. A mesh body is therefore also split into convex
 pieces whose union is the solid (:func:`convex_decomposition`), so that
-:mod:`psk_verify.penetration` can ask EPA for each piece.
+:mod:`psk_verify.scene.penetration` can ask EPA for each piece.
 
 Method: cut along reflex edges (Chazelle's "naive" decomposition, SIAM J.
 Comput. 13 (1984) 488). A closed polyhedron is convex iff it has no reflex
@@ -34,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .tolerances import DEFAULT_TOLERANCES
+from ..tolerances import DEFAULT_TOLERANCES
 
 __all__ = ["ConvexDecomposition", "convex_decomposition", "winding_inside", "MAX_CONVEX_PARTS", "MAX_DECOMPOSE_FACES",
            "REFLEX_ANGLE"]

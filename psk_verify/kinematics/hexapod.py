@@ -33,9 +33,16 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from .parallel import for_blocks
-from .rotations import E_Z, axis_angle, minimal_rotation_from_z, rodrigues, rotation_angle, unit_axes
-from .tolerances import DEFAULT_TOLERANCES, Tolerances
+from ..parallel import for_blocks
+from ..geometry.rotations import (
+    E_Z,
+    axis_angle,
+    minimal_rotation_from_z,
+    rodrigues,
+    rotation_angle,
+    unit_axes,
+)
+from ..tolerances import DEFAULT_TOLERANCES, Tolerances
 
 __all__ = [
     "MachineError",
@@ -227,7 +234,7 @@ class Poses:
 def platform_rotation(axis: np.ndarray, twist: float | np.ndarray = 0.0, tol: Tolerances = DEFAULT_TOLERANCES) -> tuple[np.ndarray, np.ndarray]:
     """``M = R(t, twist) M_min(t)`` for unit axes (N, 3); returns (M (N,3,3), reachable (N,)).
 
-    The axes are first scaled to unit length (:func:`~psk_verify.rotations.unit_axes`:
+    The axes are first scaled to unit length (:func:`~psk_verify.geometry.rotations.unit_axes`:
     within ``tol.unit_axis``, else ValueError), so that both the minimal rotation
     and the twist's Rodrigues matrix about t are rotations. ``t = -t0``
     (``1 + t_z <= tol.antipodal``) has no unique minimal rotation: those rows

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
+from ..errors import InputError
 
 __all__ = ["UNITS_TO_MM", "SHIPPED_MESH_DIR", "MAX_MESH_BYTES", "MAX_MESH_COORD_MM", "resolve_mesh_path", "load_mesh"]
 
@@ -40,7 +40,7 @@ MAX_MESH_COORD_MM = 1.0e5
 frame: the scene's largest body size (``bodies.MAX_BODY_MM``) plus room to place it."""
 
 UNITS_TO_MM = {"mm": 1.0, "cm": 10.0, "m": 1000.0, "in": 25.4}
-SHIPPED_MESH_DIR = Path(__file__).resolve().parent.parent / "meshes"
+SHIPPED_MESH_DIR = Path(__file__).resolve().parent.parent.parent / "meshes"
 _SUFFIXES = (".stl", ".obj", ".ply", ".glb", ".gltf", ".off")
 
 
