@@ -48,7 +48,8 @@ def _path(n_target: int):
 
 def run_one(n: int, workers: int) -> dict:
     sys.path.insert(0, ".")
-    from psk_verify.cut.simulate import Stock, simulate_cut
+    from psk_verify.cut.stock import Stock
+    from psk_verify.cut.simulate import simulate_cut
     from psk_verify.tolerances import Tolerances
     from psk_verify.geometry.tool import Tool
     from tests.cut_paths import motion_from_cl
@@ -84,7 +85,10 @@ def run_one(n: int, workers: int) -> dict:
 def run_manifold(n: int, workers: int) -> dict:
     """The manifold method alone: ball path, sweep plan, unions in the workers, one subtraction."""
     sys.path.insert(0, ".")
-    from psk_verify.cut.simulate import Stock, ball_path, finish_manifold_cut, start_sweep, stock_manifold
+    from psk_verify.cut.stock import Stock, stock_manifold
+    from psk_verify.cut.pieces import ball_path
+    from psk_verify.cut.unions import finish_manifold_cut
+    from psk_verify.cut.simulate import start_sweep
     from psk_verify.tolerances import Tolerances
     from psk_verify.geometry.tool import Tool
     from tests.cut_paths import motion_from_cl

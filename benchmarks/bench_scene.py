@@ -20,7 +20,8 @@ sys.path.insert(0, str(ROOT))
 
 from psk_verify.scene.bodies import scene_geometry_for  # noqa: E402
 from psk_verify.io.case import load_case  # noqa: E402
-from psk_verify.scene.check import Scene, check_scene  # noqa: E402
+from psk_verify.scene.world import Scene
+from psk_verify.scene.check import check_scene  # noqa: E402
 from psk_verify.verify import verify  # noqa: E402
 
 

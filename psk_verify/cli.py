@@ -157,7 +157,7 @@ def _run(args) -> int:
     from .progress import NullProgress, Progress
     from .verify import verify
 
-    from .report.outputs import check_out_dir, input_files, output_names
+    from .report.outfolder import check_out_dir, input_files, output_names
 
     case = load_case(args.case)
     out = Path(args.out) if args.out else Path("out") / _safe_name(case.name)
@@ -180,10 +180,10 @@ def _scene(args) -> int:
     threads_from_environment()  # a bad PSK_VERIFY_THREADS is exit 2 before any work
     from .scene.bodies import MachineArrays
     from .io.case import load_case
-    from .scene.check import export_scene, write_scene
+    from .scene.export import export_scene, write_scene
     from .verify import verify
 
-    from .report.outputs import check_out_file, input_files
+    from .report.outfolder import check_out_file, input_files
 
     out = Path(args.out)
     if out.suffix.lower() not in (".glb", ".stl"):
@@ -200,7 +200,7 @@ def _scene(args) -> int:
             out.parent.mkdir(parents=True, exist_ok=True)
         write_scene(scene, out)
     except OSError as exc:
-        from .report.outputs import _output_error
+        from .report.outfolder import _output_error
 
         raise _output_error(out, f"writing {out.name}", exc, f"{out.name} is as it was") from None
     sys.stdout.write(f"{out}: step {args.step} of {case.name} ({'; '.join(result.reasons.step(args.step)) or 'ok'})\n")
@@ -239,7 +239,8 @@ def console_summary(result, out: Path, written: list[str] | None = None) -> str:
     """The run in a few plain-text tables: verdict, worst margins, failures by kind;
     last the outputs, exactly those written (``written``, default: as the marker in
     ``out`` lists them)."""
-    from .report.outputs import summary, verdict_scope, written_outputs
+    from .report.summary import summary, verdict_scope
+    from .report.outfolder import written_outputs
 
     s = summary(result)
     scope = verdict_scope(s["checks_run"])

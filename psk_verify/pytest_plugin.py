@@ -485,7 +485,7 @@ def _cut_metric(cut: Any, key: str) -> float | None:
 
 def compare_result(e: Expectation, result: Any) -> list[str]:
     """Mismatches between an expectation and a verification result (empty: all met)."""
-    from .report.outputs import summary
+    from .report.summary import summary
 
     s = summary(result)
     bad: list[str] = []
@@ -563,7 +563,7 @@ def check_case(case: str | Path | CaseFileInfo, out_dir: str | Path | None = Non
                 bad.append(f"error_contains {s!r}: not in the message")
         report = CaseReport(info, "refused", error=error, mismatches=tuple(bad), warnings=warnings)
     else:
-        from .report.outputs import summary
+        from .report.summary import summary
 
         s = summary(result)
         bad = []
@@ -605,7 +605,8 @@ def unknown_keys_mismatch(keys) -> str:
 def _keep_outputs(report: CaseReport, result: Any, out_dir: Path) -> CaseReport:
     from dataclasses import replace
 
-    from .report.outputs import MARKER, write_outputs
+    from .report.outfolder import MARKER
+    from .report.outputs import write_outputs
 
     report = replace(report, out_dir=out_dir)
     text = report.text() + "\n"

@@ -349,7 +349,8 @@ def _later_checks(result: Result, checks: tuple[str, ...], progress) -> Result:
         reasons = reasons.extend(codes, flags)
         timings["scene_s"] = time.perf_counter() - t0
     if "cut" in checks:
-        from .cut.simulate import Stock, simulate_cut
+        from .cut.stock import Stock
+        from .cut.simulate import simulate_cut
 
         t0 = time.perf_counter()
         stage = progress.stage("cut", 100) if progress else None

@@ -5,14 +5,11 @@ import manifold3d as m3d
 import numpy as np
 import pytest
 
-from psk_verify.cut.simulate import (
-    Stock,
-    ball_path,
-    merge_straight_runs,
-    mesh_precision_mm,
-    simulate_cut,
-    sphere_polytope,
-)
+from psk_verify.cut.stock import Stock
+from psk_verify.cut.pieces import ball_path, merge_straight_runs
+from psk_verify.cut.unions import mesh_precision_mm
+from psk_verify.cut.simulate import simulate_cut
+from psk_verify.cut.polytopes import sphere_polytope
 from psk_verify.cut.deviation import gouge_attribution
 from psk_verify.geometry.surface import Ellipsoid, Plane
 from psk_verify.tolerances import Tolerances
@@ -82,7 +79,7 @@ def test_merged_runs_stay_inside_the_path_sweep():
 @pytest.mark.parametrize("with_axes", [False, True])
 def test_merge_keeps_single_segments_only_where_two_do_not_merge(with_axes):
     """The vectorized span-2 pre-check refuses a start only where the run's own deviation does."""
-    from psk_verify.cut.simulate import _max_chord_dev
+    from psk_verify.cut.pieces import _max_chord_dev
 
     rng = np.random.default_rng(5)
     t = np.linspace(0, 6, 400)
@@ -222,7 +219,8 @@ def test_straight_line_cut_removes_the_analytic_swept_volume():
 
 
 def test_ball_only_sweep_matches_the_analytic_capsule_volume():
-    from psk_verify.cut.simulate import manifold_cut, stock_manifold
+    from psk_verify.cut.unions import manifold_cut
+    from psk_verify.cut.stock import stock_manifold
 
     # a ball fully buried in a block, moved along a straight line: removes exactly a capsule
     L = 6.0
@@ -289,7 +287,8 @@ def test_methods_agree_on_an_ellipsoid_patch():
 
 
 def test_order_batching_and_workers_do_not_change_the_cut():
-    from psk_verify.cut.simulate import manifold_cut, stock_manifold
+    from psk_verify.cut.unions import manifold_cut
+    from psk_verify.cut.stock import stock_manifold
 
     cl = flat_raster(0.0, 10.0, [0.0, 1.0, 2.0], 0.5, R)
     unit, _, _ = sphere_polytope(R, 0.04)
@@ -348,7 +347,7 @@ def test_convex_hull_is_the_hull_of_cospherical_points():
     tetrahedralization (Manifold.hull_points got such inputs wrong, see cut.convex_hull)."""
     from scipy.spatial import Delaunay
 
-    from psk_verify.cut.simulate import convex_hull, cutter_polytope
+    from psk_verify.cut.polytopes import convex_hull, cutter_polytope
 
     rng = np.random.default_rng(7)
     cutter = cutter_polytope(Tool(radius=R), 0.015)[0]
@@ -374,7 +373,9 @@ def test_convex_hull_is_the_hull_of_cospherical_points():
 
 def test_body_patches_give_the_verdicts_of_testing_every_point():
     """The patch bound (body_contacts) against one patch per body (the body-level bound alone)."""
-    from psk_verify.cut.simulate import body_contacts, RangeMax, _initial_zmap
+    from psk_verify.cut.contacts import body_contacts
+    from psk_verify.cut.simulate import RangeMax
+    from psk_verify.cut.stock import _initial_zmap
 
     # a thick allowance on the ellipsoid's flank, the shank (from 2.5 above CL) sinking into it, then lifted out
     E = Ellipsoid((25.0, 50.0, 20.0))
@@ -388,7 +389,7 @@ def test_body_patches_give_the_verdicts_of_testing_every_point():
     mo = motion_from_cl(cl, nrm)
     stock = Stock(allowance=5.5)
     tol = Tolerances()
-    from psk_verify.cut.simulate import ball_path
+    from psk_verify.cut.pieces import ball_path
 
     pts, axes, owner = ball_path(mo, 0.005)
     out = {}
@@ -408,7 +409,7 @@ def test_body_patches_give_the_verdicts_of_testing_every_point():
 def test_flute_lever_covers_every_flute_point_that_reaches_the_stock():
     """Every point of the fluted cylinder below the stock top lies within the lever of
     the ball centre (dense samples, tilts to 60 deg); the vertical gap alone does not."""
-    from psk_verify.cut.simulate import flute_lever
+    from psk_verify.cut.pieces import flute_lever
     from psk_verify.geometry.rotations import minimal_rotation_from_z
 
     rng = np.random.default_rng(7)

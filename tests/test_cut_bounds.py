@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 
 from psk_verify.cli import _cut_lines, main
-from psk_verify.cut.simulate import Stock, simulate_cut
+from psk_verify.cut.stock import Stock
+from psk_verify.cut.simulate import simulate_cut
 from psk_verify.cut.deviation import gouge_bounds
 from psk_verify.geometry.surface import Ellipsoid, Plane
 from psk_verify.tolerances import Tolerances

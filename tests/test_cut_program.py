@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from psk_verify.io.case import load_case
-from psk_verify.cut.simulate import mesh_precision_mm, simulate_cut
+from psk_verify.cut.unions import mesh_precision_mm
+from psk_verify.cut.simulate import simulate_cut
 from psk_verify.cut.deviation import gouge_attribution
 from psk_verify.kinematics.hexapod import forward_kinematics, leg_jacobian
 from psk_verify.kinematics.motion import Motion, PoseSamples

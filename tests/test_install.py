@@ -12,7 +12,7 @@ from packaging.requirements import Requirement
 from packaging.utils import canonicalize_name
 
 from psk_verify.cli import main
-from psk_verify.report.outputs import RUNTIME_DEPENDENCIES
+from psk_verify.report.summary import RUNTIME_DEPENDENCIES
 
 ROOT = Path(__file__).resolve().parents[1]
 PROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]

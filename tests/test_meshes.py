@@ -11,7 +11,9 @@ import trimesh
 
 from psk_verify.errors import InputError
 from psk_verify.io.meshes import SHIPPED_MESH_DIR, load_mesh
-from psk_verify.scene.check import GJK_MARGIN_MM, Scene, check_scene
+from psk_verify.scene.results import GJK_MARGIN_MM
+from psk_verify.scene.world import Scene
+from psk_verify.scene.check import check_scene
 
 from .test_scene import geometry, motion, paper_machine, poses
 

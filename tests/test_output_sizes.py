@@ -16,7 +16,8 @@ import pytest
 
 from psk_verify.io.case import load_case
 from psk_verify.cli import main
-from psk_verify.scene.check import LEG_PAIR_NAMES, eq34_disagreement
+from psk_verify.scene.results import LEG_PAIR_NAMES
+from psk_verify.scene.check import eq34_disagreement
 from psk_verify.geometry.toolpath import Toolpath, write_cl_file
 from psk_verify.verify import load_toolpath
 
@@ -269,7 +270,7 @@ def test_scene_columns_match_the_reference_writer_and_the_scene(tmp_path):
     of those pairs (6 decimals), as the per-field reference writer writes them."""
     import io
 
-    from psk_verify.report.outputs import write_program_csv
+    from psk_verify.report.program_csv import write_program_csv
     from psk_verify.verify import verify
 
     from .test_reliability_csv import reference_program_csv

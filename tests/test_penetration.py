@@ -24,7 +24,9 @@ from psk_verify.io.case import load_case
 from psk_verify.scene.convex import convex_decomposition, winding_inside
 from psk_verify.io.meshes import load_mesh
 from psk_verify.scene.penetration import BRACKET_MM, Solid, mtd_bounds
-from psk_verify.scene.check import GJK_MARGIN_MM, Scene, check_scene
+from psk_verify.scene.results import GJK_MARGIN_MM
+from psk_verify.scene.world import Scene
+from psk_verify.scene.check import check_scene
 from psk_verify.geometry.rotations import minimal_rotation_from_z
 from psk_verify.kinematics.motion import Motion, PoseSamples
 

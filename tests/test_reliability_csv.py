@@ -1,6 +1,6 @@
 """program.csv's vectorized writer against the first, per-field writer (kept here).
 
-The chunked column writer in ``outputs.py`` exists for scale (10^6 steps); this
+The chunked column writer in ``report/program_csv.py`` exists for scale (10^6 steps); this
 reference is the straightforward per-row, per-field version it replaced. Both
 must give the same bytes on results that exercise every column: unreachable
 steps (empty fields), failing steps (reason codes), a table that moves, twist.
@@ -14,10 +14,10 @@ import math
 import numpy as np
 import pytest
 
-from psk_verify.report import outputs
+from psk_verify.report import program_csv
 from psk_verify.io.case import load_case
 from psk_verify.kinematics.constraints import LEG_PAIRS
-from psk_verify.report.outputs import EXTRA_COLUMNS, _fmt, program_header, write_program_csv
+from psk_verify.report.program_csv import EXTRA_COLUMNS, _fmt, program_header, write_program_csv
 from psk_verify.verify import LENGTH_DECIMALS, verify
 
 from .fuzzing import CASES, cl_case_data, small_cl_rows, tilted_axes, write_case
@@ -108,7 +108,7 @@ def _cases(tmp_path):
 
 
 def test_vectorized_writer_matches_the_reference(tmp_path, monkeypatch):
-    monkeypatch.setattr(outputs, "CSV_CHUNK", 7)  # many chunks, a short last one
+    monkeypatch.setattr(program_csv, "CSV_CHUNK", 7)  # many chunks, a short last one
     for k, case in enumerate(_cases(tmp_path)):
         r = verify(case, checks=())  # the kinematic columns (the scene on far-off steps is slow)
         a, b = io.StringIO(), io.StringIO()
@@ -135,7 +135,7 @@ def test_the_odd_rows_exercise_every_kind_of_field(tmp_path):
 
 def test_column_formatting_edge_values():
     v = np.array([-0.0, -1e-13, -4.9e-10, -5.1e-10, 1.5, np.nan, np.inf, -np.inf, 2.0])
-    got = outputs._column(v, 9, np.array([0, 0, 0, 0, 0, 0, 0, 0, 1], bool))
+    got = program_csv._column(v, 9, np.array([0, 0, 0, 0, 0, 0, 0, 0, 1], bool))
     want = [_fmt(float(x), 9) for x in v[:-1]] + [""]
     assert got == want
     assert got[:4] == ["0.000000000", "0.000000000", "0.000000000", "-0.000000001"]

@@ -28,8 +28,8 @@ from pathlib import Path
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from psk_verify.report import outputs
-from psk_verify.report.outputs import MARKER
+from psk_verify.report import outfolder, outputs
+from psk_verify.report.outfolder import MARKER
 
 from .fuzzing import REPO, cl_case_data, run_main, small_cl_rows, write_case
 
@@ -106,7 +106,7 @@ class Faults:
     def install(self, monkeypatch) -> "Faults":
         real = {n: getattr(os, n) for n in ("mkdir", "open", "rename", "replace", "chmod", "unlink", "rmdir")}
         real_open = io.open
-        real_exchange = outputs._exchange
+        real_exchange = outfolder._exchange
         faults = self
 
         def simple(name):
@@ -171,7 +171,7 @@ class Faults:
         monkeypatch.setattr(os, "open", os_open)
         monkeypatch.setattr(io, "open", io_open)
         monkeypatch.setattr(builtins, "open", io_open)
-        monkeypatch.setattr(outputs, "_exchange", exchange)
+        monkeypatch.setattr(outfolder, "_exchange", exchange)
         return self
 
 
@@ -376,7 +376,7 @@ def test_file_saved_after_the_last_check_is_moved_into_the_new_result(prepared, 
     old folder is then removed only as far as its marker lists it; the file is moved
     into the new DIR, which is complete (exit 0), and nothing is left beside."""
     work, out = _fresh(prepared)
-    real = outputs._exchange
+    real = outfolder._exchange
 
     def late(a, b):
         (out / "late.txt").write_text("just in time")
@@ -384,12 +384,12 @@ def test_file_saved_after_the_last_check_is_moved_into_the_new_result(prepared, 
             raise OSError(errno.EINVAL, os.strerror(errno.EINVAL))
         return real(a, b)
 
-    monkeypatch.setattr(outputs, "_exchange", late)
+    monkeypatch.setattr(outfolder, "_exchange", late)
     res = run_main(["run", prepared[1], "--toolpath", prepared[2], "--out", out, "--quiet"])
     assert res.code == 0, res.stderr
     assert (out / "late.txt").read_text() == "just in time"
     assert json.loads((out / "summary.json").read_text())["steps"] == 9
-    assert sorted(outputs.written_outputs(out)) == ["program.csv", "report.html", "summary.json"]
+    assert sorted(outfolder.written_outputs(out)) == ["program.csv", "report.html", "summary.json"]
     assert _nothing_beside(out) == []
 
 
@@ -488,7 +488,7 @@ def test_out_name_too_long_is_refused_before_the_run(tmp_path, n):
 
 
 def test_longest_accepted_out_name_is_written(tmp_path):
-    name = "r" * (255 - outputs._TMP_EXTRA)
+    name = "r" * (255 - outfolder._TMP_EXTRA)
     case = write_case(tmp_path / "in", cl_case_data(), rows=small_cl_rows(5))
     res = run_main(["run", case, "--out", tmp_path / name, "--quiet"])
     assert res.code == 0, res.stderr

@@ -148,7 +148,9 @@ def test_real_scene_in_the_page(browser, tmp_path):
     import dataclasses
 
     from psk_verify.scene.bodies import MachineArrays, scene_geometry_for
-    from psk_verify.scene.check import Scene, check_scene, export_scene
+    from psk_verify.scene.world import Scene
+    from psk_verify.scene.check import check_scene
+    from psk_verify.scene.export import export_scene
 
     r = cap_result()
     machine = MachineArrays.coerce(r.case.machine, r.case.workpiece_origin)
@@ -184,7 +186,9 @@ def test_real_cut_and_scene_in_the_page(browser, tmp_path):
     from psk_verify.scene.bodies import MachineArrays, scene_geometry_for
     from psk_verify.io.case import load_case
     from psk_verify.cut.simulate import simulate_cut
-    from psk_verify.scene.check import Scene, check_scene, export_scene
+    from psk_verify.scene.world import Scene
+    from psk_verify.scene.check import check_scene
+    from psk_verify.scene.export import export_scene
     from psk_verify.verify import load_toolpath, verify
 
     from .report_cases import write_cl

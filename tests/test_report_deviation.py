@@ -18,7 +18,8 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from psk_verify.report.html import render_report
-from psk_verify.report.model import COLOUR_FLOOR_MM, report_model
+from psk_verify.report.meshes import COLOUR_FLOOR_MM
+from psk_verify.report.model import report_model
 
 from .report_cases import CAP, cap_result, write_cl
 from .report_standins import with_cut

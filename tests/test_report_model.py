@@ -15,7 +15,10 @@ import pytest
 import trimesh
 
 from psk_verify.report.html import json_for_script, render_report, write_report
-from psk_verify.report.model import CHART_DECIMALS, MESH_FACES, decimate_mesh, m4_indices, report_model
+from psk_verify.report.records import CHART_DECIMALS, MESH_FACES
+from psk_verify.report.meshes import decimate_mesh
+from psk_verify.report.charts import m4_indices
+from psk_verify.report.model import report_model
 
 from .report_cases import cap_result, paper_subset_result
 from .report_standins import SCENE_PAIRS, scene_exporter, with_cut, with_scene
@@ -448,7 +451,8 @@ def _tiled(r, reps):
 def test_huge_case_bounds_the_view_arrays_and_bands(paper):
     """Beyond VIEW_STEPS_MAX steps the 3D view keeps every k-th step, every failing step and
     the worst; the shaded bands merge sub-pixel gaps but still cover every failing step."""
-    from psk_verify.report.model import THIN_COLUMNS, VIEW_STEPS_MAX
+    from psk_verify.report.records import THIN_COLUMNS
+    from psk_verify.report.model import VIEW_STEPS_MAX
 
     big = _tiled(paper, 400)
     n = big.steps

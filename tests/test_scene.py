@@ -18,15 +18,10 @@ from psk_verify.errors import InputError
 from psk_verify.geometry.segments import segment_distance
 from psk_verify.kinematics.motion import Motion, PoseSamples
 from psk_verify.geometry.rotations import minimal_rotation_from_z
-from psk_verify.scene.check import (
-    GJK_MARGIN_MM,
-    LEG_PAIR_NAMES,
-    Scene,
-    check_scene,
-    eq34_disagreement,
-    export_scene,
-    write_scene,
-)
+from psk_verify.scene.results import GJK_MARGIN_MM, LEG_PAIR_NAMES
+from psk_verify.scene.world import Scene
+from psk_verify.scene.check import check_scene, eq34_disagreement
+from psk_verify.scene.export import export_scene, write_scene
 from psk_verify.geometry.surface import Ellipsoid
 
 ELL = 150.0
@@ -400,7 +395,7 @@ def test_export_scene_places_bodies(tmp_path):
 
 # ----------------------------------------------------------------------------- parallel axes, core record, legs model
 def test_parallel_cylinders_exact_where_fcl_gjk_fails():
-    from psk_verify.scene.check import _parallel_cylinders
+    from psk_verify.scene.world import _parallel_cylinders
 
     e = np.array([0.0, 0.0, 1.0])
     # coaxial, 31 mm apart: FCL's GJK says 43.14 (the pitfall), the formula 31

@@ -24,7 +24,9 @@ from hypothesis import strategies as st
 
 from psk_verify.kinematics.motion import Motion, PoseSamples
 from psk_verify.geometry.rotations import minimal_rotation_from_z
-from psk_verify.scene.check import GJK_MARGIN_MM, LEG_PAIR_NAMES, Scene, check_scene
+from psk_verify.scene.results import GJK_MARGIN_MM, LEG_PAIR_NAMES
+from psk_verify.scene.world import Scene
+from psk_verify.scene.check import check_scene
 from psk_verify.tolerances import DEFAULT_TOLERANCES
 
 from .test_scene import CL0_Z, ELL, FLUTE, WO, geometry, motion, paper_machine, poses
@@ -370,7 +372,9 @@ def test_body_contacts_on_a_long_move_sample_only_near_the_stock_and_find_the_an
     penetrating 30 - 10 = 20 and 30 - 25 = 5 mm, at L = 60 mm as at L = 5e6 mm (issue 18:
     sampling followed the coordinates, 2e7 poses here), with a number of samples set by the
     stock's size over the 0.5 mm spacing."""
-    from psk_verify.cut.simulate import Stock, contact_sample_plan, simulate_cut, stock_reach_box
+    from psk_verify.cut.stock import Stock
+    from psk_verify.cut.contacts import contact_sample_plan, stock_reach_box
+    from psk_verify.cut.simulate import simulate_cut
     from psk_verify.geometry.surface import Plane
     from psk_verify.geometry.tool import Tool
     from psk_verify.cut.zmap import ZMap

@@ -8,14 +8,10 @@ import manifold3d as m3d
 import numpy as np
 import pytest
 
-from psk_verify.cut.simulate import (
-    Stock,
-    ball_path,
-    cut_region,
-    finish_manifold_cut,
-    start_sweep,
-    stock_manifold,
-)
+from psk_verify.cut.stock import Stock, stock_manifold
+from psk_verify.cut.pieces import ball_path
+from psk_verify.cut.simulate import cut_region, start_sweep
+from psk_verify.cut.unions import finish_manifold_cut
 from psk_verify.geometry.surface import Ellipsoid
 from psk_verify.tolerances import Tolerances
 from psk_verify.geometry.tool import Tool

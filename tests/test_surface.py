@@ -12,7 +12,8 @@ from scipy.optimize import minimize
 
 from psk_verify.io.casefile import CaseDocument
 from psk_verify.errors import InputError
-from psk_verify.geometry.surface import Ellipsoid, Plane, ellipsoid_closest_point, surface_from_case
+from psk_verify.geometry.surface import Ellipsoid, Plane, surface_from_case
+from psk_verify.geometry.ellipsoid import ellipsoid_closest_point
 
 AXES = (25.0, 50.0, 20.0)
 E = Ellipsoid(AXES)

@@ -15,14 +15,9 @@ import pytest
 
 from psk_verify.cut import sweep
 from psk_verify.geometry.segments import point_segment_distance
-from psk_verify.cut.simulate import (
-    Stock,
-    manifold_cut,
-    sphere_polytope,
-    start_sweep_unions,
-    finish_manifold_cut,
-    stock_manifold,
-)
+from psk_verify.cut.stock import Stock, stock_manifold
+from psk_verify.cut.unions import manifold_cut, start_sweep_unions, finish_manifold_cut
+from psk_verify.cut.polytopes import sphere_polytope
 from psk_verify.geometry.surface import Plane
 
 R = 2.5
@@ -189,7 +184,9 @@ def flute_items_hold_the_stock(c0, c1, a0, a1, stock_map, in_stock, rng, z_cap) 
     ``(moves with samples in the stock, moves kept)``."""
     from scipy.spatial import ConvexHull
 
-    from psk_verify.cut.simulate import _posed, convex_hull, flute_items, flute_polytope, plane_clips
+    from psk_verify.cut.unions import _posed
+    from psk_verify.cut.polytopes import convex_hull, flute_polytope
+    from psk_verify.cut.pieces import flute_items, plane_clips
     from psk_verify.geometry.tool import Tool
 
     tool = Tool(radius=R)
@@ -224,7 +221,7 @@ def test_flute_clip_keeps_every_part_of_the_flute_hull_under_the_stock():
     """Random tilted moves over an allowance stock on an ellipsoid: points of the full flute hull
     (both poses) that lie in the stock (exact stock top) are inside the hull cut by the move's
     plane, and moves left out have no such point."""
-    from psk_verify.cut.simulate import _initial_zmap, stock_top
+    from psk_verify.cut.stock import _initial_zmap, stock_top
     from psk_verify.geometry.surface import Ellipsoid
     from psk_verify.geometry.tool import Tool
 
@@ -256,7 +253,7 @@ def test_flute_clip_keeps_every_part_of_the_flute_hull_under_the_stock():
 
 
 def test_plane_moments_give_the_least_squares_slope_of_any_rectangle():
-    from psk_verify.cut.simulate import _Moments
+    from psk_verify.cut.pieces import _Moments
     from psk_verify.cut.zmap import ZMap
 
     rng = np.random.default_rng(11)
@@ -326,7 +323,9 @@ def test_flute_planes_hold_the_stock_next_to_pillars(seed):
 def test_flute_reach_holds_every_hull_point_under_the_plane():
     """Random moves (long, ramped, turned) and random planes: every point of the flute hull of
     the two poses under the plane lies within flute_reach of the box of the two CLs."""
-    from psk_verify.cut.simulate import _posed, flute_polytope, flute_reach
+    from psk_verify.cut.unions import _posed
+    from psk_verify.cut.polytopes import flute_polytope
+    from psk_verify.cut.pieces import flute_reach
     from psk_verify.geometry.tool import Tool
 
     rng = np.random.default_rng(8)

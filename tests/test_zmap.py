@@ -61,7 +61,7 @@ def test_zmap_deviation_judges_only_gentle_slopes(monkeypatch):
 
 
 def test_initial_map_does_not_depend_on_blocks_or_threads():
-    from psk_verify.cut.simulate import Stock, stock_top
+    from psk_verify.cut.stock import Stock, stock_top
     from psk_verify.geometry.surface import Ellipsoid
 
     E = Ellipsoid((25.0, 50.0, 20.0))

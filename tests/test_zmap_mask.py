@@ -6,7 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from psk_verify.cut.simulate import Stock, _initial_zmap, simulate_cut
+from psk_verify.cut.stock import Stock, _initial_zmap
+from psk_verify.cut.simulate import simulate_cut
 from psk_verify.geometry.surface import Ellipsoid
 from psk_verify.tolerances import Tolerances
 from psk_verify.geometry.tool import Tool

@@ -24,7 +24,7 @@ _EXPORTS = {
     'axis_angle': 'rotations',
     'cc_frame': 'toolpath',
     'clip_segments_to_box': 'segments',
-    'ellipsoid_closest_point': 'surface',
+    'ellipsoid_closest_point': 'ellipsoid',
     'minimal_rotation_from_z': 'rotations',
     'paper_binormal': 'toolpath',
     'point_segment_distance': 'segments',

@@ -142,7 +142,8 @@ def default_scene_exporter(result) -> Callable[[int], Any] | None:
     if result.scene is None or geometry is None:
         return None
     from ..scene.bodies import MachineArrays
-    from ..scene.check import Scene, export_scene
+    from ..scene.world import Scene
+    from ..scene.export import export_scene
 
     machine = MachineArrays.coerce(result.case.machine, result.case.workpiece_origin)
     compiled = Scene(geometry, machine)

@@ -1,0 +1,124 @@
+"""program_csv: split from outputs.py (issue 12). TODO: say what this module is and why."""
+from __future__ import annotations
+import io
+import math
+import numpy as np
+from ..kinematics.constraints import EQ34_PAIRS, LEG_PAIRS, closest_pair
+from ..verify import LENGTH_DECIMALS, Result
+
+__all__ = ['program_header', 'write_program_csv']
+PROGRAM_COLUMNS = ["step", "x", "y", "z", "i", "j", "k", "dx", "dy", "dz", "d1", "d2", "d3", "d4", "d5", "d6", "ok", "reasons"]
+EXTRA_COLUMNS = [
+    "case",  # 1 hexapod only, 2 table moved, 0 infeasible (Table 2)
+    "stroke_margin_min",  # mm
+    "base_cone_max_deg",
+    "platform_cone_max_deg",
+    "leg_capsule_clearance_min",  # mm, true (capsule) leg-leg clearance, all 15 pairs
+    "leg_capsule_pair",
+    "eq34_h12", "eq34_h34", "eq34_h56",  # eq 34 as printed (signed), mm
+    "eq34_ok",  # 1 when all three literal tests h > D_c hold
+    "rcond",  # scaled Jacobian sigma_min/sigma_max
+    "fk_error_mm",  # |CL(FK of the written lengths) - CL|
+]
+# with the scene: real-shape leg-leg distance (mm, surface to surface) on eq 34's pairs,
+# the per-step data behind summary.json's scene.eq34_vs_true digest
+SCENE_EQ34_COLUMNS = ["leg_leg_12", "leg_leg_34", "leg_leg_56"]
+
+
+def _fmt(x: float, nd: int) -> str:
+    if not math.isfinite(x):
+        return ""
+    s = f"{x:.{nd}f}"
+    return "0." + "0" * nd if s.startswith("-") and float(s) == 0.0 else s
+
+
+def program_header(result: Result) -> list[str]:
+    cols = PROGRAM_COLUMNS + EXTRA_COLUMNS
+    if result.case.machine.twist != 0.0:
+        cols.append("twist_deg")
+    if result.scene is not None:
+        cols += ["min_clearance", "min_clearance_pair"]
+        cols += SCENE_EQ34_COLUMNS  # the true distance beside eq34_h12.. (SPEC 8)
+    return cols
+
+
+def _column(values: np.ndarray, nd: int, blank: np.ndarray | None = None) -> list[str]:
+    """``values`` as fixed-decimal strings (``_fmt``'s format, vectorized): empty where
+    not finite or ``blank``, never ``-0.000``."""
+    v = np.asarray(values, float)
+    out = list(map(f"%.{nd}f".__mod__, v.tolist()))
+    bad = ~np.isfinite(v)
+    if blank is not None:
+        bad |= blank
+    for i in np.flatnonzero(bad).tolist():
+        out[i] = ""
+    neg_zero = "-0." + "0" * nd if nd else "-0"
+    for i in np.flatnonzero(np.signbit(v) & (v > -(10.0**-nd))).tolist():
+        if out[i] == neg_zero:
+            out[i] = neg_zero[1:]
+    return out
+
+
+def _reason_column(codes: tuple[str, ...], flags: np.ndarray) -> list[str]:
+    """The ``;``-joined codes of each row (one join per distinct pattern)."""
+    n = flags.shape[0]
+    out = [""] * n
+    failing = np.flatnonzero(flags.any(axis=1))
+    if failing.size:
+        packed = np.packbits(flags[failing], axis=1)
+        patterns, inverse = np.unique(packed, axis=0, return_inverse=True)
+        texts = [";".join(codes[c] for c in np.flatnonzero(np.unpackbits(p)[: len(codes)])) for p in patterns]
+        for i, k in zip(failing.tolist(), np.asarray(inverse).ravel().tolist()):
+            out[i] = texts[k]
+    return out
+
+
+CSV_CHUNK = 32768  # rows formatted at a time: memory stays bounded for any N
+
+
+def write_program_csv(result: Result, stream: io.TextIOBase) -> None:
+    """The control program (the paper's Fig. 11), one row per step (SPEC 8).
+
+    Formatted a column at a time in chunks of :data:`CSV_CHUNK` rows (a Python loop
+    per field took ~150 s for 10^6 steps). Floats are fixed-decimal, an unknown or
+    inapplicable value is an empty field, never ``nan``.
+    """
+    cols = program_header(result)
+    stream.write(",".join(cols) + "\n")
+    lc = result.legs
+    pair_names = np.array([f"{j + 1}-{k + 1}" for j, k in LEG_PAIRS])
+    twist = result.case.machine.twist
+    scene = result.scene
+    codes = result.reasons.codes
+    for a in range(0, result.steps, CSV_CHUNK):
+        sl = slice(a, min(a + CSV_CHUNK, result.steps))
+        m = sl.stop - sl.start
+        unreach = ~np.asarray(result.poses.reachable[sl], bool)
+        columns: list[list[str]] = [list(map(str, range(sl.start, sl.stop)))]
+        cl, t, off, L = result.cl_machine[sl], result.axis[sl], result.plan.offsets[sl], result.program_lengths[sl]
+        columns += [_column(cl[:, c], 9) for c in range(3)]
+        columns += [_column(t[:, c], 12) for c in range(3)]
+        columns += [_column(off[:, c], 9) for c in range(3)]
+        columns += [_column(L[:, c], LENGTH_DECIMALS, unreach) for c in range(6)]
+        columns.append(np.where(result.ok[sl], "1", "0").tolist())
+        columns.append(_reason_column(codes, result.reasons.flags[sl]))
+        columns.append(list(map(str, np.asarray(result.plan.case[sl]).astype(np.int64).tolist())))
+        cap = lc.capsule_clearance[sl]
+        eq = lc.eq34_signed[sl]
+        columns.append(_column(lc.stroke_margin[sl].min(axis=1), 6, unreach))
+        columns.append(_column(np.degrees(lc.base_angle[sl].max(axis=1)), 6, unreach))
+        columns.append(_column(np.degrees(lc.platform_angle[sl].max(axis=1)), 6, unreach))
+        columns.append(_column(cap.min(axis=1), 6, unreach))
+        columns.append(np.where(unreach, "", pair_names[closest_pair(cap)]).tolist())
+        columns += [_column(eq[:, c], 6, unreach) for c in range(3)]
+        columns.append(np.where(unreach, "", np.where(lc.eq34_ok[sl].all(axis=1), "1", "0")).tolist())
+        columns.append(_column(result.rcond[sl], 9, unreach))
+        columns.append(_column(result.fk_position_error[sl], 12, unreach))
+        if twist != 0.0:
+            columns.append([_fmt(math.degrees(twist), 6)] * m)
+        if scene is not None:
+            columns.append(_column(np.asarray(scene.min_clearance[sl], float), 6))
+            columns.append([str(x) for x in list(scene.min_pair[sl])])
+            ll = np.asarray(scene.leg_leg[sl], float)
+            columns += [_column(ll[:, LEG_PAIRS.index(p)], 6) for p in EQ34_PAIRS]
+        stream.write("\n".join(map(",".join, zip(*columns))) + "\n")

@@ -1,0 +1,72 @@
+"""records: split from model.py (issue 12). TODO: say what this module is and why."""
+from __future__ import annotations
+import math
+from typing import Any
+import numpy as np
+
+__all__ = ['THIN_ABOVE', 'THIN_COLUMNS', 'CHART_DECIMALS', 'MESH_FACES']
+THIN_ABOVE = 4000  # steps; shorter series are kept whole
+THIN_COLUMNS = 1200  # M4 columns: pixel-exact up to this chart width
+CHART_DECIMALS = 3
+MESH_FACES = 6000  # per body / machined part, after decimation
+PART_MESH_FACES = 20000
+
+LEG_PAIRS = tuple((j, k) for j in range(6) for k in range(j + 1, 6))
+LEG_PAIR_NAMES = tuple(f"{j + 1}-{k + 1}" for j, k in LEG_PAIRS)
+EQ34_PAIRS = ((0, 1), (2, 3), (4, 5))
+PLATFORM_BODIES = ("platform", "spindle", "holder", "shank", "ball")
+TABLE_BODIES = ("table", "fixture", "stock", "part")
+
+
+# ----------------------------------------------------------------------------- helpers
+def _r(a: Any, nd: int = CHART_DECIMALS) -> Any:
+    """Round to ``nd`` decimals as nested lists; NaN/inf -> None; -0.0 -> 0.0."""
+    a = np.asarray(a, float)
+    r = np.round(a, nd) + 0.0
+    out = r.tolist()
+    if np.isfinite(r).all():
+        return out
+    mask = ~np.isfinite(r)
+    flat = r.ravel().tolist()
+    for i in np.flatnonzero(mask.ravel()):
+        flat[i] = None
+    return np.asarray(flat, dtype=object).reshape(r.shape).tolist()
+
+
+def _f(x: Any, nd: int = 6) -> float | None:
+    x = float(x)
+    if not math.isfinite(x):
+        return None
+    return round(x, nd) + 0.0
+
+
+def _clean(x: Any) -> Any:
+    """JSON-safe copy: numpy scalars/arrays to Python, NaN/inf to None, tuples to lists."""
+    if isinstance(x, dict):
+        return {str(k): _clean(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_clean(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _clean(x.tolist())
+    if isinstance(x, (bool, np.bool_)):
+        return bool(x)
+    if isinstance(x, (int, np.integer)):
+        return int(x)
+    if isinstance(x, (float, np.floating)):
+        return _f(x, 9)
+    if x is None or isinstance(x, str):
+        return x
+    return str(x)
+
+
+_TIME_KEYS = frozenset({"timing", "timings", "timings_s", "seconds", "run"})
+
+
+def _without_times(x: Any) -> Any:
+    """A copy without wall-clock figures (keys ``timing``, ``timings``, ``seconds``,
+    ``run`` or ending in ``_s``): the report is byte-identical across identical runs."""
+    if isinstance(x, dict):
+        return {k: _without_times(v) for k, v in x.items() if not (k in _TIME_KEYS or str(k).endswith("_s"))}
+    if isinstance(x, list):
+        return [_without_times(v) for v in x]
+    return x
