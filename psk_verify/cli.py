@@ -200,9 +200,9 @@ def _scene(args) -> int:
             out.parent.mkdir(parents=True, exist_ok=True)
         write_scene(scene, out)
     except OSError as exc:
-        from .report.outfolder import _output_error
+        from .report.outfolder import output_error
 
-        raise _output_error(out, f"writing {out.name}", exc, f"{out.name} is as it was") from None
+        raise output_error(out, f"writing {out.name}", exc, f"{out.name} is as it was") from None
     sys.stdout.write(f"{out}: step {args.step} of {case.name} ({'; '.join(result.reasons.step(args.step)) or 'ok'})\n")
     return EXIT_PASS
 

@@ -349,37 +349,16 @@ KNOWN_REPORT = {
     for t in ts
 }
 KNOWN_PRIVATE = {
-    # the mechanical splits left helpers private across the new parts (issue 12, §3 and §7)
-    "psk_verify/cli.py imports _output_error from psk_verify.report.outfolder",
-    "psk_verify/cut/contacts.py imports _rotations from psk_verify.cut.unions",
-    "psk_verify/cut/pieces.py imports _posed from psk_verify.cut.unions",
-    "psk_verify/cut/simulate.py imports _initial_zmap from psk_verify.cut.stock",
-    "psk_verify/cut/simulate.py imports _UnionJob from psk_verify.cut.unions",
-    "psk_verify/kinematics/program.py imports _angle from psk_verify.kinematics.constraints",
-    "psk_verify/kinematics/table.py imports _angle from psk_verify.kinematics.constraints",
-    "psk_verify/report/charts.py imports _f from psk_verify.report.records",
-    "psk_verify/report/charts.py imports _r from psk_verify.report.records",
-    "psk_verify/report/meshes.py imports _f from psk_verify.report.records",
-    "psk_verify/report/meshes.py imports _r from psk_verify.report.records",
-    "psk_verify/report/model.py imports _charts from psk_verify.report.charts",
-    "psk_verify/report/model.py imports _clean from psk_verify.report.records",
-    "psk_verify/report/model.py imports _f from psk_verify.report.records",
-    "psk_verify/report/model.py imports _r from psk_verify.report.records",
-    "psk_verify/report/model.py imports _without_times from psk_verify.report.records",
     # write_outputs belongs in the folder writer (io/outfolder.py, issue 12 §1, §4.4)
     "psk_verify/report/outputs.py imports _clean_stale from psk_verify.report.outfolder",
     "psk_verify/report/outputs.py imports _deferred_signals from psk_verify.report.outfolder",
     "psk_verify/report/outputs.py imports _marker_text from psk_verify.report.outfolder",
     "psk_verify/report/outputs.py imports _merge_in from psk_verify.report.outfolder",
-    "psk_verify/report/outputs.py imports _output_error from psk_verify.report.outfolder",
     "psk_verify/report/outputs.py imports _prepare_out from psk_verify.report.outfolder",
     "psk_verify/report/outputs.py imports _remove_old from psk_verify.report.outfolder",
     "psk_verify/report/outputs.py imports _remove_tree from psk_verify.report.outfolder",
     "psk_verify/report/outputs.py imports _swap_in from psk_verify.report.outfolder",
     "psk_verify/report/outputs.py imports _umask from psk_verify.report.outfolder",
-    "psk_verify/scene/check.py imports _slice from psk_verify.scene.sweep_proof",
-    "psk_verify/scene/check.py imports _sweep from psk_verify.scene.sweep_proof",
-    "psk_verify/scene/export.py imports _slice from psk_verify.scene.sweep_proof",
 }
 KNOWN_LONG = {
     # hooks, fixtures, expectations and case reading in one file: split into plugin/ (issue 12, §9 #8)

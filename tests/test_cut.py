@@ -375,7 +375,7 @@ def test_body_patches_give_the_verdicts_of_testing_every_point():
     """The patch bound (body_contacts) against one patch per body (the body-level bound alone)."""
     from psk_verify.cut.contacts import body_contacts
     from psk_verify.cut.simulate import RangeMax
-    from psk_verify.cut.stock import _initial_zmap
+    from psk_verify.cut.stock import initial_zmap
 
     # a thick allowance on the ellipsoid's flank, the shank (from 2.5 above CL) sinking into it, then lifted out
     E = Ellipsoid((25.0, 50.0, 20.0))
@@ -394,8 +394,8 @@ def test_body_patches_give_the_verdicts_of_testing_every_point():
     pts, axes, owner = ball_path(mo, 0.005)
     out = {}
     for patch in (0.5, 1e6):
-        zm = _initial_zmap(stock, E, pts, R + 0.2, tol.zmap_grid_mm)
-        outer = _initial_zmap(stock, E, pts, tool.length_to_spindle_mm + 15, 0.5)
+        zm = initial_zmap(stock, E, pts, R + 0.2, tol.zmap_grid_mm)
+        outer = initial_zmap(stock, E, pts, tool.length_to_spindle_mm + 15, 0.5)
         out[patch] = body_contacts(mo, tool, zm, pts, owner, contact_mm=tol.contact_mm, sample_mm=0.5,
                                    outer=outer, outer_max=RangeMax(outer), patch_mm=patch)[0]
     fine, whole = out[0.5], out[1e6]

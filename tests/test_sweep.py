@@ -184,7 +184,7 @@ def flute_items_hold_the_stock(c0, c1, a0, a1, stock_map, in_stock, rng, z_cap) 
     ``(moves with samples in the stock, moves kept)``."""
     from scipy.spatial import ConvexHull
 
-    from psk_verify.cut.unions import _posed
+    from psk_verify.cut.unions import posed_corners
     from psk_verify.cut.polytopes import convex_hull, flute_polytope
     from psk_verify.cut.pieces import flute_items, plane_clips
     from psk_verify.geometry.tool import Tool
@@ -196,8 +196,8 @@ def flute_items_hold_the_stock(c0, c1, a0, a1, stock_map, in_stock, rng, z_cap) 
     kept_by = dict(zip(moves, items))
     hit = 0
     for k in range(len(c0)):
-        full = np.concatenate([_posed(c0[k:k + 1], a0[k:k + 1], np.ones(1), corners)[0],
-                               _posed(c1[k:k + 1], a1[k:k + 1], np.ones(1), corners)[0]])
+        full = np.concatenate([posed_corners(c0[k:k + 1], a0[k:k + 1], np.ones(1), corners)[0],
+                               posed_corners(c1[k:k + 1], a1[k:k + 1], np.ones(1), corners)[0]])
         hf = ConvexHull(full)
         lo, hi = full.min(axis=0), full.max(axis=0)
         hi[2] = min(hi[2], z_cap(lo, hi))
@@ -221,7 +221,7 @@ def test_flute_clip_keeps_every_part_of_the_flute_hull_under_the_stock():
     """Random tilted moves over an allowance stock on an ellipsoid: points of the full flute hull
     (both poses) that lie in the stock (exact stock top) are inside the hull cut by the move's
     plane, and moves left out have no such point."""
-    from psk_verify.cut.stock import _initial_zmap, stock_top
+    from psk_verify.cut.stock import initial_zmap, stock_top
     from psk_verify.geometry.surface import Ellipsoid
     from psk_verify.geometry.tool import Tool
 
@@ -245,7 +245,7 @@ def test_flute_clip_keeps_every_part_of_the_flute_hull_under_the_stock():
     a0 /= np.linalg.norm(a0, axis=1)[:, None]
     a1 = a0 + np.where(rng.random((n, 1)) < 0.3, 0.4, 0.05) * rng.normal(size=(n, 3))  # some large turns
     a1 /= np.linalg.norm(a1, axis=1)[:, None]
-    near = _initial_zmap(stock, E, np.r_[c0, c1], R + tool.flute_length, 0.25)
+    near = initial_zmap(stock, E, np.r_[c0, c1], R + tool.flute_length, 0.25)
     hit, kept = flute_items_hold_the_stock(
         c0, c1, a0, a1, near, lambda X: X[:, 2] < stock_top(stock, E, X[:, 0], X[:, 1]) - 1e-9, rng,
         lambda lo, hi: lo[2] + 3.0)  # the stock is near the hull's bottom
@@ -323,7 +323,7 @@ def test_flute_planes_hold_the_stock_next_to_pillars(seed):
 def test_flute_reach_holds_every_hull_point_under_the_plane():
     """Random moves (long, ramped, turned) and random planes: every point of the flute hull of
     the two poses under the plane lies within flute_reach of the box of the two CLs."""
-    from psk_verify.cut.unions import _posed
+    from psk_verify.cut.unions import posed_corners
     from psk_verify.cut.polytopes import flute_polytope
     from psk_verify.cut.pieces import flute_reach
     from psk_verify.geometry.tool import Tool
@@ -339,8 +339,8 @@ def test_flute_reach_holds_every_hull_point_under_the_plane():
     corners, _ = flute_polytope(tool, 0.01)
     worst = -np.inf
     for k in range(n):
-        full = np.concatenate([_posed(c0[k:k + 1], a0[k:k + 1], np.ones(1), corners)[0],
-                               _posed(c1[k:k + 1], a1[k:k + 1], np.ones(1), corners)[0]])
+        full = np.concatenate([posed_corners(c0[k:k + 1], a0[k:k + 1], np.ones(1), corners)[0],
+                               posed_corners(c1[k:k + 1], a1[k:k + 1], np.ones(1), corners)[0]])
         res_c = full[:, 2] - b[k] * full[:, 0] - c[k] * full[:, 1]
         a = np.quantile(res_c, rng.uniform(0.02, 0.5))  # a plane through the hull's lower part
         w = rng.dirichlet(np.full(len(full), 0.02), 2000)

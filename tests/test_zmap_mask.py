@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from psk_verify.cut.stock import Stock, _initial_zmap
+from psk_verify.cut.stock import Stock, initial_zmap
 from psk_verify.cut.simulate import simulate_cut
 from psk_verify.geometry.surface import Ellipsoid
 from psk_verify.tolerances import Tolerances
@@ -65,11 +65,11 @@ def test_a_diagonal_path_computes_few_nodes_of_its_box():
     stock = Stock(allowance=0.3)
     t = np.linspace(-1, 1, 81)[:, None]
     pts = np.c_[15 * t, 30 * t, np.full_like(t, 30.0)]
-    coarse = _initial_zmap(stock, S, pts, 20.0, 0.5)
+    coarse = initial_zmap(stock, S, pts, 20.0, 0.5)
     calls.clear()
-    fine = _initial_zmap(stock, S, pts, 2.7, 0.05, fill=coarse)
+    fine = initial_zmap(stock, S, pts, 2.7, 0.05, fill=coarse)
     assert sum(calls) < 0.3 * fine.z.size  # a strip of width ~2.5 reach along the 67 mm diagonal
-    full = _initial_zmap(stock, E, pts, 2.7, 0.05)
+    full = initial_zmap(stock, E, pts, 2.7, 0.05)
     assert full.z.shape == fine.z.shape
     X, Y = np.meshgrid(full.xs, full.ys)
     d = _dist_to_polyline(X, Y, pts[:, :2])
@@ -89,8 +89,8 @@ def test_cut_numbers_do_not_depend_on_the_mask(monkeypatch):
     axes = np.tile([math.sin(tilt), 0.0, math.cos(tilt)], (len(cl), 1))
     args = (motion_from_cl(cl, axes), E, Tool(radius=2.5), Stock(allowance=0.3), Tolerances())
     masked = simulate_cut(*args, workers=1)
-    real = cut_mod._initial_zmap
-    monkeypatch.setattr(cut_mod, "_initial_zmap", lambda *a, fill=None: real(*a))
+    real = cut_mod.initial_zmap
+    monkeypatch.setattr(cut_mod, "initial_zmap", lambda *a, fill=None: real(*a))
     whole = simulate_cut(*args, workers=1)
     for f in ("max_gouge_mm", "removed_volume_mm3"):
         assert getattr(masked.zmap, f) == getattr(whole.zmap, f), f

@@ -4,7 +4,7 @@ import numpy as np
 from ..geometry.segments import clip_segments_to_box
 from ..geometry.tool import Tool
 from .zmap import RangeMax, ZMap, body_surface_points, capsule_bottom, dilated_max
-from .unions import _rotations
+from .unions import axis_rotations
 
 
 # ----------------------------------------------------------------------------- non-cutting bodies
@@ -164,7 +164,7 @@ def body_contacts(motion, tool: Tool, zmap: ZMap, path_pts: np.ndarray, owner: n
                 continue
             # poses in slices of at most CONTACT_POINT_BUDGET point tests: memory bounded for a buried body
             for cand in np.array_split(ci, -(-len(ci) * len(P) // CONTACT_POINT_BUDGET)):  # local sample indices
-                M = _rotations(pax[cand])
+                M = axis_rotations(pax[cand])
                 # patches first: a patch whose lowest possible point clears the stock bound around it is dropped
                 Ps, pstart, pcen, prad = patches[body]
                 cw = pcl[cand][:, None, :] + np.matmul(M, pcen.T).transpose(0, 2, 1)  # (k, patches, 3)

@@ -4,7 +4,7 @@ import math
 import numpy as np
 from ..parallel import for_blocks
 from .zmap import RangeMax, ZMap
-from .unions import _posed
+from .unions import posed_corners
 
 __all__ = ['ball_path', 'merge_straight_runs', 'flute_reach', 'plane_clips', 'flute_items']
 
@@ -367,8 +367,8 @@ def flute_items(c0, c1, a0, a1, scale, planes, corners: np.ndarray,
         live = np.flatnonzero(np.isfinite(a[sl])) + s0
         if not len(live):
             continue
-        Q = np.concatenate([_posed(c0[live], a0[live], scale[live], corners),
-                            _posed(c1[live], a1[live], scale[live], corners)], axis=1)
+        Q = np.concatenate([posed_corners(c0[live], a0[live], scale[live], corners),
+                            posed_corners(c1[live], a1[live], scale[live], corners)], axis=1)
         h = Q[:, :, 2] - b[live, None] * Q[:, :, 0] - c[live, None] * Q[:, :, 1]
         for k in np.flatnonzero(h.min(axis=1) <= a[live]):
             m = int(live[k])

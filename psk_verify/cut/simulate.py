@@ -39,8 +39,8 @@ from .contacts import body_contacts
 from .pieces import ball_path, flute_items, flute_lever, merge_straight_runs, plane_clips
 from .polytopes import flute_polytope
 from .results import CutResult, MethodNumbers, SweepPlan
-from .stock import CLIP_GRID_MM, Stock, _initial_zmap, stock_manifold
-from .unions import _UnionJob, finish_manifold_cut, start_sweep_unions, submit_flute_hulls
+from .stock import CLIP_GRID_MM, Stock, initial_zmap, stock_manifold
+from .unions import UnionJob, finish_manifold_cut, start_sweep_unions, submit_flute_hulls
 
 __all__ = ['cut_region', 'start_sweep', 'simulate_cut']
 
@@ -65,7 +65,7 @@ def cut_region(path_pts: np.ndarray, tool: Tool, surface, stock: Stock, margin: 
 
 
 def start_sweep(path_pts: np.ndarray, path_axes: np.ndarray, surface, tool: Tool, stock: Stock, tol: Tolerances, *,
-                grid: float = CLIP_GRID_MM, workers: int | None = None) -> tuple[_UnionJob, SweepPlan]:
+                grid: float = CLIP_GRID_MM, workers: int | None = None) -> tuple[UnionJob, SweepPlan]:
     """Start the unions of the swept volume of ``tool`` along the ball path (``ball_path``).
 
     The ball's as tubes around the path (:mod:`psk_verify.cut.sweep`; straight runs
@@ -89,7 +89,7 @@ def start_sweep(path_pts: np.ndarray, path_axes: np.ndarray, surface, tool: Tool
     # the tubes' unions start now; the flutes are planned meanwhile
     job = start_sweep_unions(path_pts[ball_pos], pieces, spec, ball_pos, workers=workers)
     try:
-        near = _initial_zmap(stock, surface, path_pts, R + fl, grid)
+        near = initial_zmap(stock, surface, path_pts, R + fl, grid)
         reach_pt = R + fl * np.hypot(path_axes[:, 0], path_axes[:, 1])
         near_max = RangeMax(near)
         top_pt = near_max.query(path_pts[:, :2] - reach_pt[:, None], path_pts[:, :2] + reach_pt[:, None])
@@ -145,7 +145,7 @@ def simulate_cut(motion, surface, tool: Tool, stock: Stock, tolerances: Toleranc
     # 1. the path; the initial stock over the bodies' reach (coarse: cheap)
     t = time.perf_counter()
     path_pts, path_axes, owner = ball_path(motion, 0.25 * tol.chord_mm)
-    outer = _initial_zmap(stock, surface, path_pts, tool.length_to_spindle_mm + 0.5 * tool.holder_diameter,
+    outer = initial_zmap(stock, surface, path_pts, tool.length_to_spindle_mm + 0.5 * tool.holder_diameter,
                           max(tol.body_sample_mm, tol.zmap_grid_mm))
     outer_max = RangeMax(outer)
     timings["setup"] = time.perf_counter() - t
@@ -168,7 +168,7 @@ def simulate_cut(motion, surface, tool: Tool, stock: Stock, tolerances: Toleranc
         # 4. z-map cut with the in-process body check, on the fine map over the ball's reach
         report("zmap", 0.3)
         t = time.perf_counter()
-        zm = _initial_zmap(stock, surface, path_pts, R + 4 * tol.zmap_grid_mm, tol.zmap_grid_mm, fill=outer)
+        zm = initial_zmap(stock, surface, path_pts, R + 4 * tol.zmap_grid_mm, tol.zmap_grid_mm, fill=outer)
         z0 = zm.z.copy()
         timings["zmap_setup"] = time.perf_counter() - t
         t = time.perf_counter()

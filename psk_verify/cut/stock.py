@@ -114,7 +114,7 @@ def stock_top(stock: Stock, surface, X: np.ndarray, Y: np.ndarray) -> np.ndarray
     return np.where(valid, z, -np.inf).reshape(X.shape)
 
 
-def _initial_zmap(stock: Stock, surface, path_pts: np.ndarray, reach: float, grid: float,
+def initial_zmap(stock: Stock, surface, path_pts: np.ndarray, reach: float, grid: float,
                   fill: ZMap | None = None) -> ZMap:
     """A z-map over the path footprint widened by ``reach``, clipped to the stock.
 

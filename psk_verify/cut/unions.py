@@ -71,7 +71,7 @@ def mesh_precision_mm(man: m3d.Manifold, booleans: int = 1, roundings: int = 1) 
     return booleans * eps + roundings * math.sqrt(3.0) * FLOAT32_UNIT_ROUNDOFF * scale
 
 
-def _rotations(axes: np.ndarray) -> np.ndarray:
+def axis_rotations(axes: np.ndarray) -> np.ndarray:
     """Minimal rotations e_z -> axis; the antipodal axis (never cut: `unreachable`) gets a half turn about x."""
     M = minimal_rotation_from_z(axes)
     bad = ~np.isfinite(M).all(axis=(1, 2))
@@ -148,7 +148,7 @@ def _union_capsules(args) -> dict:
     block = 256  # capsules posed at once (vectorized), then hulled one by one
     for s in range(0, len(c0), block):
         sl = slice(s, min(s + block, len(c0)))
-        Q = np.concatenate([_posed(c0[sl], a0[sl], scale[sl], cutter), _posed(c1[sl], a1[sl], scale[sl], cutter)], axis=1)
+        Q = np.concatenate([posed_corners(c0[sl], a0[sl], scale[sl], cutter), posed_corners(c1[sl], a1[sl], scale[sl], cutter)], axis=1)
         for k in range(len(Q)):
             q = Q[k][Q[k, :, 2] <= clip_z[s + k]]
             if len(q) < 4:
@@ -158,9 +158,9 @@ def _union_capsules(args) -> dict:
     return _union_out(tree.result(), skipped, t0)
 
 
-def _posed(c: np.ndarray, axes: np.ndarray, scale: np.ndarray, corners: np.ndarray) -> np.ndarray:
+def posed_corners(c: np.ndarray, axes: np.ndarray, scale: np.ndarray, corners: np.ndarray) -> np.ndarray:
     """Corners (V, 3) in the tool frame posed at centres ``c`` (k, 3) with ``axes`` (k, 3), scaled: (k, V, 3)."""
-    return c[:, None, :] + scale[:, None, None] * (corners @ np.swapaxes(_rotations(axes), 1, 2))
+    return c[:, None, :] + scale[:, None, None] * (corners @ np.swapaxes(axis_rotations(axes), 1, 2))
 
 
 def _union_sweep(args) -> dict:
@@ -216,7 +216,7 @@ class ManifoldCut:
     tube_error_mm: float = 0.0  # the tubes' chord error (psk_verify.cut.sweep.tube_error), 0 for capsules
 
 
-class _UnionJob:
+class UnionJob:
     """Unions under way: in worker processes, or done in-process (one worker).
 
     More runs can be handed over with :meth:`submit` until :meth:`result`
@@ -279,7 +279,7 @@ def _sweep_runs(items: list, spec, n_jobs: int, batch: int) -> list:
 
 def start_sweep_unions(ball_pts: np.ndarray, pieces: list[tuple[int, int]], spec, ball_pos: np.ndarray,
                        flute_pos: list[int] = (), flute_hulls: list = (), *, workers: int | None = None,
-                       batch: int = 4, jobs_per_worker: int = 2, min_parallel: int = 50_000) -> _UnionJob:
+                       batch: int = 4, jobs_per_worker: int = 2, min_parallel: int = 50_000) -> UnionJob:
     """Start the union of the ball's tube pieces (and flute hulls) in worker processes and return at once.
 
     ``pieces``: ``(first, last)`` into ``ball_pts`` (:func:`psk_verify.cut.sweep.split_pieces`),
@@ -298,7 +298,7 @@ def start_sweep_unions(ball_pts: np.ndarray, pieces: list[tuple[int, int]], spec
         workers = max(1, min(mp.cpu_count(), 8))
     if total < min_parallel:
         workers = 1
-    job = _UnionJob(_sweep_runs(items, spec, 1 if workers == 1 else workers * jobs_per_worker, batch), workers,
+    job = UnionJob(_sweep_runs(items, spec, 1 if workers == 1 else workers * jobs_per_worker, batch), workers,
                     _union_sweep)
     job.n_pieces = len(items)
     job.sweep_args = (spec, batch, jobs_per_worker)
@@ -306,7 +306,7 @@ def start_sweep_unions(ball_pts: np.ndarray, pieces: list[tuple[int, int]], spec
     return job
 
 
-def submit_flute_hulls(job: _UnionJob, flute_pos, flute_hulls) -> None:
+def submit_flute_hulls(job: UnionJob, flute_pos, flute_hulls) -> None:
     """Hand the flutes' hulls (:func:`flute_items`; ``flute_pos``: their path positions) to ``job``."""
     if not len(flute_hulls):
         return
@@ -321,7 +321,7 @@ def start_capsule_unions(c0: np.ndarray, c1: np.ndarray, cutter: np.ndarray, *,
                          axes0: np.ndarray | None = None, axes1: np.ndarray | None = None,
                          scale: np.ndarray | None = None, clip_z: np.ndarray | None = None,
                          workers: int | None = None, batch: int = 4, min_parallel: int = 200,
-                         jobs_per_worker: int = 2) -> _UnionJob:
+                         jobs_per_worker: int = 2) -> UnionJob:
     """Start the unions of :func:`manifold_cut` (arguments as there) and return at once.
 
     With more than one worker and at least ``min_parallel`` capsules, the
@@ -346,12 +346,12 @@ def start_capsule_unions(c0: np.ndarray, c1: np.ndarray, cutter: np.ndarray, *,
     bounds = np.linspace(0, K, n_jobs + 1).astype(int)
     jobs = [(c0[a:b], c1[a:b], a0[a:b], a1[a:b], sc[a:b], cz[a:b], cutter, batch)
             for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
-    job = _UnionJob(jobs, workers)
+    job = UnionJob(jobs, workers)
     job.n_pieces = K
     return job
 
 
-def finish_manifold_cut(stock: m3d.Manifold, job: _UnionJob) -> ManifoldCut:
+def finish_manifold_cut(stock: m3d.Manifold, job: UnionJob) -> ManifoldCut:
     """Wait for the unions of ``job`` and subtract them from ``stock`` one run's union at a time.
 
     Measured at 10k steps: one ``batch_boolean`` of the stock and all runs'

@@ -138,7 +138,7 @@ def leg_pair_distances_components(B: np.ndarray, qx: np.ndarray, qy: np.ndarray,
     )
 
 
-def _angle(sx, sy, sz, cx, cy, cz):
+def cone_angle_components(sx, sy, sz, cx, cy, cz):
     """atan2(|s x c|, s . c) on component arrays."""
     x = sy * cz - sz * cy
     y = sz * cx - sx * cz

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .constraints import EQ34_PAIRS, LegConstraints, _angle, leg_pair_distances_components
+from .constraints import EQ34_PAIRS, LegConstraints, cone_angle_components, leg_pair_distances_components
 from .hexapod import Machine, Poses, jacobian_rcond
 from ..parallel import for_blocks
 from ..geometry.rotations import unit_axes
@@ -223,13 +223,13 @@ def _block(c: _Context, cl: np.ndarray, t: np.ndarray, o: _Outputs, a: int, b: i
     sx, sy, sz = qx * inv, qy * inv, qz * inv
     # cones (eqs 25-32): base mount axes fixed, platform mount axes turned by R
     bx, by, bz = c.bm
-    ang = o.base_angle[a:b] = _angle(sx, sy, sz, bx, by, bz)
+    ang = o.base_angle[a:b] = cone_angle_components(sx, sy, sz, bx, by, bz)
     np.subtract(m.base_cone, ang, out=o.base_margin[a:b])
     px_, py_, pz_ = c.pm
     cx = col(r00) * px_ + col(r01) * py_ + col(r02) * pz_
     cy = col(r10) * px_ + col(r11) * py_ + col(r12) * pz_
     cz = col(r20) * px_ + col(r21) * py_ + col(r22) * pz_
-    ang = o.platform_angle[a:b] = _angle(sx, sy, sz, cx, cy, cz)
+    ang = o.platform_angle[a:b] = cone_angle_components(sx, sy, sz, cx, cy, cz)
     np.subtract(m.platform_cone, ang, out=o.platform_margin[a:b])
     # eq 34 as printed (see constraints.eq34)
     j, k = _EJ, _EK

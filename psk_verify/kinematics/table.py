@@ -51,7 +51,7 @@ from typing import Callable
 
 import numpy as np
 
-from .constraints import _angle, cone_angles, leg_pair_distances_components, travel_margin
+from .constraints import cone_angle_components, cone_angles, leg_pair_distances_components, travel_margin
 from .program import evaluate_program
 from .hexapod import Machine, inverse_kinematics, platform_rotation
 from ..tolerances import DEFAULT_TOLERANCES, Tolerances
@@ -114,8 +114,8 @@ def _margins_at(machine: Machine, R: np.ndarray, cl: np.ndarray, h: np.ndarray |
     sx, sy, sz = qx / d, qy / d, qz / d
     bm = machine.base_mount_axes
     pm = machine.platform_mount_axes @ R.T
-    cb = machine.base_cone - _angle(sx, sy, sz, bm[:, 0], bm[:, 1], bm[:, 2])
-    cp = machine.platform_cone - _angle(sx, sy, sz, pm[:, 0], pm[:, 1], pm[:, 2])
+    cb = machine.base_cone - cone_angle_components(sx, sy, sz, bm[:, 0], bm[:, 1], bm[:, 2])
+    cp = machine.platform_cone - cone_angle_components(sx, sy, sz, pm[:, 0], pm[:, 1], pm[:, 2])
     with np.errstate(divide="ignore", invalid="ignore"):
         cone_slack = np.where(d > h, np.arcsin(np.minimum(h / d, 1.0)), np.inf)
     ub = np.minimum(np.minimum(_row_min(stroke + h), _row_min(cb + cone_slack)), _row_min(cp + cone_slack))

@@ -3,7 +3,7 @@ from __future__ import annotations
 import math
 import numpy as np
 from ..kinematics.constraints import closest_pair
-from .records import EQ34_PAIRS, LEG_PAIRS, THIN_ABOVE, THIN_COLUMNS, _f, _r
+from .records import EQ34_PAIRS, LEG_PAIRS, THIN_ABOVE, THIN_COLUMNS, round_finite, round_nested
 
 __all__ = ['m4_indices']
 
@@ -38,7 +38,7 @@ def _series(name: str, y: np.ndarray, **style) -> dict:
     """One chart trace, thinned by M4 when long; ``x`` are step numbers."""
     y = np.asarray(y, float)
     idx = m4_indices(y) if len(y) > THIN_ABOVE else np.arange(len(y))
-    tr = {"name": name, "x": idx.tolist(), "y": _r(y[idx])}
+    tr = {"name": name, "x": idx.tolist(), "y": round_nested(y[idx])}
     tr.update(style)
     return tr
 
@@ -64,10 +64,10 @@ def _runs(mask: np.ndarray) -> list[list[int]]:
 
 # ----------------------------------------------------------------------------- charts
 def _limit(name: str, y: float) -> dict:
-    return {"name": name, "y": _f(y)}
+    return {"name": name, "y": round_finite(y)}
 
 
-def _charts(result) -> list[dict]:
+def chart_records(result) -> list[dict]:
     case = result.case
     m = case.machine
     lc = result.legs

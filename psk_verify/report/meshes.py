@@ -3,7 +3,7 @@ from __future__ import annotations
 import math
 from typing import Any
 import numpy as np
-from .records import MESH_FACES, PART_MESH_FACES, PLATFORM_BODIES, TABLE_BODIES, _f, _r
+from .records import MESH_FACES, PART_MESH_FACES, PLATFORM_BODIES, TABLE_BODIES, round_finite, round_nested
 
 __all__ = ['decimate_mesh', 'mesh_record', 'part_record', 'deviation_scale', 'scene_bodies']
 
@@ -54,9 +54,9 @@ def mesh_record(vertices: np.ndarray, faces: np.ndarray, max_faces: int = MESH_F
     f0 = np.asarray(faces, np.int64)
     v, f = decimate_mesh(v0, f0, max_faces)
     return {
-        "x": _r(v[:, 0], decimals),
-        "y": _r(v[:, 1], decimals),
-        "z": _r(v[:, 2], decimals),
+        "x": round_nested(v[:, 0], decimals),
+        "y": round_nested(v[:, 1], decimals),
+        "z": round_nested(v[:, 2], decimals),
         "i": f[:, 0].tolist(),
         "j": f[:, 1].tolist(),
         "k": f[:, 2].tolist(),
@@ -132,7 +132,7 @@ def part_record(vertices: np.ndarray, faces: np.ndarray, machined: np.ndarray, m
     v = np.concatenate([vm, vu])
     f = np.concatenate([fm2, fu2 + len(vm)]).astype(np.int64)
     return {
-        "x": _r(v[:, 0], 3), "y": _r(v[:, 1], 3), "z": _r(v[:, 2], 3),
+        "x": round_nested(v[:, 0], 3), "y": round_nested(v[:, 1], 3), "z": round_nested(v[:, 2], 3),
         "i": f[:, 0].tolist(), "j": f[:, 1].tolist(), "k": f[:, 2].tolist(),
         "faces_in": int(len(f0)), "faces": int(len(f)),
         "machined_faces": int(len(fm2)), "machined_vertices": int(len(vm)),
@@ -166,7 +166,7 @@ def deviation_scale(cut: Any, vertex_dev: np.ndarray, machined_vertices: int) ->
     vd = np.asarray(vertex_dev, float)
     dm, du = vd[:machined_vertices], vd[machined_vertices:]
     def rng(x):
-        return [_f(x.min(), 4), _f(x.max(), 4)] if len(x) else None
+        return [round_finite(x.min(), 4), round_finite(x.max(), 4)] if len(x) else None
     return {
         "limits": [-L, L],
         "source": "largest deviation of the drawn (manifold) cut in the machined region: deepest gouge on any tool-made face, highest excess inside the region",

@@ -44,7 +44,7 @@ import math
 from typing import Any, Callable
 import numpy as np
 from .. import __version__
-from .charts import _charts
+from .charts import chart_records
 from .meshes import deviation_scale, mesh_record, part_record, scene_bodies
 from .records import (
     CHART_DECIMALS,
@@ -53,10 +53,10 @@ from .records import (
     PART_MESH_FACES,
     THIN_ABOVE,
     THIN_COLUMNS,
-    _clean,
-    _f,
-    _r,
-    _without_times,
+    json_safe,
+    round_finite,
+    round_nested,
+    without_times,
 )
 
 __all__ = ['report_model', 'SCHEMA', 'VIEW_STEPS_MAX', 'TABLE_ROWS_MAX']
@@ -139,9 +139,9 @@ def _failures(result) -> dict:
                 if b not in bodies:
                     bodies.append(b)
             v = values.get(c)
-            details.append({"code": c, "value": None if v is None else _f(v[0][pos]), "unit": "" if v is None else v[1]})
+            details.append({"code": c, "value": None if v is None else round_finite(v[0][pos]), "unit": "" if v is None else v[1]})
         rows.append({"step": int(i), "reasons": cs, "bodies": bodies, "details": details})
-    return {"count": int(len(failed_all)), "listed": len(rows), "rows": rows, "part_level": _clean(dict(sorted(result.part_failures.items())))}
+    return {"count": int(len(failed_all)), "listed": len(rows), "rows": rows, "part_level": json_safe(dict(sorted(result.part_failures.items())))}
 
 
 # ----------------------------------------------------------------------------- view
@@ -189,14 +189,14 @@ def _view(result, exporter: Callable | None) -> dict:
     view = {
         "worst_step": worst,
         "worst_reason": why,
-        "base_joints": _r(m.base_joints),
-        "platform_joints": _r(m.platform_joints),
-        "base_origin": _r(m.base_origin),
-        "ell": _f(m.ell),
-        "leg_diameter": _f(m.leg_diameter),
-        "twist_deg": _f(math.degrees(m.twist)),
-        "workpiece_origin": _r(case.workpiece_origin),
-        "tool_radius": _f(case.tool.radius),
+        "base_joints": round_nested(m.base_joints),
+        "platform_joints": round_nested(m.platform_joints),
+        "base_origin": round_nested(m.base_origin),
+        "ell": round_finite(m.ell),
+        "leg_diameter": round_finite(m.leg_diameter),
+        "twist_deg": round_finite(math.degrees(m.twist)),
+        "workpiece_origin": round_nested(case.workpiece_origin),
+        "tool_radius": round_finite(case.tool.radius),
         "part": None,
         "scene": None,
     }
@@ -232,9 +232,9 @@ def _steps(result, worst: int) -> dict:
         idx = np.arange(n)
     return {
         "index": index,
-        "cl": _r(np.asarray(result.cl_machine)[idx], 3),
-        "axis": _r(np.asarray(result.axis)[idx], 6),
-        "offset": _r(np.asarray(result.plan.offsets)[idx], 3),
+        "cl": round_nested(np.asarray(result.cl_machine)[idx], 3),
+        "axis": round_nested(np.asarray(result.axis)[idx], 6),
+        "offset": round_nested(np.asarray(result.plan.offsets)[idx], 3),
         "ok": [int(v) for v in np.asarray(result.ok)[idx]],
     }
 
@@ -246,12 +246,12 @@ def _scene_section(result) -> dict | None:
         return None
     out: dict[str, Any] = {}
     if hasattr(sc, "summary"):
-        out["summary"] = _without_times(_clean(sc.summary()))
+        out["summary"] = without_times(json_safe(sc.summary()))
     mc = getattr(sc, "min_clearance", None)
     if mc is not None and len(mc):
         mc = np.asarray(mc, float)
         i = int(np.nanargmin(mc))
-        out["min_clearance"] = {"value": _f(mc[i]), "step": i, "pair": str(sc.min_pair[i])}
+        out["min_clearance"] = {"value": round_finite(mc[i]), "step": i, "pair": str(sc.min_pair[i])}
     pairs = getattr(sc, "pairs", None)
     if pairs is not None:
         out["pairs"] = [str(p) for p in pairs]
@@ -275,10 +275,10 @@ def _cut_section(result) -> dict | None:
     if cut is None:
         return None
     tol = result.case.tolerances
-    out: dict[str, Any] = {"numbers": {}, "methods": [], "part_failures": _clean(list(getattr(cut, "part_failures", ()) or ()))}
+    out: dict[str, Any] = {"numbers": {}, "methods": [], "part_failures": json_safe(list(getattr(cut, "part_failures", ()) or ()))}
     for k in ("max_gouge_mm", "max_gouge_error_mm", "max_excess_mm", "scallop_max_mm", "scallop_error_mm", "scallop_mean_mm", "removed_volume_mm3", "chord_error_mm", "agreement_mm", "agreement_bound_mm", "methods_agree"):
         if hasattr(cut, k):
-            out["numbers"][k] = _clean(getattr(cut, k))
+            out["numbers"][k] = json_safe(getattr(cut, k))
     for label in ("manifold", "zmap"):
         mn = getattr(cut, label, None)
         if mn is None:
@@ -286,9 +286,9 @@ def _cut_section(result) -> dict | None:
         rec = {"method": str(getattr(mn, "method", label))}
         for k in ("max_gouge_mm", "max_excess_mm", "scallop_max_mm", "scallop_mean_mm", "removed_volume_mm3", "samples", "error_bound_mm"):
             if hasattr(mn, k):
-                rec[k] = _clean(getattr(mn, k))
+                rec[k] = json_safe(getattr(mn, k))
         out["methods"].append(rec)
-    out["tolerances"] = {"gouge_mm": _f(tol.gouge_mm), "excess_mm": _f(tol.excess_mm), "scallop_mm": None if tol.scallop_mm is None else _f(tol.scallop_mm)}
+    out["tolerances"] = {"gouge_mm": round_finite(tol.gouge_mm), "excess_mm": round_finite(tol.excess_mm), "scallop_mm": None if tol.scallop_mm is None else round_finite(tol.scallop_mm)}
     mesh = _cut_mesh(cut)
     out["mesh"] = None
     if mesh is not None:
@@ -299,7 +299,7 @@ def _cut_section(result) -> dict | None:
         v = np.stack([rec["x"], rec["y"], rec["z"]], axis=1).astype(float)
         surf = result.case.surface
         dev = np.asarray(surf.surface_signed_distance(v)[0], float) if len(v) else np.zeros(0)
-        rec["deviation"] = _r(dev, 4)
+        rec["deviation"] = round_nested(dev, 4)
         rec["frame"] = "P"
         rec["deviation_source"] = "exact signed distance of each (decimated) vertex to the design surface, + above"
         rec["colour_scale"] = deviation_scale(cut, dev, rec["machined_vertices"])
@@ -318,7 +318,7 @@ def _cut_section(result) -> dict | None:
             if len(idx) > 5000:  # keep the worst 5000 of each kind
                 order = np.argsort(-np.abs(dev[idx]), kind="stable")[:5000]
                 idx = np.sort(idx[order])
-            marks[name] = {"count": int(sel.sum()), "shown": int(len(idx)), "x": _r(pts[idx, 0]), "y": _r(pts[idx, 1]), "z": _r(pts[idx, 2]), "deviation": _r(dev[idx], 4)}
+            marks[name] = {"count": int(sel.sum()), "shown": int(len(idx)), "x": round_nested(pts[idx, 0]), "y": round_nested(pts[idx, 1]), "z": round_nested(pts[idx, 2]), "deviation": round_nested(dev[idx], 4)}
         marks["samples"] = int(len(dev))
         out["marks"] = marks
     gouge_steps = getattr(cut, "gouge", None)
@@ -377,7 +377,7 @@ def report_model(result, *, scene_exporter: Callable[[int], Any] | None = None) 
         "steps_total": result.steps,
         "failed_steps": int((~np.asarray(result.ok)).sum()),
         "checked": _checked(result),
-        "summary": _without_times(_clean(s)),
+        "summary": without_times(json_safe(s)),
         "failures": _failures(result),
         "thinning": {
             "method": f"M4 (first, last, min, max per column) over {THIN_COLUMNS} columns when a series has more than {THIN_ABOVE} steps; values rounded to {CHART_DECIMALS} decimals",
@@ -386,7 +386,7 @@ def report_model(result, *, scene_exporter: Callable[[int], Any] | None = None) 
             "view_steps": f"the 3D view stores every step up to {VIEW_STEPS_MAX} steps; beyond, every k-th step and the failing ones",
             "meshes": f"vertex clustering to at most {MESH_FACES} faces per body, {PART_MESH_FACES} for the machined part",
         },
-        "charts": _charts(result),
+        "charts": chart_records(result),
         "view": view,
         "steps": _steps(result, view["worst_step"]),
         "scene": _scene_section(result),
@@ -394,4 +394,4 @@ def report_model(result, *, scene_exporter: Callable[[int], Any] | None = None) 
         "notes": list(result.notes),
         "warnings": list(case.warnings),
     }
-    return _clean(model)
+    return json_safe(model)

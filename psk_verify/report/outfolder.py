@@ -186,7 +186,7 @@ def _prepare_out(out_dir: Path, force: bool, names: list[str] | tuple[str, ...] 
     try:
         entries = {e.name for e in os.scandir(out_dir)} if out_dir.exists() else set()
     except OSError as exc:
-        raise _output_error(out_dir, "reading the folder", exc) from None
+        raise output_error(out_dir, "reading the folder", exc) from None
     ours = _ours(out_dir)
     owned = (ours | {MARKER}) if ours is not None else frozenset()
     foreign = sorted(entries - owned)
@@ -245,7 +245,7 @@ _PART_EXTRA = len(".") + len(".") + 8 + len(".part")
 """Bytes the temporary sibling ``.NAME.<8 chars>.part`` of one output file adds to its name."""
 
 
-def _output_error(out_dir: Path, what: str, exc: OSError, state: str = "the folder is as it was") -> OutputError:
+def output_error(out_dir: Path, what: str, exc: OSError, state: str = "the folder is as it was") -> OutputError:
     reason = exc.strerror or str(exc) or type(exc).__name__
     code = errno.errorcode.get(exc.errno, "") if exc.errno else ""
     return OutputError(str(out_dir), None, f"cannot write the outputs: {what}: {reason}{f' ({code})' if code else ''}; {state}")
@@ -362,13 +362,13 @@ def _swap_in(tmp: Path, out_dir: Path) -> Path | None:
             if exc.errno is not None and exc.errno not in _NO_EXCHANGE:
                 raise
     except OSError as exc:
-        raise _output_error(out_dir, "moving the result into place", exc) from None
+        raise output_error(out_dir, "moving the result into place", exc) from None
     # no RENAME_EXCHANGE here: rename the old folder aside, then the new one in
     old = out_dir.parent / f".{out_dir.name}.old-{os.getpid()}-{tmp.name[-8:]}"
     try:
         os.rename(out_dir, old)
     except OSError as exc:
-        raise _output_error(out_dir, "moving the previous result aside", exc) from None
+        raise output_error(out_dir, "moving the previous result aside", exc) from None
     try:
         os.rename(tmp, out_dir)
     except BaseException as exc:
@@ -377,7 +377,7 @@ def _swap_in(tmp: Path, out_dir: Path) -> Path | None:
         except OSError:
             raise OutputError(str(out_dir), None, f"cannot write the outputs: moving the result into place failed, and so did putting the previous result back: it is in {old}") from None
         if isinstance(exc, OSError):
-            raise _output_error(out_dir, "moving the result into place", exc) from None
+            raise output_error(out_dir, "moving the result into place", exc) from None
         raise
     return old
 
@@ -409,7 +409,7 @@ def _merge_in(tmp: Path, out_dir: Path, names: list[str]) -> None:
         (tmp / MARKER).write_text(_marker_text(names))
         os.replace(tmp / MARKER, out_dir / MARKER)
     except OSError as exc:
-        raise _output_error(out_dir, f"replacing {step}", exc, state) from None
+        raise output_error(out_dir, f"replacing {step}", exc, state) from None
 
 
 _RENAME_EXCHANGE = 2

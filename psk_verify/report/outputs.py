@@ -24,7 +24,7 @@ from .outfolder import (
     _deferred_signals,
     _marker_text,
     _merge_in,
-    _output_error,
+    output_error,
     _prepare_out,
     _remove_old,
     _remove_tree,
@@ -77,7 +77,7 @@ def write_outputs(
         step = "creating a temporary folder beside it"
         tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.tmp-{os.getpid()}-", dir=out_dir.parent))
     except OSError as exc:
-        raise _output_error(out_dir, step, exc) from None
+        raise output_error(out_dir, step, exc) from None
     old: Path | None = None  # where the previous content is once the new result is in place
     try:
         try:
@@ -108,7 +108,7 @@ def write_outputs(
             step = MARKER
             (tmp / MARKER).write_text(_marker_text(names))
         except OSError as exc:
-            raise _output_error(out_dir, f"writing {step}", exc) from None
+            raise output_error(out_dir, f"writing {step}", exc) from None
         with _deferred_signals():
             try:  # again: files may have been saved into it meanwhile
                 mode = _prepare_out(out_dir, force, names, inputs)

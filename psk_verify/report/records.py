@@ -19,7 +19,7 @@ TABLE_BODIES = ("table", "fixture", "stock", "part")
 
 
 # ----------------------------------------------------------------------------- helpers
-def _r(a: Any, nd: int = CHART_DECIMALS) -> Any:
+def round_nested(a: Any, nd: int = CHART_DECIMALS) -> Any:
     """Round to ``nd`` decimals as nested lists; NaN/inf -> None; -0.0 -> 0.0."""
     a = np.asarray(a, float)
     r = np.round(a, nd) + 0.0
@@ -33,27 +33,28 @@ def _r(a: Any, nd: int = CHART_DECIMALS) -> Any:
     return np.asarray(flat, dtype=object).reshape(r.shape).tolist()
 
 
-def _f(x: Any, nd: int = 6) -> float | None:
+def round_finite(x: Any, nd: int = 6) -> float | None:
+    """A scalar rounded to ``nd`` decimals for the report's JSON; NaN/inf -> None; -0.0 -> 0.0."""
     x = float(x)
     if not math.isfinite(x):
         return None
     return round(x, nd) + 0.0
 
 
-def _clean(x: Any) -> Any:
+def json_safe(x: Any) -> Any:
     """JSON-safe copy: numpy scalars/arrays to Python, NaN/inf to None, tuples to lists."""
     if isinstance(x, dict):
-        return {str(k): _clean(v) for k, v in x.items()}
+        return {str(k): json_safe(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
-        return [_clean(v) for v in x]
+        return [json_safe(v) for v in x]
     if isinstance(x, np.ndarray):
-        return _clean(x.tolist())
+        return json_safe(x.tolist())
     if isinstance(x, (bool, np.bool_)):
         return bool(x)
     if isinstance(x, (int, np.integer)):
         return int(x)
     if isinstance(x, (float, np.floating)):
-        return _f(x, 9)
+        return round_finite(x, 9)
     if x is None or isinstance(x, str):
         return x
     return str(x)
@@ -62,11 +63,11 @@ def _clean(x: Any) -> Any:
 _TIME_KEYS = frozenset({"timing", "timings", "timings_s", "seconds", "run"})
 
 
-def _without_times(x: Any) -> Any:
+def without_times(x: Any) -> Any:
     """A copy without wall-clock figures (keys ``timing``, ``timings``, ``seconds``,
     ``run`` or ending in ``_s``): the report is byte-identical across identical runs."""
     if isinstance(x, dict):
-        return {k: _without_times(v) for k, v in x.items() if not (k in _TIME_KEYS or str(k).endswith("_s"))}
+        return {k: without_times(v) for k, v in x.items() if not (k in _TIME_KEYS or str(k).endswith("_s"))}
     if isinstance(x, list):
-        return [_without_times(v) for v in x]
+        return [without_times(v) for v in x]
     return x

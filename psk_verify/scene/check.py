@@ -68,7 +68,7 @@ from .bodies import SceneGeometry
 from ..kinematics.motion import Motion, PoseSamples
 from ..tolerances import DEFAULT_TOLERANCES, Tolerances
 from .results import LEG_PAIR_NAMES, SceneResult, SceneTiming
-from .sweep_proof import _slice, _sweep
+from .sweep_proof import slice_poses, sweep_between_steps
 from .world import Scene
 
 __all__ = ['check_scene', 'eq34_disagreement', 'eq34_disagreement_masks']
@@ -122,7 +122,7 @@ def check_scene(geometry: SceneGeometry, machine, motion: Motion, *, progress=No
     assert np.array_equal(other_pair[starts], nonleg)
     for c0 in range(0, N, chunk):
         c1 = min(N, c0 + chunk)
-        X = scene.transforms(_slice(motion.steps, c0, c1))
+        X = scene.transforms(slice_poses(motion.steps, c0, c1))
         k = c1 - c0
         # legs: all 15 pairs, real shape
         smp = np.repeat(np.arange(k), 15)
@@ -172,7 +172,7 @@ def check_scene(geometry: SceneGeometry, machine, motion: Motion, *, progress=No
     unproven = np.zeros((N, P), bool)
     work = None
     if sweep and N > 1:
-        swept, unproven, work = _sweep(scene, motion, dist, tolerances)
+        swept, unproven, work = sweep_between_steps(scene, motion, dist, tolerances)
     sweep_s = time.perf_counter() - t1
 
     if np.any(bad):

@@ -3,7 +3,7 @@ from __future__ import annotations
 import numpy as np
 from .bodies import BODY_NAMES, SceneGeometry
 from ..kinematics.motion import PoseSamples
-from .sweep_proof import _slice
+from .sweep_proof import slice_poses
 from .world import Scene
 
 __all__ = ['export_scene', 'write_scene']
@@ -16,7 +16,7 @@ def export_scene(geometry: SceneGeometry, machine, pose: PoseSamples, index: int
 
     scene = Scene(geometry, machine) if not isinstance(geometry, Scene) else geometry
     g = scene.geometry
-    X = scene.transforms(_slice(pose, index, index + 1))
+    X = scene.transforms(slice_poses(pose, index, index + 1))
     out = trimesh.Scene()
     colours = {"leg": [90, 110, 200, 255], "base": [150, 150, 150, 255], "platform": [170, 170, 170, 255],
                "spindle": [200, 140, 60, 255], "holder": [220, 190, 60, 255], "shank": [120, 120, 120, 255],

@@ -7,12 +7,12 @@ from .results import SWEEP_CHUNK, SweepWork
 from .world import Scene
 
 
-def _slice(st: PoseSamples, a: int, b: int) -> PoseSamples:
+def slice_poses(st: PoseSamples, a: int, b: int) -> PoseSamples:
     return PoseSamples(st.platform2machine[a:b], st.platform_origin[a:b], st.table_offset[a:b],
                        st.cl_machine[a:b], st.cl_workpiece[a:b], st.axis[a:b])
 
 
-def _sweep(scene: Scene, motion: Motion, dist: np.ndarray, tol=DEFAULT_TOLERANCES):
+def sweep_between_steps(scene: Scene, motion: Motion, dist: np.ndarray, tol=DEFAULT_TOLERANCES):
     """Conservative advancement over every move, within the work caps of ``tol``.
 
     Returns ``(swept, unproven, work)``: (N, P) bool each and a :class:`SweepWork`.
