@@ -328,10 +328,7 @@ KNOWN_LAYER = {
     "psk_verify.scene.bodies (layer 3) imports psk_verify.io.casefile (layer 4)",
     "psk_verify.scene.bodies (layer 3) imports psk_verify.io.meshes (layer 4)",
 }
-KNOWN_HEAVY = {
-    # solid_mesh builds a trimesh: it should return (V, F) arrays, its users wrap them (issue 12, §1)
-    "psk_verify.geometry.surface imports trimesh",
-}
+KNOWN_HEAVY: set[str] = set()  # none left: keep it so
 # report.html rebuilds the fcl scene to export meshes, and every report module reaches the scene
 # and the cut through verify (Result): the pipeline must hand the report its meshes and
 # deviations, and Result move to result.py (issue 12, §2)

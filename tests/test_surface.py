@@ -8,6 +8,7 @@ import time
 
 import numpy as np
 import pytest
+import trimesh
 from scipy.optimize import minimize
 
 from psk_verify.io.casefile import CaseDocument
@@ -187,7 +188,8 @@ def test_solid_distance_matches_brute_force(p):
 def test_solid_mesh_is_watertight_inscribed_and_within_tolerance():
     a, b, c = AXES
     for tol in (0.05, 0.01):
-        m = E.solid_mesh(tol)
+        s = E.solid_mesh(tol)  # plain arrays; trimesh measures them independently
+        m = trimesh.Trimesh(vertices=s.vertices, faces=s.faces, process=False)
         assert m.is_watertight and m.is_winding_consistent and m.volume > 0
         exact = 2.0 / 3.0 * math.pi * a * b * c
         # inscribed: smaller than the solid, by at most (area of the boundary) * tol
@@ -200,7 +202,7 @@ def test_solid_mesh_is_watertight_inscribed_and_within_tolerance():
                                   (tri[:, 0] + tri[:, 1] + 4 * tri[:, 2]) / 6])
         ds = E.solid_signed_distance(samples)
         assert ds.max() < 1e-9 and ds.min() > -tol
-        assert m.metadata["inscribed"] and m.metadata["faceting_bound_mm"] <= tol
+        assert s.metadata["inscribed"] and s.metadata["faceting_bound_mm"] <= tol
         lo, hi = E.bounds()
         assert np.allclose(m.bounds, [lo, hi])
 
@@ -245,8 +247,13 @@ def test_plane_distances_and_box():
     ins = np.min(np.concatenate([p - lo, hi - p], axis=1), axis=1)
     expect = np.where(inside, -ins, out)
     assert np.allclose(PL.solid_signed_distance(p), expect, atol=1e-12)
-    m = PL.solid_mesh(0.01)
+    s = PL.solid_mesh(0.01)
+    m = trimesh.Trimesh(vertices=s.vertices, faces=s.faces, process=False)
     assert m.is_watertight and m.volume == pytest.approx(40 * 20 * 8)
+    # the same arrays as trimesh's box, in the same order (outputs built from them unchanged)
+    ref = trimesh.creation.box(bounds=np.stack(PL.bounds()))
+    assert np.array_equal(s.vertices, ref.vertices) and np.array_equal(s.faces, ref.faces)
+    assert s.metadata == {"faceting_bound_mm": 0.0, "inscribed": True}
     S, Su, Sv = PL.evaluate(np.array([1.0]), np.array([2.0]))
     assert np.allclose(S, [[1, 2, 0]]) and np.allclose(PL.normal(1.0, 2.0), [0, 0, 1])
 

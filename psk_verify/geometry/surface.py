@@ -27,7 +27,7 @@ from typing import ClassVar
 import numpy as np
 from .ellipsoid import ellipsoid_closest_point
 
-__all__ = ['Surface', 'Ellipsoid', 'Plane', 'surface_from_case', 'SURFACE_KINDS']
+__all__ = ['Surface', 'SolidMesh', 'Ellipsoid', 'Plane', 'surface_from_case', 'SURFACE_KINDS']
 
 SURFACE_KINDS = ("ellipsoid", "plane")
 _FEED_AXES = {"x": 0, "y": 1}
@@ -49,6 +49,36 @@ def _box_signed_distance(points, lo, hi):
     outside = np.linalg.norm(np.maximum(q, 0.0), axis=-1)
     inside = np.minimum(np.max(q, axis=-1), 0.0)
     return outside + inside
+
+
+@dataclass(frozen=True, eq=False)
+class SolidMesh:
+    """A triangle mesh of a design solid as plain arrays: ``vertices`` (n, 3) float64 mm,
+    ``faces`` (m, 3) int64, outward winding, and ``metadata`` (``faceting_bound_mm``,
+    ``inscribed``, ...). Geometry stays numpy only (issue 12): the scene, the cut and the
+    report wrap these arrays in the mesh type each of them needs."""
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    metadata: dict
+
+    def __post_init__(self):
+        object.__setattr__(self, "vertices", np.array(self.vertices, np.float64))
+        object.__setattr__(self, "faces", np.array(self.faces, np.int64))
+        object.__setattr__(self, "metadata", dict(self.metadata))
+
+
+# The box's corners, index 4*ix + 2*iy + iz (i = 0 at lo, 1 at hi), and its 12 outward
+# triangles: the same arrays, in the same order, as ``trimesh.creation.box(bounds=...)``
+# (test_surface checks it), so outputs built from a plane's solid are unchanged.
+BOX_FACES = np.array([[1, 3, 0], [4, 1, 0], [0, 3, 2], [2, 4, 0], [1, 7, 3], [5, 1, 4],
+                      [5, 7, 1], [3, 7, 2], [6, 4, 2], [2, 7, 6], [6, 5, 4], [7, 5, 6]], np.int64)
+
+
+def box_vertices(lo, hi) -> np.ndarray:
+    """The 8 corners of the box ``[lo, hi]`` in :data:`BOX_FACES`' order."""
+    b = np.stack([np.asarray(lo, float), np.asarray(hi, float)])
+    return np.array([[b[ix, 0], b[iy, 1], b[iz, 2]] for ix in (0, 1) for iy in (0, 1) for iz in (0, 1)])
 
 
 # --------------------------------------------------------------------------------------
@@ -100,7 +130,8 @@ class Surface(ABC):
 
     @abstractmethod
     def solid_mesh(self, chord_tol_mm: float):
-        """Watertight ``trimesh.Trimesh`` of the design solid, faceting error <= chord_tol."""
+        """Watertight :class:`SolidMesh` of the design solid, faceting error <= chord_tol
+        (any object with ``vertices``, ``faces`` and ``metadata`` will do, e.g. a trimesh)."""
 
     @abstractmethod
     def bounds(self):
@@ -246,17 +277,11 @@ class Ellipsoid(Surface):
         <= ``chord_tol_mm`` over every triangle. The mesh carries
         ``metadata["faceting_bound_mm"]`` and ``metadata["inscribed"] = True``.
         """
-        import trimesh
-
         tol = float(chord_tol_mm)
         if not (math.isfinite(tol) and tol > 0):
             raise ValueError(f"chord_tol_mm must be positive, got {chord_tol_mm!r}")
         verts, faces, bound, n = _half_ellipsoid_mesh(self.semi_axes, tol)
-        mesh = trimesh.Trimesh(vertices=verts.copy(), faces=faces.copy(), process=False)
-        mesh.metadata["faceting_bound_mm"] = float(bound)
-        mesh.metadata["inscribed"] = True
-        mesh.metadata["subdivisions"] = int(n)
-        return mesh
+        return SolidMesh(verts, faces, {"faceting_bound_mm": float(bound), "inscribed": True, "subdivisions": int(n)})
 
     def bounds(self):
         a, b, c = self.semi_axes
@@ -483,13 +508,8 @@ class Plane(Surface):
 
     def solid_mesh(self, chord_tol_mm: float = 0.01):
         """The box, exact (faceting error 0; trivially inscribed)."""
-        import trimesh
-
         lo, hi = self.bounds()
-        mesh = trimesh.creation.box(bounds=np.stack([lo, hi]))
-        mesh.metadata["faceting_bound_mm"] = 0.0
-        mesh.metadata["inscribed"] = True
-        return mesh
+        return SolidMesh(box_vertices(lo, hi), BOX_FACES, {"faceting_bound_mm": 0.0, "inscribed": True})
 
     def bounds(self):
         e = self._ext

@@ -523,7 +523,12 @@ def part_piece(surface) -> Piece:
     if kind == "plane":
         lo, hi = (np.asarray(b, float) for b in surface.bounds())
         return Piece("part", "box", "table", tuple(hi - lo), np.eye(3), 0.5 * (lo + hi))
-    mesh = surface.solid_mesh(0.05)
+    import trimesh
+
+    solid = surface.solid_mesh(0.05)  # plain arrays (geometry imports no trimesh)
+    mesh = trimesh.Trimesh(vertices=np.array(solid.vertices, np.float64), faces=np.array(solid.faces, np.int64),
+                           process=False)
+    mesh.metadata.update(solid.metadata)
     return Piece("part", "mesh", "table", (), mesh=mesh)
 
 
