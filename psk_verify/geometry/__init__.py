@@ -16,6 +16,7 @@ _EXPORTS = {
     'Plane': 'surface',
     'RasterSpec': 'toolpath',
     'SURFACE_KINDS': 'surface',
+    'SolidMesh': 'surface',
     'Surface': 'surface',
     'TOOL_KEYS': 'tool',
     'Tool': 'tool',

@@ -40,6 +40,8 @@ _EXPORTS = {
     'pair_name': 'bodies',
     'scene_geometry_for': 'bodies',
     'scene_geometry_from_case': 'bodies',
+    'slice_poses': 'sweep_proof',
+    'sweep_between_steps': 'sweep_proof',
     'tool_pieces_from': 'bodies',
     'winding_inside': 'convex',
     'write_scene': 'export',
