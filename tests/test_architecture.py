@@ -314,10 +314,10 @@ def test_the_checker_sees_every_kind_of_violation(tmp_path):
 
 # ----------------------------------------------------------------------------- the rules
 # Known violations, by name: issue 12's remaining hand work (result.py out of verify, readers
-# to io/, the report handed its meshes, the plugin split; the § numbers are those of issue 12's
-# plan). Each rule is a ratchet: it fails on any
-# violation not listed here, and on a listed one that has gone (delete it from the list, so the
-# list only shrinks). Do not add to these lists; fix the import instead.
+# to io/, the report handed its meshes, the plugin split; the § numbers are those of issue
+# 12's plan). Each rule is a ratchet: it fails on any violation not listed here, and on a
+# listed one that has gone (delete it from the list, so the list only shrinks). Do not add
+# to these lists; fix the import instead.
 KNOWN_LAYER = {
     # report reads Result from verify (top): moves to a result.py below report (issue 12, §1)
     "psk_verify.report.outputs (layer 6) imports psk_verify.verify (layer 7)",
