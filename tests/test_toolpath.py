@@ -485,3 +485,26 @@ def test_raster_invariants_hold_for_random_specs(stepover, spacing, lead, turn, 
     gaps = np.diff(levels)
     assert np.all(gaps > 0)
     assert np.allclose(gaps / stepover, np.round(gaps / stepover), atol=1e-9)  # on the stepover lattice
+
+
+def test_toolpath_per_step_program_fields_are_checked_frozen_copies():
+    """feed_mm_min, rapid and source_line (issues 13, 14): optional, one entry per step,
+    stored as read-only copies of the stated dtype."""
+    import numpy as np
+    import pytest as _pytest
+
+    from psk_verify.geometry.toolpath import Toolpath
+
+    cl = np.zeros((3, 3))
+    ax = np.tile([0.0, 0.0, 1.0], (3, 1))
+    feed = [100.0, np.nan, 200.0]
+    tp = Toolpath(cl=cl, axis=ax, pass_index=[0, 0, 0], feed_mm_min=feed, rapid=[1, 0, 0], source_line=[3, 4, 7])
+    assert tp.rapid.dtype == np.bool_ and tp.rapid.tolist() == [True, False, False]
+    assert tp.source_line.dtype == np.int64 and tp.source_line.tolist() == [3, 4, 7]
+    assert np.isnan(tp.feed_mm_min[1]) and not tp.feed_mm_min.flags.writeable
+    feed[0] = -1.0
+    assert tp.feed_mm_min[0] == 100.0
+    plain = Toolpath(cl=cl, axis=ax, pass_index=[0, 0, 0])
+    assert plain.feed_mm_min is None and plain.rapid is None and plain.source_line is None
+    with _pytest.raises(ValueError, match="source_line has 2 entries"):
+        Toolpath(cl=cl, axis=ax, pass_index=[0, 0, 0], source_line=[1, 2])

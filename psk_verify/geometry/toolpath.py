@@ -80,6 +80,12 @@ class Toolpath:
     feed : (N, 3) unit feed tangents tau_tt (direction of travel), or None.
     source : where it came from (a file path or a description of the raster).
     tool_radius : ball radius R used to build it, or None (CL files).
+    feed_mm_min : (N,) programmed feed rate of the move into each step (mm/min), NaN
+        where the program gives none; None when the source has no feeds at all.
+    rapid : (N,) bool, True where the move into the step is a rapid (positioning, not
+        cutting) move; None = no rapid moves.
+    source_line : (N,) int, the 1-based line of the input file where the step's record
+        starts; None for a generated raster.
 
     Arrays are read-only copies. Equality is identity (``eq=False``): compare the
     arrays explicitly. ``axis`` is normalised on construction: every row must be
@@ -97,6 +103,9 @@ class Toolpath:
     feed: np.ndarray | None = None
     source: str = ""
     tool_radius: float | None = None
+    feed_mm_min: np.ndarray | None = None
+    rapid: np.ndarray | None = None
+    source_line: np.ndarray | None = None
 
     def __post_init__(self):
         cl = _frozen_array(self.cl, (3,), "cl")
@@ -117,6 +126,14 @@ class Toolpath:
         if pi.shape[0] != n:
             raise ValueError(f"pass_index has {pi.shape[0]} entries, cl has {n}")
         object.__setattr__(self, "pass_index", pi)
+        for name, dtype in (("feed_mm_min", np.float64), ("rapid", np.bool_), ("source_line", np.int64)):
+            val = getattr(self, name)
+            if val is None:
+                continue
+            arr = _frozen_array(val, (), name, dtype=dtype)
+            if arr.shape[0] != n:
+                raise ValueError(f"{name} has {arr.shape[0]} entries, cl has {n}")
+            object.__setattr__(self, name, arr)
 
     def __len__(self) -> int:
         return int(self.cl.shape[0])
