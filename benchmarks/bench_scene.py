@@ -18,7 +18,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from psk_verify.scene.bodies import scene_geometry_for  # noqa: E402
+from psk_verify.io.scene_keys import scene_geometry_for  # noqa: E402
 from psk_verify.io.case import load_case  # noqa: E402
 from psk_verify.scene.world import Scene
 from psk_verify.scene.check import check_scene  # noqa: E402

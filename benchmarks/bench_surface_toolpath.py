@@ -20,7 +20,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from psk_verify.geometry.surface import Ellipsoid  # noqa: E402
-from psk_verify.geometry.toolpath import RasterSpec, Toolpath, raster, read_cl_file, write_cl_file  # noqa: E402
+from psk_verify.geometry.toolpath import RasterSpec, Toolpath, raster  # noqa: E402
+from psk_verify.io.cl import read_cl_file, write_cl_file  # noqa: E402
 
 
 def best(fn, repeat):

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
-__all__ = ["Tolerances", "DEFAULT_TOLERANCES", "tolerances_from_case", "CASE_KEYS", "MIN_CHORD_MM", "MAX_ZMAP_NODES"]
+__all__ = ["Tolerances", "DEFAULT_TOLERANCES", "CASE_KEYS", "MIN_CHORD_MM", "MAX_ZMAP_NODES"]
 
 
 @dataclass(frozen=True)
@@ -136,23 +136,3 @@ limit is the tool radius (a coarser grid cannot see the ball's scallops)."""
 CASE_KEYS = ("gouge_mm", "excess_mm", "scallop_mm", "chord_mm", "zmap_grid_mm", "contact_mm", "region_margin_mm")
 """The ``[tolerance]`` keys (mm, each > 0) a case may set, named as the fields; plus ``max_condition`` (>= 1)."""
 
-
-def tolerances_from_case(sec) -> Tolerances:
-    """Read ``[tolerance]`` (a :class:`psk_verify.io.casefile.Section`, possibly empty) over the defaults.
-
-    Every key of :data:`CASE_KEYS` is optional and must be a positive number
-    (mm); ``max_condition`` must be >= 1. A bad value raises ``InputError``
-    naming ``tolerance.<key>``.
-    """
-    kw = {}
-    for key in CASE_KEYS:
-        v = sec.number(key, None, positive=True, unit="mm")
-        if v is not None:
-            if key == "chord_mm" and v < MIN_CHORD_MM:
-                raise sec.error(key, f"expected a chord error budget of at least {MIN_CHORD_MM:g} mm, got {v:g} "
-                                     "(the cut's facets grow as 1/sqrt(chord_mm): 1e-9 ran for minutes)")
-            kw[key] = v
-    mc = sec.number("max_condition", None, minimum=1.0)
-    if mc is not None:
-        kw["max_condition"] = mc
-    return replace(DEFAULT_TOLERANCES, **kw)

@@ -155,7 +155,8 @@ class Result:
 
 def load_toolpath(case: Case, override: str | Path | None = None):
     """The case's toolpath: a CL file (``--toolpath`` or ``[toolpath] file``) or a raster."""
-    from .geometry.toolpath import raster, read_cl_file
+    from .geometry.toolpath import raster
+    from .io.cl import read_cl_file
 
     if override is not None:
         return read_cl_file(Path(override))
@@ -349,17 +350,15 @@ def _later_checks(result: Result, checks: tuple[str, ...], progress) -> Result:
         reasons = reasons.extend(codes, flags)
         timings["scene_s"] = time.perf_counter() - t0
     if "cut" in checks:
-        from .cut.stock import Stock
         from .cut.simulate import simulate_cut
 
         t0 = time.perf_counter()
         stage = progress.stage("cut", 100) if progress else None
-        stock = Stock(allowance=case.stock.allowance, box=case.stock.box)
         cut_res = simulate_cut(
             motion,
             case.surface,
             case.tool,
-            stock,
+            case.stock,
             case.tolerances,
             progress=(lambda name, f: stage(int(100 * f))) if stage else None,
         )

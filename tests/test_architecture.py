@@ -323,10 +323,6 @@ KNOWN_LAYER = {
     "psk_verify.report.outputs (layer 6) imports psk_verify.verify (layer 7)",
     "psk_verify.report.program_csv (layer 6) imports psk_verify.verify (layer 7)",
     "psk_verify.report.summary (layer 6) imports psk_verify.verify (layer 7)",
-    # scene_geometry_from_case reads TOML in the scene: moves to io/scene_keys.py (issue 12, §5)
-    "psk_verify.scene.bodies (layer 3) imports psk_verify.io (layer 4)",
-    "psk_verify.scene.bodies (layer 3) imports psk_verify.io.casefile (layer 4)",
-    "psk_verify.scene.bodies (layer 3) imports psk_verify.io.meshes (layer 4)",
 }
 KNOWN_HEAVY: set[str] = set()  # none left: keep it so
 # report.html rebuilds the fcl scene to export meshes, and every report module reaches the scene

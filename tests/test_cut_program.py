@@ -111,7 +111,8 @@ def test_cap_case_cut_has_no_gouge_and_scallop_within_its_curvature_bound(cap):
 
 @pytest.mark.slow
 def test_cl_file_too_deep_gives_gouge_in_the_program_at_exactly_those_steps(tmp_path):
-    from psk_verify.geometry.toolpath import Toolpath, write_cl_file
+    from psk_verify.geometry.toolpath import Toolpath
+    from psk_verify.io.cl import write_cl_file
     from psk_verify.verify import load_toolpath
 
     case = load_case(CASE)

@@ -18,7 +18,8 @@ from psk_verify.io.case import load_case
 from psk_verify.cli import main
 from psk_verify.scene.results import LEG_PAIR_NAMES
 from psk_verify.scene.check import eq34_disagreement
-from psk_verify.geometry.toolpath import Toolpath, write_cl_file
+from psk_verify.geometry.toolpath import Toolpath
+from psk_verify.io.cl import write_cl_file
 from psk_verify.verify import load_toolpath
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -19,7 +19,8 @@ from manifold3d import Manifold
 from scipy.optimize import minimize
 from scipy.spatial.transform import Rotation
 
-from psk_verify.scene.bodies import MachineArrays, scene_geometry_for
+from psk_verify.scene.bodies import MachineArrays
+from psk_verify.io.scene_keys import scene_geometry_for
 from psk_verify.io.case import load_case
 from psk_verify.scene.convex import convex_decomposition, winding_inside
 from psk_verify.io.meshes import load_mesh

@@ -147,7 +147,8 @@ def test_real_scene_in_the_page(browser, tmp_path):
     clearances drive the clearance chart and its exported meshes the 3D view."""
     import dataclasses
 
-    from psk_verify.scene.bodies import MachineArrays, scene_geometry_for
+    from psk_verify.io.scene_keys import scene_geometry_for
+    from psk_verify.scene.bodies import MachineArrays
     from psk_verify.scene.world import Scene
     from psk_verify.scene.check import check_scene
     from psk_verify.scene.export import export_scene
@@ -183,7 +184,8 @@ def test_real_cut_and_scene_in_the_page(browser, tmp_path):
     the page shows both methods' numbers and the machined part coloured by deviation."""
     import dataclasses
 
-    from psk_verify.scene.bodies import MachineArrays, scene_geometry_for
+    from psk_verify.io.scene_keys import scene_geometry_for
+    from psk_verify.scene.bodies import MachineArrays
     from psk_verify.io.case import load_case
     from psk_verify.cut.simulate import simulate_cut
     from psk_verify.scene.world import Scene

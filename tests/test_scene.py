@@ -11,8 +11,8 @@ from psk_verify.scene.bodies import (
     MachineArrays,
     allowed_pairs,
     pair_name,
-    scene_geometry_from_case,
 )
+from psk_verify.io.scene_keys import scene_geometry_from_case
 from psk_verify.io.casefile import CaseDocument
 from psk_verify.errors import InputError
 from psk_verify.geometry.segments import segment_distance

@@ -13,7 +13,8 @@ from scipy.optimize import minimize
 
 from psk_verify.io.casefile import CaseDocument
 from psk_verify.errors import InputError
-from psk_verify.geometry.surface import Ellipsoid, Plane, surface_from_case
+from psk_verify.geometry.surface import Ellipsoid, Plane
+from psk_verify.io.tables import read_surface
 from psk_verify.geometry.ellipsoid import ellipsoid_closest_point
 
 AXES = (25.0, 50.0, 20.0)
@@ -263,10 +264,10 @@ def _wp(table):
     return CaseDocument("case.toml", {"workpiece": table}).root().table("workpiece")
 
 
-def test_surface_from_case():
-    s = surface_from_case(_wp({"surface": "ellipsoid", "semi_axes": [25, 50, 20]}))
+def test_read_surface():
+    s = read_surface(_wp({"surface": "ellipsoid", "semi_axes": [25, 50, 20]}))
     assert s == Ellipsoid((25.0, 50.0, 20.0))
-    p = surface_from_case(_wp({"surface": "plane", "extent": [[0, 0], [10, 20]], "depth": 5}))
+    p = read_surface(_wp({"surface": "plane", "extent": [[0, 0], [10, 20]], "depth": 5}))
     assert p == Plane(((0.0, 0.0), (10.0, 20.0)), 5.0)
 
 
@@ -278,9 +279,9 @@ def test_surface_from_case():
     ({"surface": "plane", "extent": [[10, 0], [0, 20]], "depth": 5}, "workpiece.extent"),
     ({"surface": "plane", "extent": [[0, 0], [10, 20]], "depth": 0}, "workpiece.depth"),
 ])
-def test_surface_from_case_errors_name_the_key(table, key):
+def test_read_surface_errors_name_the_key(table, key):
     with pytest.raises(InputError) as ei:
-        surface_from_case(_wp(table))
+        read_surface(_wp(table))
     msg = str(ei.value)
     assert msg.startswith(f"case.toml: {key}:")
     if table.get("surface") == "torus":

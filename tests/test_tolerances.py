@@ -3,7 +3,8 @@ import pytest
 
 from psk_verify.io.casefile import CaseDocument
 from psk_verify.errors import InputError
-from psk_verify.tolerances import DEFAULT_TOLERANCES, tolerances_from_case
+from psk_verify.io.tables import read_tolerances
+from psk_verify.tolerances import DEFAULT_TOLERANCES
 
 
 def _sec(table):
@@ -11,8 +12,8 @@ def _sec(table):
 
 
 def test_defaults_and_overrides():
-    assert tolerances_from_case(_sec({})) == DEFAULT_TOLERANCES
-    t = tolerances_from_case(_sec({"gouge_mm": 0.02, "scallop_mm": 0.06, "chord_mm": 0.01, "region_margin_mm": 0.5}))
+    assert read_tolerances(_sec({})) == DEFAULT_TOLERANCES
+    t = read_tolerances(_sec({"gouge_mm": 0.02, "scallop_mm": 0.06, "chord_mm": 0.01, "region_margin_mm": 0.5}))
     assert (t.gouge_mm, t.scallop_mm, t.chord_mm, t.region_margin_mm) == (0.02, 0.06, 0.01, 0.5)
     assert t.excess_mm == DEFAULT_TOLERANCES.excess_mm
 
@@ -20,4 +21,4 @@ def test_defaults_and_overrides():
 @pytest.mark.parametrize("key, value", [("gouge_mm", 0), ("chord_mm", -1.0), ("zmap_grid_mm", "fine"), ("max_condition", 0.5)])
 def test_bad_values_name_the_key(key, value):
     with pytest.raises(InputError, match=f"case.toml: tolerance.{key}:"):
-        tolerances_from_case(_sec({key: value}))
+        read_tolerances(_sec({key: value}))

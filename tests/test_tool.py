@@ -3,7 +3,8 @@ import pytest
 
 from psk_verify.io.casefile import CaseDocument
 from psk_verify.errors import InputError
-from psk_verify.geometry.tool import Tool, tool_from_case
+from psk_verify.geometry.tool import Tool
+from psk_verify.io.tables import read_tool
 
 
 def _sec(tool_table):
@@ -36,8 +37,8 @@ def test_neck_maps_to_shank_body():
     assert t.length_to_spindle_mm == pytest.approx(5 + 8 + 10 + 40)
 
 
-def test_tool_from_case_reads_and_validates():
-    t = tool_from_case(_sec({"radius": 3.0, "holder_length": 50.0}))
+def test_read_tool_reads_and_validates():
+    t = read_tool(_sec({"radius": 3.0, "holder_length": 50.0}))
     assert t.radius == 3.0 and t.shank_diameter == 6.0 and t.holder_length == 50.0
     cases = [
         ({}, "tool.radius"),
@@ -51,7 +52,7 @@ def test_tool_from_case_reads_and_validates():
     ]
     for table, key in cases:
         with pytest.raises(InputError) as e:
-            tool_from_case(_sec(table))
+            read_tool(_sec(table))
         assert f"case.toml: {key}:" in str(e.value), (table, str(e.value))
 
 

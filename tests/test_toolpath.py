@@ -20,11 +20,10 @@ from psk_verify.geometry.toolpath import (
     cc_frame,
     paper_binormal,
     raster,
-    raster_spec_from_case,
-    read_cl_file,
     tool_axis,
-    write_cl_file,
 )
+from psk_verify.io.cl import read_cl_file, write_cl_file
+from psk_verify.io.tables import read_raster
 
 A, B, C = 25.0, 50.0, 20.0
 E = Ellipsoid((A, B, C))
@@ -231,7 +230,7 @@ def test_empty_region_is_a_clear_error():
     with pytest.raises(ValueError, match="region"):
         raster(E, RasterSpec(stepover=1, spacing=1, region_box=[[100, 100], [110, 110]]), R)
     # read from a case, the error names the case file and the [toolpath] table
-    spec = raster_spec_from_case(_tp_sec({"stepover": 1, "spacing": 1, "region_box": [[100, 100], [110, 110]]}))
+    spec = read_raster(_tp_sec({"stepover": 1, "spacing": 1, "region_box": [[100, 100], [110, 110]]}))
     with pytest.raises(InputError) as ei:
         raster(E, spec, R)
     assert str(ei.value).startswith("case.toml: toolpath: the raster region")
@@ -284,11 +283,11 @@ def _tp_sec(table):
     return CaseDocument("case.toml", {"toolpath": table}).root().table("toolpath")
 
 
-def test_raster_spec_from_case_defaults_and_values():
-    s = raster_spec_from_case(_tp_sec({"stepover": 1.0, "spacing": 0.5}))
+def test_read_raster_defaults_and_values():
+    s = read_raster(_tp_sec({"stepover": 1.0, "spacing": 0.5}))
     assert s == RasterSpec(stepover=1.0, spacing=0.5, lead_deg=0.0, turn_deg=0.0,
                            max_surface_tilt_deg=None, region_box=None, feed_axis="x", pattern="zigzag")
-    s = raster_spec_from_case(_tp_sec({"stepover": 1, "spacing": 0.5, "lead_deg": 15, "turn_deg": 5,
+    s = read_raster(_tp_sec({"stepover": 1, "spacing": 0.5, "lead_deg": 15, "turn_deg": 5,
                                        "max_surface_tilt_deg": 12, "region_box": [[-5, -6], [5, 6]],
                                        "feed_axis": "y", "pattern": "oneway"}))
     assert (s.lead_deg, s.turn_deg, s.max_surface_tilt_deg, s.feed_axis, s.pattern) == (15, 5, 12, "y", "oneway")
@@ -309,7 +308,7 @@ def test_raster_spec_from_case_defaults_and_values():
 ])
 def test_raster_spec_errors_name_the_key(table, key):
     with pytest.raises(InputError) as ei:
-        raster_spec_from_case(_tp_sec(table))
+        read_raster(_tp_sec(table))
     assert str(ei.value).startswith(f"case.toml: {key}:")
 
 
@@ -393,9 +392,9 @@ def test_late_error_located_across_chunks(tmp_path, monkeypatch, n):
     """What the million-row test checks (exact round trip; a bad last line named by its
     1-based number), with chunks of 1,000 lines instead of 65,536: the same chunked scan
     crosses chunk boundaries at 1/400 of the work (the million rows: slow suite)."""
-    import psk_verify.geometry.toolpath as toolpath_mod
+    import psk_verify.io.cl as cl_mod
 
-    monkeypatch.setattr(toolpath_mod, "_CHUNK_LINES", 1000)
+    monkeypatch.setattr(cl_mod, "_CHUNK_LINES", 1000)
     rng = np.random.default_rng(6)
     axis = rng.normal(size=(n, 3))
     axis /= np.linalg.norm(axis, axis=1, keepdims=True)

@@ -26,7 +26,8 @@ from psk_verify.kinematics.hexapod import inverse_kinematics, platform_rotation
 from psk_verify.kinematics.program import evaluate_program
 from psk_verify.geometry.rotations import NonUnitAxisError, unit_axes
 from psk_verify.tolerances import DEFAULT_TOLERANCES
-from psk_verify.geometry.toolpath import Toolpath, read_cl_file
+from psk_verify.geometry.toolpath import Toolpath
+from psk_verify.io.cl import read_cl_file
 from psk_verify.verify import load_toolpath
 
 from .conftest import paper_machine

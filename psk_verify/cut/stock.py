@@ -19,7 +19,8 @@ steps; 0.125 mm would take 0.4 GB for clips ~0.1 mm lower)."""
 # ----------------------------------------------------------------------------- stock
 @dataclass(frozen=True)
 class Stock:
-    """The in-process stock before cutting (same fields as ``case.StockSpec``, which works too).
+    """The in-process stock before cutting: the one stock record (the case reader,
+    :func:`psk_verify.io.tables.read_stock`, builds it; the scene and the cut take it).
 
     ``allowance`` (mm, >= 0): the design solid grown by this distance (Minkowski
     sum with a ball). ``box``: ``[[x0, y0, z0], [x1, y1, z1]]`` in the workpiece

@@ -7,11 +7,12 @@ submodule; ``psk_verify.geometry.NAME`` loads the module that defines NAME on fi
 from ..lazy import lazy_exports
 
 _EXPORTS = {
-    'CL_HEADER': 'toolpath',
     'E_Z': 'rotations',
     'Ellipsoid': 'surface',
+    'FEED_AXES': 'toolpath',
     'MAX_RASTER_STEPS': 'toolpath',
     'NonUnitAxisError': 'rotations',
+    'PATTERNS': 'toolpath',
     'Plane': 'surface',
     'RasterSpec': 'toolpath',
     'SURFACE_KINDS': 'surface',
@@ -29,18 +30,13 @@ _EXPORTS = {
     'paper_binormal': 'toolpath',
     'point_segment_distance': 'segments',
     'raster': 'toolpath',
-    'raster_spec_from_case': 'toolpath',
-    'read_cl_file': 'toolpath',
     'rodrigues': 'rotations',
     'rotation_angle': 'rotations',
     'segment_distance': 'segments',
     'skew': 'rotations',
     'slerp': 'rotations',
-    'surface_from_case': 'surface',
     'tool_axis': 'toolpath',
-    'tool_from_case': 'tool',
     'unit_axes': 'rotations',
-    'write_cl_file': 'toolpath',
 }
 __all__ = sorted(_EXPORTS)
 

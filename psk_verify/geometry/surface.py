@@ -27,7 +27,7 @@ from typing import ClassVar
 import numpy as np
 from .ellipsoid import ellipsoid_closest_point
 
-__all__ = ['Surface', 'SolidMesh', 'Ellipsoid', 'Plane', 'surface_from_case', 'SURFACE_KINDS']
+__all__ = ['Surface', 'SolidMesh', 'Ellipsoid', 'Plane', 'SURFACE_KINDS']
 
 SURFACE_KINDS = ("ellipsoid", "plane")
 _FEED_AXES = {"x": 0, "y": 1}
@@ -557,21 +557,3 @@ class Plane(Surface):
         n[..., 2] = 1.0
         return S, dS, n
 
-
-def surface_from_case(sec) -> Surface:
-    """Build the design surface from the case's ``[workpiece]`` section.
-
-    Keys: ``surface`` ("ellipsoid" | "plane", required); for the ellipsoid
-    ``semi_axes = [a, b, c]`` (mm, positive, required); for the plane
-    ``extent = [[x0, y0], [x1, y1]]`` (mm, x0 < x1, y0 < y1) and ``depth`` (mm,
-    positive). ``origin`` and ``stock_*`` belong to the case reader, not here.
-    """
-    kind = sec.string("surface", choices=SURFACE_KINDS)
-    if kind == "ellipsoid":
-        axes = sec.array("semi_axes", (3,), unit="mm", positive=True)
-        return Ellipsoid(tuple(axes))
-    ext = sec.array("extent", (2, 2), unit="mm")
-    if not (ext[1, 0] > ext[0, 0] and ext[1, 1] > ext[0, 1]):
-        raise sec.error("extent", f"expected [[x0, y0], [x1, y1]] with x0 < x1 and y0 < y1, got {ext.tolist()}")
-    depth = sec.number("depth", unit="mm", positive=True)
-    return Plane(tuple(map(tuple, ext)), depth)

@@ -32,7 +32,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["Tool", "ToolSegment", "tool_from_case", "TOOL_KEYS"]
+__all__ = ["Tool", "ToolSegment", "TOOL_KEYS"]
 
 TOOL_KEYS = (
     "radius",
@@ -164,6 +164,13 @@ class Tool:
         """The pieces that must never touch material (neck, shank, holder)."""
         return [p for p in self.parts() if not p.cutting]
 
+    def problems(self) -> list[tuple[str, str]]:
+        """``[(key, message)]``: every rule of the class docstring this tool breaks, the
+        most basic first (non-numbers, then signs, then the relations). Empty for a valid
+        tool. The case reader (:func:`psk_verify.io.tables.read_tool`) names the first
+        one's key; the constructor raises it as ``ValueError``."""
+        return _problems(self)
+
 
 def _problems(t: Tool) -> list[tuple[str, str]]:
     R = t.radius
@@ -194,31 +201,3 @@ def _problems(t: Tool) -> list[tuple[str, str]]:
         out.append(("holder_diameter", f"expected >= shank_diameter {t.shank_diameter}, got {t.holder_diameter}"))
     return out
 
-
-def tool_from_case(sec) -> Tool:
-    """Read ``[tool]`` (a :class:`psk_verify.io.casefile.Section`) into a :class:`Tool`.
-
-    ``radius`` is required; every other key has the default documented on
-    :class:`Tool`. Raises :class:`~psk_verify.errors.InputError` naming
-    ``tool.<key>`` for a missing, non-numeric, non-positive or inconsistent value.
-    """
-    R = sec.number("radius", positive=True, unit="mm")
-    kw = {"radius": R}
-    for k in ("flute_length", "neck_diameter", "shank_diameter", "holder_diameter", "holder_length"):
-        v = sec.number(k, None, positive=True, unit="mm")
-        if v is not None:
-            kw[k] = v
-    for k in ("neck_length", "shank_length"):
-        v = sec.number(k, None, nonnegative=True, unit="mm")
-        if v is not None:
-            kw[k] = v
-    probe = Tool.__new__(Tool)
-    defaults = {"flute_length": 3.0 * R, "neck_diameter": 2.0 * R, "shank_diameter": 2.0 * R,
-                "neck_length": 0.0, "shank_length": 15.0, "holder_diameter": 30.0, "holder_length": 40.0}
-    for k, v in {**defaults, **kw}.items():
-        object.__setattr__(probe, k, v)
-    problems = _problems(probe)
-    if problems:
-        key, msg = problems[0]
-        raise sec.error(key, msg)
-    return Tool(**kw)

@@ -3,7 +3,7 @@
 A toolpath is a sequence of steps, each a ball centre CL and a unit tool axis ``t``
 (tip -> spindle) in the workpiece frame P. It comes either from :func:`raster`
 ("parallel, equally spaced" planar passes over the design surface, the paper's
-section 6) or from a CL file (:func:`read_cl_file`).
+section 6) or from a CL file (:func:`psk_verify.io.cl.read_cl_file`).
 
 Frame at a contact point (eqs 2-4, with SPEC 2's fix of eq 4)::
 
@@ -24,14 +24,8 @@ tilt about n.
 """
 from __future__ import annotations
 
-import io
-import itertools
 import math
-import os
-import stat
-import warnings
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
@@ -42,18 +36,15 @@ from ..tolerances import DEFAULT_TOLERANCES
 __all__ = [
     "Toolpath",
     "RasterSpec",
-    "raster_spec_from_case",
     "cc_frame",
     "paper_binormal",
     "tool_axis",
     "raster",
     "MAX_RASTER_STEPS",
-    "read_cl_file",
-    "write_cl_file",
-    "CL_HEADER",
+    "PATTERNS",
+    "FEED_AXES",
 ]
 
-CL_HEADER = ("x", "y", "z", "i", "j", "k")
 PATTERNS = ("zigzag", "oneway")
 FEED_AXES = ("x", "y")
 
@@ -186,34 +177,6 @@ class RasterSpec:
             object.__setattr__(self, name, float(getattr(self, name)))
         if t is not None:
             object.__setattr__(self, "max_surface_tilt_deg", float(t))
-
-
-def raster_spec_from_case(sec) -> RasterSpec:
-    """Read the case's ``[toolpath]`` table (a :class:`psk_verify.io.casefile.Section`).
-
-    Keys and defaults: ``stepover`` (mm > 0, required), ``spacing`` (mm > 0, required),
-    ``lead_deg`` (0, in [0, 90)), ``turn_deg`` (0), ``max_surface_tilt_deg`` (absent:
-    the whole surface; in (0, 90]), ``region_box`` (absent: no box;
-    ``[[x0, y0], [x1, y1]]``, x0 < x1, y0 < y1), ``feed_axis`` ("x" | "y", "x"),
-    ``pattern`` ("zigzag" | "oneway", "zigzag"). Errors name the file and key.
-    """
-    stepover = sec.number("stepover", unit="mm", positive=True)
-    spacing = sec.number("spacing", unit="mm", positive=True)
-    lead = sec.number("lead_deg", 0.0, minimum=0.0, unit="deg")
-    if not lead < 90:
-        raise sec.error("lead_deg", f"expected a lead angle in [0, 90) deg, got {lead}")
-    turn = sec.number("turn_deg", 0.0, unit="deg")
-    tilt = sec.number("max_surface_tilt_deg", None, positive=True, maximum=90.0, unit="deg")
-    box = sec.array("region_box", (2, 2), None, unit="mm")
-    if box is not None and not (box[1, 0] > box[0, 0] and box[1, 1] > box[0, 1]):
-        raise sec.error("region_box", f"expected [[x0, y0], [x1, y1]] with x0 < x1 and y0 < y1, got {box.tolist()}")
-    feed_axis = sec.string("feed_axis", "x", choices=FEED_AXES)
-    pattern = sec.string("pattern", "zigzag", choices=PATTERNS)
-    return RasterSpec(
-        stepover=stepover, spacing=spacing, lead_deg=lead, turn_deg=turn,
-        max_surface_tilt_deg=tilt, region_box=None if box is None else box.tolist(),
-        feed_axis=feed_axis, pattern=pattern, case_file=sec.doc.file,
-    )
 
 
 # --------------------------------------------------------------------------------------
@@ -444,173 +407,3 @@ def _feed_tangent(S, dS, level):
                              "(the surface tangent and the chord both vanish)")
         tangent[bad] = chord[bad] / cn[bad, None]
     return tangent
-
-
-# --------------------------------------------------------------------------------------
-# CL files
-# --------------------------------------------------------------------------------------
-def _header_ok(line: str) -> bool:
-    return tuple(f.strip() for f in line.rstrip("\r\n").split(",")) == CL_HEADER
-
-
-def _short(text: str) -> str:
-    """``repr`` of a field or header as echoed in a message: at most 60 characters."""
-    r = repr(text)
-    return r if len(r) <= 60 else r[:57] + "..."
-
-
-def _check_row(fields, file, lineno, tol):
-    """Parse one data row; raise InputError naming the file and the 1-based line."""
-    where = f"line {lineno}"
-    if len(fields) != 6:
-        raise InputError(file, where, f"expected 6 comma-separated numbers x,y,z,i,j,k, got {len(fields)} field{'s' * (len(fields) != 1)}")
-    vals = []
-    for name, f in zip(CL_HEADER, fields):
-        try:
-            if "_" in f:  # Python's float() takes "1_0"; a CSV number does not
-                raise ValueError
-            x = float(f)
-        except ValueError:
-            raise InputError(file, where, f"expected a number in column {name}, got {_short(f.strip())}") from None
-        if not math.isfinite(x):
-            raise InputError(file, where, f"expected a finite number in column {name}, got {_short(f.strip())}")
-        if name in "xyz" and not abs(x) <= DEFAULT_TOLERANCES.max_abs_mm:
-            raise InputError(file, where, f"expected a coordinate within +-{DEFAULT_TOLERANCES.max_abs_mm:g} mm in column {name}, got {_short(f.strip())}")
-        vals.append(x)
-    norm = math.sqrt(vals[3] ** 2 + vals[4] ** 2 + vals[5] ** 2)
-    if not abs(norm - 1.0) <= tol:
-        raise InputError(file, where, f"expected a unit tool axis (i, j, k) with | |t| - 1 | <= {tol:g}, got |t| = {norm:.9g}")
-    return vals
-
-
-_CHUNK_LINES = 65536
-
-
-def _parse_chunk(lines, tol):
-    """Fast parse of a list of data lines; None if anything is wrong with them."""
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", UserWarning)
-            arr = np.loadtxt(lines, delimiter=",", comments=None, dtype=float, ndmin=2)
-    except ValueError:
-        return None
-    if arr.size == 0:
-        return arr.reshape(0, 6)
-    if arr.shape[1] != 6 or not np.isfinite(arr).all() or not np.all(np.abs(arr[:, :3]) <= DEFAULT_TOLERANCES.max_abs_mm):
-        return None
-    norm = np.sqrt(np.einsum("ij,ij->i", arr[:, 3:], arr[:, 3:]))
-    return arr if np.all(np.abs(norm - 1.0) <= tol) else None
-
-
-def _scan(path, file, tol):
-    """Chunked reading that names the first bad line: each chunk of 65,536 lines is
-    parsed fast, and only a chunk that fails is read line by line."""
-    out = []
-    with open(path, "rb") as fh:
-        fh.readline()  # the header, already checked
-        lineno = 1  # lines consumed so far
-        while True:
-            raw = list(itertools.islice(fh, _CHUNK_LINES))
-            if not raw:
-                break
-            lines = []
-            for k, b in enumerate(raw):  # decoded line by line, so that a bad byte is named by its line
-                try:
-                    lines.append(b.decode("utf-8"))
-                except UnicodeDecodeError as exc:
-                    raise InputError(file, f"line {lineno + 1 + k}", f"not UTF-8 text (byte 0x{b[exc.start]:02x} at column {exc.start + 1})") from None
-            arr = _parse_chunk(lines, tol)
-            if arr is None:
-                rows = [_check_row(line.rstrip("\r\n").split(","), file, lineno + 1 + k, tol)
-                        for k, line in enumerate(lines) if line.strip()]
-                arr = np.array(rows, dtype=float).reshape(-1, 6)
-            out.append(arr)
-            lineno += len(lines)
-    return np.concatenate(out) if out else np.zeros((0, 6))
-
-
-def _printable(name: str) -> str:
-    """A file name as shown in a message: control characters escaped, so the error stays one line."""
-    return name.encode("unicode_escape").decode("ascii") if not name.isprintable() else name
-
-
-def read_cl_file(path) -> Toolpath:
-    """Read a CL file (SPEC 8): header ``x,y,z,i,j,k``, one row per step.
-
-    Each row: the ball centre CL and the unit tool axis t (tip -> spindle) in frame P,
-    mm, six finite numbers with ``| |t| - 1 | <= Tolerances.unit_axis`` and
-    ``|x|, |y|, |z| <= Tolerances.max_abs_mm`` (10 km). Spaces around
-    fields are tolerated; blank lines are not rows. Any violation raises
-    :class:`InputError` naming the file and the 1-based line (counting the header),
-    e.g. ``cl.csv: line 7: expected a number in column z, got 'abc'``.
-
-    Fast path: ``np.loadtxt`` streaming from the open file (memory ~ the result);
-    on any problem the file is re-read in chunks, and the failing chunk line by
-    line, to name the first bad line.
-    """
-    file = str(path)
-    tol = DEFAULT_TOLERANCES.unit_axis
-    if "\x00" in file:
-        raise InputError(_printable(file), None, "a file name cannot contain a NUL byte")
-    try:
-        if not stat.S_ISREG(os.stat(path).st_mode):  # /dev/zero or a FIFO would never end
-            raise InputError(file, None, "not a regular file")
-        fh = open(path, "rb")
-    except OSError as exc:
-        raise InputError(file, None, f"cannot read file ({exc.strerror or exc})") from None
-    try:
-        with fh:
-            # the header is decoded alone: a text reader decodes 8 KB at a time, and a bad
-            # byte on line 6 was reported on line 1 (issue 18)
-            try:
-                header = fh.readline(4096).decode("utf-8-sig")
-            except UnicodeDecodeError:
-                raise InputError(file, "line 1", "not UTF-8 text") from None
-            if not header.strip():
-                raise InputError(file, "line 1", "expected the header 'x,y,z,i,j,k', got an empty line"
-                                 if header else "expected the header 'x,y,z,i,j,k', got an empty file")
-            if not _header_ok(header):
-                raise InputError(file, "line 1", f"expected the header 'x,y,z,i,j,k', got {_short(header.strip())}")
-            try:
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore", UserWarning)  # "input contained no data"
-                    data = np.loadtxt(io.TextIOWrapper(fh, encoding="utf-8", newline=""), delimiter=",",
-                                      comments=None, dtype=float, ndmin=2)
-                fast_ok = data.shape[1] == 6 if data.size else True
-            except (ValueError, UnicodeDecodeError):
-                data, fast_ok = None, False
-    except InputError:
-        raise
-    if fast_ok and data is not None:
-        if data.size == 0:
-            raise InputError(file, "line 2", "expected at least one row x,y,z,i,j,k after the header, got none")
-        finite = np.isfinite(data).all() and bool(np.all(np.abs(data[:, :3]) <= DEFAULT_TOLERANCES.max_abs_mm))
-        norm = np.sqrt(np.einsum("ij,ij->i", data[:, 3:], data[:, 3:]))
-        unit = bool(np.all(np.abs(norm - 1.0) <= tol))
-        if finite and unit:
-            return _cl_toolpath(data, file)
-    # slow path: name the first bad line
-    try:
-        rows = _scan(path, file, tol)
-    except OSError as exc:
-        raise InputError(file, None, f"cannot read file ({exc.strerror or exc})") from None
-    if len(rows) == 0:
-        raise InputError(file, "line 2", "expected at least one row x,y,z,i,j,k after the header, got none")
-    return _cl_toolpath(rows, file)
-
-
-def _cl_toolpath(data, file):
-    return Toolpath(cl=data[:, :3], axis=data[:, 3:6], pass_index=np.zeros(len(data), np.int64),
-                    source=file)
-
-
-def write_cl_file(path, toolpath: Toolpath) -> None:
-    """Write ``toolpath`` as a CL file; floats at repr precision (``%.17g``), so
-    :func:`read_cl_file` gives back the same numbers bit for bit."""
-    data = np.hstack([np.asarray(toolpath.cl, float), np.asarray(toolpath.axis, float)])
-    path = Path(path)
-    tmp = path.with_name(path.name + ".part")
-    with open(tmp, "w", encoding="utf-8", newline="\n") as fh:
-        fh.write(",".join(CL_HEADER) + "\n")
-        np.savetxt(fh, data, fmt="%.17g", delimiter=",")
-    tmp.replace(path)

@@ -7,8 +7,10 @@ submodule; ``psk_verify.io.NAME`` loads the module that defines NAME on first us
 from ..lazy import lazy_exports
 
 _EXPORTS = {
+    'CL_HEADER': 'cl',
     'Case': 'case',
     'CaseDocument': 'casefile',
+    'DEFAULT_STOCK_ALLOWANCE_MM': 'tables',
     'INTERPOLATIONS': 'case',
     'MAX_MESH_BYTES': 'meshes',
     'MAX_MESH_COORD_MM': 'meshes',
@@ -16,11 +18,19 @@ _EXPORTS = {
     'REQUIRED': 'casefile',
     'SHIPPED_MESH_DIR': 'meshes',
     'Section': 'casefile',
-    'StockSpec': 'case',
     'UNITS_TO_MM': 'meshes',
     'load_case': 'case',
     'load_mesh': 'meshes',
+    'read_cl_file': 'cl',
+    'read_raster': 'tables',
+    'read_stock': 'tables',
+    'read_surface': 'tables',
+    'read_tolerances': 'tables',
+    'read_tool': 'tables',
     'resolve_mesh_path': 'meshes',
+    'scene_geometry_for': 'scene_keys',
+    'scene_geometry_from_case': 'scene_keys',
+    'write_cl_file': 'cl',
 }
 __all__ = sorted(_EXPORTS)
 

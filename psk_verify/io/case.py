@@ -10,29 +10,26 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from .casefile import CaseDocument, Section
+from .scene_keys import scene_geometry_for
+from .tables import read_raster, read_stock, read_surface, read_tolerances, read_tool
+from ..cut.stock import Stock
 from ..errors import InputError
+from ..geometry.surface import Surface
+from ..geometry.tool import Tool
+from ..geometry.toolpath import RasterSpec
 from ..kinematics.hexapod import Machine, MachineError, build_machine, joints_on_circle
 from ..kinematics.table import MAX_LATTICE_STEPS, Table
-from ..tolerances import MAX_ZMAP_NODES, Tolerances, tolerances_from_case
-from ..geometry.tool import Tool, tool_from_case
+from ..scene.bodies import SceneGeometry
+from ..tolerances import MAX_ZMAP_NODES, Tolerances
 
-__all__ = ["Case", "StockSpec", "load_case", "INTERPOLATIONS", "PLANNERS"]
+__all__ = ["Case", "load_case", "INTERPOLATIONS", "PLANNERS"]
 
 INTERPOLATIONS = ("pose", "legs")
 PLANNERS = ("nearest", "paper")
-
-
-@dataclass(frozen=True)
-class StockSpec:
-    """In-process stock: the design solid grown by ``allowance`` mm, or a box in P."""
-
-    allowance: float | None = 0.3
-    box: np.ndarray | None = None  # (2, 3) [[x0, y0, z0], [x1, y1, z1]] in P
 
 
 @dataclass(frozen=True)
@@ -43,10 +40,10 @@ class Case:
     machine: Machine
     table: Table
     tool: Tool
-    surface: Any  # psk_verify.geometry.surface.Surface
+    surface: Surface
     workpiece_origin: np.ndarray  # (3,) frame P in H0 at zero offset
-    stock: StockSpec
-    raster: Any | None  # psk_verify.geometry.toolpath.RasterSpec, or None when a CL file is given
+    stock: Stock  # the in-process stock before cutting (allowance or box), as the cut takes it
+    raster: RasterSpec | None  # None when a CL file is given
     toolpath_file: Path | None
     interpolation: str
     clearance: float
@@ -55,7 +52,7 @@ class Case:
     warnings: tuple[str, ...] = ()
     unknown_keys: tuple[str, ...] = ()  # dotted keys nobody reads (each also in ``warnings``)
     document: CaseDocument | None = None
-    scene_geometry: Any | None = None  # psk_verify.scene.bodies.SceneGeometry (bodies, meshes, clearance)
+    scene_geometry: SceneGeometry | None = None  # bodies, meshes, clearance
 
     @property
     def file(self) -> str:
@@ -73,10 +70,12 @@ def _joints(sec: Section, which: str, radius_key: str, angles_key: str, joints_k
 
 
 def load_case(path: str | Path) -> Case:
-    """Read and validate a case file. Raises :class:`InputError` (exit 2) on bad input."""
-    from ..geometry.surface import surface_from_case
-    from ..geometry.toolpath import raster_spec_from_case
+    """Read and validate a case file. Raises :class:`InputError` (exit 2) on bad input.
 
+    ``[tolerance]`` is read first: the machine is built with the case's record (its
+    ``coincident_mm`` and ``horizontal_offset_mm``), the same one :attr:`Case.tolerances`
+    carries to every later check. Each table has one reader
+    (:mod:`psk_verify.io.tables`, :mod:`psk_verify.io.scene_keys`)."""
     doc = CaseDocument(path)
     root = doc.root()
     path = Path(path)
@@ -85,6 +84,7 @@ def load_case(path: str | Path) -> Case:
     if not name.strip():
         raise cs.error("name", "expected a non-empty name")
     description = cs.string("description", "")
+    tol = read_tolerances(root.table("tolerance"))
 
     ms = root.table("machine", required=True)
     hs = ms.table("hexapod", required=True)
@@ -102,7 +102,8 @@ def load_case(path: str | Path) -> Case:
     pm = hs.array("platform_mount_axes", (6, 3), None)
     twist = hs.number("twist_deg", 0.0, minimum=-180.0, maximum=180.0, unit="deg")
     try:
-        machine = build_machine(base, plat, origin, ell, (stroke[0], stroke[1]), leg_d, math.radians(bc), math.radians(pc), bm, pm, math.radians(twist))
+        machine = build_machine(base, plat, origin, ell, (stroke[0], stroke[1]), leg_d, math.radians(bc), math.radians(pc), bm, pm, math.radians(twist),
+                                tol=tol)
     except MachineError as exc:
         raise InputError(doc.file, exc.key, exc.message) from None
     interpolation = ms.string("interpolation", "pose", choices=INTERPOLATIONS)
@@ -121,22 +122,14 @@ def load_case(path: str | Path) -> Case:
     planner = ts.string("planner", "nearest", choices=PLANNERS)
     table = Table(travel, inc, planner)
 
-    tool = tool_from_case(root.table("tool", required=True))
+    tool = read_tool(root.table("tool", required=True))
     if tool.length_to_spindle_mm > machine.ell:
         raise InputError(doc.file, "tool", f"the tool and holder reach {tool.length_to_spindle_mm:g} mm from CL, more than ell = {machine.ell:g} mm (the spindle nose would be above the platform joint plane)")
 
     ws = root.table("workpiece", required=True)
-    surface = surface_from_case(ws)
+    surface = read_surface(ws)
     wp_origin = ws.array("origin", (3,), unit="mm")
-    if ws.has("stock_box"):
-        if ws.has("stock_allowance"):
-            raise ws.error("stock_box", "give either stock_box or stock_allowance, not both")
-        box = ws.array("stock_box", (2, 3), unit="mm")
-        if not np.all(box[0] < box[1]):
-            raise ws.error("stock_box", "expected [[x0, y0, z0], [x1, y1, z1]] with x0 < x1, y0 < y1, z0 < z1")
-        stock = StockSpec(allowance=None, box=box)
-    else:
-        stock = StockSpec(allowance=ws.number("stock_allowance", 0.3, nonnegative=True, unit="mm"))
+    stock = read_stock(ws)
 
     ps = root.table("toolpath", required=True)
     cl_file = None
@@ -147,9 +140,8 @@ def load_case(path: str | Path) -> Case:
             raise ps.error("file", f"expected a CL file name (relative to the case file), got {rel[:60]!r}")
         cl_file = (path.parent / rel).resolve()
     else:
-        raster = raster_spec_from_case(ps)
+        raster = read_raster(ps)
 
-    tol = tolerances_from_case(root.table("tolerance"))
     _check_cut_resolution(root.table("tolerance"), tol, tool, surface, stock)
     expect = _expect(root)
     case = Case(
@@ -170,15 +162,13 @@ def load_case(path: str | Path) -> Case:
         expect=expect,
         document=doc,
     )
-    from ..scene.bodies import scene_geometry_for  # reads the scene's keys ([machine.spindle], meshes, ...)
-
     case = replace(case, scene_geometry=scene_geometry_for(case))
     unknown = tuple(doc.unused_keys())
     warnings = tuple(f"{doc.file}: unknown key {k} (ignored)" for k in unknown)
     return replace(case, warnings=warnings, unknown_keys=unknown)
 
 
-def _check_cut_resolution(sec: Section, tol: Tolerances, tool: Tool, surface, stock: StockSpec) -> None:
+def _check_cut_resolution(sec: Section, tol: Tolerances, tool: Tool, surface: Surface, stock: Stock) -> None:
     """The cut's resolutions against the numbers they imply: ``chord_mm`` and
     ``zmap_grid_mm`` at most the ball radius, and the z-map over the stock's plan
     footprint (the maps are clipped to it) at most ``MAX_ZMAP_NODES`` nodes."""

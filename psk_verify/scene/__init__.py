@@ -37,8 +37,6 @@ _EXPORTS = {
     'export_scene': 'export',
     'mtd_bounds': 'penetration',
     'pair_name': 'bodies',
-    'scene_geometry_for': 'bodies',
-    'scene_geometry_from_case': 'bodies',
     'slice_poses': 'sweep_proof',
     'sweep_between_steps': 'sweep_proof',
     'tool_pieces_from': 'bodies',

@@ -25,13 +25,16 @@ sphere, ellipsoid) or a triangle mesh, fixed in one of four frames:
 
 Case keys (all optional, defaults for the paper machine in brackets; lengths mm)
 ------------------------------------------------------------------------------
+Read by :func:`psk_verify.io.scene_keys.scene_geometry_from_case`; this module takes
+only numbers, meshes and records.
+
 ``[machine.legs]``  stage_length [d_min], stages [max(2, ceil(d_max / stage_length))].
 ``[machine.base]``  plate_radius [max |B_j - S_RB|_xy + leg_diameter], plate_thickness [30],
     or ``mesh`` + ``mesh_units`` (in H0).
 ``[machine.platform]``  plate_radius [max |A_j|_xy + leg_diameter], plate_thickness [20].
 ``[machine.spindle]``  diameter [100]; it spans from the platform's lower face to
     the nose ``Tool.length_to_spindle_mm`` above CL; or ``mesh`` + ``mesh_units`` (in HD).
-``[tool]``  read by :func:`psk_verify.geometry.tool.tool_from_case` (ball and flutes are
+``[tool]``  read by :func:`psk_verify.io.tables.read_tool` (ball and flutes are
     ``ball``, neck and shank ``shank``, then ``holder``); ``holder_mesh`` +
     ``holder_mesh_units`` (in HD) replace the holder cylinder.
 ``[machine.table]``  slab_size [800, 800, 50] (x, y, thickness), slab_center_xy (P)
@@ -59,11 +62,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from itertools import combinations
-from pathlib import Path
 
 import numpy as np
 
-from ..io.casefile import Section
 from ..errors import InputError
 
 __all__ = [
@@ -75,8 +76,6 @@ __all__ = [
     "SceneGeometry",
     "allowed_pairs",
     "pair_name",
-    "scene_geometry_from_case",
-    "scene_geometry_for",
     "tool_pieces_from",
     "DEFAULT_CLEARANCE_MM",
 ]
@@ -273,7 +272,8 @@ class SceneGeometry:
         return tuple(n for n in BODY_NAMES if n.startswith("leg") or n in have)
 
 
-def _z_cylinder(body: str, frame: str, radius: float, z0: float, z1: float, xy=(0.0, 0.0)) -> Piece:
+def z_cylinder(body: str, frame: str, radius: float, z0: float, z1: float, xy=(0.0, 0.0)) -> Piece:
+    """A cylinder piece on the frame's z axis (shifted to ``xy``) from ``z0`` to ``z1``."""
     return Piece(body, "cylinder", frame, (float(radius), float(z1 - z0)), np.eye(3),
                  np.array([xy[0], xy[1], 0.5 * (z0 + z1)], float))
 
@@ -347,167 +347,8 @@ def tool_pieces_from(tool, ell: float) -> list[Piece]:
     for body, z0, z1, r in tool.segments():
         z0 = max(float(z0), 0.0) if body == "ball" else float(z0)
         if z1 - z0 > 0:
-            out.append(_z_cylinder(body, "platform", r, zc + z0, zc + float(z1)))
+            out.append(z_cylinder(body, "platform", r, zc + z0, zc + float(z1)))
     return out
-
-
-def _mesh_piece(sec: Section, key: str, body: str, frame: str, case_dir, watertight: bool = True) -> Piece | None:
-    if not sec.has(key):
-        return None
-    from ..io.meshes import load_mesh
-
-    name = sec.string(key)
-    units = sec.string(key + "_units", None)
-    mesh = load_mesh(name, units=units, file=sec.doc.file, key=sec.key(key), case_dir=case_dir, watertight=watertight)
-    return Piece(body, "mesh", frame, (), mesh=mesh)
-
-
-def scene_geometry_from_case(
-    root: Section,
-    machine,
-    *,
-    surface=None,
-    tool=None,
-    case_dir: str | Path | None = None,
-    stock=None,
-    clearance: float | None = None,
-) -> SceneGeometry:
-    """Read the scene's keys (module docstring) from the case's root section.
-
-    ``machine``: a :class:`MachineArrays` or the core's machine record with the
-    same attributes; ``surface``: the design surface (``psk_verify.geometry.surface``
-    object, e.g. ``Ellipsoid``) or None when ``[workpiece] solid_mesh`` is given;
-    ``tool``: a ``psk_verify.geometry.tool.Tool`` or None (then ``[tool]`` is read here);
-    ``case_dir``: where relative mesh paths start (default: the case's directory);
-    ``stock``: the core's ``StockSpec`` (allowance or box) or None (then
-    ``[workpiece] stock_box / stock_allowance`` are read here, no stock if absent);
-    ``clearance``: the core's value or None (then ``[machine] clearance``).
-    """
-    m = MachineArrays.coerce(machine)
-    if case_dir is None:
-        case_dir = root.doc.path.parent
-    D = m.leg_diameter
-    mach = root.table("machine")
-    if clearance is None:
-        clearance = mach.number("clearance", DEFAULT_CLEARANCE_MM, nonnegative=True, unit="mm")
-
-    # legs
-    legs_sec = mach.table("legs")
-    ls = legs_sec.number("stage_length", float(m.stroke[0]), positive=True, unit="mm")
-    n_default = strut_stages(m.stroke[1], ls)
-    if n_default is None and not legs_sec.has("stages"):
-        where = legs_sec.key("stage_length") if legs_sec.has("stage_length") else "machine.hexapod.stroke"
-        raise InputError(root.doc.file, where, f"d_max / stage_length = {m.stroke[1] / ls:g}: a leg strut of more than "
-                         f"{MAX_STAGES} telescoping stages is not modelled (stage_length defaults to d_min)")
-    n = legs_sec.integer("stages", n_default if n_default is not None else 2, minimum=2)
-    legs = LegStrut(D, n, ls)
-    legs.check(m.stroke, root.doc.file, legs_sec.prefix)
-
-    pieces: list[Piece] = []
-    z_base = float(np.mean(m.base_joints[:, 2]))
-    base_xy = np.mean(m.base_joints[:, :2], axis=0)
-
-    # base plate (H0)
-    base = mach.table("base")
-    bp = _mesh_piece(base, "mesh", "base", "machine", case_dir)
-    if bp is None:
-        r = base.number("plate_radius", float(np.max(np.linalg.norm(m.base_joints[:, :2] - base_xy, axis=1))) + D, positive=True, unit="mm")
-        th = base.number("plate_thickness", 30.0, positive=True, unit="mm")
-        bp = _z_cylinder("base", "machine", r, z_base, z_base + th, xy=base_xy)
-    pieces.append(bp)
-
-    # platform disc (HD), below the joint plane
-    plat = mach.table("platform")
-    pr = plat.number("plate_radius", float(np.max(np.linalg.norm(m.platform_joints[:, :2], axis=1))) + D, positive=True, unit="mm")
-    pt = plat.number("plate_thickness", 20.0, positive=True, unit="mm")
-    pieces.append(_z_cylinder("platform", "platform", pr, -pt, 0.0))
-
-    # tool (HD): ball (and flutes), shank (and neck), holder, from psk_verify.geometry.tool
-    if tool is None:
-        from ..geometry.tool import tool_from_case
-
-        tool = tool_from_case(root.table("tool"))
-    R = float(tool.radius)
-    tool_pieces = tool_pieces_from(tool, m.ell)
-    hmesh = _mesh_piece(root.table("tool"), "holder_mesh", "holder", "platform", case_dir)
-    if hmesh is not None:
-        tool_pieces = [p for p in tool_pieces if p.body != "holder"] + [hmesh]
-    pieces.extend(tool_pieces)
-    nose = float(tool.length_to_spindle_mm)
-
-    # spindle housing (HD): platform lower face down to the nose
-    sp = mach.table("spindle")
-    smesh = _mesh_piece(sp, "mesh", "spindle", "platform", case_dir)
-    if smesh is None:
-        sd = sp.number("diameter", 100.0, positive=True, unit="mm")
-        z_nose = -m.ell + nose
-        if z_nose >= -pt:
-            raise sp.error(None, f"no room for the spindle: the tool and holder reach {nose:g} mm above CL, z = {z_nose:g} in HD, "
-                                 f"at or above the platform's lower face z = {-pt:g} (ell = {m.ell:g})")
-        smesh = _z_cylinder("spindle", "platform", 0.5 * sd, z_nose, -pt)
-    pieces.append(smesh)
-
-    # workpiece (P): part, stock
-    wp = root.table("workpiece")
-    part = _mesh_piece(wp, "solid_mesh", "part", "table", case_dir)
-    if part is None:
-        if surface is None:
-            raise wp.error(None, "the scene needs the design surface or [workpiece] solid_mesh")
-        part = part_piece(surface)
-    pieces.append(part)
-    part_lo, part_hi = _piece_bounds(part)
-    if part.kind != "mesh" and callable(getattr(surface, "bounds", None)):
-        part_lo, part_hi = (np.asarray(b, float) for b in surface.bounds())  # the solid, e.g. a half-ellipsoid
-
-    allowance = None
-    spec, stock = stock, _mesh_piece(wp, "stock_mesh", "stock", "table", case_dir)
-    if stock is None and spec is not None:
-        if getattr(spec, "box", None) is not None:
-            box = np.asarray(spec.box, float)
-            stock = Piece("stock", "box", "table", tuple(box[1] - box[0]), np.eye(3), 0.5 * (box[0] + box[1]))
-        elif getattr(spec, "allowance", None) is not None:
-            allowance = float(spec.allowance)
-    elif stock is None and wp.has("stock_box"):
-        box = wp.array("stock_box", (2, 3), unit="mm")
-        if not np.all(box[1] > box[0]):
-            raise wp.error("stock_box", "expected [[x0,y0,z0],[x1,y1,z1]] with x0 < x1, y0 < y1, z0 < z1")
-        stock = Piece("stock", "box", "table", tuple(box[1] - box[0]), np.eye(3), 0.5 * (box[0] + box[1]))
-    if stock is None and spec is None and wp.has("stock_allowance"):
-        allowance = wp.number("stock_allowance", nonnegative=True, unit="mm")
-    if stock is not None:
-        pieces.append(stock)
-        s_lo, s_hi = _piece_bounds(stock)
-        part_lo, part_hi = np.minimum(part_lo, s_lo), np.maximum(part_hi, s_hi)
-    elif allowance is not None:
-        part_lo, part_hi = np.r_[part_lo[:2] - allowance, part_lo[2]], part_hi + allowance  # sits on the fixture
-
-    # fixture and table slab (P)
-    tab = mach.table("table")
-    fix = _mesh_piece(tab, "fixture_mesh", "fixture", "table", case_dir)
-    centre_xy = 0.5 * (part_lo[:2] + part_hi[:2])
-    if fix is None:
-        fsize = tab.array("fixture_size", (3,), None, unit="mm", positive=True)
-        if fsize is None:  # inside the part's footprint (an ellipse's inscribed box is 0.707)
-            fsize = np.r_[0.6 * (part_hi[:2] - part_lo[:2]), 50.0]
-        top = part_lo[2]
-        fix = Piece("fixture", "box", "table", tuple(fsize), np.eye(3), np.r_[centre_xy, top - 0.5 * fsize[2]])
-    pieces.append(fix)
-    f_lo, _ = _piece_bounds(fix)
-    ssize = tab.array("slab_size", (3,), np.array([800.0, 800.0, 50.0]), unit="mm", positive=True)
-    sxy = tab.array("slab_center_xy", (2,), centre_xy, unit="mm")
-    pieces.append(Piece("table", "box", "table", tuple(ssize), np.eye(3), np.r_[sxy, f_lo[2] - 0.5 * ssize[2]]))
-
-    check_body_sizes(pieces, legs, root.doc.file, set(root.doc.used))
-    return SceneGeometry(legs=legs, pieces=tuple(pieces), clearance=float(clearance), stock_allowance=allowance,
-                         part_surface=surface, ball_radius=R)
-
-
-def scene_geometry_for(case) -> SceneGeometry:
-    """The scene of a loaded case (``psk_verify.io.case.Case``): reads the scene keys
-    from its document, with its machine, surface, tool, stock and clearance."""
-    return scene_geometry_from_case(case.document.root(), MachineArrays.coerce(case.machine, case.workpiece_origin),
-                                    surface=case.surface, tool=case.tool, stock=case.stock,
-                                    clearance=case.clearance, case_dir=Path(case.path).parent)
 
 
 def part_piece(surface) -> Piece:
@@ -532,6 +373,7 @@ def part_piece(surface) -> Piece:
     return Piece("part", "mesh", "table", (), mesh=mesh)
 
 
-def _piece_bounds(p: Piece) -> tuple[np.ndarray, np.ndarray]:
+def piece_bounds(p: Piece) -> tuple[np.ndarray, np.ndarray]:
+    """``(lo, hi)``: the piece's axis-aligned bounds in its frame."""
     c, h = p.local_aabb()
     return c - h, c + h

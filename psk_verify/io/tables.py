@@ -1,0 +1,154 @@
+"""One reader per case-file table: ``[tool]``, ``[workpiece]``, ``[toolpath]``, ``[tolerance]``.
+
+Each reader takes a :class:`psk_verify.io.casefile.Section` and returns the domain's
+record (:class:`~psk_verify.geometry.tool.Tool`, a
+:class:`~psk_verify.geometry.surface.Surface`, :class:`~psk_verify.cut.stock.Stock`,
+:class:`~psk_verify.geometry.toolpath.RasterSpec`,
+:class:`~psk_verify.tolerances.Tolerances`). The TOML stays here, at the edge: the
+domain modules take records and numbers, never a section (issue 12, plan section 5).
+Every bad value is an :class:`~psk_verify.errors.InputError` naming the file and the
+dotted key; the messages are the ones users and tests already know.
+"""
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from .casefile import Section
+from ..cut.stock import Stock
+from ..geometry.surface import SURFACE_KINDS, Ellipsoid, Plane, Surface
+from ..geometry.tool import Tool
+from ..geometry.toolpath import FEED_AXES, PATTERNS, RasterSpec
+from ..tolerances import CASE_KEYS, DEFAULT_TOLERANCES, MIN_CHORD_MM, Tolerances
+
+__all__ = ["read_tool", "read_surface", "read_stock", "read_raster", "read_tolerances", "DEFAULT_STOCK_ALLOWANCE_MM"]
+
+DEFAULT_STOCK_ALLOWANCE_MM = Stock().allowance
+"""``[workpiece] stock_allowance`` when the case gives neither it nor ``stock_box``: the
+stock record's own default (0.3 mm)."""
+
+
+def read_tool(sec: Section) -> Tool:
+    """Read ``[tool]`` into a :class:`Tool`.
+
+    ``radius`` is required; every other key has the default documented on
+    :class:`Tool`. Raises :class:`~psk_verify.errors.InputError` naming
+    ``tool.<key>`` for a missing, non-numeric, non-positive or inconsistent value
+    (the consistency rules are :meth:`Tool.problems`, checked on the values as
+    given plus the defaults, so the key at fault is named rather than a
+    ``ValueError`` raised by the record).
+    """
+    R = sec.number("radius", positive=True, unit="mm")
+    kw = {"radius": R}
+    for k in ("flute_length", "neck_diameter", "shank_diameter", "holder_diameter", "holder_length"):
+        v = sec.number(k, None, positive=True, unit="mm")
+        if v is not None:
+            kw[k] = v
+    for k in ("neck_length", "shank_length"):
+        v = sec.number(k, None, nonnegative=True, unit="mm")
+        if v is not None:
+            kw[k] = v
+    probe = Tool.__new__(Tool)
+    defaults = {"flute_length": 3.0 * R, "neck_diameter": 2.0 * R, "shank_diameter": 2.0 * R,
+                "neck_length": 0.0, "shank_length": 15.0, "holder_diameter": 30.0, "holder_length": 40.0}
+    for k, v in {**defaults, **kw}.items():
+        object.__setattr__(probe, k, v)
+    problems = probe.problems()
+    if problems:
+        key, msg = problems[0]
+        raise sec.error(key, msg)
+    return Tool(**kw)
+
+
+def read_surface(sec: Section) -> Surface:
+    """Build the design surface from the case's ``[workpiece]`` section.
+
+    Keys: ``surface`` ("ellipsoid" | "plane", required); for the ellipsoid
+    ``semi_axes = [a, b, c]`` (mm, positive, required); for the plane
+    ``extent = [[x0, y0], [x1, y1]]`` (mm, x0 < x1, y0 < y1) and ``depth`` (mm,
+    positive). ``origin`` belongs to the case reader and ``stock_*`` to
+    :func:`read_stock`, not here.
+    """
+    kind = sec.string("surface", choices=SURFACE_KINDS)
+    if kind == "ellipsoid":
+        axes = sec.array("semi_axes", (3,), unit="mm", positive=True)
+        return Ellipsoid(tuple(axes))
+    ext = sec.array("extent", (2, 2), unit="mm")
+    if not (ext[1, 0] > ext[0, 0] and ext[1, 1] > ext[0, 1]):
+        raise sec.error("extent", f"expected [[x0, y0], [x1, y1]] with x0 < x1 and y0 < y1, got {ext.tolist()}")
+    depth = sec.number("depth", unit="mm", positive=True)
+    return Plane(tuple(map(tuple, ext)), depth)
+
+
+def read_stock(sec: Section, default_allowance: float | None = DEFAULT_STOCK_ALLOWANCE_MM) -> Stock | None:
+    """Read the in-process stock from ``[workpiece]``: ``stock_box`` or ``stock_allowance``.
+
+    The one reader of these keys (the case and the scene both read them through it).
+    ``stock_box = [[x0, y0, z0], [x1, y1, z1]]`` (mm, frame P, x0 < x1, y0 < y1,
+    z0 < z1) gives a box stock; ``stock_allowance`` (mm, >= 0) the design solid grown
+    by that much; both at once is refused. Neither: an allowance stock of
+    ``default_allowance`` (:data:`DEFAULT_STOCK_ALLOWANCE_MM` for a case), or
+    ``None`` (no stock) when ``default_allowance`` is None. ``stock_mesh`` is a mesh
+    and belongs to the scene's reader.
+    """
+    if sec.has("stock_box"):
+        if sec.has("stock_allowance"):
+            raise sec.error("stock_box", "give either stock_box or stock_allowance, not both")
+        box = sec.array("stock_box", (2, 3), unit="mm")
+        if not np.all(box[0] < box[1]):
+            raise sec.error("stock_box", "expected [[x0, y0, z0], [x1, y1, z1]] with x0 < x1, y0 < y1, z0 < z1")
+        return Stock(allowance=None, box=box)
+    if default_allowance is None and not sec.has("stock_allowance"):
+        return None
+    return Stock(allowance=sec.number("stock_allowance", default_allowance, nonnegative=True, unit="mm"))
+
+
+def read_raster(sec: Section) -> RasterSpec:
+    """Read the case's ``[toolpath]`` table (a raster; ``file`` is the case reader's).
+
+    Keys and defaults: ``stepover`` (mm > 0, required), ``spacing`` (mm > 0, required),
+    ``lead_deg`` (0, in [0, 90)), ``turn_deg`` (0), ``max_surface_tilt_deg`` (absent:
+    the whole surface; in (0, 90]), ``region_box`` (absent: no box;
+    ``[[x0, y0], [x1, y1]]``, x0 < x1, y0 < y1), ``feed_axis`` ("x" | "y", "x"),
+    ``pattern`` ("zigzag" | "oneway", "zigzag"). Errors name the file and key.
+    """
+    stepover = sec.number("stepover", unit="mm", positive=True)
+    spacing = sec.number("spacing", unit="mm", positive=True)
+    lead = sec.number("lead_deg", 0.0, minimum=0.0, unit="deg")
+    if not lead < 90:
+        raise sec.error("lead_deg", f"expected a lead angle in [0, 90) deg, got {lead}")
+    turn = sec.number("turn_deg", 0.0, unit="deg")
+    tilt = sec.number("max_surface_tilt_deg", None, positive=True, maximum=90.0, unit="deg")
+    box = sec.array("region_box", (2, 2), None, unit="mm")
+    if box is not None and not (box[1, 0] > box[0, 0] and box[1, 1] > box[0, 1]):
+        raise sec.error("region_box", f"expected [[x0, y0], [x1, y1]] with x0 < x1 and y0 < y1, got {box.tolist()}")
+    feed_axis = sec.string("feed_axis", "x", choices=FEED_AXES)
+    pattern = sec.string("pattern", "zigzag", choices=PATTERNS)
+    return RasterSpec(
+        stepover=stepover, spacing=spacing, lead_deg=lead, turn_deg=turn,
+        max_surface_tilt_deg=tilt, region_box=None if box is None else box.tolist(),
+        feed_axis=feed_axis, pattern=pattern, case_file=sec.doc.file,
+    )
+
+
+def read_tolerances(sec: Section) -> Tolerances:
+    """Read ``[tolerance]`` (possibly empty) over :data:`~psk_verify.tolerances.DEFAULT_TOLERANCES`.
+
+    Every key of :data:`~psk_verify.tolerances.CASE_KEYS` is optional and must be a
+    positive number (mm; ``chord_mm`` at least :data:`~psk_verify.tolerances.MIN_CHORD_MM`);
+    ``max_condition`` must be >= 1. A bad value raises ``InputError`` naming
+    ``tolerance.<key>``.
+    """
+    kw = {}
+    for key in CASE_KEYS:
+        v = sec.number(key, None, positive=True, unit="mm")
+        if v is not None:
+            if key == "chord_mm" and v < MIN_CHORD_MM:
+                raise sec.error(key, f"expected a chord error budget of at least {MIN_CHORD_MM:g} mm, got {v:g} "
+                                     "(the cut's facets grow as 1/sqrt(chord_mm): 1e-9 ran for minutes)")
+            kw[key] = v
+    mc = sec.number("max_condition", None, minimum=1.0)
+    if mc is not None:
+        kw["max_condition"] = mc
+    return replace(DEFAULT_TOLERANCES, **kw)
