@@ -134,5 +134,6 @@ zmap_grid_mm^2``): the cap case's cut peaked at 0.35 GB and 46 s with a 0.02 mm 
 limit is the tool radius (a coarser grid cannot see the ball's scallops)."""
 
 CASE_KEYS = ("gouge_mm", "excess_mm", "scallop_mm", "chord_mm", "zmap_grid_mm", "contact_mm", "region_margin_mm")
-"""The ``[tolerance]`` keys (mm, each > 0) a case may set, named as the fields; plus ``max_condition`` (>= 1)."""
+"""The ``[tolerance]`` keys (mm, each > 0) a case may set, named as the fields; plus ``max_condition`` (>= 1).
+Read by :func:`psk_verify.io.tables.read_tolerances`."""
 
