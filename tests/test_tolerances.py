@@ -71,7 +71,24 @@ def test_the_cases_tolerance_record_builds_the_machine(monkeypatch, tmp_path):
         monkeypatch.setattr(case_mod, "read_tolerances",
                             lambda sec, f=factor: replace(real_read(sec), coincident_mm=f * closest))
         if refused:
-            with pytest.raises(InputError, match=rf"machine\.hexapod\.{which}_joints: {which} joints \d and \d coincide"):
+            # the case gives its joints on a circle: the key it wrote is the angles
+            with pytest.raises(InputError, match=rf"machine\.hexapod\.{which}_angles_deg: {which} joints \d and \d coincide"):
                 case_mod.load_case(case_file)
         else:
             assert case_mod.load_case(case_file).tolerances.coincident_mm == factor * closest
+
+
+def test_coincident_joints_name_the_key_the_case_wrote(tmp_path):
+    """Joints given on a circle (``base_radius`` + ``base_angles_deg``) coincide through
+    their angles: the error names ``base_angles_deg``, a key of the file, not the
+    ``base_joints`` array the machine builder checks (the joints form keeps its key:
+    ``cases/variants/table4-as-printed.toml``)."""
+    from psk_verify.io.case import load_case
+
+    text = CAP.read_text(encoding="utf-8")
+    line = "base_angles_deg = [-15, 15, 105, 135, 225, 255]"
+    assert line in text
+    case_file = tmp_path / "same-angle.toml"
+    case_file.write_text(text.replace(line, "base_angles_deg = [-15, 15, 105, 135, 225, -135]"), encoding="utf-8")  # -135 = 225 - 360
+    with pytest.raises(InputError, match=r"same-angle\.toml: machine\.hexapod\.base_angles_deg: base joints 5 and 6 coincide"):
+        load_case(case_file)

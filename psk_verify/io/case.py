@@ -69,6 +69,18 @@ def _joints(sec: Section, which: str, radius_key: str, angles_key: str, joints_k
     return joints_on_circle(r, ang)
 
 
+def _written_key(hs: Section, key: str) -> str:
+    """The key the case wrote for a machine error ``build_machine`` names by the joint
+    arrays (``machine.hexapod.base_joints``): a case that gave the joints on a circle
+    (``base_radius`` + ``base_angles_deg``) has no ``base_joints`` key, and two of its
+    joints coincide only through their angles (the radius is positive), so the error
+    names ``base_angles_deg``. Every other key is already the case's."""
+    for which in ("base", "platform"):
+        if key == hs.key(f"{which}_joints") and not hs.has(f"{which}_joints"):
+            return hs.key(f"{which}_angles_deg")
+    return key
+
+
 def load_case(path: str | Path) -> Case:
     """Read and validate a case file. Raises :class:`InputError` (exit 2) on bad input.
 
@@ -105,7 +117,7 @@ def load_case(path: str | Path) -> Case:
         machine = build_machine(base, plat, origin, ell, (stroke[0], stroke[1]), leg_d, math.radians(bc), math.radians(pc), bm, pm, math.radians(twist),
                                 tol=tol)
     except MachineError as exc:
-        raise InputError(doc.file, exc.key, exc.message) from None
+        raise InputError(doc.file, _written_key(hs, exc.key), exc.message) from None
     interpolation = ms.string("interpolation", "pose", choices=INTERPOLATIONS)
     clearance = ms.number("clearance", 1.0, nonnegative=True, unit="mm")
 
