@@ -6,7 +6,7 @@ here, with its unit. A case may override the user-facing ones in its
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 __all__ = ["Tolerances", "DEFAULT_TOLERANCES", "CASE_KEYS", "MIN_CHORD_MM", "MAX_ZMAP_NODES"]
 
