@@ -357,10 +357,7 @@ KNOWN_PRIVATE = {
     "psk_verify/report/outputs.py imports _swap_in from psk_verify.report.outfolder",
     "psk_verify/report/outputs.py imports _umask from psk_verify.report.outfolder",
 }
-KNOWN_LONG = {
-    # hooks, fixtures, expectations and case reading in one file: split into plugin/ (issue 12, §9 #8)
-    "psk_verify.pytest_plugin",
-}
+KNOWN_LONG: set[str] = set()
 
 
 def ratchet(what: str, found: set[str], known: set[str]) -> None:
