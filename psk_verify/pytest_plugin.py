@@ -7,7 +7,9 @@ given to pytest by name, as one test item. The item loads and verifies the case
 the outcome with the case's ``[expect]`` table (keys: :data:`EXPECT_KEYS`,
 documented in ``docs/cases.md``). A mismatch is reported as a readable summary
 (expected vs got, the first failing steps), not a traceback; a malformed
-``[expect]`` is a collection error naming the file and the key.
+``[expect]`` is a collection error naming the file and the key, and so is a case file
+the CLI's guarded reader refuses (too large, keys nested too deep, not a regular
+file), with the CLI's own line.
 
 Failure codes are compared generically, as strings: a *pattern* is a code
 (``stroke:3``), a code family (``stroke`` matches ``stroke:1`` ... ``stroke:6``
@@ -130,6 +132,7 @@ def pytest_configure(config: pytest.Config) -> None:
         dirs.append(p)
     config.stash[_DIRS] = dirs
     config.stash[_OUT_NAMES] = {}
+    _refuse_named_non_files(config.args)
     if dirs:
         src = getattr(config, "args_source", None)
         given = src == pytest.Config.ArgsSource.ARGS
@@ -138,6 +141,19 @@ def pytest_configure(config: pytest.Config) -> None:
 
 _DIRS = pytest.StashKey[list]()
 _OUT_NAMES = pytest.StashKey[dict]()
+
+
+def _refuse_named_non_files(args: list[str]) -> None:
+    """A ``*.toml`` named on the command line that exists but is neither a directory nor a
+    regular file (a FIFO, a device) is refused with the line ``psk-verify run`` gives for it:
+    pytest never collects such a path, and its "not found" would hide the reason."""
+    for a in args:
+        path = Path(a.split("::")[0])
+        if path.suffix == ".toml" and path.exists() and not path.is_dir() and not path.is_file():
+            try:
+                read_case_file(path)
+            except InputError as exc:
+                raise pytest.UsageError(f"malformed case: {exc}") from None
 
 
 def _is_collected_case(file_path: Path, config: pytest.Config) -> bool:

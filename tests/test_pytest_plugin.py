@@ -129,6 +129,100 @@ def test_case_without_expect_is_a_collection_error(pytester, run):
     assert "none.toml: expect: missing table" in r.stdout.str()
 
 
+def cli_error(path: Path, out: Path) -> str:
+    """The line ``psk-verify run PATH`` writes on stderr for a refused input, less its prefix."""
+    import contextlib
+    import io
+
+    from psk_verify.cli import main
+
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        code = main(["run", str(path), "--out", str(out), "--quiet", "--checks", "none"])
+    lines = err.getvalue().splitlines()
+    assert code == 2 and len(lines) == 1 and lines[0].startswith("psk-verify: error: "), lines
+    return lines[0].removeprefix("psk-verify: error: ")
+
+
+@pytest.fixture
+def alarm():
+    """Fail, instead of hanging the suite, if a FIFO is ever opened for reading."""
+    import signal
+
+    def stop(*_):
+        raise TimeoutError("blocked: a FIFO was opened")
+
+    old = signal.signal(signal.SIGALRM, stop)
+    signal.alarm(60)
+    yield
+    signal.alarm(0)
+    signal.signal(signal.SIGALRM, old)
+
+
+@pytest.mark.parametrize(
+    "text, where",
+    [
+        (CAP + "# padding\n" * 120000, None),  # over the reader's 1 MiB
+        ("a" + ".a" * 100 + " = 1\n" + CAP, "line 1"),  # a dotted key 101 levels deep
+        ("[" + "t." * 100 + "t]\nx = 1\n" + CAP, "line 1"),  # a table header as deep
+    ],
+    ids=["huge-file", "deep-dotted-key", "deep-table-header"],
+)
+def test_case_file_the_cli_refuses_is_refused_with_the_cli_line(pytester, run, text, where):
+    """The plugin reads case files through the CLI's guarded reader: a file ``psk-verify
+    run`` refuses before reading a key is a collection error with the CLI's own line."""
+    p = write(pytester, "cases/hostile.toml", text)
+    line = cli_error(p, pytester.path / "out")
+    assert line.startswith(f"{p}: " + (f"{where}: " if where else ""))
+    r = run("cases")
+    r.assert_outcomes(errors=1)
+    out = r.stdout.str()
+    assert f"malformed case: {line}" in out
+    assert "Traceback" not in out
+
+
+def test_fifo_or_folder_named_as_a_case_is_refused_with_the_cli_line(pytester, run, alarm):
+    """A FIFO would block the reader and a folder is no case: named as a case (to
+    ``check_case``, ``find_cases``, ``machine_variants`` or on pytest's command line),
+    each is refused with the line ``psk-verify run`` gives for it; none is opened."""
+    import os
+
+    from psk_verify.pytest_plugin import check_case, find_cases, read_case_file
+
+    lib = pytester.path / "library"
+    lib.mkdir()
+    os.mkfifo(lib / "fifo.toml")
+    (lib / "folder.toml").mkdir()
+    write(pytester, "library/cap.toml", CAP)
+    for name in ("fifo.toml", "folder.toml"):
+        p = lib / name
+        line = cli_error(p, pytester.path / "out")
+        assert line == f"{p}: not a regular file"
+        for reader in (read_case_file, check_case):
+            with pytest.raises(InputError) as exc:
+                reader(p)
+            assert str(exc.value) == line
+    # listed as cases (not skipped unseen, not opened), so that reading them names them
+    assert find_cases(lib) == [lib / "cap.toml", lib / "fifo.toml", lib / "folder.toml"]
+    assert find_cases(lib / "fifo.toml") == [lib / "fifo.toml"]
+    # machine_variants over the folder: the test module fails to collect, with that line
+    pytester.makepyfile(test_user="""
+        from psk_verify.pytest_plugin import machine_variants
+
+        @machine_variants("library")
+        def test_variant(machine_variant):
+            pass
+    """)
+    r = run("test_user.py")
+    r.assert_outcomes(errors=1)
+    assert f"{lib / 'fifo.toml'}: not a regular file" in r.stdout.str()
+    # on pytest's command line (pytest never collects a FIFO: "not found" would hide why)
+    r = run("library/fifo.toml")
+    assert r.ret == pytest.ExitCode.USAGE_ERROR
+    assert "malformed case: library/fifo.toml: not a regular file" in r.stderr.str()
+    assert cli_error(Path("library/fifo.toml"), pytester.path / "out") == "library/fifo.toml: not a regular file"
+
+
 def test_psk_cases_picks_another_directory(pytester, run):
     write(pytester, "library/cap.toml", CAP)
     write(pytester, "cases/radial.toml", (REPO / "cases" / "radial-singular.toml").read_text())

@@ -15,7 +15,8 @@ pytest session of an environment where psk_verify is installed).
 from __future__ import annotations
 
 import glob
-import tomllib
+import os
+import stat
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -56,18 +57,17 @@ class CaseFileInfo:
 def read_case_file(path: str | Path) -> CaseFileInfo:
     """Read a case file's name and ``[expect]`` (not the machine: that is the item's job).
 
-    Raises :class:`InputError` for unreadable TOML, a missing or malformed ``[expect]``.
+    The file is read by :class:`psk_verify.io.casefile.CaseDocument`, the guarded reader
+    of ``psk-verify run``, so a file the CLI refuses before reading a key (over its size
+    limit, a key nested deeper than its depth limit, not a regular file, not UTF-8,
+    invalid TOML) is refused here with the same line. Raises :class:`InputError` for
+    those and for a missing or malformed ``[expect]``.
     """
+    from ..io.casefile import CaseDocument
+
     path = Path(path)
     file = str(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise InputError(file, None, f"cannot read file ({exc.strerror or exc})") from None
-    except UnicodeDecodeError:
-        raise InputError(file, None, "not UTF-8 text") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(file, None, f"invalid TOML ({exc})") from None
+    data = CaseDocument(path).data
     if "expect" not in data:
         raise InputError(file, "expect", 'missing table: a case under test states what it expects (at least verdict = "pass" or "fail")')
     cs = data.get("case", {})
@@ -78,11 +78,25 @@ def read_case_file(path: str | Path) -> CaseFileInfo:
 
 
 def looks_like_case(path: Path) -> bool:
-    """A TOML file is a case if it has a ``[machine]`` or an ``[expect]`` table (cheap peek)."""
+    """A TOML file is a case if it has a ``[machine]`` or an ``[expect]`` table (a cheap peek).
+
+    The peek never opens what is not a regular file (a FIFO would block it) and reads no
+    more than the case reader would: such a file, one over the reader's size limit and
+    one that cannot be read are taken for cases, so that :func:`read_case_file` refuses
+    them with the CLI's message instead of their being skipped unseen.
+    """
+    from ..io.casefile import MAX_CASE_BYTES
+
     try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError):
+        if not stat.S_ISREG(os.stat(path).st_mode):
+            return True
+        with open(path, "rb") as fh:
+            raw = fh.read(MAX_CASE_BYTES + 1)
+        text = raw.decode("utf-8")
+    except (OSError, UnicodeDecodeError, ValueError):
         return True  # let the collector report it
+    if len(raw) > MAX_CASE_BYTES:
+        return True
     for line in text.splitlines():
         s = line.strip()
         if s.startswith("[") and (s.startswith("[machine") or s.startswith("[expect")):
@@ -91,13 +105,16 @@ def looks_like_case(path: Path) -> bool:
 
 
 def find_cases(*sources: str | Path) -> list[Path]:
-    """Case files from files, directories (their ``*.toml``, not recursive) and globs, sorted per source."""
+    """Case files from files, directories (their ``*.toml``, not recursive) and globs, sorted per source.
+
+    A path that exists but is neither a directory nor a regular file (a FIFO, a device)
+    is returned as a case, for :func:`read_case_file` to refuse as the CLI does."""
     out: list[Path] = []
     for src in sources:
         p = Path(src)
         if p.is_dir():
             files = sorted(p.glob("*.toml"))
-        elif p.is_file():
+        elif p.is_file() or p.exists():
             files = [p]
         elif any(c in str(p) for c in "*?["):
             files = sorted(Path(f) for f in glob.glob(str(p)))
