@@ -129,6 +129,22 @@ def test_case_without_expect_is_a_collection_error(pytester, run):
     assert "none.toml: expect: missing table" in r.stdout.str()
 
 
+def test_plugin_loads_only_the_standard_library_and_pytest():
+    """The plugin is loaded in every pytest session of an environment with psk_verify
+    installed: its three modules (hooks, plugin/expect, plugin/cases) load nothing but
+    the standard library and pytest, and of psk_verify only the error types."""
+    code = ("import sys; import pytest; before = set(sys.modules); import psk_verify.pytest_plugin; "
+            "print(' '.join(sorted(set(sys.modules) - before)))")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=REPO)
+    assert p.returncode == 0, p.stderr
+    new = p.stdout.split()
+    ours = {m for m in new if m.split(".")[0] == "psk_verify"}
+    assert ours == {"psk_verify", "psk_verify.errors", "psk_verify.plugin", "psk_verify.plugin.cases",
+                    "psk_verify.plugin.expect", "psk_verify.pytest_plugin"}
+    others = [m for m in new if m.split(".")[0] not in sys.stdlib_module_names and m not in ours]
+    assert not others, others
+
+
 def cli_error(path: Path, out: Path) -> str:
     """The line ``psk-verify run PATH`` writes on stderr for a refused input, less its prefix."""
     import contextlib
