@@ -180,7 +180,8 @@ def _scene(args) -> int:
     threads_from_environment()  # a bad PSK_VERIFY_THREADS is exit 2 before any work
     from .scene.bodies import MachineArrays
     from .io.case import load_case
-    from .scene.export import export_scene, write_scene
+    from .scene.export import export_scene
+    from .io.scene_files import write_scene
     from .verify import verify
 
     from .report.outfolder import check_out_file, input_files

@@ -21,7 +21,8 @@ from psk_verify.geometry.rotations import minimal_rotation_from_z
 from psk_verify.scene.results import GJK_MARGIN_MM, LEG_PAIR_NAMES
 from psk_verify.scene.world import Scene
 from psk_verify.scene.check import check_scene, eq34_disagreement
-from psk_verify.scene.export import export_scene, write_scene
+from psk_verify.scene.export import export_scene
+from psk_verify.io.scene_files import write_scene
 from psk_verify.geometry.surface import Ellipsoid
 
 ELL = 150.0

@@ -17,10 +17,13 @@ _EXPORTS = {
     'SHIPPED_MESH_DIR': 'meshes',
     'Section': 'casefile',
     'StockSpec': 'case',
+    'SCENE_SUFFIXES': 'scene_files',
     'UNITS_TO_MM': 'meshes',
     'load_case': 'case',
     'load_mesh': 'meshes',
     'resolve_mesh_path': 'meshes',
+    'write_atomic': 'atomic',
+    'write_scene': 'scene_files',
 }
 __all__ = sorted(_EXPORTS)
 

@@ -19,12 +19,12 @@ import base64
 import gzip
 import json
 import math
-import os
-import tempfile
 from functools import lru_cache
 from importlib import resources
 from pathlib import Path
 from typing import Any, Callable
+
+from ..io.atomic import write_atomic
 
 __all__ = ["write_report", "render_report", "default_scene_exporter", "CSP", "json_for_script", "plotly_gz_base64"]
 
@@ -152,7 +152,7 @@ def default_scene_exporter(result) -> Callable[[int], Any] | None:
 
 
 def write_report(result, path: str | Path, *, scene_exporter: Callable[[int], Any] | None = None) -> Path:
-    """Write ``report.html`` for a verification result (atomically: temp file, rename).
+    """Write ``report.html`` for a verification result, atomically (:func:`psk_verify.io.atomic.write_atomic`).
 
     ``scene_exporter(step) -> trimesh.Scene`` gives the 3D view its meshes (default:
     :func:`default_scene_exporter`); see :func:`psk_verify.report.model.report_model`.
@@ -163,15 +163,4 @@ def write_report(result, path: str | Path, *, scene_exporter: Callable[[int], An
     if scene_exporter is None:
         scene_exporter = default_scene_exporter(result)
     html = render_report(report_model(result, scene_exporter=scene_exporter))
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
-            f.write(html)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes it 0600; a report is for reading
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return write_atomic(path, lambda fh: fh.write(html))

@@ -43,7 +43,6 @@ _EXPORTS = {
     'sweep_between_steps': 'sweep_proof',
     'tool_pieces_from': 'bodies',
     'winding_inside': 'convex',
-    'write_scene': 'export',
 }
 __all__ = sorted(_EXPORTS)
 

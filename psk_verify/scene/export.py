@@ -6,7 +6,7 @@ from ..kinematics.motion import PoseSamples
 from .sweep_proof import slice_poses
 from .world import Scene
 
-__all__ = ['export_scene', 'write_scene']
+__all__ = ['export_scene']
 
 
 # --------------------------------------------------------------------------- export
@@ -52,36 +52,3 @@ def _T(R, t):
     T[:3, 3] = t
     return T
 
-
-def write_scene(scene, path) -> None:
-    """Write a ``trimesh.Scene`` as ``.glb`` (bodies as named nodes) or ``.stl`` (one mesh)."""
-    import trimesh
-    from pathlib import Path
-
-    path = Path(path)
-    suffix = path.suffix.lower()
-    if suffix == ".glb":
-        data = scene.export(file_type="glb")
-    elif suffix == ".stl":
-        mesh = scene.to_geometry() if hasattr(scene, "to_geometry") else trimesh.util.concatenate(list(scene.dump()))
-        data = mesh.export(file_type="stl")
-    else:
-        raise ValueError(f"unsupported scene format {suffix!r} (use .glb or .stl)")
-    import os
-    import tempfile
-
-    # a unique sibling, removed whatever fails: no ``.part`` is ever left behind
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        mask = os.umask(0o022)
-        os.umask(mask)
-        os.chmod(tmp, 0o666 & ~mask)  # mkstemp makes it 0600; an exported scene is for reading
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
