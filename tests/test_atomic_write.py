@@ -142,3 +142,19 @@ def _record(fn, errors):
         fn()
     except BaseException as e:
         errors.append(e)
+
+
+@pytest.mark.parametrize("proc", [True, False], ids=["/proc/self/status", "os.umask under a lock"])
+def test_current_umask_reads_the_umask_and_leaves_it(monkeypatch, proc):
+    from psk_verify.io import atomic
+
+    if not proc:
+        def no_proc(*a, **kw):
+            raise OSError("no /proc here")
+        monkeypatch.setattr(atomic, "open", no_proc, raising=False)
+    old = os.umask(0o037)
+    try:
+        assert atomic.current_umask() == 0o037
+        assert os.umask(0o037) == 0o037  # unchanged by reading it
+    finally:
+        os.umask(old)

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from psk_verify.report.outfolder import MARKER, check_out_dir
+from psk_verify.io.outfolder import MARKER, check_out_dir
 from psk_verify.errors import InputError
 
 from .fuzzing import REPO, cl_case_data, run_main, small_cl_rows, write_case
@@ -277,7 +277,7 @@ def test_stale_cleanup_removes_only_dead_runs_folders(tmp_path):
     (b / MARKER).write_text("")  # killed while writing the marker
     (c / "thesis.tex").write_text("not ours")
     (d / MARKER).write_text("psk_verify result folder\n")
-    from psk_verify.report.outfolder import _clean_stale
+    from psk_verify.io.outfolder import _clean_stale
 
     _clean_stale(out)
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted([c.name, d.name, e.name])

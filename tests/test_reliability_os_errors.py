@@ -28,8 +28,9 @@ from pathlib import Path
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from psk_verify.report import outfolder, outputs
-from psk_verify.report.outfolder import MARKER
+from psk_verify.io import outfolder
+from psk_verify.report import outputs
+from psk_verify.io.outfolder import MARKER
 
 from .fuzzing import REPO, cl_case_data, run_main, small_cl_rows, write_case
 

@@ -13,27 +13,44 @@ from __future__ import annotations
 
 import os
 import secrets
+import threading
 from pathlib import Path
 from typing import IO, Callable
 
-__all__ = ["write_atomic", "PART_SUFFIX", "TEMP_NAME_EXTRA"]
+__all__ = ["write_atomic", "current_umask", "PART_SUFFIX", "TEMP_NAME_EXTRA"]
 
 PART_SUFFIX = ".part"
 TEMP_NAME_EXTRA = len(".") + len(".") + 8 + len(PART_SUFFIX)
 """Bytes the temporary sibling ``.NAME.<8 hex digits>.part`` adds to the file's name."""
 
 
-def _create_sibling(path: Path) -> tuple[int, Path]:
-    """A new file beside ``path`` with a name no other writer uses (``O_EXCL``).
+_UMASK_LOCK = threading.Lock()
 
-    Created with mode ``0o666``: the kernel applies the process's umask (and a
-    folder's default ACL, like any file the user creates), so the result reads as
-    ``0o666 & ~umask``, without the process-wide ``os.umask`` set-and-restore that
-    races between threads."""
+
+def current_umask() -> int:
+    """The process's umask, read without changing it where Linux tells it
+    (``/proc/self/status``); elsewhere set and restored under a lock (``os.umask``
+    is process-wide: two threads doing that unguarded can leave it changed)."""
+    try:
+        with open("/proc/self/status", "rb") as fh:
+            for line in fh:
+                if line.startswith(b"Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    with _UMASK_LOCK:
+        mask = os.umask(0o022)
+        os.umask(mask)
+    return mask
+
+
+def _create_sibling(path: Path) -> tuple[int, Path]:
+    """A new file (mode 0600 while it is written) beside ``path``, with a name no other
+    writer uses (``O_EXCL``)."""
     while True:
         tmp = path.parent / f".{path.name}.{secrets.token_hex(4)}{PART_SUFFIX}"
         try:
-            return os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0), 0o666), tmp
+            return os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0), 0o600), tmp
         except FileExistsError:
             continue
 
@@ -62,6 +79,7 @@ def write_atomic(path: str | Path, write: Callable[[IO], None], *, binary: bool 
     try:
         with fh:
             write(fh)
+        os.chmod(tmp, 0o666 & ~current_umask())  # an output is for reading, like any file the user writes
         os.replace(tmp, path)
     except BaseException:
         _unlink(tmp)
