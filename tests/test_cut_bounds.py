@@ -15,7 +15,8 @@ import math
 import numpy as np
 import pytest
 
-from psk_verify.cli import _cut_lines, main
+from psk_verify.cli import main
+from psk_verify.report.console import cut_lines
 from psk_verify.cut.stock import Stock
 from psk_verify.cut.simulate import simulate_cut
 from psk_verify.cut.deviation import gouge_bounds
@@ -223,8 +224,8 @@ def test_console_shows_the_headline_gouge_and_whether_the_methods_agree():
                        "zmap": {"max_gouge_mm": 0.02, "max_excess_mm": 0.1152}},
            "methods_agree": False, "agreement_mm": 1.361, "agreement_bound_mm": 0.083,
            "compared_region": {"fraction": 0.85}}
-    text = "\n".join(_cut_lines(cut))
+    text = "\n".join(cut_lines(cut))
     assert "0.0200" in text and "upper bound" in text and "0.0067" in text
     assert "truth >= 0.1151" in text and "DISAGREE" in text and "1.3610" in text
     cut["methods_agree"] = True
-    assert "cut methods agree" in "\n".join(_cut_lines(cut))
+    assert "cut methods agree" in "\n".join(cut_lines(cut))
