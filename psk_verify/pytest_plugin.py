@@ -607,11 +607,12 @@ def _keep_outputs(report: CaseReport, result: Any, out_dir: Path) -> CaseReport:
 
     from .report.outfolder import MARKER
     from .report.outputs import write_outputs
+    from .verify import scene_exporter
 
     report = replace(report, out_dir=out_dir)
     text = report.text() + "\n"
     if result is not None:
-        write_outputs(result, out_dir, extra_writers={"expect.txt": lambda p: p.write_text(text)})
+        write_outputs(result, out_dir, extra_writers={"expect.txt": lambda p: p.write_text(text)}, scene_exporter=scene_exporter(result))
     else:
         out_dir.mkdir(parents=True, exist_ok=True)
         (out_dir / MARKER).write_text("psk_verify result folder\n")

@@ -22,7 +22,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -379,3 +379,26 @@ def _later_checks(result: Result, checks: tuple[str, ...], progress) -> Result:
 NO_CONTACT_NOTE = ("no_contact: the cut removed no material (neither method): the program never touches the "
                    "stock, so no part of the design surface was machined or checked")
 """The note a ``no_contact`` part-level failure adds (summary.json ``notes``, console, report)."""
+
+
+def scene_exporter(result: Result) -> Callable[[int], Any] | None:
+    """``step -> trimesh.Scene`` of every body at that step (the program's FK pose, the
+    bodies of the case's scene geometry), for report.html's 3D view; None when the
+    collision scene did not run. The scene is compiled on the first call. Here, at the top, so that the report never imports the
+    scene: the CLI and the pytest plugin pass it to ``write_outputs(..., scene_exporter=...)``."""
+    geometry = getattr(result.case, "scene_geometry", None)
+    if result.scene is None or geometry is None:
+        return None
+    from .scene.bodies import MachineArrays
+    from .scene.export import export_scene
+    from .scene.world import Scene
+
+    machine = MachineArrays.coerce(result.case.machine, result.case.workpiece_origin)
+    built: list = []  # the scene is compiled on the first call: a run writing no report.html pays nothing
+
+    def export(step: int):
+        if not built:
+            built.extend((Scene(geometry, machine), result.motion().steps))
+        return export_scene(built[0], machine, built[1], int(step))
+
+    return export

@@ -329,34 +329,17 @@ KNOWN_LAYER = {
     "psk_verify.scene.bodies (layer 3) imports psk_verify.io.meshes (layer 4)",
 }
 KNOWN_HEAVY: set[str] = set()  # none left: keep it so
-# report.html rebuilds the fcl scene to export meshes, and every report module reaches the scene
-# and the cut through verify (Result): the pipeline must hand the report its meshes and
-# deviations, and Result move to result.py (issue 12, §2)
+# The report reaches the scene and the cut only through verify now (Result, LENGTH_DECIMALS,
+# ALL_CHECKS; verify imports the scene and the cut): these go when Result moves to result.py
+# below report (issue 12, §1). Gone: report.html rebuilding the fcl scene itself (the pipeline's
+# verify.scene_exporter hands it the meshes) and the model's own deviation map (the cut hands it
+# over, CutResult.display_mesh).
 KNOWN_REPORT = {
     f"psk_verify.report.{r} imports psk_verify.{t}"
-    for r, ts in {
-        "html": ("scene", "scene.bodies", "scene.export", "scene.world", "cut", "cut.simulate", "cut.stock",
-                 "scene.check"),
-        "model": ("cut", "cut.simulate", "cut.stock", "scene", "scene.bodies", "scene.check"),
-        "outputs": ("scene", "scene.bodies", "scene.export", "scene.world", "cut", "cut.simulate", "cut.stock",
-                    "scene.check"),
-        "program_csv": ("cut", "cut.simulate", "cut.stock", "scene", "scene.bodies", "scene.check"),
-        "summary": ("cut", "cut.simulate", "cut.stock", "scene", "scene.bodies", "scene.check"),
-    }.items()
-    for t in ts
+    for r in ("console", "html", "model", "outputs", "program_csv", "summary")
+    for t in ("cut", "cut.simulate", "cut.stock", "scene", "scene.bodies", "scene.check", "scene.export", "scene.world")
 }
-KNOWN_PRIVATE = {
-    # write_outputs belongs in the folder writer (io/outfolder.py, issue 12 §1, §4.4)
-    "psk_verify/report/outputs.py imports _clean_stale from psk_verify.report.outfolder",
-    "psk_verify/report/outputs.py imports _deferred_signals from psk_verify.report.outfolder",
-    "psk_verify/report/outputs.py imports _marker_text from psk_verify.report.outfolder",
-    "psk_verify/report/outputs.py imports _merge_in from psk_verify.report.outfolder",
-    "psk_verify/report/outputs.py imports _prepare_out from psk_verify.report.outfolder",
-    "psk_verify/report/outputs.py imports _remove_old from psk_verify.report.outfolder",
-    "psk_verify/report/outputs.py imports _remove_tree from psk_verify.report.outfolder",
-    "psk_verify/report/outputs.py imports _swap_in from psk_verify.report.outfolder",
-    "psk_verify/report/outputs.py imports _umask from psk_verify.report.outfolder",
-}
+KNOWN_PRIVATE: set[str] = set()  # none left: keep it so
 KNOWN_LONG = {
     # hooks, fixtures, expectations and case reading in one file: split into plugin/ (issue 12, §9 #8)
     "psk_verify.pytest_plugin",

@@ -26,7 +26,7 @@ from typing import Any, Callable
 
 from ..io.atomic import write_atomic
 
-__all__ = ["write_report", "render_report", "default_scene_exporter", "CSP", "json_for_script", "plotly_gz_base64"]
+__all__ = ["write_report", "render_report", "CSP", "json_for_script", "plotly_gz_base64"]
 
 # No network, no other files: inline scripts/styles, data: and blob: images (plotly's
 # downloads), workers from blob: (plotly's WebGL code does not need them, but allows it).
@@ -134,33 +134,16 @@ def render_report(model: dict) -> str:
     )
 
 
-def default_scene_exporter(result) -> Callable[[int], Any] | None:
-    """``step -> trimesh.Scene`` of every body at that step (the program's FK pose), from
-    the case's scene geometry, when the collision scene ran; None otherwise. The only
-    place the report reaches into the scene module (imported here, lazily)."""
-    geometry = getattr(result.case, "scene_geometry", None)
-    if result.scene is None or geometry is None:
-        return None
-    from ..scene.bodies import MachineArrays
-    from ..scene.world import Scene
-    from ..scene.export import export_scene
-
-    machine = MachineArrays.coerce(result.case.machine, result.case.workpiece_origin)
-    compiled = Scene(geometry, machine)
-    steps = result.motion().steps
-    return lambda step: export_scene(compiled, machine, steps, int(step))
-
-
 def write_report(result, path: str | Path, *, scene_exporter: Callable[[int], Any] | None = None) -> Path:
     """Write ``report.html`` for a verification result, atomically (:func:`psk_verify.io.atomic.write_atomic`).
 
-    ``scene_exporter(step) -> trimesh.Scene`` gives the 3D view its meshes (default:
-    :func:`default_scene_exporter`); see :func:`psk_verify.report.model.report_model`.
+    ``scene_exporter(step) -> trimesh.Scene`` gives the 3D view its meshes (the pipeline's
+    :func:`psk_verify.verify.scene_exporter`; without one the view draws the kinematic
+    skeleton): the report never builds the scene itself. See
+    :func:`psk_verify.report.model.report_model`.
     """
     from .model import report_model
 
     path = Path(path)
-    if scene_exporter is None:
-        scene_exporter = default_scene_exporter(result)
     html = render_report(report_model(result, scene_exporter=scene_exporter))
     return write_atomic(path, lambda fh: fh.write(html))
