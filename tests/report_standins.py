@@ -111,6 +111,17 @@ def delta_uv(U, V):
     return 0.05 + 0.04 * np.sin(3 * U) * np.cos(V / 10.0)
 
 
+def display_mesh_of(vertices, faces, machined=None):
+    """A stand-in cut's ``display_mesh(surface, max_faces=, decimals=)``: the library's
+    own decimation and exact distance (``CutResult.display_mesh`` calls the same
+    :func:`psk_verify.geometry.decimate.display_mesh`) over this mesh; the tests check
+    the deviations against the known ``delta``, not against this."""
+    from psk_verify.geometry.decimate import display_mesh
+
+    made = np.ones(len(faces), bool) if machined is None else np.asarray(machined, bool)
+    return lambda surface, *, max_faces, decimals: display_mesh(vertices, faces, made, surface, max_faces=max_faces, decimals=decimals)
+
+
 def with_cut(result, n_gouge: int = 7, n_excess: int = 11, gouge_steps=(5,)):
     """``result`` with a cut stand-in (machined patch, samples, both methods' numbers)."""
     surf = result.case.surface
@@ -131,6 +142,7 @@ def with_cut(result, n_gouge: int = 7, n_excess: int = 11, gouge_steps=(5,)):
 
     cut = SimpleNamespace(
         machined_trimesh=lambda: trimesh.Trimesh(pts, faces, process=False),
+        display_mesh=display_mesh_of(pts, faces),
         deviation_points=sample_pts,
         deviation_mm=dev,
         manifold=meth("manifold", 0.11, 0.7),

@@ -22,7 +22,7 @@ from psk_verify.report.meshes import COLOUR_FLOOR_MM
 from psk_verify.report.model import report_model
 
 from .report_cases import CAP, cap_result, write_cl
-from .report_standins import with_cut
+from .report_standins import display_mesh_of, with_cut
 
 
 def _with_walls(result, wall_height: float = 5.0):
@@ -41,7 +41,7 @@ def _with_walls(result, wall_height: float = 5.0):
     dev = np.asarray(cut.deviation_mm, float)
     region = np.ones(len(dev), bool)
     region[7:18] = False  # with_cut's 0.60..0.70 mm excess samples: outside the region
-    fields = dict(vars(cut), machined_trimesh=lambda: trimesh.Trimesh(V, F, process=False),
+    fields = dict(vars(cut), machined_trimesh=lambda: trimesh.Trimesh(V, F, process=False), display_mesh=display_mesh_of(V, F, made),
                   machined_cut_face=made, deviation_in_region=region)
     return dataclasses.replace(r, cut=type(cut)(**fields)), delta, dev, region
 

@@ -4,6 +4,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import manifold3d as m3d
 from .deviation import ZMAP_MAX_SLOPE_DEG
+from ..geometry.decimate import DisplayMesh, display_mesh
 from ..tolerances import Tolerances
 from .unions import ManifoldCut
 
@@ -138,6 +139,19 @@ class CutResult:
 
         me = self.machined.to_mesh()
         return trimesh.Trimesh(np.asarray(me.vert_properties)[:, :3], np.asarray(me.tri_verts), process=False)
+
+    def display_mesh(self, surface, *, max_faces: int, decimals: int) -> DisplayMesh:
+        """The machined part as the report draws it: decimated to ``max_faces`` (the
+        tool-made faces, :attr:`machined_cut_face`, apart from the stock's own and
+        first), vertices rounded to ``decimals``, each with its exact signed distance
+        to the design ``surface`` (:func:`psk_verify.geometry.decimate.display_mesh`).
+        Handed to the report as data, so that the report never reaches into the cut."""
+        me = self.machined.to_mesh()
+        V = np.asarray(me.vert_properties, float)[:, :3]
+        F = np.asarray(me.tri_verts, np.int64).reshape(-1, 3)
+        made = self.machined_cut_face
+        made = np.ones(len(F), bool) if made is None or len(made) != len(F) else np.asarray(made, bool)
+        return display_mesh(V, F, made, surface, max_faces=max_faces, decimals=decimals)
 
     def summary(self) -> dict:
         """The ``cut`` section of summary.json (plain floats)."""

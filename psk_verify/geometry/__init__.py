@@ -1,5 +1,5 @@
 """Geometry that needs numpy only: rotations, segment distances, the design surface,
-the tool, toolpaths on the surface (eqs 1-8). Imports only the base layer.
+the tool, toolpaths on the surface (eqs 1-8), mesh decimation for display. Imports only the base layer.
 
 Public names are re-exported lazily (PEP 562): importing the package loads no
 submodule; ``psk_verify.geometry.NAME`` loads the module that defines NAME on first use.
@@ -8,6 +8,7 @@ from ..lazy import lazy_exports
 
 _EXPORTS = {
     'CL_HEADER': 'toolpath',
+    'DisplayMesh': 'decimate',
     'E_Z': 'rotations',
     'Ellipsoid': 'surface',
     'MAX_RASTER_STEPS': 'toolpath',
@@ -23,6 +24,9 @@ _EXPORTS = {
     'Toolpath': 'toolpath',
     'axis_angle': 'rotations',
     'cc_frame': 'toolpath',
+    'decimate_apart': 'decimate',
+    'decimate_mesh': 'decimate',
+    'display_mesh': 'decimate',
     'clip_segments_to_box': 'segments',
     'ellipsoid_closest_point': 'ellipsoid',
     'minimal_rotation_from_z': 'rotations',

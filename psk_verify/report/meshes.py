@@ -1,53 +1,16 @@
-"""meshes: split from model.py (issue 12). TODO: say what this module is and why."""
+"""The report's meshes as plain lists: scene bodies decimated for the 3D view, the
+machined part's display mesh (the cut hands it over with its deviations), the
+deviation map's colour scale."""
 from __future__ import annotations
-import math
 from typing import Any
 import numpy as np
-from .records import MESH_FACES, PART_MESH_FACES, PLATFORM_BODIES, TABLE_BODIES, round_finite, round_nested
+from ..geometry.decimate import DisplayMesh, decimate_mesh
+from .records import MESH_FACES, PLATFORM_BODIES, TABLE_BODIES, round_finite, round_nested
 
 __all__ = ['decimate_mesh', 'mesh_record', 'part_record', 'deviation_scale', 'scene_bodies']
 
 
 # ----------------------------------------------------------------------------- meshes
-def decimate_mesh(vertices: np.ndarray, faces: np.ndarray, max_faces: int = MESH_FACES) -> tuple[np.ndarray, np.ndarray]:
-    """Vertex-clustering decimation (Rossignac & Borrel 1993) to at most ``max_faces``.
-
-    Vertices are snapped to a cubic grid, each occupied cell becomes one vertex (the
-    mean of its members), faces that collapse are dropped, duplicates removed. The
-    cell starts at the size that would give about ``max_faces`` faces on a closed
-    surface and grows by 1.25x until the budget holds. Deterministic. The error is
-    at most one cell diagonal (reported by :func:`mesh_record`).
-    """
-    v = np.asarray(vertices, float)
-    f = np.asarray(faces, np.int64)
-    if len(f) <= max_faces or len(v) == 0:
-        return v, f
-    lo, hi = v.min(axis=0), v.max(axis=0)
-    ext = np.maximum(hi - lo, 1e-9)
-    area = 2.0 * (ext[0] * ext[1] + ext[1] * ext[2] + ext[0] * ext[2])
-    cell = math.sqrt(area / max(max_faces / 2.0, 1.0))
-    while True:
-        key = np.floor((v - lo) / cell).astype(np.int64)
-        _, inv = np.unique(key, axis=0, return_inverse=True)
-        inv = inv.reshape(-1)
-        ff = inv[f]
-        good = (ff[:, 0] != ff[:, 1]) & (ff[:, 1] != ff[:, 2]) & (ff[:, 0] != ff[:, 2])
-        ff = ff[good]
-        if len(ff):
-            srt = np.sort(ff, axis=1)
-            _, first = np.unique(srt, axis=0, return_index=True)
-            ff = ff[np.sort(first)]
-        if len(ff) <= max_faces:
-            break
-        cell *= 1.25
-    counts = np.bincount(inv).astype(float)
-    nv = np.stack([np.bincount(inv, weights=v[:, c]) for c in range(3)], axis=1) / counts[:, None]
-    used = np.unique(ff)
-    remap = np.full(len(nv), -1, np.int64)
-    remap[used] = np.arange(len(used))
-    return nv[used], remap[ff]
-
-
 def mesh_record(vertices: np.ndarray, faces: np.ndarray, max_faces: int = MESH_FACES, decimals: int = 3) -> dict:
     """A decimated mesh as plain lists: ``x, y, z, i, j, k`` (plotly mesh3d's layout)."""
     v0 = np.asarray(vertices, float)
@@ -105,37 +68,17 @@ def scene_bodies(scene: Any, max_faces: int = MESH_FACES) -> list[dict]:
     return out
 
 
-def part_record(vertices: np.ndarray, faces: np.ndarray, machined: np.ndarray, max_faces: int = PART_MESH_FACES) -> dict:
-    """The machined part for the deviation map: the tool-made faces and the untouched
-    ones decimated apart, the tool-made first (``machined_faces`` of them, on the first
-    ``machined_vertices`` vertices), in :func:`mesh_record`'s layout.
-
-    Apart, so that the face budget goes where the scallops are: decimated as one,
-    the cap case's part (mostly untouched sides and base) got cells of about 1.3 mm,
-    more than its 1 mm step-over. The untouched faces get at most a quarter of
-    ``max_faces`` (all of what the tool-made ones leave)."""
-    v0 = np.asarray(vertices, float)
-    f0 = np.asarray(faces, np.int64)
-    made = np.asarray(machined, bool)
-    fm, fu = f0[made], f0[~made]
-    bu = min(len(fu), max_faces // 4)
-    bm = max_faces - bu
-    if len(fm) < bm:
-        bm, bu = len(fm), max_faces - len(fm)
-    parts = []
-    for f, budget in ((fm, bm), (fu, bu)):
-        used = np.unique(f)
-        remap = np.full(len(v0), -1, np.int64)
-        remap[used] = np.arange(len(used))
-        parts.append(decimate_mesh(v0[used], remap[f], max(budget, 1)) if len(f) else (np.zeros((0, 3)), np.zeros((0, 3), np.int64)))
-    (vm, fm2), (vu, fu2) = parts
-    v = np.concatenate([vm, vu])
-    f = np.concatenate([fm2, fu2 + len(vm)]).astype(np.int64)
+def part_record(mesh: DisplayMesh) -> dict:
+    """The machined part for the deviation map, from the cut's display mesh (decimated,
+    tool-made faces first: ``machined_faces`` of them, on the first ``machined_vertices``
+    vertices), in :func:`mesh_record`'s layout plus each vertex's ``deviation``."""
+    v, f = mesh.vertices, mesh.faces
     return {
         "x": round_nested(v[:, 0], 3), "y": round_nested(v[:, 1], 3), "z": round_nested(v[:, 2], 3),
         "i": f[:, 0].tolist(), "j": f[:, 1].tolist(), "k": f[:, 2].tolist(),
-        "faces_in": int(len(f0)), "faces": int(len(f)),
-        "machined_faces": int(len(fm2)), "machined_vertices": int(len(vm)),
+        "faces_in": int(mesh.faces_in), "faces": int(len(f)),
+        "machined_faces": int(mesh.machined_faces), "machined_vertices": int(mesh.machined_vertices),
+        "deviation": round_nested(mesh.deviation, 4),
     }
 
 

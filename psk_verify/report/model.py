@@ -258,18 +258,6 @@ def _scene_section(result) -> dict | None:
     return out
 
 
-def _cut_mesh(cut):
-    if hasattr(cut, "machined_trimesh"):
-        m = cut.machined_trimesh()
-        return np.asarray(m.vertices, float), np.asarray(m.faces)
-    mm = getattr(cut, "machined_mesh", None)
-    if mm is not None:
-        if isinstance(mm, (tuple, list)):
-            return np.asarray(mm[0], float), np.asarray(mm[1])
-        return np.asarray(mm.vertices, float), np.asarray(mm.faces)
-    return None
-
-
 def _cut_section(result) -> dict | None:
     cut = result.cut
     if cut is None:
@@ -289,20 +277,13 @@ def _cut_section(result) -> dict | None:
                 rec[k] = json_safe(getattr(mn, k))
         out["methods"].append(rec)
     out["tolerances"] = {"gouge_mm": round_finite(tol.gouge_mm), "excess_mm": round_finite(tol.excess_mm), "scallop_mm": None if tol.scallop_mm is None else round_finite(tol.scallop_mm)}
-    mesh = _cut_mesh(cut)
     out["mesh"] = None
-    if mesh is not None:
-        V, F = mesh
-        made = getattr(cut, "machined_cut_face", None)
-        made = np.ones(len(F), bool) if made is None or len(made) != len(F) else np.asarray(made, bool)
-        rec = part_record(V, F, made)
-        v = np.stack([rec["x"], rec["y"], rec["z"]], axis=1).astype(float)
-        surf = result.case.surface
-        dev = np.asarray(surf.surface_signed_distance(v)[0], float) if len(v) else np.zeros(0)
-        rec["deviation"] = round_nested(dev, 4)
+    if hasattr(cut, "display_mesh"):
+        dm = cut.display_mesh(result.case.surface, max_faces=PART_MESH_FACES, decimals=3)
+        rec = part_record(dm)
         rec["frame"] = "P"
         rec["deviation_source"] = "exact signed distance of each (decimated) vertex to the design surface, + above"
-        rec["colour_scale"] = deviation_scale(cut, dev, rec["machined_vertices"])
+        rec["colour_scale"] = deviation_scale(cut, dm.deviation, dm.machined_vertices)
         out["mesh"] = rec
     pts = getattr(cut, "deviation_points", None)
     dev = getattr(cut, "deviation_mm", None)
