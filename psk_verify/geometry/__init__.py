@@ -1,5 +1,5 @@
 """Geometry that needs numpy only: rotations, segment distances, the design surface,
-the tool, toolpaths on the surface (eqs 1-8). Imports only the base layer.
+the tool, toolpaths on the surface (eqs 1-8), mesh decimation for display. Imports only the base layer.
 
 Public names are re-exported lazily (PEP 562): importing the package loads no
 submodule; ``psk_verify.geometry.NAME`` loads the module that defines NAME on first use.
@@ -7,6 +7,7 @@ submodule; ``psk_verify.geometry.NAME`` loads the module that defines NAME on fi
 from ..lazy import lazy_exports
 
 _EXPORTS = {
+    'DisplayMesh': 'decimate',
     'E_Z': 'rotations',
     'Ellipsoid': 'surface',
     'FEED_AXES': 'toolpath',
@@ -24,6 +25,9 @@ _EXPORTS = {
     'Toolpath': 'toolpath',
     'axis_angle': 'rotations',
     'cc_frame': 'toolpath',
+    'decimate_apart': 'decimate',
+    'decimate_mesh': 'decimate',
+    'display_mesh': 'decimate',
     'clip_segments_to_box': 'segments',
     'ellipsoid_closest_point': 'ellipsoid',
     'minimal_rotation_from_z': 'rotations',

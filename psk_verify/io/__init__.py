@@ -1,4 +1,5 @@
-"""Readers at the edge: case files (TOML, guarded), CL files, meshes. (The atomic output writer is still in report/outfolder.py: issue 12.)
+"""Readers at the edge: case files (TOML, guarded), CL files, meshes; and the writers:
+one file atomically (atomic), a result folder whole (outfolder), a posed scene (scene_files).
 The domain takes records, never TOML sections.
 
 Public names are re-exported lazily (PEP 562): importing the package loads no
@@ -12,15 +13,21 @@ _EXPORTS = {
     'CaseDocument': 'casefile',
     'DEFAULT_STOCK_ALLOWANCE_MM': 'tables',
     'INTERPOLATIONS': 'case',
+    'MARKER': 'outfolder',
     'MAX_MESH_BYTES': 'meshes',
     'MAX_MESH_COORD_MM': 'meshes',
     'PLANNERS': 'case',
     'REQUIRED': 'casefile',
+    'SCENE_SUFFIXES': 'scene_files',
     'SHIPPED_MESH_DIR': 'meshes',
     'Section': 'casefile',
     'UNITS_TO_MM': 'meshes',
+    'check_out_dir': 'outfolder',
+    'check_out_file': 'outfolder',
+    'input_files': 'outfolder',
     'load_case': 'case',
     'load_mesh': 'meshes',
+    'output_error': 'outfolder',
     'read_cl_file': 'cl',
     'read_raster': 'tables',
     'read_stock': 'tables',
@@ -30,7 +37,10 @@ _EXPORTS = {
     'resolve_mesh_path': 'meshes',
     'scene_geometry_for': 'scene_keys',
     'scene_geometry_from_case': 'scene_keys',
+    'write_atomic': 'atomic',
     'write_cl_file': 'cl',
+    'write_folder': 'outfolder',
+    'write_scene': 'scene_files',
 }
 __all__ = sorted(_EXPORTS)
 

@@ -277,15 +277,15 @@ def unknown_keys_mismatch(keys) -> str:
 def _keep_outputs(report: CaseReport, result: Any, out_dir: Path) -> CaseReport:
     from dataclasses import replace
 
-    from ..report.outfolder import MARKER
+    from ..io.outfolder import write_folder
     from ..report.outputs import write_outputs
+    from ..verify import scene_exporter
 
     report = replace(report, out_dir=out_dir)
     text = report.text() + "\n"
+    expect = {"expect.txt": lambda p: p.write_text(text)}
     if result is not None:
-        write_outputs(result, out_dir, extra_writers={"expect.txt": lambda p: p.write_text(text)})
-    else:
-        out_dir.mkdir(parents=True, exist_ok=True)
-        (out_dir / MARKER).write_text("psk_verify result folder\n")
-        (out_dir / "expect.txt").write_text(text)
+        write_outputs(result, out_dir, extra_writers=expect, scene_exporter=scene_exporter(result))
+    else:  # a refused case: only what was expected, written whole like any result folder
+        write_folder(out_dir, expect)
     return report

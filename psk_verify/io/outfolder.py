@@ -1,4 +1,17 @@
-"""outfolder: split from outputs.py (issue 12). TODO: say what this module is and why."""
+"""The output folder, written as a whole: ``DIR`` is either as it was or complete.
+
+:func:`write_folder` writes a run's files into a temporary folder beside ``DIR`` and
+moves it into place at the end (one ``RENAME_EXCHANGE``, or two renames where the
+file system has none; under ``--force`` into a folder holding other files, psk_verify's
+files are replaced one by one). A folder holding a result carries the marker file
+``.psk_verify`` listing what psk_verify wrote: only those entries are ever replaced or
+removed, a non-empty folder without it is refused unless forced, and no input of the
+run is ever an output. Every ``OSError`` becomes one :class:`OutputError` line.
+
+Which files a run writes, and how each is formatted, is the report's business
+(:func:`psk_verify.report.outputs.write_outputs`); this module knows only names and
+the functions that write them.
+"""
 from __future__ import annotations
 import contextlib
 import errno
@@ -6,10 +19,14 @@ import os
 import re
 import shutil
 import sys
+import tempfile
 from pathlib import Path
+from typing import Callable
 from ..errors import InputError, OutputError
+from .atomic import TEMP_NAME_EXTRA, current_umask
 
-__all__ = ['check_out_dir', 'input_files', 'output_names', 'written_outputs', 'check_out_file', 'MARKER', 'OUTPUT_FILES']
+__all__ = ['check_out_dir', 'input_files', 'output_names', 'written_outputs', 'check_out_file', 'write_folder',
+           'output_error', 'MARKER', 'OUTPUT_FILES', 'ALL_FORMATS']
 
 MARKER = ".psk_verify"
 
@@ -43,7 +60,7 @@ def input_files(case, toolpath: str | Path | None = None) -> tuple[Path, ...]:
     """Every file a run of ``case`` reads: the case file, its CL file (or ``toolpath``),
     and each string in the case that names an existing file the way a mesh key is
     resolved (relative to the case, or a shipped mesh). ``--out`` never replaces one."""
-    from ..io.meshes import resolve_mesh_path
+    from .meshes import resolve_mesh_path
 
     found = [Path(case.path)]
     for p in (toolpath, getattr(case, "toolpath_file", None)):
@@ -77,6 +94,67 @@ def input_files(case, toolpath: str | Path | None = None) -> tuple[Path, ...]:
             pass
     return tuple(out)
 
+
+
+def write_folder(out_dir: str | Path, writers: dict[str, Callable[[Path], None]], *, force: bool = False,
+                 inputs: tuple[Path, ...] = ()) -> Path:
+    """Write the folder ``out_dir`` whole: ``writers[name](path)`` writes each file (in
+    the dict's order) into a temporary folder beside it, which then takes its place.
+
+    ``out_dir`` ends either as it was or complete, whatever interrupts the run
+    (SIGINT, SIGTERM: the CLI turns both into exceptions; the final move is one
+    ``rename``/``RENAME_EXCHANGE`` with those signals deferred) or fails (every
+    ``OSError`` becomes one :class:`OutputError` saying what failed; the temporary
+    folder is removed). Nothing that psk_verify did not write is ever deleted: the
+    folder is checked again just before the move (a file saved into it during the
+    run), the previous content is removed only as far as its marker lists it (a
+    file that appeared after that check is moved back), a folder with foreign files
+    is refused, or with ``force`` only psk_verify's files in it are replaced.
+    ``inputs``: the files the run reads (:func:`input_files`), never replaced.
+    """
+    out_dir = Path(os.path.abspath(out_dir))
+    names = list(writers)
+    mode = _prepare_out(out_dir, force, names, inputs)
+    step = "creating its parent folder"
+    try:
+        if not out_dir.parent.is_dir():
+            out_dir.parent.mkdir(parents=True, exist_ok=True)
+        _clean_stale(out_dir)
+        step = "creating a temporary folder beside it"
+        tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.tmp-{os.getpid()}-", dir=out_dir.parent))
+    except OSError as exc:
+        raise output_error(out_dir, step, exc) from None
+    old: Path | None = None  # where the previous content is once the new result is in place
+    try:
+        try:
+            step = "the temporary folder"
+            os.chmod(tmp, 0o777 & ~current_umask())  # mkdtemp makes it 0700; a result folder is ordinary
+            step = MARKER
+            (tmp / MARKER).write_text(_marker_text([]))
+            for name, write in writers.items():
+                step = name
+                write(tmp / name)
+            names = [e.name for e in tmp.iterdir() if e.name != MARKER]
+            step = MARKER
+            (tmp / MARKER).write_text(_marker_text(names))
+        except OSError as exc:
+            raise output_error(out_dir, f"writing {step}", exc) from None
+        with _deferred_signals():
+            try:  # again: files may have been saved into it meanwhile
+                mode = _prepare_out(out_dir, force, names, inputs)
+            except InputError as exc:
+                raise type(exc)(exc.file, exc.where, f"{exc.message}; found just before the final move: this run's result was discarded, the folder is as it was") from None
+            if mode == "swap":
+                old = _swap_in(tmp, out_dir)
+            else:
+                _merge_in(tmp, out_dir, names)
+    finally:
+        with _deferred_signals():
+            if old is None:
+                _remove_tree(tmp)  # only what this run wrote (or gone, renamed into place)
+            else:
+                _remove_old(old, out_dir)
+    return out_dir
 
 def _marker_text(names: list[str]) -> str:
     """The marker: a title line, then the name of every entry psk_verify wrote."""
@@ -241,11 +319,14 @@ def check_out_file(path: str | Path, *, inputs: tuple[Path, ...] = ()) -> None:
             raise InputError(str(q), None, "is an input of this run and --out would replace it; an input file is never an output (choose another --out)")
 
 
-_PART_EXTRA = len(".") + len(".") + 8 + len(".part")
-"""Bytes the temporary sibling ``.NAME.<8 chars>.part`` of one output file adds to its name."""
+_PART_EXTRA = TEMP_NAME_EXTRA
+"""Bytes the temporary sibling ``.NAME.<8 chars>.part`` of one output file adds to its name
+(:func:`psk_verify.io.atomic.write_atomic`)."""
 
 
 def output_error(out_dir: Path, what: str, exc: OSError, state: str = "the folder is as it was") -> OutputError:
+    """The one line for an ``OSError`` while writing ``out_dir``: what failed, the
+    system's reason and errno name, and the state it leaves (``state``)."""
     reason = exc.strerror or str(exc) or type(exc).__name__
     code = errno.errorcode.get(exc.errno, "") if exc.errno else ""
     return OutputError(str(out_dir), None, f"cannot write the outputs: {what}: {reason}{f' ({code})' if code else ''}; {state}")
@@ -335,12 +416,6 @@ def _remove_old(old: Path, out_dir: Path) -> None:
         os.rmdir(old)
     except OSError:
         sys.stderr.write(f"psk-verify: warning: {out_dir}: the new result is in place; the previous one could not all be removed, and is kept in {old} ({', '.join(kept[:3]) or 'see there'})\n")
-
-
-def _umask() -> int:
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
 
 
 _NO_EXCHANGE = {errno.EINVAL, errno.ENOSYS, errno.ENOTSUP, errno.EOPNOTSUPP}
