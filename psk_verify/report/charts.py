@@ -3,7 +3,8 @@ from __future__ import annotations
 import math
 import numpy as np
 from ..kinematics.constraints import closest_pair
-from .records import EQ34_PAIRS, LEG_PAIRS, THIN_ABOVE, THIN_COLUMNS, round_finite, round_nested
+from .records import THIN_ABOVE, THIN_COLUMNS, round_finite, round_nested
+from ..vocabulary import EQ34_PAIRS, LEG_PAIRS
 
 __all__ = ['m4_indices']
 

@@ -3,7 +3,8 @@ from __future__ import annotations
 import math
 from typing import Any
 import numpy as np
-from .records import MESH_FACES, PART_MESH_FACES, PLATFORM_BODIES, TABLE_BODIES, round_finite, round_nested
+from .records import MESH_FACES, PART_MESH_FACES, round_finite, round_nested
+from ..vocabulary import body_group
 
 __all__ = ['decimate_mesh', 'mesh_record', 'part_record', 'deviation_scale', 'scene_bodies']
 
@@ -91,7 +92,7 @@ def scene_bodies(scene: Any, max_faces: int = MESH_FACES) -> list[dict]:
     out = []
     for name, v, f, g in items:
         body = name.rsplit("_", 1)[0] if name.rsplit("_", 1)[-1].isdigit() else name
-        group = "legs" if body.startswith("leg") else "platform" if body in PLATFORM_BODIES else "table" if body in TABLE_BODIES else "fixed"
+        group = body_group(body)
         colour = None
         try:
             fc = np.asarray(g.visual.face_colors)

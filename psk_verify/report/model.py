@@ -48,7 +48,6 @@ from .charts import chart_records
 from .meshes import deviation_scale, mesh_record, part_record, scene_bodies
 from .records import (
     CHART_DECIMALS,
-    LEG_PAIR_NAMES,
     MESH_FACES,
     PART_MESH_FACES,
     THIN_ABOVE,
@@ -58,6 +57,7 @@ from .records import (
     round_nested,
     without_times,
 )
+from ..vocabulary import LEG_PAIR_NAMES
 
 __all__ = ['report_model', 'SCHEMA', 'VIEW_STEPS_MAX', 'TABLE_ROWS_MAX']
 

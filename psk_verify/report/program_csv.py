@@ -3,7 +3,8 @@ from __future__ import annotations
 import io
 import math
 import numpy as np
-from ..kinematics.constraints import EQ34_PAIRS, LEG_PAIRS, closest_pair
+from ..kinematics.constraints import closest_pair
+from ..vocabulary import EQ34_PAIRS, LEG_PAIR_NAMES, LEG_PAIRS
 from ..verify import LENGTH_DECIMALS, Result
 
 __all__ = ['program_header', 'write_program_csv']
@@ -86,7 +87,7 @@ def write_program_csv(result: Result, stream: io.TextIOBase) -> None:
     cols = program_header(result)
     stream.write(",".join(cols) + "\n")
     lc = result.legs
-    pair_names = np.array([f"{j + 1}-{k + 1}" for j, k in LEG_PAIRS])
+    pair_names = np.array(LEG_PAIR_NAMES)
     twist = result.case.machine.twist
     scene = result.scene
     codes = result.reasons.codes

@@ -11,11 +11,6 @@ CHART_DECIMALS = 3
 MESH_FACES = 6000  # per body / machined part, after decimation
 PART_MESH_FACES = 20000
 
-LEG_PAIRS = tuple((j, k) for j in range(6) for k in range(j + 1, 6))
-LEG_PAIR_NAMES = tuple(f"{j + 1}-{k + 1}" for j, k in LEG_PAIRS)
-EQ34_PAIRS = ((0, 1), (2, 3), (4, 5))
-PLATFORM_BODIES = ("platform", "spindle", "holder", "shank", "ball")
-TABLE_BODIES = ("table", "fixture", "stock", "part")
 
 
 # ----------------------------------------------------------------------------- helpers

@@ -5,7 +5,7 @@ import sys
 from typing import Any
 import numpy as np
 from .. import __version__
-from ..kinematics.constraints import EQ34_PAIRS, LEG_PAIRS
+from ..vocabulary import EQ34_PAIR_NAMES, EQ34_PAIRS, LEG_PAIR_NAMES, LEG_PAIRS
 from ..verify import ALL_CHECKS, LENGTH_DECIMALS, Result
 
 __all__ = ['summary', 'RUNTIME_DEPENDENCIES', 'dependency_versions', 'verdict_scope']
@@ -105,8 +105,7 @@ def summary(result: Result) -> dict:
             worst[name] = {"value": math.degrees(a[i, j]), "limit": math.degrees(lim), "step": int(i), "leg": int(j + 1)}
         cc = np.where(r[:, None], lc.capsule_clearance, np.inf)
         i, j = np.unravel_index(np.argmin(cc), cc.shape)
-        pj, pk = LEG_PAIRS[j]
-        worst["leg_clearance_capsule_mm"] = {"value": cc[i, j], "step": int(i), "pair": f"{pj + 1}-{pk + 1}"}
+        worst["leg_clearance_capsule_mm"] = {"value": cc[i, j], "step": int(i), "pair": LEG_PAIR_NAMES[j]}
         rc = np.where(r, result.rcond, np.inf)
         i = int(np.argmin(rc))
         worst["rcond"] = {"value": rc[i], "step": i, "limit": 1.0 / case.tolerances.max_condition}
@@ -140,7 +139,7 @@ def summary(result: Result) -> dict:
         },
         "worst": worst,
         "eq34": {
-            "pairs": [f"{j + 1}-{k + 1}" for j, k in EQ34_PAIRS],
+            "pairs": list(EQ34_PAIR_NAMES),
             "literal_fail_steps": int((~eq_ok & r).sum()),
             "true_fail_steps_same_pairs": int((~true_ok & r).sum()),
             "literal_fails_true_ok": int((~eq_ok & true_ok).sum()),

@@ -65,6 +65,7 @@ import numpy as np
 
 from ..io.casefile import Section
 from ..errors import InputError
+from ..vocabulary import BODY_INDEX, BODY_NAMES, LEG_PAIRS, PLATFORM_GROUP, TABLE_GROUP, pair_name  # noqa: F401 (re-exported)
 
 __all__ = [
     "BODY_NAMES",
@@ -81,22 +82,9 @@ __all__ = [
     "DEFAULT_CLEARANCE_MM",
 ]
 
-BODY_NAMES = (
-    "leg1", "leg2", "leg3", "leg4", "leg5", "leg6",
-    "base", "platform", "spindle", "holder", "shank", "ball",
-    "table", "fixture", "stock", "part",
-)  # SPEC 8 order: a pair names the lower-ordered body first
-BODY_INDEX = {n: i for i, n in enumerate(BODY_NAMES)}
-LEG_PAIRS = np.array(list(combinations(range(6), 2)))  # (15, 2), 0-based, (0,1),(0,2)...
+# BODY_NAMES, BODY_INDEX, LEG_PAIRS, PLATFORM_GROUP, TABLE_GROUP, pair_name: re-exported
+# from psk_verify.vocabulary (their one definition)
 DEFAULT_CLEARANCE_MM = 1.0
-PLATFORM_GROUP = ("platform", "spindle", "holder", "shank", "ball")
-TABLE_GROUP = ("table", "fixture", "stock", "part")
-
-
-def pair_name(a: str, b: str) -> str:
-    """``"spindle-part"``: the lower-ordered body (SPEC 8 list order) first."""
-    ia, ib = BODY_INDEX[a], BODY_INDEX[b]
-    return f"{a}-{b}" if ia < ib else f"{b}-{a}"
 
 
 def allowed_pairs() -> frozenset[str]:

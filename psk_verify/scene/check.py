@@ -67,9 +67,10 @@ import numpy as np
 from .bodies import SceneGeometry
 from ..kinematics.motion import Motion, PoseSamples
 from ..tolerances import DEFAULT_TOLERANCES, Tolerances
-from .results import LEG_PAIR_NAMES, SceneResult, SceneTiming
+from .results import SceneResult, SceneTiming
 from .sweep_proof import slice_poses, sweep_between_steps
 from .world import Scene
+from ..vocabulary import EQ34_PAIR_NAMES, LEG_PAIR_NAMES
 
 __all__ = ['check_scene', 'eq34_disagreement', 'eq34_disagreement_masks']
 
@@ -238,9 +239,6 @@ def _reasons(scene: Scene, dist, exact, swept, clearance, unproven=None) -> tupl
 
 
 # --------------------------------------------------------------------------- eq 34 vs true
-EQ34_PAIRS = ("1-2", "3-4", "5-6")
-
-
 def eq34_disagreement_masks(eq34_h: np.ndarray, leg_leg: np.ndarray, leg_diameter: float) -> tuple[np.ndarray, np.ndarray]:
     """Where the paper's eq 34 and the true leg-leg distance disagree, per step and pair.
 
@@ -261,7 +259,7 @@ def eq34_disagreement_masks(eq34_h: np.ndarray, leg_leg: np.ndarray, leg_diamete
     measured = np.isfinite(true)
     tok = true >= 0
     eok = np.ones(true.shape, bool)  # eq 34 does not look at the other pairs
-    for col, name in enumerate(EQ34_PAIRS):
+    for col, name in enumerate(EQ34_PAIR_NAMES):
         eok[:, LEG_PAIR_NAMES.index(name)] = h[:, col] > leg_diameter
     return measured & tok & ~eok, measured & ~tok & eok
 
@@ -292,7 +290,7 @@ def eq34_disagreement(eq34_h: np.ndarray, leg_leg: np.ndarray, leg_diameter: flo
     masks = dict(zip(("eq34_only", "true_only"), eq34_disagreement_masks(h, true, leg_diameter)))
     pairs: dict[str, dict] = {}
     for c, name in enumerate(LEG_PAIR_NAMES):
-        e = h[:, EQ34_PAIRS.index(name)] if name in EQ34_PAIRS else None
+        e = h[:, EQ34_PAIR_NAMES.index(name)] if name in EQ34_PAIR_NAMES else None
         for kind, mask in masks.items():
             idx = np.flatnonzero(mask[:, c])
             if not len(idx):

@@ -2,14 +2,13 @@
 from __future__ import annotations
 from dataclasses import dataclass
 import numpy as np
-from .bodies import LEG_PAIRS
 from ..tolerances import DEFAULT_TOLERANCES
+from ..vocabulary import LEG_PAIR_NAMES
 
 __all__ = ['SceneResult', 'SceneTiming', 'SweepWork', 'SWEEP_TOLERANCE_MM']
 
 SWEEP_TOLERANCE_MM = DEFAULT_TOLERANCES.sweep_mm
 GJK_MARGIN_MM = DEFAULT_TOLERANCES.gjk_margin_mm
-LEG_PAIR_NAMES = tuple(f"{j + 1}-{k + 1}" for j, k in LEG_PAIRS)
 LEGS_MODEL_PIECES = 8
 """Legs interpolation: pieces per move whose chords estimate the speeds (first order)."""
 SWEEP_CHUNK = 4096

@@ -3,7 +3,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 import fcl
 import numpy as np
-from .bodies import LEG_PAIRS, MachineArrays, Piece, SceneGeometry, allowed_pairs, pair_name
+from .bodies import MachineArrays, Piece, SceneGeometry, allowed_pairs
+from ..vocabulary import LEG_PAIR_J, LEG_PAIR_K, LEG_PAIRS, pair_name
 from ..geometry.segments import segment_distance
 from ..kinematics.motion import Motion, PoseSamples
 from .penetration import Solid, contained, mtd_bounds
@@ -254,7 +255,7 @@ class Scene:
 
     def leg_capsule(self, X: _Transforms, sample: np.ndarray, legpair: np.ndarray):
         """Capsule distance of the whole legs ``[B, A]`` (lower bound) and the interior flag."""
-        j, k = LEG_PAIRS[legpair, 0], LEG_PAIRS[legpair, 1]
+        j, k = LEG_PAIR_J[legpair], LEG_PAIR_K[legpair]
         d, s, t = segment_distance(self.B[j], X.A[sample, j], self.B[k], X.A[sample, k], return_params=True)
         return d - self.geometry.legs.diameter, _interior(s, t)
 
@@ -272,7 +273,7 @@ class Scene:
         sub = np.nonzero(~inter)[0]
         if not len(sub):
             return out, 0
-        j, k = LEG_PAIRS[legpair[sub], 0], LEG_PAIRS[legpair[sub], 1]
+        j, k = LEG_PAIR_J[legpair[sub]], LEG_PAIR_K[legpair[sub]]
         smp = sample[sub]
         order = np.argsort(smp, kind="stable")
         objs, state, geoms = self.leg_whole, self._leg_state, self.leg_whole_geom
