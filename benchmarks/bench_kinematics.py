@@ -31,6 +31,7 @@ from psk_verify.kinematics.hexapod import (
     joints_on_circle,
 )
 from psk_verify.kinematics.program import evaluate_program
+from psk_verify.tolerances import DEFAULT_TOLERANCES
 
 
 def paper_machine():
@@ -38,6 +39,7 @@ def paper_machine():
         joints_on_circle(300.0, [-15, 15, 105, 135, 225, 255]),
         joints_on_circle(200.0, [315, 45, 75, 165, 195, 285]),
         np.array([0.0, 0.0, 1100.0]), 150.0, (250.0, 950.0), 30.0, math.radians(45), math.radians(45),
+        tol=DEFAULT_TOLERANCES,
     )
 
 
@@ -71,15 +73,15 @@ def main() -> None:
     print(f"{'steps':>9} {'threads':>7} {'IK':>10} {'IK+str+cone+eq34':>17} {'+15 pairs':>10} {'+cond':>10} {'FK':>10}   (steps/s)")
     for n in args.sizes:
         cl, t = poses(m, n, rng)
-        t_ik, P = best(lambda: inverse_kinematics(m, cl, t))
+        t_ik, P = best(lambda: inverse_kinematics(m, cl, t, tol=DEFAULT_TOLERANCES))
         k = min(n, 100_000)
         seed_R = np.broadcast_to(np.eye(3), (k, 3, 3))
         seed_p = P.platform_origin[:k] + rng.normal(0, 5, (k, 3))
         for th in args.threads:
-            t_base, _ = best(lambda: evaluate_program(m, cl, t, pairs=False, conditioning=False, threads=th))
-            t_pairs, _ = best(lambda: evaluate_program(m, cl, t, conditioning=False, threads=th))
-            t_all, _ = best(lambda: evaluate_program(m, cl, t, threads=th))
-            t_fk, fk = best(lambda: forward_kinematics(m, P.lengths[:k], seed_R, seed_p, threads=th), reps=2)
+            t_base, _ = best(lambda: evaluate_program(m, cl, t, pairs=False, conditioning=False, threads=th, tol=DEFAULT_TOLERANCES))
+            t_pairs, _ = best(lambda: evaluate_program(m, cl, t, conditioning=False, threads=th, tol=DEFAULT_TOLERANCES))
+            t_all, _ = best(lambda: evaluate_program(m, cl, t, threads=th, tol=DEFAULT_TOLERANCES))
+            t_fk, fk = best(lambda: forward_kinematics(m, P.lengths[:k], seed_R, seed_p, threads=th, tol=DEFAULT_TOLERANCES), reps=2)
             print(
                 f"{n:>9} {th:>7} {n / t_ik:>10.3g} {n / t_base:>17.3g} {n / t_pairs:>10.3g} "
                 f"{n / t_all:>10.3g} {k / t_fk:>10.3g}   FK converged {fk.converged.mean():.3f}, "

@@ -20,6 +20,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 from psk_verify.kinematics.hexapod import build_machine, joints_on_circle
+from psk_verify.tolerances import DEFAULT_TOLERANCES
 
 BASE_ANGLES = [-15, 15, 105, 135, 225, 255]
 PLATFORM_ANGLES = [315, 45, 75, 165, 195, 285]
@@ -35,6 +36,7 @@ def paper_machine(**kw):
         leg_diameter=30.0,
         base_cone=math.radians(45),
         platform_cone=math.radians(45),
+        tol=DEFAULT_TOLERANCES,
     )
     args.update(kw)
     return build_machine(**args)

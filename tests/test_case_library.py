@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 
 from psk_verify.pytest_plugin import CaseMismatch, StageMissing, check_case, find_cases, machine_variants, read_case_file
+from psk_verify.tolerances import DEFAULT_TOLERANCES
 
 CASES = Path(__file__).resolve().parents[1] / "cases"
 VARIANTS = CASES / "variants"
@@ -82,8 +83,8 @@ def test_hand_values_model_agrees_with_the_core():
     cl, t = hv.tool(S[::40], nrm[::40], ax, +1)
     d, ang_b, ang_p, _ = hv.ik(m, cl, t)
     core = load_case(VARIANTS / "paper-reconstruction.toml").machine
-    poses = inverse_kinematics(core, cl, t)
-    lc = evaluate_legs(core, poses.platform2machine, poses.legs)
+    poses = inverse_kinematics(core, cl, t, tol=DEFAULT_TOLERANCES)
+    lc = evaluate_legs(core, poses.platform2machine, poses.legs, tol=DEFAULT_TOLERANCES)
     assert np.allclose(poses.lengths, d, atol=1e-9, rtol=0)
     assert np.allclose(np.degrees(lc.base_angle), ang_b, atol=1e-6)
     assert np.allclose(np.degrees(lc.platform_angle), ang_p, atol=1e-6)

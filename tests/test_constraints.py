@@ -12,13 +12,14 @@ from psk_verify.geometry.segments import segment_distance
 from psk_verify.kinematics.hexapod import inverse_kinematics
 
 from .conftest import paper_machine, random_axes, tilted
+from psk_verify.tolerances import DEFAULT_TOLERANCES
 
 E_Z = np.array([0.0, 0.0, 1.0])
 
 
 def _at(machine, cl, t):
-    ik = inverse_kinematics(machine, np.atleast_2d(cl), np.atleast_2d(t))
-    return ik, evaluate_legs(machine, ik.platform2machine, ik.legs)
+    ik = inverse_kinematics(machine, np.atleast_2d(cl), np.atleast_2d(t), tol=DEFAULT_TOLERANCES)
+    return ik, evaluate_legs(machine, ik.platform2machine, ik.legs, tol=DEFAULT_TOLERANCES)
 
 
 def test_eq34_is_zero_for_mirror_pairs_at_zero_pose(machine):
@@ -55,7 +56,7 @@ def test_eq34_never_exceeds_segment_distance(machine, rng):
 def test_eq34_parallel_legs_no_division_by_zero(machine):
     s = np.zeros((1, 6, 3))
     s[..., 2] = -1.0  # every leg vertical: parallel
-    h = eq34(machine, s)
+    h = eq34(machine, s, tol=DEFAULT_TOLERANCES)
     assert np.isfinite(h).all()
     B = machine.base_joints
     for col, (j, k) in enumerate(EQ34_PAIRS):
@@ -70,7 +71,7 @@ def test_pair_distances_match_plain_segment_distance(machine, rng):
     full = np.stack([segment_distance(B[j], A[:, j], B[k], A[:, k]) for j, k in LEG_PAIRS], axis=1)
     assert np.abs(c.segment_distance - full).max() < 1e-9
     s = ik.legs / np.linalg.norm(ik.legs, axis=-1, keepdims=True)
-    assert np.abs(c.eq34_signed - eq34(machine, s)).max() < 1e-9
+    assert np.abs(c.eq34_signed - eq34(machine, s, tol=DEFAULT_TOLERANCES)).max() < 1e-9
 
 
 def test_segment_distance_against_numerical_minimum(rng):

@@ -79,14 +79,14 @@ def test_previous_pose_seeding_finds_other_assemblies_commanded_seeding_never_do
     rng = np.random.default_rng(1)
     n = 2000
     cl1 = m.cl0 + rng.uniform([-80, -80, -150], [80, 80, 80], (n, 3))
-    k1 = evaluate_program(m, cl1, _axes(rng, n, 35.0))
+    k1 = evaluate_program(m, cl1, _axes(rng, n, 35.0), tol=DEFAULT_TOLERANCES)
     feasible = k1.poses.reachable & k1.legs.hexapod_ok()
     cl0 = m.cl0 + rng.uniform(-400, 400, (n, 3))
-    k0 = evaluate_program(m, cl0, _axes(rng, n, 90.0))
+    k0 = evaluate_program(m, cl0, _axes(rng, n, 90.0), tol=DEFAULT_TOLERANCES)
     L = np.round(k1.poses.lengths, LENGTH_DECIMALS)
     R1, p1 = k1.poses.platform2machine, k1.poses.platform_origin
 
-    old = forward_kinematics(m, L, k0.poses.platform2machine, k0.poses.platform_origin)
+    old = forward_kinematics(m, L, k0.poses.platform2machine, k0.poses.platform_origin, tol=DEFAULT_TOLERANCES)
     old_d = _pose_distance(m, np.nan_to_num(old.platform2machine), np.nan_to_num(old.platform_origin), R1, p1)
     alternate = feasible & old.converged & (old_d > 1.0)
     assert alternate.sum() >= 5, alternate.sum()
@@ -95,7 +95,7 @@ def test_previous_pose_seeding_finds_other_assemblies_commanded_seeding_never_do
     assert np.abs(_legs(m, old.platform2machine[i], old.platform_origin[i]) - L[i]).max() < 1e-9
     assert old_d[i].max() > 100.0  # tens to hundreds of mm: the scene would judge another machine state
 
-    new = commanded_assembly(m, np.where(feasible[:, None], L, np.nan), R1, p1)
+    new = commanded_assembly(m, np.where(feasible[:, None], L, np.nan), R1, p1, tol=DEFAULT_TOLERANCES)
     assert new.fk.converged[feasible].all()
     assert not new.branch.any()
     d_new = _pose_distance(m, new.fk.platform2machine[feasible], new.fk.platform_origin[feasible], R1[feasible], p1[feasible])
@@ -129,7 +129,7 @@ def test_far_infeasible_step_then_feasible_steps_judged_at_the_commanded_pose():
     R, p = res.poses.platform2machine, res.poses.platform_origin
     L = res.program_lengths
     # what the old code did: step 1 seeded from step 0's pose
-    old = forward_kinematics(m, L[1:2], R[0:1], p[0:1])
+    old = forward_kinematics(m, L[1:2], R[0:1], p[0:1], tol=DEFAULT_TOLERANCES)
     assert old.converged[0]
     assert np.abs(_legs(m, old.platform2machine, old.platform_origin) - L[1]).max() < 1e-9  # same lengths
     old_d = _pose_distance(m, old.platform2machine[0], old.platform_origin[0], R[1], p[1])
@@ -167,10 +167,10 @@ def test_near_singular_pose_lengths_rounded_to_program_precision_raise_fk_branch
     t = np.array([[math.sin(0.2), 0.0, math.cos(0.2)]])
     for eps, expect_branch in ((1e-5, True), (10.0, False)):
         m = _near_radial_machine(eps)
-        ik = inverse_kinematics(m, m.cl0[None] + [10.0, 5.0, -20.0], t)
+        ik = inverse_kinematics(m, m.cl0[None] + [10.0, 5.0, -20.0], t, tol=DEFAULT_TOLERANCES)
         L = np.round(ik.lengths, LENGTH_DECIMALS)
         assert np.abs(ik.lengths - L).max() <= 0.5 * 10.0**-LENGTH_DECIMALS
-        chk = commanded_assembly(m, L, ik.platform2machine, ik.platform_origin)
+        chk = commanded_assembly(m, L, ik.platform2machine, ik.platform_origin, tol=DEFAULT_TOLERANCES)
         Rl, pl, r = _lsq_fk(m, L[0], ik.platform2machine[0], ik.platform_origin[0])
         d_lsq = _pose_distance(m, Rl, pl, ik.platform2machine[0], ik.platform_origin[0])
         assert r < 1e-9
@@ -190,13 +190,13 @@ def test_lengths_that_are_not_the_commanded_poses_raise_fk_branch():
     m = paper_machine()
     rng = np.random.default_rng(5)
     n = 40
-    ik = inverse_kinematics(m, m.cl0 + rng.uniform(-30, 30, (n, 3)), _axes(rng, n, 20.0))
+    ik = inverse_kinematics(m, m.cl0 + rng.uniform(-30, 30, (n, 3)), _axes(rng, n, 20.0), tol=DEFAULT_TOLERANCES)
     L = np.round(ik.lengths, LENGTH_DECIMALS)
     L_bad = L.copy()
     L_bad[np.arange(n), rng.integers(0, 6, n)] += 0.01
     L_bad[::2] = np.roll(L, 1, axis=0)[::2]  # every other row: another step's lengths
-    ok = commanded_assembly(m, L, ik.platform2machine, ik.platform_origin)
-    bad = commanded_assembly(m, L_bad, ik.platform2machine, ik.platform_origin)
+    ok = commanded_assembly(m, L, ik.platform2machine, ik.platform_origin, tol=DEFAULT_TOLERANCES)
+    bad = commanded_assembly(m, L_bad, ik.platform2machine, ik.platform_origin, tol=DEFAULT_TOLERANCES)
     assert not ok.branch.any() and np.nanmax(ok.pose_error_mm) < 1e-7
     assert bad.branch.all()
     for i in range(0, n, 7):

@@ -19,6 +19,7 @@ from psk_verify.kinematics.program import evaluate_program
 from psk_verify.kinematics.constraints import LEG_PAIRS
 
 from .conftest import BASE_ANGLES, PLATFORM_ANGLES, paper_machine, random_axes
+from psk_verify.tolerances import DEFAULT_TOLERANCES
 
 MACHINES = {
     "paper": {},
@@ -41,8 +42,8 @@ def _program(machine, rng, n=3000):
 def test_fused_equals_the_reference_chain(name, rng):
     m = paper_machine(**MACHINES[name])
     cl, t = _program(m, rng)
-    k = evaluate_program(m, cl, t, block=256)  # several blocks, both threads
-    ref = inverse_kinematics(m, cl, t)
+    k = evaluate_program(m, cl, t, block=256, tol=DEFAULT_TOLERANCES)  # several blocks, both threads
+    ref = inverse_kinematics(m, cl, t, tol=DEFAULT_TOLERANCES)
     reach = ref.reachable
     assert k.poses.reachable.tolist() == reach.tolist() and not reach[7]
     for f in ("platform2machine", "platform_origin", "platform_joints", "legs", "lengths"):
@@ -52,7 +53,7 @@ def test_fused_equals_the_reference_chain(name, rng):
     # unreachable rows are evaluated at the zero pose, as verify() always did
     R_safe = np.where(reach[:, None, None], ref.platform2machine, np.eye(3))
     legs_safe = np.where(reach[:, None, None], ref.legs, m.platform_origin0 + m.platform_joints - m.base_joints)
-    lc = evaluate_legs(m, R_safe, legs_safe)
+    lc = evaluate_legs(m, R_safe, legs_safe, tol=DEFAULT_TOLERANCES)
     for f in ("lengths", "stroke_margin", "base_angle", "platform_angle", "base_cone_margin",
               "platform_cone_margin", "segment_distance", "capsule_clearance", "eq34_signed"):
         assert np.abs(getattr(k.legs, f) - getattr(lc, f)).max() < 1e-9, f
@@ -69,14 +70,14 @@ def test_fused_legs_satisfy_an_independent_forward_kinematics(rng):
     distances agree with the plain segment distance."""
     m = paper_machine()
     cl, t = _program(m, rng, 400)
-    k = evaluate_program(m, cl, t)
+    k = evaluate_program(m, cl, t, tol=DEFAULT_TOLERANCES)
     ok = k.poses.reachable
     axis = np.array([1.0, 1.0, 0.0]) / math.sqrt(2.0)
     from psk_verify.geometry.rotations import rodrigues
 
     seed_R = rodrigues(axis, math.radians(5.0)) @ k.poses.platform2machine[ok]
     seed_p = k.poses.platform_origin[ok] + np.array([6.0, -6.0, 6.0])
-    fk = forward_kinematics(m, k.poses.lengths[ok], seed_R, seed_p)
+    fk = forward_kinematics(m, k.poses.lengths[ok], seed_R, seed_p, tol=DEFAULT_TOLERANCES)
     assert fk.converged.all()
     assert np.abs(fk.platform_origin - k.poses.platform_origin[ok]).max() < 1e-9
     assert np.abs(fk.platform2machine - k.poses.platform2machine[ok]).max() < 1e-9
@@ -90,8 +91,8 @@ def test_fused_legs_satisfy_an_independent_forward_kinematics(rng):
 def test_blocking_and_threads_change_no_bit(rng):
     m = paper_machine(twist=math.radians(-8.0))
     cl, t = _program(m, rng, 5000)
-    a = evaluate_program(m, cl, t, threads=1, block=5000)
-    b = evaluate_program(m, cl, t, threads=2, block=333)
+    a = evaluate_program(m, cl, t, threads=1, block=5000, tol=DEFAULT_TOLERANCES)
+    b = evaluate_program(m, cl, t, threads=2, block=333, tol=DEFAULT_TOLERANCES)
     for part in ("poses", "legs"):
         x, y = getattr(a, part), getattr(b, part)
         for f in x.__dataclass_fields__:
@@ -103,7 +104,7 @@ def test_stages_not_asked_for_are_nan_not_zero(rng):
     """A quantity not computed must never read as a pass (margin > 0 fails on NaN)."""
     m = paper_machine()
     cl, t = _program(m, rng, 50)
-    k = evaluate_program(m, cl, t, pairs=False, conditioning=False)
+    k = evaluate_program(m, cl, t, pairs=False, conditioning=False, tol=DEFAULT_TOLERANCES)
     assert np.isnan(k.legs.capsule_clearance).all() and np.isnan(k.rcond).all()
     assert not (k.legs.capsule_clearance > 0).any() and not (k.rcond >= 0).any()
     assert np.isfinite(k.legs.stroke_margin).all()
@@ -111,10 +112,10 @@ def test_stages_not_asked_for_are_nan_not_zero(rng):
 
 def test_zero_steps_and_mismatched_rows():
     m = paper_machine()
-    k = evaluate_program(m, np.zeros((0, 3)), np.zeros((0, 3)))
+    k = evaluate_program(m, np.zeros((0, 3)), np.zeros((0, 3)), tol=DEFAULT_TOLERANCES)
     assert k.poses.legs.shape == (0, 6, 3) and k.legs.segment_distance.shape == (0, 15) and k.rcond.shape == (0,)
     with pytest.raises(ValueError, match="cl has 2 rows, axis 1"):
-        evaluate_program(m, np.zeros((2, 3)), np.array([[0.0, 0.0, 1.0]]))
+        evaluate_program(m, np.zeros((2, 3)), np.array([[0.0, 0.0, 1.0]]), tol=DEFAULT_TOLERANCES)
 
 
 @pytest.mark.parametrize("delta, reachable", [(1.36353847e-04, False), (3e-3, True)])
@@ -127,10 +128,10 @@ def test_axes_next_to_antipodal(delta, reachable):
     t = np.array([[delta, 0.0, -1.0]])
     t /= np.linalg.norm(t, axis=1)[:, None]
     cl = m.cl0[None] + np.array([[0.0, -10.0, 0.0]])
-    k = evaluate_program(m, cl, t)
-    ref = inverse_kinematics(m, cl, t)
+    k = evaluate_program(m, cl, t, tol=DEFAULT_TOLERANCES)
+    ref = inverse_kinematics(m, cl, t, tol=DEFAULT_TOLERANCES)
     assert k.poses.reachable[0] == reachable == ref.reachable[0]
     if reachable:
-        M, _ = platform_rotation(t)
+        M, _ = platform_rotation(t, tol=DEFAULT_TOLERANCES)
         assert np.abs(M[0, :, 2] - t[0]).max() <= 1e-9
         assert np.allclose(k.poses.lengths, ref.lengths, rtol=0, atol=1e-9)

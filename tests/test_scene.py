@@ -23,6 +23,7 @@ from psk_verify.scene.world import Scene
 from psk_verify.scene.check import check_scene, eq34_disagreement
 from psk_verify.scene.export import export_scene, write_scene
 from psk_verify.geometry.surface import Ellipsoid
+from psk_verify.tolerances import DEFAULT_TOLERANCES
 
 ELL = 150.0
 Z_B = 1100.0
@@ -447,7 +448,7 @@ def test_displacement_bound_covers_the_sampled_motion(model):
     L = np.linalg.norm(A - m.base_joints, axis=-1)
 
     def legs_to_poses(Lk, seed):
-        sol = forward_kinematics(cm, Lk, st.platform2machine[seed], st.platform_origin[seed])
+        sol = forward_kinematics(cm, Lk, st.platform2machine[seed], st.platform_origin[seed], tol=DEFAULT_TOLERANCES)
         assert np.all(sol.converged)
         return sol.platform2machine, sol.platform_origin
 

@@ -187,7 +187,7 @@ def test_long_move_under_legs_interpolation_terminates_and_agrees_with_dense_sam
     L = np.linalg.norm(st0.platform_joints(m.platform_joints) - m.base_joints, axis=-1)
 
     def legs_to_poses(Lk, seed):
-        sol = forward_kinematics(cm, Lk, st0.platform2machine[seed], st0.platform_origin[seed])
+        sol = forward_kinematics(cm, Lk, st0.platform2machine[seed], st0.platform_origin[seed], tol=DEFAULT_TOLERANCES)
         assert np.all(sol.converged)
         return sol.platform2machine, sol.platform_origin
 

@@ -8,6 +8,7 @@ from psk_verify.kinematics.hexapod import platform_rotation
 from psk_verify.kinematics.table import Table, feasible_offsets, nearest_feasible_offset, plan_offsets
 
 from .conftest import tilted
+from psk_verify.tolerances import DEFAULT_TOLERANCES
 
 TRAVEL = np.array([[-300.0, 300.0], [-300.0, 300.0], [-200.0, 200.0]])
 
@@ -27,7 +28,7 @@ def _brute_nearest(machine, table, R, cl, off_c):
     ok = np.zeros(len(g), bool)
     for s in range(0, len(g), 20000):
         part = g[s : s + 20000]
-        ok[s : s + 20000] = feasible_offsets(machine, table, np.broadcast_to(R[..., 2], (len(part), 3)), cl + part, part)
+        ok[s : s + 20000] = feasible_offsets(machine, table, np.broadcast_to(R[..., 2], (len(part), 3)), cl + part, part, tol=DEFAULT_TOLERANCES)
     if not ok.any():
         return None
     d = np.linalg.norm(g[ok] - off_c, axis=1)
@@ -37,14 +38,14 @@ def _brute_nearest(machine, table, R, cl, off_c):
 @pytest.mark.parametrize("deg,az", [(38, 0), (45, 200), (52, 90)])
 def test_nearest_search_matches_brute_force(machine, deg, az):
     table = Table(TRAVEL, np.array([6.0, 6.0, 5.0]))
-    R, _ = platform_rotation(tilted(deg, az)[None])
+    R, _ = platform_rotation(tilted(deg, az)[None], tol=DEFAULT_TOLERANCES)
     off_c = np.array([3.0, -6.0, 5.0])
     got, cells, trunc = nearest_feasible_offset(machine, table, R[0], machine.cl0, off_c)
     want = _brute_nearest(machine, table, R[0], machine.cl0, off_c)
     assert not trunc
     assert got is not None and want is not None
     assert np.linalg.norm(got - off_c) == pytest.approx(want, abs=1e-9)
-    assert feasible_offsets(machine, table, R[:, :, 2], machine.cl0 + got[None], got[None])[0]
+    assert feasible_offsets(machine, table, R[:, :, 2], machine.cl0 + got[None], got[None], tol=DEFAULT_TOLERANCES)[0]
 
 
 @pytest.mark.parametrize("deg,az", [(38, 0), (45, 200)])
@@ -52,7 +53,7 @@ def test_nearest_search_result_does_not_depend_on_the_batching(machine, deg, az)
     """Boxes are examined in batches (small first, growing): any batching is the same
     exact search, so offset and tie-break agree; only the boxes examined differ."""
     table = Table(TRAVEL, np.array([6.0, 6.0, 5.0]))
-    R, _ = platform_rotation(tilted(deg, az)[None])
+    R, _ = platform_rotation(tilted(deg, az)[None], tol=DEFAULT_TOLERANCES)
     off_c = np.array([3.0, -6.0, 5.0])
     runs = [nearest_feasible_offset(machine, table, R[0], machine.cl0, off_c, batch=b, max_batch=m)
             for b, m in ((1, 1), (8, 512), (512, 512), (3, 40))]
@@ -63,7 +64,7 @@ def test_nearest_search_result_does_not_depend_on_the_batching(machine, deg, az)
 
 def test_orientation_infeasible_everywhere(machine):
     table = Table(TRAVEL, np.array([1.0, 1.0, 1.0]))
-    R, _ = platform_rotation(tilted(70, 30)[None])
+    R, _ = platform_rotation(tilted(70, 30)[None], tol=DEFAULT_TOLERANCES)
     got, cells, trunc = nearest_feasible_offset(machine, table, R[0], machine.cl0, np.zeros(3))
     assert got is None and not trunc
     # independent evidence on a coarse lattice over the whole travel
@@ -74,12 +75,12 @@ def test_orientation_infeasible_everywhere(machine):
 def test_tilt_38_fails_at_cl0_but_table_makes_it_feasible(machine):
     table = Table(TRAVEL, np.array([1.0, 1.0, 1.0]))
     t = tilted(38, 0)
-    plan = plan_offsets(machine, table, machine.cl0[None], t[None])
+    plan = plan_offsets(machine, table, machine.cl0[None], t[None], tol=DEFAULT_TOLERANCES)
     assert plan.case[0] == 2 and not plan.orientation[0]
     off = plan.offsets[0]
     assert 30 <= np.linalg.norm(off) <= 300  # SPEC sec. 4
-    R, _ = platform_rotation(t[None])
-    assert feasible_offsets(machine, table, R[:, :, 2], machine.cl0 + off[None], off[None])[0]
+    R, _ = platform_rotation(t[None], tol=DEFAULT_TOLERANCES)
+    assert feasible_offsets(machine, table, R[:, :, 2], machine.cl0 + off[None], off[None], tol=DEFAULT_TOLERANCES)[0]
 
 
 def test_offsets_persist_and_move_only_when_needed(machine):
@@ -87,7 +88,7 @@ def test_offsets_persist_and_move_only_when_needed(machine):
     tilts = [0, 10, 20, 38, 39, 30, 10, 70, 5]
     axes = np.array([tilted(d, 0) for d in tilts])
     cl = np.repeat(machine.cl0[None], len(tilts), axis=0)
-    plan = plan_offsets(machine, table, cl, axes)
+    plan = plan_offsets(machine, table, cl, axes, tol=DEFAULT_TOLERANCES)
     assert list(plan.case[:3]) == [1, 1, 1] and np.all(plan.offsets[:3] == 0)
     assert plan.case[3] == 2  # 38 deg: the table moves
     moved = plan.offsets[3]
@@ -102,14 +103,14 @@ def test_paper_walk_moves_toward_cl0(machine):
     # = 206 mm < 250 (stroke); the walk lowers the table until the legs reach 250 mm:
     # 577.861 - 450 - dz >= sqrt(250^2 - 161.484^2) = 190.84  ->  dz <= -63.0 (hand)
     cl = machine.cl0 + np.array([[0.0, 0.0, 450.0]])
-    plan = plan_offsets(machine, table, cl, np.array([[0.0, 0.0, 1.0]]))
+    plan = plan_offsets(machine, table, cl, np.array([[0.0, 0.0, 1.0]]), tol=DEFAULT_TOLERANCES)
     assert plan.case[0] == 2
     assert plan.offsets[0] == pytest.approx([0.0, 0.0, -63.0])
     R = np.eye(3)[None]
-    assert feasible_offsets(machine, table, R[:, :, 2], cl + plan.offsets, plan.offsets)[0]
+    assert feasible_offsets(machine, table, R[:, :, 2], cl + plan.offsets, plan.offsets, tol=DEFAULT_TOLERANCES)[0]
     # the walk stops at the first feasible offset: one step less is infeasible
     prev = plan.offsets + [0.0, 0, 1.0]
-    assert not feasible_offsets(machine, table, R[:, :, 2], cl + prev, prev)[0]
+    assert not feasible_offsets(machine, table, R[:, :, 2], cl + prev, prev, tol=DEFAULT_TOLERANCES)[0]
 
 
 def test_feasible_offsets_equals_the_plain_constraints(machine, rng):
@@ -124,8 +125,8 @@ def test_feasible_offsets_equals_the_plain_constraints(machine, rng):
     t = random_axes(rng, n, 60.0)
     off = rng.uniform(-320.0, 320.0, (n, 3))
     cl = machine.cl0 + rng.uniform(-200.0, 200.0, (n, 3)) + off
-    ik = inverse_kinematics(machine, cl, t)
-    plain = evaluate_legs(machine, ik.platform2machine, ik.legs).hexapod_ok() & (travel_margin(off, table.travel) > 0).all(axis=1)
-    got = feasible_offsets(machine, table, t, cl, off)
+    ik = inverse_kinematics(machine, cl, t, tol=DEFAULT_TOLERANCES)
+    plain = evaluate_legs(machine, ik.platform2machine, ik.legs, tol=DEFAULT_TOLERANCES).hexapod_ok() & (travel_margin(off, table.travel) > 0).all(axis=1)
+    got = feasible_offsets(machine, table, t, cl, off, tol=DEFAULT_TOLERANCES)
     assert 0.05 < plain.mean() < 0.95  # both outcomes occur
     assert np.array_equal(got, plain)

@@ -131,13 +131,13 @@ def test_kinematics_of_unnormalised_axes_equal_the_exact_ones(twist_deg, dev):
     t = _random_axes(rng, 300)
     cl = m.cl0 + rng.uniform(-40, 40, (300, 3))
     raw = t * (1 + dev)
-    R, reach = platform_rotation(raw, m.twist)
+    R, reach = platform_rotation(raw, m.twist, tol=DEFAULT_TOLERANCES)
     assert reach.all()
     assert np.abs(np.swapaxes(R, 1, 2) @ R - np.eye(3)).max() < 1e-14  # a rotation
     assert np.abs(R[:, :, 2] - t).max() < 1e-15
     ref = _independent_lengths(m, cl, t, m.twist)
-    ik = inverse_kinematics(m, cl, raw)
-    kin = evaluate_program(m, cl, raw)
+    ik = inverse_kinematics(m, cl, raw, tol=DEFAULT_TOLERANCES)
+    kin = evaluate_program(m, cl, raw, tol=DEFAULT_TOLERANCES)
     assert np.abs(ik.lengths - ref).max() < 1e-9
     assert np.abs(kin.poses.lengths - ref).max() < 1e-9
 
@@ -146,9 +146,9 @@ def test_kinematics_refuse_axes_beyond_tolerance():
     m = paper_machine()
     bad = np.array([[0.0, 0.0, 1.0 + 2e-6]])
     with pytest.raises(ValueError):
-        evaluate_program(m, m.cl0[None], bad)
+        evaluate_program(m, m.cl0[None], bad, tol=DEFAULT_TOLERANCES)
     with pytest.raises(ValueError):
-        platform_rotation(bad)
+        platform_rotation(bad, tol=DEFAULT_TOLERANCES)
 
 
 # ------------------------------------------------------------------ the CLI

@@ -18,7 +18,7 @@ from .casefile import CaseDocument, Section
 from ..errors import InputError
 from ..kinematics.hexapod import Machine, MachineError, build_machine, joints_on_circle
 from ..kinematics.table import MAX_LATTICE_STEPS, Table
-from ..tolerances import MAX_ZMAP_NODES, Tolerances, tolerances_from_case
+from ..tolerances import DEFAULT_TOLERANCES, MAX_ZMAP_NODES, Tolerances, tolerances_from_case
 from ..geometry.tool import Tool, tool_from_case
 
 __all__ = ["Case", "StockSpec", "load_case", "INTERPOLATIONS", "PLANNERS"]
@@ -102,7 +102,7 @@ def load_case(path: str | Path) -> Case:
     pm = hs.array("platform_mount_axes", (6, 3), None)
     twist = hs.number("twist_deg", 0.0, minimum=-180.0, maximum=180.0, unit="deg")
     try:
-        machine = build_machine(base, plat, origin, ell, (stroke[0], stroke[1]), leg_d, math.radians(bc), math.radians(pc), bm, pm, math.radians(twist))
+        machine = build_machine(base, plat, origin, ell, (stroke[0], stroke[1]), leg_d, math.radians(bc), math.radians(pc), bm, pm, math.radians(twist), tol=DEFAULT_TOLERANCES)
     except MachineError as exc:
         raise InputError(doc.file, exc.key, exc.message) from None
     interpolation = ms.string("interpolation", "pose", choices=INTERPOLATIONS)

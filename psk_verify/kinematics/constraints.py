@@ -23,30 +23,33 @@ scene refines it with the legs' real shape.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from itertools import combinations
+from typing import NamedTuple
 
 import numpy as np
 
 from ..geometry.segments import segment_distance, segment_distance_components
 from .hexapod import Machine
-from ..tolerances import DEFAULT_TOLERANCES, Tolerances
+from ..tolerances import Tolerances
+from ..vocabulary import EQ34_J, EQ34_K, EQ34_PAIRS, LEG_PAIRS, LEG_PAIR_J as _PJ, LEG_PAIR_K as _PK
 
 __all__ = [
     "LEG_PAIRS",
     "EQ34_PAIRS",
     "LegConstraints",
+    "LegMargins",
     "evaluate_legs",
+    "leg_margins",
     "eq34",
+    "eq34_components",
     "cone_angles",
+    "cone_angle_components",
     "travel_margin",
     "leg_pair_distances",
+    "leg_pair_distances_components",
     "closest_pair",
 ]
 
-LEG_PAIRS: tuple[tuple[int, int], ...] = tuple(combinations(range(6), 2))  # 15 pairs, 0-based
-EQ34_PAIRS: tuple[tuple[int, int], ...] = ((0, 1), (2, 3), (4, 5))
-_PJ = np.array([p[0] for p in LEG_PAIRS])
-_PK = np.array([p[1] for p in LEG_PAIRS])
+# LEG_PAIRS, EQ34_PAIRS: re-exported from psk_verify.vocabulary (their one definition)
 
 
 @dataclass(frozen=True)
@@ -94,81 +97,146 @@ class LegConstraints:
         )
 
 
-def cone_angles(s: np.ndarray, axes: np.ndarray) -> np.ndarray:
-    """Angle (rad) between unit leg directions s (..., 6, 3) and unit axes (..., 6, 3).
+def cone_angle_components(sx, sy, sz, cx, cy, cz):
+    """Angle (rad) between unit vectors given by components (broadcasting arrays).
 
     ``atan2(|s x c|, s . c)``: the same angle as eq 28's arccos, accurate near 0.
+    The one formula of every cone angle in the package (eqs 25-32).
     """
-    c = np.cross(s, axes)
-    return np.arctan2(np.sqrt(np.einsum("...i,...i->...", c, c)), np.einsum("...i,...i->...", s, axes))
-
-
-def eq34(machine: Machine, s: np.ndarray, tol: Tolerances = DEFAULT_TOLERANCES) -> np.ndarray:
-    """Eq 34 as printed for EQ34_PAIRS: signed h (N, 3), mm. See the module docstring."""
-    B = machine.base_joints
-    out = np.empty(s.shape[:-2] + (len(EQ34_PAIRS),))
-    for col, (j, k) in enumerate(EQ34_PAIRS):
-        n = np.cross(s[..., j, :], s[..., k, :])
-        nn = np.linalg.norm(n, axis=-1)
-        dB = B[j] - B[k]
-        par = nn <= tol.parallel
-        with np.errstate(invalid="ignore", divide="ignore"):
-            h = (n @ dB) / np.where(par, 1.0, nn)
-        h_par = np.linalg.norm(np.cross(dB, s[..., j, :]), axis=-1)
-        out[..., col] = np.where(par, h_par, h)
-    return out
-
-
-def leg_pair_distances(B: np.ndarray, legs: np.ndarray) -> np.ndarray:
-    """Exact distances between the 15 leg-axis segments ``B_j -> B_j + legs_j``, (N, 15).
-
-    Plain (..., 3) form of Ericson's segment distance; the fused evaluation and
-    the table search use :func:`leg_pair_distances_components`, tested against this.
-    """
-    legs = np.asarray(legs, float)
-    return segment_distance(B[_PJ], B[_PJ] + legs[..., _PJ, :], B[_PK], B[_PK] + legs[..., _PK, :])
-
-
-def leg_pair_distances_components(B: np.ndarray, qx: np.ndarray, qy: np.ndarray, qz: np.ndarray) -> np.ndarray:
-    """:func:`leg_pair_distances` from the legs' components ``q = A_j - B_j`` (each (N, 6)),
-    (N, 15): the form the fused evaluation and the table search use."""
-    return segment_distance_components(
-        (B[_PJ, 0], B[_PJ, 1], B[_PJ, 2]), (qx[:, _PJ], qy[:, _PJ], qz[:, _PJ]),
-        (B[_PK, 0], B[_PK, 1], B[_PK, 2]), (qx[:, _PK], qy[:, _PK], qz[:, _PK]),
-    )
-
-
-def cone_angle_components(sx, sy, sz, cx, cy, cz):
-    """atan2(|s x c|, s . c) on component arrays."""
     x = sy * cz - sz * cy
     y = sz * cx - sx * cz
     z = sx * cy - sy * cx
     return np.arctan2(np.sqrt(x * x + y * y + z * z), sx * cx + sy * cy + sz * cz)
 
 
-def evaluate_legs(machine: Machine, R: np.ndarray, legs: np.ndarray, tol: Tolerances = DEFAULT_TOLERANCES) -> LegConstraints:
+def cone_angles(s: np.ndarray, axes: np.ndarray) -> np.ndarray:
+    """Angle (rad) between unit leg directions s (..., 6, 3) and unit axes (..., 6, 3):
+    :func:`cone_angle_components` on the plain (..., 3) form."""
+    s = np.asarray(s, float)
+    axes = np.asarray(axes, float)
+    return cone_angle_components(s[..., 0], s[..., 1], s[..., 2], axes[..., 0], axes[..., 1], axes[..., 2])
+
+
+class LegMargins(NamedTuple):
+    """What :func:`leg_margins` returns; every array (..., 6), one column per leg."""
+
+    d: np.ndarray  # leg lengths |q_j|, mm
+    s: tuple[np.ndarray, np.ndarray, np.ndarray]  # unit leg directions q_j / |q_j|, components
+    stroke: np.ndarray  # min(d - dmin, dmax - d), mm (eq 22)
+    base_angle: np.ndarray  # angle(s_j, s_cj), rad (eqs 25-28)
+    platform_angle: np.ndarray  # angle(s_j, R s_cj^DD), rad (eqs 29-32)
+    base_margin: np.ndarray  # gamma_CD - base_angle
+    platform_margin: np.ndarray  # gamma_DD - platform_angle
+
+
+def leg_margins(machine: Machine, q, platform_axes, base_axes=None, out=None) -> LegMargins:
+    """The constraint kernel: strokes (eq 22) and both joint cones (eqs 23-32) from the legs.
+
+    ``q = (qx, qy, qz)``: the legs ``A_j - B_j`` as component arrays (..., 6);
+    ``platform_axes = (cx, cy, cz)``: the platform mounting axes turned by the pose,
+    ``R s_cj^DD`` (eq 30), components broadcasting against q; ``base_axes``: the base
+    mounting axes' components (default: the machine's). ``out``: optional preallocated
+    arrays ``(d, stroke, base_angle, platform_angle, base_margin, platform_margin)``
+    written in place (the fused evaluation's output rows).
+
+    The one formula behind :func:`evaluate_legs` (reference, plain arrays),
+    :func:`psk_verify.kinematics.program.evaluate_program` (fused, blocks) and the table
+    search (one orientation, many positions; it adds its Lipschitz slack itself).
+    """
+    qx, qy, qz = q
+    if base_axes is None:
+        bm = np.asarray(machine.base_mount_axes, float)
+        base_axes = (bm[:, 0], bm[:, 1], bm[:, 2])
+    o_d, o_st, o_ba, o_pa, o_bm, o_pm = (None,) * 6 if out is None else out
+    d = np.sqrt(qx * qx + qy * qy + qz * qz, out=o_d)
+    dmin, dmax = machine.stroke
+    stroke = np.minimum(d - dmin, dmax - d, out=o_st)
+    inv = 1.0 / d
+    sx, sy, sz = qx * inv, qy * inv, qz * inv
+    ba = cone_angle_components(sx, sy, sz, *base_axes)
+    pa = cone_angle_components(sx, sy, sz, *platform_axes)
+    if o_ba is not None:
+        o_ba[...] = ba
+        o_pa[...] = pa
+        ba, pa = o_ba, o_pa
+    bmar = np.subtract(machine.base_cone, ba, out=o_bm)
+    pmar = np.subtract(machine.platform_cone, pa, out=o_pm)
+    return LegMargins(d, (sx, sy, sz), stroke, ba, pa, bmar, pmar)
+
+
+def eq34_components(machine: Machine, sx, sy, sz, tol: Tolerances) -> np.ndarray:
+    """Eq 34 as printed for :data:`EQ34_PAIRS` from unit leg directions' components
+    (..., 6): signed h (..., 3), mm. See the module docstring (parallel legs:
+    ``|s_j x s_k| <= tol.parallel``, h is the parallel lines' distance)."""
+    j, k = EQ34_J, EQ34_K
+    B = np.asarray(machine.base_joints, float)
+    dB = B[j] - B[k]  # (3, 3): B_j - B_k per pair
+    ajx, ajy, ajz = sx[..., j], sy[..., j], sz[..., j]
+    nx = ajy * sz[..., k] - ajz * sy[..., k]
+    ny = ajz * sx[..., k] - ajx * sz[..., k]
+    nz = ajx * sy[..., k] - ajy * sx[..., k]
+    nn = np.sqrt(nx * nx + ny * ny + nz * nz)
+    par = nn <= tol.parallel
+    with np.errstate(invalid="ignore", divide="ignore"):
+        h = (nx * dB[:, 0] + ny * dB[:, 1] + nz * dB[:, 2]) / np.where(par, 1.0, nn)
+    if np.any(par):
+        vx = dB[:, 1] * ajz - dB[:, 2] * ajy
+        vy = dB[:, 2] * ajx - dB[:, 0] * ajz
+        vz = dB[:, 0] * ajy - dB[:, 1] * ajx
+        h = np.where(par, np.sqrt(vx * vx + vy * vy + vz * vz), h)
+    return h
+
+
+def eq34(machine: Machine, s: np.ndarray, tol: Tolerances) -> np.ndarray:
+    """Eq 34 as printed for EQ34_PAIRS: signed h (N, 3), mm, from unit leg directions
+    s (N, 6, 3): :func:`eq34_components` on the plain form. See the module docstring."""
+    s = np.asarray(s, float)
+    return eq34_components(machine, s[..., 0], s[..., 1], s[..., 2], tol)
+
+
+def leg_pair_distances(B: np.ndarray, legs: np.ndarray) -> np.ndarray:
+    """Exact distances between the 15 leg-axis segments ``B_j -> B_j + legs_j``, (N, 15).
+
+    Plain (..., 3) form of Ericson's segment distance; the constraint kernel's callers
+    use :func:`leg_pair_distances_components`, tested against this and against an
+    independent Ericson in the tests.
+    """
+    legs = np.asarray(legs, float)
+    return segment_distance(B[_PJ], B[_PJ] + legs[..., _PJ, :], B[_PK], B[_PK] + legs[..., _PK, :])
+
+
+def leg_pair_distances_components(B: np.ndarray, qx: np.ndarray, qy: np.ndarray, qz: np.ndarray) -> np.ndarray:
+    """:func:`leg_pair_distances` from the legs' components ``q = A_j - B_j`` (each (..., 6)),
+    (..., 15) in :data:`LEG_PAIRS` order: the leg-pair part of the constraint kernel."""
+    return segment_distance_components(
+        (B[_PJ, 0], B[_PJ, 1], B[_PJ, 2]), (qx[..., _PJ], qy[..., _PJ], qz[..., _PJ]),
+        (B[_PK, 0], B[_PK, 1], B[_PK, 2]), (qx[..., _PK], qy[..., _PK], qz[..., _PK]),
+    )
+
+
+def evaluate_legs(machine: Machine, R: np.ndarray, legs: np.ndarray, tol: Tolerances) -> LegConstraints:
     """All hexapod constraints at N poses (R (N,3,3), legs ``A_j - B_j`` (N,6,3)).
 
-    The plain reference form, built from :func:`cone_angles`, :func:`eq34` and
-    :func:`leg_pair_distances`. The pipeline uses the fused form
-    :func:`psk_verify.kinematics.program.evaluate_program`, tested equal to this one.
+    The plain reference form: splits its arrays into components and calls the
+    constraint kernel (:func:`leg_margins`, :func:`eq34_components`,
+    :func:`leg_pair_distances_components`), as the fused form
+    :func:`psk_verify.kinematics.program.evaluate_program` does (tested equal, and both
+    tested against brute-force cone angles and an independent segment distance).
     """
     legs = np.asarray(legs, float)
     R = np.asarray(R, float)
-    d = np.linalg.norm(legs, axis=-1)
-    s = legs / d[..., None]
-    dmin, dmax = machine.stroke
-    base_angle = cone_angles(s, machine.base_mount_axes)
-    plat_angle = cone_angles(s, machine.platform_mount_axes @ np.swapaxes(R, -1, -2))  # R s_cj^DD (eq 30)
-    seg = leg_pair_distances(machine.base_joints, legs)
-    h = eq34(machine, s, tol)
+    pm = machine.platform_mount_axes @ np.swapaxes(R, -1, -2)  # R s_cj^DD (eq 30), (N, 6, 3)
+    q = (legs[..., 0], legs[..., 1], legs[..., 2])
+    k = leg_margins(machine, q, (pm[..., 0], pm[..., 1], pm[..., 2]))
+    seg = leg_pair_distances_components(machine.base_joints, *q)
+    h = eq34_components(machine, *k.s, tol)
     return LegConstraints(
-        lengths=d,
-        stroke_margin=np.minimum(d - dmin, dmax - d),
-        base_angle=base_angle,
-        platform_angle=plat_angle,
-        base_cone_margin=machine.base_cone - base_angle,
-        platform_cone_margin=machine.platform_cone - plat_angle,
+        lengths=k.d,
+        stroke_margin=k.stroke,
+        base_angle=k.base_angle,
+        platform_angle=k.platform_angle,
+        base_cone_margin=k.base_margin,
+        platform_cone_margin=k.platform_margin,
         segment_distance=seg,
         capsule_clearance=seg - machine.leg_diameter,
         eq34_signed=h,

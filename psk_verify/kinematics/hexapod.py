@@ -42,7 +42,7 @@ from ..geometry.rotations import (
     rotation_angle,
     unit_axes,
 )
-from ..tolerances import DEFAULT_TOLERANCES, Tolerances
+from ..tolerances import Tolerances
 
 __all__ = [
     "MachineError",
@@ -125,7 +125,8 @@ def build_machine(
     base_mount_axes: np.ndarray | None = None,
     platform_mount_axes: np.ndarray | None = None,
     twist: float = 0.0,
-    tol: Tolerances = DEFAULT_TOLERANCES,
+    *,
+    tol: Tolerances,
 ) -> Machine:
     """Build and check a machine; raise :class:`MachineError` naming the key at fault.
 
@@ -231,7 +232,7 @@ class Poses:
     reachable: np.ndarray  # (N,) bool; False where t = -t0 (no pose: NaN rows)
 
 
-def platform_rotation(axis: np.ndarray, twist: float | np.ndarray = 0.0, tol: Tolerances = DEFAULT_TOLERANCES) -> tuple[np.ndarray, np.ndarray]:
+def platform_rotation(axis: np.ndarray, twist: float | np.ndarray = 0.0, *, tol: Tolerances) -> tuple[np.ndarray, np.ndarray]:
     """``M = R(t, twist) M_min(t)`` for unit axes (N, 3); returns (M (N,3,3), reachable (N,)).
 
     The axes are first scaled to unit length (:func:`~psk_verify.geometry.rotations.unit_axes`:
@@ -254,14 +255,14 @@ def platform_rotation(axis: np.ndarray, twist: float | np.ndarray = 0.0, tol: To
     return M, reachable
 
 
-def inverse_kinematics(machine: Machine, cl: np.ndarray, axis: np.ndarray, tol: Tolerances = DEFAULT_TOLERANCES) -> Poses:
+def inverse_kinematics(machine: Machine, cl: np.ndarray, axis: np.ndarray, tol: Tolerances) -> Poses:
     """Leg lengths for tool poses (CL in H0 (N,3), unit tool axis t (N,3)).
 
     ``A_j = CL + M (A_j^HD + ell e_z)``, ``d_j = |A_j - B_j|`` (eqs 14, 17-20 corrected).
     Axes within ``tol.unit_axis`` of unit length are normalised (:func:`platform_rotation`).
     """
     cl = np.asarray(cl, float).reshape(-1, 3)
-    R, reachable = platform_rotation(np.asarray(axis, float).reshape(-1, 3), machine.twist, tol)
+    R, reachable = platform_rotation(np.asarray(axis, float).reshape(-1, 3), machine.twist, tol=tol)
     p = cl + machine.ell * R[:, :, 2]
     A = p[:, None, :] + machine.platform_joints @ np.swapaxes(R, 1, 2)
     legs = A - machine.base_joints
@@ -333,7 +334,7 @@ def forward_kinematics(
     lengths: np.ndarray,
     seed_R: np.ndarray,
     seed_p: np.ndarray,
-    tol: Tolerances = DEFAULT_TOLERANCES,
+    tol: Tolerances,
     *,
     threads: int | None = None,
     block: int | None = None,
@@ -475,7 +476,7 @@ def commanded_assembly(
     lengths: np.ndarray,
     R_cmd: np.ndarray,
     p_cmd: np.ndarray,
-    tol: Tolerances = DEFAULT_TOLERANCES,
+    tol: Tolerances,
     *,
     threads: int | None = None,
 ) -> AssemblyCheck:
@@ -599,15 +600,16 @@ def paper_eq18_platform_joints(machine: Machine, axis: np.ndarray, M: np.ndarray
     return machine.cl0 + np.einsum("...ij,...j->...i", M, ell_dc)[..., None, :] + machine.platform_joints @ np.swapaxes(M, -1, -2)
 
 
-def paper_eq21_leg_lengths(machine: Machine, cl: np.ndarray, axis: np.ndarray) -> np.ndarray:
+def paper_eq21_leg_lengths(machine: Machine, cl: np.ndarray, axis: np.ndarray, tol: Tolerances) -> np.ndarray:
     """Eq 21 as printed: ``d = d_h + d_v``, the SUM of the leg lengths after the
     rotation at CL0 (eq 18 into eq 14) and after the translation (eq 20 into
     eq 14). Dimensionally a sum of two lengths, never the leg length (erratum (c)).
-    The rotation used is the corrected one, so that only (c) is shown.
+    The rotation used is the corrected one (:func:`platform_rotation` with ``tol``),
+    so that only (c) is shown.
     """
     cl = np.asarray(cl, float).reshape(-1, 3)
     t = np.asarray(axis, float).reshape(-1, 3)
-    R, _ = platform_rotation(t)
+    R, _ = platform_rotation(t, tol=tol)
     A_rot = machine.cl0 + machine.ell * t[:, None, :] + machine.platform_joints @ np.swapaxes(R, 1, 2)
     d_h = np.linalg.norm(A_rot - machine.base_joints, axis=-1)
     A = A_rot + (cl - machine.cl0)[:, None, :]  # eqs 19-20: a * t_i = CL_i - CL0

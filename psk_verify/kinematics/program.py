@@ -30,11 +30,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .constraints import EQ34_PAIRS, LegConstraints, cone_angle_components, leg_pair_distances_components
+from .constraints import LegConstraints, eq34_components, leg_margins, leg_pair_distances_components
 from .hexapod import Machine, Poses, jacobian_rcond
 from ..parallel import for_blocks
 from ..geometry.rotations import unit_axes
-from ..tolerances import DEFAULT_TOLERANCES, Tolerances
+from ..tolerances import Tolerances
 
 __all__ = ["BLOCK", "ProgramKinematics", "evaluate_program"]
 
@@ -42,10 +42,6 @@ BLOCK = 2048
 """Steps per block: the ~100 (n, 6) and ~50 (n, 15) float64 temporaries of a
 block stay in a core's cache (measured at 2e5 steps, one thread, steps/s of the
 whole evaluation: 512 2.45e5, 1024 2.66e5, 2048 2.74e5, 4096 2.74e5, 8192 2.42e5)."""
-
-_EJ = np.array([p[0] for p in EQ34_PAIRS])
-_EK = np.array([p[1] for p in EQ34_PAIRS])
-
 
 @dataclass(frozen=True)
 class ProgramKinematics:
@@ -65,7 +61,7 @@ def evaluate_program(
     machine: Machine,
     cl: np.ndarray,
     axis: np.ndarray,
-    tol: Tolerances = DEFAULT_TOLERANCES,
+    tol: Tolerances,
     *,
     pairs: bool = True,
     conditioning: bool = True,
@@ -134,7 +130,6 @@ class _Context:
         self.cos_tw = math.cos(m.twist)
         self.sin_tw = math.sin(m.twist)
         self.p0 = np.asarray(m.platform_origin0, float)
-        self.dB = self.Bj[_EJ] - self.Bj[_EK]
         self.inv_L = 1.0 / m.characteristic_length
 
 
@@ -215,38 +210,17 @@ def _block(c: _Context, cl: np.ndarray, t: np.ndarray, o: _Outputs, a: int, b: i
     qz = Az - c.B[2]
     Q = o.legs[a:b]
     Q[:, :, 0], Q[:, :, 1], Q[:, :, 2] = qx, qy, qz
-    d = np.sqrt(qx * qx + qy * qy + qz * qz)
-    o.lengths[a:b] = d
-    dmin, dmax = m.stroke
-    np.minimum(d - dmin, dmax - d, out=o.stroke[a:b])
-    inv = 1.0 / d
-    sx, sy, sz = qx * inv, qy * inv, qz * inv
-    # cones (eqs 25-32): base mount axes fixed, platform mount axes turned by R
-    bx, by, bz = c.bm
-    ang = o.base_angle[a:b] = cone_angle_components(sx, sy, sz, bx, by, bz)
-    np.subtract(m.base_cone, ang, out=o.base_margin[a:b])
+    # the constraint kernel (constraints.leg_margins): strokes (22), cones (25-32) with the
+    # base mount axes fixed and the platform mount axes turned by R
     px_, py_, pz_ = c.pm
     cx = col(r00) * px_ + col(r01) * py_ + col(r02) * pz_
     cy = col(r10) * px_ + col(r11) * py_ + col(r12) * pz_
     cz = col(r20) * px_ + col(r21) * py_ + col(r22) * pz_
-    ang = o.platform_angle[a:b] = cone_angle_components(sx, sy, sz, cx, cy, cz)
-    np.subtract(m.platform_cone, ang, out=o.platform_margin[a:b])
-    # eq 34 as printed (see constraints.eq34)
-    j, k = _EJ, _EK
-    nx = sy[:, j] * sz[:, k] - sz[:, j] * sy[:, k]
-    ny = sz[:, j] * sx[:, k] - sx[:, j] * sz[:, k]
-    nz = sx[:, j] * sy[:, k] - sy[:, j] * sx[:, k]
-    nn = np.sqrt(nx * nx + ny * ny + nz * nz)
-    dB = c.dB
-    par = nn <= tol.parallel
-    with np.errstate(invalid="ignore", divide="ignore"):
-        h = (nx * dB[:, 0] + ny * dB[:, 1] + nz * dB[:, 2]) / np.where(par, 1.0, nn)
-    if np.any(par):
-        vx = dB[:, 1] * sz[:, j] - dB[:, 2] * sy[:, j]
-        vy = dB[:, 2] * sx[:, j] - dB[:, 0] * sz[:, j]
-        vz = dB[:, 0] * sy[:, j] - dB[:, 1] * sx[:, j]
-        h = np.where(par, np.sqrt(vx * vx + vy * vy + vz * vz), h)
-    o.h[a:b] = h
+    rows = (o.lengths[a:b], o.stroke[a:b], o.base_angle[a:b], o.platform_angle[a:b], o.base_margin[a:b], o.platform_margin[a:b])
+    k = leg_margins(m, (qx, qy, qz), (cx, cy, cz), c.bm, out=rows)
+    sx, sy, sz = k.s
+    # eq 34 as printed (constraints.eq34_components)
+    h = o.h[a:b] = eq34_components(m, sx, sy, sz, tol)
     np.greater(h, m.leg_diameter, out=o.h_ok[a:b])
     if c.pairs:
         seg = o.seg[a:b] = leg_pair_distances_components(c.Bj, qx, qy, qz)

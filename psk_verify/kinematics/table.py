@@ -51,10 +51,10 @@ from typing import Callable
 
 import numpy as np
 
-from .constraints import cone_angle_components, cone_angles, leg_pair_distances_components, travel_margin
+from .constraints import cone_angles, leg_margins, leg_pair_distances_components, travel_margin
 from .program import evaluate_program
 from .hexapod import Machine, inverse_kinematics, platform_rotation
-from ..tolerances import DEFAULT_TOLERANCES, Tolerances
+from ..tolerances import Tolerances
 
 __all__ = ["Table", "Plan", "plan_offsets", "feasible_offsets", "nearest_feasible_offset", "cones_disjoint", "MAX_CELLS", "MAX_LATTICE_STEPS"]
 
@@ -108,14 +108,9 @@ def _margins_at(machine: Machine, R: np.ndarray, cl: np.ndarray, h: np.ndarray |
     qx = cl[:, 0:1] + off[:, 0]
     qy = cl[:, 1:2] + off[:, 1]
     qz = cl[:, 2:3] + off[:, 2]
-    d = np.sqrt(qx * qx + qy * qy + qz * qz)
-    dmin, dmax = machine.stroke
-    stroke = np.minimum(d - dmin, dmax - d)
-    sx, sy, sz = qx / d, qy / d, qz / d
-    bm = machine.base_mount_axes
-    pm = machine.platform_mount_axes @ R.T
-    cb = machine.base_cone - cone_angle_components(sx, sy, sz, bm[:, 0], bm[:, 1], bm[:, 2])
-    cp = machine.platform_cone - cone_angle_components(sx, sy, sz, pm[:, 0], pm[:, 1], pm[:, 2])
+    pm = machine.platform_mount_axes @ R.T  # R s_cj^DD (eq 30), one orientation
+    k = leg_margins(machine, (qx, qy, qz), (pm[:, 0], pm[:, 1], pm[:, 2]))  # the constraint kernel
+    d, stroke, cb, cp = k.d, k.stroke, k.base_margin, k.platform_margin
     with np.errstate(divide="ignore", invalid="ignore"):
         cone_slack = np.where(d > h, np.arcsin(np.minimum(h / d, 1.0)), np.inf)
     ub = np.minimum(np.minimum(_row_min(stroke + h), _row_min(cb + cone_slack)), _row_min(cp + cone_slack))
@@ -262,7 +257,7 @@ def _split(lo: np.ndarray, hi: np.ndarray, inc: np.ndarray) -> tuple[np.ndarray,
     return lo, hi
 
 
-def feasible_offsets(machine: Machine, table: Table, axis: np.ndarray, cl_machine: np.ndarray, offsets: np.ndarray, tol: Tolerances = DEFAULT_TOLERANCES) -> np.ndarray:
+def feasible_offsets(machine: Machine, table: Table, axis: np.ndarray, cl_machine: np.ndarray, offsets: np.ndarray, tol: Tolerances) -> np.ndarray:
     """Sigma-lambda and Sigma-chi at N poses (unit tool axes (N,3), CL in H0 incl. offsets)."""
     k = evaluate_program(machine, cl_machine, axis, tol, conditioning=False)
     return k.poses.reachable & k.legs.hexapod_ok() & (travel_margin(offsets, table.travel) > 0).all(axis=1)
@@ -273,7 +268,7 @@ def plan_offsets(
     table: Table,
     cl_at_zero: np.ndarray,
     axis: np.ndarray,
-    tol: Tolerances = DEFAULT_TOLERANCES,
+    tol: Tolerances,
     progress: Callable[[int], None] | None = None,
 ) -> Plan:
     """Table offsets for every step (N,) by the table's planner.
@@ -283,7 +278,7 @@ def plan_offsets(
     marked ``orientation`` (they get ``unreachable``).
     """
     n = len(cl_at_zero)
-    R_all, reachable = platform_rotation(axis, machine.twist, tol)
+    R_all, reachable = platform_rotation(axis, machine.twist, tol=tol)
     hopeless = np.zeros(n, bool)
     hopeless[reachable] = cones_disjoint(machine, R_all[reachable])
     offsets = np.zeros((n, 3))
@@ -313,7 +308,7 @@ def plan_offsets(
         if hopeless[j]:
             new, cells, trunc = None, 0, False
         else:
-            new, cells, trunc = _decide(machine, table, R_all[j], cl_at_zero[j], off, machine.cl0)
+            new, cells, trunc = _decide(machine, table, R_all[j], cl_at_zero[j], off, machine.cl0, tol)
             searches += 1
         cells_total += cells
         truncated += int(trunc)
@@ -354,14 +349,16 @@ def cones_disjoint(machine: Machine, R: np.ndarray) -> np.ndarray:
     return (cone_angles(pm, machine.base_mount_axes) > machine.base_cone + machine.platform_cone).any(axis=1)
 
 
-def _decide(machine, table, R, cl_at_zero, off, cl0):
+def _decide(machine, table, R, cl_at_zero, off, cl0, tol):
     if table.planner == "nearest":
         return nearest_feasible_offset(machine, table, R, cl_at_zero, off)
-    return _paper_walk(machine, table, R, cl_at_zero, off, cl0), 0, False
+    return _paper_walk(machine, table, R, cl_at_zero, off, cl0, tol), 0, False
 
 
-def _paper_walk(machine: Machine, table: Table, R: np.ndarray, cl_at_zero: np.ndarray, off: np.ndarray, cl0: np.ndarray) -> np.ndarray | None:
-    """Table 3's walk (z compared with CL0, not S_RB). Evaluated as one batch."""
+def _paper_walk(machine: Machine, table: Table, R: np.ndarray, cl_at_zero: np.ndarray, off: np.ndarray, cl0: np.ndarray, tol: Tolerances) -> np.ndarray | None:
+    """Table 3's walk (z compared with CL0, not S_RB). Evaluated as one batch, with the
+    case's tolerance record (``unit_axis``, ``antipodal``, ``parallel``) like every other
+    feasibility test of the plan."""
     inc = table.increment
     path = [off.copy()]
     cur = off.copy()
@@ -378,6 +375,6 @@ def _paper_walk(machine: Machine, table: Table, R: np.ndarray, cl_at_zero: np.nd
         path.append(cur.copy())
     path = np.array(path)
     k = len(path)
-    ok = feasible_offsets(machine, table, np.broadcast_to(R[:, 2], (k, 3)), cl_at_zero + path, path)
+    ok = feasible_offsets(machine, table, np.broadcast_to(R[:, 2], (k, 3)), cl_at_zero + path, path, tol)
     hit = np.nonzero(ok)[0]
     return None if not len(hit) else path[hit[0]]
