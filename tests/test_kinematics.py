@@ -135,3 +135,90 @@ def test_axes_next_to_antipodal(delta, reachable):
         M, _ = platform_rotation(t, tol=DEFAULT_TOLERANCES)
         assert np.abs(M[0, :, 2] - t[0]).max() <= 1e-9
         assert np.allclose(k.poses.lengths, ref.lengths, rtol=0, atol=1e-9)
+
+
+# ----------------------------------------------------------------------------- oracle
+# Independent of the constraint kernel (constraints.leg_margins, eq34_components,
+# leg_pair_distances_components), which the reference, the fused form and the table
+# search all call: plain numpy / plain Python written from the equations.
+def _ericson(p1, q1, p2, q2) -> float:
+    """Segment-segment distance, Ericson, Real-Time Collision Detection sec. 5.1.9, scalar."""
+    d1, d2, r = q1 - p1, q2 - p2, p1 - p2
+    a, e, f = float(d1 @ d1), float(d2 @ d2), float(d2 @ r)
+    clamp = lambda x: min(max(x, 0.0), 1.0)  # noqa: E731
+    if a <= 1e-12 and e <= 1e-12:
+        return float(np.linalg.norm(r))
+    if a <= 1e-12:
+        s, t = 0.0, clamp(f / e)
+    else:
+        c = float(d1 @ r)
+        if e <= 1e-12:
+            s, t = clamp(-c / a), 0.0
+        else:
+            b = float(d1 @ d2)
+            den = a * e - b * b
+            s = clamp((b * f - c * e) / den) if den != 0.0 else 0.0
+            t = (b * s + f) / e
+            if t < 0.0:
+                s, t = clamp(-c / a), 0.0
+            elif t > 1.0:
+                s, t = clamp((b - c) / a), 1.0
+    return float(np.linalg.norm((p1 + s * d1) - (p2 + t * d2)))
+
+
+def _oracle(m, R, legs):
+    """Lengths, strokes, cone angles (arccos of normalised dot products), the 15 segment
+    distances (Ericson) and eq 34 as printed, pose by pose."""
+    n = len(legs)
+    d = np.linalg.norm(legs, axis=-1)
+    s = legs / d[..., None]
+    unit = lambda v: v / np.linalg.norm(v, axis=-1, keepdims=True)  # noqa: E731
+    base = np.arccos(np.clip(np.einsum("nji,ji->nj", s, unit(m.base_mount_axes)), -1.0, 1.0))
+    pax = unit(np.einsum("nik,jk->nji", R, m.platform_mount_axes))  # R s_cj^DD (eq 30)
+    plat = np.arccos(np.clip(np.einsum("nji,nji->nj", s, pax), -1.0, 1.0))
+    B = m.base_joints
+    seg = np.array([[_ericson(B[j], B[j] + legs[i, j], B[k], B[k] + legs[i, k]) for j, k in LEG_PAIRS] for i in range(n)])
+    h = np.empty((n, 3))
+    for c, (j, k) in enumerate(((0, 1), (2, 3), (4, 5))):
+        nrm = np.cross(s[:, j], s[:, k])
+        h[:, c] = (nrm @ (B[j] - B[k])) / np.linalg.norm(nrm, axis=-1)
+    stroke = np.minimum(d - m.stroke[0], m.stroke[1] - d)
+    return {"lengths": d, "stroke_margin": stroke, "base_angle": base, "platform_angle": plat,
+            "base_cone_margin": m.base_cone - base, "platform_cone_margin": m.platform_cone - plat,
+            "segment_distance": seg, "capsule_clearance": seg - m.leg_diameter, "eq34_signed": h}
+
+
+@pytest.mark.parametrize("name", ["paper", "twisted", "platform joints off their plane"])
+def test_constraint_kernel_against_an_independent_oracle(name, rng):
+    """Reference (evaluate_legs), fused (evaluate_program) and the table search's
+    margins (_margins_at, one orientation) against arccos cone angles and Ericson's
+    segment distance on random poses, to 1e-9."""
+    from psk_verify.kinematics.table import _margins_at
+
+    m = paper_machine(**MACHINES[name])
+    n = 150
+    t = random_axes(rng, n, 40.0)
+    cl = m.cl0 + rng.uniform(-150.0, 150.0, (n, 3))
+    ik = inverse_kinematics(m, cl, t, tol=DEFAULT_TOLERANCES)
+    assert ik.reachable.all()
+    want = _oracle(m, ik.platform2machine, ik.legs)
+    ref = evaluate_legs(m, ik.platform2machine, ik.legs, tol=DEFAULT_TOLERANCES)
+    fused = evaluate_program(m, cl, t, tol=DEFAULT_TOLERANCES, block=64).legs
+    for f, w in want.items():
+        assert np.abs(getattr(ref, f) - w).max() < 1e-9, ("reference", f)
+        assert np.abs(getattr(fused, f) - w).max() < 1e-9, ("fused", f)
+    # the margins vary across the sample: the comparison is not of constants
+    assert np.ptp(want["platform_angle"]) > 0.1 and np.ptp(want["segment_distance"]) > 10.0
+    # table search, one orientation, many positions, at h = 0: its exact minimum margin
+    # (cones in mm as margin * length, LegConstraints.min_margin_mm) and its verdict
+    R1 = ik.platform2machine[0]
+    cl1 = m.cl0 + rng.uniform(-150.0, 150.0, (n, 3))
+    legs1 = cl1[:, None, :] + m.ell * R1[:, 2] + m.platform_joints @ R1.T - m.base_joints
+    w1 = _oracle(m, np.broadcast_to(R1, (n, 3, 3)), legs1)
+    ub, exact = _margins_at(m, R1, cl1, 0.0)
+    mins = np.minimum.reduce([w1["stroke_margin"].min(1), (w1["base_cone_margin"] * w1["lengths"]).min(1),
+                              (w1["platform_cone_margin"] * w1["lengths"]).min(1), w1["capsule_clearance"].min(1)])
+    feasible = (w1["stroke_margin"] >= 0).all(1) & (w1["base_cone_margin"] >= 0).all(1) & (w1["platform_cone_margin"] >= 0).all(1) & (w1["capsule_clearance"] > 0).all(1)
+    assert 0 < feasible.sum() < n  # both verdicts occur
+    assert ((ub >= 0) == feasible).all()
+    assert np.abs(exact[feasible] - mins[feasible]).max() < 1e-9

@@ -113,6 +113,35 @@ def test_paper_walk_moves_toward_cl0(machine):
     assert not feasible_offsets(machine, table, R[:, :, 2], cl + prev, prev, tol=DEFAULT_TOLERANCES)[0]
 
 
+def test_the_case_tolerance_record_reaches_the_paper_walk(machine, monkeypatch):
+    """The paper planner's feasibility tests use the record passed to plan_offsets, not the
+    default one (Table 3's walk dropped it before issue 12): every feasible_offsets call,
+    from plan_offsets itself and from inside _paper_walk, receives that very record."""
+    import sys
+    from dataclasses import replace
+
+    import psk_verify.kinematics.table as table_mod
+
+    tol = replace(DEFAULT_TOLERANCES, antipodal=2e-6, parallel=3e-12, unit_axis=4e-6)
+    assert tol != DEFAULT_TOLERANCES
+    seen = []
+    real = table_mod.feasible_offsets
+
+    def spy(*args, **kw):
+        got = kw["tol"] if "tol" in kw else args[5]
+        seen.append((sys._getframe(1).f_code.co_name, got))
+        return real(*args, **kw)
+
+    monkeypatch.setattr(table_mod, "feasible_offsets", spy)
+    table = Table(TRAVEL, np.array([1.0, 1.0, 1.0]), planner="paper")
+    cl = machine.cl0 + np.array([[0.0, 0.0, 450.0]])  # as in test_paper_walk_moves_toward_cl0
+    plan = plan_offsets(machine, table, cl, np.array([[0.0, 0.0, 1.0]]), tol=tol)
+    assert plan.case[0] == 2 and plan.offsets[0] == pytest.approx([0.0, 0.0, -63.0])
+    callers = {name for name, _ in seen}
+    assert {"plan_offsets", "_paper_walk"} <= callers
+    assert all(got is tol for _, got in seen)
+
+
 def test_feasible_offsets_equals_the_plain_constraints(machine, rng):
     """The planner's feasibility test (fused evaluation) against evaluate_legs + eq 35."""
     from psk_verify.kinematics.constraints import evaluate_legs, travel_margin
