@@ -19,6 +19,7 @@ from psk_verify.kinematics.program import evaluate_program
 from psk_verify.kinematics.constraints import LEG_PAIRS
 
 from .conftest import BASE_ANGLES, PLATFORM_ANGLES, paper_machine, random_axes
+from psk_verify.tolerances import DEFAULT_TOLERANCES
 
 MACHINES = {
     "paper": {},
@@ -41,8 +42,8 @@ def _program(machine, rng, n=3000):
 def test_fused_equals_the_reference_chain(name, rng):
     m = paper_machine(**MACHINES[name])
     cl, t = _program(m, rng)
-    k = evaluate_program(m, cl, t, block=256)  # several blocks, both threads
-    ref = inverse_kinematics(m, cl, t)
+    k = evaluate_program(m, cl, t, block=256, tol=DEFAULT_TOLERANCES)  # several blocks, both threads
+    ref = inverse_kinematics(m, cl, t, tol=DEFAULT_TOLERANCES)
     reach = ref.reachable
     assert k.poses.reachable.tolist() == reach.tolist() and not reach[7]
     for f in ("platform2machine", "platform_origin", "platform_joints", "legs", "lengths"):
@@ -52,7 +53,7 @@ def test_fused_equals_the_reference_chain(name, rng):
     # unreachable rows are evaluated at the zero pose, as verify() always did
     R_safe = np.where(reach[:, None, None], ref.platform2machine, np.eye(3))
     legs_safe = np.where(reach[:, None, None], ref.legs, m.platform_origin0 + m.platform_joints - m.base_joints)
-    lc = evaluate_legs(m, R_safe, legs_safe)
+    lc = evaluate_legs(m, R_safe, legs_safe, tol=DEFAULT_TOLERANCES)
     for f in ("lengths", "stroke_margin", "base_angle", "platform_angle", "base_cone_margin",
               "platform_cone_margin", "segment_distance", "capsule_clearance", "eq34_signed"):
         assert np.abs(getattr(k.legs, f) - getattr(lc, f)).max() < 1e-9, f
@@ -69,14 +70,14 @@ def test_fused_legs_satisfy_an_independent_forward_kinematics(rng):
     distances agree with the plain segment distance."""
     m = paper_machine()
     cl, t = _program(m, rng, 400)
-    k = evaluate_program(m, cl, t)
+    k = evaluate_program(m, cl, t, tol=DEFAULT_TOLERANCES)
     ok = k.poses.reachable
     axis = np.array([1.0, 1.0, 0.0]) / math.sqrt(2.0)
     from psk_verify.geometry.rotations import rodrigues
 
     seed_R = rodrigues(axis, math.radians(5.0)) @ k.poses.platform2machine[ok]
     seed_p = k.poses.platform_origin[ok] + np.array([6.0, -6.0, 6.0])
-    fk = forward_kinematics(m, k.poses.lengths[ok], seed_R, seed_p)
+    fk = forward_kinematics(m, k.poses.lengths[ok], seed_R, seed_p, tol=DEFAULT_TOLERANCES)
     assert fk.converged.all()
     assert np.abs(fk.platform_origin - k.poses.platform_origin[ok]).max() < 1e-9
     assert np.abs(fk.platform2machine - k.poses.platform2machine[ok]).max() < 1e-9
@@ -90,8 +91,8 @@ def test_fused_legs_satisfy_an_independent_forward_kinematics(rng):
 def test_blocking_and_threads_change_no_bit(rng):
     m = paper_machine(twist=math.radians(-8.0))
     cl, t = _program(m, rng, 5000)
-    a = evaluate_program(m, cl, t, threads=1, block=5000)
-    b = evaluate_program(m, cl, t, threads=2, block=333)
+    a = evaluate_program(m, cl, t, threads=1, block=5000, tol=DEFAULT_TOLERANCES)
+    b = evaluate_program(m, cl, t, threads=2, block=333, tol=DEFAULT_TOLERANCES)
     for part in ("poses", "legs"):
         x, y = getattr(a, part), getattr(b, part)
         for f in x.__dataclass_fields__:
@@ -103,7 +104,7 @@ def test_stages_not_asked_for_are_nan_not_zero(rng):
     """A quantity not computed must never read as a pass (margin > 0 fails on NaN)."""
     m = paper_machine()
     cl, t = _program(m, rng, 50)
-    k = evaluate_program(m, cl, t, pairs=False, conditioning=False)
+    k = evaluate_program(m, cl, t, pairs=False, conditioning=False, tol=DEFAULT_TOLERANCES)
     assert np.isnan(k.legs.capsule_clearance).all() and np.isnan(k.rcond).all()
     assert not (k.legs.capsule_clearance > 0).any() and not (k.rcond >= 0).any()
     assert np.isfinite(k.legs.stroke_margin).all()
@@ -111,10 +112,10 @@ def test_stages_not_asked_for_are_nan_not_zero(rng):
 
 def test_zero_steps_and_mismatched_rows():
     m = paper_machine()
-    k = evaluate_program(m, np.zeros((0, 3)), np.zeros((0, 3)))
+    k = evaluate_program(m, np.zeros((0, 3)), np.zeros((0, 3)), tol=DEFAULT_TOLERANCES)
     assert k.poses.legs.shape == (0, 6, 3) and k.legs.segment_distance.shape == (0, 15) and k.rcond.shape == (0,)
     with pytest.raises(ValueError, match="cl has 2 rows, axis 1"):
-        evaluate_program(m, np.zeros((2, 3)), np.array([[0.0, 0.0, 1.0]]))
+        evaluate_program(m, np.zeros((2, 3)), np.array([[0.0, 0.0, 1.0]]), tol=DEFAULT_TOLERANCES)
 
 
 @pytest.mark.parametrize("delta, reachable", [(1.36353847e-04, False), (3e-3, True)])
@@ -127,10 +128,97 @@ def test_axes_next_to_antipodal(delta, reachable):
     t = np.array([[delta, 0.0, -1.0]])
     t /= np.linalg.norm(t, axis=1)[:, None]
     cl = m.cl0[None] + np.array([[0.0, -10.0, 0.0]])
-    k = evaluate_program(m, cl, t)
-    ref = inverse_kinematics(m, cl, t)
+    k = evaluate_program(m, cl, t, tol=DEFAULT_TOLERANCES)
+    ref = inverse_kinematics(m, cl, t, tol=DEFAULT_TOLERANCES)
     assert k.poses.reachable[0] == reachable == ref.reachable[0]
     if reachable:
-        M, _ = platform_rotation(t)
+        M, _ = platform_rotation(t, tol=DEFAULT_TOLERANCES)
         assert np.abs(M[0, :, 2] - t[0]).max() <= 1e-9
         assert np.allclose(k.poses.lengths, ref.lengths, rtol=0, atol=1e-9)
+
+
+# ----------------------------------------------------------------------------- oracle
+# Independent of the constraint kernel (constraints.leg_margins, eq34_components,
+# leg_pair_distances_components), which the reference, the fused form and the table
+# search all call: plain numpy / plain Python written from the equations.
+def _ericson(p1, q1, p2, q2) -> float:
+    """Segment-segment distance, Ericson, Real-Time Collision Detection sec. 5.1.9, scalar."""
+    d1, d2, r = q1 - p1, q2 - p2, p1 - p2
+    a, e, f = float(d1 @ d1), float(d2 @ d2), float(d2 @ r)
+    clamp = lambda x: min(max(x, 0.0), 1.0)  # noqa: E731
+    if a <= 1e-12 and e <= 1e-12:
+        return float(np.linalg.norm(r))
+    if a <= 1e-12:
+        s, t = 0.0, clamp(f / e)
+    else:
+        c = float(d1 @ r)
+        if e <= 1e-12:
+            s, t = clamp(-c / a), 0.0
+        else:
+            b = float(d1 @ d2)
+            den = a * e - b * b
+            s = clamp((b * f - c * e) / den) if den != 0.0 else 0.0
+            t = (b * s + f) / e
+            if t < 0.0:
+                s, t = clamp(-c / a), 0.0
+            elif t > 1.0:
+                s, t = clamp((b - c) / a), 1.0
+    return float(np.linalg.norm((p1 + s * d1) - (p2 + t * d2)))
+
+
+def _oracle(m, R, legs):
+    """Lengths, strokes, cone angles (arccos of normalised dot products), the 15 segment
+    distances (Ericson) and eq 34 as printed, pose by pose."""
+    n = len(legs)
+    d = np.linalg.norm(legs, axis=-1)
+    s = legs / d[..., None]
+    unit = lambda v: v / np.linalg.norm(v, axis=-1, keepdims=True)  # noqa: E731
+    base = np.arccos(np.clip(np.einsum("nji,ji->nj", s, unit(m.base_mount_axes)), -1.0, 1.0))
+    pax = unit(np.einsum("nik,jk->nji", R, m.platform_mount_axes))  # R s_cj^DD (eq 30)
+    plat = np.arccos(np.clip(np.einsum("nji,nji->nj", s, pax), -1.0, 1.0))
+    B = m.base_joints
+    seg = np.array([[_ericson(B[j], B[j] + legs[i, j], B[k], B[k] + legs[i, k]) for j, k in LEG_PAIRS] for i in range(n)])
+    h = np.empty((n, 3))
+    for c, (j, k) in enumerate(((0, 1), (2, 3), (4, 5))):
+        nrm = np.cross(s[:, j], s[:, k])
+        h[:, c] = (nrm @ (B[j] - B[k])) / np.linalg.norm(nrm, axis=-1)
+    stroke = np.minimum(d - m.stroke[0], m.stroke[1] - d)
+    return {"lengths": d, "stroke_margin": stroke, "base_angle": base, "platform_angle": plat,
+            "base_cone_margin": m.base_cone - base, "platform_cone_margin": m.platform_cone - plat,
+            "segment_distance": seg, "capsule_clearance": seg - m.leg_diameter, "eq34_signed": h}
+
+
+@pytest.mark.parametrize("name", ["paper", "twisted", "platform joints off their plane"])
+def test_constraint_kernel_against_an_independent_oracle(name, rng):
+    """Reference (evaluate_legs), fused (evaluate_program) and the table search's
+    margins (_margins_at, one orientation) against arccos cone angles and Ericson's
+    segment distance on random poses, to 1e-9."""
+    from psk_verify.kinematics.table import _margins_at
+
+    m = paper_machine(**MACHINES[name])
+    n = 150
+    t = random_axes(rng, n, 40.0)
+    cl = m.cl0 + rng.uniform(-150.0, 150.0, (n, 3))
+    ik = inverse_kinematics(m, cl, t, tol=DEFAULT_TOLERANCES)
+    assert ik.reachable.all()
+    want = _oracle(m, ik.platform2machine, ik.legs)
+    ref = evaluate_legs(m, ik.platform2machine, ik.legs, tol=DEFAULT_TOLERANCES)
+    fused = evaluate_program(m, cl, t, tol=DEFAULT_TOLERANCES, block=64).legs
+    for f, w in want.items():
+        assert np.abs(getattr(ref, f) - w).max() < 1e-9, ("reference", f)
+        assert np.abs(getattr(fused, f) - w).max() < 1e-9, ("fused", f)
+    # the margins vary across the sample: the comparison is not of constants
+    assert np.ptp(want["platform_angle"]) > 0.1 and np.ptp(want["segment_distance"]) > 10.0
+    # table search, one orientation, many positions, at h = 0: its exact minimum margin
+    # (cones in mm as margin * length, LegConstraints.min_margin_mm) and its verdict
+    R1 = ik.platform2machine[0]
+    cl1 = m.cl0 + rng.uniform(-150.0, 150.0, (n, 3))
+    legs1 = cl1[:, None, :] + m.ell * R1[:, 2] + m.platform_joints @ R1.T - m.base_joints
+    w1 = _oracle(m, np.broadcast_to(R1, (n, 3, 3)), legs1)
+    ub, exact = _margins_at(m, R1, cl1, 0.0)
+    mins = np.minimum.reduce([w1["stroke_margin"].min(1), (w1["base_cone_margin"] * w1["lengths"]).min(1),
+                              (w1["platform_cone_margin"] * w1["lengths"]).min(1), w1["capsule_clearance"].min(1)])
+    feasible = (w1["stroke_margin"] >= 0).all(1) & (w1["base_cone_margin"] >= 0).all(1) & (w1["platform_cone_margin"] >= 0).all(1) & (w1["capsule_clearance"] > 0).all(1)
+    assert 0 < feasible.sum() < n  # both verdicts occur
+    assert ((ub >= 0) == feasible).all()
+    assert np.abs(exact[feasible] - mins[feasible]).max() < 1e-9
