@@ -49,7 +49,7 @@ def main(argv=None) -> int:
     print(f"between-step sweep: {best_sweep:.3f} s = {best_sweep / best_steps:.2f} x the end-pose check "
           f"({r.timing.sweep_samples} intermediate poses, {r.timing.sweep_fcl_calls} FCL calls)")
     print(f"min clearance {r.min_clearance.min():.3f} mm ({r.min_pair[int(r.min_clearance.argmin())]}); "
-          f"steps flagged {sum(1 for x in r.reasons if x)}")
+          f"steps flagged {sum(1 for x in r.reasons.per_step() if x)}")
     return 0
 
 

@@ -241,6 +241,7 @@ def console_summary(result, out: Path, written: list[str] | None = None) -> str:
     ``out`` lists them)."""
     from .report.summary import summary, verdict_scope
     from .report.outfolder import written_outputs
+    from .reasons import PART_LEVEL_CODES
 
     s = summary(result)
     scope = verdict_scope(s["checks_run"])
@@ -302,8 +303,14 @@ def _dash() -> str:
         return "-"
 
 
-PART_LEVEL_CODES = ("excess", "scallop", "no_contact")
-"""Part-level failure codes (summary.json ``failures``; no step is to blame)."""
+def __getattr__(name: str):
+    """``psk_verify.cli.PART_LEVEL_CODES`` as before; it lives in :mod:`psk_verify.reasons`,
+    imported on demand so that the CLI starts without numpy."""
+    if name == "PART_LEVEL_CODES":
+        from .reasons import PART_LEVEL_CODES
+
+        return PART_LEVEL_CODES
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def _cut_lines(cut: dict) -> list[str]:

@@ -319,10 +319,6 @@ def test_the_checker_sees_every_kind_of_violation(tmp_path):
 # listed one that has gone (delete it from the list, so the list only shrinks). Do not add
 # to these lists; fix the import instead.
 KNOWN_LAYER = {
-    # report reads Result from verify (top): moves to a result.py below report (issue 12, §1)
-    "psk_verify.report.outputs (layer 6) imports psk_verify.verify (layer 7)",
-    "psk_verify.report.program_csv (layer 6) imports psk_verify.verify (layer 7)",
-    "psk_verify.report.summary (layer 6) imports psk_verify.verify (layer 7)",
     # scene_geometry_from_case reads TOML in the scene: moves to io/scene_keys.py (issue 12, §5)
     "psk_verify.scene.bodies (layer 3) imports psk_verify.io (layer 4)",
     "psk_verify.scene.bodies (layer 3) imports psk_verify.io.casefile (layer 4)",
@@ -335,13 +331,8 @@ KNOWN_HEAVY: set[str] = set()  # none left: keep it so
 KNOWN_REPORT = {
     f"psk_verify.report.{r} imports psk_verify.{t}"
     for r, ts in {
-        "html": ("scene", "scene.bodies", "scene.export", "scene.world", "cut", "cut.simulate", "cut.stock",
-                 "scene.check"),
-        "model": ("cut", "cut.simulate", "cut.stock", "scene", "scene.bodies", "scene.check"),
-        "outputs": ("scene", "scene.bodies", "scene.export", "scene.world", "cut", "cut.simulate", "cut.stock",
-                    "scene.check"),
-        "program_csv": ("cut", "cut.simulate", "cut.stock", "scene", "scene.bodies", "scene.check"),
-        "summary": ("cut", "cut.simulate", "cut.stock", "scene", "scene.bodies", "scene.check"),
+        "html": ("scene", "scene.bodies", "scene.export", "scene.world"),
+        "outputs": ("scene", "scene.bodies", "scene.export", "scene.world"),
     }.items()
     for t in ts
 }

@@ -115,7 +115,7 @@ def test_fixture_mesh_gives_the_primitive_box_distances(tmp_path):
     assert np.all(d_mesh[~clear, 0] < 0)
     np.testing.assert_allclose(d_mesh[~clear, 0], d_box[~clear, 0], atol=1e-5)
     r = check_scene(g_mesh, m, motion(st))
-    assert [i for i, rs in enumerate(r.reasons) if "collision:spindle-fixture" in rs] == list(np.nonzero(~clear)[0])
+    assert [i for i, rs in enumerate(r.reasons.per_step()) if "collision:spindle-fixture" in rs] == list(np.nonzero(~clear)[0])
 
 
 def test_scene_with_the_shipped_meshes():

@@ -323,7 +323,7 @@ def test_a_body_inside_a_mesh_is_a_collision_by_its_depth(tall):
     got = sc.distances(st, ["holder-fixture"])[0, 0]
     assert abs(got - (-45.0 - GJK_MARGIN_MM)) < EPA
     r = check_scene(sc, None, Motion(st, m.ell, m.workpiece_origin, "pose"), sweep=False)
-    assert "collision:holder-fixture" in r.reasons[0]
+    assert "collision:holder-fixture" in r.reasons.per_step()[0]
     md = r.summary()["mesh_depth"]
     assert md["measured"] >= 1 and md["certified"] == md["measured"]
 

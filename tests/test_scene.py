@@ -114,7 +114,7 @@ def test_zero_pose_paper_machine_leg_distances():
         assert abs(cap_axes[c] - brute) < 1e-3 and abs(cap_axes[c] - 103.5) < 0.1
     # real (flat-ended) shape never closer than the capsule; verdict clear
     assert np.all(r.leg_leg[0] >= r.leg_leg_capsule[0] - 1e-6)
-    assert r.reasons == ((),) and r.min_clearance[0] > 1.0
+    assert r.reasons.per_step() == ((),) and r.min_clearance[0] > 1.0
 
 
 def test_eq34_disagreement_at_zero_pose_mirror_pairs():
@@ -142,7 +142,7 @@ def test_eq34_disagreement_at_zero_pose_mirror_pairs():
 def test_thick_legs_collide_on_platform_side_pairs_only():
     m = paper_machine(leg_diameter=120.0)
     r = check_scene(geometry(m), m, motion(poses(ZERO_CL_P)))
-    legleg = sorted(c for c in r.reasons[0] if c.startswith("leg_leg"))
+    legleg = sorted(c for c in r.reasons.per_step()[0] if c.startswith("leg_leg"))
     assert legleg == ["leg_leg:1-6", "leg_leg:2-3", "leg_leg:4-5"]
     # the capsule says the same (axes 103.5 apart < 120)
     assert np.all(r.leg_leg_capsule[0, [LEG_PAIR_NAMES.index(p) for p in ("2-3", "4-5", "1-6")]] < 0)
@@ -299,15 +299,15 @@ def test_tall_fixture_collision_at_exactly_the_predicted_steps():
     m = paper_machine()
     r = check_scene(g, m, motion(poses(cl)))
     gap = (-45.3 - (x + 50.0))  # spindle side to fixture face (vertical cylinder vs box side)
-    hit = [i for i, rs in enumerate(r.reasons) if "collision:spindle-fixture" in rs]
+    hit = [i for i, rs in enumerate(r.reasons.per_step()) if "collision:spindle-fixture" in rs]
     assert hit == list(np.nonzero(gap < 0)[0]) and len(hit) == 6
-    near = [i for i, rs in enumerate(r.reasons) if "near_miss:spindle-fixture" in rs]
+    near = [i for i, rs in enumerate(r.reasons.per_step()) if "near_miss:spindle-fixture" in rs]
     assert near == list(np.nonzero((gap >= 0) & (gap < 1.0))[0]) and len(near) == 1
     col = r.column("spindle-fixture")
     ex = r.exact[:, r.pairs.index("spindle-fixture")]
     np.testing.assert_allclose(col[ex & (gap > -20)], gap[ex & (gap > -20)], atol=GJK_MARGIN_MM + 1e-6)
     # no other body pair fails along this path
-    others = {c for rs in r.reasons for c in rs if "spindle-fixture" not in c}
+    others = {c for rs in r.reasons.per_step() for c in rs if "spindle-fixture" not in c}
     assert others == set()
 
 
@@ -320,18 +320,18 @@ def test_shank_into_part_collision_and_near_miss_steps():
     known = d[9]  # a step's known distance (1.55 mm); other pairs stay farther than that
     g = geometry(extra={"machine": {"clearance": float(known + 1e-3)}})
     r = check_scene(g, m, motion(poses(cl)))
-    coll = [i for i, rs in enumerate(r.reasons) if "collision:shank-part" in rs]
-    near = [i for i, rs in enumerate(r.reasons) if "near_miss:shank-part" in rs]
+    coll = [i for i, rs in enumerate(r.reasons.per_step()) if "collision:shank-part" in rs]
+    near = [i for i, rs in enumerate(r.reasons.per_step()) if "near_miss:shank-part" in rs]
     assert coll == list(np.nonzero(d < 0)[0])
     assert near == [8, 9] and near == list(np.nonzero((d >= 0) & (d < known + 1e-3))[0])
     # nothing else: ball-fixture is z - 2.5 >= 2.55, holder-part z + 2.5 (the ball in the
     # part is the cut, not a collision)
-    assert {c.split(":")[1] for rs in r.reasons for c in rs} == {"shank-part"}
+    assert {c.split(":")[1] for rs in r.reasons.per_step() for c in rs} == {"shank-part"}
     # clearance 0 turns near misses off
     r0 = check_scene(geometry(extra={"machine": {"clearance": 0.0}}), m, motion(poses(cl)))
-    assert not any(c.startswith("near_miss") for rs in r0.reasons for c in rs)
-    assert [i for i, rs in enumerate(r0.reasons) if rs] == coll and all(
-        set(rs) == {"collision:shank-part"} for rs in r0.reasons if rs)
+    assert not any(c.startswith("near_miss") for rs in r0.reasons.per_step() for c in rs)
+    assert [i for i, rs in enumerate(r0.reasons.per_step()) if rs] == coll and all(
+        set(rs) == {"collision:shank-part"} for rs in r0.reasons.per_step() if rs)
 
 
 def test_swept_collision_between_clear_end_poses():
@@ -341,10 +341,10 @@ def test_swept_collision_between_clear_end_poses():
     m = paper_machine()
     g = geometry()
     ends = check_scene(g, m, motion(poses(cl)), sweep=False)
-    assert ends.reasons == ((), ())
+    assert ends.reasons.per_step() == ((), ())
     r = check_scene(g, m, motion(poses(cl)))
-    assert r.reasons[0] == () and "swept:shank-part" in r.reasons[1]
-    assert all(c.startswith("swept:") for c in r.reasons[1])
+    assert r.reasons.per_step()[0] == () and "swept:shank-part" in r.reasons.per_step()[1]
+    assert all(c.startswith("swept:") for c in r.reasons.per_step()[1])
 
 
 @pytest.mark.parametrize("clear_by, swept", [(0.05, False), (-0.01, True)])
@@ -355,8 +355,8 @@ def test_sweep_guarantee_is_tight(clear_by, swept):
     zc = 20.0 + clear_by - FLUTE
     cl = np.array([[-40.0, 0.0, zc], [40.0, 0.0, zc]])
     r = check_scene(geometry(extra={"machine": {"clearance": 0.0}}), paper_machine(), motion(poses(cl)))
-    assert ("swept:shank-part" in r.reasons[1]) == swept
-    assert r.reasons[0] == ()
+    assert ("swept:shank-part" in r.reasons.per_step()[1]) == swept
+    assert r.reasons.per_step()[0] == ()
 
 
 def test_paper_cap_like_path_is_clear():
@@ -369,7 +369,7 @@ def test_paper_cap_like_path_is_clear():
     b = np.radians(15)
     t = np.c_[n[:, 0] * np.cos(b) + n[:, 2] * np.sin(b), np.zeros_like(u), n[:, 2] * np.cos(b) - n[:, 0] * np.sin(b)]
     r = check_scene(geometry(), paper_machine(), motion(poses(cl, t)))
-    assert all(rs == () for rs in r.reasons)
+    assert all(rs == () for rs in r.reasons.per_step())
     assert np.all(r.min_clearance > 1.0)
 
 
@@ -489,7 +489,7 @@ def test_steps_without_a_pose_are_reported_nan_and_do_not_break_the_rest():
     R[1] = np.nan  # e.g. an unreachable step
     st = PoseSamples(R, st.platform_origin, st.table_offset, st.cl_machine, st.cl_workpiece, st.axis)
     r = check_scene(geometry(), paper_machine(), motion(st))
-    assert np.all(np.isnan(r.distance[1])) and r.reasons[1] == ()
-    assert r.reasons[3] == ("collision:shank-part",)  # z + 7.5 - 20 < 0
-    assert r.reasons[0] == r.reasons[2] == () and np.isfinite(r.min_clearance[[0, 2, 3]]).all()
+    assert np.all(np.isnan(r.distance[1])) and r.reasons.per_step()[1] == ()
+    assert r.reasons.per_step()[3] == ("collision:shank-part",)  # z + 7.5 - 20 < 0
+    assert r.reasons.per_step()[0] == r.reasons.per_step()[2] == () and np.isfinite(r.min_clearance[[0, 2, 3]]).all()
     assert r.summary()["min_clearance"]["step"] == 3

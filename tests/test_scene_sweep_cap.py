@@ -88,7 +88,7 @@ def dense_capsule_clearance(m, st_: PoseSamples):
 
 
 def move_codes(r, step: int = 1) -> set[str]:
-    return set(r.reasons[step])
+    return set(r.reasons.per_step()[step])
 
 
 def pair_flagged(codes: set[str], pair: str) -> bool:
@@ -114,7 +114,7 @@ def test_paper_retract_of_360_mm_finishes_and_agrees_with_dense_capsules():
     t = time.perf_counter()
     r = check_scene(sc, m, motion(st0))
     assert time.perf_counter() - t < 30.0
-    assert r.reasons == ((), ()) and r.sweep.unproven_moves == () and r.notes == ()
+    assert r.reasons.per_step() == ((), ()) and r.sweep.unproven_moves == () and r.notes == ()
     assert r.sweep.items <= TOL.sweep_items_per_move
     # independent dense check along the move: legs as exact capsules (clear everywhere) ...
     dense = dense_poses(motion(st0), 1, 721)  # every 0.5 mm
@@ -154,7 +154,7 @@ def test_long_move_over_the_part_is_clear_only_when_the_dense_check_agrees(face_
     truth = shank_face_clearance(xs, zc)
     assert truth == pytest.approx(face_above_top, abs=1e-6)  # the disk's centre passes over the top
     codes = move_codes(r)
-    assert r.reasons[0] == ()
+    assert r.reasons.per_step()[0] == ()
     if truth > 0:
         assert codes == set(), codes  # proven clear, within the cap
     else:
@@ -198,7 +198,7 @@ def test_long_move_under_legs_interpolation_terminates_and_agrees_with_dense_sam
     dense_st = dense_poses(mo, 1, 401)
     dense = sc.distances(dense_st)
     c = sc.pairs.index("shank-part")
-    assert r.reasons[0] == () and not any(x.startswith("unproven:") for x in codes)
+    assert r.reasons.per_step()[0] == () and not any(x.startswith("unproven:") for x in codes)
     truth = dense[:, c].min()
     assert abs(truth) > 0.5  # well clear of the first-order error on both sides
     assert ("swept:shank-part" in codes) == (truth < 0)
@@ -216,20 +216,20 @@ def test_a_move_left_open_at_the_cap_fails_with_a_note_and_the_run_goes_on():
     m = paper_machine()
     g = geometry(m, extra={"machine": {"clearance": 0.0}})
     full = check_scene(g, m, motion(poses(cl)))
-    assert full.reasons[1] == () and full.sweep.unproven_moves == ()
+    assert full.reasons.per_step()[1] == () and full.sweep.unproven_moves == ()
     capped = check_scene(g, m, motion(poses(cl)), tolerances=replace(TOL, sweep_items_per_move=50))
-    assert "unproven:shank-part" in capped.reasons[1]
-    assert all(c.startswith("unproven:") for c in capped.reasons[1])
+    assert "unproven:shank-part" in capped.reasons.per_step()[1]
+    assert all(c.startswith("unproven:") for c in capped.reasons.per_step()[1])
     assert not capped.ok[1]
     assert capped.sweep.unproven_moves == (1,) and not capped.sweep.total_cap_reached
     assert len(capped.notes) == 1 and "not finished on 1 move(s)" in capped.notes[0] and "unproven" in capped.notes[0]
-    assert "collision:shank-part" in capped.reasons[2]  # the run went on
+    assert "collision:shank-part" in capped.reasons.per_step()[2]  # the run went on
     s = json.loads(json.dumps(capped.summary()))
     assert s["sweep"]["unproven_moves"] == 1 and s["sweep"]["items_per_move_cap"] == 50
     # the program's cap: once it is spent, every open move is unproven
     total = check_scene(g, m, motion(poses(cl)), tolerances=replace(TOL, sweep_items_total=10))
     assert total.sweep.total_cap_reached and total.sweep.items <= 10
-    assert "unproven:shank-part" in total.reasons[1]
+    assert "unproven:shank-part" in total.reasons.per_step()[1]
 
 
 # ----------------------------------------------------------------------------- property: any move

@@ -4,6 +4,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import manifold3d as m3d
 from .deviation import ZMAP_MAX_SLOPE_DEG
+from ..reasons import CUT_STEP_CODES, ReasonTable
 from ..tolerances import Tolerances
 from .unions import ManifoldCut
 
@@ -121,16 +122,17 @@ class CutResult:
     """(S,) bool per ``deviation_points`` sample: inside the machined region, where excess
     is judged (gouge is judged at every sample). The report's colour scale comes from it."""
 
+    @property
+    def reasons(self) -> ReasonTable:
+        """The cut's reason table (SPEC 8; the codes that occur, sorted): ``gouge``,
+        ``collision:shank-stock``, ``collision:holder-stock`` from :attr:`gouge`,
+        :attr:`shank_stock`, :attr:`holder_stock`."""
+        found = (self.gouge, self.shank_stock, self.holder_stock)
+        return ReasonTable.occurred(dict(zip(CUT_STEP_CODES, found, strict=True)), steps=len(self.gouge))
+
     def step_reasons(self) -> list[list[str]]:
-        """Reason codes per step (SPEC 8): ``gouge``, ``collision:shank-stock``, ``collision:holder-stock``."""
-        out: list[list[str]] = [[] for _ in range(len(self.gouge))]
-        for i in np.nonzero(self.gouge)[0]:
-            out[i].append("gouge")
-        for i in np.nonzero(self.shank_stock)[0]:
-            out[i].append("collision:shank-stock")
-        for i in np.nonzero(self.holder_stock)[0]:
-            out[i].append("collision:holder-stock")
-        return out
+        """Reason codes per step, in :attr:`reasons`' column order (sorted)."""
+        return [list(r) for r in self.reasons.per_step()]
 
     def machined_trimesh(self):
         """The machined part as a ``trimesh.Trimesh`` (for ``DIR/machined.stl``)."""

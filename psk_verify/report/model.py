@@ -44,6 +44,7 @@ import math
 from typing import Any, Callable
 import numpy as np
 from .. import __version__
+from ..reasons import bodies_of
 from .charts import chart_records
 from .meshes import deviation_scale, mesh_record, part_record, scene_bodies
 from .records import (
@@ -106,23 +107,6 @@ def _code_values(result, rows: np.ndarray) -> dict[str, tuple[np.ndarray, str]]:
     return out
 
 
-def _bodies(code: str) -> list[str]:
-    kind, _, arg = code.partition(":")
-    if kind in ("stroke", "base_cone", "platform_cone"):
-        return [f"leg{arg}"]
-    if kind == "leg_leg":
-        return [f"leg{a}" for a in arg.split("-")]
-    if kind in ("collision", "swept", "near_miss", "unproven"):
-        return arg.split("-")
-    if kind == "table_travel":
-        return ["table"]
-    if kind == "gouge":
-        return ["ball", "part"]
-    if kind == "fk_branch":
-        return ["platform"]
-    return []
-
-
 def _failures(result) -> dict:
     codes = result.reasons.codes
     flags = np.asarray(result.reasons.flags, bool)
@@ -135,7 +119,7 @@ def _failures(result) -> dict:
         bodies: list[str] = []
         details = []
         for c in cs:
-            for b in _bodies(c):
+            for b in bodies_of(c):
                 if b not in bodies:
                     bodies.append(b)
             v = values.get(c)
@@ -348,7 +332,7 @@ def report_model(result, *, scene_exporter: Callable[[int], Any] | None = None) 
 
     Parameters
     ----------
-    result : psk_verify.verify.Result
+    result : psk_verify.result.Result
     scene_exporter : callable, optional
         ``f(step) -> trimesh.Scene`` (or ``{name: (vertices, faces)}``) of every body at
         that step, in H0. Defaults to ``result.export_scene`` or ``result.scene.export``

@@ -16,7 +16,7 @@ import tempfile
 from pathlib import Path
 from typing import Callable
 from ..errors import InputError
-from ..verify import Result
+from ..result import Result
 from .outfolder import (
     ALL_FORMATS,
     MARKER,

@@ -4,7 +4,7 @@ import io
 import math
 import numpy as np
 from ..kinematics.constraints import EQ34_PAIRS, LEG_PAIRS, closest_pair
-from ..verify import LENGTH_DECIMALS, Result
+from ..result import LENGTH_DECIMALS, Result
 
 __all__ = ['program_header', 'write_program_csv']
 PROGRAM_COLUMNS = ["step", "x", "y", "z", "i", "j", "k", "dx", "dy", "dz", "d1", "d2", "d3", "d4", "d5", "d6", "ok", "reasons"]

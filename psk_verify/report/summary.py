@@ -6,7 +6,7 @@ from typing import Any
 import numpy as np
 from .. import __version__
 from ..kinematics.constraints import EQ34_PAIRS, LEG_PAIRS
-from ..verify import ALL_CHECKS, LENGTH_DECIMALS, Result
+from ..result import ALL_CHECKS, LENGTH_DECIMALS, Result
 
 __all__ = ['summary', 'RUNTIME_DEPENDENCIES', 'dependency_versions', 'verdict_scope']
 

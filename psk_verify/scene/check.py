@@ -66,6 +66,7 @@ from dataclasses import replace
 import numpy as np
 from .bodies import SceneGeometry
 from ..kinematics.motion import Motion, PoseSamples
+from ..reasons import ReasonTable, pair_codes
 from ..tolerances import DEFAULT_TOLERANCES, Tolerances
 from .results import LEG_PAIR_NAMES, SceneResult, SceneTiming
 from .sweep_proof import slice_poses, sweep_between_steps
@@ -217,24 +218,19 @@ def _mesh_depth_summary(scene: Scene) -> dict:
             "reported": "upper bound of the minimum translation distance (-D_up)"}
 
 
-def _reasons(scene: Scene, dist, exact, swept, clearance, unproven=None) -> tuple[tuple[str, ...], ...]:
-    codes = []
-    for name in scene.pairs:
-        a, b = name.split("-")
-        hit = f"leg_leg:{a[3:]}-{b[3:]}" if a.startswith("leg") and b.startswith("leg") else f"collision:{name}"
-        codes.append((hit, f"near_miss:{name}", f"swept:{name}", f"unproven:{name}"))
+def _reasons(scene: Scene, dist, exact, swept, clearance, unproven=None) -> ReasonTable:
+    """The scene's reason table (the codes that occur, sorted): per body pair ``collision``
+    (``leg_leg:j-k`` for two legs) where the exact distance is below 0, ``near_miss`` where
+    it is below the clearance, ``swept`` (a move into the step penetrates, no collision at
+    it) and ``unproven`` (the proof stopped at its cap, neither of the others)."""
     coll = exact & (dist < 0)
     near = exact & (dist >= 0) & (dist < clearance) if clearance > 0 else np.zeros_like(coll)
     sw = swept & ~coll
     un = np.zeros_like(coll) if unproven is None else unproven & ~coll & ~swept
-    out = []
-    for n in range(dist.shape[0]):
-        r = [codes[j][0] for j in np.nonzero(coll[n])[0]]
-        r += [codes[j][1] for j in np.nonzero(near[n])[0]]
-        r += [codes[j][2] for j in np.nonzero(sw[n])[0]]
-        r += [codes[j][3] for j in np.nonzero(un[n])[0]]
-        out.append(tuple(sorted(r)))
-    return tuple(out)
+    columns = {}
+    for kind, found in (("collision", coll), ("near_miss", near), ("swept", sw), ("unproven", un)):
+        columns.update(zip(pair_codes(kind, scene.pairs), found.T))
+    return ReasonTable.occurred(columns, steps=dist.shape[0])
 
 
 # --------------------------------------------------------------------------- eq 34 vs true

@@ -3,6 +3,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 import numpy as np
 from .bodies import LEG_PAIRS
+from ..reasons import ReasonTable
 from ..tolerances import DEFAULT_TOLERANCES
 
 __all__ = ['SceneResult', 'SceneTiming', 'SweepWork', 'SWEEP_TOLERANCE_MM']
@@ -62,7 +63,7 @@ class SceneResult:
     exact: np.ndarray  # (N, P) bool
     min_clearance: np.ndarray  # (N,) smallest distance of any checked pair
     min_pair: tuple[str, ...]  # (N,) the pair holding it
-    reasons: tuple[tuple[str, ...], ...]  # (N,) codes per step, sorted
+    reasons: ReasonTable  # (N, codes): the codes that occur, sorted (psk_verify.reasons)
     leg_leg: np.ndarray  # (N, 15) real strut shape, pairs LEG_PAIR_NAMES
     leg_leg_capsule: np.ndarray  # (N, 15) capsule lower bound of the whole strut
     leg_pairs: tuple[str, ...] = LEG_PAIR_NAMES
@@ -77,14 +78,14 @@ class SceneResult:
 
     @property
     def ok(self) -> np.ndarray:
-        return np.array([len(r) == 0 for r in self.reasons], bool)
+        return self.reasons.ok
 
     def column(self, pair: str) -> np.ndarray:
         return self.distance[:, self.pairs.index(pair)]
 
     def summary(self) -> dict:
         """JSON-ready digest for summary.json (``scene`` key)."""
-        N = len(self.reasons)
+        N = self.reasons.steps
         out: dict = {"pairs_checked": len(self.pairs), "clearance_mm": self.clearance, "legs": self.legs,
                      "gjk_margin_mm": GJK_MARGIN_MM, "sweep_tolerance_mm": SWEEP_TOLERANCE_MM}
         if N and np.any(np.isfinite(self.min_clearance)):
@@ -95,11 +96,7 @@ class SceneResult:
                                   "capsule": float(self.leg_leg_capsule[n, c])}
             n, c = np.unravel_index(int(np.nanargmin(self.leg_leg_capsule)), self.leg_leg_capsule.shape)
             out["leg_leg_capsule_min"] = {"value": float(self.leg_leg_capsule[n, c]), "step": int(n), "pair": self.leg_pairs[c]}
-        counts: dict[str, int] = {}
-        for rs in self.reasons:
-            for code in rs:
-                counts[code] = counts.get(code, 0) + 1
-        out["failures"] = dict(sorted(counts.items()))
+        out["failures"] = dict(sorted(self.reasons.counts().items()))
         if self.timing is not None:
             t = self.timing
             out["timing"] = {"steps_s": t.steps_s, "sweep_s": t.sweep_s, "fcl_calls": t.fcl_calls,
