@@ -44,7 +44,7 @@ import math
 from typing import Any, Callable
 import numpy as np
 from .. import __version__
-from ..reasons import bodies_of
+from ..reasons import PAIR_FAMILIES, bodies_of
 from .charts import chart_records
 from .meshes import deviation_scale, mesh_record, part_record, scene_bodies
 from .records import (
@@ -98,7 +98,7 @@ def _code_values(result, rows: np.ndarray) -> dict[str, tuple[np.ndarray, str]]:
     if pairs is not None and dist is not None:
         dist = np.asarray(dist, float)[rows]
         for c, p in enumerate(pairs):
-            for kind in ("collision", "near_miss", "swept", "unproven"):
+            for kind in PAIR_FAMILIES:
                 out[f"{kind}:{p}"] = (dist[:, c], "mm distance at the step")
     cut = result.cut
     gd = getattr(cut, "gouge_depth_mm", None)
