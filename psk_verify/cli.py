@@ -13,7 +13,7 @@ import sys
 from pathlib import Path
 
 from .errors import InputError
-from .report.console import PART_LEVEL_CODES, console_summary
+from .report.console import console_summary
 
 __all__ = ["main", "console_summary", "PART_LEVEL_CODES"]
 
@@ -228,3 +228,13 @@ def _safe_name(name: str) -> str:
 
 if __name__ == "__main__":  # pragma: no cover
     raise SystemExit(main())
+
+
+def __getattr__(name: str):
+    """``psk_verify.cli.PART_LEVEL_CODES`` as before; it lives in :mod:`psk_verify.reasons`,
+    imported on demand so that the CLI starts without numpy."""
+    if name == "PART_LEVEL_CODES":
+        from .reasons import PART_LEVEL_CODES
+
+        return PART_LEVEL_CODES
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -318,12 +318,7 @@ def test_the_checker_sees_every_kind_of_violation(tmp_path):
 # 12's plan). Each rule is a ratchet: it fails on any violation not listed here, and on a
 # listed one that has gone (delete it from the list, so the list only shrinks). Do not add
 # to these lists; fix the import instead.
-KNOWN_LAYER = {
-    # report reads Result from verify (top): moves to a result.py below report (issue 12, §1)
-    "psk_verify.report.outputs (layer 6) imports psk_verify.verify (layer 7)",
-    "psk_verify.report.program_csv (layer 6) imports psk_verify.verify (layer 7)",
-    "psk_verify.report.summary (layer 6) imports psk_verify.verify (layer 7)",
-}
+KNOWN_LAYER: set[str] = set()  # none left: keep it so
 KNOWN_HEAVY: set[str] = set()  # none left: keep it so
 # The report reaches the scene and the cut only through verify now (Result, LENGTH_DECIMALS,
 # ALL_CHECKS; verify imports the scene and the cut): these go when Result moves to result.py
@@ -332,8 +327,11 @@ KNOWN_HEAVY: set[str] = set()  # none left: keep it so
 # over, CutResult.display_mesh).
 KNOWN_REPORT = {
     f"psk_verify.report.{r} imports psk_verify.{t}"
-    for r in ("console", "html", "model", "outputs", "program_csv", "summary")
-    for t in ("cut", "cut.simulate", "cut.stock", "scene", "scene.bodies", "scene.check", "scene.export", "scene.world")
+    for r, ts in {
+        "html": ("scene", "scene.bodies", "scene.export", "scene.world"),
+        "outputs": ("scene", "scene.bodies", "scene.export", "scene.world"),
+    }.items()
+    for t in ts
 }
 KNOWN_PRIVATE: set[str] = set()  # none left: keep it so
 KNOWN_LONG: set[str] = set()

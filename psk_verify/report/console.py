@@ -28,6 +28,8 @@ def console_summary(result, out: Path, written: list[str] | None = None) -> str:
     """The run in a few plain-text tables: verdict, worst margins, failures by kind;
     last the outputs, exactly those written (``written``, default: as the marker in
     ``out`` lists them)."""
+    from ..reasons import PART_LEVEL_CODES
+
     from ..io.outfolder import written_outputs
     from .summary import summary, verdict_scope
 
@@ -91,8 +93,14 @@ def dash() -> str:
         return "-"
 
 
-PART_LEVEL_CODES = ("excess", "scallop", "no_contact")
-"""Part-level failure codes (summary.json ``failures``; no step is to blame)."""
+def __getattr__(name: str):
+    """``PART_LEVEL_CODES`` as before; it lives in :mod:`psk_verify.reasons`, imported on
+    demand so that the CLI (which imports this module) starts without numpy."""
+    if name == "PART_LEVEL_CODES":
+        from ..reasons import PART_LEVEL_CODES
+
+        return PART_LEVEL_CODES
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def cut_lines(cut: dict) -> list[str]:

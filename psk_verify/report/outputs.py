@@ -13,7 +13,7 @@ import json
 from pathlib import Path
 from typing import Any, Callable
 from ..io.outfolder import ALL_FORMATS, input_files, write_folder
-from ..verify import Result
+from ..result import Result
 from .program_csv import write_program_csv
 from .summary import summary
 
