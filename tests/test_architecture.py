@@ -320,19 +320,7 @@ def test_the_checker_sees_every_kind_of_violation(tmp_path):
 # to these lists; fix the import instead.
 KNOWN_LAYER: set[str] = set()  # none left: keep it so
 KNOWN_HEAVY: set[str] = set()  # none left: keep it so
-# The report reaches the scene and the cut only through verify now (Result, LENGTH_DECIMALS,
-# ALL_CHECKS; verify imports the scene and the cut): these go when Result moves to result.py
-# below report (issue 12, §1). Gone: report.html rebuilding the fcl scene itself (the pipeline's
-# verify.scene_exporter hands it the meshes) and the model's own deviation map (the cut hands it
-# over, CutResult.display_mesh).
-KNOWN_REPORT = {
-    f"psk_verify.report.{r} imports psk_verify.{t}"
-    for r, ts in {
-        "html": ("scene", "scene.bodies", "scene.export", "scene.world"),
-        "outputs": ("scene", "scene.bodies", "scene.export", "scene.world"),
-    }.items()
-    for t in ts
-}
+KNOWN_REPORT: set[str] = set()  # none left: the pipeline hands the report its meshes (verify.scene_exporter, CutResult.display_mesh)
 KNOWN_PRIVATE: set[str] = set()  # none left: keep it so
 KNOWN_LONG: set[str] = set()
 
