@@ -82,8 +82,10 @@ class Motion:
         self.ell = float(ell)
         self.workpiece_origin = np.asarray(workpiece_origin, float)
         self.interpolation = interpolation
-        self._legs_to_poses = legs_to_poses
-        self._leg_lengths = leg_lengths
+        # public: a copy of the motion (e.g. the scene's with its missing poses filled) is
+        # built from these, so they are part of what a Motion is, not its internals
+        self.legs_to_poses = legs_to_poses
+        self.leg_lengths = leg_lengths
 
     @property
     def n_steps(self) -> int:
@@ -107,8 +109,8 @@ class Motion:
             axis = R[..., :, 2]
             p = cl + self.ell * axis
         else:
-            L = (1 - s)[:, None] * self._leg_lengths[i0] + s[:, None] * self._leg_lengths[i1]
-            R, p = self._legs_to_poses(L, i0)
+            L = (1 - s)[:, None] * self.leg_lengths[i0] + s[:, None] * self.leg_lengths[i1]
+            R, p = self.legs_to_poses(L, i0)
             axis = R[..., :, 2]
             cl = p - self.ell * axis
         clw = cl - self.workpiece_origin - off

@@ -104,7 +104,7 @@ def check_scene(geometry: SceneGeometry, machine, motion: Motion, *, progress=No
         st = PoseSamples(st.platform2machine[src], st.platform_origin[src], st.table_offset[src],
                          st.cl_machine[src], st.cl_workpiece[src], st.axis[src])
         motion = Motion(st, motion.ell, motion.workpiece_origin, motion.interpolation,
-                        motion._legs_to_poses, motion._leg_lengths)
+                        motion.legs_to_poses, motion.leg_lengths)
     P = len(scene.pairs)
     clearance = float(g.clearance)
     scene.depth_log = []
