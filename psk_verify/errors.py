@@ -6,7 +6,7 @@ exits with status 2. Everything else is a bug and keeps its traceback.
 """
 from __future__ import annotations
 
-__all__ = ["InputError", "OutputError", "PskError"]
+__all__ = ["InputError", "ManifoldError", "OutputError", "PskError", "checked_manifold"]
 
 
 class PskError(Exception):
@@ -40,3 +40,37 @@ class OutputError(InputError):
     for "the run could not be done as asked", so the CLI treats it like bad input:
     one line naming the folder and the operating system's reason, exit 2, and the
     output folder as it was."""
+
+
+class ManifoldError(PskError):
+    """manifold3d could not build a solid psk_verify made (``what``): its ``status()`` was
+    not ``NoError``, its constructor refused the mesh, or the mesh was wound inside out.
+
+    Why an error and not the library's behaviour: manifold3d 3.x returns an *empty*
+    Manifold with an error status, and an empty piece vanishes from a union without a
+    trace (a tube that removes nothing: the cut would report stock left where the tool
+    went). These meshes are psk_verify's own (tubes, hulls, worker results, the stock),
+    so a refusal is a bug, reported as one line naming what was being built (exit 1).
+    Picklable (``args`` are the constructor's), so it crosses from a union worker.
+
+    >>> str(ManifoldError("tube piece 3", "Not manifold"))
+    'manifold3d could not build tube piece 3: Not manifold'
+    """
+
+    def __init__(self, what: str, status: str):
+        super().__init__(what, status)
+        self.what = str(what)
+        self.status = str(status)
+
+    def __str__(self) -> str:
+        return f"manifold3d could not build {self.what}: {self.status}"
+
+
+def checked_manifold(manifold, what: str):
+    """``manifold`` itself when its ``status()`` is ``NoError``, else :class:`ManifoldError`
+    naming ``what``. Takes any object with manifold3d's ``status()`` (imports no manifold3d:
+    the scene and the cut both use it, and neither may import the other)."""
+    status = manifold.status()
+    if getattr(status, "name", str(status)) != "NoError":
+        raise ManifoldError(what, str(status))
+    return manifold

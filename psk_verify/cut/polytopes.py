@@ -3,9 +3,34 @@ from __future__ import annotations
 import math
 import numpy as np
 import manifold3d as m3d
+from ..errors import ManifoldError, checked_manifold
 from ..geometry.tool import Tool
 
-__all__ = ['sphere_polytope', 'flute_polytope']
+__all__ = ['sphere_polytope', 'flute_polytope', 'manifold_from_mesh']
+
+
+# ----------------------------------------------------------------------------- building, checked
+def manifold_from_mesh(V: np.ndarray, F: np.ndarray, what: str, **runs) -> m3d.Manifold:
+    """A Manifold from vertices ``V`` (n, 3) and triangles ``F`` (m, 3), or :class:`ManifoldError`
+    naming ``what`` (every Manifold the cut builds from a mesh comes through here).
+
+    Three ways a mesh can fail, all raised rather than passed on: manifold3d 4.x's constructor
+    raises its own ``manifold3d.ManifoldError`` (not manifold, non-finite vertex, index out of
+    bounds); 3.x returns an empty Manifold whose ``status()`` says why (it would vanish from a
+    union); and an inside-out mesh (every face wound inward) is accepted by both with a
+    *negative* volume, which as a union operand is no solid at all. ``runs``: ``run_index``,
+    ``run_original_id`` as ``manifold3d.Mesh`` takes them (the worker results keep their ids).
+    """
+    try:
+        out = m3d.Manifold(m3d.Mesh(vert_properties=np.ascontiguousarray(V, np.float32),
+                                    tri_verts=np.ascontiguousarray(F, np.uint32), **runs))
+    except m3d.ManifoldError as exc:  # manifold3d >= 4 checks in the constructor
+        raise ManifoldError(what, str(exc)) from None
+    checked_manifold(out, what)
+    volume = float(out.volume())
+    if volume < 0:
+        raise ManifoldError(what, f"the mesh is wound inside out (volume {volume:.6g} mm^3)")
+    return out
 
 
 # ----------------------------------------------------------------------------- convex hulls
@@ -22,7 +47,8 @@ def convex_hull(points: np.ndarray) -> m3d.Manifold:
     inputs; the mesh built here is what gets checked.) Qhull's
     facets are oriented outward here from its facet normals; the vertices are
     the input points (rounded to float32 for manifold3d, 7.6e-6 mm at 100 mm).
-    Flat input (no volume) gives the empty Manifold.
+    Flat input (no volume) gives the empty Manifold, on purpose and before anything is
+    built (it sweeps nothing); a hull manifold3d refuses raises :class:`ManifoldError`.
     """
     from scipy.spatial import ConvexHull, QhullError
 
@@ -37,8 +63,7 @@ def convex_hull(points: np.ndarray) -> m3d.Manifold:
     f = np.where(flip[:, None], f[:, ::-1], f)
     lut = np.empty(len(q), np.uint32)
     lut[h.vertices] = np.arange(len(h.vertices), dtype=np.uint32)
-    return m3d.Manifold(m3d.Mesh(vert_properties=np.ascontiguousarray(q[h.vertices], np.float32),
-                                 tri_verts=np.ascontiguousarray(lut[f])))
+    return manifold_from_mesh(q[h.vertices], lut[f], f"the convex hull of {len(q)} points")
 
 
 # ----------------------------------------------------------------------------- sphere

@@ -4,9 +4,9 @@ from dataclasses import dataclass
 import numpy as np
 import manifold3d as m3d
 from .zmap import near_path_mask  # the fine z-map's nodes near the path (the other zmap names below)
-from ..errors import InputError
+from ..errors import InputError, ManifoldError, checked_manifold
 from .zmap import ZMap
-from .polytopes import convex_hull, sphere_polytope
+from .polytopes import convex_hull, manifold_from_mesh, sphere_polytope
 
 __all__ = ['Stock']
 
@@ -31,20 +31,21 @@ class Stock:
 
 
 def _to_manifold(mesh) -> m3d.Manifold:
-    """A manifold3d Manifold from a trimesh-like mesh (``vertices``, ``faces``) or a Manifold."""
+    """A manifold3d Manifold from a trimesh-like mesh (``vertices``, ``faces``) or a Manifold.
+
+    The design solid can come from the user (a mesh part): one manifold3d refuses is bad
+    input (``InputError``, exit 2), checked the same way on manifold3d 3.x and 4.x."""
     if isinstance(mesh, m3d.Manifold):
-        return mesh
-    v = np.ascontiguousarray(np.asarray(mesh.vertices, np.float32))
-    f = np.ascontiguousarray(np.asarray(mesh.faces, np.uint32))
-    out = m3d.Manifold(m3d.Mesh(vert_properties=v, tri_verts=f))
-    if out.status() != m3d.Error.NoError:
-        raise InputError("design surface", None, f"solid mesh is not a valid manifold ({out.status()})")
-    return out
+        return checked_manifold(mesh, "the design solid")
+    try:
+        return manifold_from_mesh(np.asarray(mesh.vertices), np.asarray(mesh.faces), "the design solid")
+    except ManifoldError as exc:
+        raise InputError("design surface", None, f"solid mesh is not a valid manifold ({exc.status})") from None
 
 
 def _box_manifold(lo, hi) -> m3d.Manifold:
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
-    return m3d.Manifold.cube(list(hi - lo)).translate(list(lo))
+    return checked_manifold(m3d.Manifold.cube(list(hi - lo)).translate(list(lo)), f"the box {lo} .. {hi}")
 
 
 def stock_manifold(stock: Stock, surface, chord_mm: float, region=None) -> m3d.Manifold:
@@ -67,7 +68,7 @@ def stock_manifold(stock: Stock, surface, chord_mm: float, region=None) -> m3d.M
             lo, hi = np.maximum(lo, region[0]), np.minimum(hi, region[1])
             if np.any(hi <= lo):
                 return m3d.Manifold().as_original()
-        return _box_manifold(lo, hi).as_original()
+        return checked_manifold(_box_manifold(lo, hi).as_original(), "the stock box")
     solid = _to_manifold(surface.solid_mesh(chord_mm))
     a = float(stock.allowance or 0.0)
     if region is not None:
@@ -78,7 +79,7 @@ def stock_manifold(stock: Stock, surface, chord_mm: float, region=None) -> m3d.M
         solid = solid.minkowski_sum(convex_hull(pts))
     if region is not None:
         solid = solid ^ _box_manifold(region[0], region[1])
-    return solid.as_original()
+    return checked_manifold(solid.as_original(), "the stock")
 
 
 def stock_top(stock: Stock, surface, X: np.ndarray, Y: np.ndarray) -> np.ndarray:

@@ -8,8 +8,9 @@ import numpy as np
 import manifold3d as m3d
 from ..geometry.rotations import minimal_rotation_from_z
 from . import sweep
+from ..errors import checked_manifold
 from ..parallel import forking_quietly, quiet_worker
-from .polytopes import convex_hull
+from .polytopes import convex_hull, manifold_from_mesh
 
 __all__ = ['start_sweep_unions', 'submit_flute_hulls', 'manifold_cut', 'start_capsule_unions', 'finish_manifold_cut', 'mesh_precision_mm']
 
@@ -31,9 +32,9 @@ def _arrays(man: m3d.Manifold) -> dict:
     }
 
 
-def _from_arrays(a: dict) -> m3d.Manifold:
-    return m3d.Manifold(m3d.Mesh(vert_properties=a["v"], tri_verts=a["f"], run_index=a["run_index"],
-                                   run_original_id=a["run_id"]))
+def _from_arrays(a: dict, what: str = "a union worker's result") -> m3d.Manifold:
+    """The Manifold of :func:`_arrays`' output (a worker's union, rebuilt in the parent), checked."""
+    return manifold_from_mesh(a["v"], a["f"], what, run_index=a["run_index"], run_original_id=a["run_id"])
 
 
 FLOAT32_UNIT_ROUNDOFF = 2.0**-24
@@ -98,6 +99,7 @@ class _TreeUnion:
         while self.stack and self.stack[-1][0] == level:
             u = self.stack.pop()[1] + u
             u.num_tri()
+            checked_manifold(u, "a union of swept pieces")
             level += 1
         self.stack.append((level, u))
 
@@ -112,7 +114,7 @@ class _TreeUnion:
         if self.pending:
             u = m3d.Manifold.batch_boolean(self.pending, m3d.OpType.Add) if len(self.pending) > 1 else self.pending[0]
             u.num_tri()
-            self._push(u)
+            self._push(checked_manifold(u, "a union of swept pieces"))
             self.pending = []
 
     def result(self) -> m3d.Manifold | None:
@@ -123,7 +125,7 @@ class _TreeUnion:
         while self.stack:
             U = self.stack.pop()[1] + U
             U.num_tri()
-        return U
+        return checked_manifold(U, "a union of swept pieces")
 
 
 def _union_out(U: m3d.Manifold | None, skipped: int, t0: float) -> dict:
@@ -179,12 +181,12 @@ def _union_sweep(args) -> dict:
             Q, start_cap = data
             V, F = sweep.tube_mesh(Q, spec, start_cap)
             err = max(err, sweep.tube_error(Q, V, spec))
-            tree.add(m3d.Manifold(m3d.Mesh(vert_properties=np.ascontiguousarray(V, np.float32),
-                                           tri_verts=np.ascontiguousarray(F, np.uint32))))
+            tree.add(manifold_from_mesh(V, F, "a tube piece of %d ball centres starting at (%.6g, %.6g, %.6g)" % (len(Q), *Q[0])))
         else:
             corners, normal, offset = data
             # manifold3d keeps the side where normal . x >= offset
-            tree.add(convex_hull(corners).trim_by_plane(list(-normal), -offset))
+            tree.add(checked_manifold(convex_hull(corners).trim_by_plane(list(-normal), -offset),
+                                      "a flute hull cut by its clip plane"))
     out = _union_out(tree.result(), 0, t0)
     out["tube_error"] = err
     return out
@@ -368,6 +370,7 @@ def finish_manifold_cut(stock: m3d.Manifold, job: UnionJob) -> ManifoldCut:
                 o.pop(key)
             result = result - u
             result.num_tri()
+            checked_manifold(result, "the stock minus the swept pieces")
             del u
     ra = _arrays(result)
     v = ra["v"].astype(np.float64)

@@ -34,6 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import ManifoldError, checked_manifold
 from ..tolerances import DEFAULT_TOLERANCES
 
 __all__ = ["ConvexDecomposition", "convex_decomposition", "winding_inside", "MAX_CONVEX_PARTS", "MAX_DECOMPOSE_FACES",
@@ -85,15 +86,20 @@ def _hull(V: np.ndarray):
     return V[h.vertices], h.equations, float(h.volume)
 
 
-def _to_manifold(V: np.ndarray, F: np.ndarray):
+def _to_manifold(V: np.ndarray, F: np.ndarray, what: str = "the mesh body's solid"):
+    """The Manifold of a closed mesh, or :class:`~psk_verify.errors.ManifoldError` naming ``what``
+    (manifold3d 4.x refuses a bad mesh in its constructor, 3.x by ``status()``; both raise here)."""
     import manifold3d as m3d
 
     try:  # float64 where manifold3d accepts it (4.x)
-        return m3d.Manifold(m3d.Mesh64(vert_properties=np.ascontiguousarray(V, np.float64),
-                                       tri_verts=np.ascontiguousarray(F, np.uint64)))
+        mesh = m3d.Mesh64(vert_properties=np.ascontiguousarray(V, np.float64), tri_verts=np.ascontiguousarray(F, np.uint64))
     except Exception:  # 3.x: float32 vertices
-        return m3d.Manifold(m3d.Mesh(vert_properties=np.ascontiguousarray(V, np.float32),
-                                     tri_verts=np.ascontiguousarray(F, np.uint32)))
+        mesh = m3d.Mesh(vert_properties=np.ascontiguousarray(V, np.float32), tri_verts=np.ascontiguousarray(F, np.uint32))
+    try:
+        out = m3d.Manifold(mesh)
+    except m3d.ManifoldError as exc:
+        raise ManifoldError(what, str(exc)) from None
+    return checked_manifold(out, what)
 
 
 def _from_manifold(m) -> tuple[np.ndarray, np.ndarray]:
@@ -176,11 +182,10 @@ def convex_decomposition(mesh, *, max_parts: int = MAX_CONVEX_PARTS, max_faces: 
         return ConvexDecomposition((), (), hull_v, False, f"{len(F0)} faces > {max_faces}: not decomposed (hull only)")
     try:
         solid = _to_manifold(V0, F0)
-    except Exception as exc:  # manifold3d refuses some meshes trimesh calls watertight
-        return ConvexDecomposition((), (), hull_v, False, f"manifold3d cannot read the mesh ({type(exc).__name__}): hull only")
-    status = getattr(solid.status(), "name", str(solid.status()))
-    if status != "NoError" or solid.is_empty():
-        return ConvexDecomposition((), (), hull_v, False, f"manifold3d refuses the mesh ({status}): hull only")
+    except ManifoldError as exc:  # manifold3d refuses some meshes trimesh calls watertight: degrade, said in the note
+        return ConvexDecomposition((), (), hull_v, False, f"manifold3d refuses the mesh ({exc.status}): hull only")
+    if solid.is_empty():
+        return ConvexDecomposition((), (), hull_v, False, "manifold3d reads the mesh as empty: hull only")
     queue = list(solid.decompose())
     parts, planes = [], []
     note = ""
@@ -210,7 +215,8 @@ def convex_decomposition(mesh, *, max_parts: int = MAX_CONVEX_PARTS, max_faces: 
             continue  # drop this non-convex remainder (inscribed pieces stay valid lower-bound sets)
         splits += 1
         for n, off in _cut_planes(edges, normals, scale):
-            pos, neg = m.split_by_plane(tuple(n), off)
+            pos, neg = (checked_manifold(q, "a convex piece split by a plane through a reflex edge")
+                        for q in m.split_by_plane(tuple(n), off))
             if not (pos.is_empty() or neg.is_empty()):
                 break
         else:
