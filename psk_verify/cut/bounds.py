@@ -1,4 +1,12 @@
-"""bounds: split from simulate.py (issue 12). TODO: say what this module is and why."""
+"""The excess side of the deviation: how much material is left, bounded from both methods.
+
+:func:`excess_bounds` turns a method's deviation statistics and its sampling error into a
+``(low, high)`` bracket of the largest excess (the manifold's faceting is one-sided: it adds
+excess, never gouge). :func:`refine_zmap_excess` re-reads the z-map's excess on a finer grid
+(``REFINE_FACTOR``) near where the coarse map found it, so the bracket is tight where the
+scallop tolerance is judged, without paying the fine grid over the whole footprint.
+``FLUTE_GOUGE_MARGIN_MM`` tells a flute's gouge from the ball's in the headline.
+"""
 from __future__ import annotations
 import numpy as np
 from .deviation import DeviationStats, gentle_region_deviation

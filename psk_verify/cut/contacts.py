@@ -1,4 +1,13 @@
-"""contacts: split from simulate.py (issue 12). TODO: say what this module is and why."""
+"""The non-cutting bodies against the material: the shank, the holder and the spindle.
+
+The ball removes material; anything else of the tool that touches material is a collision
+(``collision:shank-stock``, ``collision:holder-stock``). :func:`body_contacts` tests each body's surface points
+(:func:`~psk_verify.cut.zmap.body_surface_points`) at the path's poses against the z-map's
+heights, culled first by :func:`stock_reach_box` (where CL must be for a body to reach any
+material) and sampled by :func:`contact_sample_plan` within ``CONTACT_POINT_BUDGET`` tests at
+once; within a chunk of moves the exact state is the map before it with the chunk's earlier
+ball capsules applied point-wise (:func:`capsule_bottom_cross`). A z-map answer, so it holds to the map's spacing (stated with the result).
+"""
 from __future__ import annotations
 import numpy as np
 from ..geometry.segments import clip_segments_to_box

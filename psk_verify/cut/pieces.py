@@ -1,4 +1,15 @@
-"""pieces: split from simulate.py (issue 12). TODO: say what this module is and why."""
+"""What the tool sweeps, as pieces for the manifold cut: the ball's centre path and the flutes'.
+
+The ball: :func:`ball_path` samples the ball centre along the real motion (forward kinematics
+of the leg lengths, so between steps too) within the chord budget, and
+:func:`merge_straight_runs` merges runs that stay within ``delta`` of their chord (the radius
+shrunk by ``delta`` keeps it one-sided). The flutes: per move, :func:`flute_reach` and
+:func:`plane_clips` find a plane above the stock under the flutes' reach (fitted to the
+initial stock's z-map), :func:`flute_lever` how far the flutes' corners move, and
+:func:`flute_items` the moves whose flutes can reach material, as the hull corners the unions
+(:mod:`psk_verify.cut.unions`) turn into solids. Moves whose flutes stay above the plane add
+nothing and are left out: that is what keeps the cut proportional to the contact, not the path.
+"""
 from __future__ import annotations
 import math
 import numpy as np

@@ -1,4 +1,14 @@
-"""polytopes: split from simulate.py (issue 12). TODO: say what this module is and why."""
+"""Convex polytopes of the cutter, and the checked way the cut builds a Manifold from a mesh.
+
+The manifold cut sweeps convex pieces: the ball as a geodesic polytope inscribed in it
+(:func:`sphere_polytope`, chord error measured), the ball end with its flutes
+(:func:`cutter_polytope`, :func:`flute_polytope`), and their hulls between two poses
+(:func:`convex_hull`, by Qhull: manifold3d's own hull was wrong on these inputs). Inscribed
+corners keep the faceting one-sided: excess, never gouge. :func:`manifold_from_mesh` is the
+one constructor for a Manifold from arrays in the cut: it raises
+:class:`~psk_verify.errors.ManifoldError` naming what was built instead of letting an empty or
+inside-out Manifold vanish from a union (issue 12, plan §6).
+"""
 from __future__ import annotations
 import math
 import numpy as np

@@ -1,4 +1,11 @@
-"""results: split from simulate.py (issue 12). TODO: say what this module is and why."""
+"""The cut's result records: what :func:`~psk_verify.cut.simulate.simulate_cut` returns.
+
+:class:`CutResult` holds both methods' numbers (:class:`MethodNumbers`, manifold and z-map),
+the headline deviations, gouge and excess with their error bounds, the per-step reasons and
+the machined solid; :class:`SweepPlan` what the manifold cut swept (pieces, chord errors). A
+module of records only, so the pipeline and the report read a cut without importing how it
+was made.
+"""
 from __future__ import annotations
 from dataclasses import dataclass, field
 import numpy as np

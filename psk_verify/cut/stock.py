@@ -1,4 +1,12 @@
-"""stock: split from simulate.py (issue 12). TODO: say what this module is and why."""
+"""The stock before cutting: its record (:class:`Stock`), its solid (:func:`stock_manifold`),
+its top as heights (:func:`stock_top`) and the first z-map over the path (:func:`initial_zmap`).
+
+Why one module: both methods of the cut start from the same stock, the manifold cut from its
+solid and the z-map cut from its heights, and they must agree on it (an allowance stock is the
+design solid grown by ``allowance``, a box stock its box, in the workpiece frame P). Every
+Manifold built here is status-checked (:func:`~psk_verify.errors.checked_manifold`); a design
+solid manifold3d refuses is bad input (``InputError``).
+"""
 from __future__ import annotations
 from dataclasses import dataclass
 import numpy as np

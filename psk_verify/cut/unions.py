@@ -1,4 +1,15 @@
-"""unions: split from simulate.py (issue 12). TODO: say what this module is and why."""
+"""The union of the swept pieces in worker processes, and the stock minus it.
+
+Tubes (:mod:`psk_verify.cut.sweep`) and flute hulls are unioned in path order in forked
+workers (:class:`UnionJob`, :func:`start_sweep_unions`, :func:`submit_flute_hulls`), each
+run as a balanced tree of partial unions (neighbours, which overlap, meet first); the parent
+subtracts each run's union from the stock (:func:`finish_manifold_cut`) while its own core
+ran the z-map meanwhile. The capsule form (:func:`manifold_cut`: hull of the cutter at both
+ends of each move) is the reference the tubes are tested against. Union and difference are
+order-independent, so the split changes only rounding (:func:`mesh_precision_mm` bounds
+manifold3d's own). Every Manifold built or evaluated here is status-checked: a bad tube or a
+worker's result that is no solid raises ``ManifoldError`` rather than dropping out.
+"""
 from __future__ import annotations
 import math
 import multiprocessing as mp

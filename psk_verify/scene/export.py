@@ -1,4 +1,9 @@
-"""export: split from check.py (issue 12). TODO: say what this module is and why."""
+"""The posed bodies as meshes, for looking at a step (:func:`export_scene`, :func:`write_scene`).
+
+One trimesh node per body at one pose, from the same compiled :class:`~psk_verify.scene.world.Scene`
+the check uses, so what is drawn is what was checked (the CLI's ``scene`` command, the
+report's 3-D view). Not used by the check itself.
+"""
 from __future__ import annotations
 import numpy as np
 from .bodies import BODY_NAMES, SceneGeometry

@@ -1,4 +1,12 @@
-"""results: split from check.py (issue 12). TODO: say what this module is and why."""
+"""The scene check's result records and the names all parts of the scene share.
+
+:class:`SceneResult` (per step and per pair distances, reasons, depths), :class:`SceneTiming`
+and :class:`SweepWork` (what the between-step proof did and where it stopped), returned by
+:func:`~psk_verify.scene.check.check_scene`. Records only: the pipeline and the report read
+them without the fcl world. ``SWEEP_TOLERANCE_MM`` and ``GJK_MARGIN_MM`` are the default
+record's ``sweep_mm`` and ``gjk_margin_mm`` (documented values; a check uses the record it is
+given).
+"""
 from __future__ import annotations
 from dataclasses import dataclass
 import numpy as np

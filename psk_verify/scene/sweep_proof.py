@@ -1,4 +1,12 @@
-"""sweep_proof: split from check.py (issue 12). TODO: say what this module is and why."""
+"""The between-step guarantee: conservative advancement over every move (:func:`sweep_between_steps`).
+
+For each move and pair, the distances at the move's ends minus how far the bodies can move
+inside it (:meth:`~psk_verify.scene.world.Scene.interval_bounds`) bound the distance
+everywhere in between; where the bound is not positive the move is halved and measured at the
+midpoint, until proven, a midpoint collides (``swept:``), or a work cap of the tolerance record
+stops it (``unproven:``, never clear). The method and the guarantee are stated in
+:mod:`psk_verify.scene.check`. :func:`slice_poses` takes a step range of pose arrays.
+"""
 from __future__ import annotations
 import numpy as np
 from ..kinematics.motion import Motion, PoseSamples

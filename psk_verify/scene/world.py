@@ -1,4 +1,14 @@
-"""world: split from check.py (issue 12). TODO: say what this module is and why."""
+"""The compiled collision world: every body as python-fcl objects, posed for many steps at once.
+
+:class:`Scene` builds the fcl geometry of each piece once (legs as stages, the platform's
+bodies, the table's, the part), the table of checked pairs, and answers, for arrays of poses:
+transforms and AABBs (numpy, all steps at once), leg-leg distances (exact capsule distance
+first, fcl only where the closest point is at a segment end), the other pairs' signed
+distances minus ``GJK_MARGIN_MM`` (so they are lower bounds), penetration depths of mesh
+pairs (:mod:`psk_verify.scene.penetration`), and the rates and interval bounds the
+between-step proof needs (:meth:`Scene.speeds`, :meth:`Scene.interval_bounds`). What to
+check and how to report it is :mod:`psk_verify.scene.check`'s.
+"""
 from __future__ import annotations
 from dataclasses import dataclass
 import fcl
