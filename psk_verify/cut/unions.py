@@ -91,6 +91,17 @@ def axis_rotations(axes: np.ndarray) -> np.ndarray:
     return M
 
 
+STATUS_NOTE = """Where the status is checked: every Manifold built from a mesh (tubes, hulls, worker
+results) right after construction, and each union's and the cut's final result just before its
+mesh is taken; never an intermediate boolean. Measured on manifold3d 4.0.0: calling ``status()``
+on an evaluated partial union changes the triangles of the next boolean made from it (a chain of
+57 tube unions: 140,972 triangles instead of 140,878, volume equal to 5e-9 relative), so a check
+there would change the cut's numbers; on a result whose mesh is then read it changes nothing.
+A boolean of valid operands is valid, and the leaves are all checked, so nothing goes unchecked.
+A flute hull cut by its clip plane is not checked on its own (a plane cut of a valid hull is
+valid or empty, and an empty piece is meant to add nothing)."""
+
+
 class _TreeUnion:
     """Union of manifolds pushed in path order, merged as a balanced binary tree.
 
@@ -110,7 +121,6 @@ class _TreeUnion:
         while self.stack and self.stack[-1][0] == level:
             u = self.stack.pop()[1] + u
             u.num_tri()
-            checked_manifold(u, "a union of swept pieces")
             level += 1
         self.stack.append((level, u))
 
@@ -125,10 +135,11 @@ class _TreeUnion:
         if self.pending:
             u = m3d.Manifold.batch_boolean(self.pending, m3d.OpType.Add) if len(self.pending) > 1 else self.pending[0]
             u.num_tri()
-            self._push(checked_manifold(u, "a union of swept pieces"))
+            self._push(u)
             self.pending = []
 
     def result(self) -> m3d.Manifold | None:
+        """The union, status-checked once at the end (see :data:`STATUS_NOTE`)."""
         self.flush()
         if not self.stack:
             return None
@@ -196,8 +207,7 @@ def _union_sweep(args) -> dict:
         else:
             corners, normal, offset = data
             # manifold3d keeps the side where normal . x >= offset
-            tree.add(checked_manifold(convex_hull(corners).trim_by_plane(list(-normal), -offset),
-                                      "a flute hull cut by its clip plane"))
+            tree.add(convex_hull(corners).trim_by_plane(list(-normal), -offset))
     out = _union_out(tree.result(), 0, t0)
     out["tube_error"] = err
     return out
@@ -381,9 +391,8 @@ def finish_manifold_cut(stock: m3d.Manifold, job: UnionJob) -> ManifoldCut:
                 o.pop(key)
             result = result - u
             result.num_tri()
-            checked_manifold(result, "the stock minus the swept pieces")
             del u
-    ra = _arrays(result)
+    ra = _arrays(checked_manifold(result, "the stock minus the swept pieces"))
     v = ra["v"].astype(np.float64)
     f = ra["f"].astype(np.int64)
     run_index = ra["run_index"].astype(np.int64)
