@@ -215,15 +215,18 @@ def convex_decomposition(mesh, *, max_parts: int = MAX_CONVEX_PARTS, max_faces: 
             continue  # drop this non-convex remainder (inscribed pieces stay valid lower-bound sets)
         splits += 1
         for n, off in _cut_planes(edges, normals, scale):
-            pos, neg = (checked_manifold(q, "a convex piece split by a plane through a reflex edge")
-                        for q in m.split_by_plane(tuple(n), off))
+            pos, neg = m.split_by_plane(tuple(n), off)
             if not (pos.is_empty() or neg.is_empty()):
                 break
         else:
             note = "no cut plane through a reflex edge splits a piece"
             continue
-        # a side may fall apart into several solids: each is its own part
-        queue.extend(c for q in (pos, neg) for c in q.decompose() if c.volume() > 1e-12 * scale ** 3)
+        # a side may fall apart into several solids: each is its own part. Checked as the new
+        # leaves they are, not as split results (status() on an intermediate boolean changes the
+        # next one's triangles in manifold3d 4.0.0, docs/decisions.md); a split result in error
+        # gives no component, which the volume sum below reports (exact = False)
+        queue.extend(checked_manifold(c, "a convex piece split by a plane through a reflex edge")
+                     for q in (pos, neg) for c in q.decompose() if c.volume() > 1e-12 * scale ** 3)
     exact = not note and abs(vol_sum - volume) <= 1e-6 * max(volume, 1e-300)
     if not note and not exact:
         note = f"piece volumes {vol_sum:.9g} != mesh volume {volume:.9g} mm^3"
