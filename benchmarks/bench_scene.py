@@ -23,6 +23,7 @@ from psk_verify.io.case import load_case  # noqa: E402
 from psk_verify.scene.world import Scene
 from psk_verify.scene.check import check_scene  # noqa: E402
 from psk_verify.verify import verify  # noqa: E402
+from psk_verify.tolerances import DEFAULT_TOLERANCES as TOL  # noqa: E402  (the default record: no signature defaults it, issue 12)
 
 
 def main(argv=None) -> int:
@@ -35,11 +36,11 @@ def main(argv=None) -> int:
     motion = res.motion()
     g = scene_geometry_for(case)
     t0 = time.perf_counter()
-    scene = Scene(g, case.machine if hasattr(case.machine, "workpiece_origin") else _arrays(case))
+    scene = Scene(g, case.machine if hasattr(case.machine, "workpiece_origin") else _arrays(case), tolerances=TOL)
     build = time.perf_counter() - t0
     best_steps = best_sweep = float("inf")
     for _ in range(args.repeat):
-        r = check_scene(scene, None, motion)
+        r = check_scene(scene, None, motion, tolerances=TOL)
         best_steps = min(best_steps, r.timing.steps_s)
         best_sweep = min(best_sweep, r.timing.sweep_s)
     n = motion.n_steps

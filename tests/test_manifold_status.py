@@ -19,6 +19,7 @@ from psk_verify.cut.stock import Stock, stock_manifold
 from psk_verify.cut.unions import _arrays, _from_arrays, finish_manifold_cut, start_sweep_unions
 from psk_verify.errors import InputError, ManifoldError, PskError, checked_manifold
 from psk_verify.scene.convex import _to_manifold as scene_manifold, convex_decomposition
+from psk_verify.tolerances import DEFAULT_TOLERANCES as TOL  # the default record (issue 12: no signature defaults it)
 
 
 def cube(lo=0.0, hi=1.0):
@@ -163,6 +164,6 @@ def test_the_scene_degrades_a_refused_body_to_its_hull_and_says_why():
     V2 = V2 * [1, 1, 0.5] + [0, 0, 0]
     VV = np.r_[V, V2]
     FF = np.r_[F, F2 + len(V)][:-1]
-    dec = convex_decomposition(_OpenSolid(VV, FF))
+    dec = convex_decomposition(_OpenSolid(VV, FF), reflex_angle=TOL.reflex_angle)
     assert not dec.exact and "manifold3d refuses the mesh" in dec.note and "hull only" in dec.note
     assert len(dec.hull) >= 8

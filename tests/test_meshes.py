@@ -16,6 +16,7 @@ from psk_verify.scene.world import Scene
 from psk_verify.scene.check import check_scene
 
 from .test_scene import geometry, motion, paper_machine, poses
+from psk_verify.tolerances import DEFAULT_TOLERANCES as TOL  # the default record (issue 12: no signature defaults it)
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -103,8 +104,8 @@ def test_fixture_mesh_gives_the_primitive_box_distances(tmp_path):
     g_box = geometry(extra={"machine": {"table": {"fixture_size": [90.6, 140.6, 200.0]}}})
     g_mesh = geometry(extra={"machine": {"table": {"fixture_mesh": str(tmp_path / "fix.stl"), "fixture_mesh_units": "mm"}}})
     st = poses(cl)
-    d_box = Scene(g_box, m).distances(st, ["spindle-fixture", "holder-fixture"])
-    d_mesh = Scene(g_mesh, m).distances(st, ["spindle-fixture", "holder-fixture"])
+    d_box = Scene(g_box, m, tolerances=TOL).distances(st, ["spindle-fixture", "holder-fixture"])
+    d_mesh = Scene(g_mesh, m, tolerances=TOL).distances(st, ["spindle-fixture", "holder-fixture"])
     gap = -45.3 - (x + 50.0)
     np.testing.assert_allclose(d_box[:, 0], gap, atol=GJK_MARGIN_MM + 1e-6)
     clear = gap > 0
@@ -114,7 +115,7 @@ def test_fixture_mesh_gives_the_primitive_box_distances(tmp_path):
     # overlapping: the mesh's penetration depth is the box primitive's (EPA, a convex mesh is one piece)
     assert np.all(d_mesh[~clear, 0] < 0)
     np.testing.assert_allclose(d_mesh[~clear, 0], d_box[~clear, 0], atol=1e-5)
-    r = check_scene(g_mesh, m, motion(st))
+    r = check_scene(g_mesh, m, motion(st), tolerances=TOL)
     assert [i for i, rs in enumerate(r.reasons) if "collision:spindle-fixture" in rs] == list(np.nonzero(~clear)[0])
 
 
@@ -129,6 +130,6 @@ def test_scene_with_the_shipped_meshes():
     assert kinds["spindle"] == kinds["holder"] == kinds["fixture"] == "mesh"
     # vertical tool straight above the top: holder face 22.5 above CL; part top z = 20
     z = np.array([10.0, 25.0])
-    d = Scene(g, m).distances(poses(np.c_[np.zeros(2), np.zeros(2), z]), ["holder-part", "spindle-part"])
+    d = Scene(g, m, tolerances=TOL).distances(poses(np.c_[np.zeros(2), np.zeros(2), z]), ["holder-part", "spindle-part"])
     np.testing.assert_allclose(d[:, 0], z + 22.5 - 20.0, atol=GJK_MARGIN_MM + 1e-4)
     np.testing.assert_allclose(d[:, 1], z + 62.5 - 20.0, atol=GJK_MARGIN_MM + 1e-4)

@@ -29,6 +29,7 @@ from psk_verify.scene.world import Scene
 from psk_verify.scene.check import check_scene
 from psk_verify.geometry.rotations import minimal_rotation_from_z
 from psk_verify.kinematics.motion import Motion, PoseSamples
+from psk_verify.tolerances import DEFAULT_TOLERANCES as TOL  # the default record (issue 12: no signature defaults it)
 
 ROOT = Path(__file__).resolve().parent.parent
 EPA = 1e-5  # FCL's EPA against the reference (measured <= 4e-7 mm, docs/decisions.md)
@@ -95,7 +96,7 @@ def bvh(mesh):
 
 
 def mesh_solid(mesh, R=np.eye(3), t=np.zeros(3)):
-    s = Solid("mesh", mesh=mesh, geometry=bvh(mesh))
+    s = Solid("mesh", mesh=mesh, geometry=bvh(mesh), reflex_angle=TOL.reflex_angle)
     s.place(R, np.asarray(t, float))
     return s
 
@@ -105,7 +106,7 @@ def prim(kind, dims, R=np.eye(3), t=np.zeros(3)):
             "sphere": lambda: fcl.Sphere(*dims), "capsule": lambda: fcl.Capsule(*dims)}[kind]()
     # (a capsule is only used against convex meshes here, where the EPA answer is returned
     # directly; its Solid kind matters only for support and point tests, which it never reaches)
-    s = Solid(kind if kind != "capsule" else "cylinder", dims, geometry=geom)
+    s = Solid(kind if kind != "capsule" else "cylinder", dims, geometry=geom, reflex_angle=TOL.reflex_angle)
     s.place(R, np.asarray(t, float))
     return s
 
@@ -125,7 +126,7 @@ def test_box_mesh_pushed_into_a_primitive_by_a_known_depth(kind, depth):
     A = mesh_solid(box)
     dims = {"cylinder": (20.0, 60.0), "capsule": (20.0, 60.0), "box": (40.0, 40.0, 40.0)}[kind]
     B = prim(kind, dims, t=[20.0 + 20.0 - depth, 0.0, 0.0])
-    b = mtd_bounds(A, B)
+    b = mtd_bounds(A, B, tolerances=TOL)
     assert b.certified and abs(b.lower - depth) < EPA and abs(b.upper - depth) < EPA
 
 
@@ -142,7 +143,7 @@ def test_rotated_box_mesh_against_a_box_is_the_separating_axis_answer():
         VB = trimesh.creation.box(extents=[40, 20, 60]).vertices
         want = sat_depth(VA, R.T, VB, np.eye(3))
         assert want > 0  # the centres are within 12 mm: they overlap
-        b = mtd_bounds(A, B)
+        b = mtd_bounds(A, B, tolerances=TOL)
         assert abs(b.upper - want) < EPA and b.certified
         checked += 1
     assert checked == 20
@@ -167,12 +168,12 @@ def test_convex_mesh_against_curved_shapes_is_the_support_function_minimum(seed)
             hB = h_sphere(t2, 30.0)
         else:  # the part: semi-axes (25, 50, 20); h(n) = c.n + |diag(a) R^T n|
             ax = np.array([25.0, 50.0, 20.0])
-            B = Solid("ellipsoid", ax, geometry=fcl.Ellipsoid(*ax))
+            B = Solid("ellipsoid", ax, geometry=fcl.Ellipsoid(*ax), reflex_angle=TOL.reflex_angle)
             B.place(R2, t2)
             hB = lambda n, R2=R2, t2=t2: np.atleast_2d(n) @ t2 + np.linalg.norm((np.atleast_2d(n) @ R2) * ax, axis=1)  # noqa: E731
         want = support_depth(h_points(box.vertices @ R1.T + t1), hB)
         assert want > 0
-        b = mtd_bounds(A, B)
+        b = mtd_bounds(A, B, tolerances=TOL)
         assert b.certified and abs(b.upper - want) < EPA
 
 
@@ -191,13 +192,13 @@ def test_l_shape_decomposes_exactly_and_bounds_its_depth():
     dec = A.decomposition
     assert dec.exact and len(dec.parts) == 2
     B = prim("box", (10.0, 10.0, 10.0), t=[15.0, 15.0, 10.0])
-    b = mtd_bounds(A, B)
+    b = mtd_bounds(A, B, tolerances=TOL)
     true = 10 * np.sqrt(2)
     assert abs(b.lower - 10.0) < EPA
     assert true - EPA <= b.upper <= true + BRACKET_MM + EPA and not b.certified
     # in one bar only, pushed 7 mm through the top: the piece's own MTD frees the L: exact
     B.place(np.eye(3), np.array([50.0, 10.0, 18.0]))
-    b = mtd_bounds(A, B)
+    b = mtd_bounds(A, B, tolerances=TOL)
     assert b.certified and abs(b.upper - 7.0) < EPA
 
 
@@ -207,7 +208,7 @@ def test_shipped_meshes_decompose_into_their_convex_pieces():
     (the jaws touch the riser: base, riser + jaws = 3 boxes after the cuts)."""
     for name, n in (("spindle_head.stl", 3), ("holder.stl", 3), ("fixture.stl", 3)):
         m = load_mesh(name, units="mm", file="c.toml", key="k")
-        dec = convex_decomposition(m)
+        dec = convex_decomposition(m, reflex_angle=TOL.reflex_angle)
         assert dec.exact and len(dec.parts) == n, (name, dec.note)
         vol = sum(trimesh.convex.convex_hull(p).volume for p in dec.parts)
         assert abs(vol - m.volume) < 1e-6 * m.volume  # the pieces' hulls tile the solid
@@ -218,7 +219,7 @@ def test_shipped_meshes_decompose_into_their_convex_pieces():
 
 def test_a_finely_curved_concavity_hits_the_piece_cap_and_keeps_inscribed_pieces():
     torus = trimesh.creation.torus(30, 10)
-    dec = convex_decomposition(torus, max_parts=16)
+    dec = convex_decomposition(torus, max_parts=16, reflex_angle=TOL.reflex_angle)
     assert not dec.exact and "convex pieces" in dec.note
     for p in dec.parts:  # what is kept lies inside the solid: a valid lower-bound set
         c = p.mean(axis=0)
@@ -233,7 +234,7 @@ TALL = ROOT / "cases" / "variants" / "tall-fixture.toml"
 def tall():
     case = load_case(str(TALL))
     m = MachineArrays.coerce(case.machine, case.workpiece_origin)
-    return Scene(scene_geometry_for(case), m), m
+    return Scene(scene_geometry_for(case), m, tolerances=TOL), m
 
 
 def _poses(m: MachineArrays, cl_p, t):
@@ -322,7 +323,7 @@ def test_a_body_inside_a_mesh_is_a_collision_by_its_depth(tall):
     st = _poses(m, [[60.0, 0.0, 50.0]], [0.0, 0.0, 1.0])
     got = sc.distances(st, ["holder-fixture"])[0, 0]
     assert abs(got - (-45.0 - GJK_MARGIN_MM)) < EPA
-    r = check_scene(sc, None, Motion(st, m.ell, m.workpiece_origin, "pose"), sweep=False)
+    r = check_scene(sc, None, Motion(st, m.ell, m.workpiece_origin, "pose"), sweep=False, tolerances=TOL)
     assert "collision:holder-fixture" in r.reasons[0]
     md = r.summary()["mesh_depth"]
     assert md["measured"] >= 1 and md["certified"] == md["measured"]
@@ -332,12 +333,12 @@ def test_disjoint_convex_pieces_in_one_file_are_two_pieces():
     """No reflex edge, yet not convex: two boxes 100 mm apart must not become one hull."""
     b = trimesh.util.concatenate([trimesh.creation.box(extents=[10, 10, 10]),
                                   trimesh.creation.box(extents=[10, 10, 10]).apply_translation([100, 0, 0])])
-    dec = convex_decomposition(b)
+    dec = convex_decomposition(b, reflex_angle=TOL.reflex_angle)
     assert dec.exact and len(dec.parts) == 2
     assert not dec.inside(np.array([50.0, 0.0, 0.0]))
     A = mesh_solid(b)
     B = prim("sphere", (3.0,), t=[50.0, 0.0, 0.0])  # between the boxes: apart, not inside a hull
-    assert mtd_bounds(A, B).upper == 0.0
+    assert mtd_bounds(A, B, tolerances=TOL).upper == 0.0
 
 
 def test_an_undecomposed_mesh_still_brackets_the_depth():
@@ -346,15 +347,15 @@ def test_an_undecomposed_mesh_still_brackets_the_depth():
     it. The L's corner cube: true MTD 10 sqrt 2. A 10 mm cube at (60, 10, 10), wholly inside
     the x bar (0..100 x 0..20 x 0..20), meeting no triangle: 15 mm out by +-y or +-z, 45 by x."""
     L = _l_shape()
-    A = Solid("mesh", mesh=L, geometry=bvh(L))
-    A.__dict__["decomposition"] = convex_decomposition(L, max_faces=4)  # as a too-large mesh would be
+    A = Solid("mesh", mesh=L, geometry=bvh(L), reflex_angle=TOL.reflex_angle)
+    A.__dict__["decomposition"] = convex_decomposition(L, max_faces=4, reflex_angle=TOL.reflex_angle)  # as a too-large mesh would be
     A.place(np.eye(3), np.zeros(3))
     assert not A.exact and A.decomposition.parts == ()
     B = prim("box", (10.0, 10.0, 10.0), t=[15.0, 15.0, 10.0])
-    b = mtd_bounds(A, B)
+    b = mtd_bounds(A, B, tolerances=TOL)
     assert b.lower == 0.0 and 10 * np.sqrt(2) - EPA <= b.upper <= 20.0 + BRACKET_MM
     B.place(np.eye(3), np.array([60.0, 10.0, 10.0]))
-    b = mtd_bounds(A, B)
+    b = mtd_bounds(A, B, tolerances=TOL)
     assert b.lower == 0.0 and 15.0 - EPA <= b.upper <= 15.0 + 2 * BRACKET_MM
 
 
@@ -366,8 +367,8 @@ def test_tall_fixture_case_depths_are_the_support_function_minimum():
     case = load_case(str(TALL))
     motion = verify(case, checks=()).motion()  # the kinematics' program; the scene is run here
     m = MachineArrays.coerce(case.machine, case.workpiece_origin)
-    sc = Scene(scene_geometry_for(case), m)
-    r = check_scene(sc, None, motion, sweep=False)
+    sc = Scene(scene_geometry_for(case), m, tolerances=TOL)
+    r = check_scene(sc, None, motion, sweep=False, tolerances=TOL)
     fix = next(p for p in sc.others if p.body == "fixture")
     qf = sc.nL + sc.others.index(fix)
     for body in ("platform", "spindle", "holder"):

@@ -20,6 +20,7 @@ from psk_verify.report.html import write_report
 from .browser import Browser
 from .report_cases import CAP, PAPER, cap_result, paper_subset_cl, tiny_unreachable_result
 from .report_standins import scene_exporter, with_cut, with_scene
+from psk_verify.tolerances import DEFAULT_TOLERANCES as TOL  # the default record (issue 12: no signature defaults it)
 
 pytestmark = pytest.mark.browser
 
@@ -154,9 +155,9 @@ def test_real_scene_in_the_page(browser, tmp_path):
 
     r = cap_result()
     machine = MachineArrays.coerce(r.case.machine, r.case.workpiece_origin)
-    scene = Scene(scene_geometry_for(r.case), machine)
+    scene = Scene(scene_geometry_for(r.case), machine, tolerances=TOL)
     motion = r.motion()
-    res = check_scene(scene, machine, motion, sweep=False)
+    res = check_scene(scene, machine, motion, sweep=False, tolerances=TOL)
     r = dataclasses.replace(r, scene=res)
     write_report(r, tmp_path / "report.html", scene_exporter=lambda i: export_scene(scene, machine, motion.steps, i))
     page = browser.open(tmp_path / "report.html", ready=READY)
@@ -200,8 +201,8 @@ def test_real_cut_and_scene_in_the_page(browser, tmp_path):
     motion = r.motion()
     cut = simulate_cut(motion, case.surface, case.tool, case.stock, case.tolerances)
     machine = MachineArrays.coerce(case.machine, case.workpiece_origin)
-    scene = Scene(scene_geometry_for(case), machine)
-    r = dataclasses.replace(r, cut=cut, scene=check_scene(scene, machine, motion, sweep=False))
+    scene = Scene(scene_geometry_for(case), machine, tolerances=TOL)
+    r = dataclasses.replace(r, cut=cut, scene=check_scene(scene, machine, motion, sweep=False, tolerances=TOL))
     write_report(r, tmp_path / "report.html", scene_exporter=lambda i: export_scene(scene, machine, motion.steps, i))
     page = browser.open(tmp_path / "report.html", ready=READY)
     _check_clean(page)

@@ -23,6 +23,7 @@ from psk_verify.scene.world import Scene
 from psk_verify.scene.check import check_scene, eq34_disagreement
 from psk_verify.scene.export import export_scene, write_scene
 from psk_verify.geometry.surface import Ellipsoid
+from psk_verify.tolerances import DEFAULT_TOLERANCES as TOL  # the default record (issue 12: no signature defaults it)
 
 ELL = 150.0
 Z_B = 1100.0
@@ -75,7 +76,7 @@ def test_pair_names_follow_spec_order_and_allowed_list():
     allowed = allowed_pairs()
     assert {"leg1-base", "leg6-platform", "ball-part", "ball-stock", "shank-stock", "holder-stock"} <= allowed
     assert "shank-part" not in allowed and "holder-part" not in allowed and "spindle-part" not in allowed
-    sc = Scene(geometry(), paper_machine())
+    sc = Scene(geometry(), paper_machine(), tolerances=TOL)
     assert len([p for p in sc.pairs if p.count("leg") == 2]) == 15
     for p in sc.pairs:
         a, b = p.split("-")
@@ -87,10 +88,36 @@ def test_pair_names_follow_spec_order_and_allowed_list():
     assert set(need) <= set(sc.pairs)
 
 
+# ----------------------------------------------------------------------------- the tolerance record
+def test_the_scene_judges_with_the_record_it_is_given():
+    """No signature defaults the record (issue 12, plan §5b): check_scene needs one, its
+    ``gjk_margin_mm`` is the one taken off every FCL distance and reported, and a compiled
+    Scene built with another margin is refused rather than silently used."""
+    from dataclasses import replace
+
+    m = paper_machine()
+    mo = motion(poses(ZERO_CL_P))
+    with pytest.raises(TypeError):
+        check_scene(geometry(), m, mo)  # noqa: the missing record is the point
+    wide = replace(TOL, gjk_margin_mm=0.5)
+    r0 = check_scene(geometry(), m, mo, tolerances=TOL, sweep=False)
+    r1 = check_scene(geometry(), m, mo, tolerances=wide, sweep=False)
+    assert r0.summary()["gjk_margin_mm"] == TOL.gjk_margin_mm and r1.summary()["gjk_margin_mm"] == 0.5
+    # FCL-measured pairs (exact, not a leg pair: legs are capsules first) move by the margins' difference
+    legs = {f"leg{j}-leg{k}" for j in range(1, 7) for k in range(1, 7)}
+    fcl_cols = [c for c, p in enumerate(r0.pairs) if r0.exact[0, c] and r1.exact[0, c] and p not in legs]
+    assert fcl_cols
+    np.testing.assert_allclose(r0.distance[0, fcl_cols] - r1.distance[0, fcl_cols], 0.5 - TOL.gjk_margin_mm, atol=1e-12)
+    with pytest.raises(ValueError, match="other gjk_margin_mm"):
+        check_scene(Scene(geometry(), m, tolerances=wide), m, mo, tolerances=TOL)
+    # a record differing only in what the compiled scene does not use is accepted
+    check_scene(Scene(geometry(), m, tolerances=TOL), m, mo, tolerances=replace(TOL, sweep_items_total=7), sweep=False)
+
+
 # ----------------------------------------------------------------------------- zero pose
 def test_zero_pose_paper_machine_leg_distances():
     m = paper_machine()
-    r = check_scene(geometry(), m, motion(poses(ZERO_CL_P)))
+    r = check_scene(geometry(), m, motion(poses(ZERO_CL_P)), tolerances=TOL)
     cap_axes = r.leg_leg_capsule[0] + m.leg_diameter  # distance between the leg axes
     base_side = [LEG_PAIR_NAMES.index(p) for p in ("1-2", "3-4", "5-6")]
     plat_side = [LEG_PAIR_NAMES.index(p) for p in ("2-3", "4-5", "1-6")]
@@ -120,7 +147,7 @@ def test_zero_pose_paper_machine_leg_distances():
 def test_eq34_disagreement_at_zero_pose_mirror_pairs():
     """Mirror-symmetric pairs: the infinite leg lines cross, eq 34 gives h = 0 and fails."""
     m = paper_machine()
-    r = check_scene(geometry(), m, motion(poses(ZERO_CL_P)))
+    r = check_scene(geometry(), m, motion(poses(ZERO_CL_P)), tolerances=TOL)
     A = m.platform_joints + [0, 0, Z_B - 577.861]
     s = (A - m.base_joints) / np.linalg.norm(A - m.base_joints, axis=1)[:, None]
     h = []
@@ -141,7 +168,7 @@ def test_eq34_disagreement_at_zero_pose_mirror_pairs():
 
 def test_thick_legs_collide_on_platform_side_pairs_only():
     m = paper_machine(leg_diameter=120.0)
-    r = check_scene(geometry(m), m, motion(poses(ZERO_CL_P)))
+    r = check_scene(geometry(m), m, motion(poses(ZERO_CL_P)), tolerances=TOL)
     legleg = sorted(c for c in r.reasons[0] if c.startswith("leg_leg"))
     assert legleg == ["leg_leg:1-6", "leg_leg:2-3", "leg_leg:4-5"]
     # the capsule says the same (axes 103.5 apart < 120)
@@ -229,12 +256,12 @@ def test_scene_leg_real_shape_matches_one_piece_cylinders():
     """Second method: the strut's stages against one FCL cylinder from B_j to A_j."""
     rng = np.random.default_rng(3)
     m = paper_machine()
-    sc = Scene(geometry(), m)
+    sc = Scene(geometry(), m, tolerances=TOL)
     n = 40
     t = np.c_[rng.normal(0, 0.35, (n, 2)), np.ones(n)]
     cl = ZERO_CL_P + np.c_[rng.uniform(-80, 80, (n, 2)), rng.uniform(-150, 150, n)]
     st = poses(cl, t)
-    r = check_scene(sc, m, motion(st), sweep=False)
+    r = check_scene(sc, m, motion(st), sweep=False, tolerances=TOL)
     A = st.platform_joints(m.platform_joints)
     req = fcl.DistanceRequest(enable_signed_distance=True)
     worst_high = worst_low = 0.0
@@ -257,7 +284,7 @@ def test_ball_and_shank_against_analytic_distances():
     """Ball vs the ellipsoid (exact Eberly distance - R); shank bottom face above the top; ball vs table top."""
     rng = np.random.default_rng(4)
     m = paper_machine()
-    sc = Scene(geometry(), m)
+    sc = Scene(geometry(), m, tolerances=TOL)
     # ball centres around the cap, above z = 0 where the half-ellipsoid is the full one
     u = rng.uniform(0.2, 1.3, 30)
     w = rng.uniform(0, 2 * np.pi, 30)
@@ -297,7 +324,7 @@ def tall_fixture_case():
 def test_tall_fixture_collision_at_exactly_the_predicted_steps():
     g, x, cl = tall_fixture_case()
     m = paper_machine()
-    r = check_scene(g, m, motion(poses(cl)))
+    r = check_scene(g, m, motion(poses(cl)), tolerances=TOL)
     gap = (-45.3 - (x + 50.0))  # spindle side to fixture face (vertical cylinder vs box side)
     hit = [i for i, rs in enumerate(r.reasons) if "collision:spindle-fixture" in rs]
     assert hit == list(np.nonzero(gap < 0)[0]) and len(hit) == 6
@@ -319,7 +346,7 @@ def test_shank_into_part_collision_and_near_miss_steps():
     d = z + FLUTE - 20.0
     known = d[9]  # a step's known distance (1.55 mm); other pairs stay farther than that
     g = geometry(extra={"machine": {"clearance": float(known + 1e-3)}})
-    r = check_scene(g, m, motion(poses(cl)))
+    r = check_scene(g, m, motion(poses(cl)), tolerances=TOL)
     coll = [i for i, rs in enumerate(r.reasons) if "collision:shank-part" in rs]
     near = [i for i, rs in enumerate(r.reasons) if "near_miss:shank-part" in rs]
     assert coll == list(np.nonzero(d < 0)[0])
@@ -328,7 +355,7 @@ def test_shank_into_part_collision_and_near_miss_steps():
     # part is the cut, not a collision)
     assert {c.split(":")[1] for rs in r.reasons for c in rs} == {"shank-part"}
     # clearance 0 turns near misses off
-    r0 = check_scene(geometry(extra={"machine": {"clearance": 0.0}}), m, motion(poses(cl)))
+    r0 = check_scene(geometry(extra={"machine": {"clearance": 0.0}}), m, motion(poses(cl)), tolerances=TOL)
     assert not any(c.startswith("near_miss") for rs in r0.reasons for c in rs)
     assert [i for i, rs in enumerate(r0.reasons) if rs] == coll and all(
         set(rs) == {"collision:shank-part"} for rs in r0.reasons if rs)
@@ -340,9 +367,9 @@ def test_swept_collision_between_clear_end_poses():
     cl = np.array([[-40.0, 0.0, 10.0], [40.0, 0.0, 10.0]])
     m = paper_machine()
     g = geometry()
-    ends = check_scene(g, m, motion(poses(cl)), sweep=False)
+    ends = check_scene(g, m, motion(poses(cl)), sweep=False, tolerances=TOL)
     assert ends.reasons == ((), ())
-    r = check_scene(g, m, motion(poses(cl)))
+    r = check_scene(g, m, motion(poses(cl)), tolerances=TOL)
     assert r.reasons[0] == () and "swept:shank-part" in r.reasons[1]
     assert all(c.startswith("swept:") for c in r.reasons[1])
 
@@ -354,7 +381,7 @@ def test_sweep_guarantee_is_tight(clear_by, swept):
     clearance is proven safe (no false alarm)."""
     zc = 20.0 + clear_by - FLUTE
     cl = np.array([[-40.0, 0.0, zc], [40.0, 0.0, zc]])
-    r = check_scene(geometry(extra={"machine": {"clearance": 0.0}}), paper_machine(), motion(poses(cl)))
+    r = check_scene(geometry(extra={"machine": {"clearance": 0.0}}), paper_machine(), motion(poses(cl)), tolerances=TOL)
     assert ("swept:shank-part" in r.reasons[1]) == swept
     assert r.reasons[0] == ()
 
@@ -368,7 +395,7 @@ def test_paper_cap_like_path_is_clear():
     cl = cc + 2.5 * n
     b = np.radians(15)
     t = np.c_[n[:, 0] * np.cos(b) + n[:, 2] * np.sin(b), np.zeros_like(u), n[:, 2] * np.cos(b) - n[:, 0] * np.sin(b)]
-    r = check_scene(geometry(), paper_machine(), motion(poses(cl, t)))
+    r = check_scene(geometry(), paper_machine(), motion(poses(cl, t)), tolerances=TOL)
     assert all(rs == () for rs in r.reasons)
     assert np.all(r.min_clearance > 1.0)
 
@@ -425,8 +452,8 @@ def test_scene_accepts_the_core_machine_record():
     arr = MachineArrays.coerce(cm, WO)
     np.testing.assert_allclose(arr.base_joints, mine.base_joints, atol=1e-9)
     np.testing.assert_allclose(cm.cl0, [0, 0, CL0_Z], atol=1e-3)
-    r1 = check_scene(geometry(arr), arr, motion(poses(ZERO_CL_P)))
-    r2 = check_scene(geometry(mine), mine, motion(poses(ZERO_CL_P)))
+    r1 = check_scene(geometry(arr), arr, motion(poses(ZERO_CL_P)), tolerances=TOL)
+    r2 = check_scene(geometry(mine), mine, motion(poses(ZERO_CL_P)), tolerances=TOL)
     np.testing.assert_allclose(r1.leg_leg, r2.leg_leg, atol=1e-9)
 
 
@@ -452,7 +479,7 @@ def test_displacement_bound_covers_the_sampled_motion(model):
         return sol.platform2machine, sol.platform_origin
 
     mo = Motion(st, ELL, WO, model, legs_to_poses, L)
-    sc = Scene(geometry(m), m)
+    sc = Scene(geometry(m), m, tolerances=TOL)
     bound = sc.displacement_bounds(mo)
     s = np.linspace(0, 1, 201)
     for n in (1, 2):
@@ -474,7 +501,7 @@ def test_summary_is_json_ready_and_names_the_nearest_pair():
     import json
 
     m = paper_machine(leg_diameter=120.0)
-    r = check_scene(geometry(m), m, motion(poses(np.stack([ZERO_CL_P, ZERO_CL_P + [0, 0, -20.0]]))), eq34_signed=np.zeros((2, 3)))
+    r = check_scene(geometry(m), m, motion(poses(np.stack([ZERO_CL_P, ZERO_CL_P + [0, 0, -20.0]]))), eq34_signed=np.zeros((2, 3)), tolerances=TOL)
     s = json.loads(json.dumps(r.summary()))
     assert s["min_clearance"]["pair"] in ("leg2-leg3", "leg4-leg5", "leg1-leg6")
     assert s["min_clearance"]["value"] == pytest.approx(float(r.min_clearance.min()))
@@ -488,7 +515,7 @@ def test_steps_without_a_pose_are_reported_nan_and_do_not_break_the_rest():
     R = st.platform2machine.copy()
     R[1] = np.nan  # e.g. an unreachable step
     st = PoseSamples(R, st.platform_origin, st.table_offset, st.cl_machine, st.cl_workpiece, st.axis)
-    r = check_scene(geometry(), paper_machine(), motion(st))
+    r = check_scene(geometry(), paper_machine(), motion(st), tolerances=TOL)
     assert np.all(np.isnan(r.distance[1])) and r.reasons[1] == ()
     assert r.reasons[3] == ("collision:shank-part",)  # z + 7.5 - 20 < 0
     assert r.reasons[0] == r.reasons[2] == () and np.isfinite(r.min_clearance[[0, 2, 3]]).all()

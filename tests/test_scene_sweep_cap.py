@@ -109,10 +109,10 @@ def test_paper_retract_of_360_mm_finishes_and_agrees_with_dense_capsules():
     for dz, L in zip((-50.0, 310.0), lengths):
         np.testing.assert_allclose(L, np.hypot(OFFSET, DROP - dz), atol=2e-3)
     assert lengths[0, 0] == pytest.approx(648.295, abs=2e-3) and lengths[1, 0] == pytest.approx(312.772, abs=2e-3)
-    sc = Scene(geometry(m), m)
+    sc = Scene(geometry(m), m, tolerances=TOL)
     assert np.all(np.isfinite(sc.displacement_bounds(motion(st0))))
     t = time.perf_counter()
-    r = check_scene(sc, m, motion(st0))
+    r = check_scene(sc, m, motion(st0), tolerances=TOL)
     assert time.perf_counter() - t < 30.0
     assert r.reasons == ((), ()) and r.sweep.unproven_moves == () and r.notes == ()
     assert r.sweep.items <= TOL.sweep_items_per_move
@@ -148,8 +148,8 @@ def test_long_move_over_the_part_is_clear_only_when_the_dense_check_agrees(face_
     cl = np.array([[-200.0, 0.0, zc], [200.0, 0.0, zc]])
     m = paper_machine()
     g = geometry(m, extra={"machine": {"clearance": 0.0}})
-    sc = Scene(g, m)
-    r = check_scene(sc, m, motion(poses(cl)))
+    sc = Scene(g, m, tolerances=TOL)
+    r = check_scene(sc, m, motion(poses(cl)), tolerances=TOL)
     xs = np.linspace(-200.0, 200.0, 8001)  # 0.05 mm
     truth = shank_face_clearance(xs, zc)
     assert truth == pytest.approx(face_above_top, abs=1e-6)  # the disk's centre passes over the top
@@ -192,8 +192,8 @@ def test_long_move_under_legs_interpolation_terminates_and_agrees_with_dense_sam
         return sol.platform2machine, sol.platform_origin
 
     mo = Motion(st0, ELL, WO, "legs", legs_to_poses, L)
-    sc = Scene(geometry(m, extra={"machine": {"clearance": 0.0}}), m)
-    r = check_scene(sc, m, mo)
+    sc = Scene(geometry(m, extra={"machine": {"clearance": 0.0}}), m, tolerances=TOL)
+    r = check_scene(sc, m, mo, tolerances=TOL)
     codes = move_codes(r)
     dense_st = dense_poses(mo, 1, 401)
     dense = sc.distances(dense_st)
@@ -215,7 +215,7 @@ def test_a_move_left_open_at_the_cap_fails_with_a_note_and_the_run_goes_on():
     cl = np.array([[-40.0, 0.0, zc], [40.0, 0.0, zc], [0.0, 0.0, zc - 10.0]])  # the last step buries the shank
     m = paper_machine()
     g = geometry(m, extra={"machine": {"clearance": 0.0}})
-    full = check_scene(g, m, motion(poses(cl)))
+    full = check_scene(g, m, motion(poses(cl)), tolerances=TOL)
     assert full.reasons[1] == () and full.sweep.unproven_moves == ()
     capped = check_scene(g, m, motion(poses(cl)), tolerances=replace(TOL, sweep_items_per_move=50))
     assert "unproven:shank-part" in capped.reasons[1]
@@ -272,7 +272,7 @@ def test_property_the_proof_terminates_within_its_cap_and_never_calls_a_collisio
     cl = cl_p + WO
     st_ = PoseSamples(R, cl + ELL * R[:, :, 2], np.zeros((2, 3)), cl, cl_p, R[:, :, 2].copy())
     m = paper_machine(leg_d)
-    sc = Scene(geometry(m, extra={"machine": {"clearance": 0.0}}), m)
+    sc = Scene(geometry(m, extra={"machine": {"clearance": 0.0}}), m, tolerances=TOL)
     mo = Motion(st_, ELL, WO, "pose")
     tol = replace(TOL, sweep_items_per_move=PROPERTY_CAP, sweep_items_total=PROPERTY_CAP)
     t = time.perf_counter()

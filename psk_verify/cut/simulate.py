@@ -30,7 +30,7 @@ import time
 from typing import Callable
 import numpy as np
 from .deviation import cc_samples, estimate_region_margin, gouge_bounds, mesh_deviation, zmap_deviation
-from ..tolerances import DEFAULT_TOLERANCES, Tolerances
+from ..tolerances import Tolerances
 from ..geometry.tool import Tool
 from . import sweep
 from .zmap import RangeMax, zmap_sampling_error
@@ -109,7 +109,7 @@ def start_sweep(path_pts: np.ndarray, path_axes: np.ndarray, surface, tool: Tool
 
 
 # ----------------------------------------------------------------------------- entry point
-def simulate_cut(motion, surface, tool: Tool, stock: Stock, tolerances: Tolerances = DEFAULT_TOLERANCES, *,
+def simulate_cut(motion, surface, tool: Tool, stock: Stock, tolerances: Tolerances, *,
                  progress: Callable[[str, float], None] | None = None, workers: int | None = None,
                  max_deviation_samples: int = 20000) -> CutResult:
     """Cut ``stock`` along ``motion`` with the ball of ``tool`` and judge the part against ``surface``.

@@ -146,7 +146,7 @@ def default_scene_exporter(result) -> Callable[[int], Any] | None:
     from ..scene.export import export_scene
 
     machine = MachineArrays.coerce(result.case.machine, result.case.workpiece_origin)
-    compiled = Scene(geometry, machine)
+    compiled = Scene(geometry, machine, tolerances=result.case.tolerances)
     steps = result.motion().steps
     return lambda step: export_scene(compiled, machine, steps, int(step))
 

@@ -66,7 +66,7 @@ from dataclasses import replace
 import numpy as np
 from .bodies import SceneGeometry
 from ..kinematics.motion import Motion, PoseSamples
-from ..tolerances import DEFAULT_TOLERANCES, Tolerances
+from ..tolerances import Tolerances
 from .results import LEG_PAIR_NAMES, SceneResult, SceneTiming
 from .sweep_proof import slice_poses, sweep_between_steps
 from .world import Scene
@@ -77,7 +77,7 @@ __all__ = ['check_scene', 'eq34_disagreement', 'eq34_disagreement_masks']
 # --------------------------------------------------------------------------- entry point
 def check_scene(geometry: SceneGeometry, machine, motion: Motion, *, progress=None, sweep: bool = True,
                 chunk: int = 4096, eq34_signed: np.ndarray | None = None,
-                tolerances: Tolerances = DEFAULT_TOLERANCES) -> SceneResult:
+                tolerances: Tolerances) -> SceneResult:
     """Check every step of ``motion`` and (``sweep``) every move between steps.
 
     ``eq34_signed`` (N, 3), the core's literal eq 34 values for pairs (1,2), (3,4),
@@ -86,10 +86,20 @@ def check_scene(geometry: SceneGeometry, machine, motion: Motion, *, progress=No
     ``geometry`` may be a compiled :class:`Scene` (reuse it across calls).
     See the module docstring for the method and the between-step guarantee.
     ``progress(done, total)`` is called after each chunk of steps.
-    ``tolerances``: ``sweep_mm`` and the proof's work caps ``sweep_items_per_move``,
-    ``sweep_items_total`` (a move left open at a cap is ``unproven:<a>-<b>``, with a note).
+    ``tolerances`` (required: the case's record): ``sweep_mm`` and the proof's work caps
+    ``sweep_items_per_move``, ``sweep_items_total`` (a move left open at a cap is
+    ``unproven:<a>-<b>``, with a note); ``gjk_margin_mm``, ``depth_certify_mm``,
+    ``depth_bracket_mm``, ``reflex_angle`` through the :class:`Scene`. A compiled scene must
+    have been built with the same values of those four (else ``ValueError``: its distances
+    would be judged with another margin than the one asked for).
     """
-    scene = geometry if isinstance(geometry, Scene) else Scene(geometry, machine)
+    if isinstance(geometry, Scene):
+        scene = geometry
+        differ = [k for k in Scene.TOLERANCE_FIELDS if getattr(scene.tolerances, k) != getattr(tolerances, k)]
+        if differ:
+            raise ValueError(f"check_scene: the compiled Scene was built with other {', '.join(differ)}")
+    else:
+        scene = Scene(geometry, machine, tolerances=tolerances)
     g = scene.geometry
     N = motion.n_steps
     st = motion.steps
@@ -205,6 +215,8 @@ def check_scene(geometry: SceneGeometry, machine, motion: Motion, *, progress=No
         unproven=unproven,
         sweep=work,
         notes=() if work is None or work.note() is None else (work.note(),),
+        gjk_margin_mm=float(tolerances.gjk_margin_mm),
+        sweep_tolerance_mm=float(tolerances.sweep_mm),
     )
 
 

@@ -9,7 +9,7 @@ pieces whose union is the solid (:func:`convex_decomposition`), so that
 
 Method: cut along reflex edges (Chazelle's "naive" decomposition, SIAM J.
 Comput. 13 (1984) 488). A closed polyhedron is convex iff it has no reflex
-edge (outward dihedral turn > :data:`REFLEX_ANGLE`). While a part has one, it is
+edge (outward dihedral turn > the record's ``reflex_angle``). While a part has one, it is
 split (manifold3d ``split_by_plane``, an exact boolean with a half-space) by a
 plane through a reflex edge that divides its interior wedge into two convex
 wedges; among such planes (the two adjacent face planes, and the axis-aligned
@@ -46,7 +46,9 @@ MAX_DECOMPOSE_FACES = 5000
 """A non-convex mesh with more triangles is not decomposed (each cut re-reads the piece, and a
 curved 11k-triangle bowl took 11 s to reach the piece cap): its depth is then bounded by its hull,
 the triangle test and a winding-number point test only (``exact = False``, no lower bound)."""
-REFLEX_ANGLE = DEFAULT_TOLERANCES.reflex_angle  # rad: a smaller dihedral turn is flat
+REFLEX_ANGLE = DEFAULT_TOLERANCES.reflex_angle
+"""rad: the default record's ``reflex_angle`` (a smaller dihedral turn is flat). Documented value
+only: :func:`convex_decomposition` takes the angle of the record it is given."""
 
 
 @dataclass(frozen=True)
@@ -107,7 +109,7 @@ def _from_manifold(m) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(mesh.vert_properties, float)[:, :3], np.asarray(mesh.tri_verts, np.int64)
 
 
-def _reflex_edges(V: np.ndarray, F: np.ndarray):
+def _reflex_edges(V: np.ndarray, F: np.ndarray, reflex_angle: float):
     """Reflex edges of a closed, outward-wound mesh: endpoints (E, 2, 3), adjacent face normals (E, 2, 3)."""
     import trimesh
 
@@ -115,7 +117,7 @@ def _reflex_edges(V: np.ndarray, F: np.ndarray):
     if len(t.face_adjacency) == 0:
         return np.zeros((0, 2, 3)), np.zeros((0, 2, 3)), t
     ang = t.face_adjacency_angles
-    reflex = (~t.face_adjacency_convex) & (ang > REFLEX_ANGLE)
+    reflex = (~t.face_adjacency_convex) & (ang > reflex_angle)
     edges = t.vertices[t.face_adjacency_edges[reflex]]
     normals = t.face_normals[t.face_adjacency[reflex]]
     return edges, normals, t
@@ -162,10 +164,13 @@ def _cut_planes(edges: np.ndarray, normals: np.ndarray, scale: float, top: int =
     return [(N[c], float(off[c])) for c in order if score[c] > 0]
 
 
-def convex_decomposition(mesh, *, max_parts: int = MAX_CONVEX_PARTS, max_faces: int = MAX_DECOMPOSE_FACES) -> ConvexDecomposition:
+def convex_decomposition(mesh, *, reflex_angle: float, max_parts: int = MAX_CONVEX_PARTS,
+                         max_faces: int = MAX_DECOMPOSE_FACES) -> ConvexDecomposition:
     """Split a closed, outward-wound triangle mesh (``vertices``, ``faces``) into convex pieces.
 
-    See the module docstring for the method and what ``exact`` promises.
+    ``reflex_angle`` (rad): the tolerance record's ``reflex_angle``, the dihedral turn below
+    which an edge counts as flat. See the module docstring for the method and what ``exact``
+    promises.
     """
     V0 = np.asarray(mesh.vertices, float)
     F0 = np.asarray(mesh.faces, np.int64)
@@ -174,7 +179,7 @@ def convex_decomposition(mesh, *, max_parts: int = MAX_CONVEX_PARTS, max_faces: 
     import trimesh
 
     volume = float(trimesh.Trimesh(V0, F0, process=False).volume)
-    edges, normals, _ = _reflex_edges(V0, F0)
+    edges, normals, _ = _reflex_edges(V0, F0, reflex_angle)
     if not len(edges) and hull_vol - volume <= 1e-6 * hull_vol:  # convex (and in one piece)
         _, eq, _ = _hull(V0)
         return ConvexDecomposition((hull_v,), (eq,), hull_v, True)
@@ -196,7 +201,7 @@ def convex_decomposition(mesh, *, max_parts: int = MAX_CONVEX_PARTS, max_faces: 
         V, F = _from_manifold(m)
         if len(F) < 4:
             continue
-        edges, normals, _ = _reflex_edges(V, F)
+        edges, normals, _ = _reflex_edges(V, F, reflex_angle)
         if not len(edges):
             try:
                 hv, eq, hvol = _hull(V)

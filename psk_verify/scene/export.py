@@ -10,6 +10,7 @@ from .bodies import BODY_NAMES, SceneGeometry
 from ..kinematics.motion import PoseSamples
 from .sweep_proof import slice_poses
 from .world import Scene
+from ..tolerances import DEFAULT_TOLERANCES
 
 __all__ = ['export_scene', 'write_scene']
 
@@ -19,7 +20,9 @@ def export_scene(geometry: SceneGeometry, machine, pose: PoseSamples, index: int
     """A ``trimesh.Scene`` of every body at pose ``index`` of ``pose`` (one node per body)."""
     import trimesh
 
-    scene = Scene(geometry, machine) if not isinstance(geometry, Scene) else geometry
+    # drawing only: no distance is asked, so no tolerance enters the meshes; the default record
+    # is passed because a Scene needs one
+    scene = Scene(geometry, machine, tolerances=DEFAULT_TOLERANCES) if not isinstance(geometry, Scene) else geometry
     g = scene.geometry
     X = scene.transforms(slice_poses(pose, index, index + 1))
     out = trimesh.Scene()

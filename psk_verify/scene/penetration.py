@@ -42,12 +42,14 @@ import fcl
 import numpy as np
 
 from .convex import ConvexDecomposition, convex_decomposition, winding_inside
-from ..tolerances import DEFAULT_TOLERANCES
+from ..tolerances import DEFAULT_TOLERANCES, Tolerances
 
 __all__ = ["Solid", "DepthBounds", "mtd_bounds", "contained", "convex_geometry", "CERTIFY_MM", "BRACKET_MM"]
 
 CERTIFY_MM = DEFAULT_TOLERANCES.depth_certify_mm
+"""The default record's ``depth_certify_mm`` (documented value only: :func:`mtd_bounds` reads the record it is given)."""
 BRACKET_MM = DEFAULT_TOLERANCES.depth_bracket_mm
+"""The default record's ``depth_bracket_mm`` (documented value only, as ``CERTIFY_MM``)."""
 _REQ = fcl.DistanceRequest(enable_nearest_points=True, enable_signed_distance=True)
 _COLLIDE = fcl.CollisionRequest()
 
@@ -87,11 +89,13 @@ class Solid:
     ``kind`` and ``dims`` as :class:`psk_verify.scene.bodies.Piece` (``cylinder`` radius and
     length along z, centred; ``box`` full sizes; ``sphere``; ``ellipsoid`` semi-axes;
     ``mesh`` with ``mesh`` a closed trimesh). ``geometry``: the FCL geometry of the
-    piece (shared, never moved here).
+    piece (shared, never moved here). ``reflex_angle``: the tolerance record's, for a mesh's
+    convex decomposition (:func:`~psk_verify.scene.convex.convex_decomposition`).
     """
 
-    def __init__(self, kind: str, dims=(), mesh=None, geometry=None):
+    def __init__(self, kind: str, dims=(), mesh=None, geometry=None, *, reflex_angle: float):
         self.kind = kind
+        self.reflex_angle = float(reflex_angle)
         self.dims = tuple(float(x) for x in dims)
         self.mesh = mesh
         self.geometry = geometry
@@ -108,7 +112,7 @@ class Solid:
     # ------------------------------------------------------------ decomposition (lazy)
     @cached_property
     def decomposition(self) -> ConvexDecomposition | None:
-        return convex_decomposition(self.mesh) if self.kind == "mesh" else None
+        return convex_decomposition(self.mesh, reflex_angle=self.reflex_angle) if self.kind == "mesh" else None
 
     @cached_property
     def parts(self) -> list:
@@ -231,14 +235,14 @@ def _pair_mtd(oa, ob):
     return -float(d), (v / nv if nv > 1e-12 else None)
 
 
-def _clear(a: Solid, b: Solid, Rb, tb, shift) -> bool:
-    """Whether b moved by ``shift`` is free of a (b is left placed there)."""
+def _clear(a: Solid, b: Solid, Rb, tb, shift, certify: float) -> bool:
+    """Whether b moved by ``shift`` is free of a, overlaps up to ``certify`` mm aside (b is left placed there)."""
     b.place(Rb, tb + shift)
     if a.exact and b.exact:
         for pa in a.parts:
             for pb in b.parts:  # GJK's boolean first: EPA (the depth) only where they touch
                 if fcl.collide(pa, pb, _COLLIDE, fcl.CollisionResult()) and \
-                        fcl.distance(pa, pb, _REQ, fcl.DistanceResult()) < -CERTIFY_MM:
+                        fcl.distance(pa, pb, _REQ, fcl.DistanceResult()) < -certify:
                     return False
         return True
     if fcl.collide(a.bvh, b.bvh, _COLLIDE, fcl.CollisionResult()):
@@ -246,7 +250,7 @@ def _clear(a: Solid, b: Solid, Rb, tb, shift) -> bool:
     return not contained(a, b)
 
 
-def _push_out(a: Solid, b: Solid, Rb, tb, steps: int = 8):
+def _push_out(a: Solid, b: Solid, Rb, tb, certify: float, steps: int = 8):
     """A translation freeing b, built by adding the deepest piece pair's MTD vector until
     nothing overlaps (checked by :func:`_clear`), or None after ``steps`` pushes."""
     t = np.zeros(3)
@@ -258,19 +262,23 @@ def _push_out(a: Solid, b: Solid, Rb, tb, steps: int = 8):
                 D, n = _pair_mtd(pa, pb)
                 if D > best[0]:
                     best = (D, n)
-        if best[1] is None or best[0] <= CERTIFY_MM:
+        if best[1] is None or best[0] <= certify:
             break
-        t = t + (best[0] + CERTIFY_MM) * best[1]
-    if not np.any(t) or not _clear(a, b, Rb, tb, t):
+        t = t + (best[0] + certify) * best[1]
+    if not np.any(t) or not _clear(a, b, Rb, tb, t, certify):
         return None
     return t
 
 
-def mtd_bounds(a: Solid, b: Solid, *, max_directions: int = 3) -> DepthBounds:
+def mtd_bounds(a: Solid, b: Solid, *, tolerances: Tolerances, max_directions: int = 3) -> DepthBounds:
     """Bounds of the penetration depth of two placed solids (module docstring).
+
+    ``tolerances``: ``depth_certify_mm`` (the overlap a certified free placement may keep)
+    and ``depth_bracket_mm`` (the width a bisection stops at).
 
     ``a`` and ``b`` must be placed (:meth:`Solid.place`); ``b`` is placed back where it was.
     """
+    certify, bracket = float(tolerances.depth_certify_mm), float(tolerances.depth_bracket_mm)
     Rb, tb = b.R.copy(), b.t.copy()
     cands = []
     for pa in a.parts:
@@ -285,9 +293,9 @@ def mtd_bounds(a: Solid, b: Solid, *, max_directions: int = 3) -> DepthBounds:
     try:
         if cands and cands[0][1] is not None:
             D, n = cands[0]
-            if _clear(a, b, Rb, tb, (D + CERTIFY_MM) * n):
-                return DepthBounds(lower, D + CERTIFY_MM, True)
-        elif not cands and _clear(a, b, Rb, tb, np.zeros(3)):
+            if _clear(a, b, Rb, tb, (D + certify) * n, certify):
+                return DepthBounds(lower, D + certify, True)
+        elif not cands and _clear(a, b, Rb, tb, np.zeros(3), certify):
             return DepthBounds(0.0, 0.0, True)  # touching
         b.place(Rb, tb)
         Dh, nh = _pair_mtd(a.hull, b.hull)
@@ -295,7 +303,7 @@ def mtd_bounds(a: Solid, b: Solid, *, max_directions: int = 3) -> DepthBounds:
         dirs = [n for _, n in cands[:max_directions] if n is not None]
         if nh is not None:
             dirs.append(nh)
-        push = _push_out(a, b, Rb, tb)  # a path out of a pocket: one piece's MTD after another's
+        push = _push_out(a, b, Rb, tb, certify)  # a path out of a pocket: one piece's MTD after another's
         if push is not None:
             L = float(np.linalg.norm(push))
             upper = min(upper, L)
@@ -308,10 +316,10 @@ def mtd_bounds(a: Solid, b: Solid, *, max_directions: int = 3) -> DepthBounds:
                 upper = min(upper, hi)
                 continue
             for _ in range(64):
-                if hi - lo <= BRACKET_MM:
+                if hi - lo <= bracket:
                     break
                 mid = 0.5 * (lo + hi)
-                if _clear(a, b, Rb, tb, mid * n):
+                if _clear(a, b, Rb, tb, mid * n, certify):
                     hi = mid
                 else:
                     lo = mid

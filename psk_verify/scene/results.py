@@ -16,7 +16,9 @@ from ..tolerances import DEFAULT_TOLERANCES
 __all__ = ['SceneResult', 'SceneTiming', 'SweepWork', 'SWEEP_TOLERANCE_MM']
 
 SWEEP_TOLERANCE_MM = DEFAULT_TOLERANCES.sweep_mm
+"""The default record's ``sweep_mm`` (documented value only: a check uses the record it is given)."""
 GJK_MARGIN_MM = DEFAULT_TOLERANCES.gjk_margin_mm
+"""The default record's ``gjk_margin_mm`` (documented value only, as ``SWEEP_TOLERANCE_MM``)."""
 LEG_PAIR_NAMES = tuple(f"{j + 1}-{k + 1}" for j, k in LEG_PAIRS)
 LEGS_MODEL_PIECES = 8
 """Legs interpolation: pieces per move whose chords estimate the speeds (first order)."""
@@ -82,6 +84,8 @@ class SceneResult:
     unproven: np.ndarray | None = None  # (N, P) bool: the between-step proof stopped at its work cap
     sweep: SweepWork | None = None
     notes: tuple[str, ...] = ()  # for summary.json ``notes`` (e.g. moves left unproven)
+    gjk_margin_mm: float = GJK_MARGIN_MM  # the record's the check used (check_scene sets both)
+    sweep_tolerance_mm: float = SWEEP_TOLERANCE_MM
 
     @property
     def ok(self) -> np.ndarray:
@@ -94,7 +98,7 @@ class SceneResult:
         """JSON-ready digest for summary.json (``scene`` key)."""
         N = len(self.reasons)
         out: dict = {"pairs_checked": len(self.pairs), "clearance_mm": self.clearance, "legs": self.legs,
-                     "gjk_margin_mm": GJK_MARGIN_MM, "sweep_tolerance_mm": SWEEP_TOLERANCE_MM}
+                     "gjk_margin_mm": self.gjk_margin_mm, "sweep_tolerance_mm": self.sweep_tolerance_mm}
         if N and np.any(np.isfinite(self.min_clearance)):
             i = int(np.nanargmin(self.min_clearance))
             out["min_clearance"] = {"value": float(self.min_clearance[i]), "step": i, "pair": self.min_pair[i]}

@@ -10,7 +10,7 @@ stops it (``unproven:``, never clear). The method and the guarantee are stated i
 from __future__ import annotations
 import numpy as np
 from ..kinematics.motion import Motion, PoseSamples
-from ..tolerances import DEFAULT_TOLERANCES
+from ..tolerances import Tolerances
 from .results import SWEEP_CHUNK, SweepWork
 from .world import Scene
 
@@ -20,7 +20,7 @@ def slice_poses(st: PoseSamples, a: int, b: int) -> PoseSamples:
                        st.cl_machine[a:b], st.cl_workpiece[a:b], st.axis[a:b])
 
 
-def sweep_between_steps(scene: Scene, motion: Motion, dist: np.ndarray, tol=DEFAULT_TOLERANCES):
+def sweep_between_steps(scene: Scene, motion: Motion, dist: np.ndarray, tol: Tolerances):
     """Conservative advancement over every move, within the work caps of ``tol``.
 
     Returns ``(swept, unproven, work)``: (N, P) bool each and a :class:`SweepWork`.

@@ -4,7 +4,7 @@
 bodies, the table's, the part), the table of checked pairs, and answers, for arrays of poses:
 transforms and AABBs (numpy, all steps at once), leg-leg distances (exact capsule distance
 first, fcl only where the closest point is at a segment end), the other pairs' signed
-distances minus ``GJK_MARGIN_MM`` (so they are lower bounds), penetration depths of mesh
+distances minus the record's ``gjk_margin_mm`` (so they are lower bounds), penetration depths of mesh
 pairs (:mod:`psk_verify.scene.penetration`), and the rates and interval bounds the
 between-step proof needs (:meth:`Scene.speeds`, :meth:`Scene.interval_bounds`). What to
 check and how to report it is :mod:`psk_verify.scene.check`'s.
@@ -18,7 +18,8 @@ from ..geometry.segments import segment_distance
 from ..kinematics.motion import Motion, PoseSamples
 from .penetration import Solid, contained, mtd_bounds
 from ..geometry.rotations import minimal_rotation_from_z, rotation_angle
-from .results import GJK_MARGIN_MM, LEGS_MODEL_PIECES
+from .results import LEGS_MODEL_PIECES
+from ..tolerances import Tolerances
 
 __all__ = ['Scene']
 _REQ = fcl.DistanceRequest(enable_nearest_points=False, enable_signed_distance=True)
@@ -61,10 +62,17 @@ class Scene:
     """The compiled scene: FCL objects for every piece and the pair table.
 
     Pieces ``i * 6 + j`` (i < stages) are the stages of leg j, then ``geometry.pieces``.
+    ``tolerances``: the record its distances are judged with (``gjk_margin_mm`` taken off every
+    FCL distance; ``depth_certify_mm``, ``depth_bracket_mm``, ``reflex_angle`` for mesh depths).
     """
 
-    def __init__(self, geometry: SceneGeometry, machine):
+    TOLERANCE_FIELDS = ("gjk_margin_mm", "depth_certify_mm", "depth_bracket_mm", "reflex_angle")
+    """The fields of the record a compiled scene's answers depend on."""
+
+    def __init__(self, geometry: SceneGeometry, machine, *, tolerances: Tolerances):
         self.geometry = geometry
+        self.tolerances = tolerances
+        self.gjk_margin_mm = float(tolerances.gjk_margin_mm)
         self.machine = m = MachineArrays.coerce(machine)
         L = geometry.legs
         self.B = np.asarray(m.base_joints, float)
@@ -83,8 +91,9 @@ class Scene:
         self.objects = [fcl.CollisionObject(g, fcl.Transform()) for g in geoms]
         # the same shapes for penetration depth (psk_verify.scene.penetration): own FCL objects,
         # convex pieces of a mesh built on first need
-        self.solids = [Solid("cylinder", (L.radius, L.stage_length), geometry=stage) for _ in range(nL)] + [
-            Solid(p.kind, p.dims, p.mesh, geometry=gm) for p, gm in zip(self.others, geoms[nL:])]
+        ra = tolerances.reflex_angle
+        self.solids = [Solid("cylinder", (L.radius, L.stage_length), geometry=stage, reflex_angle=ra) for _ in range(nL)] + [
+            Solid(p.kind, p.dims, p.mesh, geometry=gm, reflex_angle=ra) for p, gm in zip(self.others, geoms[nL:])]
         self.depth_log: list = []  # DepthBounds of every mesh penetration measured
         self._obj_state = [None] * len(self.objects)
         self.frames = [p.frame for p in self.others]
@@ -204,14 +213,14 @@ class Scene:
     def fcl_distance(self, qa: int, qb: int, X: _Transforms, i: int, tag, raw: bool = False) -> float:
         """Signed FCL distance between pieces qa, qb at sample i of X (``tag`` caches transforms).
 
-        Minus ``GJK_MARGIN_MM`` (unless ``raw``), so that it is a lower bound. FCL
+        Minus the record's ``gjk_margin_mm`` (unless ``raw``), so that it is a lower bound. FCL
         returns -1 for an overlapping mesh pair even with signed distance
         requested, and a positive surface distance when one solid lies inside
         the other; for a mesh pair the overlap is therefore judged on the solids
         (:func:`psk_verify.scene.penetration.contained`) and its depth is the upper
         bound of the minimum translation distance (:func:`psk_verify.scene.penetration.mtd_bounds`).
         """
-        return self._fcl(qa, qb, X, i, tag) - (0.0 if raw else GJK_MARGIN_MM)
+        return self._fcl(qa, qb, X, i, tag) - (0.0 if raw else self.gjk_margin_mm)
 
     def _fcl_many(self, qa: np.ndarray, qb: np.ndarray, X: _Transforms, sample: np.ndarray, tag) -> np.ndarray:
         """``fcl_distance`` for many (piece a, piece b, sample) triples, sorted by sample
@@ -235,7 +244,7 @@ class Scene:
                 out[r] = self._fcl(a, b, X, i, key)
             else:
                 out[r] = dist(objs[a], objs[b], _REQ, fcl.DistanceResult())
-        return out - GJK_MARGIN_MM
+        return out - self.gjk_margin_mm
 
     def _fcl(self, qa: int, qb: int, X: _Transforms, i: int, tag) -> float:
         self._set(qa, X, i, tag)
@@ -252,7 +261,7 @@ class Scene:
                 return float(dist)
         sa.place(X.R[i, qa], X.t[i, qa])
         sb.place(X.R[i, qb], X.t[i, qb])
-        bounds = mtd_bounds(sa, sb)
+        bounds = mtd_bounds(sa, sb, tolerances=self.tolerances)
         self.depth_log.append(bounds)
         return -bounds.upper
 
@@ -302,7 +311,7 @@ class Scene:
                     geoms[q].lz = float(d[i, q])
                     objs[q].setTransform(fcl.Transform(R[i, q], 0.5 * (A[i, q] + B[q])))
                     state[q] = key
-            vals[r] = dist(objs[a], objs[b], _REQ, fcl.DistanceResult()) - GJK_MARGIN_MM
+            vals[r] = dist(objs[a], objs[b], _REQ, fcl.DistanceResult()) - self.gjk_margin_mm
         out[sub] = np.maximum(vals, cap[sub])
         return out, len(sub)
 
