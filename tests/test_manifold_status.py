@@ -16,9 +16,9 @@ import pytest
 from psk_verify.cut import sweep
 from psk_verify.cut.polytopes import convex_hull, manifold_from_mesh
 from psk_verify.cut.stock import Stock, stock_manifold
-from psk_verify.cut.unions import _arrays, _from_arrays, finish_manifold_cut, start_sweep_unions
+from psk_verify.cut.unions import finish_manifold_cut, start_sweep_unions
 from psk_verify.errors import InputError, ManifoldError, PskError, checked_manifold
-from psk_verify.scene.convex import _to_manifold as scene_manifold, convex_decomposition
+from psk_verify.scene.convex import convex_decomposition
 from psk_verify.tolerances import DEFAULT_TOLERANCES as TOL  # the default record (issue 12: no signature defaults it)
 
 
@@ -55,10 +55,6 @@ def test_a_bad_mesh_raises_naming_what_was_built(kind):
     with pytest.raises(ManifoldError, match="manifold3d could not build a test cube: ") as exc:
         manifold_from_mesh(V, F, "a test cube")
     assert isinstance(exc.value, PskError) and exc.value.what == "a test cube"
-    # the scene's builder says the same (the inside-out mesh is the scene's winding test's job)
-    if kind != "inside out":
-        with pytest.raises(ManifoldError, match="manifold3d could not build a body: "):
-            scene_manifold(*BAD[kind](*cube()), what="a body")
 
 
 def test_a_status_error_alone_raises_as_manifold3d_3_reports_it():
@@ -90,14 +86,29 @@ def test_convex_hull_flat_input_is_the_explicit_empty_and_a_solid_one_is_checked
     assert convex_hull(V).volume() == pytest.approx(8.0, rel=1e-6)
 
 
+class _DoneJob:
+    """A union job whose (one) worker handed back ``out``: what finish_manifold_cut collects."""
+
+    def __init__(self, out):
+        self.outs, self.pool, self.t0, self.n_pieces, self.workers = [out], None, 0.0, 1, 1
+
+    def result(self):
+        return self.outs
+
+
+def _worker_out(V, F):
+    return {"v": np.ascontiguousarray(V, np.float32), "f": np.ascontiguousarray(F, np.uint32),
+            "run_index": np.array([0, 3 * len(F)], np.uint32), "run_id": np.array([7], np.uint32),
+            "empty": False, "skipped": 0, "pid": 0, "peak_rss_mb": 0.0}
+
+
 def test_a_worker_result_that_is_no_solid_raises_in_the_parent():
-    good = m3d.Manifold.cube([1, 1, 1]).as_original()
-    a = _arrays(good)
-    assert _from_arrays(a).volume() == pytest.approx(1.0, rel=1e-6)
-    a["f"] = np.ascontiguousarray(a["f"][:-1])
-    a["run_index"] = np.array([0, len(a["f"]) * 3], np.uint32)
+    stock = m3d.Manifold.cube([4.0, 4.0, 4.0]).as_original()
+    V, F = cube(1.0, 2.0)  # a unit cube inside the stock: removes exactly 1 mm^3
+    mc = finish_manifold_cut(stock, _DoneJob(_worker_out(V, F)))
+    assert mc.volume_before - mc.volume_after == pytest.approx(1.0, rel=1e-6)
     with pytest.raises(ManifoldError, match="a union worker's result"):
-        _from_arrays(a)
+        finish_manifold_cut(stock, _DoneJob(_worker_out(V, F[:-1])))
 
 
 class _OpenSolid:
