@@ -79,7 +79,7 @@ def test_merged_runs_stay_inside_the_path_sweep():
 @pytest.mark.parametrize("with_axes", [False, True])
 def test_merge_keeps_single_segments_only_where_two_do_not_merge(with_axes):
     """The vectorized span-2 pre-check refuses a start only where the run's own deviation does."""
-    from psk_verify.cut.pieces import _max_chord_dev
+    from psk_verify.cut.pieces import max_chord_dev
 
     rng = np.random.default_rng(5)
     t = np.linspace(0, 6, 400)
@@ -92,7 +92,7 @@ def test_merge_keeps_single_segments_only_where_two_do_not_merge(with_axes):
     singles = i0[(i1 - i0 == 1) & (i0 + 2 < len(P))]
     assert 0 < len(singles) < len(i0)
     for i in singles:
-        d = _max_chord_dev(P, i, i + 2)
+        d = max_chord_dev(P, i, i + 2)
         if with_axes and lever[i:i + 3].max() > 0:
             ca = np.clip(A[i:i + 3] @ A[i], -1, 1).min()
             cb = np.clip(A[i:i + 3] @ A[i + 2], -1, 1).min()
@@ -439,7 +439,7 @@ def test_tangent_bound_holds_on_convex_surfaces_and_cuts_the_bisection():
     chords near, along and through an ellipsoid), and on a tangential finishing raster the
     attribution needs far fewer distance evaluations than with the Lipschitz bound alone, with
     the same verdicts."""
-    from psk_verify.cut.deviation import _piece_lower_bound
+    from psk_verify.cut.deviation import piece_lower_bound
 
     E = Ellipsoid((25.0, 50.0, 20.0))
     rng = np.random.default_rng(4)
@@ -448,12 +448,12 @@ def test_tangent_bound_holds_on_convex_surfaces_and_cuts_the_bisection():
     pb = pa + rng.normal(0, 3.0, (n, 3))
     da, _, na = E.surface_signed_distance(pa)
     db, _, nb = E.surface_signed_distance(pb)
-    lb = _piece_lower_bound(pa, pb, da, db, na, nb, True)
+    lb = piece_lower_bound(pa, pb, da, db, na, nb, True)
     s = np.linspace(0, 1, 201)
     X = pa[:, None] + s[None, :, None] * (pb - pa)[:, None]
     dmin = E.surface_signed_distance(X.reshape(-1, 3))[0].reshape(n, -1).min(axis=1)
     assert np.all(lb <= dmin + 1e-9)
-    lip = _piece_lower_bound(pa, pb, da, db, na, nb, False)
+    lip = piece_lower_bound(pa, pb, da, db, na, nb, False)
     assert np.mean(lb > lip + 1e-6) > 0.3  # tighter on many chords
 
     # a finishing raster on the crown: the same flags and depths, fewer evaluations

@@ -422,26 +422,26 @@ def test_export_scene_places_bodies(tmp_path):
 
 # ----------------------------------------------------------------------------- parallel axes, core record, legs model
 def test_parallel_cylinders_exact_where_fcl_gjk_fails():
-    from psk_verify.scene.world import _parallel_cylinders
+    from psk_verify.scene.world import parallel_cylinders
 
     e = np.array([0.0, 0.0, 1.0])
     # coaxial, 31 mm apart: FCL's GJK says 43.14 (the pitfall), the formula 31
     a = fcl.CollisionObject(fcl.Cylinder(15, 100), fcl.Transform())
     b = fcl.CollisionObject(fcl.Cylinder(15, 100), fcl.Transform(np.eye(3), np.array([0.0, 0, 131.0])))
     assert abs(fcl.distance(a, b, fcl.DistanceRequest(enable_signed_distance=True), fcl.DistanceResult()) - 31.0) > 10
-    assert _parallel_cylinders(np.r_[0, 0, -50.0], 100 * e, np.r_[0, 0, 81.0], 100 * e, 15, 15) == pytest.approx(31.0, abs=1e-12)
+    assert parallel_cylinders(np.r_[0, 0, -50.0], 100 * e, np.r_[0, 0, 81.0], 100 * e, 15, 15) == pytest.approx(31.0, abs=1e-12)
     # side by side (radial gap), diagonal (rim to rim), overlapping (penetration), reversed direction
-    assert _parallel_cylinders(np.zeros(3), 100 * e, np.r_[40.0, 0, 20], 50 * e, 15, 15) == pytest.approx(10.0)
-    assert _parallel_cylinders(np.zeros(3), 100 * e, np.r_[33.0, 0, 104], -50 * -e, 15, 15) == pytest.approx(5.0)
-    assert _parallel_cylinders(np.zeros(3), 100 * e, np.r_[20.0, 0, 20], 50 * e, 15, 15) == pytest.approx(-10.0)
-    assert _parallel_cylinders(np.zeros(3), 100 * e, np.r_[0.0, 0, 150], -40 * e, 15, 15) == pytest.approx(10.0)
+    assert parallel_cylinders(np.zeros(3), 100 * e, np.r_[40.0, 0, 20], 50 * e, 15, 15) == pytest.approx(10.0)
+    assert parallel_cylinders(np.zeros(3), 100 * e, np.r_[33.0, 0, 104], -50 * -e, 15, 15) == pytest.approx(5.0)
+    assert parallel_cylinders(np.zeros(3), 100 * e, np.r_[20.0, 0, 20], 50 * e, 15, 15) == pytest.approx(-10.0)
+    assert parallel_cylinders(np.zeros(3), 100 * e, np.r_[0.0, 0, 150], -40 * e, 15, 15) == pytest.approx(10.0)
     # not parallel: declined
-    assert _parallel_cylinders(np.zeros(3), 100 * e, np.r_[40.0, 0, 0], np.r_[0, 50.0, 50], 15, 15) is None
+    assert parallel_cylinders(np.zeros(3), 100 * e, np.r_[40.0, 0, 0], np.r_[0, 50.0, 50], 15, 15) is None
     # slightly off-axis FCL is right again: the formula agrees within its tilt allowance
     for off in (0.5, 3.0):
         b.setTransform(fcl.Transform(np.eye(3), np.array([off, 0, 131.0])))
         f = fcl.distance(a, b, fcl.DistanceRequest(enable_signed_distance=True), fcl.DistanceResult())
-        assert f == pytest.approx(_parallel_cylinders(np.r_[0, 0, -50.0], 100 * e, np.r_[off, 0, 81.0], 100 * e, 15, 15), abs=1e-6)
+        assert f == pytest.approx(parallel_cylinders(np.r_[0, 0, -50.0], 100 * e, np.r_[off, 0, 81.0], 100 * e, 15, 15), abs=1e-6)
 
 
 def test_scene_accepts_the_core_machine_record():

@@ -253,13 +253,13 @@ def test_flute_clip_keeps_every_part_of_the_flute_hull_under_the_stock():
 
 
 def test_plane_moments_give_the_least_squares_slope_of_any_rectangle():
-    from psk_verify.cut.pieces import _Moments
+    from psk_verify.cut.pieces import Moments
     from psk_verify.cut.zmap import ZMap
 
     rng = np.random.default_rng(11)
     z = 40 + 0.3 * np.arange(60)[None, :] - 0.2 * np.arange(50)[:, None] + rng.normal(0, 0.5, (50, 60))
     z[rng.random(z.shape) < 0.2] = -np.inf  # holes: no stock
-    m = _Moments(ZMap(-3.0, 7.0, 0.25, z))
+    m = Moments(ZMap(-3.0, 7.0, 0.25, z))
     i0 = rng.integers(0, 50, 40)
     j0 = rng.integers(0, 40, 40)
     i1 = i0 + rng.integers(1, 10, 40)

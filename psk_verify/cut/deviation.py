@@ -56,7 +56,7 @@ def _signed_distance(surface, points: np.ndarray, block: int = 50_000):
 
 
 # ----------------------------------------------------------------------------- gouge per move
-def _piece_lower_bound(pa, pb, da, db, na, nb, convex: bool) -> np.ndarray:
+def piece_lower_bound(pa, pb, da, db, na, nb, convex: bool) -> np.ndarray:
     """Lower bound of the signed distance on the chords ``pa -> pb`` from its ends' values and normals.
 
     Always the Lipschitz bound ``(d_a + d_b - L) / 2`` (d is 1-Lipschitz). On a
@@ -134,7 +134,7 @@ def gouge_bounds(motion, surface, radius: float, gouge_tol: float, *, resolution
     minimum is at least ``(d_a + d_b - L) / 2`` (L taken as the chord of the two
     samples: exact for the linear ``"pose"`` model, to second order for the bent
     ``"legs"`` path; on a convex surface also the tangent bound,
-    :func:`_piece_lower_bound`). Pieces whose bound falls below the threshold are bisected
+    :func:`piece_lower_bound`). Pieces whose bound falls below the threshold are bisected
     until the bound clears it or a sample falls below it; a flagged move's
     depth is refined until the bound is within ``resolution`` of its witness.
 
@@ -190,7 +190,7 @@ def gouge_bounds(motion, surface, radius: float, gouge_tol: float, *, resolution
         na = n[:, :-1].reshape(-1, 3)
         nb = n[:, 1:].reshape(-1, 3)
         spent = 0  # midpoints spent on the path bound alone
-        lb = _piece_lower_bound(pa, pb, da, db, na, nb, convex)
+        lb = piece_lower_bound(pa, pb, da, db, na, nb, convex)
         for _ in range(max_rounds):
             wit = best[mv]
             splittable = fb - fa > 1e-12
@@ -217,7 +217,7 @@ def gouge_bounds(motion, surface, radius: float, gouge_tol: float, *, resolution
             da, db = np.r_[da, dm], np.r_[dm, db]
             pa, pb = np.r_[pa, pm], np.r_[pm, pb]
             na, nb = np.r_[na, nm], np.r_[nm, nb]
-            lb = _piece_lower_bound(pa, pb, da, db, na, nb, convex)
+            lb = piece_lower_bound(pa, pb, da, db, na, nb, convex)
         else:
             complete = complete and not np.any(lb < min(R, float(best.min())) - resolution)
         np.minimum.at(lower, mv, lb)

@@ -20,7 +20,7 @@ from .unions import posed_corners
 __all__ = ['ball_path', 'merge_straight_runs', 'flute_reach', 'plane_clips', 'flute_items']
 
 
-class _Moments:
+class Moments:
     """Summed-area tables of a stock map's finite nodes (count, x, y, z and their products, in node
     units about the map's origin and mean height): least-squares planes over any node rectangle in O(1)."""
 
@@ -56,7 +56,7 @@ class _Moments:
         return b, c
 
 
-def _fit_planes(c0: np.ndarray, c1: np.ndarray, rho: np.ndarray, stock_map: ZMap, moments: _Moments,
+def _fit_planes(c0: np.ndarray, c1: np.ndarray, rho: np.ndarray, stock_map: ZMap, moments: Moments,
                 chunk: int = 64) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Least-squares planes ``z = a + b x + c y`` over the stock map's nodes in each move's box widened
     by ``rho``, lifted to the highest node plus one cell times ``1 + |b| + |c|``: ``(b, c, a)``."""
@@ -182,7 +182,7 @@ def plane_clips(c0: np.ndarray, c1: np.ndarray, a0: np.ndarray, a1: np.ndarray, 
     for _ in range(3):
         level = top.query(lo - rho[:, None], hi + rho[:, None]) + stock_map.g
         rho = np.minimum(rho, np.where(np.isfinite(level), reach(zero, zero, level, idx), rho))
-    mom = _Moments(stock_map)
+    mom = Moments(stock_map)
     b, c, a = _fit_planes(c0, c1, rho, stock_map, mom)
     for _ in range(rounds):
         # only moves whose flutes reach under their plane are worth a tighter one
@@ -264,7 +264,7 @@ def merge_straight_runs(points: np.ndarray, delta: float, axes: np.ndarray | Non
     lev = np.broadcast_to(np.asarray(lever, float), (M,))
 
     def dev(i, j):
-        d = _max_chord_dev(P, i, j)
+        d = max_chord_dev(P, i, j)
         lv = float(lev[i:j + 1].max())
         if A is not None and lv > 0:
             ca = np.clip(A[i:j + 1] @ A[i], -1, 1).min()
@@ -341,7 +341,9 @@ def flute_lever(centres: np.ndarray, axes: np.ndarray, top: np.ndarray, R: float
     return np.where(reach, np.hypot(h, R), 0.0)
 
 
-def _max_chord_dev(P: np.ndarray, i: int, j: int) -> float:
+def max_chord_dev(P: np.ndarray, i: int, j: int) -> float:
+    """Largest distance of the points ``P[i+1 : j]`` from the segment ``P[i] -> P[j]``: how far a
+    merged straight run strays from its chord (:func:`merge_straight_runs`; public: tested)."""
     a, b = P[i], P[j]
     q = P[i + 1 : j]
     d = b - a

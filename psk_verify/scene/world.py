@@ -320,7 +320,7 @@ class Scene:
         FCL's GJK misreads coaxial cylinders (43.1 for 31.0 mm, measured)."""
         u = X.A[i, a] - self.B[a]
         v = X.A[i, b] - self.B[b]
-        return _parallel_cylinders(self.B[a], u, self.B[b], v, self.geometry.legs.radius, self.geometry.legs.radius)
+        return parallel_cylinders(self.B[a], u, self.B[b], v, self.geometry.legs.radius, self.geometry.legs.radius)
 
     def aabb_lower_bound(self, X: _Transforms, sample=None, pp=None) -> np.ndarray:
         """AABB distance of piece pairs minus the pair's offset: a lower bound.
@@ -503,7 +503,7 @@ class Scene:
         return out
 
 
-def _parallel_cylinders(p1, u1, p2, u2, r1, r2, sin_tol: float = 1e-4):
+def parallel_cylinders(p1, u1, p2, u2, r1, r2, sin_tol: float = 1e-4):
     """Distance of flat-ended cylinders ``p + [0, 1] u`` (radius r) with nearly parallel
     axes, or None when the axes are not parallel within ``sin_tol``.
 
