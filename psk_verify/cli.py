@@ -12,7 +12,7 @@ import math
 import sys
 from pathlib import Path
 
-from .errors import InputError
+from .errors import InputError, ManifoldError
 
 __all__ = ["main"]
 
@@ -115,6 +115,9 @@ def main(argv: list[str] | None = None) -> int:
         where = exc.filename if exc.filename is not None else "psk-verify"
         sys.stderr.write(f"psk-verify: error: {where}: {' '.join((exc.strerror or str(exc)).split())}\n")
         return EXIT_INPUT
+    except ManifoldError as exc:  # a solid psk_verify built itself was refused: a bug, in one line, not verified
+        sys.stderr.write(f"psk-verify: internal error: {exc}\n")
+        return 1
     except KeyboardInterrupt:
         sys.stderr.write("psk-verify: interrupted (SIGINT); the output folder is as it was (or complete, if the run had finished)\n")
         return 128 + 2

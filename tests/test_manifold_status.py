@@ -178,3 +178,20 @@ def test_the_scene_degrades_a_refused_body_to_its_hull_and_says_why():
     dec = convex_decomposition(_OpenSolid(VV, FF), reflex_angle=TOL.reflex_angle)
     assert not dec.exact and "manifold3d refuses the mesh" in dec.note and "hull only" in dec.note
     assert len(dec.hull) >= 8
+
+
+def test_the_cli_says_it_in_one_line_and_writes_nothing(tmp_path, monkeypatch, capsys):
+    """A refused solid is a bug of psk_verify, not bad input: one line, exit 1, no traceback
+    (docs/guarantees.md: never a traceback), and no output folder half-written."""
+    from pathlib import Path
+
+    from psk_verify.cli import main
+
+    case = Path(__file__).resolve().parent.parent / "cases" / "paper-ellipsoid-cap.toml"
+    real = sweep.tube_mesh
+    monkeypatch.setattr(sweep, "tube_mesh", lambda Q, spec, start_cap=True: (lambda V, F: (V, F[:-1]))(*real(Q, spec, start_cap)))
+    out = tmp_path / "out"
+    assert main(["run", str(case), "--checks", "cut", "--out", str(out)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("psk-verify: internal error: manifold3d could not build a tube piece"), err
+    assert not out.exists() or not any(out.iterdir())
