@@ -235,7 +235,7 @@ def scene_exporter(result: Result) -> Callable[[int], Any] | None:
 
     def export(step: int):
         if not built:
-            built.extend((Scene(geometry, machine), result.motion().steps))
+            built.extend((Scene(geometry, machine, tolerances=result.case.tolerances), result.motion().steps))
         return export_scene(built[0], machine, built[1], int(step))
 
     return export

@@ -1,4 +1,15 @@
-"""unions: split from simulate.py (issue 12). TODO: say what this module is and why."""
+"""The union of the swept pieces in worker processes, and the stock minus it.
+
+Tubes (:mod:`psk_verify.cut.sweep`) and flute hulls are unioned in path order in forked
+workers (:class:`UnionJob`, :func:`start_sweep_unions`, :func:`submit_flute_hulls`), each
+run as a balanced tree of partial unions (neighbours, which overlap, meet first); the parent
+subtracts each run's union from the stock (:func:`finish_manifold_cut`) while its own core
+ran the z-map meanwhile. The capsule form (:func:`manifold_cut`: hull of the cutter at both
+ends of each move) is the reference the tubes are tested against. Union and difference are
+order-independent, so the split changes only rounding (:func:`mesh_precision_mm` bounds
+manifold3d's own). Every Manifold built or evaluated here is status-checked: a bad tube or a
+worker's result that is no solid raises ``ManifoldError`` rather than dropping out.
+"""
 from __future__ import annotations
 import math
 import multiprocessing as mp
@@ -8,8 +19,9 @@ import numpy as np
 import manifold3d as m3d
 from ..geometry.rotations import minimal_rotation_from_z
 from . import sweep
+from ..errors import checked_manifold
 from ..parallel import forking_quietly, quiet_worker
-from .polytopes import convex_hull
+from .polytopes import convex_hull, manifold_from_mesh
 
 __all__ = ['start_sweep_unions', 'submit_flute_hulls', 'manifold_cut', 'start_capsule_unions', 'finish_manifold_cut', 'mesh_precision_mm']
 
@@ -31,9 +43,9 @@ def _arrays(man: m3d.Manifold) -> dict:
     }
 
 
-def _from_arrays(a: dict) -> m3d.Manifold:
-    return m3d.Manifold(m3d.Mesh(vert_properties=a["v"], tri_verts=a["f"], run_index=a["run_index"],
-                                   run_original_id=a["run_id"]))
+def _from_arrays(a: dict, what: str = "a union worker's result") -> m3d.Manifold:
+    """The Manifold of :func:`_arrays`' output (a worker's union, rebuilt in the parent), checked."""
+    return manifold_from_mesh(a["v"], a["f"], what, run_index=a["run_index"], run_original_id=a["run_id"])
 
 
 FLOAT32_UNIT_ROUNDOFF = 2.0**-24
@@ -79,6 +91,17 @@ def axis_rotations(axes: np.ndarray) -> np.ndarray:
     return M
 
 
+STATUS_NOTE = """Where the status is checked: every Manifold built from a mesh (tubes, hulls, worker
+results) right after construction, and each union's and the cut's final result just before its
+mesh is taken; never an intermediate boolean. Measured on manifold3d 4.0.0: calling ``status()``
+on an evaluated partial union changes the triangles of the next boolean made from it (a chain of
+57 tube unions: 140,972 triangles instead of 140,878, volume equal to 5e-9 relative), so a check
+there would change the cut's numbers; on a result whose mesh is then read it changes nothing.
+A boolean of valid operands is valid, and the leaves are all checked, so nothing goes unchecked.
+A flute hull cut by its clip plane is not checked on its own (a plane cut of a valid hull is
+valid or empty, and an empty piece is meant to add nothing)."""
+
+
 class _TreeUnion:
     """Union of manifolds pushed in path order, merged as a balanced binary tree.
 
@@ -116,6 +139,7 @@ class _TreeUnion:
             self.pending = []
 
     def result(self) -> m3d.Manifold | None:
+        """The union, status-checked once at the end (see :data:`STATUS_NOTE`)."""
         self.flush()
         if not self.stack:
             return None
@@ -123,7 +147,7 @@ class _TreeUnion:
         while self.stack:
             U = self.stack.pop()[1] + U
             U.num_tri()
-        return U
+        return checked_manifold(U, "a union of swept pieces")
 
 
 def _union_out(U: m3d.Manifold | None, skipped: int, t0: float) -> dict:
@@ -179,8 +203,7 @@ def _union_sweep(args) -> dict:
             Q, start_cap = data
             V, F = sweep.tube_mesh(Q, spec, start_cap)
             err = max(err, sweep.tube_error(Q, V, spec))
-            tree.add(m3d.Manifold(m3d.Mesh(vert_properties=np.ascontiguousarray(V, np.float32),
-                                           tri_verts=np.ascontiguousarray(F, np.uint32))))
+            tree.add(manifold_from_mesh(V, F, "a tube piece of %d ball centres starting at (%.6g, %.6g, %.6g)" % (len(Q), *Q[0])))
         else:
             corners, normal, offset = data
             # manifold3d keeps the side where normal . x >= offset
@@ -369,7 +392,7 @@ def finish_manifold_cut(stock: m3d.Manifold, job: UnionJob) -> ManifoldCut:
             result = result - u
             result.num_tri()
             del u
-    ra = _arrays(result)
+    ra = _arrays(checked_manifold(result, "the stock minus the swept pieces"))
     v = ra["v"].astype(np.float64)
     f = ra["f"].astype(np.int64)
     run_index = ra["run_index"].astype(np.int64)

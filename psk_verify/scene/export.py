@@ -1,10 +1,16 @@
-"""export: split from check.py (issue 12). TODO: say what this module is and why."""
+"""The posed bodies as meshes, for looking at a step (:func:`export_scene`, :func:`write_scene`).
+
+One trimesh node per body at one pose, from the same compiled :class:`~psk_verify.scene.world.Scene`
+the check uses, so what is drawn is what was checked (the CLI's ``scene`` command, the
+report's 3-D view). Not used by the check itself.
+"""
 from __future__ import annotations
 import numpy as np
 from .bodies import BODY_NAMES, SceneGeometry
 from ..kinematics.motion import PoseSamples
 from .sweep_proof import slice_poses
 from .world import Scene
+from ..tolerances import DEFAULT_TOLERANCES
 
 __all__ = ['export_scene']
 
@@ -14,7 +20,9 @@ def export_scene(geometry: SceneGeometry, machine, pose: PoseSamples, index: int
     """A ``trimesh.Scene`` of every body at pose ``index`` of ``pose`` (one node per body)."""
     import trimesh
 
-    scene = Scene(geometry, machine) if not isinstance(geometry, Scene) else geometry
+    # drawing only: no distance is asked, so no tolerance enters the meshes; the default record
+    # is passed because a Scene needs one
+    scene = Scene(geometry, machine, tolerances=DEFAULT_TOLERANCES) if not isinstance(geometry, Scene) else geometry
     g = scene.geometry
     X = scene.transforms(slice_poses(pose, index, index + 1))
     out = trimesh.Scene()

@@ -1,4 +1,12 @@
-"""results: split from check.py (issue 12). TODO: say what this module is and why."""
+"""The scene check's result records and the names all parts of the scene share.
+
+:class:`SceneResult` (per step and per pair distances, reasons, depths), :class:`SceneTiming`
+and :class:`SweepWork` (what the between-step proof did and where it stopped), returned by
+:func:`~psk_verify.scene.check.check_scene`. Records only: the pipeline and the report read
+them without the fcl world. ``SWEEP_TOLERANCE_MM`` and ``GJK_MARGIN_MM`` are the default
+record's ``sweep_mm`` and ``gjk_margin_mm`` (documented values; a check uses the record it is
+given).
+"""
 from __future__ import annotations
 from dataclasses import dataclass
 import numpy as np
@@ -9,7 +17,9 @@ from ..vocabulary import LEG_PAIR_NAMES
 __all__ = ['SceneResult', 'SceneTiming', 'SweepWork', 'SWEEP_TOLERANCE_MM']
 
 SWEEP_TOLERANCE_MM = DEFAULT_TOLERANCES.sweep_mm
+"""The default record's ``sweep_mm`` (documented value only: a check uses the record it is given)."""
 GJK_MARGIN_MM = DEFAULT_TOLERANCES.gjk_margin_mm
+"""The default record's ``gjk_margin_mm`` (documented value only, as ``SWEEP_TOLERANCE_MM``)."""
 LEGS_MODEL_PIECES = 8
 """Legs interpolation: pieces per move whose chords estimate the speeds (first order)."""
 SWEEP_CHUNK = 4096
@@ -74,6 +84,8 @@ class SceneResult:
     unproven: np.ndarray | None = None  # (N, P) bool: the between-step proof stopped at its work cap
     sweep: SweepWork | None = None
     notes: tuple[str, ...] = ()  # for summary.json ``notes`` (e.g. moves left unproven)
+    gjk_margin_mm: float = GJK_MARGIN_MM  # the record's the check used (check_scene sets both)
+    sweep_tolerance_mm: float = SWEEP_TOLERANCE_MM
 
     @property
     def ok(self) -> np.ndarray:
@@ -86,7 +98,7 @@ class SceneResult:
         """JSON-ready digest for summary.json (``scene`` key)."""
         N = self.reasons.steps
         out: dict = {"pairs_checked": len(self.pairs), "clearance_mm": self.clearance, "legs": self.legs,
-                     "gjk_margin_mm": GJK_MARGIN_MM, "sweep_tolerance_mm": SWEEP_TOLERANCE_MM}
+                     "gjk_margin_mm": self.gjk_margin_mm, "sweep_tolerance_mm": self.sweep_tolerance_mm}
         if N and np.any(np.isfinite(self.min_clearance)):
             i = int(np.nanargmin(self.min_clearance))
             out["min_clearance"] = {"value": float(self.min_clearance[i]), "step": i, "pair": self.min_pair[i]}
