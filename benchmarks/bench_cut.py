@@ -23,8 +23,6 @@ import subprocess
 import sys
 import time
 
-import numpy as np
-
 
 def _path(n_target: int):
     from psk_verify.geometry.surface import Ellipsoid
@@ -52,7 +50,7 @@ def run_one(n: int, workers: int) -> dict:
     from psk_verify.cut.simulate import simulate_cut
     from psk_verify.tolerances import Tolerances
     from psk_verify.geometry.tool import Tool
-    from tests.cut_paths import motion_from_cl
+    from tests.helpers.cut_paths import motion_from_cl
 
     E, tp = _path(n)
     mo = motion_from_cl(tp.cl, tp.axis)
@@ -91,7 +89,7 @@ def run_manifold(n: int, workers: int) -> dict:
     from psk_verify.cut.simulate import start_sweep
     from psk_verify.tolerances import Tolerances
     from psk_verify.geometry.tool import Tool
-    from tests.cut_paths import motion_from_cl
+    from tests.helpers.cut_paths import motion_from_cl
 
     E, tp = _path(n)
     mo = motion_from_cl(tp.cl, tp.axis)

@@ -1,7 +1,8 @@
-"""Shared fixtures: the paper machine (SPEC sec. 6) and variants, random poses."""
+"""Shared fixtures: the paper machine (SPEC sec. 6) and variants, a seeded generator.
+
+The plain helpers behind them live in ``tests/helpers/`` (import those, not this file)."""
 from __future__ import annotations
 
-import math
 import os
 
 import numpy as np
@@ -19,25 +20,9 @@ threadpool_limits(limits=1, user_api="blas")
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-from psk_verify.kinematics.hexapod import build_machine, joints_on_circle
+from psk_verify.kinematics.hexapod import joints_on_circle
 
-BASE_ANGLES = [-15, 15, 105, 135, 225, 255]
-PLATFORM_ANGLES = [315, 45, 75, 165, 195, 285]
-
-
-def paper_machine(**kw):
-    args = dict(
-        base_joints_in_base=joints_on_circle(300.0, BASE_ANGLES),
-        platform_joints=joints_on_circle(200.0, PLATFORM_ANGLES),
-        base_origin=np.array([0.0, 0.0, 1100.0]),
-        ell=150.0,
-        stroke=(250.0, 950.0),
-        leg_diameter=30.0,
-        base_cone=math.radians(45),
-        platform_cone=math.radians(45),
-    )
-    args.update(kw)
-    return build_machine(**args)
+from .helpers.machines import BASE_ANGLES, paper_machine
 
 
 @pytest.fixture
@@ -53,19 +38,6 @@ def radial_machine():
 @pytest.fixture
 def rng():
     return np.random.default_rng(20261212)
-
-
-def tilted(deg: float, azimuth_deg: float = 0.0) -> np.ndarray:
-    a, b = math.radians(deg), math.radians(azimuth_deg)
-    return np.array([math.sin(a) * math.cos(b), math.sin(a) * math.sin(b), math.cos(a)])
-
-
-def random_axes(rng, n, max_tilt_deg):
-    """Unit axes uniformly over the spherical cap of the given half-angle about +z."""
-    z = rng.uniform(math.cos(math.radians(max_tilt_deg)), 1.0, n)
-    phi = rng.uniform(0, 2 * math.pi, n)
-    r = np.sqrt(1 - z * z)
-    return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
 
 
 def pytest_collection_modifyitems(config, items):

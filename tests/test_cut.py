@@ -14,9 +14,9 @@ from psk_verify.cut.deviation import gouge_attribution
 from psk_verify.geometry.surface import Ellipsoid, Plane
 from psk_verify.tolerances import Tolerances
 from psk_verify.geometry.tool import Tool
-from psk_verify.cut.zmap import ZMap, capsule_bottom
+from psk_verify.cut.zmap import capsule_bottom
 
-from .cut_paths import faceted_ridge_rise, flat_raster, motion_from_cl, surface_raster
+from .helpers.cut_paths import faceted_ridge_rise, flat_raster, motion_from_cl, surface_raster
 
 R = 2.5
 PLANE = Plane(((-40.0, -40.0), (40.0, 40.0)), 10.0)
@@ -308,7 +308,7 @@ def test_bent_legs_interpolation_is_what_gets_cut():
     from psk_verify.kinematics.motion import Motion, PoseSamples
     from psk_verify.geometry.rotations import minimal_rotation_from_z
 
-    from .cut_paths import ELL, ORIGIN
+    from .helpers.cut_paths import ELL, ORIGIN
 
     dip = 0.2
     cl = flat_raster(0.0, 6.0, [0.0], 1.0, R)

@@ -23,7 +23,7 @@ from psk_verify.geometry.surface import Ellipsoid, Plane
 from psk_verify.tolerances import Tolerances
 from psk_verify.geometry.tool import Tool
 
-from .cut_paths import flat_raster, motion_from_cl
+from .helpers.cut_paths import flat_raster, motion_from_cl
 
 R = 2.5
 PLANE = Plane(((-40.0, -40.0), (40.0, 40.0)), 10.0)

@@ -12,7 +12,7 @@ from psk_verify.kinematics.hexapod import forward_kinematics, leg_jacobian
 from psk_verify.kinematics.motion import Motion, PoseSamples
 from psk_verify.verify import verify
 
-from .cut_paths import faceted_ridge_rise
+from .helpers.cut_paths import faceted_ridge_rise
 
 CASE = "cases/paper-ellipsoid-cap.toml"
 

@@ -16,7 +16,6 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-import pytest
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
@@ -32,7 +31,7 @@ from psk_verify.tolerances import DEFAULT_TOLERANCES
 from psk_verify.geometry.toolpath import Toolpath
 from psk_verify.verify import LENGTH_DECIMALS, verify
 
-from .conftest import BASE_ANGLES, paper_machine
+from .helpers.machines import BASE_ANGLES, paper_machine
 
 ROOT = Path(__file__).resolve().parents[1]
 CAP = ROOT / "cases" / "paper-ellipsoid-cap.toml"

@@ -18,7 +18,7 @@ from psk_verify.kinematics.hexapod import (
 from psk_verify.kinematics.program import evaluate_program
 from psk_verify.kinematics.constraints import LEG_PAIRS
 
-from .conftest import BASE_ANGLES, PLATFORM_ANGLES, paper_machine, random_axes
+from .helpers.machines import BASE_ANGLES, PLATFORM_ANGLES, paper_machine, random_axes
 
 MACHINES = {
     "paper": {},

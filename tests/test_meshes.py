@@ -15,7 +15,7 @@ from psk_verify.scene.results import GJK_MARGIN_MM
 from psk_verify.scene.world import Scene
 from psk_verify.scene.check import check_scene
 
-from .test_scene import geometry, motion, paper_machine, poses
+from .helpers.scene_setup import geometry, motion, paper_machine, poses
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -273,7 +273,7 @@ def test_scene_columns_match_the_reference_writer_and_the_scene(tmp_path):
     from psk_verify.report.program_csv import write_program_csv
     from psk_verify.verify import verify
 
-    from .test_reliability_csv import reference_program_csv
+    from .helpers.program_csv import reference_program_csv
 
     cl = tmp_path / "short.csv"
     _cap_cl_file(cl, 1, first=120)

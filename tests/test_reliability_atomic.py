@@ -9,7 +9,6 @@ may be left beside it.
 """
 from __future__ import annotations
 
-import copy
 import hashlib
 import json
 import os
@@ -25,7 +24,7 @@ import pytest
 from psk_verify.report.outfolder import MARKER, check_out_dir
 from psk_verify.errors import InputError
 
-from .fuzzing import REPO, cl_case_data, run_main, small_cl_rows, write_case
+from .helpers.fuzzing import REPO, cl_case_data, run_main, small_cl_rows, write_case
 
 
 def _snapshot(folder: Path) -> dict[str, str]:

@@ -1,4 +1,4 @@
-"""program.csv's vectorized writer against the first, per-field writer (kept here).
+"""program.csv's vectorized writer against the first, per-field writer (tests/helpers/program_csv.py).
 
 The chunked column writer in ``report/program_csv.py`` exists for scale (10^6 steps); this
 reference is the straightforward per-row, per-field version it replaced. Both
@@ -7,83 +7,17 @@ steps (empty fields), failing steps (reason codes), a table that moves, twist.
 """
 from __future__ import annotations
 
-import copy
 import io
-import math
 
 import numpy as np
-import pytest
 
 from psk_verify.report import program_csv
 from psk_verify.io.case import load_case
-from psk_verify.kinematics.constraints import LEG_PAIRS
-from psk_verify.report.program_csv import EXTRA_COLUMNS, _fmt, program_header, write_program_csv
-from psk_verify.verify import LENGTH_DECIMALS, verify
+from psk_verify.report.program_csv import _fmt, write_program_csv
+from psk_verify.verify import verify
 
-from .fuzzing import CASES, cl_case_data, small_cl_rows, tilted_axes, write_case
-
-
-def reference_program_csv(result, stream) -> None:
-    """The first writer, a Python loop per field (kept as the reference)."""
-    n = result.steps
-    cols = program_header(result)
-    stream.write(",".join(cols) + "\n")
-    lc = result.legs
-    reach = result.poses.reachable
-    ok = result.ok
-    cap_min = lc.capsule_clearance.min(axis=1)
-    # the first pair within 1e-9 mm of the smallest (ties by symmetry are not split by rounding)
-    cap_arg = [next(k for k, v in enumerate(row) if v <= min(row) + 1e-9) for row in lc.capsule_clearance.tolist()]
-    pair_names = [f"{j + 1}-{k + 1}" for j, k in LEG_PAIRS]
-    stroke_min = lc.stroke_margin.min(axis=1)
-    bmax = np.degrees(lc.base_angle.max(axis=1))
-    pmax = np.degrees(lc.platform_angle.max(axis=1))
-    eq = lc.eq34_signed
-    eq_ok = lc.eq34_ok.all(axis=1)
-    cl, t, off, L = result.cl_machine, result.axis, result.plan.offsets, result.program_lengths
-    twist = math.degrees(result.case.machine.twist)
-    scene = result.scene
-    flags = result.reasons.flags
-    codes = result.reasons.codes
-    buf = []
-    for i in range(n):
-        r = bool(reach[i])
-        row = [str(i)]
-        row += [_fmt(v, 9) for v in cl[i]]
-        row += [_fmt(v, 12) for v in t[i]]
-        row += [_fmt(v, 9) for v in off[i]]
-        row += [_fmt(v, LENGTH_DECIMALS) for v in L[i]] if r else [""] * 6
-        row.append("1" if ok[i] else "0")
-        row.append(";".join(codes[c] for c in np.flatnonzero(flags[i])))
-        row.append(str(int(result.plan.case[i])))
-        if r:
-            row += [
-                _fmt(stroke_min[i], 6),
-                _fmt(bmax[i], 6),
-                _fmt(pmax[i], 6),
-                _fmt(cap_min[i], 6),
-                pair_names[cap_arg[i]],
-                _fmt(eq[i, 0], 6),
-                _fmt(eq[i, 1], 6),
-                _fmt(eq[i, 2], 6),
-                "1" if eq_ok[i] else "0",
-                _fmt(result.rcond[i], 9),
-                _fmt(result.fk_position_error[i], 12),
-            ]
-        else:
-            row += [""] * len(EXTRA_COLUMNS[1:])
-        if result.case.machine.twist != 0.0:
-            row.append(_fmt(twist, 6))
-        if scene is not None:
-            row += [_fmt(float(scene.min_clearance[i]), 6), str(scene.min_pair[i])]
-            row += [_fmt(float(scene.leg_leg[i, LEG_PAIRS.index(p)]), 6) for p in ((0, 1), (2, 3), (4, 5))]
-        buf.append(",".join(row))
-        if len(buf) >= 4096:
-            stream.write("\n".join(buf) + "\n")
-            buf.clear()
-    if buf:
-        stream.write("\n".join(buf) + "\n")
-
+from .helpers.fuzzing import CASES, cl_case_data, small_cl_rows, tilted_axes, write_case
+from .helpers.program_csv import reference_program_csv
 
 
 def _odd_rows():

@@ -29,7 +29,7 @@ import pytest
 from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
-from .fuzzing import (
+from .helpers.fuzzing import (
     cl_case_data,
     cl_text,
     del_path,

@@ -31,7 +31,7 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 from psk_verify.report import outfolder, outputs
 from psk_verify.report.outfolder import MARKER
 
-from .fuzzing import REPO, cl_case_data, run_main, small_cl_rows, write_case
+from .helpers.fuzzing import REPO, cl_case_data, run_main, small_cl_rows, write_case
 
 FAST = settings(max_examples=int(os.environ.get("PSK_OS_EXAMPLES", "40")), deadline=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture], print_blob=True)

@@ -14,10 +14,9 @@ from psk_verify import verify as verify_module
 from psk_verify.io.case import load_case
 from psk_verify.io.casefile import CaseDocument
 from psk_verify.errors import InputError
-from psk_verify.report.outputs import write_outputs
 from psk_verify.tolerances import DEFAULT_TOLERANCES
 
-from .fuzzing import CASES, cl_case_data, dump_toml, non_finite_in_outputs, run_main, run_subprocess, shuffled, small_cl_rows, write_case
+from .helpers.fuzzing import CASES, cl_case_data, dump_toml, non_finite_in_outputs, run_main, shuffled, small_cl_rows, write_case
 
 ALL_CASES = sorted(CASES.rglob("*.toml"))
 
@@ -151,7 +150,7 @@ def test_thread_and_core_count_do_not_change_the_bytes(tmp_path):
     import subprocess
     import sys
 
-    from .fuzzing import REPO
+    from .helpers.fuzzing import REPO
 
     outs = []
     for threads, pin in (("1", False), ("2", False), ("1", True)):

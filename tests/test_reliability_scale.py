@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from .fuzzing import REPO, cl_case_data, tilted_axes, write_case
+from .helpers.fuzzing import REPO, cl_case_data, tilted_axes, write_case
 
 STEPS = 1_000_000
 PEAK_LIMIT_MB = 4000  # measured 1.7 GB (1.7 KB per step); 2.8 GB with 65,536-step blocks, 5.7 GB in one block

@@ -3,7 +3,6 @@ bad meshes are exit 2, user strings escaped in the report."""
 from __future__ import annotations
 
 import ast
-import copy
 import html
 import json
 import os
@@ -11,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from .fuzzing import REPO, cl_case_data, run_main, small_cl_rows, write_case
+from .helpers.fuzzing import REPO, cl_case_data, run_main, small_cl_rows, write_case
 
 PACKAGE = REPO / "psk_verify"
 SOURCES = sorted(PACKAGE.rglob("*.py"))

@@ -8,7 +8,6 @@ steps of program.csv. Screenshots go to ``test-artifacts/`` (not compared).
 from __future__ import annotations
 
 import csv
-import math
 from pathlib import Path
 
 import numpy as np
@@ -17,9 +16,9 @@ import pytest
 from psk_verify.cli import main
 from psk_verify.report.html import write_report
 
-from .browser import Browser
-from .report_cases import CAP, PAPER, cap_result, paper_subset_cl, tiny_unreachable_result
-from .report_standins import scene_exporter, with_cut, with_scene
+from .helpers.browser import Browser
+from .helpers.report_cases import CAP, PAPER, cap_result, paper_subset_cl, tiny_unreachable_result
+from .helpers.report_standins import scene_exporter, with_cut, with_scene
 
 pytestmark = pytest.mark.browser
 
@@ -191,7 +190,7 @@ def test_real_cut_and_scene_in_the_page(browser, tmp_path):
     from psk_verify.scene.export import export_scene
     from psk_verify.verify import load_toolpath, verify
 
-    from .report_cases import write_cl
+    from .helpers.report_cases import write_cl
 
     case = load_case(CAP)
     tp = load_toolpath(case)
@@ -243,6 +242,6 @@ def test_view_of_a_huge_case_snaps_to_stored_steps(browser, tmp_path, monkeypatc
 
 
 def paper_subset_result_for_view(tmp_path):
-    from .report_cases import paper_subset_result
+    from .helpers.report_cases import paper_subset_result
 
     return paper_subset_result(str(tmp_path))

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import dataclasses
 import re
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,8 +20,8 @@ from psk_verify.report.html import render_report
 from psk_verify.report.meshes import COLOUR_FLOOR_MM
 from psk_verify.report.model import report_model
 
-from .report_cases import CAP, cap_result, write_cl
-from .report_standins import with_cut
+from .helpers.report_cases import CAP, cap_result, write_cl
+from .helpers.report_standins import with_cut
 
 
 def _with_walls(result, wall_height: float = 5.0):
@@ -135,7 +134,7 @@ def test_deviation_map_in_the_browser_is_centred_on_zero(tmp_path):
     the untouched wall as a separate grey trace; no console error."""
     from psk_verify.report.html import write_report
 
-    from .browser import Browser
+    from .helpers.browser import Browser
 
     r, _, dev, region = _with_walls(cap_result())
     L = max(-dev[dev < 0].min(), dev[region].max())

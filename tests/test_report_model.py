@@ -20,8 +20,8 @@ from psk_verify.report.meshes import decimate_mesh
 from psk_verify.report.charts import m4_indices
 from psk_verify.report.model import report_model
 
-from .report_cases import cap_result, paper_subset_result
-from .report_standins import SCENE_PAIRS, scene_exporter, with_cut, with_scene
+from .helpers.report_cases import cap_result, paper_subset_result
+from .helpers.report_standins import SCENE_PAIRS, scene_exporter, with_cut, with_scene
 
 GOLD = Path(__file__).parent / "gold" / "report_model_paper_subset.json"
 

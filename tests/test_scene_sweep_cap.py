@@ -29,7 +29,7 @@ from psk_verify.scene.world import Scene
 from psk_verify.scene.check import check_scene
 from psk_verify.tolerances import DEFAULT_TOLERANCES
 
-from .test_scene import CL0_Z, ELL, FLUTE, WO, geometry, motion, paper_machine, poses
+from .helpers.scene_setup import CL0_Z, ELL, FLUTE, WO, geometry, motion, paper_machine, poses
 
 REPO = Path(__file__).resolve().parents[1]
 TOL = DEFAULT_TOLERANCES
@@ -176,7 +176,7 @@ def test_long_move_under_legs_interpolation_terminates_and_agrees_with_dense_sam
     from psk_verify.scene.bodies import MachineArrays
     from psk_verify.kinematics.hexapod import forward_kinematics
 
-    from .conftest import paper_machine as core_machine
+    from .helpers.machines import paper_machine as core_machine
 
     cm = core_machine()
     m = MachineArrays.coerce(cm, WO)
@@ -379,7 +379,7 @@ def test_body_contacts_on_a_long_move_sample_only_near_the_stock_and_find_the_an
     from psk_verify.geometry.tool import Tool
     from psk_verify.cut.zmap import ZMap
 
-    from .cut_paths import motion_from_cl
+    from .helpers.cut_paths import motion_from_cl
 
     R = 2.5
     tool = Tool(radius=R)

@@ -4,7 +4,6 @@ Every check compares with an independent computation: finite differences, the
 implicit gradient, brute-force sampling refined by scipy.optimize, analytic volumes.
 """
 import math
-import time
 
 import numpy as np
 import pytest
@@ -135,14 +134,10 @@ def test_distance_is_accurate_for_offset_surface_points():
 def test_one_million_points_in_reasonable_time():
     rng = np.random.default_rng(3)
     p = rng.uniform(-60, 60, (1_000_000, 3))
-    t0 = time.perf_counter()
     d, c, n = E.surface_signed_distance(p)
-    dt = time.perf_counter() - t0
     a, b, cc = AXES
     assert np.max(np.abs((c[:, 0] / a) ** 2 + (c[:, 1] / b) ** 2 + (c[:, 2] / cc) ** 2 - 1)) < 1e-13
     assert np.max(np.abs(p - c - d[:, None] * n)) < 1e-10
-    # ~1 s on an idle 2-core machine; the bound leaves room for a loaded CI box and
-    # still catches a per-point Python loop (tens of seconds)
 
 
 def _brute_solid_distance(p):

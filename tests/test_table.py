@@ -7,7 +7,7 @@ import pytest
 from psk_verify.kinematics.hexapod import platform_rotation
 from psk_verify.kinematics.table import Table, feasible_offsets, nearest_feasible_offset, plan_offsets
 
-from .conftest import tilted
+from .helpers.machines import tilted
 
 TRAVEL = np.array([[-300.0, 300.0], [-300.0, 300.0], [-200.0, 200.0]])
 
@@ -117,7 +117,7 @@ def test_feasible_offsets_equals_the_plain_constraints(machine, rng):
     from psk_verify.kinematics.constraints import evaluate_legs, travel_margin
     from psk_verify.kinematics.hexapod import inverse_kinematics
 
-    from .conftest import random_axes
+    from .helpers.machines import random_axes
 
     table = Table(TRAVEL, np.full(3, 10.0))
     n = 4000

@@ -420,9 +420,7 @@ def test_million_rows_fast_and_late_error_located(tmp_path):
     tp = Toolpath(cl=rng.uniform(-50, 50, (n, 3)), axis=axis, pass_index=np.zeros(n, int))
     p = tmp_path / "big.csv"
     write_cl_file(p, tp)
-    t0 = time.perf_counter()
     back = read_cl_file(p)
-    dt = time.perf_counter() - t0
     assert len(back) == n and np.array_equal(back.cl, tp.cl) and np.array_equal(back.axis, tp.axis)
     with open(p, "a") as fh:
         fh.write("1,2,3,0,0,0.5\n")

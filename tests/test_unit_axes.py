@@ -29,7 +29,7 @@ from psk_verify.tolerances import DEFAULT_TOLERANCES
 from psk_verify.geometry.toolpath import Toolpath, read_cl_file
 from psk_verify.verify import load_toolpath
 
-from .conftest import paper_machine
+from .helpers.machines import paper_machine
 
 ROOT = Path(__file__).resolve().parents[1]
 CAP = ROOT / "cases" / "paper-ellipsoid-cap.toml"

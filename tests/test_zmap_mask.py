@@ -13,7 +13,7 @@ from psk_verify.tolerances import Tolerances
 from psk_verify.geometry.tool import Tool
 from psk_verify.cut.zmap import near_path_mask
 
-from .cut_paths import motion_from_cl, surface_raster
+from .helpers.cut_paths import motion_from_cl, surface_raster
 
 E = Ellipsoid((25.0, 50.0, 20.0))
 

@@ -14,7 +14,7 @@ import numpy as np
 from psk_verify.io.case import load_case
 from psk_verify.verify import load_toolpath, verify
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 CAP = ROOT / "cases" / "paper-ellipsoid-cap.toml"
 PAPER = ROOT / "cases" / "paper-ellipsoid.toml"
 PAPER_STRIDE = 150
