@@ -86,13 +86,12 @@ class Tolerances:
     """Work cap of the between-step proof, per move: at most this many (sub-interval
     midpoint, body pair) distance evaluations. A pair the proof has not settled when
     its move reaches the cap is ``unproven:<a>-<b>`` (a failing code, with a note),
-    never clear. Measured: a shank grazing the part (0.05 mm over an 80 mm move) needs
-    358, the paper machine's 360 mm retract 399, the whole ``paper-ellipsoid-cap``
-    program 5,477 (``docs/scene.md``)."""
+    never clear. Set well above what hard moves need (a grazing shank, a long retract;
+    counts in ``docs/scene.md``), so the cap stops only runaway refinement."""
     sweep_items_total: int = 500_000
-    """Work cap of the between-step proof over the whole program (bounds its time, about
-    80 us per item measured on a move with many open pairs, so <= ~40 s, and its memory:
-    the frontier is processed in chunks of ``scene.SWEEP_CHUNK``).
+    """Work cap of the between-step proof over the whole program: bounds its time (tens
+    of seconds at most, docs/decisions.md) and its memory (the frontier is processed in
+    chunks of ``scene.SWEEP_CHUNK``).
     Once reached, every pair still open is ``unproven:<a>-<b>``."""
     max_abs_mm: float = 1.0e7
     """Every length read from a case or CL file must satisfy ``|x| <= max_abs_mm``
@@ -122,15 +121,14 @@ DEFAULT_TOLERANCES = Tolerances()
 
 MIN_CHORD_MM = 0.002
 """Smallest ``chord_mm`` a case may set. The cut's sphere and ring facets grow as
-``1/sqrt(chord_mm)``; the cap case's cut took 27 s at 0.02, 56 s at 0.005, 72 s and
-480 MB at 0.002 (2 cores, load ~3), and did not finish in 120 s at 1e-9 (issue 18).
+``1/sqrt(chord_mm)``, and with them its time and memory: below this a case's cut
+takes minutes or more (issue 18; timings in docs/decisions.md).
 Its upper limit is the tool radius (``case.load_case``): a budget larger than the
 ball means nothing, and ``acos(1 - chord/R)`` has no value beyond 2R."""
 MAX_ZMAP_NODES = 60_000_000
 """Most nodes the z-map may have over the stock's plan footprint (``footprint area /
-zmap_grid_mm^2``): the cap case's cut peaked at 0.35 GB and 46 s with a 0.02 mm grid
-(12.7 M nodes) and 1.0 GB and 113 s with 0.01 mm (51 M, inside the limit); 1e-6 mm asked for 7 PiB
-(issue 18). A finer grid is refused naming ``tolerance.zmap_grid_mm``; its upper
+zmap_grid_mm^2``): time and memory grow with the nodes, and a tiny grid would ask for
+petabytes (issue 18; the cap case's peaks in docs/decisions.md). A finer grid is refused naming ``tolerance.zmap_grid_mm``; its upper
 limit is the tool radius (a coarser grid cannot see the ball's scallops)."""
 
 CASE_KEYS = ("gouge_mm", "excess_mm", "scallop_mm", "chord_mm", "zmap_grid_mm", "contact_mm", "region_margin_mm")

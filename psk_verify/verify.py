@@ -182,9 +182,8 @@ CHECKS = ("scene", "cut")
 ALL_CHECKS = ("kinematics",) + CHECKS
 """Everything a verdict can cover: the kinematics always run (``Result.checks_run``)."""
 MAX_CUT_STEPS = 50_000
-"""The cut keeps the swept volumes and the z-map of a whole program in memory
-(measured, parent + two workers: 0.90 GB at 16,186 steps, 1.19 GB at 32,357, about
-linear; with capsules it was 1.5 GB at 11,273): longer programs are refused with a
+"""The cut keeps the swept volumes and the z-map of a whole program in memory,
+about linear in the steps (docs/decisions.md): longer programs are refused with a
 clear message rather than running out of memory. The kinematics and the scene have
 no such limit (``--checks scene`` or ``--checks none``)."""
 

@@ -129,14 +129,11 @@ def plane_clips(c0: np.ndarray, c1: np.ndarray, a0: np.ndarray, a1: np.ndarray, 
     rectangle (three range-maximum rounds), and the reach of its part under a
     plane fitted over a valid rectangle (up to ``rounds`` refits, for the moves
     whose flutes still reach under their plane). The stock map (initial stock)
-    bounds the in-process stock from above. A first version fitted over the
-    flutes' ball-level footprint and checked only that the hull's part under
-    the plane stayed there: a pillar of stock just outside rose above that
-    plane into the flutes (test). Measured: a level clip at the highest stock
-    kept flute corners on 64 % of the 4k-step benchmark's moves, one plane over
-    the whole reach kept 3,497 flute hulls at 16k steps (the slope at the
-    midpoint alone: 5k, it has no neighbours at an allowance stock's rim);
-    these planes: 0 and 787. ``stock_max``: the map's :class:`RangeMax`, if the
+    bounds the in-process stock from above. The rectangle must hold the whole
+    part of the hull under the plane, not only the flutes' ball-level footprint:
+    a pillar of stock just outside that footprint can rise into the flutes (test).
+    Fitted planes drop far more flute corners than a level clip or one plane
+    over the whole reach (the counts: docs/decisions.md). ``stock_max``: the map's :class:`RangeMax`, if the
     caller has one.
     """
     s = np.maximum(np.hypot(a0[:, 0], a0[:, 1]), np.hypot(a1[:, 0], a1[:, 1]))
@@ -319,8 +316,8 @@ def flute_lever(centres: np.ndarray, axes: np.ndarray, top: np.ndarray, R: float
     only if ``h <= (top - z + R sin(tilt)) / t_z``; it is ``hypot(h, R)`` from the
     centre, which bounds how far a turn of the axis by phi moves it (phi times
     that). 0 where no flute point reaches (the ball does not change under a turn
-    about its centre). An earlier form used the vertical gap ``top - z`` as the
-    lever, short by the tilt term, the 1/t_z and the radius (test).
+    about its centre). The tilt term, the 1/t_z and the radius are all needed: the
+    vertical gap ``top - z`` alone is too short a lever (test).
     """
     A = np.asarray(axes, float)
     sin_tilt = np.hypot(A[:, 0], A[:, 1])

@@ -13,8 +13,8 @@ __all__ = ['Stock']
 
 CLIP_GRID_MM = 0.25
 """Node spacing of the initial-stock map the flutes' clip planes are fitted to (``start_sweep``): half
-the body map's. Its range-maximum table holds ~log2(nx) log2(ny) copies of the map (87 MB at 16k
-steps; 0.125 mm would take 0.4 GB for clips ~0.1 mm lower)."""
+the body map's: its range-maximum table holds ~log2(nx) log2(ny) copies of the map, so a finer
+map costs memory for clip planes only slightly lower (the numbers: docs/decisions.md)."""
 
 # ----------------------------------------------------------------------------- stock
 @dataclass(frozen=True)
@@ -59,7 +59,7 @@ def stock_manifold(stock: Stock, surface, chord_mm: float, region=None) -> m3d.M
     ``|b| <= a``, so its ``s`` lies in the grown box, and ``((S ^ grown) (+) B) ^ region
     = (S (+) B) ^ region`` exactly (test_cut.py checks it against the whole-part sum).
     The cost is then proportional to the design triangles near the path, not to the
-    part's (cap case: 0.33 s -> 0.02 s CPU, docs/decisions.md).
+    part's (docs/decisions.md).
     """
     if stock.box is not None:
         lo, hi = np.asarray(stock.box, float)

@@ -8,9 +8,8 @@ point, in the plane through it normal to the path (the bisector of the two
 segments at an interior point), consecutive rings joined by triangle bands,
 the end closed by a polygonal hemisphere, the start too unless the previous
 piece ended there (then by the flat first ring: :func:`tube_mesh`). Pieces
-overlap only where passes do. Measured on the 4k-step benchmark: the ball's
-sweep unions in 2.7 s in one process against ~15 s for the capsules (hulls
-7 s, unions 8 s); the flat starts take ~40 % off that (3.3 s -> 1.9 s at load 2).
+overlap only where passes do, so their union is several times cheaper than the
+capsules' (benchmark numbers: docs/decisions.md).
 
 Inscribed: every corner lies on a ball of radius ``r`` about a path point; a
 band triangle has its corners on two consecutive balls, so it lies in their

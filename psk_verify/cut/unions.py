@@ -85,8 +85,8 @@ class _TreeUnion:
     A stack of partial unions by level, as in a bottom-up merge sort:
     neighbours along the path, which overlap, meet first, every level is
     evaluated so the lazy tree stays small, and only O(log n) partial unions
-    are alive at once. Measured on the 4k-step benchmark (capsules): 15-20 %
-    less CPU than unioning batches of 128 and then all batch unions at once.
+    are alive at once (cheaper than unioning fixed batches and then all batch
+    unions at once: docs/decisions.md).
     """
 
     def __init__(self, batch: int = 1):
@@ -354,9 +354,9 @@ def start_capsule_unions(c0: np.ndarray, c1: np.ndarray, cutter: np.ndarray, *,
 def finish_manifold_cut(stock: m3d.Manifold, job: UnionJob) -> ManifoldCut:
     """Wait for the unions of ``job`` and subtract them from ``stock`` one run's union at a time.
 
-    Measured at 10k steps: one ``batch_boolean`` of the stock and all runs'
-    unions took the parent from 360 MB to 769 MB; one at a time it peaks lower
-    and costs about the same."""
+    One at a time, so that only one run's union is alive in the parent besides the
+    result: a single ``batch_boolean`` of all of them peaks at about twice the
+    memory for the same time (docs/decisions.md)."""
     stock = stock.as_original() if stock.original_id() < 0 else stock
     stock_id = stock.original_id()
     outs = job.result()
@@ -404,18 +404,9 @@ def manifold_cut(stock: m3d.Manifold, c0: np.ndarray, c1: np.ndarray, cutter: np
     one at a time (:func:`finish_manifold_cut`). Union is commutative and associative, so the
     split changes nothing but rounding. :func:`start_capsule_unions` and
     :func:`finish_manifold_cut` are the two halves, for callers that work
-    while the unions run.
-
-    Measured alternatives, rejected: tiling the stock into slabs cut in
-    parallel and unioned afterwards — the seams of independently cut tiles do
-    not match after the float32 round trip between processes and leave
-    internal faces. The swept ball of each move as the hull of three rings
-    (perpendicular to the move at both ends, and to the previous move at the
-    start, corners at equal angles from the hinge line: inscribed, and within
-    ``R (1 - cos(pi/n) cos(theta/2))`` of the true sweep, theta the turn) —
-    exact and 4x fewer corners, but neighbours then meet in nearly coincident
-    faces and their union cost 30 % more CPU than the capsules' (4k-step
-    benchmark, 600 moves: 4.2 s against 3.2 s) with 2.7x the triangles.
+    while the unions run. The stock is cut whole, not in tiles (tiles cut in
+    different processes do not meet exactly after the float32 round trip);
+    other designs tried are in docs/decisions.md.
     """
     job = start_capsule_unions(c0, c1, cutter, axes0=axes0, axes1=axes1, scale=scale, clip_z=clip_z,
                                workers=workers, batch=batch, min_parallel=min_parallel)

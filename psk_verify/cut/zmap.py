@@ -178,8 +178,8 @@ class ZMap:
         """Lower the field by the capsules ``seg(c0[k], c1[k]) (+) ball(radius)`` (in place).
 
         Vectorized over segments in chunks whose windows hold about
-        ``chunk_cells`` nodes (a dozen float64 temporaries each: 250k nodes
-        measured 17 % faster than 4M, and 30 MB instead of 0.5 GB); the order of
+        ``chunk_cells`` nodes (a dozen float64 temporaries each, so the chunk bounds
+        the memory; larger chunks are not faster: docs/decisions.md); the order of
         the segments does not matter (min). A segment that starts where the one
         before it ended skips its start ball (that one's end ball, over the same
         nodes, is the same set: the field is bit-identical); ``continues``: the

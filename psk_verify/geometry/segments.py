@@ -46,8 +46,8 @@ def segment_distance_components(p1, d1, p2, d2):
     """:func:`segment_distance` on component tuples, for speed on large batches.
 
     ``p1, d1, p2, d2`` are each a tuple ``(x, y, z)`` of broadcastable arrays:
-    segment 1 is ``p1 + s d1``, segment 2 ``p2 + t d2``, s, t in [0, 1]. About
-    3x faster than reducing a small trailing axis of 3.
+    segment 1 is ``p1 + s d1``, segment 2 ``p2 + t d2``, s, t in [0, 1]. Component
+    arrays avoid numpy's slow reductions over a short trailing axis of 3.
     """
     return _segment_closest(p1, d1, p2, d2)[0]
 

@@ -236,7 +236,7 @@ class Ellipsoid(Surface):
         The whole closed quadric is used; for a point with z >= 0 the closest point
         has z >= 0 (the closest point keeps the signs of the coordinates), so there it
         is also the distance to the upper half, the design surface. Accurate to about
-        1e-12 mm relative to the size; ~1e6 points in 0.9-1.3 s (2-core machine).
+        1e-12 mm relative to the size; vectorized over the points (benchmarks/).
         """
         return ellipsoid_closest_point(points, self.semi_axes)
 
@@ -396,8 +396,8 @@ def _half_octasphere(n: int):
     The last ``4 n`` faces are the base fan (normal -z) around the origin vertex."""
     # lattice points |i| + |j| + k = n, k >= 0; vertices numbered in order of first use by the
     # faces (quadrants (+,+), (+,-), (-,+), (-,-); in each the upward triangles, then the
-    # downward ones; corners in face order), vectorized: 3x faster than the dict loop it
-    # replaces, the same arrays (tests/test_surface_mesh_order.py)
+    # downward ones; corners in face order), vectorized; the order is pinned by
+    # tests/test_surface_mesh_order.py
     ii, jj = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
     up = ii + jj <= n - 1
     dn = ii + jj <= n - 2

@@ -42,8 +42,9 @@ MAX_CASE_BYTES = 1 << 20
 """A case file larger than this (1 MiB) is refused: cases are short text; meshes and
 CL files are separate files."""
 MAX_KEY_DEPTH = 64
-"""Dotted keys deeper than this are refused before parsing (tomllib takes time and
-memory quadratic in the depth: 10^4 levels, 20 KB of text, took 6 s and 400 MB)."""
+"""Dotted keys deeper than this are refused before parsing: tomllib takes time and
+memory quadratic in the depth, so a short file of deep keys could exhaust both
+(measured: docs/decisions.md)."""
 
 
 def _check_key_depth(file: str, text: str) -> None:

@@ -496,13 +496,11 @@ def commanded_assembly(
     one (it is the nearest solution; with a non-singular Jacobian Newton
     converges to it quadratically from the written lengths' rounding error).
 
-    Seeding from the *previous* step's pose (the first build's choice, and
-    genhexkins's) is Newton's basin of attraction, not continuity: after a far
-    or infeasible step Newton converged to another assembly of the same lengths
-    on 1.6 % of 2,937 random far-then-feasible step pairs of the paper machine
-    (136-255 mm away; an independent check found ~10 % on its paths), and
-    the scene and the cut then judged a pose the machine is not commanded to
-    take (issue 19 item 3). The previous pose is not needed: IK is known.
+    Not the *previous* step's pose (genhexkins's seed): that follows Newton's
+    basin of attraction, not continuity, and after a far or infeasible step it can
+    converge to another assembly of the same lengths, a pose the machine is not
+    commanded to take (issue 19 item 3; measured in docs/decisions.md). The previous
+    pose is not needed: IK is known.
 
     The check. The recovered pose must put CL and every platform joint within
     ``tol.fk_branch_mm`` of their commanded positions. It fails (``branch``)

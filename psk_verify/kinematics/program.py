@@ -40,8 +40,8 @@ __all__ = ["BLOCK", "ProgramKinematics", "evaluate_program"]
 
 BLOCK = 2048
 """Steps per block: the ~100 (n, 6) and ~50 (n, 15) float64 temporaries of a
-block stay in a core's cache (measured at 2e5 steps, one thread, steps/s of the
-whole evaluation: 512 2.45e5, 1024 2.66e5, 2048 2.74e5, 4096 2.74e5, 8192 2.42e5)."""
+block stay in a core's cache; smaller blocks pay more per-call overhead, larger
+ones leave the cache (the throughput by block size is in docs/decisions.md)."""
 
 _EJ = np.array([p[0] for p in EQ34_PAIRS])
 _EK = np.array([p[1] for p in EQ34_PAIRS])

@@ -62,10 +62,8 @@ MAX_CELLS = 400_000
 MAX_LATTICE_STEPS = 100_000
 """Most increments ``dd`` an axis's travel may hold (``(max - min) / dd``). The exact
 search refines boxes down to single lattice points, so its work grows with this
-count: on a 50-step path that moves the table at every step (600 mm travel), 2.6 s
-at 600 points per axis, 4.3 s at 6,000, 11.8 s at 60,000 and 143 s at 600,000 (the
-box cap then cuts searches short); ``increment = 1e-9`` ran for minutes (issue 18).
-A finer lattice is refused naming ``machine.table.increment``."""
+count (timings in docs/decisions.md, issue 18). A finer lattice is refused naming
+``machine.table.increment`` instead of running for minutes."""
 CHUNK = 2048
 
 CASE_HEXAPOD = 1  # Table 2, case 1: the hexapod alone moves
@@ -132,9 +130,9 @@ def _margins_at(machine: Machine, R: np.ndarray, cl: np.ndarray, h: np.ndarray |
 
 
 def _row_min(a: np.ndarray) -> np.ndarray:
-    """``a.min(axis=1)``; above 128 rows column by column: numpy's reduction along a
-    short axis is ~4x slower than that on (512, 6) (measured: 24 vs 4 us), while on
-    8 rows the plain call is faster (1 vs 4-9 us)."""
+    """``a.min(axis=1)``; from 128 rows on column by column: numpy's reduction along a
+    short trailing axis is slow on many rows, the plain call is faster on few
+    (timings in docs/decisions.md). Same values either way."""
     if a.shape[0] < 128:
         return a.min(axis=1)
     out = a[:, 0].copy()
@@ -171,12 +169,11 @@ def nearest_feasible_offset(
     offset. Returns (offset or None, boxes examined, truncated).
 
     Boxes are taken nearest first in batches of ``batch``, doubled every 16
-    rounds up to ``max_batch``: most moves are one or a few lattice steps, and a
-    batch of 512 from the start examined ~25x more boxes than needed. Boxes are
-    split along every long axis at once (:func:`_split`). Paper case: 17.4 M
-    boxes and 60 s before; growing batches 0.68 M, 25 s; with the split 0.30 M,
-    15 s. Batching and splitting change which boxes are examined, never the
-    answer (tested).
+    rounds up to ``max_batch``: most moves are one or a few lattice steps, so a
+    small first batch examines few boxes, and the growth keeps long searches fast.
+    Boxes are split along every long axis at once (:func:`_split`). Batching and
+    splitting change which boxes are examined, never the answer (tested; the
+    measurements are in docs/decisions.md).
     """
     inc = table.increment
     k_lo, k_hi = _lattice_bounds(off_c, table)

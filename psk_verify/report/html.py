@@ -58,9 +58,8 @@ def plotly_gz_base64() -> str:
     """plotly's offline bundle, gzip-compressed (level 9, no timestamp: deterministic)
     and base64-encoded, for the page's ``#plotly-gz`` block (the page decompresses it).
 
-    The bundle was 4.8 MB of every report (plotly 7.2.0), 48 % of the paper case's 9.9 MB
-    once the eq 34 rows were gone (issue 17); compressed it is 2.0 MB. Base64 holds no
-    ``<``, so nothing in it can close the block."""
+    Compressed because the bundle is most of a report's size (issue 17; the sizes are in
+    docs/decisions.md). Base64 holds no ``<``, so nothing in it can close the block."""
     return base64.b64encode(gzip.compress(_plotly_js().encode("utf-8"), 9, mtime=0)).decode("ascii")
 
 

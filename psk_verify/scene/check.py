@@ -42,9 +42,8 @@ slerp, offsets linear) a piece of fraction w moves a rigid body by at most ``w
 rate``. A leg is bounded per piece from the leg lengths at the piece's ends
 (:meth:`Scene.interval_bounds`): slide ``<= w v_A`` plus a turn of its direction
 ``|ds| <= min(2, 2 w v_A / d_end, w v_A / l_min)`` times its radius about B_j --
-finite for every piece, however long the move (the old whole-move
-``phi = dA / (min d - dA)`` was infinite once a move was longer than a leg, so
-nothing was ever proven: issue 19 item 2). For a pair at (lower-bounded) distances
+finite for every piece, however long the move (an arc bound alone is infinite
+once a move is longer than a leg: issue 19 item 2). For a pair at (lower-bounded) distances
 ``d0, d1`` at a piece's ends, the distance inside is ``>= max(d0 - bound_0, d1 -
 bound_1)``; where that is not positive and the bounds exceed ``sweep_mm`` the piece
 is halved and the pair measured at the midpoint (poses from ``motion.between``),
@@ -269,8 +268,8 @@ def eq34_disagreement_masks(eq34_h: np.ndarray, leg_leg: np.ndarray, leg_diamete
 def eq34_disagreement(eq34_h: np.ndarray, leg_leg: np.ndarray, leg_diameter: float) -> dict:
     """The digest of :func:`eq34_disagreement_masks` for summary.json's ``scene.eq34_vs_true``.
 
-    Sized by the pairs, never by the steps (issue 17: the former one row per step and
-    pair was 5.6 MB of the paper case's summary.json). Keys:
+    Sized by the pairs, never by the steps, so summary.json stays small on long
+    programs (issue 17). Keys:
 
     ``counts``  (step, pair) disagreements per kind, ``eq34_only`` (eq 34 fails, the
                 legs are clear) and ``true_only`` (the legs collide, eq 34 passes or

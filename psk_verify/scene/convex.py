@@ -42,8 +42,8 @@ __all__ = ["ConvexDecomposition", "convex_decomposition", "winding_inside", "MAX
 MAX_CONVEX_PARTS = 64
 """Most convex pieces one mesh is split into (each costs one EPA call per overlapping query)."""
 MAX_DECOMPOSE_FACES = 5000
-"""A non-convex mesh with more triangles is not decomposed (each cut re-reads the piece, and a
-curved 11k-triangle bowl took 11 s to reach the piece cap): its depth is then bounded by its hull,
+"""A non-convex mesh with more triangles is not decomposed (each cut re-reads the piece, so the
+work grows with the triangles times the pieces: docs/decisions.md): its depth is then bounded by its hull,
 the triangle test and a winding-number point test only (``exact = False``, no lower bound)."""
 REFLEX_ANGLE = DEFAULT_TOLERANCES.reflex_angle  # rad: a smaller dihedral turn is flat
 

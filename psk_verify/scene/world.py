@@ -441,9 +441,9 @@ class Scene:
         ways and the smallest is used, so the bound is finite for **any** move:
         ``|s' - s| <= 2``; ``<= 2 |dA| / d_end`` (``|a/|a| - b/|b|| <= 2|a - b|/|a|``);
         and by the arc ``<= |dA| / l_min`` while the leg stays longer than
-        ``l_min = (d_end + d_other - w v_joint) / 2`` on the piece (> 0). The old
-        whole-move arc bound alone (phi = dA / (min d - dA)) was infinite as soon as a
-        move was longer than a leg (issue 19 item 2).
+        ``l_min = (d_end + d_other - w v_joint) / 2`` on the piece (> 0). The first two
+        keep the bound finite where the arc bound is not (a move longer than the leg:
+        issue 19 item 2).
         """
         w = np.asarray(w, float)
         out = w * np.asarray(v_body, float)
