@@ -213,13 +213,15 @@ def test_stage_codes_need_their_stage(pytester, run):
 
 
 def test_repo_root_run_collects_no_case_twice():
-    """``python -m pytest`` from the repo root (testpaths = tests) collects no case
-    file and not pyproject.toml; ``pytest cases`` collects each case exactly once."""
+    """``python -m pytest`` from the repo root (testpaths = tests, psk_verify: the tests and
+    the package's doctests) collects no case file and not pyproject.toml; ``pytest cases``
+    collects each case exactly once."""
     env_cmd = [sys.executable, "-m", "pytest", "-p", "psk_verify.pytest_plugin", "--collect-only", "-q", "-p", "no:cacheprovider"]
     env = {"PYTEST_DISABLE_PLUGIN_AUTOLOAD": "1", "PATH": "/usr/bin:/bin"}
     out = subprocess.run(env_cmd, cwd=REPO, capture_output=True, text=True, env=env, timeout=300).stdout
     ids = [ln for ln in out.splitlines() if "::" in ln]
-    assert ids and all(i.startswith("tests/") for i in ids), [i for i in ids if not i.startswith("tests/")][:3]
+    ours = [i for i in ids if i.startswith("tests/") or (i.startswith("psk_verify/") and i.split("::")[0].endswith(".py"))]
+    assert ids and ours == ids, [i for i in ids if i not in ours][:3]
     out = subprocess.run(env_cmd + ["cases"], cwd=REPO, capture_output=True, text=True, env=env, timeout=300).stdout
     ids = [ln for ln in out.splitlines() if "::" in ln]
     tomls = sorted(p.relative_to(REPO).as_posix() for p in (REPO / "cases").rglob("*.toml"))

@@ -236,7 +236,8 @@ class Ellipsoid(Surface):
         The whole closed quadric is used; for a point with z >= 0 the closest point
         has z >= 0 (the closest point keeps the signs of the coordinates), so there it
         is also the distance to the upper half, the design surface. Accurate to about
-        1e-12 mm relative to the size; vectorized over the points (benchmarks/).
+        1e-12 mm relative to the size; vectorized over the points (timed by
+        benchmarks/bench_surface_toolpath.py).
         """
         return ellipsoid_closest_point(points, self.semi_axes)
 
