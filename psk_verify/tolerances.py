@@ -121,8 +121,9 @@ DEFAULT_TOLERANCES = Tolerances()
 
 MIN_CHORD_MM = 0.002
 """Smallest ``chord_mm`` a case may set. The cut's sphere and ring facets grow as
-``1/sqrt(chord_mm)``, and with them its time and memory: below this a case's cut
-takes minutes or more (issue 18; timings in docs/decisions.md).
+``1/sqrt(chord_mm)``, and with them its time and memory: at this budget the cap
+case's cut already takes over a minute, far below it it does not finish (issue 18;
+timings in docs/decisions.md).
 Its upper limit is the tool radius (``case.load_case``): a budget larger than the
 ball means nothing, and ``acos(1 - chord/R)`` has no value beyond 2R."""
 MAX_ZMAP_NODES = 60_000_000

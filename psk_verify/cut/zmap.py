@@ -179,7 +179,7 @@ class ZMap:
 
         Vectorized over segments in chunks whose windows hold about
         ``chunk_cells`` nodes (a dozen float64 temporaries each, so the chunk bounds
-        the memory; larger chunks are not faster: docs/decisions.md); the order of
+        the memory; much larger chunks are slower too: docs/decisions.md); the order of
         the segments does not matter (min). A segment that starts where the one
         before it ended skips its start ball (that one's end ball, over the same
         nodes, is the same set: the field is bit-identical); ``continues``: the

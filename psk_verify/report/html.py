@@ -58,8 +58,8 @@ def plotly_gz_base64() -> str:
     """plotly's offline bundle, gzip-compressed (level 9, no timestamp: deterministic)
     and base64-encoded, for the page's ``#plotly-gz`` block (the page decompresses it).
 
-    Compressed because the bundle is most of a report's size (issue 17; the sizes are in
-    docs/decisions.md). Base64 holds no ``<``, so nothing in it can close the block."""
+    Compressed because the bundle was nearly half of a report's size (issue 17; the
+    sizes are in docs/decisions.md). Base64 holds no ``<``, so nothing in it can close the block."""
     return base64.b64encode(gzip.compress(_plotly_js().encode("utf-8"), 9, mtime=0)).decode("ascii")
 
 

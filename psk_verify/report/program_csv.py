@@ -79,8 +79,8 @@ CSV_CHUNK = 32768  # rows formatted at a time: memory stays bounded for any N
 def write_program_csv(result: Result, stream: io.TextIOBase) -> None:
     """The control program (the paper's Fig. 11), one row per step (SPEC 8).
 
-    Formatted a column at a time in chunks of :data:`CSV_CHUNK` rows, so that 10^6
-    steps take seconds, not minutes (docs/decisions.md). Floats are fixed-decimal, an unknown or
+    Formatted a column at a time in chunks of :data:`CSV_CHUNK` rows: a Python loop
+    per field is far too slow for 10^6 steps (docs/decisions.md). Floats are fixed-decimal, an unknown or
     inapplicable value is an empty field, never ``nan``.
     """
     cols = program_header(result)
