@@ -8,7 +8,6 @@ nothing written); 128 + N when signal N interrupts the run (see ``EPILOG``).
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from pathlib import Path
 

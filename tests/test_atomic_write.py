@@ -158,3 +158,27 @@ def test_current_umask_reads_the_umask_and_leaves_it(monkeypatch, proc):
         assert os.umask(0o037) == 0o037  # unchanged by reading it
     finally:
         os.umask(old)
+
+
+def test_write_cl_file_is_atomic_and_leaves_nothing_on_failure(tmp_path, monkeypatch):
+    """write_cl_file goes through write_atomic: a failure mid-write keeps the old file
+    and leaves no temporary (the old fixed ``NAME.part`` did both wrong)."""
+    import numpy as np
+
+    from psk_verify.geometry.toolpath import Toolpath
+    from psk_verify.io import cl
+
+    tp = Toolpath(cl=np.array([[1.0, 2.0, 3.0]]), axis=np.array([[0.0, 0.0, 1.0]]), pass_index=[0])
+    path = tmp_path / "p.csv"
+    cl.write_cl_file(path, tp)
+    before = path.read_bytes()
+    assert cl.read_cl_file(path).cl.tolist() == [[1.0, 2.0, 3.0]]
+
+    def boom(*a, **k):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(cl.np, "savetxt", boom)
+    with pytest.raises(OSError, match="disk full"):
+        cl.write_cl_file(path, tp)
+    assert path.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["p.csv"]

@@ -254,6 +254,4 @@ def _bottom_max4(zmap: ZMap, x, y, c0, c1, R):
 
 
 def capsule_bottom_cross(x, y, c0, c1, R):
-    from .zmap import capsule_bottom
-
     return capsule_bottom(x[:, None], y[:, None], c0[None, :, :], c1[None, :, :], R)

@@ -7,6 +7,8 @@ module of records only, so the pipeline and the report read a cut without import
 was made.
 """
 from __future__ import annotations
+
+from typing import TYPE_CHECKING
 from dataclasses import dataclass, field
 import numpy as np
 import manifold3d as m3d
@@ -15,6 +17,9 @@ from ..geometry.decimate import DisplayMesh, display_mesh
 from ..reasons import CUT_STEP_CODES, ReasonTable
 from ..tolerances import Tolerances
 from .unions import ManifoldCut
+
+if TYPE_CHECKING:
+    from .sweep import TubeSpec
 
 __all__ = ['SweepPlan', 'CutResult']
 
@@ -201,7 +206,7 @@ class CutResult:
 class SweepPlan:
     """What :func:`start_sweep` decided: the tube faceting, the path merging and the flute hulls."""
 
-    spec: "sweep.TubeSpec"
+    spec: "TubeSpec"  # psk_verify.cut.sweep.TubeSpec
     ball_shrink_mm: float  # straight runs of the ball path merged within this
     flute_shrink_mm: float
     flute_error_mm: float

@@ -16,10 +16,10 @@ import math
 import os
 import stat
 import warnings
-from pathlib import Path
 
 import numpy as np
 
+from .atomic import write_atomic
 from ..errors import InputError
 from ..geometry.toolpath import Toolpath
 from ..tolerances import DEFAULT_TOLERANCES
@@ -186,11 +186,13 @@ def _cl_toolpath(data, file):
 
 def write_cl_file(path, toolpath: Toolpath) -> None:
     """Write ``toolpath`` as a CL file; floats at repr precision (``%.17g``), so
-    :func:`read_cl_file` gives back the same numbers bit for bit."""
+    :func:`read_cl_file` gives back the same numbers bit for bit. Written whole or not
+    at all (:func:`~psk_verify.io.atomic.write_atomic`): two writers never mix, a
+    failure leaves no partial file."""
     data = np.hstack([np.asarray(toolpath.cl, float), np.asarray(toolpath.axis, float)])
-    path = Path(path)
-    tmp = path.with_name(path.name + ".part")
-    with open(tmp, "w", encoding="utf-8", newline="\n") as fh:
+
+    def write(fh) -> None:
         fh.write(",".join(CL_HEADER) + "\n")
         np.savetxt(fh, data, fmt="%.17g", delimiter=",")
-    tmp.replace(path)
+
+    write_atomic(path, write)

@@ -46,14 +46,13 @@ the chosen pose (``singular``) and is not part of the planner's decision.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from itertools import combinations
 from typing import Callable
 
 import numpy as np
 
 from .constraints import cone_angles, leg_margins, leg_pair_distances_components, travel_margin
 from .program import evaluate_program
-from .hexapod import Machine, inverse_kinematics, platform_rotation
+from .hexapod import Machine, platform_rotation
 from ..tolerances import Tolerances
 
 __all__ = ["Table", "Plan", "plan_offsets", "feasible_offsets", "nearest_feasible_offset", "cones_disjoint", "MAX_CELLS", "MAX_LATTICE_STEPS"]
