@@ -60,7 +60,7 @@ def test_the_scene_judges_with_the_record_it_is_given():
     m = paper_machine()
     mo = motion(poses(ZERO_CL_P))
     with pytest.raises(TypeError):
-        check_scene(geometry(), m, mo, tolerances=TOL)  # noqa: the missing record is the point
+        check_scene(geometry(), m, mo)  # noqa: the missing record is the point
     wide = replace(TOL, gjk_margin_mm=0.5)
     r0 = check_scene(geometry(), m, mo, tolerances=TOL, sweep=False)
     r1 = check_scene(geometry(), m, mo, tolerances=wide, sweep=False)
