@@ -74,7 +74,7 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("case", help="case file (TOML)")
     r.add_argument("--toolpath", help="CL file (CSV x,y,z,i,j,k) replacing the case's toolpath")
     r.add_argument("--out", help="output folder (default out/<case name>); replaced as a whole, never a folder holding other files unless --force")
-    r.add_argument("--format", action="append", choices=("json", "csv", "html", "stl"), help="write only these (repeatable; default all: summary.json, program.csv, report.html, machined.stl)")
+    r.add_argument("--format", action="append", choices=("json", "csv", "html", "stl", "ngc", "ngc-joint"), help="write only these (repeatable; default all: summary.json, program.csv, report.html, machined.stl; ngc: program.ngc + genhexkins.hal, ngc-joint: program-joint.ngc for LinuxCNC, only when asked)")
     r.add_argument("--checks", default="scene,cut", help="checks after the kinematics: 'scene,cut' (default), 'scene', 'cut' or 'none'")
     r.add_argument("--force", action="store_true", help="write into a --out folder that holds other files too: replace only the files psk_verify wrote there (listed in its .psk_verify marker), leave the rest")
     r.add_argument("--quiet", action="store_true", help="no progress, no console summary (warnings, e.g. unknown case keys, and errors still go to stderr)")

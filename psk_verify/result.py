@@ -71,6 +71,7 @@ class Result:
     timings: dict[str, float] = field(default_factory=dict)
     notes: tuple[str, ...] = ()
     fk_pose_error: np.ndarray | None = None  # (N,) max |x_fk - x_cmd| over CL and the platform joints, mm (NaN where FK failed); > fk_branch_mm is ``fk_branch``
+    interpolation_deviation: Any | None = None  # kinematics.motion.InterpolationDeviation: rpy against slerp over the program
 
     @property
     def steps(self) -> int:

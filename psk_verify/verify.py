@@ -145,7 +145,24 @@ def verify(
         notes=tuple(notes),
         fk_pose_error=np.where(reach, asm.pose_error_mm, 0.0),
     )
+    result = _with_interpolation_deviation(result)
     return _later_checks(result, checks, progress)
+
+
+def _with_interpolation_deviation(result: Result) -> Result:
+    """The program's rpy-against-slerp deviation (the two models of LinuxCNC and of
+    ``"pose"``), over the poses the program produces: summary.json ``interpolation_deviation``."""
+    from dataclasses import replace
+
+    from .kinematics.motion import interpolation_deviation
+
+    if result.steps == 0:
+        return result
+    t0 = time.perf_counter()
+    m = result.case.machine
+    dev = interpolation_deviation(result.motion().steps, m.platform_joints + np.array([0.0, 0.0, m.ell]))
+    timings = dict(result.timings, interpolation_deviation_s=time.perf_counter() - t0)
+    return replace(result, interpolation_deviation=dev, timings=timings)
 
 
 def _later_checks(result: Result, checks: tuple[str, ...], progress) -> Result:

@@ -71,6 +71,8 @@ def contact_sample_plan(motion, reach: float, sample_mm: float, box) -> tuple[np
         widen[1:] = 2.0 * np.linalg.norm(mid - 0.5 * (cl[:-1] + cl[1:]), axis=1)
     f_lo, f_hi, hit = clip_segments_to_box(p0, d, lo[None, :] - widen[:, None], hi[None, :] + widen[:, None])
     tilt = np.r_[0.0, np.arccos(np.clip(np.einsum("ij,ij->i", ax[1:], ax[:-1]), -1, 1))]
+    if N > 1 and getattr(motion, "interpolation", "pose") == "rpy":  # the axis turns at most |omega|, not the chord angle
+        tilt = np.maximum(tilt, motion.rotation_rate_bound())
     disp = (np.linalg.norm(d, axis=1) + reach * tilt) * (f_hi - f_lo)
     with_lo = (hit & (f_lo > 0)).astype(int)
     counts = np.where(hit, np.maximum(1, np.ceil(disp / sample_mm)).astype(np.int64) + with_lo, 0)

@@ -28,7 +28,7 @@ from ..tolerances import MAX_ZMAP_NODES, Tolerances
 
 __all__ = ["Case", "load_case", "INTERPOLATIONS", "PLANNERS"]
 
-INTERPOLATIONS = ("pose", "legs")
+INTERPOLATIONS = ("pose", "legs", "rpy")
 PLANNERS = ("nearest", "paper")
 
 

@@ -26,7 +26,7 @@ from ..errors import InputError, OutputError
 from .atomic import TEMP_NAME_EXTRA, current_umask
 
 __all__ = ['check_out_dir', 'input_files', 'output_names', 'written_outputs', 'check_out_file', 'write_folder',
-           'output_error', 'MARKER', 'OUTPUT_FILES', 'ALL_FORMATS']
+           'output_error', 'MARKER', 'OUTPUT_FILES', 'ALL_FORMATS', 'EXPORT_FILES']
 
 MARKER = ".psk_verify"
 
@@ -36,6 +36,8 @@ _DEFAULT_OURS = frozenset({"program.csv", "summary.json", "report.html"})
 OUTPUT_FILES = {"json": "summary.json", "csv": "program.csv", "html": "report.html", "stl": "machined.stl"}
 """The file each ``--format`` writes (``stl`` only when the cut ran)."""
 ALL_FORMATS = tuple(OUTPUT_FILES)
+EXPORT_FILES = {"ngc": ("program.ngc", "genhexkins.hal"), "ngc-joint": ("program-joint.ngc",)}
+"""The LinuxCNC exports (``--format ngc``, ``ngc-joint``): written only when asked for."""
 NAME_MAX = 255
 """Longest file name in bytes when the file system does not say (``pathconf``)."""
 _TMP_EXTRA = len(".") + len(".tmp-") + 7 + len("-") + 8
@@ -46,7 +48,8 @@ PATH_MAX = 4096
 
 def output_names(formats: tuple[str, ...] = ALL_FORMATS, cut: bool = True) -> list[str]:
     """The files a run with these ``--format`` values writes (``machined.stl`` only after a cut)."""
-    return [OUTPUT_FILES[f] for f in ALL_FORMATS if f in formats and (f != "stl" or cut)]
+    return [OUTPUT_FILES[f] for f in ALL_FORMATS if f in formats and (f != "stl" or cut)] + [
+        n for f, names in EXPORT_FILES.items() if f in formats for n in names]
 
 
 def written_outputs(out_dir: str | Path) -> list[str]:

@@ -3,9 +3,16 @@
 The program (six leg lengths and three table offsets per step) is what the
 machine runs; between two steps the controller interpolates either
 
-``"pose"`` (default, LinuxCNC's way)
+``"pose"`` (default)
     the tool control point CL moves on the straight line between the two CLs
-    (in H0), the platform rotation by slerp, the table offsets linearly;
+    (in H0), the platform rotation by slerp (the geodesic), the table offsets
+    linearly;
+``"rpy"`` (LinuxCNC's way)
+    CL and the table offsets as in ``"pose"``, the platform's roll-pitch-yaw
+    angles A, B, C (``R = Rz(C) Ry(B) Rx(A)``, genhexkins' convention) linearly,
+    as LinuxCNC's trajectory planner moves A, B, C on a G1 line
+    (``src/emc/tp/tc.c``, ``tcGetPosReal``); the angles are unwrapped across the
+    steps (:func:`unwrapped_rpy`) exactly as ``program.ngc`` writes them;
 ``"legs"``
     the six leg lengths and the table offsets linearly; the pose at each
     instant is the forward kinematics of the interpolated leg lengths, so the
@@ -22,9 +29,13 @@ from typing import Callable
 
 import numpy as np
 
-from ..geometry.rotations import slerp
+from ..geometry.rotations import rotation_angle, slerp
 
-__all__ = ["PoseSamples", "Motion"]
+__all__ = ["PoseSamples", "Motion", "rpy_from_matrix", "matrix_from_rpy", "unwrapped_rpy", "rpy_rate_bound",
+           "InterpolationDeviation", "interpolation_deviation", "INTERPOLATIONS"]
+
+INTERPOLATIONS = ("pose", "legs", "rpy")
+"""The between-step models :class:`Motion` knows (``[machine] interpolation``)."""
 
 
 @dataclass(frozen=True)
@@ -57,7 +68,7 @@ class Motion:
         Distance from the platform joint plane to CL along the tool axis.
     workpiece_origin : (3,) array
         H0 position of frame P at zero table offset.
-    interpolation : "pose" | "legs"
+    interpolation : "pose" | "legs" | "rpy"
     legs_to_poses : callable, optional
         For ``"legs"``: ``f(leg_lengths (k, 6), seed_index (k,) int) -> (R (k,3,3), p (k,3))``,
         forward kinematics seeded from the step pose ``seed_index``.
@@ -74,7 +85,7 @@ class Motion:
         legs_to_poses: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]] | None = None,
         leg_lengths: np.ndarray | None = None,
     ):
-        if interpolation not in ("pose", "legs"):
+        if interpolation not in INTERPOLATIONS:
             raise ValueError(f"unknown interpolation {interpolation!r}")
         if interpolation == "legs" and (legs_to_poses is None or leg_lengths is None):
             raise ValueError("'legs' interpolation needs legs_to_poses and leg_lengths")
@@ -86,6 +97,34 @@ class Motion:
         # built from these, so they are part of what a Motion is, not its internals
         self.legs_to_poses = legs_to_poses
         self.leg_lengths = leg_lengths
+        self._rpy: np.ndarray | None = None
+
+    @property
+    def rpy(self) -> np.ndarray:
+        """(N, 3) the steps' unwrapped roll, pitch, yaw (A, B, C) in rad (:func:`unwrapped_rpy`)."""
+        if self._rpy is None:
+            self._rpy = unwrapped_rpy(self.steps.platform2machine)
+        return self._rpy
+
+    def rotation_rate_bound(self) -> np.ndarray:
+        """(N,) a bound on the platform's angular speed per unit fraction of the move into
+        each step (row 0 = 0): ``max |omega|`` over the move, rad.
+
+        ``"pose"``: slerp turns at the constant rate of the geodesic angle (exact).
+        ``"rpy"``: :func:`rpy_rate_bound` (exact to within the ``sin B`` bound).
+        ``"legs"``: not bounded here (the scene estimates it from chords).
+        """
+        st = self.steps
+        out = np.zeros(len(st))
+        if len(st) < 2:
+            return out
+        if self.interpolation == "rpy":
+            out[1:] = rpy_rate_bound(self.rpy[:-1], self.rpy[1:])
+        elif self.interpolation == "pose":
+            out[1:] = rotation_angle(np.swapaxes(st.platform2machine[:-1], -1, -2) @ st.platform2machine[1:])
+        else:
+            raise ValueError("rotation_rate_bound: the 'legs' model has no closed-form rate")
+        return out
 
     @property
     def n_steps(self) -> int:
@@ -108,6 +147,11 @@ class Motion:
             R = slerp(st.platform2machine[i0], st.platform2machine[i1], s)
             axis = R[..., :, 2]
             p = cl + self.ell * axis
+        elif self.interpolation == "rpy":
+            cl = (1 - s)[:, None] * st.cl_machine[i0] + s[:, None] * st.cl_machine[i1]
+            R = matrix_from_rpy((1 - s)[:, None] * self.rpy[i0] + s[:, None] * self.rpy[i1])
+            axis = R[..., :, 2]
+            p = cl + self.ell * axis
         else:
             L = (1 - s)[:, None] * self.leg_lengths[i0] + s[:, None] * self.leg_lengths[i1]
             R, p = self.legs_to_poses(L, i0)
@@ -116,3 +160,138 @@ class Motion:
         clw = cl - self.workpiece_origin - off
         return PoseSamples(R, p, off, cl, clw, axis)
 
+
+
+# ----------------------------------------------------------------------------- roll, pitch, yaw
+def matrix_from_rpy(abc: np.ndarray) -> np.ndarray:
+    """``R = Rz(C) Ry(B) Rx(A)`` for angles (..., 3) = (A, B, C) in rad: (..., 3, 3).
+
+    LinuxCNC's ``pmRpyMatConvert`` (``src/libposemath/_posemath.c``) with ``r, p, y =
+    A, B, C``, the rotation genhexkins applies to its platform points.
+    """
+    abc = np.asarray(abc, float)
+    ca, cb, cc = np.cos(abc[..., 0]), np.cos(abc[..., 1]), np.cos(abc[..., 2])
+    sa, sb, sc = np.sin(abc[..., 0]), np.sin(abc[..., 1]), np.sin(abc[..., 2])
+    R = np.empty(abc.shape[:-1] + (3, 3))
+    R[..., 0, 0] = cc * cb
+    R[..., 0, 1] = cc * sb * sa - sc * ca
+    R[..., 0, 2] = cc * sb * ca + sc * sa
+    R[..., 1, 0] = sc * cb
+    R[..., 1, 1] = sc * sb * sa + cc * ca
+    R[..., 1, 2] = sc * sb * ca - cc * sa
+    R[..., 2, 0] = -sb
+    R[..., 2, 1] = cb * sa
+    R[..., 2, 2] = cb * ca
+    return R
+
+
+def rpy_from_matrix(R: np.ndarray) -> np.ndarray:
+    """Angles (..., 3) = (A, B, C) in rad with ``R = Rz(C) Ry(B) Rx(A)``, B in [-pi/2, pi/2].
+
+    The principal solution; at ``|B| = pi/2`` (the platform's x axis vertical) only
+    ``C - A`` (or ``C + A``) is defined and A is set to 0 there.
+    """
+    R = np.asarray(R, float)
+    B = np.arcsin(np.clip(-R[..., 2, 0], -1.0, 1.0))
+    A = np.arctan2(R[..., 2, 1], R[..., 2, 2])
+    C = np.arctan2(R[..., 1, 0], R[..., 0, 0])
+    lock = np.hypot(R[..., 0, 0], R[..., 1, 0]) < 1e-12
+    if np.any(lock):
+        A = np.where(lock, 0.0, A)
+        C = np.where(lock, np.arctan2(-R[..., 0, 1], R[..., 1, 1]), C)
+    return np.stack([A, B, C], axis=-1)
+
+
+def unwrapped_rpy(R: np.ndarray) -> np.ndarray:
+    """(N, 3) roll, pitch, yaw of the rotations (N, 3, 3), continuous along the sequence.
+
+    Each angle is the principal value (:func:`rpy_from_matrix`) plus the multiple of
+    2 pi nearest to the previous step's angle (``numpy.unwrap``), so a yaw that crosses
+    +-180 deg keeps going (181, 182 ...) instead of jumping by 360 deg, which a
+    controller interpolating A, B, C linearly would turn as a full revolution. B stays
+    on the principal branch (|B| < 90 deg); a path through |B| = 90 deg (a tilt of the
+    platform's x axis to vertical) has no continuous RPY and is not handled.
+    Rows that are not finite (no pose) are left NaN and skipped by the unwrapping.
+    """
+    R = np.asarray(R, float).reshape(-1, 3, 3)
+    out = np.full((len(R), 3), np.nan)
+    good = np.isfinite(R).all(axis=(1, 2))
+    if good.any():
+        out[good] = np.unwrap(rpy_from_matrix(R[good]), axis=0)
+    return out
+
+
+def rpy_rate_bound(abc0: np.ndarray, abc1: np.ndarray) -> np.ndarray:
+    """Largest angular speed (rad per unit fraction) of the linear RPY move abc0 -> abc1, bounded.
+
+    With ``R = Rz(C) Ry(B) Rx(A)`` the angular velocity is ``omega = C' e_z + B' Rz e_y +
+    A' Rz Ry e_x``, and since ``e_z . Rz e_y = 0``, ``Rz e_y . Rz Ry e_x = 0`` and ``e_z .
+    Rz Ry e_x = -sin B``: ``|omega|^2 = A'^2 + B'^2 + C'^2 - 2 A' C' sin B``. On a linear
+    move the rates are the constant differences and ``|B|`` never exceeds ``max(|B0|,
+    |B1|)``, so ``|omega| <= sqrt(dA^2 + dB^2 + dC^2 + 2 |dA dC| sin(min(pi/2, max|B|)))``.
+    """
+    a0, a1 = np.asarray(abc0, float), np.asarray(abc1, float)
+    d = a1 - a0
+    bmax = np.minimum(np.maximum(np.abs(a0[..., 1]), np.abs(a1[..., 1])), 0.5 * np.pi)
+    return np.sqrt(np.einsum("...i,...i->...", d, d) + 2.0 * np.abs(d[..., 0] * d[..., 2]) * np.sin(bmax))
+
+
+DEVIATION_FRACTIONS = np.linspace(0.0, 1.0, 9)[1:-1]
+"""Interior fractions of every move at which :func:`interpolation_deviation` compares the models."""
+
+
+@dataclass(frozen=True)
+class InterpolationDeviation:
+    """How far LinuxCNC's linear roll-pitch-yaw path (``"rpy"``) strays from slerp (``"pose"``).
+
+    Both models move CL and the table alike; they differ only in the platform's
+    rotation between steps. Compared at :data:`DEVIATION_FRACTIONS` of every move
+    (sampled: the true maximum can be slightly larger between samples).
+    """
+
+    max_angle_rad: float  # largest rotation angle between the two models' platform rotations
+    angle_step: int | None  # the move (into this step) where it occurs
+    max_joint_mm: float  # largest distance between the two models' positions of a platform joint
+    joint_step: int | None
+    fractions: int  # samples per move
+
+    def summary(self) -> dict:
+        return {"models": ["rpy", "pose"], "max_angle_arcsec": float(np.degrees(self.max_angle_rad) * 3600.0),
+                "max_angle_step": self.angle_step, "max_platform_joint_mm": self.max_joint_mm,
+                "max_platform_joint_step": self.joint_step, "samples_per_move": self.fractions,
+                "note": "rpy (LinuxCNC's linear A, B, C) against slerp over every move, at the samples only"}
+
+
+def interpolation_deviation(steps: PoseSamples, platform_points: np.ndarray, *,
+                            fractions: np.ndarray = DEVIATION_FRACTIONS, chunk: int = 16384) -> InterpolationDeviation:
+    """Compare the ``"rpy"`` and ``"pose"`` models over every move of ``steps``.
+
+    ``platform_points`` (k, 3): points of the platform about CL in the platform frame
+    (the platform joints ``A_j^HD + ell e_z``); their distance between the two models
+    is ``|(R_rpy - R_slerp) a|`` since CL is the same in both. Memory is bounded by
+    ``chunk`` moves at a time.
+    """
+    R = np.asarray(steps.platform2machine, float)
+    N = len(R)
+    pts = np.asarray(platform_points, float).reshape(-1, 3)
+    fr = np.asarray(fractions, float)
+    best_a, step_a, best_j, step_j = 0.0, None, 0.0, None
+    if N >= 2:
+        abc = unwrapped_rpy(R)
+        for a in range(1, N, chunk):
+            idx = np.arange(a, min(a + chunk, N))
+            s = np.tile(fr, len(idx))
+            i1 = np.repeat(idx, len(fr))
+            i0 = i1 - 1
+            Rr = matrix_from_rpy((1 - s)[:, None] * abc[i0] + s[:, None] * abc[i1])
+            Rs = slerp(R[i0], R[i1], s)
+            ang = rotation_angle(np.swapaxes(Rr, -1, -2) @ Rs).reshape(len(idx), len(fr)).max(axis=1)
+            jd = np.linalg.norm(np.einsum("kij,lj->kli", Rr - Rs, pts), axis=-1).max(axis=1).reshape(len(idx), len(fr)).max(axis=1)
+            ang, jd = np.nan_to_num(ang), np.nan_to_num(jd)
+            k = int(np.argmax(ang))
+            if ang[k] > best_a:
+                best_a, step_a = float(ang[k]), int(idx[k])
+            k = int(np.argmax(jd))
+            if jd[k] > best_j:
+                best_j, step_j = float(jd[k]), int(idx[k])
+    return InterpolationDeviation(best_a, step_a, best_j, step_j, len(fr))

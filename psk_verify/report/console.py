@@ -43,6 +43,10 @@ def console_summary(result, out: Path, written: list[str] | None = None) -> str:
     if s["first_failure"]:
         ff = s["first_failure"]
         lines.append(f"  first failure: step {ff['step']}: {';'.join(ff['reasons'])}")
+    dev = s.get("interpolation_deviation")
+    if dev and s["interpolation"] == "rpy":  # what choosing LinuxCNC's model changed
+        lines.append(f"  rpy (LinuxCNC's linear A, B, C) against slerp: up to {dev['max_angle_arcsec']:.1f} arcsec "
+                     f"(move into step {dev['max_angle_step']}), platform joints up to {dev['max_platform_joint_mm']:.4f} mm")
     w = s.get("worst", {})
     if w:
         def row(name, rec, unit, limit, where, fmt="{:.3f}"):

@@ -42,7 +42,8 @@ def write_outputs(
     ``program.csv`` (``csv``), ``summary.json`` (``json``), ``report.html`` (``html``;
     ``scene_exporter(step)`` gives its 3D view the scene's meshes, see
     :func:`psk_verify.report.html.write_report`), ``machined.stl`` (``stl``, only when
-    the cut ran), then ``extra_writers``: ``name -> f(path)``.
+    the cut ran), ``program.ngc`` + ``genhexkins.hal`` (``ngc``) and ``program-joint.ngc``
+    (``ngc-joint``; :mod:`psk_verify.report.ngc`), then ``extra_writers``: ``name -> f(path)``.
     """
     writers: dict[str, Callable[[Path], None]] = {}
     if "csv" in formats:
@@ -53,6 +54,8 @@ def write_outputs(
         writers["report.html"] = lambda p: _write_html(result, p, scene_exporter)
     if result.cut is not None and "stl" in formats:
         writers["machined.stl"] = lambda p: result.cut.machined_trimesh().export(p)
+    if "ngc" in formats or "ngc-joint" in formats:
+        writers.update(_ngc_writers(result, formats))
     writers.update(extra_writers or {})
     return write_folder(out_dir, writers, force=force, inputs=input_files(result.case, _source_path(result)))
 
@@ -66,3 +69,22 @@ def _write_html(result, path: Path, scene_exporter) -> None:
     from .html import write_report  # jinja2 and plotly load only when a report is written
 
     write_report(result, path, scene_exporter=scene_exporter)
+
+
+def _ngc_writers(result, formats) -> dict[str, Callable[[Path], None]]:
+    """The LinuxCNC exports asked for (:mod:`psk_verify.report.ngc`)."""
+    from . import ngc
+
+    def text(fn):
+        def write(path: Path) -> None:
+            with open(path, "w", newline="\n") as f:
+                fn(result, f)
+        return write
+
+    out: dict[str, Callable[[Path], None]] = {}
+    if "ngc" in formats:
+        out["program.ngc"] = text(ngc.write_program_ngc)
+        out["genhexkins.hal"] = text(ngc.write_genhexkins_hal)
+    if "ngc-joint" in formats:
+        out["program-joint.ngc"] = text(ngc.write_joint_ngc)
+    return out

@@ -190,6 +190,8 @@ def summary(result: Result) -> dict:
         scene_timing = out["scene"].pop("timing", None)  # wall clock: belongs to "run"
     if result.cut is not None and hasattr(result.cut, "summary"):
         out["cut"] = result.cut.summary()
+    if getattr(result, "interpolation_deviation", None) is not None:
+        out["interpolation_deviation"] = result.interpolation_deviation.summary()
     out = _finite(out)
     out["run"] = {
         "psk_verify_version": __version__,

@@ -52,7 +52,8 @@ as ``swept:legj-legk``). The work is capped (``Tolerances.sweep_items_per_move``
 ``sweep_items_total``): a pair still open at a cap is ``unproven:a-b`` (failing,
 with a note in ``SceneResult.notes``), never clear.
 
-**Guarantee** (pose interpolation): if a move reports no ``swept:`` or
+**Guarantee** (pose and rpy interpolation; for rpy the rotation rate is the bound of
+:func:`~psk_verify.kinematics.motion.rpy_rate_bound`): if a move reports no ``swept:`` or
 ``unproven:`` code, no checked pair penetrates by more than ``sweep_tolerance_mm``
 (1e-3 mm) at any instant of it. For ``legs`` interpolation the path is the forward
 kinematics of linear leg lengths; the rates are the fastest of 8 chords of the move

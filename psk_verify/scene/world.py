@@ -405,7 +405,9 @@ class Scene:
         platform joints A_j (legs are bounded from it in :meth:`interval_bounds`).
         Pose model (CL linear, slerp, offsets linear): the speeds are constant and
         these are exact bounds, ``|dCL| + theta rho`` (rho the radius about CL) and
-        ``|d offset|``. Legs model: the move is cut into 8 pieces and the fastest
+        ``|d offset|``. RPY model (CL and offsets linear, A, B, C linear): the same with
+        theta the bound on the angular speed (:func:`~psk_verify.kinematics.motion.rpy_rate_bound`),
+        also exact bounds. Legs model: the move is cut into 8 pieces and the fastest
         piece's chord times 8 is used (first order: a chord under-estimates an arc).
         """
         st = motion.steps
@@ -418,6 +420,10 @@ class Scene:
         if motion.interpolation == "pose":
             dcl = np.linalg.norm(np.diff(st.cl_machine, axis=0), axis=1)
             theta = rotation_angle(np.swapaxes(st.platform2machine[:-1], -1, -2) @ st.platform2machine[1:])
+            doff = np.linalg.norm(np.diff(st.table_offset, axis=0), axis=1)
+        elif motion.interpolation == "rpy":  # CL and offsets linear; |omega| bounded (Motion.rotation_rate_bound)
+            dcl = np.linalg.norm(np.diff(st.cl_machine, axis=0), axis=1)
+            theta = motion.rotation_rate_bound()[1:]
             doff = np.linalg.norm(np.diff(st.table_offset, axis=0), axis=1)
         else:
             M = LEGS_MODEL_PIECES
