@@ -343,3 +343,69 @@ def test_bad_interpolation_is_exit_2_naming_file_and_key(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and str(case) in err[0] and "interpolation" in err[0]
     assert not out.exists()
+
+
+# ----------------------------------------------------------------------------- a verdict the model decides
+def _box_obj(path: Path, centre, extents, yaw_rad: float) -> None:
+    """A box (12 triangles) turned by ``yaw_rad`` about z, written as OBJ (mm)."""
+    cx, sy = math.cos(yaw_rad), math.sin(yaw_rad)
+    v = []
+    for i in (-1, 1):
+        for j in (-1, 1):
+            for k in (-1, 1):
+                x, y, z = 0.5 * i * extents[0], 0.5 * j * extents[1], 0.5 * k * extents[2]
+                v.append((centre[0] + cx * x - sy * y, centre[1] + sy * x + cx * y, centre[2] + z))
+    faces = [(1, 3, 4), (1, 4, 2), (5, 6, 8), (5, 8, 7), (1, 2, 6), (1, 6, 5), (3, 7, 8), (3, 8, 4),
+             (1, 5, 7), (1, 7, 3), (2, 4, 8), (2, 8, 6)]
+    faces = [(a, c, b) for a, b, c in faces]  # counter-clockwise seen from outside (positive volume)
+    path.write_text("".join(f"v {a:.9f} {b:.9f} {c:.9f}\n" for a, b, c in v) + "".join(f"f {a} {b} {c}\n" for a, b, c in faces))
+
+
+def test_a_move_collides_under_rpy_and_is_clear_under_slerp(tmp_path):
+    """CL fixed, the tool turning from (A, B, C) = (0, 15, -30) to (-15, 0, 30) deg; a block
+    beside the spindle at azimuth 45 deg. Mid-move the two models put the spindle about 3 mm
+    apart: the block is placed between them. Judged independently by dense sampling of the
+    per-pose scene along paths built here (genhexkins' rotation of linear A, B, C; scipy's
+    slerp), then by the between-step proof under each model."""
+    from scipy.spatial.transform import Rotation, Slerp
+
+    from psk_verify.io.casefile import CaseDocument
+    from psk_verify.io.scene_keys import scene_geometry_from_case
+    from psk_verify.scene.check import check_scene
+    from psk_verify.scene.world import Scene
+    from psk_verify.tolerances import DEFAULT_TOLERANCES as TOL
+    from tests.helpers.scene_setup import ELL, WO, paper_machine
+
+    m = paper_machine()
+    clp = np.array([0.0, 0.0, 100.0])
+    u = np.array([math.cos(math.pi / 4), math.sin(math.pi / 4), 0.0])
+    _box_obj(tmp_path / "block.obj", clp + 80.0 * u + [0, 0, 24.0], (40.0, 120.0, 68.0), math.pi / 4)
+    doc = CaseDocument(str(tmp_path / "t.toml"), {"tool": {"radius": 2.5}, "machine": {"clearance": 0.0},
+                                                  "workpiece": {"solid_mesh": "block.obj", "solid_mesh_units": "mm"}})
+    sc = Scene(scene_geometry_from_case(doc.root(), m, surface=None, case_dir=tmp_path), m, tolerances=TOL)
+    e0, e1 = np.radians([0.0, 15.0, -30.0]), np.radians([-15.0, 0.0, 30.0])
+
+    def samples(Rs):
+        k = len(Rs)
+        cl = np.tile(clp + WO, (k, 1))
+        return PoseSamples(Rs, cl + ELL * Rs[:, :, 2], np.zeros((k, 3)), cl, np.tile(clp, (k, 1)), Rs[:, :, 2].copy())
+
+    def genhex_R(abc):
+        return np.array([np.array(pm_rpy_mat(*a)).T for a in abc])  # columns -> matrix
+
+    s = np.linspace(0.0, 1.0, 401)
+    R_rpy = genhex_R((1 - s)[:, None] * e0 + s[:, None] * e1)
+    ends = genhex_R(np.stack([e0, e1]))
+    R_slerp = Slerp([0.0, 1.0], Rotation.from_matrix(ends))(s).as_matrix()
+    c = sc.pairs.index("spindle-part")
+    d_rpy, d_slerp = sc.distances(samples(R_rpy)), sc.distances(samples(R_slerp))
+    assert d_rpy[[0, -1], c].min() > 5.0  # clear at both steps
+    assert d_rpy[:, c].min() < -1.0 < 1.0 < d_slerp[:, c].min()  # mid-move: rpy hits, slerp passes
+    others = np.delete(np.arange(len(sc.pairs)), c)
+    assert min(d_rpy[:, others].min(), d_slerp[:, others].min()) > 20.0  # nothing else near
+    st = samples(ends)
+    for interp, hit in (("rpy", True), ("pose", False)):
+        r = check_scene(sc, m, Motion(st, ELL, WO, interp), tolerances=TOL)
+        codes = set(r.reasons.per_step()[1])
+        assert r.reasons.per_step()[0] == ()
+        assert (("swept:spindle-part" in codes) == hit) and codes <= {"swept:spindle-part"}, (interp, codes)
