@@ -409,3 +409,29 @@ def test_a_move_collides_under_rpy_and_is_clear_under_slerp(tmp_path):
         codes = set(r.reasons.per_step()[1])
         assert r.reasons.per_step()[0] == ()
         assert (("swept:spindle-part" in codes) == hit) and codes <= {"swept:spindle-part"}, (interp, codes)
+
+
+def test_deviation_digest_matches_matrices_and_scipy_slerp():
+    """The quaternion digest against a second method: matrices of linear A, B, C (this
+    file's genhexkins rotation) and scipy's slerp, at the same fractions, over a random program."""
+    from scipy.spatial.transform import Rotation, Slerp
+
+    from psk_verify.kinematics.motion import DEVIATION_FRACTIONS
+
+    rng = np.random.default_rng(7)
+    n = 60
+    abc = np.cumsum(rng.normal(0.0, 0.08, (n, 3)), axis=0)
+    abc[:, 1] = np.clip(abc[:, 1], -1.0, 1.0)
+    R = np.array([np.array(pm_rpy_mat(*a)).T for a in abc])
+    z = np.zeros((n, 3))
+    pts = np.array([[200.0, 0.0, 150.0], [0.0, -200.0, 150.0], [30.0, 40.0, -10.0]])
+    dev = interpolation_deviation(PoseSamples(R, z, z, z, z, R[:, :, 2].copy()), pts)
+    best_a = best_j = 0.0
+    for i in range(1, n):
+        sl = Slerp([0.0, 1.0], Rotation.from_matrix(R[i - 1:i + 1]))(DEVIATION_FRACTIONS).as_matrix()
+        for f, Rs in zip(DEVIATION_FRACTIONS, sl):
+            Rr = np.array(pm_rpy_mat(*((1 - f) * abc[i - 1] + f * abc[i]))).T
+            best_a = max(best_a, Rotation.from_matrix(Rr.T @ Rs).magnitude())
+            best_j = max(best_j, np.linalg.norm((Rr - Rs) @ pts.T, axis=0).max())
+    assert dev.max_angle_rad == pytest.approx(best_a, rel=1e-7, abs=1e-12)
+    assert dev.max_joint_mm == pytest.approx(best_j, rel=1e-7, abs=1e-9)

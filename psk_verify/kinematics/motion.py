@@ -262,13 +262,35 @@ class InterpolationDeviation:
                 "note": "rpy (LinuxCNC's linear A, B, C) against slerp over every move, at the samples only"}
 
 
+def _quat_rpy(abc: np.ndarray) -> np.ndarray:
+    """Unit quaternions (..., 4) = (w, x, y, z) of ``Rz(C) Ry(B) Rx(A)`` (the product of
+    the three half-angle quaternions, multiplied out)."""
+    h = 0.5 * np.asarray(abc, float)
+    ca, cb, cc = np.cos(h[..., 0]), np.cos(h[..., 1]), np.cos(h[..., 2])
+    sa, sb, sc = np.sin(h[..., 0]), np.sin(h[..., 1]), np.sin(h[..., 2])
+    return np.stack([cc * cb * ca + sc * sb * sa, cc * cb * sa - sc * sb * ca,
+                     cc * sb * ca + sc * cb * sa, sc * cb * ca - cc * sb * sa], axis=-1)
+
+
+def _quat_conj_mul(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """``conj(p) q`` for quaternions (..., 4): the rotation from p's frame to q's."""
+    w1, x1, y1, z1 = p[..., 0], -p[..., 1], -p[..., 2], -p[..., 3]
+    w2, x2, y2, z2 = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    return np.stack([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2], axis=-1)
+
+
 def interpolation_deviation(steps: PoseSamples, platform_points: np.ndarray, *,
-                            fractions: np.ndarray = DEVIATION_FRACTIONS, chunk: int = 16384) -> InterpolationDeviation:
+                            fractions: np.ndarray = DEVIATION_FRACTIONS, chunk: int = 65536) -> InterpolationDeviation:
     """Compare the ``"rpy"`` and ``"pose"`` models over every move of ``steps``.
 
     ``platform_points`` (k, 3): points of the platform about CL in the platform frame
-    (the platform joints ``A_j^HD + ell e_z``); their distance between the two models
-    is ``|(R_rpy - R_slerp) a|`` since CL is the same in both. Memory is bounded by
+    (the platform joints ``A_j^HD + ell e_z``). CL is the same in both models, so a
+    point's distance between them is ``|a - R_rel a| = 2 |v x a|`` with ``(w, v)`` the
+    quaternion of ``R_rel = R_rpy^T R_slerp``, whose angle is ``2 atan2(|v|, |w|)``.
+    Quaternions throughout (the steps' from their unwrapped RPY; slerp in the hemisphere
+    of the shorter rotation, as :func:`~psk_verify.geometry.rotations.slerp`): about ten
+    times cheaper than matrices, so every run can afford it. Memory is bounded by
     ``chunk`` moves at a time.
     """
     R = np.asarray(steps.platform2machine, float)
@@ -278,15 +300,27 @@ def interpolation_deviation(steps: PoseSamples, platform_points: np.ndarray, *,
     best_a, step_a, best_j, step_j = 0.0, None, 0.0, None
     if N >= 2:
         abc = unwrapped_rpy(R)
+        q = _quat_rpy(abc)
         for a in range(1, N, chunk):
             idx = np.arange(a, min(a + chunk, N))
-            s = np.tile(fr, len(idx))
-            i1 = np.repeat(idx, len(fr))
-            i0 = i1 - 1
-            Rr = matrix_from_rpy((1 - s)[:, None] * abc[i0] + s[:, None] * abc[i1])
-            Rs = slerp(R[i0], R[i1], s)
-            ang = rotation_angle(np.swapaxes(Rr, -1, -2) @ Rs).reshape(len(idx), len(fr)).max(axis=1)
-            jd = np.linalg.norm(np.einsum("kij,lj->kli", Rr - Rs, pts), axis=-1).max(axis=1).reshape(len(idx), len(fr)).max(axis=1)
+            q0, q1 = q[idx - 1], q[idx]
+            q1 = np.where((np.einsum("ij,ij->i", q0, q1) < 0)[:, None], -q1, q1)
+            om = 2.0 * np.arctan2(np.linalg.norm(q1 - q0, axis=1), np.linalg.norm(q1 + q0, axis=1))  # angle between them
+            so = np.sin(om)
+            small = so < 1e-12
+            so = np.where(small, 1.0, so)
+            s = fr[None, :]
+            c0 = np.where(small[:, None], 1.0 - s, np.sin((1.0 - s) * om[:, None]) / so[:, None])
+            c1 = np.where(small[:, None], s, np.sin(s * om[:, None]) / so[:, None])
+            qs = c0[..., None] * q0[:, None, :] + c1[..., None] * q1[:, None, :]
+            qs /= np.linalg.norm(qs, axis=-1, keepdims=True)
+            qr = _quat_rpy((1.0 - s)[..., None] * abc[idx - 1][:, None, :] + s[..., None] * abc[idx][:, None, :])
+            d = _quat_conj_mul(qr, qs)  # (m, f, 4)
+            v = d[..., 1:]
+            ang = (2.0 * np.arctan2(np.linalg.norm(v, axis=-1), np.abs(d[..., 0]))).max(axis=1)
+            jd = np.zeros(len(idx))
+            for p in pts:  # k points (six joints): one (m, f) pass each
+                jd = np.maximum(jd, 2.0 * np.linalg.norm(np.cross(v, p), axis=-1).max(axis=1))
             ang, jd = np.nan_to_num(ang), np.nan_to_num(jd)
             k = int(np.argmax(ang))
             if ang[k] > best_a:
