@@ -435,3 +435,21 @@ def test_deviation_digest_matches_matrices_and_scipy_slerp():
             best_j = max(best_j, np.linalg.norm((Rr - Rs) @ pts.T, axis=0).max())
     assert dev.max_angle_rad == pytest.approx(best_a, rel=1e-7, abs=1e-12)
     assert dev.max_joint_mm == pytest.approx(best_j, rel=1e-7, abs=1e-9)
+
+
+def test_a_path_through_pitch_90_is_flagged_in_the_program(tmp_path):
+    """Tool axes tilting 80 -> 100 deg toward +x: the minimal rotation Ry(tilt) has B = tilt up
+    to 90 deg and (A, B, C) = (180, 180 - tilt, 180) beyond, so roll and yaw turn by 180 deg
+    on the move through 90: genhexkins would swing the platform; the file says so."""
+    rows = ["x,y,z,i,j,k"]
+    for k, tilt in enumerate((80.0, 85.0, 89.0, 91.0, 95.0)):
+        t = math.radians(tilt)
+        rows.append(f"{k:.1f},0,40,{math.sin(t):.15f},0,{math.cos(t):.15f}")
+    (tmp_path / "p.csv").write_text("\n".join(rows) + "\n")
+    out = tmp_path / "out"
+    assert run_cli(["run", CAP, "--toolpath", tmp_path / "p.csv", "--out", out, "--checks", "none", "--quiet",
+                    "--format", "ngc"]) == 1
+    text = (out / "program.ngc").read_text()
+    assert "WARNING: A or C turns by more than 90 deg between steps on 1 move[s], first into step 3" in text
+    moves = parse_ngc(out / "program.ngc")
+    assert [round(mv["B"], 6) for mv in moves] == [80.0, 85.0, 89.0, 89.0, 85.0]

@@ -52,10 +52,7 @@ import numpy as np
 from ..kinematics.motion import unwrapped_rpy
 from ..result import Result
 
-__all__ = ["write_program_ngc", "write_genhexkins_hal", "write_joint_ngc", "step_feeds", "NGC_FILES"]
-
-NGC_FILES = {"ngc": ("program.ngc", "genhexkins.hal"), "ngc-joint": ("program-joint.ngc",)}
-"""The files each LinuxCNC ``--format`` writes."""
+__all__ = ["write_program_ngc", "write_genhexkins_hal", "write_joint_ngc", "step_feeds", "ngc_words"]
 POSITION_DECIMALS = 6  # mm: 5e-7 mm rounding, far inside the round trip's 1e-5 mm
 ANGLE_DECIMALS = 9  # deg: 1e-9 deg moves a point 250 mm from CL by 4e-9 mm
 JOINT_DECIMALS = 9  # mm, program.csv's leg-length precision
@@ -132,6 +129,16 @@ def ngc_words(result: Result) -> np.ndarray:
     return np.concatenate([np.asarray(result.cl_machine, float), abc, np.asarray(result.plan.offsets, float)], axis=1)
 
 
+def _angle_jumps(abc_deg: np.ndarray) -> list[int]:
+    """Steps whose move into them turns A or C by more than 90 deg (steps with a pose only):
+    the sign of a pass through |B| = 90 deg, where roll and yaw swap branches."""
+    good = np.flatnonzero(np.isfinite(abc_deg).all(axis=1))
+    if len(good) < 2:
+        return []
+    d = np.abs(np.diff(abc_deg[good], axis=0))
+    return good[1:][(d[:, [0, 2]] > 90.0).any(axis=1)].tolist()
+
+
 def write_program_ngc(result: Result, stream: TextIO) -> None:
     """``program.ngc`` for genhexkins (the module docstring says what each word is)."""
     lines = _header(result, "program.ngc for LinuxCNC genhexkins with genhexkins.hal")
@@ -142,7 +149,12 @@ def write_program_ngc(result: Result, stream: TextIO) -> None:
         _comment("between steps LinuxCNC moves XYZ ABC UVW linearly: psk_verify's interpolation = rpy"),
         "G21 G90 G94 G17 G40 G49 G61",
     ]
-    _moves(result, ngc_words(result), "XYZABCUVW", (POSITION_DECIMALS,) * 3 + (ANGLE_DECIMALS,) * 3 + (POSITION_DECIMALS,) * 3,
+    words = ngc_words(result)
+    jump = _angle_jumps(words[:, 3:6])
+    if len(jump):
+        lines.append(_comment(f"WARNING: A or C turns by more than 90 deg between steps on {len(jump)} move[s], "
+                              f"first into step {jump[0]}: a path through B = +-90 deg has no continuous roll pitch yaw"))
+    _moves(result, words, "XYZABCUVW", (POSITION_DECIMALS,) * 3 + (ANGLE_DECIMALS,) * 3 + (POSITION_DECIMALS,) * 3,
            lines)
     lines += ["M2", "%"]
     stream.write("\n".join(lines) + "\n")
