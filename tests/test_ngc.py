@@ -453,3 +453,21 @@ def test_a_path_through_pitch_90_is_flagged_in_the_program(tmp_path):
     assert "WARNING: A or C turns by more than 90 deg between steps on 1 move[s], first into step 3" in text
     moves = parse_ngc(out / "program.ngc")
     assert [round(mv["B"], 6) for mv in moves] == [80.0, 85.0, 89.0, 89.0, 85.0]
+
+
+def test_body_contact_sampling_follows_the_rpy_turn():
+    """The shank/holder check samples a move so no body point moves more than sample_mm:
+    under rpy the turn is bounded by the hand rate sqrt(dA^2 + dB^2 + dC^2 + 2|dA dC| sin max|B|),
+    not by the angle between the end axes."""
+    from psk_verify.cut.contacts import contact_sample_plan
+
+    e0, e1 = [0.0, 15.0, -30.0], [-15.0, 0.0, 30.0]
+    box = (np.array([-1e3, -1e3, -1e3]), np.array([1e3, 1e3, 1e3]))
+    dA, dB, dC = np.radians([-15.0, -15.0, 60.0])
+    hand = math.sqrt(dA ** 2 + dB ** 2 + dC ** 2 + 2 * abs(dA * dC) * math.sin(math.radians(15.0)))
+    _, _, n_rpy, _ = contact_sample_plan(_two_step_motion(e0, e1, "rpy"), 100.0, 0.5, box)
+    _, _, n_pose, _ = contact_sample_plan(_two_step_motion(e0, e1, "pose"), 100.0, 0.5, box)
+    assert n_rpy[1] == math.ceil(100.0 * hand / 0.5)
+    R = matrix_from_rpy(np.radians([e0, e1]))
+    chord = math.acos(float(R[0, :, 2] @ R[1, :, 2]))  # the angle between the end axes
+    assert n_pose[1] == math.ceil(100.0 * chord / 0.5) < n_rpy[1]

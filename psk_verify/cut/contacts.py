@@ -50,7 +50,9 @@ def contact_sample_plan(motion, reach: float, sample_mm: float, box) -> tuple[np
     ``reach`` times the tilt change, pro rata). The count is thus bounded by the
     stock's size over the resolution, not by the move's length: two CL rows 2e7 mm
     apart cost a few hundred samples, not 7e7 (issue 18). Pose model: CL moves on
-    the chord, so the clip is exact. Legs model: the box is widened by twice the
+    the chord, so the clip is exact. RPY model: the same clip; the axis may turn
+    farther than the angle between its ends, so the tilt term uses the move's bound
+    on the angular speed (``Motion.rotation_rate_bound``). Legs model: the box is widened by twice the
     move's midpoint deviation from its chord (first order, like ``ball_path``).
     Sample i of move n (``counts[n]`` of them) is at ``f_lo + (f_hi - f_lo) (i + 1 -
     with_lo) / (counts - with_lo)``: the clipped range's end always, its start when
