@@ -29,8 +29,9 @@ planner from blending corners (a blend arc holds A B C still: ``TC_SPHERICAL``).
 
 Feed. ``F`` (mm/min, ``G94``) from the step's programmed feed (``Toolpath.feed_mm_min``),
 else the case's ``[toolpath] feed_mm_min`` when the case has one; a step with neither is
-written without F, after a comment: LinuxCNC refuses a ``G1`` with no feed rate set, so
-such a program stops rather than guessing a speed. LinuxCNC applies F to the X Y Z path
+written without F, after a comment: it keeps the last F written (G-code's modal feed),
+and before any F LinuxCNC refuses a ``G1``, so such a program stops rather than run at a
+speed psk_verify invented. LinuxCNC applies F to the X Y Z path
 length (CL in H0, which moves with the table), or to U V W's when X Y Z do not move, or to
 A B C's (in deg/min) when only those move (``pmLine9Target``). In joint space X Y Z are legs
 1-3, so F there is not the tool's feed.
@@ -104,7 +105,8 @@ def _moves(result: Result, words: np.ndarray, letters: str, decimals: tuple[int,
     reach = np.asarray(result.poses.reachable, bool)
     if not np.isfinite(feeds[~rapid & reach]).all():
         lines.append(_comment("some feed moves have no feed rate [no program feed, no [toolpath] feed_mm_min]: "
-                              "LinuxCNC stops at the first G1 without F; set F to run"))
+                              "they keep the last F written [G-code's modal F]; before the first F, "
+                              "LinuxCNC refuses a G1: set F to run"))
     current = math.nan
     for i in range(result.steps):
         if not reach[i]:
