@@ -322,12 +322,16 @@ def test_rpy_move_leg_lengths_mid_move_are_genhexkins_of_linear_abc():
     assert np.abs(d_sl - genhex_inverse(hal, pos)).max() > 0.1
 
 
-def test_summary_reports_the_deviation_and_rpy_is_accepted(tmp_path):
+def test_summary_reports_the_deviation_and_rpy_is_accepted(tmp_path, capsys):
     case = tmp_path / "rpy.toml"
     case.write_text(CAP.read_text().replace('interpolation = "pose"', 'interpolation = "rpy"', 1))
     out = tmp_path / "out"
-    assert run_cli(["run", case, "--out", out, "--checks", "none", "--quiet", "--format", "json"]) == 0
+    assert run_cli(["run", case, "--out", out, "--checks", "none", "--format", "json"]) == 0
+    console = capsys.readouterr().out
     s = json.loads((out / "summary.json").read_text())
+    d = s["interpolation_deviation"]
+    assert (f"against slerp: up to {d['max_angle_arcsec']:.1f} arcsec (move into step {d['max_angle_step']}), "
+            f"platform joints up to {d['max_platform_joint_mm']:.4f} mm") in console
     assert s["interpolation"] == "rpy"
     dev = s["interpolation_deviation"]
     assert dev["max_angle_arcsec"] > 0 and dev["max_platform_joint_mm"] > 0
