@@ -173,11 +173,56 @@ def bodies_of(code: str) -> list[str]:
         return arg.split("-")
     if kind == "table_travel":
         return ["table"]
+    if kind in ("leg_speed", "leg_accel"):
+        return [f"leg{arg}"]
+    if kind in ("table_speed", "table_accel"):
+        return ["table"]
     if kind == "gouge":
         return ["ball", "part"]
     if kind == "fk_branch":
         return ["platform"]
     return []
+
+
+# ----------------------------------------------------------------------------- dynamics and accuracy (issues 14, 16)
+def leg_speed(j: int) -> str:
+    """``leg_speed:<j>``: leg j's mean speed on the move into the step above
+    ``[machine.limits] leg_speed_mm_s`` (``psk_verify.kinematics.dynamics``)."""
+    return f"leg_speed:{_leg(j)}"
+
+
+def leg_accel(j: int) -> str:
+    """``leg_accel:<j>``: leg j's acceleration at the step (between the move into it and
+    the next) above ``leg_accel_mm_s2``."""
+    return f"leg_accel:{_leg(j)}"
+
+
+def table_speed(axis: str) -> str:
+    """``table_speed:<x|y|z>``: the table axis' speed on the move into the step above ``table_speed_mm_s``."""
+    return f"table_speed:{_axis(axis)}"
+
+
+def table_accel(axis: str) -> str:
+    """``table_accel:<x|y|z>``: the table axis' acceleration at the step above ``table_accel_mm_s2``."""
+    return f"table_accel:{_axis(axis)}"
+
+
+def _axis(axis: str) -> str:
+    if axis not in tuple(_AXES):
+        raise ValueError(f"table axis {axis!r}: expected one of x, y, z")
+    return axis
+
+
+ACCURACY = "accuracy"
+"""``accuracy``: the worst-case tool error along the surface normal (``error_n_mm``, from
+``[accuracy]``) exceeds the gouge tolerance ``[tolerance] gouge_mm``."""
+
+DYNAMICS_CODES = (tuple(leg_speed(j) for j in range(1, LEGS + 1)) + tuple(leg_accel(j) for j in range(1, LEGS + 1))
+                  + tuple(table_speed(a) for a in _AXES) + tuple(table_accel(a) for a in _AXES))
+"""The dynamics codes in their column order (after the kinematic codes; only those that
+occur are columns, so a program without limits keeps its table as before)."""
+
+__all__ += ["leg_speed", "leg_accel", "table_speed", "table_accel", "ACCURACY", "DYNAMICS_CODES"]
 
 
 # ----------------------------------------------------------------------------- the table

@@ -71,6 +71,8 @@ class Result:
     timings: dict[str, float] = field(default_factory=dict)
     notes: tuple[str, ...] = ()
     fk_pose_error: np.ndarray | None = None  # (N,) max |x_fk - x_cmd| over CL and the platform joints, mm (NaN where FK failed); > fk_branch_mm is ``fk_branch``
+    dynamics: Any | None = None  # psk_verify.kinematics.dynamics.Dynamics; None when no feed is known (no time)
+    accuracy: Any | None = None  # psk_verify.kinematics.accuracy.ToolErrors; None without [accuracy]
 
     @property
     def steps(self) -> int:

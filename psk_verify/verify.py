@@ -123,6 +123,8 @@ def verify(
     reasons = ReasonTable.from_columns({c: col for codes, block in blocks for c, col in zip(codes, block.T, strict=True)},
                                        steps=n)
     assert reasons.codes == KINEMATIC_CODES
+    dynamics, accuracy, extra = time_and_accuracy(case, tp, cl, axis, poses, program_lengths, plan.offsets)
+    reasons = reasons.extend(extra)
     notes = []
     if plan.truncated:
         notes.append(f"table search stopped at its cell limit on {plan.truncated} step(s): reported infeasible without proof")
@@ -144,8 +146,86 @@ def verify(
         timings=timings,
         notes=tuple(notes),
         fk_pose_error=np.where(reach, asm.pose_error_mm, 0.0),
+        dynamics=dynamics,
+        accuracy=accuracy,
     )
     return _later_checks(result, checks, progress)
+
+
+def step_feeds(case: Case, tp) -> np.ndarray | None:
+    """The feed of the move into each step (mm/min): the toolpath's own, else ``[toolpath]
+    feed_mm_min``; None when neither gives any (the program has no time). A cutting move
+    (not rapid, step >= 1) left without a feed is an InputError naming the toolpath's line."""
+    from .errors import InputError
+
+    n = len(tp)
+    own = getattr(tp, "feed_mm_min", None)
+    if case.feed_mm_min is None and (own is None or not np.isfinite(own).any()):
+        return None
+    feed = np.full(n, np.nan) if own is None else np.array(own, float)
+    if case.feed_mm_min is not None:
+        feed = np.where(np.isfinite(feed), feed, case.feed_mm_min)
+    rapid = getattr(tp, "rapid", None)
+    need = np.arange(n) >= 1
+    if rapid is not None:
+        need &= ~np.asarray(rapid, bool)
+    missing = np.flatnonzero(need & ~(feed > 0))
+    if missing.size:
+        k = int(missing[0])
+        lines = getattr(tp, "source_line", None)
+        where = f"line {int(lines[k])}" if lines is not None else None
+        raise InputError(str(tp.source), where, f"no feed for the move into step {k}: give one in the toolpath "
+                                                f"or a default [toolpath] feed_mm_min in {case.file}")
+    return feed
+
+
+def time_and_accuracy(case: Case, tp, cl: np.ndarray, axis: np.ndarray, poses, program_lengths: np.ndarray,
+                      offsets: np.ndarray):
+    """The program's time and dynamics (issue 14) and its accuracy budget (issue 16):
+    ``(Dynamics | None, ToolErrors | None, ReasonTable)`` -- the table holds the
+    ``leg_speed``/``leg_accel``/``table_speed``/``table_accel`` and ``accuracy`` codes that
+    occur (none: no columns, the outputs stay as before)."""
+    from dataclasses import replace
+
+    from .errors import InputError
+    from .geometry.rotations import rotation_angle
+    from .kinematics.accuracy import tool_error_bounds
+    from .kinematics.dynamics import evaluate_dynamics, mean_speed_deviation
+    from .reasons import ACCURACY, DYNAMICS_CODES
+
+    n = len(cl)
+    reach = poses.reachable
+    columns: dict[str, np.ndarray] = {}
+    dynamics = None
+    feed = step_feeds(case, tp)
+    if feed is None and case.limits.checked:
+        raise InputError(case.file, "machine.limits", "speed and acceleration limits need the program's time: "
+                                                     "set [toolpath] feed_mm_min (or feeds in the toolpath)")
+    if feed is not None:
+        L = np.where(reach[:, None], program_lengths, np.nan)
+        dynamics = evaluate_dynamics(tp.cl, L, offsets, feed, getattr(tp, "rapid", None), case.limits)
+        if case.interpolation != "legs" and n > 1:  # the pose model's mean-to-peak bound; "legs" is exact
+            m = case.machine
+            rho = np.linalg.norm(m.platform_joints + np.array([0.0, 0.0, m.ell]), axis=1)
+            R = np.where(reach[:, None, None], poses.platform2machine, np.eye(3))
+            theta = np.zeros(n)
+            theta[1:] = rotation_angle(np.einsum("kji,kjl->kil", R[:-1], R[1:]))
+            dcl = np.zeros(n)
+            dcl[1:] = np.linalg.norm(cl[1:] - cl[:-1], axis=1)
+            dev = np.zeros((n, 6))
+            dev[1:] = mean_speed_deviation(dcl[1:], theta[1:], rho, L[:-1], L[1:], dynamics.dt[1:])
+            dynamics = replace(dynamics, speed_deviation=dev)
+        columns.update({c: dynamics.flags[c] for c in DYNAMICS_CODES if c in dynamics.flags and dynamics.flags[c].any()})
+    accuracy = None
+    if case.accuracy is not None:
+        normals = getattr(tp, "normal", None)
+        direction = "surface normal" if normals is not None else "tool axis"
+        dirs = np.asarray(normals if normals is not None else axis, float)
+        accuracy = tool_error_bounds(case.machine, poses.platform2machine, poses.legs, dirs, case.accuracy, direction)
+        bad = reach & ~(accuracy.n <= case.tolerances.gouge_mm)
+        if bad.any():
+            columns[ACCURACY] = bad
+    return dynamics, accuracy, ReasonTable.from_columns(columns, steps=n)
 
 
 def _later_checks(result: Result, checks: tuple[str, ...], progress) -> Result:

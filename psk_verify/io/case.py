@@ -16,12 +16,15 @@ import numpy as np
 from .casefile import CaseDocument, Section
 from .scene_keys import scene_geometry_for
 from .tables import read_raster, read_stock, read_surface, read_tolerances, read_tool
+from .tables import read_accuracy, read_feed, read_limits
 from ..cut.stock import Stock
 from ..errors import InputError
 from ..geometry.surface import Surface
 from ..geometry.tool import Tool
 from ..geometry.toolpath import RasterSpec
 from ..kinematics.hexapod import Machine, MachineError, build_machine, joints_on_circle
+from ..kinematics.accuracy import AccuracySpec
+from ..kinematics.dynamics import Limits
 from ..kinematics.table import MAX_LATTICE_STEPS, Table
 from ..scene.bodies import SceneGeometry
 from ..tolerances import MAX_ZMAP_NODES, Tolerances
@@ -53,6 +56,9 @@ class Case:
     unknown_keys: tuple[str, ...] = ()  # dotted keys nobody reads (each also in ``warnings``)
     document: CaseDocument | None = None
     scene_geometry: SceneGeometry | None = None  # bodies, meshes, clearance
+    feed_mm_min: float | None = None  # [toolpath] feed_mm_min: the feed of moves the toolpath gives none for
+    limits: Limits = field(default_factory=Limits)  # [machine.limits]: speed/acceleration limits (None = unchecked)
+    accuracy: AccuracySpec | None = None  # [accuracy]: leg and table errors, None = no accuracy budget
 
     @property
     def file(self) -> str:
@@ -153,6 +159,9 @@ def load_case(path: str | Path) -> Case:
         cl_file = (path.parent / rel).resolve()
     else:
         raster = read_raster(ps)
+    feed = read_feed(ps)
+    limits = read_limits(ms.table("limits"))
+    accuracy = read_accuracy(root.table("accuracy"))
 
     _check_cut_resolution(root.table("tolerance"), tol, tool, surface, stock)
     expect = _expect(root)
@@ -175,6 +184,7 @@ def load_case(path: str | Path) -> Case:
         document=doc,
     )
     case = replace(case, scene_geometry=scene_geometry_for(case))
+    case = replace(case, feed_mm_min=feed, limits=limits, accuracy=accuracy)
     unknown = tuple(doc.unused_keys())
     warnings = tuple(f"{doc.file}: unknown key {k} (ignored)" for k in unknown)
     return replace(case, warnings=warnings, unknown_keys=unknown)

@@ -21,8 +21,11 @@ from ..geometry.surface import SURFACE_KINDS, Ellipsoid, Plane, Surface
 from ..geometry.tool import Tool
 from ..geometry.toolpath import FEED_AXES, PATTERNS, RasterSpec
 from ..tolerances import CASE_KEYS, DEFAULT_TOLERANCES, MIN_CHORD_MM, Tolerances
+from ..kinematics.accuracy import AccuracySpec
+from ..kinematics.dynamics import LIMIT_KEYS, Limits
 
-__all__ = ["read_tool", "read_surface", "read_stock", "read_raster", "read_tolerances", "DEFAULT_STOCK_ALLOWANCE_MM"]
+__all__ = ["read_tool", "read_surface", "read_stock", "read_raster", "read_tolerances", "DEFAULT_STOCK_ALLOWANCE_MM",
+           "read_feed", "read_limits", "read_accuracy"]
 
 DEFAULT_STOCK_ALLOWANCE_MM = Stock().allowance
 """``[workpiece] stock_allowance`` when the case gives neither it nor ``stock_box``: the
@@ -152,3 +155,29 @@ def read_tolerances(sec: Section) -> Tolerances:
     if mc is not None:
         kw["max_condition"] = mc
     return replace(DEFAULT_TOLERANCES, **kw)
+
+
+def read_feed(sec: Section) -> float | None:
+    """``[toolpath] feed_mm_min``: the feed (mm/min, > 0) of every move the toolpath gives
+    none for (``Toolpath.feed_mm_min`` NaN or absent); ``None`` when not set. Read for a
+    raster and for a CL file alike."""
+    return sec.number("feed_mm_min", None, positive=True, unit="mm/min")
+
+
+def read_limits(sec: Section) -> Limits:
+    """``[machine.limits]`` (possibly empty): ``leg_speed_mm_s``, ``leg_accel_mm_s2``,
+    ``table_speed_mm_s``, ``table_accel_mm_s2`` and ``rapid_mm_min``, each optional and
+    positive; absent = not checked (:class:`~psk_verify.kinematics.dynamics.Limits`)."""
+    units = {"leg_speed_mm_s": "mm/s", "leg_accel_mm_s2": "mm/s^2", "table_speed_mm_s": "mm/s",
+             "table_accel_mm_s2": "mm/s^2", "rapid_mm_min": "mm/min"}
+    kw = {k: sec.number(k, None, positive=True, unit=units[k]) for k in LIMIT_KEYS + ("rapid_mm_min",)}
+    return Limits(**kw)
+
+
+def read_accuracy(sec: Section) -> AccuracySpec | None:
+    """``[accuracy]``: ``leg_error_mm`` and ``table_error_mm`` (mm, >= 0, each 0 when
+    absent); ``None`` (no budget computed) when the table sets neither."""
+    if not (sec.has("leg_error_mm") or sec.has("table_error_mm")):
+        return None
+    return AccuracySpec(leg_error_mm=sec.number("leg_error_mm", 0.0, nonnegative=True, unit="mm"),
+                        table_error_mm=sec.number("table_error_mm", 0.0, nonnegative=True, unit="mm"))

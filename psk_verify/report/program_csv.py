@@ -24,6 +24,11 @@ EXTRA_COLUMNS = [
 # with the scene: real-shape leg-leg distance (mm, surface to surface) on eq 34's pairs,
 # the per-step data behind summary.json's scene.eq34_vs_true digest
 SCENE_EQ34_COLUMNS = ["leg_leg_12", "leg_leg_34", "leg_leg_56"]
+# with a feed (issue 14): the move into the step's feed (mm/min), the cumulative time (s) and the
+# largest feed the [machine.limits] allow on that move (empty: step 0, or no limit set or binding)
+DYNAMICS_COLUMNS = ["feed_mm_min", "time_s", "feed_limit_mm_min"]
+# with [accuracy] (issue 16): worst-case tool error along x, y, z and the surface normal (mm)
+ACCURACY_COLUMNS = ["error_x_mm", "error_y_mm", "error_z_mm", "error_n_mm"]
 
 
 def _fmt(x: float, nd: int) -> str:
@@ -40,6 +45,10 @@ def program_header(result: Result) -> list[str]:
     if result.scene is not None:
         cols += ["min_clearance", "min_clearance_pair"]
         cols += SCENE_EQ34_COLUMNS  # the true distance beside eq34_h12.. (SPEC 8)
+    if getattr(result, "dynamics", None) is not None:
+        cols += DYNAMICS_COLUMNS
+    if getattr(result, "accuracy", None) is not None:
+        cols += ACCURACY_COLUMNS
     return cols
 
 
@@ -122,4 +131,10 @@ def write_program_csv(result: Result, stream: io.TextIOBase) -> None:
             columns.append([str(x) for x in list(scene.min_pair[sl])])
             ll = np.asarray(scene.leg_leg[sl], float)
             columns += [_column(ll[:, LEG_PAIRS.index(p)], 6) for p in EQ34_PAIRS]
+        dyn = getattr(result, "dynamics", None)
+        if dyn is not None:
+            columns += [_column(dyn.feed[sl], 6), _column(dyn.time[sl], 9), _column(dyn.feed_limit[sl], 6)]
+        acc = getattr(result, "accuracy", None)
+        if acc is not None:
+            columns += [_column(acc.xyz[sl, c], 9, unreach) for c in range(3)] + [_column(acc.n[sl], 9, unreach)]
         stream.write("\n".join(map(",".join, zip(*columns))) + "\n")

@@ -190,6 +190,9 @@ def summary(result: Result) -> dict:
         scene_timing = out["scene"].pop("timing", None)  # wall clock: belongs to "run"
     if result.cut is not None and hasattr(result.cut, "summary"):
         out["cut"] = result.cut.summary()
+    out["cycle_time_s"] = result.dynamics.cycle_time_s if getattr(result, "dynamics", None) is not None else None
+    out["dynamics"] = dynamics_summary(result)
+    out["accuracy"] = accuracy_summary(result)
     out = _finite(out)
     out["run"] = {
         "psk_verify_version": __version__,
@@ -199,4 +202,79 @@ def summary(result: Result) -> dict:
         "scene_timing": _finite(scene_timing),
         "note": "this field alone varies between identical runs",
     }
+    return out
+
+
+def _worst_abs(values: np.ndarray, name: str, labels) -> dict | None:
+    """The largest |value| of an (N, k) array and where (NaN ignored; inf kept: a move of no time)."""
+    v = np.abs(np.asarray(values, float))
+    if v.size == 0 or not np.any(~np.isnan(v)):
+        return None
+    v = np.where(np.isnan(v), -1.0, v)
+    i, j = np.unravel_index(np.argmax(v), v.shape)
+    return {"value": float(v[i, j]), "step": int(i), name: labels[j]}
+
+
+def dynamics_summary(result: Result) -> dict:
+    """summary.json ``dynamics`` (issue 14): which limits were checked, the worst speeds and
+    accelerations, the smallest feed limit and the feed override the whole program allows."""
+    from ..kinematics.dynamics import LIMIT_KEYS
+
+    case = result.case
+    dyn = getattr(result, "dynamics", None)
+    limits = getattr(case, "limits", None)
+    if dyn is None:
+        return {"timed": False, "checked": [], "unchecked": list(LIMIT_KEYS),
+                "note": "no feed: the program has no time ([toolpath] feed_mm_min or feeds in the toolpath)"}
+    moves = np.arange(result.steps) >= 1
+    fl = np.where(moves, dyn.feed_limit, np.nan)
+    finite = np.isfinite(fl)
+    lim_min = None
+    override = None
+    if finite.any():
+        k = int(np.flatnonzero(finite)[np.argmin(fl[finite])])
+        lim_min = {"value": fl[k], "step": k, "feed_mm_min": dyn.feed[k]}
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = fl[finite] / dyn.feed[finite]
+        override = float(np.min(ratio)) if ratio.size else None
+    legs = list(range(1, 7))
+    dev = np.where(np.isfinite(dyn.speed_deviation), dyn.speed_deviation, np.nan)
+    rapid = getattr(result.toolpath, "rapid", None)
+    return {
+        "timed": True,
+        "checked": list(limits.checked),
+        "unchecked": list(limits.unchecked),
+        "limits": limits.as_dict(),
+        "default_feed_mm_min": getattr(case, "feed_mm_min", None),
+        "rapid_moves": int(np.asarray(rapid, bool)[1:].sum()) if rapid is not None else 0,
+        "worst": {
+            "leg_speed_mm_s": _worst_abs(dyn.leg_speed[1:], "leg", legs) if result.steps > 1 else None,
+            "leg_accel_mm_s2": _worst_abs(dyn.leg_accel, "leg", legs),
+            "table_speed_mm_s": _worst_abs(dyn.table_speed[1:], "axis", list("xyz")) if result.steps > 1 else None,
+            "table_accel_mm_s2": _worst_abs(dyn.table_accel, "axis", list("xyz")),
+        },
+        "min_feed_limit_mm_min": lim_min,
+        "max_feed_override": override,
+        "leg_speed_peak_above_mean_max_mm_s": _nanmax(dev) if np.any(np.isfinite(dev)) else None,
+        "leg_speed_peak_bound_unbounded_moves": int((~np.isfinite(dyn.speed_deviation[1:])).any(axis=1).sum()),
+        "model": "move time = tool path length in P / feed; speed = mean over the move (delta / time); "
+                 "acceleration at a step = change of mean speed / mean of the two move times; "
+                 "worst step indices: speeds on the move into the step",
+    }
+
+
+def accuracy_summary(result: Result) -> dict:
+    """summary.json ``accuracy`` (issue 16): the errors assumed and the worst tool errors."""
+    acc = getattr(result, "accuracy", None)
+    if acc is None:
+        return {"checked": False, "note": "no [accuracy] table"}
+    reach = result.poses.reachable
+    out: dict[str, Any] = {"checked": True, "leg_error_mm": acc.spec.leg_error_mm, "table_error_mm": acc.spec.table_error_mm,
+                           "direction_n": acc.direction, "limit_n_mm": result.case.tolerances.gouge_mm}
+    for name, v in (("error_x_mm", acc.xyz[:, 0]), ("error_y_mm", acc.xyz[:, 1]), ("error_z_mm", acc.xyz[:, 2]),
+                    ("error_n_mm", acc.n)):
+        v = np.where(reach, v, np.nan)
+        ok = np.isfinite(v)
+        out[name] = {"value": float(v[ok].max()), "step": int(np.flatnonzero(ok)[np.argmax(v[ok])])} if ok.any() else None
+    out["unbounded_steps"] = int((reach & ~np.isfinite(acc.n)).sum())
     return out
