@@ -221,7 +221,8 @@ def time_and_accuracy(case: Case, tp, cl: np.ndarray, axis: np.ndarray, poses, p
         normals = getattr(tp, "normal", None)
         direction = "surface normal" if normals is not None else "tool axis"
         dirs = np.asarray(normals if normals is not None else axis, float)
-        accuracy = tool_error_bounds(case.machine, poses.platform2machine, poses.legs, dirs, case.accuracy, direction)
+        accuracy = tool_error_bounds(case.machine, poses.platform2machine, poses.legs, dirs, case.accuracy, case.tolerances,
+                                     direction)
         bad = reach & ~(accuracy.n <= case.tolerances.gouge_mm)
         if bad.any():
             columns[ACCURACY] = bad

@@ -8,8 +8,9 @@ delta_w = G delta_x``, ``G = [I, ell [t]x]``. So ``delta_CL = K delta_d``, ``K =
 J^-1`` (3 x 6). With every leg wrong by at most ``e_leg`` independently (a box, not a
 ball: each leg's own scale), the largest error along a unit direction u is attained
 at a vertex of the box, ``delta_d = e_leg sign(u^T K)``, and is ``e_leg sum_j |u^T
-K_j|`` (first order: the error terms are 1e-6 of the leg length, their square is
-below the solver's residual). Each table axis wrong by at most ``e_table`` moves the
+K_j|`` (first order: the exact map exceeds it by a second-order term, measured at most
+0.044 e_leg^2 per mm on the paper machine -- 4e-8 mm at e_leg = 1 um, 3e-5 of the
+bound; tests/test_accuracy.py). Each table axis wrong by at most ``e_table`` moves the
 part by that much independently, which adds ``e_table sum_i |u_i|``.
 
 Reported per step along x, y, z of H0 (= P) and along ``n``: the design surface's
@@ -27,7 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .hexapod import Machine, leg_jacobian
+from .hexapod import Machine, jacobian_rcond, leg_jacobian
+from ..tolerances import Tolerances
 
 __all__ = ["AccuracySpec", "ToolErrors", "error_gains", "tool_error_bounds", "BLOCK"]
 
@@ -52,10 +54,12 @@ class ToolErrors:
     direction: str  # "surface normal" or "tool axis"
 
 
-def error_gains(machine: Machine, R: np.ndarray, legs: np.ndarray) -> np.ndarray:
+def error_gains(machine: Machine, R: np.ndarray, legs: np.ndarray, tol: Tolerances) -> np.ndarray:
     """``K = G J^-1`` (N, 3, 6): the CL displacement per unit leg-length error, NaN rows where J is singular.
 
-    ``R`` (N, 3, 3) platform rotations, ``legs`` (N, 6, 3) ``A_j - B_j`` (H0)."""
+    ``R`` (N, 3, 3) platform rotations, ``legs`` (N, 6, 3) ``A_j - B_j`` (H0). Singular:
+    the scaled Jacobian's reciprocal condition below ``tol.rank_rcond`` (rank deficient,
+    as the conditioning check reports it): a solve there returns rounding noise, not a gain."""
     R = np.asarray(R, float)
     legs = np.asarray(legs, float)
     n = len(R)
@@ -72,6 +76,7 @@ def error_gains(machine: Machine, R: np.ndarray, legs: np.ndarray) -> np.ndarray
         G[:, 1, 3], G[:, 1, 5] = lt[:, 2], -lt[:, 0]
         G[:, 2, 3], G[:, 2, 4] = -lt[:, 1], lt[:, 0]
         ok = np.isfinite(J).all(axis=(1, 2))
+        ok[ok] = jacobian_rcond(leg_jacobian(machine, R[a:b][ok], legs[a:b][ok])) >= tol.rank_rcond
         JT = np.where(ok[:, None, None], np.swapaxes(J, 1, 2), np.eye(6))
         GT = np.swapaxes(G, 1, 2)
         try:
@@ -89,7 +94,7 @@ def error_gains(machine: Machine, R: np.ndarray, legs: np.ndarray) -> np.ndarray
 
 
 def tool_error_bounds(machine: Machine, R: np.ndarray, legs: np.ndarray, directions: np.ndarray, spec: AccuracySpec,
-                      direction: str = "surface normal") -> ToolErrors:
+                      tol: Tolerances, direction: str = "surface normal") -> ToolErrors:
     """Worst-case tool error at each pose (see the module docstring): along x, y, z and
     along ``directions`` (N, 3) unit vectors."""
     u = np.asarray(directions, float)
@@ -98,7 +103,7 @@ def tool_error_bounds(machine: Machine, R: np.ndarray, legs: np.ndarray, directi
     en = np.full(len(u), np.nan)
     for a in range(0, len(u), BLOCK):
         b = min(a + BLOCK, len(u))
-        K = error_gains(machine, R[a:b], legs[a:b])
+        K = error_gains(machine, R[a:b], legs[a:b], tol)
         xyz[a:b] = spec.leg_error_mm * np.abs(K).sum(axis=2) + spec.table_error_mm
         nk = np.einsum("ki,kij->kj", u[a:b], K)
         en[a:b] = spec.leg_error_mm * np.abs(nk).sum(axis=1) + spec.table_error_mm * np.abs(u[a:b]).sum(axis=1)
