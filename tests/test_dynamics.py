@@ -220,3 +220,8 @@ def test_a_table_move_is_part_of_the_motion_its_speed_counts(tmp_path, capsys):
     assert r1["reasons"].split(";") == want
     lam = min(100.0 / np.abs(v_table).max(), 50.0 / np.abs(v_legs).max())
     assert float(r1["feed_limit_mm_min"]) == pytest.approx(1000.0 * lam, rel=1e-6)
+    worst = json.loads((tmp_path / "out" / "summary.json").read_text())["dynamics"]["worst"]
+    assert worst["table_speed_mm_s"] == {"value": pytest.approx(np.abs(v_table).max(), rel=1e-6), "step": 1,
+                                         "axis": "xyz"[int(np.argmax(np.abs(v_table)))]}
+    assert worst["leg_speed_mm_s"]["step"] == 1
+    assert worst["leg_speed_mm_s"]["value"] == pytest.approx(np.abs(v_legs).max(), rel=1e-6)

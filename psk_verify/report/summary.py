@@ -248,9 +248,9 @@ def dynamics_summary(result: Result) -> dict:
         "default_feed_mm_min": getattr(case, "feed_mm_min", None),
         "rapid_moves": int(np.asarray(rapid, bool)[1:].sum()) if rapid is not None else 0,
         "worst": {
-            "leg_speed_mm_s": _worst_abs(dyn.leg_speed[1:], "leg", legs) if result.steps > 1 else None,
+            "leg_speed_mm_s": _worst_abs(dyn.leg_speed, "leg", legs),
             "leg_accel_mm_s2": _worst_abs(dyn.leg_accel, "leg", legs),
-            "table_speed_mm_s": _worst_abs(dyn.table_speed[1:], "axis", list("xyz")) if result.steps > 1 else None,
+            "table_speed_mm_s": _worst_abs(dyn.table_speed, "axis", list("xyz")),
             "table_accel_mm_s2": _worst_abs(dyn.table_accel, "axis", list("xyz")),
         },
         "min_feed_limit_mm_min": lim_min,
