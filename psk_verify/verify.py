@@ -154,8 +154,9 @@ def verify(
 
 def step_feeds(case: Case, tp) -> np.ndarray | None:
     """The feed of the move into each step (mm/min): the toolpath's own, else ``[toolpath]
-    feed_mm_min``; None when neither gives any (the program has no time). A cutting move
-    (not rapid, step >= 1) left without a feed is an InputError naming the toolpath's line."""
+    feed_mm_min``; None when neither gives any (the program has no time). A move (step >= 1)
+    left without a feed is an InputError naming the toolpath's line, except a rapid when
+    ``rapid_mm_min`` or a speed limit times it."""
     from .errors import InputError
 
     n = len(tp)
@@ -167,8 +168,10 @@ def step_feeds(case: Case, tp) -> np.ndarray | None:
         feed = np.where(np.isfinite(feed), feed, case.feed_mm_min)
     rapid = getattr(tp, "rapid", None)
     need = np.arange(n) >= 1
-    if rapid is not None:
-        need &= ~np.asarray(rapid, bool)
+    lim = case.limits
+    if rapid is not None and (lim.rapid_mm_min is not None or lim.leg_speed_mm_s is not None
+                              or lim.table_speed_mm_s is not None):
+        need &= ~np.asarray(rapid, bool)  # a rapid is timed by rapid_mm_min or the speed limits
     missing = np.flatnonzero(need & ~(feed > 0))
     if missing.size:
         k = int(missing[0])

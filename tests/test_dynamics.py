@@ -225,3 +225,28 @@ def test_a_table_move_is_part_of_the_motion_its_speed_counts(tmp_path, capsys):
                                          "axis": "xyz"[int(np.argmax(np.abs(v_table)))]}
     assert worst["leg_speed_mm_s"]["step"] == 1
     assert worst["leg_speed_mm_s"]["value"] == pytest.approx(np.abs(v_legs).max(), rel=1e-6)
+
+
+def test_feeds_come_from_the_toolpath_then_the_default_and_a_missing_one_names_its_line(tmp_path):
+    from psk_verify.errors import InputError
+    from psk_verify.geometry.toolpath import Toolpath
+    from psk_verify.io.case import load_case
+    from psk_verify.verify import step_feeds
+
+    case = load_case(_vertical_raw(tmp_path, "", ""))
+    cl = np.zeros((4, 3)) + np.arange(4)[:, None] * [1.0, 0, 0]
+    axis = np.tile([0.0, 0, 1], (4, 1))
+    feeds = np.array([np.nan, 500.0, np.nan, 700.0])
+    tp = Toolpath(cl, axis, np.zeros(4), source="prog.apt", feed_mm_min=feeds, source_line=np.array([3, 5, 8, 9]))
+    with pytest.raises(InputError, match=r"prog\.apt: line 8: no feed for the move into step 2"):
+        step_feeds(case, tp)
+    from dataclasses import replace
+
+    got = step_feeds(replace(case, feed_mm_min=100.0), tp)
+    assert got[1:].tolist() == [500.0, 100.0, 700.0]
+    rapid = np.array([False, False, True, False])
+    tpr = Toolpath(cl, axis, np.zeros(4), source="prog.apt", feed_mm_min=feeds, rapid=rapid, source_line=np.array([3, 5, 8, 9]))
+    with pytest.raises(InputError, match="line 8"):  # a rapid nothing times
+        step_feeds(case, tpr)
+    assert np.isnan(step_feeds(replace(case, limits=Limits(rapid_mm_min=5000.0)), tpr)[2])
+    assert step_feeds(case, Toolpath(cl, axis, np.zeros(4))) is None  # no feed anywhere: no time
