@@ -104,6 +104,17 @@ def _code_values(result, rows: np.ndarray) -> dict[str, tuple[np.ndarray, str]]:
     gd = getattr(cut, "gouge_depth_mm", None)
     if gd is not None:
         out["gouge"] = (np.asarray(gd, float)[rows], "mm below surface")
+    dyn = getattr(result, "dynamics", None)  # issue 14: the speed or acceleration behind each code
+    if dyn is not None:
+        for j in range(6):
+            out[f"leg_speed:{j + 1}"] = (np.abs(dyn.leg_speed[rows, j]), "mm/s (mean over the move)")
+            out[f"leg_accel:{j + 1}"] = (np.abs(dyn.leg_accel[rows, j]), "mm/s^2")
+        for a, ax in enumerate("xyz"):
+            out[f"table_speed:{ax}"] = (np.abs(dyn.table_speed[rows, a]), "mm/s")
+            out[f"table_accel:{ax}"] = (np.abs(dyn.table_accel[rows, a]), "mm/s^2")
+    acc = getattr(result, "accuracy", None)  # issue 16
+    if acc is not None:
+        out["accuracy"] = (np.asarray(acc.n, float)[rows], f"mm worst-case error along the {acc.direction}")
     return out
 
 
