@@ -18,7 +18,7 @@ from psk_verify.kinematics.accuracy import AccuracySpec, tool_error_bounds
 from psk_verify.kinematics.hexapod import forward_kinematics, inverse_kinematics
 from psk_verify.tolerances import DEFAULT_TOLERANCES as TOL
 
-from .helpers.dynamics_cases import CL0, read_program, write_case
+from .helpers.dynamics_cases import CAP as CAP_CASE, CL0, read_program, write_case
 from .helpers.machines import paper_machine, tilted
 
 SECOND_ORDER_PER_MM = 0.1
@@ -116,3 +116,28 @@ def test_accuracy_code_where_error_n_exceeds_the_gouge_tolerance(tmp_path, capsy
         assert acc[c]["value"] == pytest.approx(max(col), abs=1e-9) and acc[c]["step"] == int(np.argmax(col))
     assert s["failures"].get("accuracy", 0) == (2 if flagged else 0)
     assert "feed_mm_min" not in rows[0]  # no feed: no time columns
+
+
+def test_raster_error_n_is_along_the_design_surface_normal(tmp_path):
+    """A raster knows its contact normals: error_n is taken along them, not along the tool
+    axis (15 deg of lead apart on the cap case), and a Monte Carlo through FK at a few
+    steps stays within that bound and reaches 99 % of it at a sign vertex."""
+    from psk_verify.io.case import load_case
+    from psk_verify.verify import verify
+
+    text = (CAP_CASE.read_text() + "\n[accuracy]\nleg_error_mm = 0.001\n").replace("[expect]", "[expect_unused]")
+    case_file = tmp_path / "cap.toml"
+    case_file.write_text(text)
+    case = load_case(case_file)
+    r = verify(case, checks=())
+    acc = r.accuracy
+    assert acc.direction == "surface normal"
+    n = np.asarray(r.toolpath.normal)
+    m = case.machine
+    for k in (0, len(n) // 2, len(n) - 1):
+        P = inverse_kinematics(m, r.cl_machine[k][None], r.axis[k][None], TOL)
+        err = _fk_cl(m, P.lengths + 1e-3 * VERTICES, P) - r.cl_machine[k]
+        worst = np.abs(err @ n[k]).max()
+        assert 0.99 * acc.n[k] <= worst <= acc.n[k] + SECOND_ORDER_PER_MM * 1e-6
+        along_axis = np.abs(err @ r.axis[k]).max()
+        assert abs(along_axis - worst) > 1e-2 * worst  # a different direction, a different number
