@@ -179,6 +179,8 @@ def test_mean_to_peak_bound_holds_on_densely_sampled_pose_moves():
 @pytest.mark.parametrize("tables, extra, key", [
     ("", "feed_mm_min = -5", "toolpath.feed_mm_min"),
     ("", 'feed_mm_min = "fast"', "toolpath.feed_mm_min"),
+    ("", "feed_mm_min = 1e-300", "toolpath.feed_mm_min"),
+    ("[machine.limits]\nrapid_mm_min = 1e300", "feed_mm_min = 100", "machine.limits.rapid_mm_min"),
     ("[machine.limits]\nleg_speed_mm_s = 0", "feed_mm_min = 100", "machine.limits.leg_speed_mm_s"),
     ("[machine.limits]\ntable_accel_mm_s2 = [1]", "feed_mm_min = 100", "machine.limits.table_accel_mm_s2"),
     ("[machine.limits]\nleg_speed_mm_s = 10", "", "machine.limits"),

@@ -157,11 +157,17 @@ def read_tolerances(sec: Section) -> Tolerances:
     return replace(DEFAULT_TOLERANCES, **kw)
 
 
+MIN_RATE, MAX_RATE = 1.0e-6, 1.0e9
+"""Every feed, speed and acceleration a case gives lies in [1e-6, 1e9] (per minute or
+second): far beyond any machine either way, and times, speeds and their squares stay
+finite (a 1e-300 feed would make a program last 1e301 s)."""
+
+
 def read_feed(sec: Section) -> float | None:
     """``[toolpath] feed_mm_min``: the feed (mm/min, > 0) of every move the toolpath gives
     none for (``Toolpath.feed_mm_min`` NaN or absent); ``None`` when not set. Read for a
     raster and for a CL file alike."""
-    return sec.number("feed_mm_min", None, positive=True, unit="mm/min")
+    return sec.number("feed_mm_min", None, positive=True, minimum=MIN_RATE, maximum=MAX_RATE, unit="mm/min")
 
 
 def read_limits(sec: Section) -> Limits:
@@ -170,7 +176,8 @@ def read_limits(sec: Section) -> Limits:
     positive; absent = not checked (:class:`~psk_verify.kinematics.dynamics.Limits`)."""
     units = {"leg_speed_mm_s": "mm/s", "leg_accel_mm_s2": "mm/s^2", "table_speed_mm_s": "mm/s",
              "table_accel_mm_s2": "mm/s^2", "rapid_mm_min": "mm/min"}
-    kw = {k: sec.number(k, None, positive=True, unit=units[k]) for k in LIMIT_KEYS + ("rapid_mm_min",)}
+    kw = {k: sec.number(k, None, positive=True, minimum=MIN_RATE, maximum=MAX_RATE, unit=units[k])
+          for k in LIMIT_KEYS + ("rapid_mm_min",)}
     return Limits(**kw)
 
 
