@@ -123,7 +123,7 @@ def verify(
     reasons = ReasonTable.from_columns({c: col for codes, block in blocks for c, col in zip(codes, block.T, strict=True)},
                                        steps=n)
     assert reasons.codes == KINEMATIC_CODES
-    dynamics, accuracy, extra = time_and_accuracy(case, tp, cl, axis, poses, program_lengths, plan.offsets)
+    dynamics, accuracy, extra = time_and_accuracy(case, tp, cl, axis, poses, program_lengths, plan.offsets, rcond)
     reasons = reasons.extend(extra)
     notes = []
     if plan.truncated:
@@ -183,7 +183,7 @@ def step_feeds(case: Case, tp) -> np.ndarray | None:
 
 
 def time_and_accuracy(case: Case, tp, cl: np.ndarray, axis: np.ndarray, poses, program_lengths: np.ndarray,
-                      offsets: np.ndarray):
+                      offsets: np.ndarray, rcond: np.ndarray | None = None):
     """The program's time and dynamics (issue 14) and its accuracy budget (issue 16):
     ``(Dynamics | None, ToolErrors | None, ReasonTable)`` -- the table holds the
     ``leg_speed``/``leg_accel``/``table_speed``/``table_accel`` and ``accuracy`` codes that
@@ -225,7 +225,7 @@ def time_and_accuracy(case: Case, tp, cl: np.ndarray, axis: np.ndarray, poses, p
         direction = "surface normal" if normals is not None else "tool axis"
         dirs = np.asarray(normals if normals is not None else axis, float)
         accuracy = tool_error_bounds(case.machine, poses.platform2machine, poses.legs, dirs, case.accuracy, case.tolerances,
-                                     direction)
+                                     direction, rcond=rcond)
         bad = reach & ~(accuracy.n <= case.tolerances.gouge_mm)
         if bad.any():
             columns[ACCURACY] = bad

@@ -54,12 +54,14 @@ class ToolErrors:
     direction: str  # "surface normal" or "tool axis"
 
 
-def error_gains(machine: Machine, R: np.ndarray, legs: np.ndarray, tol: Tolerances) -> np.ndarray:
+def error_gains(machine: Machine, R: np.ndarray, legs: np.ndarray, tol: Tolerances,
+                rcond: np.ndarray | None = None) -> np.ndarray:
     """``K = G J^-1`` (N, 3, 6): the CL displacement per unit leg-length error, NaN rows where J is singular.
 
     ``R`` (N, 3, 3) platform rotations, ``legs`` (N, 6, 3) ``A_j - B_j`` (H0). Singular:
     the scaled Jacobian's reciprocal condition below ``tol.rank_rcond`` (rank deficient,
-    as the conditioning check reports it): a solve there returns rounding noise, not a gain."""
+    as the conditioning check reports it; ``rcond`` (N,) when already computed, e.g. the
+    pipeline's): a solve there returns rounding noise, not a gain."""
     R = np.asarray(R, float)
     legs = np.asarray(legs, float)
     n = len(R)
@@ -76,7 +78,10 @@ def error_gains(machine: Machine, R: np.ndarray, legs: np.ndarray, tol: Toleranc
         G[:, 1, 3], G[:, 1, 5] = lt[:, 2], -lt[:, 0]
         G[:, 2, 3], G[:, 2, 4] = -lt[:, 1], lt[:, 0]
         ok = np.isfinite(J).all(axis=(1, 2))
-        ok[ok] = jacobian_rcond(leg_jacobian(machine, R[a:b][ok], legs[a:b][ok])) >= tol.rank_rcond
+        if rcond is None:
+            ok[ok] = jacobian_rcond(leg_jacobian(machine, R[a:b][ok], legs[a:b][ok])) >= tol.rank_rcond
+        else:
+            ok &= np.asarray(rcond[a:b], float) >= tol.rank_rcond
         JT = np.where(ok[:, None, None], np.swapaxes(J, 1, 2), np.eye(6))
         GT = np.swapaxes(G, 1, 2)
         try:
@@ -94,16 +99,17 @@ def error_gains(machine: Machine, R: np.ndarray, legs: np.ndarray, tol: Toleranc
 
 
 def tool_error_bounds(machine: Machine, R: np.ndarray, legs: np.ndarray, directions: np.ndarray, spec: AccuracySpec,
-                      tol: Tolerances, direction: str = "surface normal") -> ToolErrors:
+                      tol: Tolerances, direction: str = "surface normal", rcond: np.ndarray | None = None) -> ToolErrors:
     """Worst-case tool error at each pose (see the module docstring): along x, y, z and
-    along ``directions`` (N, 3) unit vectors."""
+    along ``directions`` (N, 3) unit vectors. ``rcond``: the poses' scaled-Jacobian
+    reciprocal conditions if known (:func:`error_gains`)."""
     u = np.asarray(directions, float)
     u = u / np.linalg.norm(u, axis=1, keepdims=True)
     xyz = np.full((len(u), 3), np.nan)
     en = np.full(len(u), np.nan)
     for a in range(0, len(u), BLOCK):
         b = min(a + BLOCK, len(u))
-        K = error_gains(machine, R[a:b], legs[a:b], tol)
+        K = error_gains(machine, R[a:b], legs[a:b], tol, None if rcond is None else rcond[a:b])
         xyz[a:b] = spec.leg_error_mm * np.abs(K).sum(axis=2) + spec.table_error_mm
         nk = np.einsum("ki,kij->kj", u[a:b], K)
         en[a:b] = spec.leg_error_mm * np.abs(nk).sum(axis=1) + spec.table_error_mm * np.abs(u[a:b]).sum(axis=1)
