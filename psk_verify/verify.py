@@ -207,7 +207,9 @@ def time_and_accuracy(case: Case, tp, cl: np.ndarray, axis: np.ndarray, poses, p
     if feed is not None:
         L = np.where(reach[:, None], program_lengths, np.nan)
         dynamics = evaluate_dynamics(tp.cl, L, offsets, feed, getattr(tp, "rapid", None), case.limits)
-        if case.interpolation != "legs" and n > 1:  # the pose model's mean-to-peak bound; "legs" is exact
+        if case.interpolation not in ("pose", "legs"):  # no bound derived for another model: unbounded, said so
+            dynamics = replace(dynamics, speed_deviation=np.where(np.arange(n)[:, None] >= 1, np.inf, 0.0) * np.ones((n, 6)))
+        elif case.interpolation == "pose" and n > 1:  # the pose model's mean-to-peak bound; "legs" is exact
             m = case.machine
             rho = np.linalg.norm(m.platform_joints + np.array([0.0, 0.0, m.ell]), axis=1)
             R = np.where(reach[:, None, None], poses.platform2machine, np.eye(3))

@@ -54,6 +54,10 @@ def test_vertical_move_through_the_zero_pose_feed_limit_is_the_hand_value(tmp_pa
     assert s["dynamics"]["checked"] == ["leg_speed_mm_s"]
     assert s["dynamics"]["unchecked"] == ["leg_accel_mm_s2", "table_speed_mm_s", "table_accel_mm_s2"]
     assert s["dynamics"]["max_feed_override"] == pytest.approx(hand / 1000.0, rel=1e-3)
+    # straight moves (theta = 0): the mean-to-peak bound is |dCL|^2 / (2 d_lo dt), d_lo the
+    # shortest leg at a move's end (z = 0.75: sqrt(161.484^2 + 577.111^2)) less half the move
+    d_lo = math.hypot(161.484, 577.861 - 0.75) - 0.25
+    assert s["dynamics"]["leg_speed_peak_above_mean_max_mm_s"] == pytest.approx(0.25 / (2 * d_lo * 0.03), rel=1e-4)
 
 
 @pytest.mark.parametrize("factor, flagged", [(0.995, False), (1.005, True)])
@@ -252,3 +256,14 @@ def test_feeds_come_from_the_toolpath_then_the_default_and_a_missing_one_names_i
         step_feeds(case, tpr)
     assert np.isnan(step_feeds(replace(case, limits=Limits(rapid_mm_min=5000.0)), tpr)[2])
     assert step_feeds(case, Toolpath(cl, axis, np.zeros(4))) is None  # no feed anywhere: no time
+
+
+def test_legs_interpolation_speeds_are_exact(tmp_path, capsys):
+    """Under ``interpolation = "legs"`` the legs move linearly between steps: the mean speed
+    is the speed, so the reported mean-to-peak bound is 0."""
+    case = _vertical(tmp_path, 1000.0, "leg_speed_mm_s = 20")
+    case.write_text(case.read_text().replace('interpolation = "pose"', 'interpolation = "legs"', 1))
+    code, out, err = run(["run", case, "--out", tmp_path / "out", "--checks", "none", "--quiet"], capsys)
+    assert code == 0, err
+    s = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert s["interpolation"] == "legs" and s["dynamics"]["leg_speed_peak_above_mean_max_mm_s"] == 0.0
