@@ -191,9 +191,8 @@ def time_and_accuracy(case: Case, tp, cl: np.ndarray, axis: np.ndarray, poses, p
     from dataclasses import replace
 
     from .errors import InputError
-    from .geometry.rotations import rotation_angle
     from .kinematics.accuracy import tool_error_bounds
-    from .kinematics.dynamics import evaluate_dynamics, mean_speed_deviation
+    from .kinematics.dynamics import evaluate_dynamics, pose_speed_deviation
     from .reasons import ACCURACY, DYNAMICS_CODES
 
     n = len(cl)
@@ -209,17 +208,9 @@ def time_and_accuracy(case: Case, tp, cl: np.ndarray, axis: np.ndarray, poses, p
         dynamics = evaluate_dynamics(tp.cl, L, offsets, feed, getattr(tp, "rapid", None), case.limits)
         if case.interpolation not in ("pose", "legs"):  # no bound derived for another model: unbounded, said so
             dynamics = replace(dynamics, speed_deviation=np.where(np.arange(n)[:, None] >= 1, np.inf, 0.0) * np.ones((n, 6)))
-        elif case.interpolation == "pose" and n > 1:  # the pose model's mean-to-peak bound; "legs" is exact
-            m = case.machine
-            rho = np.linalg.norm(m.platform_joints + np.array([0.0, 0.0, m.ell]), axis=1)
+        elif case.interpolation == "pose":  # the pose model's mean-to-peak bound; "legs" is exact
             R = np.where(reach[:, None, None], poses.platform2machine, np.eye(3))
-            theta = np.zeros(n)
-            theta[1:] = rotation_angle(np.einsum("kji,kjl->kil", R[:-1], R[1:]))
-            dcl = np.zeros(n)
-            dcl[1:] = np.linalg.norm(cl[1:] - cl[:-1], axis=1)
-            dev = np.zeros((n, 6))
-            dev[1:] = mean_speed_deviation(dcl[1:], theta[1:], rho, L[:-1], L[1:], dynamics.dt[1:])
-            dynamics = replace(dynamics, speed_deviation=dev)
+            dynamics = replace(dynamics, speed_deviation=pose_speed_deviation(case.machine, R, cl, L, dynamics.dt))
         columns.update({c: dynamics.flags[c] for c in DYNAMICS_CODES if c in dynamics.flags and dynamics.flags[c].any()})
     accuracy = None
     if case.accuracy is not None:

@@ -57,9 +57,10 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from ..geometry.rotations import rotation_angle
 from ..reasons import leg_accel, leg_speed, table_accel, table_speed
 
-__all__ = ["Limits", "Dynamics", "evaluate_dynamics", "mean_speed_deviation", "LIMIT_KEYS"]
+__all__ = ["Limits", "Dynamics", "evaluate_dynamics", "mean_speed_deviation", "pose_speed_deviation", "LIMIT_KEYS"]
 
 LIMIT_KEYS = ("leg_speed_mm_s", "leg_accel_mm_s2", "table_speed_mm_s", "table_accel_mm_s2")
 """The ``[machine.limits]`` keys checked (each optional; absent = unchecked)."""
@@ -138,6 +139,23 @@ def mean_speed_deviation(dcl: np.ndarray, theta: np.ndarray, rho: np.ndarray, d0
         out = M / (2.0 * dt[:, None])
     out = np.where(d_lo > 0, out, np.inf)
     return np.where(M == 0, 0.0, out)
+
+
+def pose_speed_deviation(machine, R: np.ndarray, cl_machine: np.ndarray, lengths: np.ndarray, dt: np.ndarray) -> np.ndarray:
+    """:func:`mean_speed_deviation` of every move of a program under ``"pose"`` interpolation, (N, 6), row 0 zeros.
+
+    ``machine``: the :class:`~psk_verify.kinematics.hexapod.Machine` (its platform joints
+    and ``ell`` give ``rho_j = |a_j + ell e_z|``); ``R`` (N, 3, 3) platform rotations,
+    ``cl_machine`` (N, 3) CL in H0, ``lengths`` (N, 6), ``dt`` (N,) the move times."""
+    n = len(dt)
+    out = np.zeros((n, 6))
+    if n < 2:
+        return out
+    rho = np.linalg.norm(machine.platform_joints + np.array([0.0, 0.0, machine.ell]), axis=1)
+    theta = rotation_angle(np.einsum("kji,kjl->kil", R[:-1], R[1:]))  # angle of R_{k-1}^T R_k
+    dcl = np.linalg.norm(cl_machine[1:] - cl_machine[:-1], axis=1)
+    out[1:] = mean_speed_deviation(dcl, theta, rho, lengths[:-1], lengths[1:], dt[1:])
+    return out
 
 
 def _timed_pairs(dt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
