@@ -267,3 +267,73 @@ def test_legs_interpolation_speeds_are_exact(tmp_path, capsys):
     assert code == 0, err
     s = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert s["interpolation"] == "legs" and s["dynamics"]["leg_speed_peak_above_mean_max_mm_s"] == 0.0
+
+
+def _reference_dynamics(cl, L, off, F, rapid, lim):
+    """The README's definitions, one move at a time in plain Python (a second implementation)."""
+    n = len(cl)
+    dt = [0.0] * n
+    for k in range(1, n):
+        dP = math.dist(cl[k], cl[k - 1])
+        length = dP if dP > 0 else math.dist(off[k], off[k - 1])
+        if rapid[k]:
+            if lim.rapid_mm_min is not None:
+                dt[k] = 60 * length / lim.rapid_mm_min
+            else:
+                need = [abs(L[k][j] - L[k - 1][j]) / lim.leg_speed_mm_s for j in range(6)]
+                need += [abs(off[k][i] - off[k - 1][i]) / lim.table_speed_mm_s for i in range(3)]
+                dt[k] = max(need)
+        else:
+            dt[k] = 60 * length / F[k]
+    v = [[0.0] * 9 for _ in range(n)]
+    for k in range(1, n):
+        for c in range(9):
+            delta = (L[k][c] - L[k - 1][c]) if c < 6 else (off[k][c - 6] - off[k - 1][c - 6])
+            v[k][c] = 0.0 if delta == 0 else (delta / dt[k] if dt[k] > 0 else math.copysign(math.inf, delta))
+    acc = [[0.0] * 9 for _ in range(n)]
+    timed = [k for k in range(1, n) if dt[k] > 0]
+    for a, b in zip(timed, timed[1:]):
+        for c in range(9):
+            acc[a][c] = (v[b][c] - v[a][c]) / ((dt[a] + dt[b]) / 2)
+    lam = [math.inf] * n
+    for k in range(1, n):
+        lam[k] = min(lam[k], lim.leg_speed_mm_s / max(abs(x) for x in v[k][:6]) if any(v[k][:6]) else math.inf,
+                     lim.table_speed_mm_s / max(abs(x) for x in v[k][6:]) if any(v[k][6:]) else math.inf)
+    for a, b in zip(timed, timed[1:]):
+        for lo, hi, amax in ((0, 6, lim.leg_accel_mm_s2), (6, 9, lim.table_accel_mm_s2)):
+            w = max(abs(x) for x in acc[a][lo:hi])
+            if w > 0:
+                lam[a] = min(lam[a], math.sqrt(amax / w))
+                lam[b] = min(lam[b], math.sqrt(amax / w))
+    return np.array(dt), np.array(v), np.array(acc), np.array(lam)
+
+
+def test_vectorized_dynamics_equals_a_move_by_move_reference():
+    rng = np.random.default_rng(1414)
+    n = 300
+    cl = np.cumsum(rng.normal(size=(n, 3)) * 0.4, axis=0)
+    cl[rng.random(n) < 0.05] = 0.0  # some far jumps
+    dup = np.flatnonzero(rng.random(n) < 0.05)
+    cl[dup[dup > 0]] = cl[dup[dup > 0] - 1]  # repeated points: moves that take no time (or only the table's)
+    off = np.cumsum(np.where(rng.random((n, 3)) < 0.05, rng.integers(-30, 30, (n, 3)), 0), axis=0).astype(float)
+    L = 600.0 + np.cumsum(rng.normal(size=(n, 6)) * 0.3, axis=0)
+    L[dup[dup > 0]] = L[dup[dup > 0] - 1]
+    F = rng.uniform(200.0, 3000.0, n)
+    rapid = rng.random(n) < 0.1
+    for lim in (Limits(20.0, 400.0, 15.0, 300.0), Limits(20.0, 400.0, 15.0, 300.0, rapid_mm_min=8000.0)):
+        dyn = evaluate_dynamics(cl, L, off, F, rapid, lim)
+        dt, v, acc, lam = _reference_dynamics(cl.tolist(), L.tolist(), off.tolist(), F.tolist(), rapid.tolist(), lim)
+        np.testing.assert_allclose(dyn.dt, dt, rtol=1e-12, atol=0)
+        np.testing.assert_allclose(np.concatenate([dyn.leg_speed, dyn.table_speed], axis=1), v, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(np.concatenate([dyn.leg_accel, dyn.table_accel], axis=1), acc, rtol=1e-9, atol=1e-9)
+        eff = np.where(dt > 0, dyn.feed, np.nan)
+        want = np.where(np.isfinite(lam), lam, np.nan) * eff
+        got = np.where(dt > 0, dyn.feed_limit, np.nan)
+        np.testing.assert_allclose(got[1:], want[1:], rtol=1e-9)
+        for c, code in enumerate([f"leg_speed:{j}" for j in range(1, 7)] + [f"table_speed:{a}" for a in "xyz"]):
+            lim_c = lim.leg_speed_mm_s if c < 6 else lim.table_speed_mm_s
+            assert dyn.flags[code].tolist() == (np.abs(v[:, c]) > lim_c).tolist(), code
+        for c, code in enumerate([f"leg_accel:{j}" for j in range(1, 7)] + [f"table_accel:{a}" for a in "xyz"]):
+            lim_c = lim.leg_accel_mm_s2 if c < 6 else lim.table_accel_mm_s2
+            assert dyn.flags[code].tolist() == (np.abs(acc[:, c]) > lim_c).tolist(), code
+        assert dyn.flags["leg_speed:1"].any() and dyn.flags["table_accel:x"].any()  # the limits bind somewhere
