@@ -68,7 +68,7 @@ def _parser() -> argparse.ArgumentParser:
     fmt = argparse.RawDescriptionHelpFormatter
     p = _Parser(prog="psk-verify", description="Verify a PSK (hexapod + 3-axis table) milling program.", epilog=EPILOG, formatter_class=fmt)
     p.add_argument("--version", action="version", version=f"psk-verify {__version__}")
-    sub = p.add_subparsers(dest="command", required=True, metavar="{run,scene}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="{run,scene,sweep}")
     r = sub.add_parser("run", help="verify one case and write summary.json, program.csv, report.html", epilog=EPILOG, formatter_class=fmt,
                        description="Verify one case: kinematics and constraints at every step, then the collision scene and the cut.")
     r.add_argument("case", help="case file (TOML)")
@@ -84,7 +84,39 @@ def _parser() -> argparse.ArgumentParser:
     sc.add_argument("--step", type=int, default=0, help="step number (0-based, as in program.csv; default 0)")
     sc.add_argument("--toolpath", help="CL file replacing the case's toolpath")
     sc.add_argument("--out", required=True, help="output file, .glb (bodies as named nodes) or .stl (one mesh); its folder is created if missing")
+    _add_sweep_parser(sub, fmt)
     return p
+
+
+SWEEP_EPILOG = """\
+exit status:
+  0    every variant verifies; sweep.csv, sweep.parquet, sweep.html, variants/ written
+  1    some variant does not verify, or was refused (its row says why: verdict
+       "error", exit_status 2, and its error); the folder is written all the same
+  2    the sweep file is bad (or its base case unreadable, or --out unusable): one line
+       on stderr naming the file and the key, and nothing written
+  130  interrupted by SIGINT; 128 + N for signal N: the output folder is as it was
+
+examples:
+  psk-verify sweep cases/sweeps/leg-diameter.toml --out legs
+  psk-verify sweep study.toml --executor dask --workers 8
+  psk-verify sweep study.toml --scheduler tcp://10.0.0.5:8786 --out study
+"""
+
+
+def _add_sweep_parser(sub, fmt) -> None:
+    """``psk-verify sweep``: every variant of a sweep file (README "Sweeps")."""
+    sw = sub.add_parser("sweep", help="verify every variant of a sweep file; write sweep.csv, sweep.parquet, sweep.html, variants/",
+                        epilog=SWEEP_EPILOG, formatter_class=fmt,
+                        description="Verify every variant of a base case (keys varied by [sweep.grid], [sweep.zip], [sweep.sample]).")
+    sw.add_argument("sweep", help="sweep file (TOML)")
+    sw.add_argument("--executor", choices=("serial", "dask"), default=None, help="serial (default) or dask (a LocalCluster of --workers processes, one thread each)")
+    sw.add_argument("--scheduler", metavar="ADDR", help="run on the existing Dask cluster at ADDR (tcp://host:port); implies --executor dask")
+    sw.add_argument("--workers", type=int, metavar="N", help="the LocalCluster's worker processes (default: the cores)")
+    sw.add_argument("--dashboard", nargs="?", const=":8787", default=None, metavar="ADDR", help="the LocalCluster's dashboard (default off; ADDR default :8787)")
+    sw.add_argument("--out", help="output folder (default out/<sweep file name>), written whole")
+    sw.add_argument("--force", action="store_true", help="as for run: write into a --out folder that holds other files, replacing only psk_verify's")
+    sw.add_argument("--quiet", action="store_true", help="no progress lines, no closing summary (warnings and errors still go to stderr)")
 
 
 class Interrupted(BaseException):
@@ -109,6 +141,8 @@ def main(argv: list[str] | None = None) -> int:
             return _run(args)
         if args.command == "scene":
             return _scene(args)
+        if args.command == "sweep":
+            return _sweep(args)
     except InputError as exc:
         sys.stderr.write(f"psk-verify: error: {exc}\n")
         return EXIT_INPUT
@@ -210,6 +244,29 @@ def _scene(args) -> int:
         raise output_error(out, f"writing {out.name}", exc, f"{out.name} is as it was") from None
     sys.stdout.write(f"{out}: step {args.step} of {case.name} ({'; '.join(result.reasons.step(args.step)) or 'ok'})\n")
     return EXIT_PASS
+
+
+def _sweep(args) -> int:
+    from .parallel import threads_from_environment
+
+    threads_from_environment()  # a bad PSK_VERIFY_THREADS is exit 2 before any work
+    from .sweep.run import run_sweep
+
+    if args.workers is not None and args.workers < 1:
+        raise InputError("--workers", None, f"expected a number of workers >= 1, got {args.workers}")
+    executor = args.executor or ("dask" if args.scheduler else "serial")
+
+    def line(text: str) -> None:
+        sys.stderr.write(f"psk-verify sweep: {text}\n")
+        sys.stderr.flush()
+
+    out, rows, _ = run_sweep(args.sweep, args.out, executor=executor, scheduler=args.scheduler, workers=args.workers,
+                             dashboard=args.dashboard, force=args.force, progress=None if args.quiet else line,
+                             warn=lambda w: sys.stderr.write(f"psk-verify: warning: {w}\n"))
+    n = {v: sum(r["verdict"] == v for r in rows) for v in ("pass", "fail", "error")}
+    if not args.quiet:
+        sys.stdout.write(f"sweep: {len(rows)} variants, {n['pass']} pass, {n['fail']} fail, {n['error']} refused; {out}/sweep.csv\n")
+    return EXIT_PASS if all(r["exit_status"] == 0 for r in rows) else EXIT_FAIL
 
 
 def _checks(text: str) -> tuple[str, ...]:

@@ -243,7 +243,9 @@ class UnionJob:
     """Unions under way: in worker processes, or done in-process (one worker).
 
     More runs can be handed over with :meth:`submit` until :meth:`result`
-    collects every run's output, in submission order.
+    collects every run's output, in submission order. In a daemonic process (which
+    may not fork children: a Dask worker by default) the runs are done in-process,
+    split as they would have been for the workers, so the result is the same.
     """
 
     def __init__(self, jobs: list, workers: int, fn=None):
@@ -254,8 +256,11 @@ class UnionJob:
         self.outs: list[dict] | None = None
         self.done: list[dict] = []
         self.workers = workers
-        if workers > 1 and len(jobs) > 1:
-            # forked now, while the parent is small: a worker's resident set is its own work
+        self.split = workers > 1 and len(jobs) > 1  # runs split for workers (in-process when daemonic)
+        if self.split and not mp.current_process().daemon:
+            # forked now, while the parent is small: a worker's resident set is its own work.
+            # A daemonic process (a Dask worker under its nanny's default) may not have
+            # children: there the same runs are unioned in-process, so the numbers are the same
             with forking_quietly():  # workers end quietly on Ctrl-C / SIGTERM (issue 18)
                 self.pool = mp.get_context("fork").Pool(workers, initializer=quiet_worker)
         self.submit(jobs)
@@ -335,7 +340,7 @@ def submit_flute_hulls(job: UnionJob, flute_pos, flute_hulls) -> None:
         return
     spec, batch, per = job.sweep_args
     items = [(int(p), ("hull", q), 2 * len(q[0])) for p, q in zip(flute_pos, flute_hulls)]
-    n_jobs = 1 if job.pool is None or len(items) < 64 else job.workers * per
+    n_jobs = 1 if not job.split or len(items) < 64 else job.workers * per
     job.submit(_sweep_runs(items, spec, n_jobs, batch))
     job.n_pieces += len(items)
 

@@ -81,14 +81,18 @@ def _written_key(hs: Section, key: str) -> str:
     return key
 
 
-def load_case(path: str | Path) -> Case:
+def load_case(path: str | Path, data: dict | None = None) -> Case:
     """Read and validate a case file. Raises :class:`InputError` (exit 2) on bad input.
+
+    ``data``: the case's TOML already parsed (a sweep's variant: the base case with its
+    swept keys set, :mod:`psk_verify.io.sweepfile`), validated exactly as the file would
+    be; ``path`` then names the file its errors cite and its relative paths start from.
 
     ``[tolerance]`` is read first: the machine is built with the case's record (its
     ``coincident_mm`` and ``horizontal_offset_mm``), the same one :attr:`Case.tolerances`
     carries to every later check. Each table has one reader
     (:mod:`psk_verify.io.tables`, :mod:`psk_verify.io.scene_keys`)."""
-    doc = CaseDocument(path)
+    doc = CaseDocument(path, data)
     root = doc.root()
     path = Path(path)
     cs = root.table("case")
