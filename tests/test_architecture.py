@@ -37,8 +37,8 @@ MAX_LINES = 750  # "no module longer than about 700 lines"
 HEAVY = ("fcl", "manifold3d", "trimesh")
 BASE = ("__init__", "errors", "tolerances", "vocabulary", "reasons", "parallel", "progress", "lazy")
 LAYERS = {"geometry": 1, "kinematics": 2, "scene": 3, "cut": 3, "io": 4, "result": 5, "report": 6}
-TOP = 7  # verify, cli, pytest_plugin, the plugin's helpers, __main__
-TOP_GROUPS = ("verify", "cli", "pytest_plugin", "plugin", "__main__")
+TOP = 7  # verify, cli, pytest_plugin, the plugin's helpers, sweep (runs verify), __main__
+TOP_GROUPS = ("verify", "cli", "pytest_plugin", "plugin", "sweep", "__main__")
 
 
 # ----------------------------------------------------------------------------- the checker

@@ -4,9 +4,24 @@
 :mod:`psk_verify.io.sweepfile`; :mod:`.run` runs the variants and writes the folder;
 :mod:`.table` is sweep.csv / sweep.parquet; :mod:`.page` is sweep.html. The top layer:
 it runs :func:`psk_verify.verify.verify`, like the CLI and the pytest plugin.
+
+Public names are re-exported lazily (PEP 562), as in the other subpackages.
 """
-from __future__ import annotations
+from ..lazy import lazy_exports
 
-from .run import EXECUTORS, SWEEP_FILES, VariantOutcome, VariantTask, prepare, run_sweep, run_variant
+_EXPORTS = {
+    'EXECUTORS': 'run',
+    'SWEEP_FILES': 'run',
+    'VariantOutcome': 'run',
+    'VariantTask': 'run',
+    'prepare': 'run',
+    'run_sweep': 'run',
+    'run_variant': 'run',
+    'METRICS': 'table',
+    'reason_kinds': 'table',
+    'render_page': 'page',
+}
 
-__all__ = ["run_sweep", "run_variant", "prepare", "VariantTask", "VariantOutcome", "SWEEP_FILES", "EXECUTORS"]
+__all__ = sorted(_EXPORTS)
+
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
