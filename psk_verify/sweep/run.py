@@ -184,7 +184,7 @@ class _Dask:
         self._config = None
         if scheduler:
             try:
-                self.client = Client(scheduler, timeout="20s")
+                self.client = Client(scheduler, timeout="10s")
             except (OSError, TimeoutError, ValueError) as exc:
                 raise InputError("--scheduler", None, f"cannot connect to {scheduler}: {' '.join(str(exc).split())[:200]}") from None
             return
