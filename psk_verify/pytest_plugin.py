@@ -156,19 +156,19 @@ def _refuse_named_non_files(args: list[str]) -> None:
                 raise pytest.UsageError(f"malformed case: {exc}") from None
 
 
-def _is_collected_case(file_path: Path, config: pytest.Config) -> bool:
+def _is_collected_case(file_path: Path, config: pytest.Config, looks=looks_like_case) -> bool:
     if file_path.suffix != ".toml":
         return False
     fp = file_path.resolve()
     for d in config.stash.get(_DIRS, []):
         if fp.is_relative_to(d):
-            return looks_like_case(fp)
+            return looks(fp)
     try:
         rel = fp.relative_to(config.rootpath.resolve())
     except ValueError:
         rel = None
     if rel is not None and "cases" in rel.parts[:-1]:
-        return looks_like_case(fp)
+        return looks(fp)
     # a case file named on the command line
     for a in config.args:
         if Path(a.split("::")[0]).resolve() == fp:
@@ -177,6 +177,11 @@ def _is_collected_case(file_path: Path, config: pytest.Config) -> bool:
 
 
 def pytest_collect_file(file_path: Path, parent: pytest.Collector):
+    if file_path.suffix == ".toml":  # a sweep file where cases are collected: one item per variant
+        from .plugin.sweeps import SweepFile, looks_like_sweep
+
+        if looks_like_sweep(file_path) and _is_collected_case(file_path, parent.config, looks_like_sweep):
+            return SweepFile.from_parent(parent, path=file_path)
     if _is_collected_case(file_path, parent.config):
         return CaseFile.from_parent(parent, path=file_path)
     return None

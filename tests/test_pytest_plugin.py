@@ -334,8 +334,12 @@ def test_repo_root_run_collects_no_case_twice():
     assert ids and ours == ids, [i for i in ids if i not in ours][:3]
     out = subprocess.run(env_cmd + ["cases"], cwd=REPO, capture_output=True, text=True, env=env, timeout=300).stdout
     ids = [ln for ln in out.splitlines() if "::" in ln]
+    from psk_verify.io.sweepfile import read_sweep
+    from psk_verify.plugin.sweeps import looks_like_sweep
+
     tomls = sorted(p.relative_to(REPO).as_posix() for p in (REPO / "cases").rglob("*.toml"))
-    assert sorted(i.split("::")[0] for i in ids) == tomls  # each case once, nothing else
+    per_file = {t: (len(read_sweep(REPO / t).variants) if looks_like_sweep(REPO / t) else 1) for t in tomls}
+    assert sorted(i.split("::")[0] for i in ids) == sorted(t for t, n in per_file.items() for _ in range(n))  # each case once, each sweep once per variant, nothing else
 
 
 def test_user_fixtures_psk_case_and_machine_variants(pytester, run):

@@ -23,6 +23,8 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 CAP = (REPO / "cases" / "paper-ellipsoid-cap.toml").read_text()
+assert "max_surface_tilt_deg = 12.0" in CAP
+SMALL = CAP.replace("max_surface_tilt_deg = 12.0", "max_surface_tilt_deg = 7.0")  # a smaller patch: fewer steps, the same checks
 SWEEP = """\
 [sweep]
 base = "base.toml"
@@ -62,14 +64,14 @@ def assert_same_outputs(a: Path, b: Path) -> None:
 @pytest.fixture(scope="module")
 def serial(tmp_path_factory):
     d = tmp_path_factory.mktemp("sweep")
-    (d / "base.toml").write_text(CAP)
+    (d / "base.toml").write_text(SMALL)
     (d / "s.toml").write_text(SWEEP)
     r = cli("sweep", d / "s.toml", "--out", d / "serial")
     assert r.returncode in (0, 1), r.stderr
     d.joinpath("status").write_text(str(r.returncode))
     rows = table(d / "serial")
     assert all(row["cut_max_gouge_mm"] != "" and row["worst_leg_leg_mm"] != "" for row in rows)  # the scene and the cut ran
-    assert rows[0]["cut_scallop_max_mm"] < rows[1]["cut_scallop_max_mm"]  # a wider step-over leaves higher scallops
+    assert float(rows[0]["cut_scallop_max_mm"]) < float(rows[1]["cut_scallop_max_mm"])  # a wider step-over leaves higher scallops
     return d
 
 

@@ -203,13 +203,16 @@ class CaseReport:
         return "\n".join(lines)
 
 
-def check_case(case: str | Path | CaseFileInfo, out_dir: str | Path | None = None) -> CaseReport:
+def check_case(case: str | Path | CaseFileInfo, out_dir: str | Path | None = None, *, loader=None,
+               checks: tuple[str, ...] | None = None, toolpath: str | Path | None = None) -> CaseReport:
     """Load, verify and compare one case with its ``[expect]``; the plugin items' logic.
 
     Returns the :class:`CaseReport` when every expectation holds; raises
     :class:`StageMissing` when a needed stage did not run, :class:`CaseMismatch`
     otherwise. ``out_dir``: keep the outputs (summary.json, program.csv,
-    report.html) and ``expect.txt`` (this comparison) there.
+    report.html) and ``expect.txt`` (this comparison) there. A sweep's variant
+    (:mod:`psk_verify.plugin.sweeps`) gives ``loader()`` (its Case), its ``checks``
+    and its ``toolpath`` instead of a case file.
     """
     from ..io.case import load_case
     from ..verify import verify
@@ -221,9 +224,9 @@ def check_case(case: str | Path | CaseFileInfo, out_dir: str | Path | None = Non
     warnings: tuple[str, ...] = ()
     unknown: tuple[str, ...] = ()
     try:
-        c = load_case(info.path)
+        c = load_case(info.path) if loader is None else loader()
         warnings, unknown = c.warnings, c.unknown_keys
-        result = verify(c)
+        result = verify(c, toolpath_override=toolpath, **({} if checks is None else {"checks": checks}))
     except InputError as exc:
         error = str(exc)
     if result is None:
