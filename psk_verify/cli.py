@@ -97,6 +97,9 @@ exit status:
        on stderr naming the file and the key, and nothing written
   130  interrupted by SIGINT; 128 + N for signal N: the output folder is as it was
 
+environment:
+  PSK_VERIFY_THREADS=N  threads of the blocked kinematics in each variant (as for run)
+
 examples:
   psk-verify sweep cases/sweeps/leg-diameter.toml --out legs
   psk-verify sweep study.toml --executor dask --workers 8

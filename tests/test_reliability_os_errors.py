@@ -655,7 +655,7 @@ def test_version_prints_the_package_version():
     assert res.code == 0 and res.stdout.strip() == f"psk-verify {__version__}"
 
 
-@pytest.mark.parametrize("argv", [["--help"], ["run", "--help"], ["scene", "--help"]])
+@pytest.mark.parametrize("argv", [["--help"], ["run", "--help"], ["scene", "--help"], ["sweep", "--help"]])
 def test_help_states_exit_codes_environment_and_examples(argv):
     res = run_main(argv)
     assert res.code == 0
@@ -665,7 +665,7 @@ def test_help_states_exit_codes_environment_and_examples(argv):
         assert re.search(rf"^\s+{code}\s", text, re.M), (code, text)
     if argv[0] != "scene":
         assert re.search(r"^\s+1\s", text, re.M) and "PSK_VERIFY_THREADS" in text
-    assert re.search(r"psk-verify (run|scene) \S+", text)
+    assert re.search(r"psk-verify (run|scene|sweep) \S+", text)
 
 
 def _readme_command_line() -> str:
@@ -684,7 +684,7 @@ def test_readme_documents_every_subcommand_and_option():
     section = _readme_command_line()
     parser = _parser()
     subs = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
-    assert sorted(subs.choices) == ["run", "scene"]
+    assert sorted(subs.choices) == ["run", "scene", "sweep"]
     for name, sp in subs.choices.items():
         assert f"psk-verify {name}" in section, name
         for action in sp._actions:
