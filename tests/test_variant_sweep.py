@@ -363,3 +363,12 @@ def test_an_interrupted_sweep_leaves_nothing(tmp_path):
     assert p.returncode == 130, (first, err)
     assert "interrupted" in err
     assert sorted(x.name for x in tmp_path.iterdir()) == ["base.toml", "s.toml"]  # no DIR, no staging folder
+
+
+def test_unknown_sweep_keys_are_warned_about(tmp_path):
+    (tmp_path / "base.toml").write_text(CAP)
+    (tmp_path / "s.toml").write_text('[sweep]\nbase = "base.toml"\nchecks = "none"\nformats = ["csv"]\nformat = "csv"\n'
+                                     '[sweep.grid]\n"tool.radius" = [2.5]\n')
+    r = cli("sweep", tmp_path / "s.toml", "--out", tmp_path / "out", "--quiet")
+    assert r.returncode == 0, r.stderr
+    assert r.stderr.strip() == f"psk-verify: warning: {tmp_path / 's.toml'}: unknown key sweep.format (ignored)"

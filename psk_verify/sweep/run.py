@@ -27,6 +27,7 @@ import shutil
 import sys
 import tempfile
 import time
+import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable
@@ -202,7 +203,8 @@ class _Dask:
     def run(self, tasks: list[VariantTask]):
         from dask.distributed import as_completed
 
-        futures = self.client.map(run_variant, tasks, pure=False, key=[f"psk-variant-{t.name}-{os.getpid()}" for t in tasks])
+        run_id = uuid.uuid4().hex[:12]  # keys unique to this sweep: a shared scheduler never hands back another's result
+        futures = self.client.map(run_variant, tasks, pure=False, key=[f"psk-variant-{t.name}-{run_id}" for t in tasks])
         try:
             for fut in as_completed(futures):
                 out = fut.result()
