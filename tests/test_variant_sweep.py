@@ -235,6 +235,7 @@ def test_a_bad_variant_is_a_row_with_its_error_not_a_crash(tmp_path):
     ('[sweep]\nbase = "base.toml"\nchecks = "scene,cutt"\n[sweep.grid]\n"tool.radius" = [2]\n', "sweep.checks"),
     ('[sweep]\nbase = "base.toml"\n[sweep.sample]\nn = 3\n"tool.radius" = [3, 2]\n', 'sweep.sample."tool.radius"'),
     ('[sweep]\nbase = "base.toml"\n', "sweep"),
+    ('[sweep]\nbase = "base.toml"\n[sweep.sample]\nn = 3\n"tool.radius" = [2, "x"]\n', 'sweep.sample."tool.radius": expected a number at [1]'),
     ('[sweep]\nbase = "base.toml"\nmetric = "nosuch"\n[sweep.grid]\n"tool.radius" = [2]\n', "sweep.metric"),
     ('[sweep]\nbase = "base.toml"\n[sweep.grid]\n"tool.radius.x" = [2]\n', 'sweep.grid."tool.radius.x"'),
 ])

@@ -185,7 +185,10 @@ def _sample(sec: Section) -> tuple[list[str], list[tuple]]:
         if key in ("n", "seed"):
             continue
         _check_key(sec, key)
-        r = sec.array(key, (2,))  # [low, high], finite numbers
+        try:
+            r = sec.array(key, (2,))  # [low, high], finite numbers
+        except InputError as exc:  # name the key as the file writes it (quoted: it holds dots)
+            raise InputError(exc.file, sec.key(f'"{key}"'), exc.message) from None
         if not r[0] < r[1]:
             raise sec.error(f'"{key}"', f"expected [low, high] with low < high, got [{r[0]:g}, {r[1]:g}]")
         keys.append(key)

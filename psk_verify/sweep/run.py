@@ -274,7 +274,7 @@ def run_sweep(path: str | Path, out: str | Path | None = None, *, executor: str 
                 r = o.row
                 what = r["verdict"] if r["verdict"] != "error" else f"error: {r['error']}"
                 extra = f", {r.get('failed_steps')} failed step(s)" if r["verdict"] == "fail" else ""
-                progress(f"[{done}/{total}] {task.label} {what} (exit {r['exit_status']}{extra}) {r['time_s']:.1f} s")
+                progress(f"[{done}/{total}] {task.label} {what} (exit {r['exit_status']}{extra}) {r.get('time_s') or 0.0:.1f} s")
         ordered = [rows[k] for k in sorted(rows)]
         cols = columns(prep.spec.keys, ordered)
         from .page import write_page
