@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import os
 import shutil
-import sys
 import tempfile
 import time
 import uuid
@@ -33,7 +32,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterable
 
 from ..errors import InputError, ManifoldError
-from ..io.sweepfile import SweepSpec, Variant, read_sweep, swept_key_unread
+from ..io.sweepfile import SweepSpec, read_sweep, swept_key_unread
 from .table import METRICS, columns, complete_rows, row_from_summary, write_csv, write_parquet
 
 __all__ = ["VariantTask", "VariantOutcome", "run_variant", "run_sweep", "prepare", "SWEEP_FILES", "DEFAULT_METRIC",
@@ -297,9 +296,10 @@ def run_sweep(path: str | Path, out: str | Path | None = None, *, executor: str 
 
 
 def _have_pyarrow() -> bool:
+    import importlib
+
     try:
-        import pyarrow  # noqa: F401
-        import pyarrow.parquet  # noqa: F401
+        importlib.import_module("pyarrow.parquet")
     except ImportError:
         return False
     return True
