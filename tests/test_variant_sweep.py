@@ -355,7 +355,7 @@ def test_an_interrupted_sweep_leaves_nothing(tmp_path):
     (tmp_path / "s.toml").write_text('[sweep]\nbase = "base.toml"\nchecks = "none"\nformats = ["csv"]\n'
                                      '[sweep.grid]\n"machine.hexapod.leg_diameter" = [20, 21, 22, 23, 24, 25, 26, 27]\n')
     env = dict(os.environ, PYTHONPATH=str(REPO))
-    p = subprocess.Popen([sys.executable, "-m", "psk_verify", "sweep", str(tmp_path / "s.toml"), "--out", str(tmp_path / "out")],
+    p = subprocess.Popen([sys.executable, "-m", "psk_verify", "sweep", str(tmp_path / "s.toml"), "--out", str(tmp_path / "new" / "out")],
                          stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env)
     first = p.stderr.readline()
     assert "[1/8]" in first, first
@@ -363,7 +363,7 @@ def test_an_interrupted_sweep_leaves_nothing(tmp_path):
     _, err = p.communicate(timeout=300)
     assert p.returncode == 130, (first, err)
     assert "interrupted" in err
-    assert sorted(x.name for x in tmp_path.iterdir()) == ["base.toml", "s.toml"]  # no DIR, no staging folder
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["base.toml", "s.toml"]  # no DIR, no staging folder, no parent made for them
 
 
 def test_unknown_sweep_keys_are_warned_about(tmp_path):

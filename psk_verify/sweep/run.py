@@ -248,7 +248,9 @@ def run_sweep(path: str | Path, out: str | Path | None = None, *, executor: str 
     names = list(SWEEP_FILES)
     check_out_dir(out, force, names=names, inputs=prep.inputs)
     parent = Path(os.path.abspath(out)).parent
+    made = [] if parent.is_dir() else [q for q in (parent, *parent.parents) if not q.is_dir()]  # removed again unless the sweep ends
     parent.mkdir(parents=True, exist_ok=True)
+    finished = False
     staging = Path(tempfile.mkdtemp(prefix=f".{Path(os.path.abspath(out)).name}.variants-{os.getpid()}-", dir=parent))
     os.chmod(staging, 0o777 & ~current_umask())  # mkdtemp makes it 0700; variants/ is an ordinary folder
     dask_exec = None
@@ -288,11 +290,18 @@ def run_sweep(path: str | Path, out: str | Path | None = None, *, executor: str 
         writers["sweep.html"] = lambda p: write_page(p, prep, full, cols)
         writers["variants"] = lambda p: os.rename(staging, p)
         write_folder(out, writers, force=force, inputs=prep.inputs)
+        finished = True
         return Path(os.path.abspath(out)), full, prep
     finally:
         if dask_exec is not None:
             dask_exec.close()
         shutil.rmtree(staging, ignore_errors=True)
+        if not finished:
+            for q in made:  # the folders created for the staging folder, innermost first, if still empty
+                try:
+                    q.rmdir()
+                except OSError:
+                    break
 
 
 def _have_pyarrow() -> bool:
