@@ -192,7 +192,7 @@ def test_feed_and_rapid_words_follow_the_program(tmp_path):
     full = load_toolpath(case)
     n = 6
     tp = Toolpath(cl=full.cl[:n], axis=full.axis[:n], pass_index=np.zeros(n, int), source="test",
-                  feed_mm_min=np.array([np.nan, 300.0, 300.0, np.nan, 1200.0, 1200.0]),
+                  feed_mm_min=np.array([np.nan, 300.0, 300.0, 300.0, 1200.0, 1200.0]),
                   rapid=np.array([True, False, False, False, False, True]))
     res = verify(case, toolpath=tp, checks=())
     buf = io.StringIO()
@@ -201,9 +201,15 @@ def test_feed_and_rapid_words_follow_the_program(tmp_path):
     moves = parse_ngc(tmp_path / "p.ngc")
     assert [mv["G"] for mv in moves] == [0, 1, 1, 1, 1, 0]
     assert [mv["F"] for mv in moves] == [None, 300.0, 300.0, 300.0, 1200.0, 1200.0]
-    assert "no feed rate" in buf.getvalue()  # step 3 is a feed move without a feed: said, not invented
+    assert "no feed rate" not in buf.getvalue()
     lines = [l for l in buf.getvalue().splitlines() if l.startswith("G1")]
     assert sum("F" in l for l in lines) == 2  # F only where the feed changes
+    # a program without any feed (and no [toolpath] feed_mm_min): no F is invented, and it says so
+    bare = Toolpath(cl=full.cl[:n], axis=full.axis[:n], pass_index=np.zeros(n, int), source="test")
+    buf = io.StringIO()
+    write_program_ngc(verify(case, toolpath=bare, checks=()), buf)
+    assert "no feed rate" in buf.getvalue()
+    assert not any("F" in l.split("(")[0] for l in buf.getvalue().splitlines() if l.startswith("G1"))
 
 
 # ----------------------------------------------------------------------------- rpy against slerp, by hand
