@@ -71,6 +71,8 @@ class Result:
     timings: dict[str, float] = field(default_factory=dict)
     notes: tuple[str, ...] = ()
     fk_pose_error: np.ndarray | None = None  # (N,) max |x_fk - x_cmd| over CL and the platform joints, mm (NaN where FK failed); > fk_branch_mm is ``fk_branch``
+    twist: np.ndarray | None = None  # (N,) rad, the twist per step when [machine.hexapod] twist = "optimize" (issue 15)
+    twist_choice: Any | None = None  # psk_verify.kinematics.twist.TwistChoice: what the twist bought
 
     @property
     def steps(self) -> int:

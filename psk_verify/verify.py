@@ -82,13 +82,22 @@ def verify(
     cl_zero = np.asarray(tp.cl, float) + case.workpiece_origin
 
     t0 = time.perf_counter()
-    plan = plan_offsets(m, case.table, cl_zero, axis, tol, progress=progress.stage("planner", n))
+    twist, twist_choice = None, None
+    if getattr(case, "twist_spec", None) is not None:  # issue 15: plan, choose the twist there, plan again with it
+        twist_choice = _choose_twist(case, cl_zero, axis, progress)
+        twist = twist_choice.twist
+        timings["twist_s"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+    is_clear = _clear_test(case, cl_zero, axis, twist) if _collision_aware(case, checks) else None
+    plan = plan_offsets(m, case.table, cl_zero, axis, tol, progress=progress.stage("planner", n),
+                        **({} if is_clear is None and twist is None else
+                           {"is_clear": is_clear, "clear_tries": case.table.clear_offset_tries, "twist": twist}))
     progress.done()
     timings["planner_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
     cl = cl_zero + plan.offsets
-    kin = evaluate_program(m, cl, axis, tol)
+    kin = evaluate_program(m, cl, axis, tol, **({} if twist is None else {"twist": twist}))
     poses, lc, rcond = kin.poses, kin.legs, kin.rcond
     reach = poses.reachable
     R_safe = np.where(reach[:, None, None], poses.platform2machine, np.eye(3))
@@ -126,6 +135,8 @@ def verify(
     notes = []
     if plan.truncated:
         notes.append(f"table search stopped at its cell limit on {plan.truncated} step(s): reported infeasible without proof")
+    if case.table.collision_aware and is_clear is None:
+        notes.append("collision_aware: not applied (the collision scene did not run): the offsets are the kinematics' choice")
     result = Result(
         case=case,
         toolpath=tp,
@@ -144,6 +155,7 @@ def verify(
         timings=timings,
         notes=tuple(notes),
         fk_pose_error=np.where(reach, asm.pose_error_mm, 0.0),
+        **({} if twist is None else {"twist": twist, "twist_choice": twist_choice}),
     )
     return _later_checks(result, checks, progress)
 
@@ -193,6 +205,9 @@ def _later_checks(result: Result, checks: tuple[str, ...], progress) -> Result:
         # the real leg shape decides leg_leg from now on: the capsule's columns give way to the scene's
         reasons = reasons.without("leg_leg").extend(scene_res.reasons)
         timings["scene_s"] = time.perf_counter() - t0
+        reasons, note = _no_clear_offset(result.plan, scene_res, reasons, case.table)
+        if note:
+            notes.append(note)
     if "cut" in checks:
         from .cut.simulate import simulate_cut
 
@@ -239,3 +254,78 @@ def scene_exporter(result: Result) -> Callable[[int], Any] | None:
         return export_scene(built[0], machine, built[1], int(step))
 
     return export
+
+
+# ----------------------------------------------------------------------------- issue 15: the planner sees the scene, the twist
+NO_CLEAR_OFFSET = "no_clear_offset"
+"""The code a collision-aware step gets next to its collision when every feasible table
+offset it tried collides (or comes nearer than the clearance) at the step."""
+
+
+def _collision_aware(case: Case, checks) -> bool:
+    return bool(getattr(case.table, "collision_aware", False)) and "scene" in checks and case.scene_geometry is not None
+
+
+def _clear_test(case: Case, cl_zero: np.ndarray, axis: np.ndarray, twist: np.ndarray | None):
+    """``is_clear(steps, offsets) -> bool`` for the planner: the collision scene (every
+    checked pair, bodies moving with the table included) at the commanded pose of step
+    ``steps[i]`` with the table at ``offsets[i]``, no collision and no near miss
+    (``check_scene`` without the between-step sweep). The scene is compiled once.
+    The planner's choice is judged again afterwards, on the program's FK poses and
+    with the sweep, by the scene check of the whole run: the verdict never rests on it."""
+    from .kinematics.hexapod import platform_rotation
+    from .kinematics.motion import Motion, PoseSamples
+    from .scene.bodies import MachineArrays
+    from .scene.check import check_scene
+    from .scene.world import Scene
+
+    m, tol = case.machine, case.tolerances
+    machine = MachineArrays.coerce(m, case.workpiece_origin)
+    scene = Scene(case.scene_geometry, machine, tolerances=tol)
+    R_all, _ = platform_rotation(axis, m.twist if twist is None else twist, tol=tol)
+    wo = np.asarray(case.workpiece_origin, float)
+
+    def is_clear(steps: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+        steps = np.asarray(steps, int)
+        off = np.array(offsets, float).reshape(-1, 3)
+        R = R_all[steps]
+        cl = cl_zero[steps] + off
+        p = cl + m.ell * R[:, :, 2]
+        poses = PoseSamples(R, p, off, cl, cl - wo - off, R[:, :, 2])
+        res = check_scene(scene, machine, Motion(poses, m.ell, wo, "pose"), sweep=False, tolerances=tol)
+        return res.reasons.ok
+
+    return is_clear
+
+
+def _no_clear_offset(plan, scene_res, reasons, table):
+    """The ``no_clear_offset`` column (after the scene's codes) and its note: steps the
+    collision-aware planner could not clear and the scene finds colliding (or nearer than
+    the clearance) at the step."""
+    no_clear = getattr(plan, "no_clear", None)
+    if no_clear is None or not np.any(no_clear):
+        return reasons, None
+    at_step = np.zeros(len(no_clear), bool)
+    for k, code in enumerate(scene_res.reasons.codes):
+        if code.partition(":")[0] in ("collision", "leg_leg", "near_miss"):
+            at_step |= scene_res.reasons.flags[:, k]
+    flag = no_clear & at_step
+    if not flag.any():
+        return reasons, None
+    proven = int((flag & plan.clear_exhausted).sum())
+    tried = plan.clear_tries[flag]
+    note = (f"{NO_CLEAR_OFFSET}: {int(flag.sum())} step(s) collide at every feasible table offset tried "
+            f"({int(tried.min())} to {int(tried.max())} per step, nearest first; program.csv clear_offsets_tried): "
+            f"{proven} of them tried every feasible offset inside the travel (no table position clears them), "
+            f"{int(flag.sum()) - proven} stopped at clear_offset_tries = {table.clear_offset_tries} "
+            "(the offsets not tried are unknown)")
+    return reasons.extend((NO_CLEAR_OFFSET,), flag[:, None]), note
+
+
+def _choose_twist(case: Case, cl_zero: np.ndarray, axis: np.ndarray, progress):
+    """The twist per step (:func:`psk_verify.kinematics.twist.optimise_twist`) at the
+    offsets the kinematic planner chooses with the machine's constant twist."""
+    from .kinematics.twist import optimise_twist
+
+    first = plan_offsets(case.machine, case.table, cl_zero, axis, case.tolerances)
+    return optimise_twist(case.machine, cl_zero + first.offsets, axis, case.twist_spec, case.tolerances)

@@ -16,6 +16,7 @@ import numpy as np
 from .casefile import CaseDocument, Section
 from .scene_keys import scene_geometry_for
 from .tables import read_raster, read_stock, read_surface, read_tolerances, read_tool
+from .tables import read_table_planning, read_twist
 from ..cut.stock import Stock
 from ..errors import InputError
 from ..geometry.surface import Surface
@@ -23,6 +24,7 @@ from ..geometry.tool import Tool
 from ..geometry.toolpath import RasterSpec
 from ..kinematics.hexapod import Machine, MachineError, build_machine, joints_on_circle
 from ..kinematics.table import MAX_LATTICE_STEPS, Table
+from ..kinematics.twist import TwistSpec
 from ..scene.bodies import SceneGeometry
 from ..tolerances import MAX_ZMAP_NODES, Tolerances
 
@@ -53,6 +55,7 @@ class Case:
     unknown_keys: tuple[str, ...] = ()  # dotted keys nobody reads (each also in ``warnings``)
     document: CaseDocument | None = None
     scene_geometry: SceneGeometry | None = None  # bodies, meshes, clearance
+    twist_spec: TwistSpec | None = None  # [machine.hexapod] twist = "optimize" (issue 15); None: the constant twist
 
     @property
     def file(self) -> str:
@@ -112,6 +115,7 @@ def load_case(path: str | Path) -> Case:
     pc = hs.number("platform_cone_deg", positive=True, maximum=90.0, unit="deg")
     bm = hs.array("base_mount_axes", (6, 3), None)
     pm = hs.array("platform_mount_axes", (6, 3), None)
+    twist_spec = read_twist(hs)
     twist = hs.number("twist_deg", 0.0, minimum=-180.0, maximum=180.0, unit="deg")
     try:
         machine = build_machine(base, plat, origin, ell, (stroke[0], stroke[1]), leg_d, math.radians(bc), math.radians(pc), bm, pm, math.radians(twist),
@@ -132,7 +136,7 @@ def load_case(path: str | Path) -> Case:
             raise ts.error("increment", f"axis {ax}: the travel [{lo:g}, {hi:g}] holds {(hi - lo) / dd:.3g} increments of {dd:g} mm, "
                                         f"more than the {MAX_LATTICE_STEPS:,} the table planner searches: use a larger increment")
     planner = ts.string("planner", "nearest", choices=PLANNERS)
-    table = Table(travel, inc, planner)
+    table = Table(travel, inc, planner, **read_table_planning(ts, planner))
 
     tool = read_tool(root.table("tool", required=True))
     if tool.length_to_spindle_mm > machine.ell:
@@ -173,6 +177,7 @@ def load_case(path: str | Path) -> Case:
         tolerances=tol,
         expect=expect,
         document=doc,
+        twist_spec=twist_spec,
     )
     case = replace(case, scene_geometry=scene_geometry_for(case))
     unknown = tuple(doc.unused_keys())

@@ -11,6 +11,7 @@ dotted key; the messages are the ones users and tests already know.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 import numpy as np
@@ -20,9 +21,12 @@ from ..cut.stock import Stock
 from ..geometry.surface import SURFACE_KINDS, Ellipsoid, Plane, Surface
 from ..geometry.tool import Tool
 from ..geometry.toolpath import FEED_AXES, PATTERNS, RasterSpec
+from ..kinematics.table import DEFAULT_CLEAR_OFFSET_TRIES
+from ..kinematics.twist import DEFAULT_TWIST_GRID_DEG, TWIST_MODES, TwistSpec
 from ..tolerances import CASE_KEYS, DEFAULT_TOLERANCES, MIN_CHORD_MM, Tolerances
 
-__all__ = ["read_tool", "read_surface", "read_stock", "read_raster", "read_tolerances", "DEFAULT_STOCK_ALLOWANCE_MM"]
+__all__ = ["read_tool", "read_surface", "read_stock", "read_raster", "read_tolerances", "DEFAULT_STOCK_ALLOWANCE_MM",
+           "read_twist", "read_table_planning"]
 
 DEFAULT_STOCK_ALLOWANCE_MM = Stock().allowance
 """``[workpiece] stock_allowance`` when the case gives neither it nor ``stock_box``: the
@@ -152,3 +156,55 @@ def read_tolerances(sec: Section) -> Tolerances:
     if mc is not None:
         kw["max_condition"] = mc
     return replace(DEFAULT_TOLERANCES, **kw)
+
+
+def read_twist(hs: Section) -> TwistSpec | None:
+    """Read the twist optimiser's keys of ``[machine.hexapod]`` (issue 15); ``None`` unless
+    ``twist = "optimize"``.
+
+    ``twist`` ("fixed" | "optimize", "fixed": the constant ``twist_deg``);
+    ``twist_range_deg`` (a half-width r > 0 meaning [-r, r], or [min, max] with
+    min < max, inside [-180, 180]; 30); ``twist_rate_deg`` (largest change from one
+    step to the next, > 0; 1); ``twist_grid_deg`` (the dynamic programme's grid step,
+    > 0, at most 720 grid intervals over the range; 1). ``twist_deg`` with
+    ``"optimize"``, or a ``twist_*_deg`` key without it, is refused naming the key.
+    """
+    mode = hs.string("twist", "fixed", choices=TWIST_MODES)
+    keys = ("twist_range_deg", "twist_rate_deg", "twist_grid_deg")
+    if mode != "optimize":
+        for k in keys:
+            if hs.has(k):
+                raise hs.error(k, 'only with twist = "optimize"')
+        return None
+    if hs.has("twist_deg"):
+        raise hs.error("twist_deg", 'give either twist_deg (a constant twist) or twist = "optimize", not both')
+    if isinstance(hs.data.get("twist_range_deg"), list):
+        rng = hs.array("twist_range_deg", (2,), unit="deg")
+    else:
+        r = hs.number("twist_range_deg", 30.0, positive=True, maximum=180.0, unit="deg")
+        rng = (-r, r)
+    lo, hi = float(rng[0]), float(rng[1])
+    if not (-180.0 <= lo < hi <= 180.0):
+        raise hs.error("twist_range_deg", f"expected [min, max] with -180 <= min < max <= 180 deg, got [{lo:g}, {hi:g}]")
+    rate = hs.number("twist_rate_deg", 1.0, positive=True, unit="deg")
+    grid = hs.number("twist_grid_deg", DEFAULT_TWIST_GRID_DEG, positive=True, unit="deg")
+    if (hi - lo) / grid > 720:
+        raise hs.error("twist_grid_deg", f"{(hi - lo) / grid:.0f} grid intervals over the range [{lo:g}, {hi:g}] deg: "
+                                         "at most 720 (the dynamic programme's work grows with their square)")
+    return TwistSpec(math.radians(lo), math.radians(hi), math.radians(rate), math.radians(grid))
+
+
+def read_table_planning(ts: Section, planner: str) -> dict:
+    """The collision-aware planner's keys of ``[machine.table]`` (issue 15), as keyword
+    arguments of :class:`~psk_verify.kinematics.table.Table`: ``collision_aware`` (bool,
+    false: the offsets are chosen by the kinematics alone) and ``clear_offset_tries``
+    (integer >= 1, :data:`~psk_verify.kinematics.table.DEFAULT_CLEAR_OFFSET_TRIES`: the
+    feasible offsets a step tests against the scene before it gives up). Needs the
+    ``nearest`` planner."""
+    aware = ts.boolean("collision_aware", False)
+    tries = ts.integer("clear_offset_tries", DEFAULT_CLEAR_OFFSET_TRIES, minimum=1)
+    if aware and planner != "nearest":
+        raise ts.error("collision_aware", f'needs planner = "nearest" (the exact search), not "{planner}"')
+    if not aware and ts.has("clear_offset_tries"):
+        raise ts.error("clear_offset_tries", "only with collision_aware = true")
+    return {"collision_aware": aware, "clear_offset_tries": tries}

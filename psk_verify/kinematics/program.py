@@ -67,6 +67,7 @@ def evaluate_program(
     conditioning: bool = True,
     threads: int | None = None,
     block: int | None = None,
+    twist: np.ndarray | None = None,
 ) -> ProgramKinematics:
     """IK of the tool poses (CL in H0 (N, 3), unit axes (N, 3)) and all hexapod checks.
 
@@ -77,6 +78,8 @@ def evaluate_program(
     :func:`~psk_verify.kinematics.hexapod.jacobian_rcond`). Axes within ``tol.unit_axis``
     of unit length are normalised first (:func:`~psk_verify.geometry.rotations.unit_axes`;
     farther off: ValueError), as in :func:`~psk_verify.kinematics.hexapod.platform_rotation`.
+    ``twist`` (N,) rad: a twist per step (``[machine.hexapod] twist = "optimize"``) in
+    place of the machine's constant one.
     """
     cl = np.ascontiguousarray(np.asarray(cl, float).reshape(-1, 3))
     t = np.ascontiguousarray(unit_axes(np.asarray(axis, float).reshape(-1, 3), tol.unit_axis, finite_only=True))
@@ -85,6 +88,9 @@ def evaluate_program(
     n = len(cl)
     out = _Outputs(n, pairs, conditioning)
     ctx = _Context(machine, tol, pairs, conditioning)
+    if twist is not None:
+        tw = np.broadcast_to(np.asarray(twist, float), (n,))
+        ctx.twisted, ctx.twist_cos, ctx.twist_sin = True, np.cos(tw), np.sin(tw)
     block = BLOCK if block is None else max(1, int(block))
     for_blocks(lambda a, b: _block(ctx, cl[a:b], t[a:b], out, a, b), n, block, threads)
     if not np.all(out.err <= 1e-9):
@@ -129,6 +135,7 @@ class _Context:
         self.twisted = m.twist != 0.0
         self.cos_tw = math.cos(m.twist)
         self.sin_tw = math.sin(m.twist)
+        self.twist_cos = self.twist_sin = None  # (N,) per step, when evaluate_program is given a twist
         self.p0 = np.asarray(m.platform_origin0, float)
         self.inv_L = 1.0 / m.characteristic_length
 
@@ -168,7 +175,7 @@ def _block(c: _Context, cl: np.ndarray, t: np.ndarray, o: _Outputs, a: int, b: i
     o.err[a:b] = np.abs(m22 - tz)  # M t0 = t (erratum (a)): column 2 is t by construction, its z must agree
     m10, m20, m21 = m01, -tx, -ty
     if c.twisted:
-        cs, sn = c.cos_tw, c.sin_tw
+        cs, sn = (c.cos_tw, c.sin_tw) if c.twist_cos is None else (c.twist_cos[a:b], c.twist_sin[a:b])
         r00, r01 = cs * m00 + sn * m01, cs * m01 - sn * m00
         r10, r11 = cs * m10 + sn * m11, cs * m11 - sn * m10
         r20, r21 = cs * m20 + sn * m21, cs * m21 - sn * m20

@@ -56,7 +56,8 @@ from .program import evaluate_program
 from .hexapod import Machine, inverse_kinematics, platform_rotation
 from ..tolerances import Tolerances
 
-__all__ = ["Table", "Plan", "plan_offsets", "feasible_offsets", "nearest_feasible_offset", "cones_disjoint", "MAX_CELLS", "MAX_LATTICE_STEPS"]
+__all__ = ["Table", "Plan", "plan_offsets", "feasible_offsets", "nearest_feasible_offset", "cones_disjoint", "MAX_CELLS", "MAX_LATTICE_STEPS",
+           "FeasibleOffsets", "DEFAULT_CLEAR_OFFSET_TRIES"]
 
 MAX_CELLS = 400_000
 MAX_LATTICE_STEPS = 100_000
@@ -76,6 +77,8 @@ class Table:
     travel: np.ndarray  # (3, 2) mm, [[dx_min, dx_max], [dy..], [dz..]] (eq 35, strict)
     increment: np.ndarray  # (3,) mm, dd per table step (Table 3)
     planner: str = "nearest"  # "nearest" | "paper"
+    collision_aware: bool = False  # choose offsets clear in the scene too (issue 15; needs "nearest" and the scene)
+    clear_offset_tries: int = 64  # feasible offsets a step tests against the scene (DEFAULT_CLEAR_OFFSET_TRIES)
 
 
 @dataclass(frozen=True)
@@ -87,6 +90,11 @@ class Plan:
     searches: int  # number of searches run
     cells: int  # boxes examined by the exact search, all steps
     truncated: int  # steps whose search hit MAX_CELLS
+    # collision-aware planning (``plan_offsets(..., is_clear=...)``; zeros / False without it)
+    clear_tries: np.ndarray | None = None  # (N,) int: feasible offsets tested against the scene at the step
+    no_clear: np.ndarray | None = None  # (N,) bool: every feasible offset tried collides (``no_clear_offset``)
+    clear_exhausted: np.ndarray | None = None  # (N,) bool: ... and they were all the feasible offsets (a proof)
+    clear_moves: int = 0  # table moves made for the scene alone (the kinematics accepted the offset)
 
 
 def _margins_at(machine: Machine, R: np.ndarray, cl: np.ndarray, h: np.ndarray | float = 0.0):
@@ -221,6 +229,110 @@ def nearest_feasible_offset(
     return (None if best is None else np.array(best[2:])), cells, False
 
 
+DEFAULT_CLEAR_OFFSET_TRIES = 64
+"""Feasible offsets a collision-aware step tests against the scene before it gives up
+(``[machine.table] clear_offset_tries``)."""
+
+
+class FeasibleOffsets:
+    """Every feasible lattice offset of one step, nearest to ``off_c`` first (an iterator).
+
+    The same exact branch-and-bound as :func:`nearest_feasible_offset` (the same
+    proofs discard a box), but it does not stop at the nearest: a feasible point
+    found is held until no box left could hold a nearer one (or one as near with a
+    better tie-break), then yielded. The order is the search's key: distance from
+    ``off_c`` (mm; equal within 1e-9), larger minimum constraint margin, then
+    ``(dx, dy, dz)``; so the first offset is :func:`nearest_feasible_offset`'s
+    answer (tested), and the sequence is every feasible offset inside the travel,
+    each once (tested against brute force). Lazy: a caller that stops after k
+    offsets pays only for the boxes those needed.
+
+    After the iteration: ``exhausted`` (every feasible offset was yielded: a caller
+    that rejected them all has a proof that none will do), ``truncated`` (the
+    search hit ``max_cells``: the offsets not yielded are unknown), ``cells``.
+    """
+
+    def __init__(self, machine: Machine, table: Table, R: np.ndarray, cl_at_zero: np.ndarray, off_c: np.ndarray, *,
+                 batch: int = 8, max_batch: int = 512, max_cells: int = MAX_CELLS):
+        self.machine, self.table, self.R = machine, table, R
+        self.cl_at_zero = np.asarray(cl_at_zero, float)
+        self.off_c = np.asarray(off_c, float)
+        self.batch, self.max_batch, self.max_cells = batch, max_batch, max_cells
+        self.cells = 0
+        self.exhausted = False
+        self.truncated = False
+
+    def __iter__(self):
+        inc = self.table.increment
+        off_c = self.off_c
+        k_lo, k_hi = _lattice_bounds(off_c, self.table)
+        if np.any(k_lo > k_hi):
+            self.exhausted = True
+            return
+        los, his = k_lo[None, :].copy(), k_hi[None, :].copy()
+        pending: list[tuple[float, float, float, float, float]] = []
+        rounds = 0
+        while True:
+            if len(los):
+                gap = np.maximum(np.maximum(los, -his), 0) * inc
+                lb = np.sqrt((gap * gap).sum(1))
+                floor = float(lb.min())
+            else:
+                lb, floor = np.zeros(0), np.inf
+            if pending:
+                # a held point is final once no box could hold one nearer or tied with it
+                ready = [p for p in pending if p[0] < floor - 1e-9]
+                if ready:
+                    pending = [p for p in pending if not p[0] < floor - 1e-9]
+                    for key in _in_search_order(ready):
+                        yield np.array(key[2:])
+            if not len(los):
+                self.exhausted = True
+                return
+            if self.cells >= self.max_cells:
+                self.truncated = True
+                return
+            k = min(min(self.batch << (rounds // 16), self.max_batch), len(los))
+            rounds += 1
+            sel = _k_nearest(lb, k)
+            rest = np.ones(len(los), bool)
+            rest[sel] = False
+            lo, hi = los[sel], his[sel]
+            los, his = los[rest], his[rest]
+            self.cells += len(lo)
+            center = 0.5 * (lo + hi) * inc + off_c
+            half = 0.5 * np.sqrt((((hi - lo) * inc) ** 2).sum(1))
+            ub, exact = _margins_at(self.machine, self.R, self.cl_at_zero + center, half)
+            alive = ub >= 0
+            single = np.all(lo == hi, axis=1)
+            pts = alive & single
+            if np.any(pts):
+                off = center[pts]
+                dist = np.sqrt(((off - off_c) ** 2).sum(1))
+                for dd, mm, o in zip(dist, exact[pts], off):
+                    pending.append((float(dd), -float(mm), float(o[0]), float(o[1]), float(o[2])))
+            split = alive & ~single
+            if np.any(split):
+                lo, hi = _split(lo[split], hi[split], inc)
+                los = np.concatenate([los, lo])
+                his = np.concatenate([his, hi])
+
+
+def _in_search_order(keys: list) -> list:
+    """``keys`` (dist, -margin, dx, dy, dz) in :func:`nearest_feasible_offset`'s order:
+    by distance, distances within 1e-9 of a run's first counted equal and ordered by
+    the rest of the key."""
+    keys = sorted(keys)
+    out, i = [], 0
+    while i < len(keys):
+        j = i + 1
+        while j < len(keys) and keys[j][0] - keys[i][0] <= 1e-9:
+            j += 1
+        out += sorted(keys[i:j], key=lambda q: q[1:])
+        i = j
+    return out
+
+
 def _k_nearest(lb: np.ndarray, k: int) -> np.ndarray:
     """Indices of the ``k`` smallest bounds, ties taken in index order.
 
@@ -254,9 +366,11 @@ def _split(lo: np.ndarray, hi: np.ndarray, inc: np.ndarray) -> tuple[np.ndarray,
     return lo, hi
 
 
-def feasible_offsets(machine: Machine, table: Table, axis: np.ndarray, cl_machine: np.ndarray, offsets: np.ndarray, tol: Tolerances) -> np.ndarray:
-    """Sigma-lambda and Sigma-chi at N poses (unit tool axes (N,3), CL in H0 incl. offsets)."""
-    k = evaluate_program(machine, cl_machine, axis, tol, conditioning=False)
+def feasible_offsets(machine: Machine, table: Table, axis: np.ndarray, cl_machine: np.ndarray, offsets: np.ndarray, tol: Tolerances,
+                     twist: np.ndarray | None = None) -> np.ndarray:
+    """Sigma-lambda and Sigma-chi at N poses (unit tool axes (N,3), CL in H0 incl. offsets;
+    ``twist`` (N,) rad per pose, else the machine's)."""
+    k = evaluate_program(machine, cl_machine, axis, tol, conditioning=False, twist=twist)
     return k.poses.reachable & k.legs.hexapod_ok() & (travel_margin(offsets, table.travel) > 0).all(axis=1)
 
 
@@ -267,15 +381,33 @@ def plan_offsets(
     axis: np.ndarray,
     tol: Tolerances,
     progress: Callable[[int], None] | None = None,
+    *,
+    is_clear: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
+    clear_tries: int = DEFAULT_CLEAR_OFFSET_TRIES,
+    twist: np.ndarray | None = None,
 ) -> Plan:
     """Table offsets for every step (N,) by the table's planner.
 
     ``cl_at_zero``: CL in H0 at zero table offset (CL_P + workpiece_origin).
     Unreachable steps (t = -t0) keep the offset and are neither searched nor
     marked ``orientation`` (they get ``unreachable``).
+
+    ``is_clear(steps (k,) int, offsets (k, 3)) -> (k,) bool``, given by a layer that
+    has the collision scene (this one imports no fcl): the ``nearest`` planner then
+    takes the nearest feasible offset whose pose is also clear at the step, trying at
+    most ``clear_tries`` feasible offsets per step (:func:`_plan_offsets_clear`).
+    ``twist`` (N,) rad: a per-step twist about the tool axis instead of the
+    machine's constant one (:mod:`psk_verify.kinematics.twist`).
     """
     n = len(cl_at_zero)
-    R_all, reachable = platform_rotation(axis, machine.twist, tol=tol)
+    if twist is not None:
+        R_all, reachable = platform_rotation(axis, np.asarray(twist, float), tol=tol)
+    else:
+        R_all, reachable = platform_rotation(axis, machine.twist, tol=tol)
+    if is_clear is not None:
+        if table.planner != "nearest":
+            raise ValueError(f"collision-aware offsets need the nearest planner, not {table.planner!r}")
+        return _plan_offsets_clear(machine, table, cl_at_zero, tol, progress, is_clear, int(clear_tries), R_all, reachable, twist)
     hopeless = np.zeros(n, bool)
     hopeless[reachable] = cones_disjoint(machine, R_all[reachable])
     offsets = np.zeros((n, 3))
@@ -291,7 +423,8 @@ def plan_offsets(
         ok = np.ones(len(idx), bool)
         rr = reachable[idx]
         if np.any(rr):
-            ok[rr] = feasible_offsets(machine, table, R_all[idx[rr], :, 2], cl_at_zero[idx[rr]] + off, np.broadcast_to(off, (int(rr.sum()), 3)), tol)
+            ok[rr] = feasible_offsets(machine, table, R_all[idx[rr], :, 2], cl_at_zero[idx[rr]] + off, np.broadcast_to(off, (int(rr.sum()), 3)), tol,
+                                      None if twist is None else twist[idx[rr]])
         bad = np.nonzero(~ok)[0]
         if not len(bad):
             offsets[idx] = off
@@ -305,7 +438,8 @@ def plan_offsets(
         if hopeless[j]:
             new, cells, trunc = None, 0, False
         else:
-            new, cells, trunc = _decide(machine, table, R_all[j], cl_at_zero[j], off, machine.cl0, tol)
+            new, cells, trunc = _decide(machine, table, R_all[j], cl_at_zero[j], off, machine.cl0, tol,
+                                        None if twist is None else float(twist[j]))
             searches += 1
         cells_total += cells
         truncated += int(trunc)
@@ -333,6 +467,112 @@ def plan_offsets(
     return Plan(offsets, case, orient, moves, searches, cells_total, truncated)
 
 
+def _plan_offsets_clear(machine, table, cl_at_zero, tol, progress, is_clear, clear_tries, R_all, reachable, twist) -> Plan:
+    """:func:`plan_offsets` with the collision scene: the ``nearest`` planner's rule with
+    "feasible" read as "kinematically feasible and clear in the scene at the step".
+
+    A step whose current offset is feasible and clear keeps it (Table 2, case 1).
+    Otherwise the feasible offsets come in the exact search's order
+    (:class:`FeasibleOffsets`) and ``is_clear`` judges them in small batches; the
+    first clear one is taken. Where none of the first ``clear_tries`` is clear (or
+    there are no more), the step takes the offset the kinematics alone would have
+    taken (the nearest feasible, possibly the current one) and is marked
+    ``no_clear``; ``clear_exhausted`` says the offsets tried were all the feasible
+    ones. ``orientation`` keeps its meaning and its proof: no feasible offset at all.
+    """
+    n = len(cl_at_zero)
+    hopeless = np.zeros(n, bool)
+    hopeless[reachable] = cones_disjoint(machine, R_all[reachable])
+    offsets = np.zeros((n, 3))
+    case = np.full(n, CASE_HEXAPOD, dtype=np.int8)
+    orient = np.zeros(n, bool)
+    tries = np.zeros(n, np.int64)
+    no_clear = np.zeros(n, bool)
+    exhausted = np.zeros(n, bool)
+    off = np.zeros(3)
+    moves = searches = cells_total = truncated = clear_moves = 0
+    i = 0
+    chunk = 16
+    while i < n:
+        j_end = min(n, i + chunk)
+        idx = np.arange(i, j_end)
+        ok = np.ones(len(idx), bool)
+        kin = np.ones(len(idx), bool)
+        rr = reachable[idx]
+        if np.any(rr):
+            kin[rr] = feasible_offsets(machine, table, R_all[idx[rr], :, 2], cl_at_zero[idx[rr]] + off,
+                                       np.broadcast_to(off, (int(rr.sum()), 3)), tol, None if twist is None else twist[idx[rr]])
+            ok = kin.copy()
+            test = np.nonzero(rr & kin)[0]
+            if len(test):
+                ok[test] = np.asarray(is_clear(idx[test], np.broadcast_to(off, (len(test), 3))), bool)
+        bad = np.nonzero(~ok)[0]
+        if not len(bad):
+            offsets[idx] = off
+            i = j_end
+            chunk = min(CHUNK, 2 * chunk)
+            if progress:
+                progress(i)
+            continue
+        j = idx[bad[0]]
+        offsets[i:j] = off
+        if hopeless[j]:
+            case[j] = CASE_INFEASIBLE
+            orient[j] = True
+        else:
+            searches += 1
+            cand = FeasibleOffsets(machine, table, R_all[j], cl_at_zero[j], off)
+            first, chosen, tried = None, None, 0
+            current_collides = bool(kin[bad[0]])  # the current offset was feasible and judged: it collides
+            batch: list[np.ndarray] = []
+            it = iter(cand)
+            while chosen is None and tried < clear_tries:
+                batch = []
+                while len(batch) < min(8, clear_tries - tried):
+                    o = next(it, None)
+                    if o is None:
+                        break
+                    if first is None:
+                        first = o
+                    if current_collides and np.array_equal(o, off):
+                        tried += 1  # already judged above
+                        continue
+                    batch.append(o)
+                if not batch:
+                    break
+                tried += len(batch)
+                clear = np.asarray(is_clear(np.full(len(batch), j), np.array(batch)), bool)
+                hit = np.nonzero(clear)[0]
+                if len(hit):
+                    chosen = batch[hit[0]]
+                    tried -= len(batch) - hit[0] - 1  # the offsets after the clear one were not needed
+            cells_total += cand.cells
+            truncated += int(cand.truncated and chosen is None and first is None)
+            tries[j] = tried
+            new = chosen
+            if chosen is None:
+                no_clear[j] = first is not None
+                exhausted[j] = first is not None and cand.exhausted and tried >= 1
+                new = first
+            if new is not None:
+                if not np.array_equal(new, off):
+                    moves += 1
+                    if chosen is not None and current_collides:
+                        clear_moves += 1
+                    case[j] = CASE_TABLE
+                off = new
+            else:
+                case[j] = CASE_INFEASIBLE
+                orient[j] = not cand.truncated
+        offsets[j] = off
+        i = j + 1
+        chunk = 16
+        if progress:
+            progress(i)
+    return Plan(offsets, case, orient, moves, searches, cells_total, truncated,
+                clear_tries=tries, no_clear=no_clear, clear_exhausted=exhausted, clear_moves=clear_moves)
+
+
 def cones_disjoint(machine: Machine, R: np.ndarray) -> np.ndarray:
     """Steps that no position can make feasible, by the joint cones alone (N,) bool.
 
@@ -346,13 +586,14 @@ def cones_disjoint(machine: Machine, R: np.ndarray) -> np.ndarray:
     return (cone_angles(pm, machine.base_mount_axes) > machine.base_cone + machine.platform_cone).any(axis=1)
 
 
-def _decide(machine, table, R, cl_at_zero, off, cl0, tol):
+def _decide(machine, table, R, cl_at_zero, off, cl0, tol, twist=None):
     if table.planner == "nearest":
         return nearest_feasible_offset(machine, table, R, cl_at_zero, off)
-    return _paper_walk(machine, table, R, cl_at_zero, off, cl0, tol), 0, False
+    return _paper_walk(machine, table, R, cl_at_zero, off, cl0, tol, twist), 0, False
 
 
-def _paper_walk(machine: Machine, table: Table, R: np.ndarray, cl_at_zero: np.ndarray, off: np.ndarray, cl0: np.ndarray, tol: Tolerances) -> np.ndarray | None:
+def _paper_walk(machine: Machine, table: Table, R: np.ndarray, cl_at_zero: np.ndarray, off: np.ndarray, cl0: np.ndarray, tol: Tolerances,
+                twist: float | None = None) -> np.ndarray | None:
     """Table 3's walk (z compared with CL0, not S_RB). Evaluated as one batch, with the
     case's tolerance record (``unit_axis``, ``antipodal``, ``parallel``) like every other
     feasibility test of the plan."""
@@ -372,6 +613,7 @@ def _paper_walk(machine: Machine, table: Table, R: np.ndarray, cl_at_zero: np.nd
         path.append(cur.copy())
     path = np.array(path)
     k = len(path)
-    ok = feasible_offsets(machine, table, np.broadcast_to(R[:, 2], (k, 3)), cl_at_zero + path, path, tol)
+    ok = feasible_offsets(machine, table, np.broadcast_to(R[:, 2], (k, 3)), cl_at_zero + path, path, tol,
+                          None if twist is None else np.full(k, twist))
     hit = np.nonzero(ok)[0]
     return None if not len(hit) else path[hit[0]]

@@ -35,11 +35,13 @@ def _fmt(x: float, nd: int) -> str:
 
 def program_header(result: Result) -> list[str]:
     cols = PROGRAM_COLUMNS + EXTRA_COLUMNS
-    if result.case.machine.twist != 0.0:
-        cols.append("twist_deg")
+    if result.case.machine.twist != 0.0 or getattr(result, "twist", None) is not None:
+        cols.append("twist_deg")  # the constant twist, or the one chosen per step (twist = "optimize")
     if result.scene is not None:
         cols += ["min_clearance", "min_clearance_pair"]
         cols += SCENE_EQ34_COLUMNS  # the true distance beside eq34_h12.. (SPEC 8)
+    if getattr(result.plan, "clear_tries", None) is not None:
+        cols.append("clear_offsets_tried")  # collision-aware planner: feasible offsets judged by the scene at the step
     return cols
 
 
@@ -115,11 +117,15 @@ def write_program_csv(result: Result, stream: io.TextIOBase) -> None:
         columns.append(np.where(unreach, "", np.where(lc.eq34_ok[sl].all(axis=1), "1", "0")).tolist())
         columns.append(_column(result.rcond[sl], 9, unreach))
         columns.append(_column(result.fk_position_error[sl], 12, unreach))
-        if twist != 0.0:
+        if getattr(result, "twist", None) is not None:
+            columns.append(_column(np.degrees(result.twist[sl]), 6))
+        elif twist != 0.0:
             columns.append([_fmt(math.degrees(twist), 6)] * m)
         if scene is not None:
             columns.append(_column(np.asarray(scene.min_clearance[sl], float), 6))
             columns.append([str(x) for x in list(scene.min_pair[sl])])
             ll = np.asarray(scene.leg_leg[sl], float)
             columns += [_column(ll[:, LEG_PAIRS.index(p)], 6) for p in EQ34_PAIRS]
+        if getattr(result.plan, "clear_tries", None) is not None:
+            columns.append(list(map(str, np.asarray(result.plan.clear_tries[sl]).astype(np.int64).tolist())))
         stream.write("\n".join(map(",".join, zip(*columns))) + "\n")

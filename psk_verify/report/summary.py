@@ -170,7 +170,7 @@ def summary(result: Result) -> dict:
             "base_mount_axes": m.base_mount_axes,
             "platform_mount_axes": m.platform_mount_axes,
             "clearance": case.clearance,
-            "twist": "zero" if m.twist == 0.0 else f"constant {math.degrees(m.twist):.6f} deg",
+            "twist": _twist_text(result) or ("zero" if m.twist == 0.0 else f"constant {math.degrees(m.twist):.6f} deg"),
             "horizontal_offset": m.horizontal_offset,
             "jacobian_scale_mm": m.characteristic_length,
         },
@@ -190,6 +190,7 @@ def summary(result: Result) -> dict:
         scene_timing = out["scene"].pop("timing", None)  # wall clock: belongs to "run"
     if result.cut is not None and hasattr(result.cut, "summary"):
         out["cut"] = result.cut.summary()
+    out.update(_planner_extras(result))
     out = _finite(out)
     out["run"] = {
         "psk_verify_version": __version__,
@@ -199,4 +200,54 @@ def summary(result: Result) -> dict:
         "scene_timing": _finite(scene_timing),
         "note": "this field alone varies between identical runs",
     }
+    return out
+
+
+def _twist_text(result: Result) -> str | None:
+    """``machine.twist`` under ``twist = "optimize"`` (issue 15); None otherwise."""
+    spec = getattr(result.case, "twist_spec", None)
+    if spec is None or getattr(result, "twist", None) is None:
+        return None
+    return (f"optimized per step in [{math.degrees(spec.lo):g}, {math.degrees(spec.hi):g}] deg, "
+            f"at most {math.degrees(spec.rate):g} deg per step (program.csv twist_deg)")
+
+
+def _planner_extras(result: Result) -> dict:
+    """summary.json's keys of issue 15, present only when their case keys are:
+    ``twist_optimization`` (``twist = "optimize"``) and ``collision_aware_table``
+    (``collision_aware = true`` with the scene)."""
+    out: dict = {}
+    ch = getattr(result, "twist_choice", None)
+    spec = getattr(result.case, "twist_spec", None)
+    if ch is not None and spec is not None:
+        tw = np.degrees(ch.twist)
+        out["twist_optimization"] = {
+            "range_deg": [math.degrees(spec.lo), math.degrees(spec.hi)],
+            "rate_deg": math.degrees(spec.rate),
+            "grid_deg": math.degrees(spec.grid),
+            "objective": "most steps feasible (strokes, cones, capsule leg-leg), then the largest sum of the steps' "
+                         "smallest normalised margins clipped to [-1, 1]; at the offsets planned with zero twist",
+            "feasible_steps_zero_twist": int(np.sum(ch.feasible_zero)),
+            "feasible_steps": int(np.sum(ch.feasible)),
+            "min_margin_zero_twist": float(np.min(ch.margin_zero)) if len(tw) else None,
+            "min_margin": float(np.min(ch.margin)) if len(tw) else None,
+            "twist_min_deg": float(tw.min()) if len(tw) else None,
+            "twist_max_deg": float(tw.max()) if len(tw) else None,
+            "max_rate_deg": float(np.abs(np.diff(tw)).max()) if len(tw) > 1 else 0.0,
+            "evaluations": int(ch.evaluations),
+        }
+    plan = result.plan
+    if getattr(plan, "clear_tries", None) is not None:
+        codes = result.reasons.codes
+        flag = (result.reasons.flags[:, codes.index("no_clear_offset")] if "no_clear_offset" in codes
+                else np.zeros(result.steps, bool))
+        n_flag = int(flag.sum())
+        out["collision_aware_table"] = {
+            "clear_offset_tries": int(result.case.table.clear_offset_tries),
+            "scene_moves": int(plan.clear_moves),
+            "steps_judged_by_scene_search": int((plan.clear_tries > 0).sum()),
+            "offsets_tried": int(plan.clear_tries.sum()),
+            "no_clear_offset_steps": n_flag,
+            "no_clear_offset_proven": int((flag & plan.clear_exhausted).sum()),
+        }
     return out
