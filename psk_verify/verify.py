@@ -270,7 +270,12 @@ def _clear_test(case: Case, cl_zero: np.ndarray, axis: np.ndarray, twist: np.nda
     """``is_clear(steps, offsets) -> bool`` for the planner: the collision scene (every
     checked pair, bodies moving with the table included) at the commanded pose of step
     ``steps[i]`` with the table at ``offsets[i]``, no collision and no near miss
-    (``check_scene`` without the between-step sweep). The scene is compiled once.
+    (``check_scene`` without the between-step sweep): 1 clear, 0 not, -1 not through a
+    pair of bodies that both move with the offset (platform-frame and table-frame bodies:
+    CL in H0 is ``CL_P + origin + offset`` and the platform sits at ``CL + ell t`` with a
+    rotation set by t and the twist, so their relative pose, and the pair's distance, is
+    the same at every offset: a proof that no offset clears the step). The scene is
+    compiled once.
     The planner's choice is judged again afterwards, on the program's FK poses and
     with the sweep, by the scene check of the whole run: the verdict never rests on it."""
     from .kinematics.hexapod import platform_rotation
@@ -285,6 +290,16 @@ def _clear_test(case: Case, cl_zero: np.ndarray, axis: np.ndarray, twist: np.nda
     R_all, _ = platform_rotation(axis, m.twist if twist is None else twist, tol=tol)
     wo = np.asarray(case.workpiece_origin, float)
 
+    frame = {p.body: p.frame for p in case.scene_geometry.pieces}
+    rigid = {"platform", "table"}  # bodies moving with CL or with the table: both move by the offset
+
+    def invariant(code: str) -> bool:
+        kind, _, pair = code.partition(":")
+        if kind not in ("collision", "near_miss"):
+            return False  # leg_leg and every code naming a leg: the legs change with the offset
+        a, _, b = pair.partition("-")
+        return frame.get(a) in rigid and frame.get(b) in rigid
+
     def is_clear(steps: np.ndarray, offsets: np.ndarray) -> np.ndarray:
         steps = np.asarray(steps, int)
         off = np.array(offsets, float).reshape(-1, 3)
@@ -293,7 +308,11 @@ def _clear_test(case: Case, cl_zero: np.ndarray, axis: np.ndarray, twist: np.nda
         p = cl + m.ell * R[:, :, 2]
         poses = PoseSamples(R, p, off, cl, cl - wo - off, R[:, :, 2])
         res = check_scene(scene, machine, Motion(poses, m.ell, wo, "pose"), sweep=False, tolerances=tol)
-        return res.reasons.ok
+        status = res.reasons.ok.astype(np.int64)
+        inv = [k for k, c in enumerate(res.reasons.codes) if invariant(c)]
+        if inv:
+            status[res.reasons.flags[:, inv].any(axis=1)] = -1
+        return status
 
     return is_clear
 
@@ -312,12 +331,14 @@ def _no_clear_offset(plan, scene_res, reasons, table):
     flag = no_clear & at_step
     if not flag.any():
         return reasons, None
-    proven = int((flag & plan.clear_exhausted).sum())
+    inv = int((flag & plan.clear_invariant).sum())
+    every = int((flag & plan.clear_exhausted & ~plan.clear_invariant).sum())
     tried = plan.clear_tries[flag]
     note = (f"{NO_CLEAR_OFFSET}: {int(flag.sum())} step(s) collide at every feasible table offset tried "
             f"({int(tried.min())} to {int(tried.max())} per step, nearest first; program.csv clear_offsets_tried): "
-            f"{proven} of them tried every feasible offset inside the travel (no table position clears them), "
-            f"{int(flag.sum()) - proven} stopped at clear_offset_tries = {table.clear_offset_tries} "
+            f"{inv} through bodies that all move with the table offset (platform or table borne: no offset "
+            f"changes their distance, proven), {every} after trying every feasible offset inside the travel "
+            f"(proven), {int(flag.sum()) - inv - every} stopped at clear_offset_tries = {table.clear_offset_tries} "
             "(the offsets not tried are unknown)")
     return reasons.extend((NO_CLEAR_OFFSET,), flag[:, None]), note
 

@@ -93,7 +93,8 @@ class Plan:
     # collision-aware planning (``plan_offsets(..., is_clear=...)``; zeros / False without it)
     clear_tries: np.ndarray | None = None  # (N,) int: feasible offsets tested against the scene at the step
     no_clear: np.ndarray | None = None  # (N,) bool: every feasible offset tried collides (``no_clear_offset``)
-    clear_exhausted: np.ndarray | None = None  # (N,) bool: ... and they were all the feasible offsets (a proof)
+    clear_exhausted: np.ndarray | None = None  # (N,) bool: ... and that is proven (all feasible offsets tried, or ``clear_invariant``)
+    clear_invariant: np.ndarray | None = None  # (N,) bool: proven by a collision no offset changes (``is_clear`` said -1)
     clear_moves: int = 0  # table moves made for the scene alone (the kinematics accepted the offset)
 
 
@@ -392,10 +393,12 @@ def plan_offsets(
     Unreachable steps (t = -t0) keep the offset and are neither searched nor
     marked ``orientation`` (they get ``unreachable``).
 
-    ``is_clear(steps (k,) int, offsets (k, 3)) -> (k,) bool``, given by a layer that
-    has the collision scene (this one imports no fcl): the ``nearest`` planner then
-    takes the nearest feasible offset whose pose is also clear at the step, trying at
-    most ``clear_tries`` feasible offsets per step (:func:`_plan_offsets_clear`).
+    ``is_clear(steps (k,) int, offsets (k, 3)) -> (k,)``, given by a layer that has the
+    collision scene (this one imports no fcl): 1 (or True) clear, 0 colliding, -1
+    colliding through bodies whose relative pose no table offset changes (a proof for
+    every offset). The ``nearest`` planner then takes the nearest feasible offset whose
+    pose is also clear at the step, trying at most ``clear_tries`` feasible offsets per
+    step (:func:`_plan_offsets_clear`).
     ``twist`` (N,) rad: a per-step twist about the tool axis instead of the
     machine's constant one (:mod:`psk_verify.kinematics.twist`).
     """
@@ -478,7 +481,10 @@ def _plan_offsets_clear(machine, table, cl_at_zero, tol, progress, is_clear, cle
     there are no more), the step takes the offset the kinematics alone would have
     taken (the nearest feasible, possibly the current one) and is marked
     ``no_clear``; ``clear_exhausted`` says the offsets tried were all the feasible
-    ones. ``orientation`` keeps its meaning and its proof: no feasible offset at all.
+    ones, or that ``is_clear`` answered -1 (a collision between bodies that all move
+    with the offset, e.g. platform and table: the platform follows CL, which follows
+    the table, so their relative pose is the offset's invariant); the search stops
+    there. ``orientation`` keeps its meaning and its proof: no feasible offset at all.
     """
     n = len(cl_at_zero)
     hopeless = np.zeros(n, bool)
@@ -489,6 +495,7 @@ def _plan_offsets_clear(machine, table, cl_at_zero, tol, progress, is_clear, cle
     tries = np.zeros(n, np.int64)
     no_clear = np.zeros(n, bool)
     exhausted = np.zeros(n, bool)
+    invariant = np.zeros(n, bool)
     off = np.zeros(3)
     moves = searches = cells_total = truncated = clear_moves = 0
     i = 0
@@ -498,6 +505,7 @@ def _plan_offsets_clear(machine, table, cl_at_zero, tol, progress, is_clear, cle
         idx = np.arange(i, j_end)
         ok = np.ones(len(idx), bool)
         kin = np.ones(len(idx), bool)
+        status = np.ones(len(idx), np.int64)
         rr = reachable[idx]
         if np.any(rr):
             kin[rr] = feasible_offsets(machine, table, R_all[idx[rr], :, 2], cl_at_zero[idx[rr]] + off,
@@ -505,7 +513,8 @@ def _plan_offsets_clear(machine, table, cl_at_zero, tol, progress, is_clear, cle
             ok = kin.copy()
             test = np.nonzero(rr & kin)[0]
             if len(test):
-                ok[test] = np.asarray(is_clear(idx[test], np.broadcast_to(off, (len(test), 3))), bool)
+                status[test] = np.asarray(is_clear(idx[test], np.broadcast_to(off, (len(test), 3))), np.int64)
+                ok[test] = status[test] > 0
         bad = np.nonzero(~ok)[0]
         if not len(bad):
             offsets[idx] = off
@@ -519,14 +528,17 @@ def _plan_offsets_clear(machine, table, cl_at_zero, tol, progress, is_clear, cle
         if hopeless[j]:
             case[j] = CASE_INFEASIBLE
             orient[j] = True
+        elif kin[bad[0]] and status[bad[0]] < 0:  # no offset can clear it: keep the offset, no search
+            tries[j] = 1
+            no_clear[j] = exhausted[j] = invariant[j] = True
         else:
             searches += 1
             cand = FeasibleOffsets(machine, table, R_all[j], cl_at_zero[j], off)
-            first, chosen, tried = None, None, 0
+            first, chosen, tried, proof = None, None, 0, False
             current_collides = bool(kin[bad[0]])  # the current offset was feasible and judged: it collides
             batch: list[np.ndarray] = []
             it = iter(cand)
-            while chosen is None and tried < clear_tries:
+            while chosen is None and not proof and tried < clear_tries:
                 batch = []
                 while len(batch) < min(8, clear_tries - tried):
                     o = next(it, None)
@@ -541,18 +553,22 @@ def _plan_offsets_clear(machine, table, cl_at_zero, tol, progress, is_clear, cle
                 if not batch:
                     break
                 tried += len(batch)
-                clear = np.asarray(is_clear(np.full(len(batch), j), np.array(batch)), bool)
-                hit = np.nonzero(clear)[0]
-                if len(hit):
-                    chosen = batch[hit[0]]
-                    tried -= len(batch) - hit[0] - 1  # the offsets after the clear one were not needed
+                st = np.asarray(is_clear(np.full(len(batch), j), np.array(batch)), np.int64)
+                stop = np.nonzero(st != 0)[0]
+                if len(stop):
+                    tried -= len(batch) - stop[0] - 1  # the offsets after it were not needed
+                    if st[stop[0]] > 0:
+                        chosen = batch[stop[0]]
+                    else:
+                        proof = True
             cells_total += cand.cells
             truncated += int(cand.truncated and chosen is None and first is None)
             tries[j] = tried
             new = chosen
             if chosen is None:
                 no_clear[j] = first is not None
-                exhausted[j] = first is not None and cand.exhausted and tried >= 1
+                exhausted[j] = first is not None and (proof or (cand.exhausted and tried >= 1))
+                invariant[j] = proof
                 new = first
             if new is not None:
                 if not np.array_equal(new, off):
@@ -570,7 +586,8 @@ def _plan_offsets_clear(machine, table, cl_at_zero, tol, progress, is_clear, cle
         if progress:
             progress(i)
     return Plan(offsets, case, orient, moves, searches, cells_total, truncated,
-                clear_tries=tries, no_clear=no_clear, clear_exhausted=exhausted, clear_moves=clear_moves)
+                clear_tries=tries, no_clear=no_clear, clear_exhausted=exhausted, clear_moves=clear_moves,
+                clear_invariant=invariant)
 
 
 def cones_disjoint(machine: Machine, R: np.ndarray) -> np.ndarray:
