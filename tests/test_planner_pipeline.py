@@ -61,10 +61,129 @@ def test_twist_changes_neither_cl_nor_the_axis_recovered_by_fk(tmp_path):
         assert np.allclose([float(r[c]) for r in rows], res.cl_machine[:, k], atol=1e-8)
 
 
-def test_collision_aware_planner_moves_the_table_off_a_collision(tmp_path):
-    """The cap machine with a fixed box hanging where the part's table-mounted stock...
-    kept simple: a box fixed in H0 around the platform's position at zero offset of the
-    first steps would collide at the kinematic choice; the collision-aware planner moves
-    the table (and with it CL and the platform) until the scene is clear, and the full
-    scene check (FK poses, sweep) agrees at the steps."""
-    pytest.importorskip("fcl")
+AWARE = 'planner = "nearest"\ncollision_aware = true\n'
+
+
+def _single_pose_clear(case, cl_zero, axis, offsets):
+    """Clear (no collision, no near miss) at each offset, by a freshly compiled scene and
+    one check_scene call over all of them: independent of the planner's callback and order."""
+    from psk_verify.kinematics.hexapod import platform_rotation
+    from psk_verify.kinematics.motion import Motion, PoseSamples
+    from psk_verify.scene.bodies import MachineArrays
+    from psk_verify.scene.check import check_scene
+
+    m, tol = case.machine, case.tolerances
+    k = len(offsets)
+    R, _ = platform_rotation(np.broadcast_to(axis, (k, 3)), 0.0, tol=tol)
+    cl = cl_zero + offsets
+    p = cl + m.ell * R[:, :, 2]
+    poses = PoseSamples(R, p, offsets, cl, cl - case.workpiece_origin - offsets, R[:, :, 2])
+    res = check_scene(case.scene_geometry, MachineArrays.coerce(m, case.workpiece_origin),
+                      Motion(poses, m.ell, case.workpiece_origin, "pose"), sweep=False, tolerances=tol)
+    return res.reasons.ok
+
+
+def _ring_case(tmp_path, aware: bool, tries: int = 24):
+    """The cap machine on a 5 mm table lattice with a table-borne ring (inner radius 262,
+    outer 300, 40 high, 310..350 mm above P's origin) around the legs, plus a block
+    under the part: the legs meet the ring at the kinematic offsets, a collision the
+    table can move away (the legs change with the offset, the ring moves with it)."""
+    import trimesh
+
+    ring = trimesh.creation.annulus(r_min=262.0, r_max=300.0, height=40.0)
+    ring.apply_translation([0, 0, 330.0])
+    block = trimesh.creation.box(extents=[30.0, 60.0, 50.0])
+    block.apply_translation([0, 0, -25.0])
+    trimesh.util.concatenate([block, ring]).export(tmp_path / "ring.stl")
+    keys = 'increment = [5.0, 5.0, 5.0]\nplanner = "nearest"\nfixture_mesh = "ring.stl"\nfixture_mesh_units = "mm"\n'
+    if aware:
+        keys += f"collision_aware = true\nclear_offset_tries = {tries}\n"
+    return load_case(_case(tmp_path, CAP, 'increment = [1.0, 1.0, 1.0]\nplanner = "nearest"\n', keys,
+                           name="aware.toml" if aware else "plain.toml"))
+
+
+def test_collision_aware_planner_takes_the_nearest_clear_offset(tmp_path):
+    """Every 120th step of the cap case inside the ring. The kinematic planner keeps the
+    zero offset and the legs meet the ring. The collision-aware one moves the table; at
+    every step that moved, a brute force over the 5 mm lattice ball around the previous
+    offset shows that the chosen offset is feasible and clear and that no nearer one is
+    both (a freshly compiled scene judges every lattice point, not the planner's
+    callback); the run's own scene check (FK poses, sweep) finds nothing at the steps
+    that moved; no_clear_offset marks exactly the step collisions the planner kept."""
+    from psk_verify.kinematics.hexapod import platform_rotation
+    from psk_verify.kinematics.table import feasible_offsets
+
+    from .helpers.report_cases import write_cl
+
+    plain_case = _ring_case(tmp_path, False)
+    full = load_toolpath(plain_case)
+    idx = np.arange(0, len(full.cl), 120)[:5]
+    cl_file = write_cl(tmp_path / "ring-steps.csv", np.asarray(full.cl)[idx], np.asarray(full.axis)[idx])
+    plain = verify(plain_case, toolpath_override=cl_file, checks=("scene",))
+    assert any(c.startswith("collision:leg") and c.endswith("-fixture") for c in plain.reasons.codes)
+    assert (plain.legs.hexapod_ok() & plain.poses.reachable).all() and np.all(plain.plan.offsets == 0)
+    case = _ring_case(tmp_path, True)
+    res = verify(case, toolpath_override=cl_file, checks=("scene",))
+    prev_all = np.vstack([np.zeros(3), res.plan.offsets[:-1]])
+    moved = np.nonzero(np.any(res.plan.offsets != prev_all, axis=1))[0]
+    assert len(moved) >= 1 and res.plan.clear_moves == len(moved)
+    cl_zero = np.asarray(full.cl)[idx] + case.workpiece_origin
+    axes = np.asarray(full.axis)[idx]
+    inc = case.table.increment
+    for j in moved:
+        prev = prev_all[j]
+        r = np.linalg.norm(res.plan.offsets[j] - prev)
+        n = int(np.ceil(r / inc.min())) + 1
+        g = np.stack(np.meshgrid(*[np.arange(-n, n + 1) * inc[a] for a in range(3)], indexing="ij"), -1).reshape(-1, 3) + prev
+        g = g[np.linalg.norm(g - prev, axis=1) <= r + 1e-9]
+        R, _ = platform_rotation(axes[j][None], 0.0, tol=case.tolerances)
+        kin = feasible_offsets(case.machine, case.table, np.broadcast_to(R[0, :, 2], (len(g), 3)), cl_zero[j] + g, g,
+                               case.tolerances)
+        clear = np.zeros(len(g), bool)
+        clear[kin] = _single_pose_clear(case, cl_zero[j], axes[j], g[kin])
+        d = np.linalg.norm(g - prev, axis=1)
+        assert (kin & clear).any()
+        assert d[kin & clear].min() == pytest.approx(r, abs=1e-9), (j, d[kin & clear].min(), r)
+        # the tries: the feasible offsets nearer than the chosen one, plus the chosen one
+        assert res.plan.clear_tries[j] >= int((kin & (d < r - 1e-9)).sum()) + 1
+    codes = res.reasons.codes
+    scene_step = [k for k, c in enumerate(codes) if c.split(":")[0] in ("collision", "near_miss", "leg_leg")]
+    at = res.reasons.flags[:, scene_step].any(axis=1)
+    assert not at[moved].any()
+    flagged = res.reasons.flags[:, codes.index("no_clear_offset")] if "no_clear_offset" in codes else np.zeros(res.steps, bool)
+    assert np.array_equal(flagged, at & res.plan.no_clear)
+    assert not (res.plan.no_clear & res.plan.clear_invariant).any()  # legs vs a table-borne body: never invariant
+
+
+BAD_KEYS = [
+    ("unknown twist mode", "platform_cone_deg = 45.0\n", 'platform_cone_deg = 45.0\ntwist = "best"\n', "machine.hexapod.twist"),
+    ("twist_deg with optimize", "platform_cone_deg = 45.0\n", 'platform_cone_deg = 45.0\ntwist = "optimize"\ntwist_deg = 5.0\n',
+     "machine.hexapod.twist_deg"),
+    ("rate without optimize", "platform_cone_deg = 45.0\n", "platform_cone_deg = 45.0\ntwist_rate_deg = 1.0\n",
+     "machine.hexapod.twist_rate_deg"),
+    ("range order", "platform_cone_deg = 45.0\n", 'platform_cone_deg = 45.0\ntwist = "optimize"\ntwist_range_deg = [10, -10]\n',
+     "machine.hexapod.twist_range_deg"),
+    ("negative rate", "platform_cone_deg = 45.0\n", 'platform_cone_deg = 45.0\ntwist = "optimize"\ntwist_rate_deg = -1\n',
+     "machine.hexapod.twist_rate_deg"),
+    ("grid too fine", "platform_cone_deg = 45.0\n", 'platform_cone_deg = 45.0\ntwist = "optimize"\ntwist_grid_deg = 0.01\n',
+     "machine.hexapod.twist_grid_deg"),
+    ("aware with paper planner", 'planner = "nearest"\n', 'planner = "paper"\ncollision_aware = true\n',
+     "machine.table.collision_aware"),
+    ("aware not a bool", 'planner = "nearest"\n', 'planner = "nearest"\ncollision_aware = "yes"\n',
+     "machine.table.collision_aware"),
+    ("zero tries", 'planner = "nearest"\n', 'planner = "nearest"\ncollision_aware = true\nclear_offset_tries = 0\n',
+     "machine.table.clear_offset_tries"),
+    ("tries without aware", 'planner = "nearest"\n', 'planner = "nearest"\nclear_offset_tries = 5\n',
+     "machine.table.clear_offset_tries"),
+]
+
+
+@pytest.mark.parametrize("what,old,new,key", BAD_KEYS, ids=[b[0] for b in BAD_KEYS])
+def test_bad_planner_keys_are_exit_2_naming_file_and_key(tmp_path, capsys, what, old, new, key):
+    p = _case(tmp_path, CAP, old, new)
+    code = main(["run", str(p), "--out", str(tmp_path / "o")])
+    _, err = capsys.readouterr()
+    lines = [ln for ln in err.strip().splitlines() if ln]
+    assert code == 2 and len(lines) == 1, err
+    assert str(p) in lines[0] and key in lines[0], lines[0]
+    assert not (tmp_path / "o").exists()

@@ -538,9 +538,11 @@ def _plan_offsets_clear(machine, table, cl_at_zero, tol, progress, is_clear, cle
             current_collides = bool(kin[bad[0]])  # the current offset was feasible and judged: it collides
             batch: list[np.ndarray] = []
             it = iter(cand)
+            rounds = -1
             while chosen is None and not proof and tried < clear_tries:
+                rounds += 1
                 batch = []
-                while len(batch) < min(8, clear_tries - tried):
+                while len(batch) < min(1 << min(rounds, 3), clear_tries - tried):  # 1, 2, 4, 8...: most steps settle on the first
                     o = next(it, None)
                     if o is None:
                         break
