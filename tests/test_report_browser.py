@@ -248,3 +248,25 @@ def paper_subset_result_for_view(tmp_path):
     from .helpers.report_cases import paper_subset_result
 
     return paper_subset_result(str(tmp_path))
+
+
+def test_optimized_twist_poses_in_the_page(browser, tmp_path):
+    """twist = "optimize" (issue 15): the 3D view turns the platform by each step's own
+    twist, so the page's platform joints are the kinematic core's."""
+    from psk_verify.io.case import load_case
+    from psk_verify.verify import verify
+
+    text = PAPER.read_text().replace("platform_cone_deg = 45.0\n", 'platform_cone_deg = 45.0\ntwist = "optimize"\n'
+                                     "twist_range_deg = 30.0\ntwist_rate_deg = 2.0\ntwist_grid_deg = 2.0\n", 1)
+    case_file = tmp_path / "twist.toml"
+    case_file.write_text(text)
+    cl = paper_subset_cl(tmp_path / "paper-subset.csv")
+    out = tmp_path / "twist"
+    assert main(["run", str(case_file), "--toolpath", str(cl), "--out", str(out), "--quiet", "--checks", "none"]) == 1
+    r = verify(load_case(case_file), toolpath_override=cl, checks=())
+    assert np.abs(r.twist).max() > 0.02
+    page = browser.open(out / "report.html", ready=READY)
+    _check_clean(page)
+    for i in np.flatnonzero(np.abs(r.twist) > 0.02)[:4]:
+        A = np.array(browser.eval(f"window.pskPose({int(i)}).A"))
+        np.testing.assert_allclose(A, r.poses.platform_joints[i], atol=2e-3)

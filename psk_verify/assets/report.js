@@ -50,7 +50,7 @@ function pskReport() {
   function pose(i) {
     var V = D.view, q = slot(i), cl = D.steps.cl[q], t = D.steps.axis[q];
     if (1 + t[2] < 1e-9) return null;  // t = -t0: no pose (the step is 'unreachable')
-    var R = rotation(t, V.twist_deg);
+    var R = rotation(t, D.steps.twist_deg ? D.steps.twist_deg[q] : V.twist_deg);
     var p = add(cl, scale(t, V.ell));
     var A = V.platform_joints.map(function (a) { return add(p, apply(R, a)); });
     return {R: R, p: p, cl: cl, t: t, A: A, offset: D.steps.offset[q]};

@@ -511,7 +511,10 @@ def _plan_offsets_clear(machine, table, cl_at_zero, tol, progress, is_clear, cle
             kin[rr] = feasible_offsets(machine, table, R_all[idx[rr], :, 2], cl_at_zero[idx[rr]] + off,
                                        np.broadcast_to(off, (int(rr.sum()), 3)), tol, None if twist is None else twist[idx[rr]])
             ok = kin.copy()
+            first_bad = np.nonzero(~kin)[0]
             test = np.nonzero(rr & kin)[0]
+            if len(first_bad):  # the steps after the first infeasible one are judged again after it
+                test = test[test < first_bad[0]]
             if len(test):
                 status[test] = np.asarray(is_clear(idx[test], np.broadcast_to(off, (len(test), 3))), np.int64)
                 ok[test] = status[test] > 0

@@ -214,13 +214,16 @@ def _steps(result, worst: int) -> dict:
         index = idx.tolist()
     else:
         idx = np.arange(n)
-    return {
+    out = {
         "index": index,
         "cl": round_nested(np.asarray(result.cl_machine)[idx], 3),
         "axis": round_nested(np.asarray(result.axis)[idx], 6),
         "offset": round_nested(np.asarray(result.plan.offsets)[idx], 3),
         "ok": [int(v) for v in np.asarray(result.ok)[idx]],
     }
+    if getattr(result, "twist", None) is not None:  # twist = "optimize": the platform's turn per step (issue 15)
+        out["twist_deg"] = round_nested(np.degrees(np.asarray(result.twist))[idx], 6)
+    return out
 
 
 # ----------------------------------------------------------------------------- scene, cut
