@@ -46,6 +46,7 @@ __all__ = [
     "PART_LEVEL_CODES",
     "PAIR_FAMILIES",
     "FAMILY_STAGE",
+    "NO_CLEAR_OFFSET",
 ]
 
 LEGS = 6
@@ -143,6 +144,11 @@ KINEMATIC_CODES = (("unreachable",) + STROKE_CODES + BASE_CONE_CODES + PLATFORM_
 CUT_STEP_CODES = ("gouge", "collision:shank-stock", "collision:holder-stock")
 """The cut's per-step codes (``CutResult.gouge``, ``shank_stock``, ``holder_stock``)."""
 
+NO_CLEAR_OFFSET = "no_clear_offset"
+"""The collision-aware planner's code (issue 15, ``[machine.table] collision_aware``): the
+step collides (or comes nearer than the clearance) at every feasible table offset it
+tried; it stands beside the step's scene codes, after them in the table."""
+
 PART_LEVEL_CODES = ("excess", "scallop", "no_contact")
 """Part-level failure codes (summary.json ``failures``; no step is to blame)."""
 
@@ -155,6 +161,7 @@ FAMILY_STAGE: dict[str, str] = {
     "excess": "cut",
     "scallop": "cut",
     "no_contact": "cut",
+    NO_CLEAR_OFFSET: "scene",
 }
 """Code families produced by a stage after the kinematics (family -> ``"scene"`` or
 ``"cut"``): an expectation naming one requires that stage. ``collision`` is the scene's

@@ -34,6 +34,7 @@ from .geometry.rotations import unit_axes
 from .kinematics.table import plan_offsets
 from .reasons import (BASE_CONE_CODES, KINEMATIC_CODES, LEG_LEG_CODES, PLATFORM_CONE_CODES, STROKE_CODES,
                       TABLE_TRAVEL_CODES, ReasonTable)
+from .reasons import NO_CLEAR_OFFSET
 from .result import ALL_CHECKS, CHECKS, LENGTH_DECIMALS, MAX_CUT_STEPS, NO_CONTACT_NOTE, Result
 
 __all__ = ["ReasonTable", "Result", "verify", "load_toolpath", "LENGTH_DECIMALS", "CHECKS", "ALL_CHECKS",
@@ -257,9 +258,6 @@ def scene_exporter(result: Result) -> Callable[[int], Any] | None:
 
 
 # ----------------------------------------------------------------------------- issue 15: the planner sees the scene, the twist
-NO_CLEAR_OFFSET = "no_clear_offset"
-"""The code a collision-aware step gets next to its collision when every feasible table
-offset it tried collides (or comes nearer than the clearance) at the step."""
 
 
 def _collision_aware(case: Case, checks) -> bool:
