@@ -153,6 +153,19 @@ def test_collision_aware_planner_takes_the_nearest_clear_offset(tmp_path):
     flagged = res.reasons.flags[:, codes.index("no_clear_offset")] if "no_clear_offset" in codes else np.zeros(res.steps, bool)
     assert np.array_equal(flagged, at & res.plan.no_clear)
     assert not (res.plan.no_clear & res.plan.clear_invariant).any()  # legs vs a table-borne body: never invariant
+    # the outputs: program.csv's last column and summary.json's digest, recomputed from each other
+    from psk_verify.report.summary import summary
+
+    buf = io.StringIO()
+    write_program_csv(res, buf)
+    rows = list(csv.DictReader(io.StringIO(buf.getvalue())))
+    assert list(rows[0])[-1] == "clear_offsets_tried"
+    tried = np.array([int(r["clear_offsets_tried"]) for r in rows])
+    assert np.array_equal(tried, res.plan.clear_tries)
+    digest = summary(res)["collision_aware_table"]
+    assert digest["offsets_tried"] == int(tried.sum()) and digest["scene_moves"] == len(moved)
+    assert digest["no_clear_offset_steps"] == sum("no_clear_offset" in r["reasons"] for r in rows)
+    assert "collision_aware_table" not in summary(plain) and "twist_optimization" not in summary(plain)
 
 
 BAD_KEYS = [
