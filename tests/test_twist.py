@@ -116,3 +116,28 @@ def test_thick_legs_fail_at_zero_twist_and_pass_at_the_chosen_one():
         mt = paper_machine(leg_diameter=100.0, twist=float(ch.twist[i]))
         p = inverse_kinematics(mt, cl[i:i + 1], axes[i:i + 1], TOL)
         assert evaluate_legs(mt, p.platform2machine, p.legs, TOL).hexapod_ok()[0]
+
+
+def test_any_twist_leaves_cl_and_the_axis_recovered_by_fk_unchanged(rng):
+    """Random twists in [-180, 180] deg per step: the IK's legs change, but forward
+    kinematics of those lengths (seeded, as the pipeline does, from the commanded pose
+    M Rz(tau) built here by hand) recovers a pose whose axis is t and whose CL is the
+    commanded CL."""
+    from psk_verify.kinematics.hexapod import forward_kinematics
+    from psk_verify.kinematics.program import evaluate_program
+
+    m = paper_machine()
+    n = 40
+    axes = np.array([tilted(d, a) for d, a in zip(rng.uniform(0, 30, n), rng.uniform(0, 360, n))])
+    cl = m.cl0 + rng.uniform(-30, 30, (n, 3))
+    tw = rng.uniform(-math.pi, math.pi, n)
+    k = evaluate_program(m, cl, axes, TOL, twist=tw)
+    k0 = evaluate_program(m, cl, axes, TOL)
+    assert np.abs(k.poses.lengths - k0.poses.lengths).max() > 1.0  # the twist does move the legs
+    seed = np.einsum("nij,njk->nik", k0.poses.platform2machine,
+                     np.array([[[math.cos(a), -math.sin(a), 0], [math.sin(a), math.cos(a), 0], [0, 0, 1]] for a in tw]))
+    fk = forward_kinematics(m, k.poses.lengths, seed, k0.poses.platform_origin, TOL)
+    ok = fk.converged
+    assert ok.sum() >= 0.9 * n
+    assert np.abs(fk.platform2machine[ok][:, :, 2] - axes[ok]).max() < 1e-8
+    assert np.abs(fk.platform_origin[ok] - m.ell * axes[ok] - cl[ok]).max() < 1e-6
