@@ -116,8 +116,6 @@ def test_planner_with_an_always_clear_scene_is_the_kinematic_planner(machine):
 
 def test_per_step_twist_in_the_program_equals_the_rotation_form(machine, rng):
     """evaluate_program's per-step twist against platform_rotation's Rodrigues form."""
-    from psk_verify.kinematics.hexapod import inverse_kinematics  # noqa: F401
-
     n = 50
     axes = np.array([tilted(d, a) for d, a in zip(rng.uniform(0, 40, n), rng.uniform(0, 360, n))])
     tw = rng.uniform(-1.0, 1.0, n)
