@@ -136,7 +136,7 @@ def verify(
     notes = []
     if plan.truncated:
         notes.append(f"table search stopped at its cell limit on {plan.truncated} step(s): reported infeasible without proof")
-    if case.table.collision_aware and is_clear is None:
+    if getattr(case.table, "collision_aware", False) and is_clear is None:
         notes.append("collision_aware: not applied (the collision scene did not run): the offsets are the kinematics' choice")
     result = Result(
         case=case,
@@ -265,7 +265,7 @@ def _collision_aware(case: Case, checks) -> bool:
 
 
 def _clear_test(case: Case, cl_zero: np.ndarray, axis: np.ndarray, twist: np.ndarray | None):
-    """``is_clear(steps, offsets) -> bool`` for the planner: the collision scene (every
+    """``is_clear(steps, offsets) -> (k,) int`` for the planner: the collision scene (every
     checked pair, bodies moving with the table included) at the commanded pose of step
     ``steps[i]`` with the table at ``offsets[i]``, no collision and no near miss
     (``check_scene`` without the between-step sweep): 1 clear, 0 not, -1 not through a
