@@ -74,6 +74,8 @@ class Result:
     interpolation_deviation: Any | None = None  # kinematics.motion.InterpolationDeviation: rpy against slerp over the program
     dynamics: Any | None = None  # psk_verify.kinematics.dynamics.Dynamics; None when no feed is known (no time)
     accuracy: Any | None = None  # psk_verify.kinematics.accuracy.ToolErrors; None without [accuracy]
+    twist: np.ndarray | None = None  # (N,) rad, the twist per step when [machine.hexapod] twist = "optimize" (issue 15)
+    twist_choice: Any | None = None  # psk_verify.kinematics.twist.TwistChoice: what the twist bought
 
     @property
     def steps(self) -> int:
