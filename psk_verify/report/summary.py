@@ -280,6 +280,7 @@ def accuracy_summary(result: Result) -> dict:
         ok = np.isfinite(v)
         out[name] = {"value": float(v[ok].max()), "step": int(np.flatnonzero(ok)[np.argmax(v[ok])])} if ok.any() else None
     out["unbounded_steps"] = int((reach & ~np.isfinite(acc.n)).sum())
+    return out
 
 
 def _twist_text(result: Result) -> str | None:
