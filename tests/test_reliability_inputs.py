@@ -45,6 +45,7 @@ from .helpers.fuzzing import (
     write_case,
     cap_data,
 )
+from .helpers.timing import cpu_seconds
 
 FAST = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow], print_blob=True)
 SLOW = settings(max_examples=1500, deadline=None, suppress_health_check=[HealthCheck.too_slow], print_blob=True)
@@ -538,13 +539,11 @@ def test_slow_malformed_cl_rows(mutation):
     ids=["deep-arrays", "5000-digit-int", "deep-dotted-key", "deep-table-header", "huge-file"],
 )
 def test_toml_bombs_are_exit_2_quickly(tmp_path, text, where):
-    import time
-
     case = tmp_path / "case.toml"
     case.write_text(text)
-    t = time.perf_counter()
+    t = cpu_seconds()
     res = run_main(["run", str(case), "--out", str(tmp_path / "out"), "--quiet"])
-    assert time.perf_counter() - t < 5.0
+    assert cpu_seconds() - t < 5.0  # CPU, not wall: bounded work, whatever the load
     assert res.code == 2 and len(res.error_lines) == 1, res
     assert res.error_lines[0].startswith(f"psk-verify: error: {case}: " + (f"{where}: " if where else ""))
 
@@ -572,7 +571,6 @@ def test_usage_errors_are_one_line_exit_2(argv):
 # unit scaling) and by the work it implies; mesh, path and environment errors
 # --------------------------------------------------------------------------------------
 import os
-import time
 
 from psk_verify.tolerances import DEFAULT_TOLERANCES, MAX_ZMAP_NODES, MIN_CHORD_MM
 
@@ -599,9 +597,9 @@ def magnitudes(draw, signed: bool = True):
 
 
 def _timed_case(data, rows=ROWS, extra_args=()):
-    t = time.perf_counter()
+    t = cpu_seconds()
     out = _run_case(data, rows=rows, extra_args=extra_args)
-    elapsed = time.perf_counter() - t
+    elapsed = cpu_seconds() - t  # CPU, not wall: bounded work, whatever the load
     assert elapsed < TIME_LIMIT_S, f"{elapsed:.1f} s"
     return out
 
@@ -724,9 +722,9 @@ def test_known_failures_are_one_line_exit_2_quickly(path, value, key):
     before; now exit 2 within seconds, one line naming the key."""
     data = cap_data()
     set_path(data, path, value)
-    t = time.perf_counter()
+    t = cpu_seconds()
     res, case, *rest = _run_case(data)
-    assert time.perf_counter() - t < 10.0
+    assert cpu_seconds() - t < 10.0
     check_common(res, case, *rest)
     assert res.code == 2, res
     assert_names_key(res, case, key)

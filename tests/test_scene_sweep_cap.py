@@ -13,7 +13,7 @@ import os
 import subprocess
 import sys
 import textwrap
-import time
+
 from dataclasses import replace
 from pathlib import Path
 
@@ -30,6 +30,7 @@ from psk_verify.scene.check import check_scene
 from psk_verify.tolerances import DEFAULT_TOLERANCES
 
 from .helpers.scene_setup import CL0_Z, ELL, FLUTE, WO, geometry, motion, paper_machine, poses
+from .helpers.timing import cpu_seconds
 
 REPO = Path(__file__).resolve().parents[1]
 TOL = DEFAULT_TOLERANCES
@@ -111,9 +112,9 @@ def test_paper_retract_of_360_mm_finishes_and_agrees_with_dense_capsules():
     assert lengths[0, 0] == pytest.approx(648.295, abs=2e-3) and lengths[1, 0] == pytest.approx(312.772, abs=2e-3)
     sc = Scene(geometry(m), m, tolerances=TOL)
     assert np.all(np.isfinite(sc.displacement_bounds(motion(st0))))
-    t = time.perf_counter()
+    t = cpu_seconds()
     r = check_scene(sc, m, motion(st0), tolerances=TOL)
-    assert time.perf_counter() - t < 30.0
+    assert cpu_seconds() - t < 30.0  # CPU, not wall: bounded work, whatever the load
     assert r.reasons.per_step() == ((), ()) and r.sweep.unproven_moves == () and r.notes == ()
     assert r.sweep.items <= TOL.sweep_items_per_move
     # independent dense check along the move: legs as exact capsules (clear everywhere) ...
@@ -275,9 +276,9 @@ def test_property_the_proof_terminates_within_its_cap_and_never_calls_a_collisio
     sc = Scene(geometry(m, extra={"machine": {"clearance": 0.0}}), m, tolerances=TOL)
     mo = Motion(st_, ELL, WO, "pose")
     tol = replace(TOL, sweep_items_per_move=PROPERTY_CAP, sweep_items_total=PROPERTY_CAP)
-    t = time.perf_counter()
+    t = cpu_seconds()
     r = check_scene(sc, m, mo, tolerances=tol)
-    assert time.perf_counter() - t < 60.0
+    assert cpu_seconds() - t < 60.0
     assert r.sweep.items <= PROPERTY_CAP
     codes = move_codes(r)
     if r.sweep.unproven_moves:
@@ -299,18 +300,20 @@ def test_property_the_proof_terminates_within_its_cap_and_never_calls_a_collisio
 
 
 # ----------------------------------------------------------------------------- whole runs in a subprocess
-RUN_LIMIT_S = 180.0  # was > 600 s (far rows); a regression fails here, not at a global timeout
+RUN_LIMIT_S = 180.0  # CPU seconds (was > 600 s for far rows); a regression fails here, not at a global timeout
+HANG_LIMIT_S = 3600.0  # wall: only a hang, never a busy machine, reaches it
 
 _RUNNER = textwrap.dedent(f"""
     import json, resource, subprocess, sys, time
     t = time.perf_counter()
     try:
         p = subprocess.run([sys.executable, "-m", "psk_verify", "run", *sys.argv[1:], "--quiet"],
-                           capture_output=True, text=True, timeout={RUN_LIMIT_S})
+                           capture_output=True, text=True, timeout={HANG_LIMIT_S})
         rc, err = p.returncode, p.stderr[-2000:]
     except subprocess.TimeoutExpired:
         rc, err = None, "timed out"
-    print(json.dumps({{"rc": rc, "s": time.perf_counter() - t, "stderr": err,
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    print(json.dumps({{"rc": rc, "s": ru.ru_utime + ru.ru_stime, "wall_s": time.perf_counter() - t, "stderr": err,
                       "rss_mb": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024}}))
 """)
 
@@ -321,11 +324,11 @@ def _run(tmp_path: Path, case: Path, cl_rows: list[str]) -> tuple[dict, dict, li
     out = tmp_path / "out"
     env = dict(os.environ, PYTHONPATH=str(REPO))
     p = subprocess.run([sys.executable, "-c", _RUNNER, str(case), "--toolpath", str(cl), "--out", str(out)],
-                       capture_output=True, text=True, env=env, timeout=RUN_LIMIT_S + 60)
+                       capture_output=True, text=True, env=env, timeout=HANG_LIMIT_S + 60)
     assert p.returncode == 0, p.stderr
     run = json.loads(p.stdout.strip().splitlines()[-1])
     print(case.name, {k: run[k] for k in ("rc", "s", "rss_mb")})
-    assert run["rc"] is not None, f"psk-verify did not finish within {RUN_LIMIT_S} s"
+    assert run["rc"] is not None, f"psk-verify did not finish within {HANG_LIMIT_S} s"
     summary = json.loads((out / "summary.json").read_text())
     rows = (out / "program.csv").read_text().splitlines()
     return run, summary, rows
@@ -386,9 +389,9 @@ def test_body_contacts_on_a_long_move_sample_only_near_the_stock_and_find_the_an
     box = np.array([[-10.0, -20.0, -5.0], [16.0, 20.0, 30.0]])
     cl = np.array([[-half_length, 0.0, R], [half_length, 0.0, R]])
     mo = motion_from_cl(cl)
-    t = time.perf_counter()
+    t = cpu_seconds()
     res = simulate_cut(mo, Plane(((-40.0, -40.0), (40.0, 40.0)), 10.0), tool, Stock(box=box), TOL, workers=1)
-    assert time.perf_counter() - t < 120.0
+    assert cpu_seconds() - t < 120.0
     assert res.shank_penetration_mm[1] == pytest.approx(30.0 - (R + tool.flute_length), abs=1e-9)
     assert res.holder_penetration_mm[1] == pytest.approx(30.0 - (R + tool.gauge_length), abs=1e-9)
     assert "collision:holder-stock" in res.step_reasons()[1] and "collision:shank-stock" in res.step_reasons()[1]
