@@ -112,6 +112,7 @@ def _no_per_step_lists(x, steps: int, path: str = "") -> list[str]:
     return found
 
 
+@pytest.mark.slow  # CI runs it (PSK_SLOW=1); the default run stays short (issue 17)
 def test_long_kinematic_program_summary_is_small_and_recomputes_from_program_csv(tmp_path, capsys):
     """>= 50,000 passing steps, --checks none: summary.json <= 256 KB, no per-step list,
     its numbers equal program.csv's, and two runs give the same bytes except ``run``."""

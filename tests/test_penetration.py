@@ -360,6 +360,7 @@ def test_an_undecomposed_mesh_still_brackets_the_depth():
     assert b.lower == 0.0 and 15.0 - EPA <= b.upper <= 15.0 + 2 * BRACKET_MM
 
 
+@pytest.mark.slow  # CI runs it (PSK_SLOW=1); the default run stays short (issue 17)
 def test_tall_fixture_case_depths_are_the_support_function_minimum():
     """The case's own program (FK poses): at colliding steps of platform-, spindle- and
     holder-fixture the scene's value is minus the independent minimum (cylinder vs block)."""

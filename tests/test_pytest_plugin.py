@@ -239,6 +239,7 @@ def test_fifo_or_folder_named_as_a_case_is_refused_with_the_cli_line(pytester, r
     assert cli_error(Path("library/fifo.toml"), pytester.path / "out") == "library/fifo.toml: not a regular file"
 
 
+@pytest.mark.slow  # CI runs it (PSK_SLOW=1); the default run stays short (issue 17)
 def test_psk_cases_picks_another_directory(pytester, run):
     write(pytester, "library/cap.toml", CAP)
     write(pytester, "cases/radial.toml", (REPO / "cases" / "radial-singular.toml").read_text())
@@ -277,6 +278,7 @@ def test_psk_out_keeps_outputs_and_the_comparison(pytester, run):
     assert "refused (exit status 2)" in refused and "base joints 4 and 5 coincide" in refused
 
 
+@pytest.mark.slow  # CI runs it (PSK_SLOW=1); the default run stays short (issue 17)
 def test_psk_out_keeps_cases_of_the_same_name_apart(pytester, run):
     write(pytester, "cases/a/cap.toml", CAP)
     write(pytester, "cases/b/cap.toml", CAP)
@@ -342,6 +344,7 @@ def test_repo_root_run_collects_no_case_twice():
     assert sorted(i.split("::")[0] for i in ids) == sorted(t for t, n in per_file.items() for _ in range(n))  # each case once, each sweep once per variant, nothing else
 
 
+@pytest.mark.slow  # CI runs it (PSK_SLOW=1); the default run stays short (issue 17)
 def test_user_fixtures_psk_case_and_machine_variants(pytester, run):
     write(pytester, "cases/cap.toml", CAP)
     write(pytester, "cases/radial.toml", (REPO / "cases" / "radial-singular.toml").read_text())

@@ -251,6 +251,7 @@ def test_removed_key(path):
 
 @given(st.sampled_from(sorted(({p[:-1] for p in leaf_paths(BASE)} | {()}) - {("expect",)})), st.from_regex(r"[a-z][a-z0-9_]{0,12}", fullmatch=True), st.sampled_from([1, 2.5, "x", True, [1, 2]]))
 @FAST
+@pytest.mark.slow  # CI runs it (PSK_SLOW=1); the default run stays short (issue 17)
 def test_unknown_key_is_warned_not_ignored(table, name, value):
     data = copy.deepcopy(BASE)
     holder = get_path(data, table) if table else data
@@ -392,6 +393,7 @@ def odd_but_valid_cl(draw):
 
 @given(odd_but_valid_cl())
 @FAST
+@pytest.mark.slow  # CI runs it (PSK_SLOW=1); the default run stays short (issue 17)
 def test_odd_valid_cl_files_give_a_verdict_not_a_crash(mutation):
     rows, kind = mutation
     res, case, written, leftovers, problems, complete = _run_case(copy.deepcopy(BASE), rows=rows)

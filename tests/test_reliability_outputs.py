@@ -27,8 +27,12 @@ def _expect(path: Path) -> dict:
 
 RUNNABLE = [p for p in ALL_CASES if _expect(p).get("exit_status") != 2]
 # a case that marks itself slow ([expect] marks = ["slow"], the plugin's convention) is
-# scanned in the slow suite (CI) only
-PARAMS = [pytest.param(p, id=str(p.relative_to(CASES)), marks=[pytest.mark.slow] if "slow" in _expect(p).get("marks", []) else []) for p in RUNNABLE]
+# scanned in the slow suite (CI) only; so are cases/variants/ and the sweeps (each run whole
+# by tests/test_case_library.py and tests/test_variant_sweep.py in the default run)
+PARAMS = [pytest.param(p, id=str(p.relative_to(CASES)),
+                       marks=[pytest.mark.slow] if ("slow" in _expect(p).get("marks", [])
+                                                    or p.relative_to(CASES).parts[0] in ("variants", "sweeps")) else [])
+          for p in RUNNABLE]
 
 
 def test_cases_folder_is_not_empty():
@@ -116,6 +120,7 @@ def _summary_bytes_without_run(out: Path) -> bytes:
 CAP = CASES / "paper-ellipsoid-cap.toml"
 
 
+@pytest.mark.slow  # CI runs it (PSK_SLOW=1); the default run stays short (issue 17)
 def test_two_runs_are_byte_identical(tmp_path):
     for k in (1, 2):
         assert run_main(["run", str(CAP), "--out", str(tmp_path / f"o{k}"), "--quiet"], checks=None).code == 0
@@ -143,6 +148,7 @@ def test_shuffled_key_order_gives_the_same_bytes(tmp_path, seed, monkeypatch):
     assert _summary_bytes_without_run(a) == _summary_bytes_without_run(b)
 
 
+@pytest.mark.slow  # CI runs it (PSK_SLOW=1); the default run stays short (issue 17)
 def test_thread_and_core_count_do_not_change_the_bytes(tmp_path):
     """BLAS/OpenMP thread counts 1 vs 2, and the process pinned to one core vs all
     (real processes, CPU affinity set before exec): byte-identical outputs."""

@@ -74,6 +74,7 @@ def test_cap_case_page(browser, tmp_path):
     assert shot.stat().st_size > 10_000
 
 
+@pytest.mark.slow  # CI runs it (PSK_SLOW=1); the default run stays short (issue 17)
 def test_failing_paper_case_page(browser, tmp_path):
     cl = paper_subset_cl(tmp_path / "paper-subset.csv")
     out = tmp_path / "paper"
@@ -119,6 +120,7 @@ def test_script_in_case_name_is_text_in_the_browser(browser, tmp_path):
     _check_clean(browser.page)
 
 
+@pytest.mark.slow  # CI runs it (PSK_SLOW=1); the default run stays short (issue 17)
 def test_scene_and_cut_sections_in_the_browser(browser, tmp_path):
     r = with_scene(cap_result(), collide_steps=(3, 4))
     r, _ = with_cut(r)
@@ -142,6 +144,7 @@ def test_scene_and_cut_sections_in_the_browser(browser, tmp_path):
     browser.screenshot(ARTIFACTS / "report-scene-cut.png")
 
 
+@pytest.mark.slow  # CI runs it (PSK_SLOW=1); the default run stays short (issue 17)
 def test_real_scene_in_the_page(browser, tmp_path):
     """The collision scene as it is (psk_verify.scene on the cap case, no sweep): its
     clearances drive the clearance chart and its exported meshes the 3D view."""
@@ -220,6 +223,7 @@ def test_real_cut_and_scene_in_the_page(browser, tmp_path):
     browser.screenshot(ARTIFACTS / "report-cap200-cut.png")
 
 
+@pytest.mark.slow  # CI runs it (PSK_SLOW=1); the default run stays short (issue 17)
 def test_view_of_a_huge_case_snaps_to_stored_steps(browser, tmp_path, monkeypatch):
     """Above VIEW_STEPS_MAX (lowered here to 30) the page stores every k-th step and the
     failing ones; asking for another step shows the nearest stored one, with its own pose."""
@@ -250,6 +254,7 @@ def paper_subset_result_for_view(tmp_path):
     return paper_subset_result(str(tmp_path))
 
 
+@pytest.mark.slow  # CI runs it (PSK_SLOW=1); the default run stays short (issue 17)
 def test_optimized_twist_poses_in_the_page(browser, tmp_path):
     """twist = "optimize" (issue 15): the 3D view turns the platform by each step's own
     twist, so the page's platform joints are the kinematic core's."""

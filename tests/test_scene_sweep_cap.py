@@ -259,6 +259,7 @@ PROPERTY_CAP = 3000
           deadline=None,
           suppress_health_check=[HealthCheck.too_slow], print_blob=True)
 @given(_moves)
+@pytest.mark.slow  # CI runs it (PSK_SLOW=1); the default run stays short (issue 17)
 def test_property_the_proof_terminates_within_its_cap_and_never_calls_a_collision_clear(move):
     start, frac, direction, e0, e1, leg_d = move
     dirv = np.asarray(direction, float)
@@ -334,6 +335,7 @@ def _run(tmp_path: Path, case: Path, cl_rows: list[str]) -> tuple[dict, dict, li
     return run, summary, rows
 
 
+@pytest.mark.slow  # CI runs it (PSK_SLOW=1); the default run stays short (issue 17)
 def test_cl_rows_ten_thousand_km_apart_finish_quickly_with_bounded_memory(tmp_path):
     """Issue 18: two rows at -/+1e7 mm ran > 600 s (scene sweep and cut contacts sampled the
     2e7 mm move). All checks on: exit 1 within a bounded time and memory, with the reasons."""
@@ -354,6 +356,7 @@ def test_cl_rows_ten_thousand_km_apart_finish_quickly_with_bounded_memory(tmp_pa
     assert sweep["items"] <= DEFAULT_TOLERANCES.sweep_items_total
 
 
+@pytest.mark.slow  # CI runs it (PSK_SLOW=1); the default run stays short (issue 17)
 def test_twist_180_with_the_scene_finishes_with_bounded_memory(tmp_path):
     """Issue 18: ``twist_deg = 180`` with the scene took 14.9 GB for 12 steps."""
     text = (REPO / "cases" / "paper-ellipsoid-cap.toml").read_text()
@@ -368,7 +371,7 @@ def test_twist_180_with_the_scene_finishes_with_bounded_memory(tmp_path):
 
 
 # ----------------------------------------------------------------------------- the cut's body contacts
-@pytest.mark.parametrize("half_length", [60.0, 5.0e6])
+@pytest.mark.parametrize("half_length", [60.0, pytest.param(5.0e6, marks=pytest.mark.slow)])
 def test_body_contacts_on_a_long_move_sample_only_near_the_stock_and_find_the_analytic_depth(half_length):
     """A move from x = -L to +L at CL z = R crosses a stock box of top 30 (both ends far
     outside it): the shank (from CL + 7.5) and the holder (from CL + 22.5) pass through it,

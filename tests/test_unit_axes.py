@@ -172,6 +172,7 @@ def test_cli_accepts_axes_off_by_1e6_and_1e7(tmp_path, capsys, dev):
     assert {"summary.json", "program.csv", "report.html"} <= {q.name for q in out.iterdir()}
 
 
+@pytest.mark.slow  # CI runs it (PSK_SLOW=1); the default run stays short (issue 17)
 def test_cap_raster_printed_to_6_decimals_runs_and_keeps_the_leg_lengths(tmp_path):
     """The cap case's toolpath written with 6 decimals (|t| off by up to 6e-7) through a
     real CLI process with every check: exit 0 or 1, outputs written, no traceback. The

@@ -111,6 +111,7 @@ def test_the_cut_unions_in_process_inside_a_daemonic_process():
     assert (volume, vertices) == digest(here)[:2]  # the same runs, the same solid, bit for bit
 
 
+@pytest.mark.slow  # CI runs it (PSK_SLOW=1); the default run stays short (issue 17)
 def test_dask_local_cluster_gives_the_serial_table(serial):
     r = cli("sweep", serial / "s.toml", "--out", serial / "dask", "--executor", "dask", "--workers", "2")
     assert str(r.returncode) == (serial / "status").read_text(), r.stderr
@@ -118,6 +119,7 @@ def test_dask_local_cluster_gives_the_serial_table(serial):
     assert_same_outputs(serial / "serial", serial / "dask")
 
 
+@pytest.mark.slow  # CI runs it (PSK_SLOW=1); the default run stays short (issue 17)
 def test_the_local_cluster_workers_are_not_daemonic():
     from psk_verify.sweep.run import _Dask
 
@@ -134,6 +136,7 @@ def test_the_local_cluster_workers_are_not_daemonic():
     assert dask.config.get("distributed.worker.daemon") is True  # the setting ends with the cluster
 
 
+@pytest.mark.slow  # CI runs it (PSK_SLOW=1); the default run stays short (issue 17)
 def test_scheduler_runs_on_a_cluster_started_here(serial, monkeypatch):
     from dask.distributed import Client, LocalCluster
 

@@ -52,6 +52,7 @@ def test_mask_holds_every_node_within_reach_of_the_path(seed):
     assert np.all(one[_dist_to_polyline(X, Y, P[:1]) <= reach])
 
 
+@pytest.mark.slow  # CI runs it (PSK_SLOW=1); the default run stays short (issue 17)
 def test_a_diagonal_path_computes_few_nodes_of_its_box():
     """Work follows the path: a diagonal across the crown computes a strip, not the box."""
     calls = []
