@@ -68,7 +68,7 @@ def _parser() -> argparse.ArgumentParser:
     fmt = argparse.RawDescriptionHelpFormatter
     p = _Parser(prog="psk-verify", description="Verify a PSK (hexapod + 3-axis table) milling program.", epilog=EPILOG, formatter_class=fmt)
     p.add_argument("--version", action="version", version=f"psk-verify {__version__}")
-    sub = p.add_subparsers(dest="command", required=True, metavar="{run,scene}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="{run,scene,workspace}")
     r = sub.add_parser("run", help="verify one case and write summary.json, program.csv, report.html", epilog=EPILOG, formatter_class=fmt,
                        description="Verify one case: kinematics and constraints at every step, then the collision scene and the cut.")
     r.add_argument("case", help="case file (TOML)")
@@ -84,7 +84,47 @@ def _parser() -> argparse.ArgumentParser:
     sc.add_argument("--step", type=int, default=0, help="step number (0-based, as in program.csv; default 0)")
     sc.add_argument("--toolpath", help="CL file replacing the case's toolpath")
     sc.add_argument("--out", required=True, help="output file, .glb (bodies as named nodes) or .stl (one mesh); its folder is created if missing")
+    _workspace_parser(sub, fmt)
     return p
+
+
+WORKSPACE_EPILOG = """\
+exit status:
+  0    workspace.csv and workspace.html are written
+  2    bad input (case file, --grid, --azimuths), or the folder cannot be written:
+       one line on stderr, and nothing written
+  130  interrupted by SIGINT; 128 + N for signal N
+
+examples:
+  psk-verify workspace cases/paper-ellipsoid-cap.toml
+  psk-verify workspace case.toml --grid 9 --azimuths 24 --out ws --no-table
+"""
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return v
+
+
+def _workspace_parser(sub, fmt) -> None:
+    """``psk-verify workspace``: the workspace map (issue 15)."""
+    w = sub.add_parser("workspace", help="map the largest feasible tilt over the part's footprint (workspace.csv, workspace.html)",
+                       epilog=WORKSPACE_EPILOG, formatter_class=fmt,
+                       description="For a grid over the part's footprint on its surface and equally spaced azimuths: the largest tool "
+                                   "tilt such that every tilt up to it passes strokes, cones and leg-leg (0.25 deg scan, refined), at "
+                                   "the table's zero offset and with the table's help (kinematics only).")
+    w.add_argument("case", help="case file (TOML)")
+    w.add_argument("--out", help="output folder (default out/<case name>-workspace), written whole like run's")
+    w.add_argument("--grid", type=_positive_int, default=5, help="grid points per side over the footprint's plan bounds (default 5)")
+    w.add_argument("--azimuths", type=_positive_int, default=8, help="azimuths per point, equally spaced from +x (default 8)")
+    w.add_argument("--no-table", action="store_true", help="skip max_tilt_with_table_deg (the slow column: an exact table search per tilt)")
+    w.add_argument("--force", action="store_true", help="as for run: replace only psk_verify's files in a folder holding other files")
+    w.add_argument("--quiet", action="store_true", help="no progress, no console lines")
 
 
 class Interrupted(BaseException):
@@ -109,6 +149,8 @@ def main(argv: list[str] | None = None) -> int:
             return _run(args)
         if args.command == "scene":
             return _scene(args)
+        if args.command == "workspace":
+            return _workspace(args)
     except InputError as exc:
         sys.stderr.write(f"psk-verify: error: {exc}\n")
         return EXIT_INPUT
@@ -209,6 +251,52 @@ def _scene(args) -> int:
 
         raise output_error(out, f"writing {out.name}", exc, f"{out.name} is as it was") from None
     sys.stdout.write(f"{out}: step {args.step} of {case.name} ({'; '.join(result.reasons.step(args.step)) or 'ok'})\n")
+    return EXIT_PASS
+
+
+def _workspace(args) -> int:
+    """Write workspace.csv and workspace.html for the case (kinematics only)."""
+    import math
+
+    from .io.case import load_case
+    from .io.outfolder import check_out_dir, input_files, write_folder
+    from .kinematics.workspace import workspace_map
+    from .progress import NullProgress, Progress
+    from .report.workspace import workspace_page, write_workspace_csv
+
+    case = load_case(args.case)
+    out = Path(args.out) if args.out else Path("out") / (_safe_name(case.name) + "-workspace")
+    names = ["workspace.csv", "workspace.html"]
+    inputs = input_files(case)
+    check_out_dir(out, args.force, names=names, inputs=inputs)
+    for w in case.warnings:
+        sys.stderr.write(f"psk-verify: warning: {w}\n")
+    progress = NullProgress() if args.quiet else Progress()
+    wmap = workspace_map(case.machine, case.table, case.surface, case.tool.radius, case.workpiece_origin, case.tolerances,
+                         grid=args.grid, azimuths=args.azimuths, table_help=not args.no_table, progress=progress)
+    notes = [
+        f"{len(wmap.azimuth)} rays: {args.grid} x {args.grid} grid over the footprint ({len(wmap.azimuth) // args.azimuths} points on "
+        f"the surface) x {args.azimuths} azimuths; CL = surface point + R n in P, workpiece origin {list(map(float, case.workpiece_origin))}",
+        f"max_tilt_deg: table at zero offset; scan {math.degrees(wmap.alone.scan_step):g} deg, refined to "
+        f"{math.degrees(wmap.alone.refine):g} deg, up to {math.degrees(wmap.alone.scan_max):g} deg; a failing window narrower "
+        "than the scan step between two passing samples is not seen",
+    ]
+    if wmap.with_table is not None:
+        wt = wmap.with_table
+        notes.append(f"max_tilt_with_table_deg: any lattice offset strictly inside the travel (exact search); scan "
+                     f"{math.degrees(wt.scan_step):g} deg, refined to {math.degrees(wt.refine):g} deg; {wt.searches} searches"
+                     + (f", {wt.truncated} stopped at the cell limit (counted infeasible, unproven)" if wt.truncated else ""))
+    writers = {
+        "workspace.csv": lambda p: write_workspace_csv(wmap, p),
+        "workspace.html": lambda p: p.write_text(workspace_page(wmap, case.name, notes), encoding="utf-8"),
+    }
+    write_folder(out, writers, force=args.force, inputs=inputs)
+    if not args.quiet:
+        t = wmap.alone.max_tilt
+        fin = t[t == t]  # NaN: the vertical fails there
+        lo = f"{math.degrees(fin.min()):.2f}" if fin.size else "none"
+        sys.stdout.write(f"{case.name}: workspace map, {len(t)} rays; smallest largest-tilt {lo} deg\n"
+                         + "".join(f"  {n}\n" for n in notes) + f"  outputs: {out}/ (workspace.csv, workspace.html)\n")
     return EXIT_PASS
 
 
