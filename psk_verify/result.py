@@ -71,6 +71,7 @@ class Result:
     timings: dict[str, float] = field(default_factory=dict)
     notes: tuple[str, ...] = ()
     fk_pose_error: np.ndarray | None = None  # (N,) max |x_fk - x_cmd| over CL and the platform joints, mm (NaN where FK failed); > fk_branch_mm is ``fk_branch``
+    explained: dict | None = None  # failure ranges and suggestions (psk_verify.report.explain.explain), computed once by the pipeline
 
     @property
     def steps(self) -> int:

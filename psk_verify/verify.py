@@ -145,7 +145,18 @@ def verify(
         notes=tuple(notes),
         fk_pose_error=np.where(reach, asm.pose_error_mm, 0.0),
     )
-    return _later_checks(result, checks, progress)
+    return _explained(_later_checks(result, checks, progress))
+
+
+def _explained(result: Result) -> Result:
+    """The result with its failures explained (ranges, sentences, suggested placement;
+    :func:`psk_verify.report.explain.explain`), computed once here so that summary.json,
+    the console and the report read the same record. Costs nothing on a passing run."""
+    from dataclasses import replace
+
+    from .report.explain import explain
+
+    return replace(result, explained=explain(result))
 
 
 def _later_checks(result: Result, checks: tuple[str, ...], progress) -> Result:

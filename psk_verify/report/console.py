@@ -81,6 +81,10 @@ def console_summary(result, out: Path, written: list[str] | None = None) -> str:
     for n in s["notes"]:
         lines.append(f"  note: {n}")
     lines.append(f"  outputs: {out}/ ({', '.join(written_outputs(out) if written is None else written)})")
+    if s["verdict"] != "pass":  # a failing run ends with what to change (issue 15)
+        from .explain import what_to_change
+
+        lines += what_to_change(s)
     return "\n".join(lines) + "\n"
 
 

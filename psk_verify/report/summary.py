@@ -74,6 +74,18 @@ def verdict_scope(checks_run) -> str:
     return f"{ran[0]} only; {text}" if len(ran) == 1 else text
 
 
+def _explained(result: Result) -> dict:
+    """summary.json's ``failure_ranges``, ``failure_ranges_unlisted`` and ``suggestions``
+    (:mod:`psk_verify.report.explain`): the pipeline's record, or computed for a result
+    built without one."""
+    ex = getattr(result, "explained", None)
+    if ex is None:
+        from .explain import explain
+
+        ex = explain(result)
+    return {k: ex[k] for k in ("failure_ranges", "failure_ranges_unlisted", "suggestions")}
+
+
 def summary(result: Result) -> dict:
     """summary.json's content (SPEC 8 fields and more); deterministic except ``run``."""
     case = result.case
@@ -184,6 +196,7 @@ def summary(result: Result) -> dict:
         "notes": list(result.notes),
         "warnings": list(case.warnings),
     }
+    out.update(_explained(result))
     scene_timing = None
     if result.scene is not None and hasattr(result.scene, "summary"):
         out["scene"] = dict(result.scene.summary())
