@@ -227,6 +227,27 @@ function pskReport() {
 
   D.charts.forEach(drawChart);
   drawCut();
+  // ---------------------------------------------------------------- failure map (issue 15)
+  function drawFailureMap() {
+    var el = document.getElementById("failure-map");
+    var M = D.explained && D.explained.map;
+    if (!el || !M) return;
+    var traces = [{type: "scattergl", mode: "markers", name: "ok", x: M.ok.x, y: M.ok.y, customdata: M.ok.step,
+                   marker: {size: 3, color: "#bbbbbb"}, hovertemplate: "step %{customdata}<extra>ok</extra>"}];
+    var fams = [];
+    M.fail.family.forEach(function (f) { if (fams.indexOf(f) < 0) fams.push(f); });
+    fams.forEach(function (f, k) {
+      var idx = [];
+      M.fail.family.forEach(function (g, i) { if (g === f) idx.push(i); });
+      traces.push({type: "scattergl", mode: "markers", name: f, x: idx.map(function (i) { return M.fail.x[i]; }),
+                   y: idx.map(function (i) { return M.fail.y[i]; }), customdata: idx.map(function (i) { return M.fail.step[i]; }),
+                   marker: {size: 5, color: COLOURS[(k + 3) % COLOURS.length]}, hovertemplate: "step %{customdata}<extra>" + f + "</extra>"});
+    });
+    Plotly.newPlot(el, traces, {margin: {l: 50, r: 10, t: 10, b: 40}, xaxis: {title: "x (mm, P)"}, yaxis: {title: "y (mm, P)", scaleanchor: "x"}}, CONFIG);
+    el.on("plotly_click", function (ev) { if (ev.points && ev.points.length) location.hash = "step=" + ev.points[0].customdata; });
+  }
+  drawFailureMap();
+
   if (N > 0) {
     var start = /step=(\d+)/.exec(location.hash);
     select(start ? parseInt(start[1], 10) : D.view.worst_step);

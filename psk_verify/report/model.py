@@ -359,4 +359,32 @@ def report_model(result, *, scene_exporter: Callable[[int], Any] | None = None) 
         "notes": list(result.notes),
         "warnings": list(case.warnings),
     }
+    model["explained"] = _explained_section(result, s)
     return json_safe(model)
+
+
+MAP_POINTS_MAX = 20000  # failure map: every failing step up to this, passing steps thinned to fill the rest
+
+
+def _explained_section(result, s: dict) -> dict:
+    """Failures explained (issue 15): the summary's ranges and suggestions, and the XY map of the
+    steps on the part (CL in P; failing steps coloured by the family of their first code)."""
+    cl = np.asarray(result.toolpath.cl, float)
+    ok = np.asarray(result.ok, bool)
+    bad = np.flatnonzero(~ok)[:MAP_POINTS_MAX]
+    good = np.flatnonzero(ok)
+    room = max(MAP_POINTS_MAX - len(bad), 0)
+    if len(good) > room:
+        good = good[np.linspace(0, len(good) - 1, room).astype(int)] if room else good[:0]
+    flags = np.asarray(result.reasons.flags, bool)
+    fam = [result.reasons.codes[int(np.argmax(flags[i]))].partition(":")[0] for i in bad]
+    return {
+        "ranges": s["failure_ranges"],
+        "unlisted": s["failure_ranges_unlisted"],
+        "suggestions": s["suggestions"],
+        "map": {
+            "fail": {"step": bad.tolist(), "x": [round_finite(v) for v in cl[bad, 0]], "y": [round_finite(v) for v in cl[bad, 1]], "family": fam},
+            "ok": {"step": good.tolist(), "x": [round_finite(v) for v in cl[good, 0]], "y": [round_finite(v) for v in cl[good, 1]]},
+            "thinned": bool(len(good) < int(ok.sum()) or len(bad) < int((~ok).sum())),
+        },
+    }
