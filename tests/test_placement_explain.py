@@ -121,7 +121,8 @@ def test_summary_failure_ranges_match_program_csv(low_run):
         for row in rows[r["start"]:r["end"] + 1]:
             codes |= {c for c in row["reasons"].split(";") if c}
         assert set(r["codes"]) == codes and r["binding"] in codes
-        assert r["explanation"].startswith(f"steps {r['start']}-{r['end']}: ")
+        span = f"step {r['start']}" if r["start"] == r["end"] else f"steps {r['start']}-{r['end']}"
+        assert r["explanation"].startswith(span + ": ")
     assert s["failure_ranges_unlisted"] == {"ranges": max(0, len(want) - MAX_RANGES),
                                             "steps": sum(b - a + 1 for a, b in want[MAX_RANGES:])}
 

@@ -61,6 +61,15 @@ def origin_snippet(origin) -> str:
     return "[workpiece]\norigin = [" + ", ".join(f"{float(v):.1f}" for v in origin) + "]"
 
 
+def _cl_p(result) -> np.ndarray:
+    """CL in frame P per step, from the result's own arrays: ``CL_H0 - workpiece_origin - offset``."""
+    return np.asarray(result.cl_machine, float) - np.asarray(result.case.workpiece_origin, float) - np.asarray(result.plan.offsets, float)
+
+
+def _span(a: int, b: int) -> str:
+    return f"step {a}" if a == b else f"steps {a}-{b}"
+
+
 def _move(shift) -> str:
     parts = [f"{v:+.0f} mm in {a}" for v, a in zip(shift, "xyz") if abs(v) >= 0.5]
     return "move the part " + (", ".join(parts) if parts else "by less than 1 mm")
@@ -148,7 +157,7 @@ def _range_record(result, a: int, b: int, search: bool) -> dict:
     rec["placement"] = None
     if search and fam & set(REACH_FAMILIES):
         idx = np.arange(a, b + 1)
-        p = suggest_origin(result.case.machine, result.case.table, np.asarray(result.toolpath.cl)[idx],
+        p = suggest_origin(result.case.machine, result.case.table, _cl_p(result)[idx],
                            np.asarray(result.axis)[idx], result.case.workpiece_origin, result.case.tolerances)
         if p is not None and p.feasible_steps > p.current_feasible:
             helps.append(f"{_move(p.shift)} ({p.feasible_steps} of {len(idx)} steps of this range feasible then, table at zero offset)")
@@ -157,7 +166,7 @@ def _range_record(result, a: int, b: int, search: bool) -> dict:
             helps.append("no placement of the part found that makes more of this range feasible: reduce the tilt or change the machine")
     elif not kinematic:
         helps.append("the kinematic hints (tilt, placement) do not address this; see the report's failure table")
-    rec["explanation"] = f"steps {a}-{b}: {clause} (step {worst})" + ("; " + "; ".join(helps) if helps else "")
+    rec["explanation"] = f"{_span(a, b)}: {clause} (step {worst})" + ("; " + "; ".join(helps) if helps else "")
     return rec
 
 
@@ -178,7 +187,7 @@ def explain(result) -> dict:
     rest = ranges[MAX_RANGES:]
     suggestions = []
     if reach_cols and flags[:, reach_cols].any():
-        p = suggest_origin(result.case.machine, result.case.table, np.asarray(result.toolpath.cl), np.asarray(result.axis),
+        p = suggest_origin(result.case.machine, result.case.table, _cl_p(result), np.asarray(result.axis),
                            result.case.workpiece_origin, result.case.tolerances)
         if p is not None and p.feasible_steps > p.current_feasible:
             suggestions.append({

@@ -369,7 +369,7 @@ MAP_POINTS_MAX = 20000  # failure map: every failing step up to this, passing st
 def _explained_section(result, s: dict) -> dict:
     """Failures explained (issue 15): the summary's ranges and suggestions, and the XY map of the
     steps on the part (CL in P; failing steps coloured by the family of their first code)."""
-    cl = np.asarray(result.toolpath.cl, float)
+    cl = np.asarray(result.cl_machine, float) - np.asarray(result.case.workpiece_origin, float) - np.asarray(result.plan.offsets, float)
     ok = np.asarray(result.ok, bool)
     bad = np.flatnonzero(~ok)[:MAP_POINTS_MAX]
     good = np.flatnonzero(ok)

@@ -196,13 +196,13 @@ def summary(result: Result) -> dict:
         "notes": list(result.notes),
         "warnings": list(case.warnings),
     }
-    out.update(_explained(result))
     scene_timing = None
     if result.scene is not None and hasattr(result.scene, "summary"):
         out["scene"] = dict(result.scene.summary())
         scene_timing = out["scene"].pop("timing", None)  # wall clock: belongs to "run"
     if result.cut is not None and hasattr(result.cut, "summary"):
         out["cut"] = result.cut.summary()
+    out.update(_explained(result))  # issue 15: after the existing keys, so that their order is unchanged
     out = _finite(out)
     out["run"] = {
         "psk_verify_version": __version__,
