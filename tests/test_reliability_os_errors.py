@@ -684,7 +684,7 @@ def test_readme_documents_every_subcommand_and_option():
     section = _readme_command_line()
     parser = _parser()
     subs = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
-    assert sorted(subs.choices) == ["run", "scene"]
+    assert sorted(subs.choices) == ["run", "scene", "workspace"]
     for name, sp in subs.choices.items():
         assert f"psk-verify {name}" in section, name
         for action in sp._actions:

@@ -4,8 +4,9 @@ For a ball centre CL (H0) and an azimuth phi (from +x), the tool axis at tilt th
 
     t(theta, phi) = (sin theta cos phi, sin theta sin phi, cos theta),   twist 0
 
-(SPEC sec. 4's minimal rotation from t0 = e_z; the machine's constant twist, if any,
-is applied as everywhere else). The *largest feasible tilt* is the largest theta such
+(SPEC sec. 4's minimal rotation from t0 = e_z; ``twist`` arguments default to 0 whatever
+the machine's own twist, as the map is specified; the failure explanations pass the
+machine's). The *largest feasible tilt* is the largest theta such
 that every tilt from 0 to theta passes strokes (eq 22), both joint cones (eqs 23-32)
 and the true leg-leg distance by the capsule model (eq 33): Sigma-lambda without the
 table. Feasibility along a ray is not monotone in theta in general (a leg can leave its
@@ -82,7 +83,7 @@ def tilt_axes(theta, phi) -> np.ndarray:
     return np.stack([s * np.cos(phi), s * np.sin(phi), np.cos(theta)], axis=-1)
 
 
-def pose_check(machine: Machine, cl: np.ndarray, axis: np.ndarray, tol: Tolerances) -> tuple[np.ndarray, np.ndarray]:
+def pose_check(machine: Machine, cl: np.ndarray, axis: np.ndarray, tol: Tolerances, twist: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Sigma-lambda at M poses (CL in H0 (M, 3), unit axes (M, 3)): ``(ok (M,), binding (M,))``.
 
     ``binding`` indexes :data:`BINDING_CODES`: the failing constraint with the largest
@@ -93,7 +94,7 @@ def pose_check(machine: Machine, cl: np.ndarray, axis: np.ndarray, tol: Toleranc
     distances); leg-leg is strict (clearance 0 fails).
     """
     cl = np.asarray(cl, float).reshape(-1, 3)
-    R, reach = platform_rotation(np.asarray(axis, float).reshape(-1, 3), machine.twist, tol=tol)
+    R, reach = platform_rotation(np.asarray(axis, float).reshape(-1, 3), twist, tol=tol)
     R = np.where(reach[:, None, None], R, np.eye(3))
     p = cl + machine.ell * R[:, :, 2]
     q = p[:, None, :] + machine.platform_joints @ np.swapaxes(R, 1, 2) - machine.base_joints  # (M, 6, 3)
@@ -128,6 +129,7 @@ def max_tilt(
     scan_max: float = SCAN_MAX,
     progress: Callable[[int], None] | None = None,
     chunk_poses: int = 200_000,
+    twist: float = 0.0,
 ) -> TiltLimits:
     """Largest feasible tilt (rad) on K rays: CL in H0 (K, 3), azimuths (K,) rad. Scan, then
     refine (module docstring). Vectorised over rays and scan samples, in chunks of
@@ -144,7 +146,7 @@ def max_tilt(
         b = min(K, a + rays)
         n = b - a
         ax = tilt_axes(th[None, :], az[a:b, None]).reshape(-1, 3)
-        ok, bind = pose_check(machine, np.repeat(cl[a:b], T, axis=0), ax, tol)
+        ok, bind = pose_check(machine, np.repeat(cl[a:b], T, axis=0), ax, tol, twist)
         ok, bind = ok.reshape(n, T), bind.reshape(n, T)
         bad = ~ok
         anyb = bad.any(axis=1)
@@ -167,7 +169,7 @@ def max_tilt(
         hb = bind0[idx].copy()
         while np.any(hi - lo > refine):
             m = 0.5 * (lo + hi)
-            ok, bind = pose_check(machine, cl[idx], tilt_axes(m, az[idx]), tol)
+            ok, bind = pose_check(machine, cl[idx], tilt_axes(m, az[idx]), tol, twist)
             lo = np.where(ok, m, lo)
             hi = np.where(ok, hi, m)
             hb = np.where(ok, hb, bind)
@@ -177,7 +179,7 @@ def max_tilt(
     return TiltLimits(out, codes, float(scan_step), float(refine), float(scan_max))
 
 
-def _look_ahead(machine, table, c, th, k, phi, prev, found, tol, steps: int = 8):
+def _look_ahead(machine, table, c, th, k, phi, prev, found, tol, twist, steps: int = 8):
     """After a search moved the table from ``prev`` to ``found`` (feasible at sample k), try
     ``found + j (found - prev)``, j = 0..steps, on the lattice strictly inside the travel: the
     candidate that passes the most consecutive samples from k on is kept. Returns
@@ -190,7 +192,7 @@ def _look_ahead(machine, table, c, th, k, phi, prev, found, tol, steps: int = 8)
     rest = th[k:]
     n, T = len(cands), len(rest)
     ax = np.tile(tilt_axes(rest, phi), (n, 1))
-    ok, _ = pose_check(machine, np.repeat(c[None, :] + cands, T, axis=0), ax, tol)
+    ok, _ = pose_check(machine, np.repeat(c[None, :] + cands, T, axis=0), ax, tol, twist)
     ok = ok.reshape(n, T)
     run = np.where(ok.all(axis=1), T, np.argmin(ok, axis=1))  # consecutive passes from sample k
     best = int(np.argmax(run))
@@ -211,6 +213,7 @@ def max_tilt_with_table(
     scan_max: float = SCAN_MAX,
     start: TiltLimits | None = None,
     progress: Callable[[int], None] | None = None,
+    twist: float = 0.0,
 ) -> TiltLimits:
     """Largest tilt (rad) such that every tilt from 0 up to it is feasible at *some* table
     offset (the lattice strictly inside the travel, exact search). ``cl_at_zero``: CL in H0
@@ -235,10 +238,10 @@ def max_tilt_with_table(
         """(offset or None, searches, truncated) for one tilt, trying ``off`` first."""
         t = tilt_axes(theta, phi)[None, :]
         if off is not None and np.all((off > table.travel[:, 0]) & (off < table.travel[:, 1])):
-            ok, _ = pose_check(machine, (c + off)[None, :], t, tol)
+            ok, _ = pose_check(machine, (c + off)[None, :], t, tol, twist)
             if ok[0]:
                 return off, 0, 0
-        R, reach = platform_rotation(t, machine.twist, tol=tol)
+        R, reach = platform_rotation(t, twist, tol=tol)
         if not reach[0]:
             return None, 0, 0
         found, _, trunc = nearest_feasible_offset(machine, table, R[0], c, np.zeros(3) if off is None else off)
@@ -262,7 +265,7 @@ def max_tilt_with_table(
                 break
             k_next = k + 1
             if s:  # the search moved the table: look ahead along the move (a speed-up, never a proof)
-                found, k_next = _look_ahead(machine, table, c, th, k, phi, off, found, tol)
+                found, k_next = _look_ahead(machine, table, c, th, k, phi, off, found, tol, twist)
             off, last_ok = found, th[k_next - 1]
             k = k_next
         if fail is None:

@@ -79,7 +79,8 @@ def _tilt_here(result, i: int) -> float:
     """Largest feasible tilt (deg) at step i's CL and table offset along its tool azimuth."""
     t = np.asarray(result.axis[i], float)
     phi = math.atan2(t[1], t[0])
-    r = max_tilt(result.case.machine, np.asarray(result.cl_machine[i], float)[None], np.array([phi]), result.case.tolerances)
+    m = result.case.machine
+    r = max_tilt(m, np.asarray(result.cl_machine[i], float)[None], np.array([phi]), result.case.tolerances, twist=m.twist)
     return float(np.degrees(r.max_tilt[0]))
 
 
