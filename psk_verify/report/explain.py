@@ -18,7 +18,8 @@ recomputed here only for a result built without it.
   :func:`~psk_verify.kinematics.workspace.max_tilt` at the step's table offset and tool
   azimuth) and, where a reach code (``stroke``, ``orientation``) fails, the move of the part
   that makes the most of the range feasible (:func:`~psk_verify.kinematics.placement.suggest_origin`
-  on the range's steps; for the first :data:`MAX_RANGE_SEARCHES` such ranges). Collisions,
+  on the range's steps, for the first :data:`MAX_RANGE_SEARCHES` such ranges that the
+  whole program's suggestion does not already cover; where it does, its shift is the hint). Collisions,
   gouges and the rest are named with their numbers; no kinematic hint is offered for them.
 - ``suggestions``: when any step fails for reach, the whole program's placement search;
   listed when it makes more steps feasible than the current placement does (judged the
@@ -134,7 +135,10 @@ def _describe(result, code: str, rows: np.ndarray) -> tuple[int, str]:
     return int(rows[0]), text
 
 
-def _range_record(result, a: int, b: int, search: bool) -> dict:
+def _range_record(result, a: int, b: int, search: bool, glob) -> dict:
+    """One range's record. ``glob``: the whole program's placement (or None); where it makes
+    every step of a reach-failing range feasible it is the range's hint, else the range gets
+    its own search when ``search``."""
     flags = np.asarray(result.reasons.flags, bool)[a:b + 1]
     codes = result.reasons.codes
     counts = flags.sum(axis=0)
@@ -144,7 +148,7 @@ def _range_record(result, a: int, b: int, search: bool) -> dict:
     worst, clause = _describe(result, binding, rows)
     rec = {"start": a, "end": b, "steps": b - a + 1, "codes": [codes[c] for c in present]}
     sl = getattr(result.toolpath, "source_line", None)
-    if sl is not None:
+    if sl is not None and len(sl) == result.steps:
         rec["source_lines"] = [int(sl[a]), int(sl[b])]
     rec.update({"binding": binding, "worst_step": worst})
     fam = {family(codes[c]) for c in present}
@@ -156,14 +160,21 @@ def _range_record(result, a: int, b: int, search: bool) -> dict:
         helps.append(f"largest feasible tilt here is {here:.1f} deg (this step tilts {tilt:.1f} deg)" if math.isfinite(here)
                      else "even a vertical tool is infeasible here")
     rec["placement"] = None
-    if search and fam & set(REACH_FAMILIES):
-        idx = np.arange(a, b + 1)
-        p = suggest_origin(result.case.machine, result.case.table, _cl_p(result)[idx],
-                           np.asarray(result.axis)[idx], result.case.workpiece_origin, result.case.tolerances)
-        if p is not None and p.feasible_steps > p.current_feasible:
-            helps.append(f"{_move(p.shift)} ({p.feasible_steps} of {len(idx)} steps of this range feasible then, table at zero offset)")
-            rec["placement"] = {"shift": p.shift, "feasible_steps": p.feasible_steps}
-        elif p is not None:
+    if fam & set(REACH_FAMILIES):
+        n = b - a + 1
+        if glob is not None and bool(glob.feasible[a:b + 1].all()) and np.any(glob.shift):
+            shift, k, whose = glob.shift, n, " (the suggested placement)"
+        elif search:
+            idx = np.arange(a, b + 1)
+            p = suggest_origin(result.case.machine, result.case.table, _cl_p(result)[idx],
+                               np.asarray(result.axis)[idx], result.case.workpiece_origin, result.case.tolerances)
+            shift, k, whose = (p.shift, p.feasible_steps, "") if p is not None and p.feasible_steps > p.current_feasible else (None, 0, "")
+        else:
+            shift, k, whose = None, 0, ""
+        if shift is not None:
+            helps.append(f"{_move(shift)}{whose} ({k} of {n} steps of this range feasible then, table at zero offset)")
+            rec["placement"] = {"shift": [float(v) for v in shift], "feasible_steps": int(k)}
+        elif search or glob is not None:
             helps.append("no placement of the part found that makes more of this range feasible: reduce the tilt or change the machine")
     elif not kinematic:
         helps.append("the kinematic hints (tilt, placement) do not address this; see the report's failure table")
@@ -176,41 +187,36 @@ def explain(result) -> dict:
     (see the module docstring); every number is JSON-ready."""
     ranges = failure_ranges(result.ok)
     listed = ranges[:MAX_RANGES]
-    out_ranges = []
-    searches = 0
     reach_cols = [c for c, code in enumerate(result.reasons.codes) if family(code) in REACH_FAMILIES]
     flags = np.asarray(result.reasons.flags, bool)
-    for a, b in listed:
-        reach_here = bool(reach_cols) and bool(flags[a:b + 1][:, reach_cols].any())
-        search = reach_here and searches < MAX_RANGE_SEARCHES and not (a == 0 and b == result.steps - 1)
-        searches += int(search)
-        out_ranges.append(_range_record(result, a, b, search))
-    rest = ranges[MAX_RANGES:]
     suggestions = []
+    glob = None
     if reach_cols and flags[:, reach_cols].any():
-        p = suggest_origin(result.case.machine, result.case.table, _cl_p(result), np.asarray(result.axis),
-                           result.case.workpiece_origin, result.case.tolerances)
-        if p is not None and p.feasible_steps > p.current_feasible:
+        glob = suggest_origin(result.case.machine, result.case.table, _cl_p(result), np.asarray(result.axis),
+                              result.case.workpiece_origin, result.case.tolerances)
+        if glob is not None and glob.feasible_steps > glob.current_feasible:
             suggestions.append({
                 "key": "workpiece.origin",
-                "origin": [float(v) for v in p.origin],
-                "shift": [float(v) for v in p.shift],
-                "feasible_steps": p.feasible_steps,
+                "origin": [float(v) for v in glob.origin],
+                "shift": [float(v) for v in glob.shift],
+                "feasible_steps": glob.feasible_steps,
                 "steps": result.steps,
-                "current_feasible_steps": p.current_feasible,
-                "min_margin_mm": round(p.min_margin_mm, 3),
-                "candidates": p.candidates,
+                "current_feasible_steps": glob.current_feasible,
+                "min_margin_mm": round(glob.min_margin_mm, 3),
+                "candidates": glob.candidates,
                 "checked": "kinematics only (strokes, cones, leg-leg capsule), table at zero offset; the collision scene "
                            "and the cut have not judged this placement: run the pasted case",
-                "snippet": origin_snippet(p.origin),
+                "snippet": origin_snippet(glob.origin),
             })
-            for r in out_ranges:  # a range covering the whole program: the global search is its search
-                if r["start"] == 0 and r["end"] == result.steps - 1 and r["placement"] is None:
-                    r["placement"] = {"shift": suggestions[0]["shift"], "feasible_steps": p.feasible_steps}
-                    r["explanation"] += f"; {_move(p.shift)} ({p.feasible_steps} of {result.steps} steps feasible then, table at zero offset)"
-    for r in out_ranges:
-        if r["placement"] is not None:
-            r["placement"]["shift"] = [float(v) for v in r["placement"]["shift"]]
+    out_ranges = []
+    searches = 0
+    for a, b in listed:
+        reach_here = bool(reach_cols) and bool(flags[a:b + 1][:, reach_cols].any())
+        covered = glob is not None and bool(glob.feasible[a:b + 1].all()) and bool(np.any(glob.shift))
+        search = reach_here and not covered and searches < MAX_RANGE_SEARCHES
+        searches += int(search)
+        out_ranges.append(_range_record(result, a, b, search, glob))
+    rest = ranges[MAX_RANGES:]
     return {
         "failure_ranges": out_ranges,
         "failure_ranges_unlisted": {"ranges": len(rest), "steps": int(sum(b - a + 1 for a, b in rest))},
