@@ -234,11 +234,9 @@ function pskReport() {
     if (!el || !M) return;
     var traces = [{type: "scattergl", mode: "markers", name: "ok", x: M.ok.x, y: M.ok.y, customdata: M.ok.step,
                    marker: {size: 3, color: "#bbbbbb"}, hovertemplate: "step %{customdata}<extra>ok</extra>"}];
-    var fams = [];
-    M.fail.family.forEach(function (f) { if (fams.indexOf(f) < 0) fams.push(f); });
-    fams.forEach(function (f, k) {
+    M.families.forEach(function (f, k) {
       var idx = [];
-      M.fail.family.forEach(function (g, i) { if (g === f) idx.push(i); });
+      M.fail.family.forEach(function (g, i) { if (g === k) idx.push(i); });
       traces.push({type: "scattergl", mode: "markers", name: f, x: idx.map(function (i) { return M.fail.x[i]; }),
                    y: idx.map(function (i) { return M.fail.y[i]; }), customdata: idx.map(function (i) { return M.fail.step[i]; }),
                    marker: {size: 5, color: COLOURS[(k + 3) % COLOURS.length]}, hovertemplate: "step %{customdata}<extra>" + f + "</extra>"});

@@ -363,7 +363,7 @@ def report_model(result, *, scene_exporter: Callable[[int], Any] | None = None) 
     return json_safe(model)
 
 
-MAP_POINTS_MAX = 20000  # failure map: every failing step up to this, passing steps thinned to fill the rest
+MAP_POINTS_MAX = 5000  # failure map: failing steps up to this (evenly thinned beyond), passing steps thinned to fill the rest; ~25 bytes each
 
 
 def _explained_section(result, s: dict) -> dict:
@@ -371,20 +371,28 @@ def _explained_section(result, s: dict) -> dict:
     steps on the part (CL in P; failing steps coloured by the family of their first code)."""
     cl = np.asarray(result.cl_machine, float) - np.asarray(result.case.workpiece_origin, float) - np.asarray(result.plan.offsets, float)
     ok = np.asarray(result.ok, bool)
-    bad = np.flatnonzero(~ok)[:MAP_POINTS_MAX]
+    bad = np.flatnonzero(~ok)
+    if len(bad) > MAP_POINTS_MAX:
+        bad = bad[np.linspace(0, len(bad) - 1, MAP_POINTS_MAX).astype(int)]
     good = np.flatnonzero(ok)
     room = max(MAP_POINTS_MAX - len(bad), 0)
     if len(good) > room:
         good = good[np.linspace(0, len(good) - 1, room).astype(int)] if room else good[:0]
     flags = np.asarray(result.reasons.flags, bool)
-    fam = [result.reasons.codes[int(np.argmax(flags[i]))].partition(":")[0] for i in bad]
+    fam_of = [c.partition(":")[0] for c in result.reasons.codes]
+    names = sorted({fam_of[int(np.argmax(flags[i]))] for i in bad})
+    fam = [names.index(fam_of[int(np.argmax(flags[i]))]) for i in bad]
+
+    def xy(idx, a):
+        return [round(float(v), 2) for v in cl[idx, a]]  # a plan view: 0.01 mm
     return {
         "ranges": s["failure_ranges"],
         "unlisted": s["failure_ranges_unlisted"],
         "suggestions": s["suggestions"],
         "map": {
-            "fail": {"step": bad.tolist(), "x": [round_finite(v) for v in cl[bad, 0]], "y": [round_finite(v) for v in cl[bad, 1]], "family": fam},
-            "ok": {"step": good.tolist(), "x": [round_finite(v) for v in cl[good, 0]], "y": [round_finite(v) for v in cl[good, 1]]},
+            "families": names,
+            "fail": {"step": bad.tolist(), "x": xy(bad, 0), "y": xy(bad, 1), "family": fam},
+            "ok": {"step": good.tolist(), "x": xy(good, 0), "y": xy(good, 1)},
             "thinned": bool(len(good) < int(ok.sum()) or len(bad) < int((~ok).sum())),
         },
     }
