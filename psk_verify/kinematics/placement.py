@@ -6,7 +6,9 @@ program's tool axes stay, every CL moves by the same vector. :func:`suggest_orig
 searches that vector on a lattice of whole millimetres relative to the current origin:
 
 1. coarse: ``coarse_mm`` (25 mm) over a box holding the current origin and the origin that
-   puts the middle of the program's bounding box at CL0, widened by ``reach_mm`` (200 mm);
+   puts the middle of the program's bounding box at CL0, widened by ``reach_mm`` (200 mm)
+   (when that box would hold more than :data:`MAX_COARSE` origins, the two boxes of
+   +-``reach_mm`` around those two origins only);
 2. refine: ``5 mm`` within +-20 mm of the best coarse candidates, then ``1 mm`` within
    +-4 mm of the best of those;
 3. the best few candidates are evaluated on every step by the pipeline's own kernel
@@ -40,7 +42,11 @@ from .hexapod import Machine, platform_rotation
 from .program import evaluate_program
 from .table import Table
 
-__all__ = ["Placement", "suggest_origin", "placement_scores", "sample_steps"]
+__all__ = ["Placement", "suggest_origin", "placement_scores", "sample_steps", "MAX_COARSE"]
+
+MAX_COARSE = 40_000
+"""Most origins of the coarse stage's box; beyond (the current origin far from the centred
+one), only the two boxes of +-``reach_mm`` around them are searched."""
 
 
 @dataclass(frozen=True)
@@ -128,11 +134,15 @@ def suggest_origin(machine: Machine, table: Table, cl_p: np.ndarray, axis: np.nd
     R, cs = R_all[sidx], cl_p[sidx]
     mid = 0.5 * (cl_p[ridx].min(0) + cl_p[ridx].max(0))
     centred = origin + np.round((machine.cl0 - mid - origin) / coarse_mm) * coarse_mm
-    lo = np.minimum(origin, centred) - reach_mm
-    hi = np.maximum(origin, centred) + reach_mm
-    axes = [origin[a] + np.arange(np.floor((lo[a] - origin[a]) / coarse_mm), np.ceil((hi[a] - origin[a]) / coarse_mm) + 1) * coarse_mm
-            for a in range(3)]
-    cands = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    n_hull = np.prod(np.floor((np.abs(centred - origin) + 2 * reach_mm) / coarse_mm) + 1)
+    if np.all(np.isfinite(centred)) and n_hull <= MAX_COARSE:
+        lo = np.minimum(origin, centred) - reach_mm
+        hi = np.maximum(origin, centred) + reach_mm
+        axes = [origin[a] + np.arange(np.floor((lo[a] - origin[a]) / coarse_mm), np.ceil((hi[a] - origin[a]) / coarse_mm) + 1) * coarse_mm
+                for a in range(3)]
+        cands = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    else:  # far apart: the two boxes only, never the space between (bounded work)
+        cands = np.concatenate([_box(c, reach_mm, coarse_mm) for c in (origin, centred) if np.all(np.isfinite(c))])
     judged = len(cands)
     count, worst = placement_scores(machine, R, cs, cands, zero_inside)
     best = cands[_rank(count, worst, cands - origin)[:keep]]
