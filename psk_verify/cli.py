@@ -237,7 +237,7 @@ def _scene(args) -> int:
         raise InputError("--out", None, f"expected a .glb or .stl file name, got {out.name!r}")
     case = load_case(args.case)
     check_out_file(out, inputs=input_files(case, args.toolpath))
-    result = verify(case, toolpath_override=args.toolpath, checks=())
+    result = verify(case, toolpath_override=args.toolpath, checks=(), explain=False)  # one pose: no explanations
     if not 0 <= args.step < result.steps:
         raise InputError("--step", None, f"expected a step in 0..{result.steps - 1}, got {args.step}")
     motion = result.motion()

@@ -60,6 +60,7 @@ def verify(
     toolpath_override: str | Path | None = None,
     progress=None,
     checks: tuple[str, ...] = CHECKS,
+    explain: bool = True,
 ) -> Result:
     """Verify one case: kinematics always, then the ``checks`` asked for.
 
@@ -69,6 +70,8 @@ def verify(
     ``"cut"``: the manifold3d material removal and the part's deviation
     (:func:`psk_verify.cut.simulate.simulate_cut`). Both judge the poses the program
     produces (forward kinematics of the written leg lengths).
+    ``explain``: group the failures into ranges, explain them and search a better placement
+    (``Result.explained``; issue 15); False leaves it None (summary.json then computes it).
     """
     progress = progress or NullProgress()
     tol = case.tolerances
@@ -145,7 +148,8 @@ def verify(
         notes=tuple(notes),
         fk_pose_error=np.where(reach, asm.pose_error_mm, 0.0),
     )
-    return _explained(_later_checks(result, checks, progress))
+    result = _later_checks(result, checks, progress)
+    return _explained(result) if explain else result
 
 
 def _explained(result: Result) -> Result:
