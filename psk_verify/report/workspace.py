@@ -63,18 +63,22 @@ def _heat(points: np.ndarray, vals: np.ndarray, title: str, lo: float, hi: float
     if not len(points):
         return f"<p>{html.escape(title)}: no grid point on the surface</p>"
     x0, y0 = points[:, 0].min(), points[:, 1].min()
-    span = max(points[:, 0].max() - x0, points[:, 1].max() - y0, 1e-9)
-    xs, ys = np.unique(points[:, 0]), np.unique(points[:, 1])
-    cell = span / max(len(xs), len(ys), 2) if max(len(xs), len(ys)) > 1 else span or 1.0
-    sc = (W - 60) / (span + cell)
+    p2 = points[:, :2]
+    if len(p2) > 1:  # the ball centres are off the plan grid by R n: size the squares by the nearest neighbours
+        d = np.sqrt(((p2[:, None, :] - p2[None, :, :]) ** 2).sum(-1))
+        np.fill_diagonal(d, np.inf)
+        cx = cy = 0.9 * float(np.median(d.min(axis=1)))
+    else:
+        cx = cy = 1.0
+    sc = (W - 60) / max(points[:, 0].max() - x0 + cx, points[:, 1].max() - y0 + cy)
     out = [f'<figure><figcaption>{html.escape(title)}</figcaption><svg xmlns="http://www.w3.org/2000/svg" width="{W}" height="{W}" viewBox="0 0 {W} {W}">']
     for (x, y), v in zip(points[:, :2], vals):
         px = 30 + (x - x0) * sc
-        py = W - 30 - (y - y0) * sc - cell * sc
+        py = W - 30 - (y - y0 + cy) * sc
         label = "vertical fails" if not math.isfinite(v) else f"{v:.2f} deg"
-        out.append(f'<rect x="{px:.1f}" y="{py:.1f}" width="{cell * sc:.1f}" height="{cell * sc:.1f}" fill="{_color(v, lo, hi)}">'
+        out.append(f'<rect x="{px:.1f}" y="{py:.1f}" width="{cx * sc:.1f}" height="{cy * sc:.1f}" fill="{_color(v, lo, hi)}" stroke="#fff">'
                    f'<title>x {x:.2f}, y {y:.2f} mm: {label}</title></rect>')
-        out.append(f'<text x="{px + cell * sc / 2:.1f}" y="{py + cell * sc / 2 + 4:.1f}" font-size="10" text-anchor="middle">'
+        out.append(f'<text x="{px + cx * sc / 2:.1f}" y="{py + cy * sc / 2 + 4:.1f}" font-size="10" text-anchor="middle">'
                    f'{"-" if not math.isfinite(v) else f"{v:.1f}"}</text>')
     out.append(f'<text x="{W / 2}" y="{W - 8}" font-size="11" text-anchor="middle">x (mm, P) {x0:.1f} .. {points[:, 0].max():.1f}</text>')
     out.append(f'<text x="12" y="{W / 2}" font-size="11" transform="rotate(-90 12 {W / 2})" text-anchor="middle">y (mm, P) {y0:.1f} .. {points[:, 1].max():.1f}</text>')
