@@ -256,7 +256,7 @@ def _scene(args) -> int:
 
 def _workspace(args) -> int:
     """Write workspace.csv and workspace.html for the case (kinematics only)."""
-    import math
+    import math  # local: main dropped the module-level import as unused (0ebff40)
 
     from .io.case import load_case
     from .io.outfolder import check_out_dir, input_files, write_folder
