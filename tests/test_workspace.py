@@ -154,3 +154,26 @@ def test_cli_workspace_bad_case_is_exit_2_naming_file_and_key(tmp_path, capsys):
     _, err = capsys.readouterr()
     assert code == 2 and len(err.strip().splitlines()) == 1 and str(p) in err and "tool.radius" in err, err
     assert not (tmp_path / "ws").exists()
+
+
+def test_non_monotone_ray_reports_the_first_boundary_not_a_later_one():
+    """A short-stroke machine (d_min 560 mm) where a ray fails (stroke) and passes again at a
+    larger tilt, as the dense reference scan shows: the map reports the first boundary, and a
+    plain bisection on [0, 90 deg] (what the scan replaces) would have claimed failing tilts."""
+    from .helpers.machines import paper_machine
+
+    m = paper_machine(stroke=(560.0, 950.0))
+    cl = np.array([279.8, -16.7, 336.3])  # found by a random search for such a ray
+    phi = 3.1393
+    dense = np.radians(np.arange(0.0, 90.0, 0.01))
+    ok, _ = _reference_ok(m, cl, _axes(dense, phi))
+    first = np.argmin(ok)
+    assert ok[0] and not ok[first] and ok[first:].any(), "premise: pass, fail, pass again along the ray"
+    r = max_tilt(m, cl[None], np.array([phi]), TOL)
+    assert np.all(ok[dense <= r.max_tilt[0]]) and dense[first] - math.radians(0.01) <= r.max_tilt[0] < dense[first]
+    lo, hi = 0.0, math.radians(90.0)  # the rejected design: bisection on pass/fail
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        p, _ = _reference_ok(m, cl, _axes(np.array([mid]), phi))
+        lo, hi = (mid, hi) if p[0] else (lo, mid)
+    assert lo > dense[first] + math.radians(1.0)  # it lands on a later boundary, past failing tilts
