@@ -76,6 +76,7 @@ class Result:
     accuracy: Any | None = None  # psk_verify.kinematics.accuracy.ToolErrors; None without [accuracy]
     twist: np.ndarray | None = None  # (N,) rad, the twist per step when [machine.hexapod] twist = "optimize" (issue 15)
     twist_choice: Any | None = None  # psk_verify.kinematics.twist.TwistChoice: what the twist bought
+    explained: dict | None = None  # failure ranges and suggestions (psk_verify.report.explain.explain), computed once by the pipeline
 
     @property
     def steps(self) -> int:

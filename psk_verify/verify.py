@@ -61,6 +61,7 @@ def verify(
     toolpath_override: str | Path | None = None,
     progress=None,
     checks: tuple[str, ...] = CHECKS,
+    explain: bool = True,
 ) -> Result:
     """Verify one case: kinematics always, then the ``checks`` asked for.
 
@@ -70,6 +71,8 @@ def verify(
     ``"cut"``: the manifold3d material removal and the part's deviation
     (:func:`psk_verify.cut.simulate.simulate_cut`). Both judge the poses the program
     produces (forward kinematics of the written leg lengths).
+    ``explain``: group the failures into ranges, explain them and search a better placement
+    (``Result.explained``; issue 15); False leaves it None (summary.json then computes it).
     """
     progress = progress or NullProgress()
     tol = case.tolerances
@@ -163,7 +166,19 @@ def verify(
         **({} if twist is None else {"twist": twist, "twist_choice": twist_choice}),
     )
     result = _with_interpolation_deviation(result)
-    return _later_checks(result, checks, progress)
+    result = _later_checks(result, checks, progress)
+    return _explained(result) if explain else result
+
+
+def _explained(result: Result) -> Result:
+    """The result with its failures explained (ranges, sentences, suggested placement;
+    :func:`psk_verify.report.explain.explain`), computed once here so that summary.json,
+    the console and the report read the same record. Costs nothing on a passing run."""
+    from dataclasses import replace
+
+    from .report.explain import explain
+
+    return replace(result, explained=explain(result))
 
 
 def _with_interpolation_deviation(result: Result) -> Result:

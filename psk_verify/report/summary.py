@@ -74,6 +74,18 @@ def verdict_scope(checks_run) -> str:
     return f"{ran[0]} only; {text}" if len(ran) == 1 else text
 
 
+def _explained(result: Result) -> dict:
+    """summary.json's ``failure_ranges``, ``failure_ranges_unlisted`` and ``suggestions``
+    (:mod:`psk_verify.report.explain`): the pipeline's record, or computed for a result
+    built without one."""
+    ex = getattr(result, "explained", None)
+    if ex is None:
+        from .explain import explain
+
+        ex = explain(result)
+    return {k: ex[k] for k in ("failure_ranges", "failure_ranges_unlisted", "suggestions")}
+
+
 def summary(result: Result) -> dict:
     """summary.json's content (SPEC 8 fields and more); deterministic except ``run``."""
     case = result.case
@@ -196,6 +208,7 @@ def summary(result: Result) -> dict:
     out["dynamics"] = dynamics_summary(result)
     out["accuracy"] = accuracy_summary(result)
     out.update(_planner_extras(result))
+    out.update(_explained(result))  # issue 15: after the existing keys, so that their order is unchanged
     out = _finite(out)
     out["run"] = {
         "psk_verify_version": __version__,
