@@ -114,6 +114,11 @@ class Tolerances:
     body_sample_mm: float = 0.5
     """Spacing of the surface points of neck/shank/holder and of their positions
     along a move, for the in-process stock check."""
+    toolpath_axis_mm: float = 1.0e-3
+    """A toolpath file's tool axis (CSV, APT, Heidenhain) within this of unit length,
+    ``| |t| - 1 | <= toolpath_axis_mm``, is normalised (and counted in summary.json
+    ``warnings`` when it is beyond ``unit_axis``); farther off it is refused naming the
+    line. CAM posts print axes to 4 decimals (``|t| = 1.0000528``, issue 13). Unitless."""
 
 
 DEFAULT_TOLERANCES = Tolerances()

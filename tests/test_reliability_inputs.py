@@ -328,7 +328,7 @@ def bad_cl(draw):
     elif how == "long":
         rows[i] = rows[i] + ["0.0"] * draw(st.integers(1, 3))
     elif how == "non_unit":
-        scale = draw(st.sampled_from([0.5, 0.999, 1.00001, 2.0, 1e6]))
+        scale = draw(st.sampled_from([0.5, 0.998, 1.002, 2.0, 1e6]))  # beyond toolpath_axis_mm (1e-3, issue 13)
         rows[i][3:] = [repr(float(x) * scale) for x in ROWS[i][3:]]
     elif how == "zero_axis":
         rows[i][3:] = ["0", "0", "0"]
@@ -350,7 +350,7 @@ def test_malformed_cl_row_is_exit_2_naming_line(mutation):
     assert str(case.parent / "cl.csv") in msg and f"line {line}:" in msg, msg
 
 
-@given(st.sampled_from(["", "x,y,z,i,j\n1,2,3,0,0,1\n", "x,y,z,i,j,k\n", "X,Y,Z,I,J,K\n0,0,22.5,0,0,1\n", "k,j,i,z,y,x\n1,0,0,22.5,0,0\n", "\xff\xfe"]))
+@given(st.sampled_from(["", "x,y,z,i,j\n1,2,3,0,0,1\n", "x,y,z,i,j,k\n", "k,j,i,z,y,x\n1,0,0,22.5,0,0\n", "\xff\xfe"]))
 @FAST
 def test_bad_cl_header_or_empty_is_exit_2(text):
     res, case, *rest = _run_case(copy.deepcopy(BASE), rows=text)

@@ -352,7 +352,7 @@ def test_read_good_file_and_spaces(tmp_path):
     (GOOD[:3] + ["1,2,nan,0,0,1"], 4, "finite"),
     (GOOD[:3] + ["1,inf,3,0,0,1"], 4, "finite"),
     (GOOD + ["1,2,3,0,0,0"], 5, "|t| = 0"),
-    (GOOD + ["1,2,3,0,0,1.00001"], 5, "unit tool axis"),
+    (GOOD + ["1,2,3,0,0,1.0011"], 5, "unit tool axis"),  # beyond Tolerances.toolpath_axis_mm (issue 13)
     (GOOD + ["1,2,3,0.6,0.6,0.6"], 5, "unit tool axis"),
     (GOOD[:2] + ["", "1,2,3,0,0,2"], 4, "unit tool axis"),   # blank line still counted
 ])
@@ -367,9 +367,16 @@ def test_bad_cl_files_name_file_and_line(tmp_path, lines, line, fragment):
 
 
 def test_unit_axis_tolerance_is_the_shared_one(tmp_path):
+    """Within Tolerances.unit_axis silently; within toolpath_axis_mm normalised and
+    counted in the warnings (issue 13: CAM posts print 4 decimals); beyond, the line."""
     ok = _write(tmp_path, GOOD[:1] + ["0,0,0,0,0,1.0000009"])
-    assert len(read_cl_file(ok)) == 1
-    bad = _write(tmp_path, GOOD[:1] + ["0,0,0,0,0,1.0000011"], "bad.csv")
+    tp = read_cl_file(ok)
+    assert len(tp) == 1 and tp.warnings == ()
+    four = _write(tmp_path, GOOD[:1] + ["0,0,0,0,0,1.0000009", "0,0,0,0.6,0,0.8001", "0,0,0,0,0,1.0009"], "four.csv")
+    tp = read_cl_file(four)
+    assert np.allclose(np.linalg.norm(tp.axis, axis=1), 1, atol=1e-15, rtol=0)
+    assert len(tp.warnings) == 1 and "2 tool axes" in tp.warnings[0] and "line 4" in tp.warnings[0], tp.warnings
+    bad = _write(tmp_path, GOOD[:1] + ["0,0,0,0,0,1.0011"], "bad.csv")
     with pytest.raises(InputError, match="line 2"):
         read_cl_file(bad)
 

@@ -77,6 +77,10 @@ class Toolpath:
         cutting) move; None = no rapid moves.
     source_line : (N,) int, the 1-based line of the input file where the step's record
         starts; None for a generated raster.
+    warnings : what reading the file changed or doubted (strings naming the file, e.g.
+        axes normalised from 4 decimals), shown in summary.json ``warnings``.
+    notes : what the file said that the verifier took note of without changing anything
+        (e.g. Heidenhain ``M128``), shown in summary.json ``notes``.
 
     Arrays are read-only copies. Equality is identity (``eq=False``): compare the
     arrays explicitly. ``axis`` is normalised on construction: every row must be
@@ -97,6 +101,8 @@ class Toolpath:
     feed_mm_min: np.ndarray | None = None
     rapid: np.ndarray | None = None
     source_line: np.ndarray | None = None
+    warnings: tuple = ()
+    notes: tuple = ()
 
     def __post_init__(self):
         cl = _frozen_array(self.cl, (3,), "cl")
