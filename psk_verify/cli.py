@@ -72,7 +72,7 @@ def _parser() -> argparse.ArgumentParser:
     r = sub.add_parser("run", help="verify one case and write summary.json, program.csv, report.html", epilog=EPILOG, formatter_class=fmt,
                        description="Verify one case: kinematics and constraints at every step, then the collision scene and the cut.")
     r.add_argument("case", help="case file (TOML)")
-    r.add_argument("--toolpath", help="CL file (CSV x,y,z,i,j,k) replacing the case's toolpath")
+    r.add_argument("--toolpath", help="toolpath file replacing the case's toolpath: CSV x,y,z,i,j,k[,feed], APT/CLDATA (.apt, .cls) or Heidenhain (.h); the format from [toolpath] format or the extension")
     r.add_argument("--out", help="output folder (default out/<case name>); replaced as a whole, never a folder holding other files unless --force")
     r.add_argument("--format", action="append", choices=("json", "csv", "html", "stl"), help="write only these (repeatable; default all: summary.json, program.csv, report.html, machined.stl)")
     r.add_argument("--checks", default="scene,cut", help="checks after the kinematics: 'scene,cut' (default), 'scene', 'cut' or 'none'")
@@ -82,7 +82,7 @@ def _parser() -> argparse.ArgumentParser:
                         description="Write the machine, tool and part posed at one step of the program (no scene or cut checks run).")
     sc.add_argument("case", help="case file (TOML)")
     sc.add_argument("--step", type=int, default=0, help="step number (0-based, as in program.csv; default 0)")
-    sc.add_argument("--toolpath", help="CL file replacing the case's toolpath")
+    sc.add_argument("--toolpath", help="toolpath file replacing the case's toolpath (CSV, .apt/.cls, .h; as for run)")
     sc.add_argument("--out", required=True, help="output file, .glb (bodies as named nodes) or .stl (one mesh); its folder is created if missing")
     return p
 
@@ -172,6 +172,8 @@ def _run(args) -> int:
         sys.stderr.write(f"psk-verify: warning: {w}\n")
     progress = NullProgress() if args.quiet else Progress()
     result = verify(case, toolpath_override=args.toolpath, progress=progress, checks=checks)
+    for w in getattr(result.toolpath, "warnings", ()):  # what the toolpath reader normalised (issue 13)
+        sys.stderr.write(f"psk-verify: warning: {w}\n")
     write_outputs(result, out, force=args.force, formats=formats, scene_exporter=scene_exporter(result))
     if not args.quiet:
         sys.stdout.write(console_summary(result, out))

@@ -43,6 +43,7 @@ __all__ = [
     "bodies_of",
     "KINEMATIC_CODES",
     "CUT_STEP_CODES",
+    "RAPID_STOCK",
     "PART_LEVEL_CODES",
     "PAIR_FAMILIES",
     "FAMILY_STAGE",
@@ -143,6 +144,11 @@ KINEMATIC_CODES = (("unreachable",) + STROKE_CODES + BASE_CONE_CODES + PLATFORM_
 CUT_STEP_CODES = ("gouge", "collision:shank-stock", "collision:holder-stock")
 """The cut's per-step codes (``CutResult.gouge``, ``shank_stock``, ``holder_stock``)."""
 
+RAPID_STOCK = "rapid_stock"
+"""The cut's code of a rapid move (APT ``RAPID``/``FROM``, Heidenhain ``FMAX``) whose ball
+enters the initial stock (issue 13, ``psk_verify.cut.rapid``); a column only in a
+program with rapid moves."""
+
 PART_LEVEL_CODES = ("excess", "scallop", "no_contact")
 """Part-level failure codes (summary.json ``failures``; no step is to blame)."""
 
@@ -155,6 +161,7 @@ FAMILY_STAGE: dict[str, str] = {
     "excess": "cut",
     "scallop": "cut",
     "no_contact": "cut",
+    "rapid_stock": "cut",
 }
 """Code families produced by a stage after the kinematics (family -> ``"scene"`` or
 ``"cut"``): an expectation naming one requires that stage. ``collision`` is the scene's
@@ -175,6 +182,8 @@ def bodies_of(code: str) -> list[str]:
         return ["table"]
     if kind == "gouge":
         return ["ball", "part"]
+    if kind == "rapid_stock":
+        return ["ball", "stock"]
     if kind == "fk_branch":
         return ["platform"]
     return []

@@ -42,14 +42,20 @@ __all__ = ["ReasonTable", "Result", "verify", "load_toolpath", "LENGTH_DECIMALS"
 
 
 def load_toolpath(case: Case, override: str | Path | None = None):
-    """The case's toolpath: a CL file (``--toolpath`` or ``[toolpath] file``) or a raster."""
-    from .geometry.toolpath import raster
-    from .io.cl import read_cl_file
+    """The case's toolpath: a toolpath file (``--toolpath`` or ``[toolpath] file``) or a raster.
 
-    if override is not None:
-        return read_cl_file(Path(override))
-    if case.toolpath_file is not None:
-        return read_cl_file(case.toolpath_file)
+    A file is read in ``[toolpath] format`` or, absent, the format of its extension
+    (``.csv``; ``.apt``/``.cls`` APT/CLDATA; ``.h`` Heidenhain; any other: CSV), with
+    ``[toolpath] reference`` (required for APT and Heidenhain) and the case's ball
+    radius and tolerances (:func:`psk_verify.io.cl.read_toolpath_file`)."""
+    from .geometry.toolpath import raster
+    from .io.cl import read_toolpath_file
+
+    path = Path(override) if override is not None else case.toolpath_file
+    if path is not None:
+        return read_toolpath_file(path, fmt=getattr(case, "toolpath_format", None),
+                                  reference=getattr(case, "toolpath_reference", None),
+                                  tool_radius=case.tool.radius, tol=case.tolerances, case_file=str(case.path))
     return raster(case.surface, case.raster, case.tool.radius)
 
 
@@ -205,6 +211,7 @@ def _later_checks(result: Result, checks: tuple[str, ...], progress) -> Result:
             case.stock,
             case.tolerances,
             progress=(lambda name, f: stage(int(100 * f))) if stage else None,
+            rapid=getattr(result.toolpath, "rapid", None),  # issue 13: rapid moves are not cutting moves
         )
         if progress:
             progress.done()

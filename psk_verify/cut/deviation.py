@@ -230,7 +230,8 @@ def gouge_bounds(motion, surface, radius: float, gouge_tol: float, *, resolution
 
 
 # ----------------------------------------------------------------------------- region
-def cc_samples(path_pts: np.ndarray, owner: np.ndarray, surface, spacing: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
+def cc_samples(path_pts: np.ndarray, owner: np.ndarray, surface, spacing: float = 0.1,
+               keep: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Contact points (closest design points) of the ball-centre polyline, resampled.
 
     Returns ``cc (S, 3)`` and a pass label per sample. Passes break where the
@@ -242,6 +243,9 @@ def cc_samples(path_pts: np.ndarray, owner: np.ndarray, surface, spacing: float 
     count is bounded by the design's size over ``spacing``, not by the segment's
     length (two CL rows 2e7 mm apart gave 2e8 samples, issue 18); programs near the
     part are unaffected.
+
+    ``keep`` (per segment, bool; None = all): segments left out (rapid moves, issue 13)
+    give no sample, so they do not widen the machined region.
     """
     P = np.asarray(path_pts, float)
     if len(P) < 2:
@@ -267,6 +271,10 @@ def cc_samples(path_pts: np.ndarray, owner: np.ndarray, surface, spacing: float 
     t = np.repeat(f0, n) + np.repeat(f1 - f0, n) * np.concatenate([np.arange(m) / m for m in n])
     Q = np.r_[P[segi] + t[:, None] * seg[segi], P[-1:]]
     lab = np.r_[label[segi], label[-1:]]
+    if keep is not None:  # the samples of the kept segments, and the last point if its segment is kept
+        sel = np.r_[np.asarray(keep, bool)[segi], bool(keep[-1]) if len(keep) else True]
+        if sel.any():
+            Q, lab = Q[sel], lab[sel]
     _, c, _ = _signed_distance(surface, Q)
     return np.asarray(c, float), lab
 

@@ -12,7 +12,7 @@ import numpy as np
 import manifold3d as m3d
 from .deviation import ZMAP_MAX_SLOPE_DEG
 from ..geometry.decimate import DisplayMesh, display_mesh
-from ..reasons import CUT_STEP_CODES, ReasonTable
+from ..reasons import CUT_STEP_CODES, RAPID_STOCK, ReasonTable
 from ..tolerances import Tolerances
 from .unions import ManifoldCut
 
@@ -129,6 +129,9 @@ class CutResult:
     deviation_in_region: np.ndarray | None = field(default=None, repr=False)
     """(S,) bool per ``deviation_points`` sample: inside the machined region, where excess
     is judged (gouge is judged at every sample). The report's colour scale comes from it."""
+    rapid_stock: np.ndarray | None = field(default=None, repr=False)
+    """(N,) bool: the rapid move into the step takes the ball into the initial stock
+    (``rapid_stock``, :mod:`psk_verify.cut.rapid`); None when the program has no rapid."""
 
     @property
     def reasons(self) -> ReasonTable:
@@ -136,7 +139,10 @@ class CutResult:
         ``collision:shank-stock``, ``collision:holder-stock`` from :attr:`gouge`,
         :attr:`shank_stock`, :attr:`holder_stock`."""
         found = (self.gouge, self.shank_stock, self.holder_stock)
-        return ReasonTable.occurred(dict(zip(CUT_STEP_CODES, found, strict=True)), steps=len(self.gouge))
+        columns = dict(zip(CUT_STEP_CODES, found, strict=True))
+        if self.rapid_stock is not None:
+            columns[RAPID_STOCK] = self.rapid_stock
+        return ReasonTable.occurred(columns, steps=len(self.gouge))
 
     def step_reasons(self) -> list[list[str]]:
         """Reason codes per step, in :attr:`reasons`' column order (sorted)."""
@@ -194,6 +200,7 @@ class CutResult:
             "compared_region": {"max_slope_deg": ZMAP_MAX_SLOPE_DEG, "fraction": self.compared_fraction},
             "part_failures": list(self.part_failures),
             "scallop_refinement": dict(self.scallop_refinement),
+            **({} if self.rapid_stock is None else {"rapid_stock_steps": int(np.count_nonzero(self.rapid_stock))}),
         }
 
 

@@ -38,6 +38,7 @@ from .bounds import FLUTE_GOUGE_MARGIN_MM, excess_bounds, refine_zmap_excess
 from .contacts import body_contacts
 from .pieces import ball_path, flute_items, flute_lever, merge_straight_runs, plane_clips
 from .polytopes import flute_polytope
+from .rapid import rapid_segments, rapid_stock_steps
 from .results import CutResult, MethodNumbers, SweepPlan
 from .stock import CLIP_GRID_MM, Stock, initial_zmap, stock_manifold
 from .unions import UnionJob, finish_manifold_cut, start_sweep_unions, submit_flute_hulls
@@ -111,7 +112,7 @@ def start_sweep(path_pts: np.ndarray, path_axes: np.ndarray, surface, tool: Tool
 # ----------------------------------------------------------------------------- entry point
 def simulate_cut(motion, surface, tool: Tool, stock: Stock, tolerances: Tolerances, *,
                  progress: Callable[[str, float], None] | None = None, workers: int | None = None,
-                 max_deviation_samples: int = 20000) -> CutResult:
+                 max_deviation_samples: int = 20000, rapid: np.ndarray | None = None) -> CutResult:
     """Cut ``stock`` along ``motion`` with the ball of ``tool`` and judge the part against ``surface``.
 
     Parameters
@@ -129,6 +130,10 @@ def simulate_cut(motion, surface, tool: Tool, stock: Stock, tolerances: Toleranc
         ``contact_mm``, ``region_margin_mm``, ``body_sample_mm``, ``gouge_resolution_mm``).
     progress : callable, optional
         ``progress(stage, fraction)`` between stages.
+    rapid : (N,) bool, optional
+        The steps whose move in is a rapid (``Toolpath.rapid``): swept like any move,
+        left out of the machined region, and ``rapid_stock`` where the ball enters the
+        initial stock (:mod:`psk_verify.cut.rapid`).
 
     Returns
     -------
@@ -171,6 +176,10 @@ def simulate_cut(motion, surface, tool: Tool, stock: Stock, tolerances: Toleranc
         zm = initial_zmap(stock, surface, path_pts, R + 4 * tol.zmap_grid_mm, tol.zmap_grid_mm, fill=outer)
         z0 = zm.z.copy()
         timings["zmap_setup"] = time.perf_counter() - t
+        rapid_seg = rapid_segments(owner, rapid)
+        rapid_stock = None
+        if rapid_seg is not None:  # issue 13: a rapid move into the initial stock
+            rapid_stock = rapid_stock_steps(path_pts, owner, rapid, zm, R, tol.contact_mm, len(motion.steps.cl_workpiece))
         t = time.perf_counter()
         pen, zm = body_contacts(motion, tool, zm, path_pts, owner, contact_mm=tol.contact_mm,
                                 sample_mm=tol.body_sample_mm, outer=outer, outer_max=outer_max)
@@ -178,7 +187,7 @@ def simulate_cut(motion, surface, tool: Tool, stock: Stock, tolerances: Toleranc
 
         # 5. region: contact points of the path; the z-map's deviation
         t = time.perf_counter()
-        cc, cc_label = cc_samples(path_pts, owner, surface)
+        cc, cc_label = cc_samples(path_pts, owner, surface, keep=None if rapid_seg is None else ~rapid_seg)
         w = tol.region_margin_mm if tol.region_margin_mm is not None else estimate_region_margin(cc, cc_label)
         dev_z = zmap_deviation(zm, z0, surface, cc, w)
         timings["deviation_zmap"] = time.perf_counter() - t
@@ -257,4 +266,5 @@ def simulate_cut(motion, surface, tool: Tool, stock: Stock, tolerances: Toleranc
         max_gouge_error_mm=float(max_gouge - seen), scallop_error_mm=float(hi - lo),
         scallop_bounds_mm=(float(lo), float(hi)), scallop_refinement=refinement,
         machined_cut_face=np.asarray(mc.cut_face, bool), deviation_in_region=np.asarray(G, bool),
+        rapid_stock=rapid_stock,
     )

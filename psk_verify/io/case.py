@@ -15,7 +15,7 @@ import numpy as np
 
 from .casefile import CaseDocument, Section
 from .scene_keys import scene_geometry_for
-from .tables import read_raster, read_stock, read_surface, read_tolerances, read_tool
+from .tables import read_raster, read_stock, read_surface, read_tolerances, read_tool, read_toolpath_file_keys
 from ..cut.stock import Stock
 from ..errors import InputError
 from ..geometry.surface import Surface
@@ -53,6 +53,8 @@ class Case:
     unknown_keys: tuple[str, ...] = ()  # dotted keys nobody reads (each also in ``warnings``)
     document: CaseDocument | None = None
     scene_geometry: SceneGeometry | None = None  # bodies, meshes, clearance
+    toolpath_format: str | None = None  # [toolpath] format (None: the file's extension decides)
+    toolpath_reference: str | None = None  # [toolpath] reference: "centre" | "tip" (None: not given)
 
     @property
     def file(self) -> str:
@@ -153,6 +155,7 @@ def load_case(path: str | Path) -> Case:
         cl_file = (path.parent / rel).resolve()
     else:
         raster = read_raster(ps)
+    tp_format, tp_reference = read_toolpath_file_keys(ps)
 
     _check_cut_resolution(root.table("tolerance"), tol, tool, surface, stock)
     expect = _expect(root)
@@ -173,6 +176,8 @@ def load_case(path: str | Path) -> Case:
         tolerances=tol,
         expect=expect,
         document=doc,
+        toolpath_format=tp_format,
+        toolpath_reference=tp_reference,
     )
     case = replace(case, scene_geometry=scene_geometry_for(case))
     unknown = tuple(doc.unused_keys())

@@ -22,7 +22,8 @@ from ..geometry.tool import Tool
 from ..geometry.toolpath import FEED_AXES, PATTERNS, RasterSpec
 from ..tolerances import CASE_KEYS, DEFAULT_TOLERANCES, MIN_CHORD_MM, Tolerances
 
-__all__ = ["read_tool", "read_surface", "read_stock", "read_raster", "read_tolerances", "DEFAULT_STOCK_ALLOWANCE_MM"]
+__all__ = ["read_tool", "read_surface", "read_stock", "read_raster", "read_tolerances", "DEFAULT_STOCK_ALLOWANCE_MM",
+           "read_toolpath_file_keys"]
 
 DEFAULT_STOCK_ALLOWANCE_MM = Stock().allowance
 """``[workpiece] stock_allowance`` when the case gives neither it nor ``stock_box``: the
@@ -130,6 +131,22 @@ def read_raster(sec: Section) -> RasterSpec:
         max_surface_tilt_deg=tilt, region_box=None if box is None else box.tolist(),
         feed_axis=feed_axis, pattern=pattern, case_file=sec.doc.file,
     )
+
+
+def read_toolpath_file_keys(sec: Section) -> tuple[str | None, str | None]:
+    """``[toolpath] format`` and ``reference`` (issue 13), each None when absent.
+
+    ``format``: ``"csv"`` | ``"apt"`` | ``"heidenhain"`` (absent: the file's extension
+    decides, :func:`psk_verify.io.cl.format_of`). ``reference``: ``"centre"`` (the file
+    gives ball centres) | ``"tip"`` (tool tips, CL = tip + R t); required for APT and
+    Heidenhain files (the reader names the key when it is missing), default
+    ``"centre"`` for CSV. Both apply to ``--toolpath`` files too, so they are read
+    (and checked) whether or not the case names a file."""
+    from .cl import FORMATS, REFERENCES
+
+    fmt = sec.string("format", None, choices=FORMATS)
+    ref = sec.string("reference", None, choices=REFERENCES)
+    return fmt, ref
 
 
 def read_tolerances(sec: Section) -> Tolerances:

@@ -68,6 +68,7 @@ STAGE_OF_FAMILY: dict[str, str] = {
     "excess": "cut",
     "scallop": "cut",
     "no_contact": "cut",
+    "rapid_stock": "cut",
 }
 """Code families produced by a later stage: a pattern naming one requires that stage."""
 

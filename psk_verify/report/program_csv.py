@@ -40,6 +40,8 @@ def program_header(result: Result) -> list[str]:
     if result.scene is not None:
         cols += ["min_clearance", "min_clearance_pair"]
         cols += SCENE_EQ34_COLUMNS  # the true distance beside eq34_h12.. (SPEC 8)
+    if getattr(result.toolpath, "source_line", None) is not None:
+        cols.append("source_line")  # issue 13: the input file's 1-based line (a raster has none: no column)
     return cols
 
 
@@ -122,4 +124,7 @@ def write_program_csv(result: Result, stream: io.TextIOBase) -> None:
             columns.append([str(x) for x in list(scene.min_pair[sl])])
             ll = np.asarray(scene.leg_leg[sl], float)
             columns += [_column(ll[:, LEG_PAIRS.index(p)], 6) for p in EQ34_PAIRS]
+        src = getattr(result.toolpath, "source_line", None)
+        if src is not None:
+            columns.append(list(map(str, np.asarray(src[sl]).tolist())))
         stream.write("\n".join(map(",".join, zip(*columns))) + "\n")

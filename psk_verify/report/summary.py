@@ -184,6 +184,9 @@ def summary(result: Result) -> dict:
         "notes": list(result.notes),
         "warnings": list(case.warnings),
     }
+    # issue 13: what the toolpath reader normalised (warnings) or took note of (notes)
+    out["warnings"] += list(getattr(result.toolpath, "warnings", ()) or ())
+    out["notes"] += list(getattr(result.toolpath, "notes", ()) or ())
     scene_timing = None
     if result.scene is not None and hasattr(result.scene, "summary"):
         out["scene"] = dict(result.scene.summary())
