@@ -95,7 +95,7 @@ def _statements(lines, file):
 def _number(text, file, ln, word, k):
     s = text.strip()
     try:
-        if "_" in s or not s:
+        if "_" in s or not s or not s.isascii():  # float() reads "1_0" and Arabic-Indic digits; APT does not
             raise ValueError
         x = float(s)
     except ValueError:

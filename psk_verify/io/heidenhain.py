@@ -4,9 +4,10 @@ The form CAM posts for 5-axis finishing on a TNC: ``LN X.. Y.. Z.. [NX.. NY.. NZ
 TZ.. [F..|FMAX] [M..]``, one block per line, optionally numbered (``12 LN ...``). The
 reader follows the controller's modal rules:
 
-* ``X``, ``Y``, ``Z`` missing from a block keep their previous value (the first move
-  must give all three); ``TX TY TZ`` missing keep the previous tool axis (initially
-  +z); ``NX NY NZ`` (the surface normal, for 3D tool compensation) are read and
+* ``X``, ``Y``, ``Z`` missing from a block keep their previous value; a move made
+  before all three are known (``L Z+100 FMAX`` first: from wherever the machine
+  stands) is not a step and is counted in the notes, "not checked"; ``TX TY TZ``
+  missing keep the previous tool axis (initially +z); ``NX NY NZ`` (the surface normal, for 3D tool compensation) are read and
   checked (all three or none, unit within ``toolpath_axis_mm``) but not used;
 * ``F`` is modal (mm/min); ``FMAX`` is a rapid move for its own block only (the TNC
   returns to the last programmed F after it); ``F`` before any is NaN;
@@ -46,7 +47,12 @@ rotary traverse (M126/M127) and TCPM on/off (M128/M129, noted). Any other (M91/M
 machine coordinates, M140 retract...) is refused."""
 
 _TOKEN = re.compile(r"(NX|NY|NZ|TX|TY|TZ|X|Y|Z|F|M|R)(.*)\Z")
-_NUMBER = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)\Z")
+_NUMBER = re.compile(r"[+-]?([0-9]+\.?[0-9]*|\.[0-9]+)\Z")
+
+
+def _m_number(text: str) -> int | None:
+    """The number of an M function's digits, None if they are not 1 to 4 ASCII digits."""
+    return int(text) if 1 <= len(text) <= 4 and text.isascii() and text.isdigit() else None
 
 
 def _value(tok, text, file, ln):
@@ -77,6 +83,7 @@ def read_heidenhain_file(path, *, reference: str, tool_radius: float | None, tol
     steps = StepArrays()
 
     noted: set[str] = set()
+    unknown: list[int] = []  # lines of moves made before X, Y and Z were all programmed
 
     def note_tcpm(on: bool, what: str, ln: int):
         if what in noted:  # the first of each: a post may repeat M128 on every block
@@ -94,7 +101,7 @@ def read_heidenhain_file(path, *, reference: str, tool_radius: float | None, tol
                     continue
                 where = f"line {ln}"
                 toks = text.split()
-                if toks[0].isdigit():  # the block number
+                if toks[0].isascii() and toks[0].isdigit():  # the block number
                     toks = toks[1:]
                     if not toks:
                         continue
@@ -144,7 +151,7 @@ def read_heidenhain_file(path, *, reference: str, tool_radius: float | None, tol
                         if head == "L" and name[0] in "NT":
                             raise InputError(file, where, f"{tok}: vectors belong to LN blocks, not L")
                         if name == "M":
-                            if not (val.isdigit() and int(val) in ACCEPTED_M):
+                            if _m_number(val) not in ACCEPTED_M:
                                 raise InputError(file, where, f"{tok}: an M function this reader does not handle (refused, not skipped)")
                             if int(val) in (128, 129):
                                 note_tcpm(int(val) == 128, f"M{int(val)}", ln)
@@ -163,8 +170,6 @@ def read_heidenhain_file(path, *, reference: str, tool_radius: float | None, tol
                             if not abs(got[name]) <= lim:
                                 raise InputError(file, where, f"{name}: expected a coordinate within +-{lim:g} mm")
                             pos[k] = got[name]
-                        elif pos[k] is None:
-                            raise InputError(file, where, f"{name} has no previous value: the first move must give X, Y and Z")
                     for v in ("N", "T"):
                         have = [f"{v}{c}" in got for c in "XYZ"]
                         if any(have) and not all(have):
@@ -174,12 +179,15 @@ def read_heidenhain_file(path, *, reference: str, tool_radius: float | None, tol
                             check_axis(file, ln, *vec, atol, what="tool axis (TX TY TZ)" if v == "T" else "surface normal (NX NY NZ)")
                             if v == "T":
                                 axis = vec
+                    if None in pos:  # a move from the unknown position the program starts at
+                        unknown.append(ln)
+                        continue
                     steps.add((pos[0], pos[1], pos[2], axis[0], axis[1], axis[2], math.nan if rapid else feed, ln,
                                1.0 if rapid else 0.0))
                     continue
-                if all(re.fullmatch(r"M\d+", t) for t in up):  # a block of M functions only
+                if all(re.fullmatch(r"M[0-9]+", t) for t in up):  # a block of M functions only
                     for t in up:
-                        if int(t[1:]) not in ACCEPTED_M:
+                        if _m_number(t[1:]) not in ACCEPTED_M:
                             raise InputError(file, where, f"{t}: an M function this reader does not handle (refused, not skipped)")
                         if int(t[1:]) in (128, 129):
                             note_tcpm(int(t[1:]) == 128, t, ln)
@@ -187,8 +195,11 @@ def read_heidenhain_file(path, *, reference: str, tool_radius: float | None, tol
                 raise InputError(file, where, f"{toks[0]}: not a block this reader handles (refused, not skipped)")
     except OSError as exc:
         raise InputError(file, None, f"cannot read file ({exc.strerror or exc})") from None
+    if unknown:
+        notes.append(f"{file}: line {unknown[0]}: {len(unknown)} move(s) before X, Y and Z were all programmed "
+                     "(from the position the program starts at, which the file does not give): not steps, not checked")
     if len(steps) == 0:
-        raise InputError(file, None, "no L or LN block: the program has no steps")
+        raise InputError(file, None, "no L or LN block with X, Y and Z known: the program has no steps")
     return finish_toolpath(steps.array(), file, reference, tool_radius, tol, notes=tuple(notes))
 
 
