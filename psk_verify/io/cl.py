@@ -214,8 +214,9 @@ def finish_toolpath(data: np.ndarray, file: str, reference: str, tool_radius, to
     notes_w = list(warnings_)
     if fixed.size:
         k = int(fixed[np.argmax(off[fixed])])
-        notes_w.append(f"{file}: {fixed.size} tool axes off unit length by more than {tol.unit_axis:g} (at most "
-                       f"{off[k]:.3g}, line {int(data[k, 7])}) normalised (within {tol.toolpath_axis_mm:g} they are taken as printed to few decimals)")
+        notes_w.append(f"{file}: {fixed.size} tool axes off unit length by more than {tol.unit_axis:g} (first on line "
+                       f"{int(data[fixed[0], 7])}; at most {off[k]:.3g}, line {int(data[k, 7])}) normalised "
+                       f"(within {tol.toolpath_axis_mm:g} they are taken as printed to few decimals)")
     t = unit_axes(axis, tol.toolpath_axis_mm)  # the one normalisation (rows unit to a few ulp unchanged)
     pts = data[:, :3]
     if reference == "tip":
