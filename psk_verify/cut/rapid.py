@@ -5,13 +5,10 @@ cutting move. The cut still sweeps it (the machine moves the tool there whatever
 program meant, and what it would remove is removed), but it does not define the part:
 its path is left out of the machined region (``cc_samples``' ``keep``), so the stock
 left under a rapid traverse is not excess. A rapid move whose ball goes deeper than
-``Tolerances.contact_mm`` into the **initial** stock is ``rapid_stock`` at its step
-(:func:`rapid_stock_steps`).
-
-Why the initial stock: the stock a rapid meets is the initial one minus what earlier
-cutting moves removed, which only the sequential cut knows. The initial stock holds at
-least that material, so the test can flag a rapid that passes through a pocket cut
-earlier (a false alarm, said in docs/decisions.md), never miss a rapid into material.
+``Tolerances.contact_mm`` into the **in-process** stock (the initial stock minus every
+move before it, on the z-map) is ``rapid_stock`` at its step (:func:`rapid_stock_steps`):
+a retract from a cutting position leaves through material already cut and is not
+flagged; a rapid plunge onto uncut stock is.
 """
 from __future__ import annotations
 
@@ -33,48 +30,71 @@ def rapid_segments(owner: np.ndarray, rapid: np.ndarray | None) -> np.ndarray | 
     return rapid[np.asarray(owner, int)] if len(owner) else np.zeros(0, bool)
 
 
+def _pieces(c0: np.ndarray, c1: np.ndarray, max_len: float) -> tuple[np.ndarray, np.ndarray]:
+    """Segments split into equal pieces at most ``max_len`` long (in order)."""
+    c0 = np.atleast_2d(c0)
+    c1 = np.atleast_2d(c1)
+    L = np.linalg.norm(c1 - c0, axis=1)
+    m = np.maximum(1, np.ceil(L / max_len)).astype(int)
+    k = np.repeat(np.arange(len(c0)), m)
+    q = np.concatenate([np.arange(n) for n in m]) if len(m) else np.zeros(0, int)
+    f0 = (q / m[k])[:, None]
+    f1 = ((q + 1) / m[k])[:, None]
+    d = c1[k] - c0[k]
+    return c0[k] + f0 * d, np.where(f1 == 1.0, c1[k], c0[k] + f1 * d)
+
+
+def _enters(zmap: ZMap, c0: np.ndarray, c1: np.ndarray, R: float, depth_mm: float) -> bool:
+    """Whether the capsule ``seg(c0, c1) (+) ball(R)`` (a piece at most 2R long) comes
+    more than ``depth_mm`` below the map's top at one of its nodes."""
+    g = zmap.g
+    lo = np.minimum(c0, c1)[:2] - R
+    hi = np.maximum(c0, c1)[:2] + R
+    i0 = max(0, int(np.floor((lo[0] - zmap.x0) / g)))
+    i1 = min(zmap.nx - 1, int(np.ceil((hi[0] - zmap.x0) / g)))
+    j0 = max(0, int(np.floor((lo[1] - zmap.y0) / g)))
+    j1 = min(zmap.ny - 1, int(np.ceil((hi[1] - zmap.y0) / g)))
+    if i1 < i0 or j1 < j0:
+        return False
+    top = zmap.z[j0:j1 + 1, i0:i1 + 1]
+    if not np.isfinite(top).any():
+        return False
+    X, Y = np.meshgrid(zmap.x0 + g * np.arange(i0, i1 + 1), zmap.y0 + g * np.arange(j0, j1 + 1))
+    return bool(np.any(capsule_bottom(X, Y, c0, c1, R) < top - depth_mm))
+
+
 def rapid_stock_steps(path_pts: np.ndarray, owner: np.ndarray, rapid: np.ndarray, zmap: ZMap, radius: float,
                       depth_mm: float, steps: int) -> np.ndarray:
-    """(steps,) bool: the rapid moves whose ball (radius R around the path's segments,
-    the capsule ``seg (+) ball``) comes deeper than ``depth_mm`` below the map's
-    material top at some node (``zmap``: the initial stock, frame P).
+    """(steps,) bool: the rapid moves whose ball comes deeper than ``depth_mm`` into the
+    in-process stock.
 
-    Exact on the map's nodes (``capsule_bottom`` is the capsule's lowest point over a
-    node): a ball dipping into the stock between nodes by less than the map's sampling
-    error can pass unseen (the z-map's stated resolution). Each segment is split into
-    pieces at most 2R long so that the nodes tested stay within a (4R + 2g)^2 box each.
-    A rapid step 0 (the program's first pose, no move into it) is its ball at the pose.
+    ``zmap`` is the initial stock (frame P; not changed: a copy is cut). The path's
+    segments are cut into the copy in order (``ZMap.cut_segments``, the ball's capsule
+    per segment); before each rapid segment is cut, its capsule is tested against the
+    copy: the material the moves before it left (rapid moves sweep too). Exact on the
+    map's nodes (``capsule_bottom`` is the capsule's lowest point over a node): a dip
+    between nodes smaller than the map's sampling error can pass unseen, the z-map's
+    stated resolution. Segments are cut and tested in pieces at most 2R long, so every
+    window is within (4R + 2g)^2 whatever the move's length. A rapid step 0 (the
+    program's first pose, with no move into it) is its ball at the pose against the
+    initial stock.
     """
     out = np.zeros(steps, bool)
     rapid = np.asarray(rapid, bool)
+    owner = np.asarray(owner, int)
     R = float(radius)
-    g = zmap.g
     P = np.asarray(path_pts, float)
-    segs = [(P[k], P[k + 1], int(owner[k])) for k in np.flatnonzero(rapid[np.asarray(owner, int)])] if len(owner) else []
+    work = zmap.copy()
     if steps and rapid[0] and (not len(owner) or owner[0] != 0):
-        segs.append((P[0], P[0], 0))
-    for a, b, step in segs:
-        if out[step]:
-            continue
-        L = float(np.linalg.norm(b - a))
-        m = max(1, int(np.ceil(L / (2 * R))))
-        for q in range(m):
-            c0 = a + (b - a) * (q / m)
-            c1 = a + (b - a) * ((q + 1) / m)
-            lo = np.minimum(c0, c1)[:2] - R
-            hi = np.maximum(c0, c1)[:2] + R
-            i0 = max(0, int(np.floor((lo[0] - zmap.x0) / g)))
-            i1 = min(zmap.nx - 1, int(np.ceil((hi[0] - zmap.x0) / g)))
-            j0 = max(0, int(np.floor((lo[1] - zmap.y0) / g)))
-            j1 = min(zmap.ny - 1, int(np.ceil((hi[1] - zmap.y0) / g)))
-            if i1 < i0 or j1 < j0:
-                continue
-            top = zmap.z[j0:j1 + 1, i0:i1 + 1]
-            if not np.isfinite(top).any():
-                continue
-            X, Y = np.meshgrid(zmap.x0 + g * np.arange(i0, i1 + 1), zmap.y0 + g * np.arange(j0, j1 + 1))
-            bottom = capsule_bottom(X, Y, c0, c1, R)
-            if np.any(bottom < top - depth_mm):
-                out[step] = True
-                break
+        out[0] = _enters(work, P[0], P[0], R, depth_mm)
+    done = 0
+    for k in np.flatnonzero(rapid[owner]) if len(owner) else ():
+        if k > done:  # the moves before it
+            a, b = _pieces(P[done:k], P[done + 1:k + 1], 2 * R)
+            work.cut_segments(a, b, R, continues=done > 0)
+        a, b = _pieces(P[k], P[k + 1], 2 * R)
+        if not out[owner[k]]:
+            out[owner[k]] = any(_enters(work, a[q], b[q], R, depth_mm) for q in range(len(a)))
+        work.cut_segments(a, b, R, continues=k > 0)
+        done = k + 1
     return out
