@@ -47,9 +47,9 @@ def load_toolpath(case: Case, override: str | Path | None = None):
     A file is read in ``[toolpath] format`` or, absent, the format of its extension
     (``.csv``; ``.apt``/``.cls`` APT/CLDATA; ``.h`` Heidenhain; any other: CSV), with
     ``[toolpath] reference`` (required for APT and Heidenhain) and the case's ball
-    radius and tolerances (:func:`psk_verify.io.cl.read_toolpath_file`)."""
+    radius and tolerances (:func:`psk_verify.io.toolpath_files.read_toolpath_file`)."""
     from .geometry.toolpath import raster
-    from .io.cl import read_toolpath_file
+    from .io.toolpath_files import read_toolpath_file
 
     path = Path(override) if override is not None else case.toolpath_file
     if path is not None:

@@ -18,7 +18,8 @@ from hypothesis import strategies as st
 from psk_verify.errors import InputError
 from psk_verify.geometry.toolpath import Toolpath
 from psk_verify.io.apt import read_apt_file, write_apt_file
-from psk_verify.io.cl import format_of, read_cl_file, read_toolpath_file, write_cl_file
+from psk_verify.io.cl import read_cl_file, write_cl_file
+from psk_verify.io.toolpath_files import format_of, read_toolpath_file
 from psk_verify.io.heidenhain import read_heidenhain_file, write_heidenhain_file
 from psk_verify.tolerances import DEFAULT_TOLERANCES as TOL
 

@@ -41,6 +41,11 @@ _EXPORTS = {
     'write_cl_file': 'cl',
     'write_folder': 'outfolder',
     'write_scene': 'scene_files',
+    'read_toolpath_file': 'toolpath_files',
+    'read_apt_file': 'apt',
+    'write_apt_file': 'apt',
+    'read_heidenhain_file': 'heidenhain',
+    'write_heidenhain_file': 'heidenhain',
 }
 __all__ = sorted(_EXPORTS)
 

@@ -41,7 +41,7 @@ import numpy as np
 from ..errors import InputError
 from ..geometry.toolpath import Toolpath
 from ..tolerances import DEFAULT_TOLERANCES
-from .cl import StepArrays, check_axis, finish_toolpath, numbered_lines, open_toolpath_file
+from .steps import StepArrays, check_axis, finish_toolpath, number_text, numbered_lines, open_toolpath_file
 
 __all__ = ["read_apt_file", "write_apt_file", "MOTION_WORDS", "NO_MOTION_WORDS", "CUTTER_TOLERANCE_MM"]
 
@@ -232,12 +232,6 @@ def _check_cutter(vals, scale, R, file, ln):
             raise InputError(file, where, f"CUTTER: {k} = {v:g}, a ball end has {k} = {expected[k]:g}")
 
 
-def _num_text(v: float) -> str:
-    """Shortest positional text that reads back as the same float (no exponent: APT
-    and Heidenhain controllers read none)."""
-    return np.format_float_positional(float(v), unique=True, trim="-")
-
-
 def write_apt_file(path, toolpath: Toolpath, *, tool_radius: float, reference: str = "centre",
                    partno: str = "PSK_VERIFY") -> None:
     """Write ``toolpath`` as APT/CLDATA that :func:`read_apt_file` reads back: ``UNITS/MM``,
@@ -255,14 +249,14 @@ def write_apt_file(path, toolpath: Toolpath, *, tool_radius: float, reference: s
     tmp = path.with_name(path.name + ".part")
     with open(tmp, "w", encoding="utf-8", newline="\n") as fh:
         fh.write(f"$$ written by psk_verify (reference = {reference})\n")
-        fh.write(f"PARTNO/{partno}\nUNITS/MM\nMULTAX/ON\nCUTTER/{_num_text(2 * R)},{_num_text(R)}\n")
+        fh.write(f"PARTNO/{partno}\nUNITS/MM\nMULTAX/ON\nCUTTER/{number_text(2 * R)},{number_text(R)}\n")
         last = math.nan
         for n in range(len(cl)):
             if rapid is not None and rapid[n]:
                 fh.write("RAPID\n")
             elif feed is not None and math.isfinite(feed[n]) and feed[n] != last:
-                fh.write(f"FEDRAT/{_num_text(feed[n])},MMPM\n")
+                fh.write(f"FEDRAT/{number_text(feed[n])},MMPM\n")
                 last = float(feed[n])
-            fh.write("GOTO/" + ",".join(_num_text(v) for v in (*pts[n], *ax[n])) + "\n")
+            fh.write("GOTO/" + ",".join(number_text(v) for v in (*pts[n], *ax[n])) + "\n")
         fh.write("FINI\n")
     tmp.replace(path)

@@ -36,8 +36,7 @@ import numpy as np
 from ..errors import InputError
 from ..geometry.toolpath import Toolpath
 from ..tolerances import DEFAULT_TOLERANCES
-from .apt import _num_text
-from .cl import StepArrays, check_axis, finish_toolpath, numbered_lines, open_toolpath_file
+from .steps import StepArrays, check_axis, finish_toolpath, number_text, numbered_lines, open_toolpath_file
 
 __all__ = ["read_heidenhain_file", "write_heidenhain_file", "ACCEPTED_M"]
 
@@ -204,7 +203,7 @@ def read_heidenhain_file(path, *, reference: str, tool_radius: float | None, tol
 
 
 def _signed(v: float) -> str:
-    t = _num_text(v)
+    t = number_text(v)
     return t if t.startswith("-") else "+" + t
 
 
@@ -232,7 +231,7 @@ def write_heidenhain_file(path, toolpath: Toolpath, *, tool_radius: float, refer
             if rapid is not None and rapid[n]:
                 f = " FMAX"
             elif feed is not None and math.isfinite(feed[n]) and feed[n] != last:
-                f = f" F{_num_text(feed[n])}"
+                f = f" F{number_text(feed[n])}"
                 last = float(feed[n])
             fh.write(f"{n + 3} LN X{_signed(x)} Y{_signed(y)} Z{_signed(z)} TX{_signed(i)} TY{_signed(j)} TZ{_signed(k)}{f}\n")
         fh.write(f"{len(cl) + 3} END PGM {name} MM\n")

@@ -137,12 +137,13 @@ def read_toolpath_file_keys(sec: Section) -> tuple[str | None, str | None]:
     """``[toolpath] format`` and ``reference`` (issue 13), each None when absent.
 
     ``format``: ``"csv"`` | ``"apt"`` | ``"heidenhain"`` (absent: the file's extension
-    decides, :func:`psk_verify.io.cl.format_of`). ``reference``: ``"centre"`` (the file
+    decides, :func:`psk_verify.io.toolpath_files.format_of`). ``reference``: ``"centre"`` (the file
     gives ball centres) | ``"tip"`` (tool tips, CL = tip + R t); required for APT and
     Heidenhain files (the reader names the key when it is missing), default
     ``"centre"`` for CSV. Both apply to ``--toolpath`` files too, so they are read
     (and checked) whether or not the case names a file."""
-    from .cl import FORMATS, REFERENCES
+    from .steps import REFERENCES
+    from .toolpath_files import FORMATS
 
     fmt = sec.string("format", None, choices=FORMATS)
     ref = sec.string("reference", None, choices=REFERENCES)
