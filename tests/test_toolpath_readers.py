@@ -346,3 +346,30 @@ def test_long_line_and_bad_utf8_named_by_line(tmp_path):
     p.write_bytes(b"UNITS/MM\nGOTO/0,0,1\n$$ caf\xe9\n")
     with pytest.raises(InputError, match=r"line 3: not UTF-8"):
         read_apt_file(p, reference="centre", tool_radius=R, tol=TOL)
+
+
+def test_fast_ln_path_agrees_with_the_general_parse(tmp_path, monkeypatch):
+    """The one-match LN reading against the word-by-word one (forced by a pattern that
+    never matches), on a written program with feeds, rapids and modal words dropped."""
+    import re
+
+    import psk_verify.io.heidenhain as hh
+
+    tp = _random_path(400, seed=8)
+    f = tmp_path / "p.h"
+    write_heidenhain_file(f, tp, tool_radius=R)
+    lines = f.read_text().splitlines()
+    rng = np.random.default_rng(2)
+    for k in range(3, len(lines) - 1):  # drop modal words at random (X, Y, Z and the whole T vector)
+        words = lines[k].split()
+        drop = {w for w in ("X", "Y", "Z") if rng.random() < 0.3}
+        t_drop = rng.random() < 0.3
+        words = [w for w in words if w[0] not in drop and not (t_drop and w[:2] in ("TX", "TY", "TZ"))]
+        lines[k] = " ".join(words) + ("  ; c" if rng.random() < 0.2 else "")
+    f.write_text("\n".join(lines) + "\n")
+    fast = read_heidenhain_file(f, reference="centre", tool_radius=R, tol=TOL)
+    monkeypatch.setattr(hh, "_FAST_LN", re.compile(r"(?!)"))
+    slow = read_heidenhain_file(f, reference="centre", tool_radius=R, tol=TOL)
+    for name in ("cl", "axis", "feed_mm_min", "rapid", "source_line"):
+        assert np.array_equal(getattr(fast, name), getattr(slow, name), equal_nan=name == "feed_mm_min"), name
+    assert fast.notes == slow.notes

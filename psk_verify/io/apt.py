@@ -106,6 +106,15 @@ def _number(text, file, ln, word, k):
 
 
 def _numbers(args, file, ln, word):
+    """The values of a record as numbers: one ``float`` each when the record is plain
+    ASCII without ``_`` and all are finite, else value by value to name the bad one."""
+    try:
+        if all(a.isascii() and "_" not in a for a in args):
+            vals = [float(a) for a in args]
+            if all(map(math.isfinite, vals)):
+                return vals
+    except ValueError:
+        pass
     return [_number(a, file, ln, word, k) for k, a in enumerate(args)]
 
 

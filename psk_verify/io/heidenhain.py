@@ -49,6 +49,17 @@ _TOKEN = re.compile(r"(NX|NY|NZ|TX|TY|TZ|X|Y|Z|F|M|R)(.*)\Z")
 _NUMBER = re.compile(r"[+-]?([0-9]+\.?[0-9]*|\.[0-9]+)\Z")
 
 
+_N = r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)"
+_FAST_LN = re.compile(
+    rf"\s*(?:[0-9]+\s+)?LN(?:\s+X(?P<X>{_N}))?(?:\s+Y(?P<Y>{_N}))?(?:\s+Z(?P<Z>{_N}))?"
+    rf"(?:\s+NX(?P<NX>{_N})\s+NY(?P<NY>{_N})\s+NZ(?P<NZ>{_N}))?"
+    rf"(?:\s+TX(?P<TX>{_N})\s+TY(?P<TY>{_N})\s+TZ(?P<TZ>{_N}))?"
+    rf"(?:\s+(?:F(?P<F>{_N})|(?P<FMAX>FMAX)))?(?:\s+R0)?\s*(?:;.*)?\Z")
+"""The LN block as posts write it (upper case, words in this order, no M function): read
+by one match; any other block goes through the general word-by-word parse, whose rules
+it follows (``test_fast_ln_path_agrees_with_the_general_parse``)."""
+
+
 def _m_number(text: str) -> int | None:
     """The number of an M function's digits, None if they are not 1 to 4 ASCII digits."""
     return int(text) if 1 <= len(text) <= 4 and text.isascii() and text.isdigit() else None
@@ -95,6 +106,33 @@ def read_heidenhain_file(path, *, reference: str, tool_radius: float | None, tol
     try:
         with fh:
             for ln, raw in numbered_lines(fh, file):
+                m = None if ended else _FAST_LN.match(raw)
+                if m is not None:  # the common LN block, by one match
+                    g = m.groupdict()
+                    for k, name in enumerate("XYZ"):
+                        if g[name] is not None:
+                            v = float(g[name])
+                            if not abs(v) <= lim:
+                                raise InputError(file, f"line {ln}", f"{name}: expected a coordinate within +-{lim:g} mm")
+                            pos[k] = v
+                    if g["NX"] is not None:
+                        check_axis(file, ln, float(g["NX"]), float(g["NY"]), float(g["NZ"]), atol, what="surface normal (NX NY NZ)")
+                    if g["TX"] is not None:
+                        vec = (float(g["TX"]), float(g["TY"]), float(g["TZ"]))
+                        check_axis(file, ln, *vec, atol, what="tool axis (TX TY TZ)")
+                        axis = vec
+                    rapid = g["FMAX"] is not None
+                    if g["F"] is not None:
+                        f = float(g["F"])
+                        if not 0 < f <= lim:
+                            raise InputError(file, f"line {ln}", f"F: expected a feed rate > 0 mm/min, got {f:g}")
+                        feed = f
+                    if None in pos:
+                        unknown.append(ln)
+                        continue
+                    steps.add((pos[0], pos[1], pos[2], axis[0], axis[1], axis[2], math.nan if rapid else feed, ln,
+                               1.0 if rapid else 0.0))
+                    continue
                 text = raw.split(";", 1)[0].strip()
                 if not text:
                     continue
