@@ -446,8 +446,10 @@ def test_repeated_points_match_the_single_point():
         c2 = write_case(tmp / "b", copy.deepcopy(BASE), rows=np.repeat(rows, 3, axis=0))
         assert run_main(["run", str(c1), "--out", str(tmp / "o1"), "--quiet"]).code == 0
         assert run_main(["run", str(c2), "--out", str(tmp / "o2"), "--quiet"]).code == 0
-        one = [ln.split(",", 1)[1] for ln in (tmp / "o1" / "program.csv").read_text().splitlines()[1:]]
-        three = [ln.split(",", 1)[1] for ln in (tmp / "o2" / "program.csv").read_text().splitlines()[1:]]
+        # every column but step and source_line (the last: each repeat is its own line of the file, issue 13)
+        one = [ln.split(",", 1)[1].rsplit(",", 1)[0] for ln in (tmp / "o1" / "program.csv").read_text().splitlines()[1:]]
+        three = [ln.split(",", 1)[1].rsplit(",", 1)[0] for ln in (tmp / "o2" / "program.csv").read_text().splitlines()[1:]]
+        assert (tmp / "o2" / "program.csv").read_text().splitlines()[0].endswith(",source_line")
         assert three == [r for r in one for _ in range(3)]
 
 
