@@ -68,6 +68,8 @@ def reference_program_csv(result, stream) -> None:
         if scene is not None:
             row += [_fmt(float(scene.min_clearance[i]), 6), str(scene.min_pair[i])]
             row += [_fmt(float(scene.leg_leg[i, LEG_PAIRS.index(p)]), 6) for p in ((0, 1), (2, 3), (4, 5))]
+        if getattr(result.toolpath, "source_line", None) is not None:  # issue 13: the file's line
+            row.append(str(int(result.toolpath.source_line[i])))
         buf.append(",".join(row))
         if len(buf) >= 4096:
             stream.write("\n".join(buf) + "\n")
