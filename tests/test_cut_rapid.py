@@ -129,3 +129,16 @@ def test_rapid_moves_through_the_pipeline_cap_case():
     # the stock under the traverse is 0.3 mm above the design and uncut: were the traverse
     # part of the machined region, the excess would be at least that
     assert res.cut.max_excess_mm < 0.2, res.cut.max_excess_mm
+
+
+def test_a_rapid_ten_thousand_km_long_is_clipped_to_the_map():
+    """Rows 2e7 mm apart (issue 18's shape) as a rapid through the stock: flagged, and the
+    work is the map's (a few pieces), not 4e6 pieces of 2R."""
+    import time
+
+    zm = ZMap(0.0, 0.0, 0.1, np.full((101, 101), 5.0))
+    P = np.array([[-1e7, 5.0, 6.0], [1e7, 5.0, 6.0], [1e7, 5.0, 60.0], [-1e7, 5.0, 60.0]])
+    t = time.perf_counter()
+    got = rapid_stock_steps(P, np.arange(1, 4), np.array([True, True, True, True]), zm, 2.0, 0.01, 4)
+    assert got.tolist() == [False, True, False, False]
+    assert time.perf_counter() - t < 20.0

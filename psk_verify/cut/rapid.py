@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..geometry.segments import clip_segments_to_box
 from .zmap import ZMap, capsule_bottom
 
 __all__ = ["rapid_stock_steps", "rapid_segments"]
@@ -30,10 +31,26 @@ def rapid_segments(owner: np.ndarray, rapid: np.ndarray | None) -> np.ndarray | 
     return rapid[np.asarray(owner, int)] if len(owner) else np.zeros(0, bool)
 
 
-def _pieces(c0: np.ndarray, c1: np.ndarray, max_len: float) -> tuple[np.ndarray, np.ndarray]:
-    """Segments split into equal pieces at most ``max_len`` long (in order)."""
-    c0 = np.atleast_2d(c0)
-    c1 = np.atleast_2d(c1)
+def _reach_box(zmap: ZMap, R: float) -> tuple[np.ndarray, np.ndarray]:
+    """Where a ball centre must be for the ball to reach a node of the map with material."""
+    fin = np.isfinite(zmap.z)
+    top = float(zmap.z[fin].max()) if fin.any() else -np.inf
+    lo = np.array([zmap.x0 - R, zmap.y0 - R, -np.inf])
+    hi = np.array([zmap.x0 + (zmap.nx - 1) * zmap.g + R, zmap.y0 + (zmap.ny - 1) * zmap.g + R, top + R])
+    return lo, hi
+
+
+def _pieces(c0: np.ndarray, c1: np.ndarray, max_len: float, box=None) -> tuple[np.ndarray, np.ndarray]:
+    """Segments clipped to ``box`` (lo, hi; a segment missing it is dropped: it touches
+    nothing of the map) and split into equal pieces at most ``max_len`` long (in order).
+    The clip bounds the work by the map, not by the move: a rapid between rows 2e7 mm
+    apart is a few pieces, not 4e6."""
+    c0 = np.atleast_2d(np.asarray(c0, float))
+    c1 = np.atleast_2d(np.asarray(c1, float))
+    if box is not None and len(c0):
+        f0, f1, hit = clip_segments_to_box(c0, c1 - c0, box[0], box[1])
+        d = c1 - c0
+        c0, c1 = (c0 + f0[:, None] * d)[hit], np.where(f1[:, None] == 1.0, c1, c0 + f1[:, None] * d)[hit]
     L = np.linalg.norm(c1 - c0, axis=1)
     m = np.maximum(1, np.ceil(L / max_len)).astype(int)
     k = np.repeat(np.arange(len(c0)), m)
@@ -74,8 +91,9 @@ def rapid_stock_steps(path_pts: np.ndarray, owner: np.ndarray, rapid: np.ndarray
     copy: the material the moves before it left (rapid moves sweep too). Exact on the
     map's nodes (``capsule_bottom`` is the capsule's lowest point over a node): a dip
     between nodes smaller than the map's sampling error can pass unseen, the z-map's
-    stated resolution. Segments are cut and tested in pieces at most 2R long, so every
-    window is within (4R + 2g)^2 whatever the move's length. A rapid step 0 (the
+    stated resolution. Segments are clipped to where the ball can reach the map and cut
+    and tested in pieces at most 2R long, so every window is within (4R + 2g)^2 and the
+    work follows the map, whatever the move's length. A rapid step 0 (the
     program's first pose, with no move into it) is its ball at the pose against the
     initial stock.
     """
@@ -85,16 +103,17 @@ def rapid_stock_steps(path_pts: np.ndarray, owner: np.ndarray, rapid: np.ndarray
     R = float(radius)
     P = np.asarray(path_pts, float)
     work = zmap.copy()
+    box = _reach_box(zmap, R)
     if steps and rapid[0] and (not len(owner) or owner[0] != 0):
         out[0] = _enters(work, P[0], P[0], R, depth_mm)
     done = 0
     for k in np.flatnonzero(rapid[owner]) if len(owner) else ():
         if k > done:  # the moves before it
-            a, b = _pieces(P[done:k], P[done + 1:k + 1], 2 * R)
-            work.cut_segments(a, b, R, continues=done > 0)
-        a, b = _pieces(P[k], P[k + 1], 2 * R)
+            a, b = _pieces(P[done:k], P[done + 1:k + 1], 2 * R, box)
+            work.cut_segments(a, b, R)
+        a, b = _pieces(P[k], P[k + 1], 2 * R, box)
         if not out[owner[k]]:
             out[owner[k]] = any(_enters(work, a[q], b[q], R, depth_mm) for q in range(len(a)))
-        work.cut_segments(a, b, R, continues=k > 0)
+        work.cut_segments(a, b, R)
         done = k + 1
     return out
