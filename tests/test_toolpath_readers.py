@@ -212,7 +212,7 @@ def test_apt_more_errors(tmp_path):
     assert err(["MULTAX/OFF", "GOTO/0,0,1,0,0,1"]).startswith("line 2: GOTO: a tool axis (6 values) under MULTAX/OFF")
     assert err(["UNITS/MM", "GOTO/0,0,1, $", "0,0,$"]).startswith("line 2: the record is continued ($) past the end")
     assert err(["GOTO/0,0,1, $", "  0,0,2"]).startswith("line 1: expected a unit tool axis")  # the record's first line
-    assert err(["$$ nothing", "UNITS/MM"]) == "no GOTO or FROM: the file has no steps"
+    assert err(["$$ nothing", "UNITS/MM"]) == "line 2: the end of the file, and no GOTO or FROM: the file has no steps"
     assert err(["UNITS/INCHES", "CUTTER/0.25,0.125"]).startswith("line 2: CUTTER: a ball of radius 3.175 mm")
 
 
@@ -263,7 +263,7 @@ def test_heidenhain_more_errors(tmp_path):
 
     assert err(["0 BEGIN PGM T INCH"]).startswith("line 1: BEGIN PGM ... INCH: inch programs are not supported")
     assert err(H_HEAD + ["2 END PGM T MM", "3 L X+1"]).startswith("line 4: a block after END PGM")
-    assert err(["0 BEGIN PGM T MM", "1 L Z+100 FMAX", "2 END PGM T MM"]).startswith("no L or LN block with X, Y and Z known")
+    assert err(["0 BEGIN PGM T MM", "1 L Z+100 FMAX", "2 END PGM T MM"]).startswith("line 3: the end of the file, and no L or LN block")
 
 
 CSV_GOOD = ["x,y,z,i,j,k", "0,0,10,0,0,1"]
@@ -319,6 +319,7 @@ def test_readers_never_crash(tmp_path, kind, data):
     except InputError as exc:
         msg = str(exc)
         assert msg.startswith(str(p)) and "\n" not in msg, msg
+        assert msg.startswith(f"{p}: line "), msg
         return
     assert len(tp) >= 1 and np.all(np.isfinite(tp.cl)) and np.allclose(np.linalg.norm(tp.axis, axis=1), 1)
     assert tp.source_line.min() >= 1 and np.all(np.diff(tp.source_line) > 0)
@@ -373,3 +374,17 @@ def test_fast_ln_path_agrees_with_the_general_parse(tmp_path, monkeypatch):
     for name in ("cl", "axis", "feed_mm_min", "rapid", "source_line"):
         assert np.array_equal(getattr(fast, name), getattr(slow, name), equal_nan=name == "feed_mm_min"), name
     assert fast.notes == slow.notes
+
+
+@pytest.mark.parametrize("suffix, text, line", [
+    ("csv", "x,y,z,i,j,k\n0,0,0,0,0,1\n0,0,0,0,0,1e308\n", 3),  # main's reader: OverflowError (1e308 ** 2)
+    ("apt", "GOTO/0,0,0,0,0,1e308\n", 1),
+    ("apt", "TLAXIS/1e308,1e308,0\n", 1),
+    ("h", "1 LN X+0 Y+0 Z+0 TX+0 TY+0 TZ+" + "9" * 400 + "\n", 1),
+])
+def test_huge_axis_components_are_refused_by_line(tmp_path, suffix, text, line):
+    p = tmp_path / f"huge.{suffix}"
+    p.write_text(text)
+    with pytest.raises(InputError) as ei:
+        read_toolpath_file(p, fmt=None, reference="centre", tool_radius=R, tol=TOL)
+    assert str(ei.value).startswith(f"{p}: line {line}: ") and "unit" in str(ei.value), str(ei.value)

@@ -68,12 +68,15 @@ _UNITS = {"MM": 1.0, "INCHES": 25.4, "INCH": 25.4}
 _FEED_UNITS = {"MMPM": 1.0, "IPM": 25.4}
 
 
-def _statements(lines, file):
+def _statements(lines, file, last=None):
     """``(lineno, text)`` of each record: ``$$`` comments dropped, ``$`` continuations
-    joined, the line being the record's first."""
+    joined, the line being the record's first. ``last[0]`` is set to each line's number
+    as it is read (the file's last line at the end)."""
     pending: list[str] = []
     start = 0
     for lineno, text in lines:
+        if last is not None:
+            last[0] = lineno
         t = text.split("$$", 1)[0].strip()
         if t.endswith("$"):
             if not pending:
@@ -145,10 +148,11 @@ def read_apt_file(path, *, reference: str, tool_radius: float | None, tol=DEFAUL
     feed = math.nan
     rapid_next = False
     steps = StepArrays()
+    last = [0]
     fh = open_toolpath_file(path)
     try:
         with fh:
-            for ln, stmt in _statements(numbered_lines(fh, file), file):
+            for ln, stmt in _statements(numbered_lines(fh, file), file, last):
                 head, sep, rest = stmt.partition("/")
                 word = head.strip().upper()
                 where = f"line {ln}"
@@ -216,7 +220,7 @@ def read_apt_file(path, *, reference: str, tool_radius: float | None, tol=DEFAUL
     except OSError as exc:
         raise InputError(file, None, f"cannot read file ({exc.strerror or exc})") from None
     if len(steps) == 0:
-        raise InputError(file, None, "no GOTO or FROM: the file has no steps")
+        raise InputError(file, f"line {max(last[0], 1)}", "the end of the file, and no GOTO or FROM: the file has no steps")
     return finish_toolpath(steps.array(), file, reference, tool_radius, tol)
 
 

@@ -73,7 +73,7 @@ def _check_row(fields, file, lineno, tol, ncol=6):
         if name == "feed" and not 0 < x <= DEFAULT_TOLERANCES.max_abs_mm:
             raise InputError(file, where, f"expected a feed rate > 0 mm/min (or an empty field) in column feed, got {_short(f.strip())}")
         vals.append(x)
-    norm = math.sqrt(vals[3] ** 2 + vals[4] ** 2 + vals[5] ** 2)
+    norm = math.hypot(vals[3], vals[4], vals[5])  # no overflow: 1e308 ** 2 raised OverflowError
     if not abs(norm - 1.0) <= tol:
         raise InputError(file, where, f"expected a unit tool axis (i, j, k) with | |t| - 1 | <= {tol:g}, got |t| = {norm:.9g}")
     return vals
@@ -96,7 +96,8 @@ def _parse_chunk(lines, tol, ncol):
         return None
     if ncol == 7 and not np.all((arr[:, 6] > 0) & (arr[:, 6] <= DEFAULT_TOLERANCES.max_abs_mm)):
         return None
-    norm = np.sqrt(np.einsum("ij,ij->i", arr[:, 3:6], arr[:, 3:6]))
+    with np.errstate(over="ignore", invalid="ignore"):  # a huge component: inf, refused below by line
+        norm = np.sqrt(np.einsum("ij,ij->i", arr[:, 3:6], arr[:, 3:6]))
     return arr if np.all(np.abs(norm - 1.0) <= tol) else None
 
 

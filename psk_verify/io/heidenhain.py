@@ -94,6 +94,7 @@ def read_heidenhain_file(path, *, reference: str, tool_radius: float | None, tol
 
     noted: set[str] = set()
     unknown: list[int] = []  # lines of moves made before X, Y and Z were all programmed
+    last_line = 0
 
     def note_tcpm(on: bool, what: str, ln: int):
         if what in noted:  # the first of each: a post may repeat M128 on every block
@@ -106,6 +107,7 @@ def read_heidenhain_file(path, *, reference: str, tool_radius: float | None, tol
     try:
         with fh:
             for ln, raw in numbered_lines(fh, file):
+                last_line = ln
                 m = None if ended else _FAST_LN.match(raw)
                 if m is not None:  # the common LN block, by one match
                     g = m.groupdict()
@@ -236,7 +238,7 @@ def read_heidenhain_file(path, *, reference: str, tool_radius: float | None, tol
         notes.append(f"{file}: line {unknown[0]}: {len(unknown)} move(s) before X, Y and Z were all programmed "
                      "(from the position the program starts at, which the file does not give): not steps, not checked")
     if len(steps) == 0:
-        raise InputError(file, None, "no L or LN block with X, Y and Z known: the program has no steps")
+        raise InputError(file, f"line {max(last_line, 1)}", "the end of the file, and no L or LN block with X, Y and Z known: the program has no steps")
     return finish_toolpath(steps.array(), file, reference, tool_radius, tol, notes=tuple(notes))
 
 

@@ -147,7 +147,7 @@ class StepArrays:
 
 def check_axis(file, lineno, i, j, k, tol, what="tool axis"):
     """``| |t| - 1 | <= tol`` or InputError naming the line (NaN fails)."""
-    norm = math.sqrt(i * i + j * j + k * k)
+    norm = math.hypot(i, j, k)  # no overflow for huge components
     if not abs(norm - 1.0) <= tol:
         raise InputError(file, f"line {lineno}", f"expected a unit {what} with | |t| - 1 | <= {tol:g}, got |t| = {norm:.9g}")
 
@@ -161,7 +161,8 @@ def finish_toolpath(data: np.ndarray, file: str, reference: str, tool_radius, to
     counted in a warning naming the first line; ``reference = "tip"`` moves each point
     to the ball centre, ``CL = tip + R t`` with the normalised t."""
     axis = data[:, 3:6]
-    norm = np.sqrt(np.einsum("ij,ij->i", axis, axis))
+    with np.errstate(over="ignore", invalid="ignore"):
+        norm = np.sqrt(np.einsum("ij,ij->i", axis, axis))
     off = np.abs(norm - 1.0)
     bad = np.flatnonzero(~(off <= tol.toolpath_axis_mm))
     if bad.size:  # the readers check each row; this is the guard of the guarantee
