@@ -34,10 +34,9 @@ from __future__ import annotations
 
 import math
 import re
-from pathlib import Path
-
 import numpy as np
 
+from .atomic import write_atomic
 from ..errors import InputError
 from ..geometry.toolpath import Toolpath
 from ..tolerances import DEFAULT_TOLERANCES
@@ -251,16 +250,16 @@ def write_apt_file(path, toolpath: Toolpath, *, tool_radius: float, reference: s
     ``MULTAX/ON``, ``CUTTER/2R,R``, then a 6-value ``GOTO`` per step (``RAPID`` before a
     rapid step, ``FEDRAT/f,MMPM`` where the feed changes). ``reference = "tip"`` writes
     tool tips ``CL - R t``. Numbers at full precision (shortest round-trip text), so
-    reading back gives the same centres (for "tip", to rounding: ~1e-15 mm)."""
+    reading back gives the same centres (for "tip", to rounding: ~1e-15 mm). Written
+    whole or not at all (:func:`~psk_verify.io.atomic.write_atomic`)."""
     R = float(tool_radius)
     cl = np.asarray(toolpath.cl, float)
     ax = np.asarray(toolpath.axis, float)
     pts = cl - R * ax if reference == "tip" else cl
     feed = toolpath.feed_mm_min
     rapid = toolpath.rapid
-    path = Path(path)
-    tmp = path.with_name(path.name + ".part")
-    with open(tmp, "w", encoding="utf-8", newline="\n") as fh:
+
+    def write(fh) -> None:
         fh.write(f"$$ written by psk_verify (reference = {reference})\n")
         fh.write(f"PARTNO/{partno}\nUNITS/MM\nMULTAX/ON\nCUTTER/{number_text(2 * R)},{number_text(R)}\n")
         last = math.nan
@@ -272,4 +271,5 @@ def write_apt_file(path, toolpath: Toolpath, *, tool_radius: float, reference: s
                 last = float(feed[n])
             fh.write("GOTO/" + ",".join(number_text(v) for v in (*pts[n], *ax[n])) + "\n")
         fh.write("FINI\n")
-    tmp.replace(path)
+
+    write_atomic(path, write)

@@ -15,10 +15,9 @@ from __future__ import annotations
 
 import math
 import warnings
-from pathlib import Path
-
 import numpy as np
 
+from .atomic import write_atomic
 from ..errors import InputError
 from ..geometry.toolpath import Toolpath
 from ..tolerances import DEFAULT_TOLERANCES
@@ -188,20 +187,21 @@ def write_cl_file(path, toolpath: Toolpath) -> None:
     """Write ``toolpath`` as a CL file; floats at repr precision (``%.17g``), so
     :func:`read_cl_file` gives back the same numbers bit for bit. A ``feed`` column is
     written when the toolpath has a feed on any step (empty where it has none); a CSV
-    cannot say rapid."""
+    cannot say rapid. Written whole or not at all
+    (:func:`~psk_verify.io.atomic.write_atomic`)."""
     data = np.hstack([np.asarray(toolpath.cl, float), np.asarray(toolpath.axis, float)])
     feed = getattr(toolpath, "feed_mm_min", None)
     with_feed = feed is not None and bool(np.isfinite(feed).any())
-    path = Path(path)
-    tmp = path.with_name(path.name + ".part")
-    with open(tmp, "w", encoding="utf-8", newline="\n") as fh:
+
+    def write(fh) -> None:
         fh.write(",".join(CL_FEED_HEADER if with_feed else CL_HEADER) + "\n")
         if not with_feed:
             np.savetxt(fh, data, fmt="%.17g", delimiter=",")
-        else:  # a step without a feed is an empty field
-            for a in range(0, len(data), _CHUNK_LINES):
-                rows = data[a:a + _CHUNK_LINES].tolist()
-                fr = np.asarray(feed[a:a + _CHUNK_LINES], float).tolist()
-                fh.write("".join(",".join("%.17g" % v for v in r) + "," + ("%.17g" % f if math.isfinite(f) else "") + "\n"
-                                 for r, f in zip(rows, fr)))
-    tmp.replace(path)
+            return
+        for a in range(0, len(data), _CHUNK_LINES):  # a step without a feed is an empty field
+            rows = data[a:a + _CHUNK_LINES].tolist()
+            fr = np.asarray(feed[a:a + _CHUNK_LINES], float).tolist()
+            fh.write("".join(",".join("%.17g" % v for v in r) + "," + ("%.17g" % f if math.isfinite(f) else "") + "\n"
+                             for r, f in zip(rows, fr)))
+
+    write_atomic(path, write)

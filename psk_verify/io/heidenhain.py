@@ -29,10 +29,9 @@ from __future__ import annotations
 
 import math
 import re
-from pathlib import Path
-
 import numpy as np
 
+from .atomic import write_atomic
 from ..errors import InputError
 from ..geometry.toolpath import Toolpath
 from ..tolerances import DEFAULT_TOLERANCES
@@ -252,16 +251,16 @@ def write_heidenhain_file(path, toolpath: Toolpath, *, tool_radius: float, refer
     """Write ``toolpath`` as a Heidenhain program :func:`read_heidenhain_file` reads back:
     ``BEGIN PGM``, ``M128``, one numbered ``LN X Y Z TX TY TZ`` block per step (``FMAX``
     on rapid steps, ``F`` where the feed changes), ``END PGM``. ``reference = "tip"``
-    writes tool tips ``CL - R t``. Full precision (shortest round-trip text)."""
+    writes tool tips ``CL - R t``. Full precision (shortest round-trip text); written whole
+    or not at all (:func:`~psk_verify.io.atomic.write_atomic`)."""
     R = float(tool_radius)
     cl = np.asarray(toolpath.cl, float)
     ax = np.asarray(toolpath.axis, float)
     pts = cl - R * ax if reference == "tip" else cl
     feed = toolpath.feed_mm_min
     rapid = toolpath.rapid
-    path = Path(path)
-    tmp = path.with_name(path.name + ".part")
-    with open(tmp, "w", encoding="utf-8", newline="\n") as fh:
+
+    def write(fh) -> None:
         fh.write(f"0 BEGIN PGM {name} MM\n1 ; written by psk_verify (reference = {reference})\n2 M128\n")
         last = math.nan
         for n in range(len(cl)):
@@ -275,4 +274,5 @@ def write_heidenhain_file(path, toolpath: Toolpath, *, tool_radius: float, refer
                 last = float(feed[n])
             fh.write(f"{n + 3} LN X{_signed(x)} Y{_signed(y)} Z{_signed(z)} TX{_signed(i)} TY{_signed(j)} TZ{_signed(k)}{f}\n")
         fh.write(f"{len(cl) + 3} END PGM {name} MM\n")
-    tmp.replace(path)
+
+    write_atomic(path, write)
