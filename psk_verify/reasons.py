@@ -43,6 +43,7 @@ __all__ = [
     "bodies_of",
     "KINEMATIC_CODES",
     "CUT_STEP_CODES",
+    "RAPID_STOCK",
     "PART_LEVEL_CODES",
     "PAIR_FAMILIES",
     "FAMILY_STAGE",
@@ -148,6 +149,10 @@ NO_CLEAR_OFFSET = "no_clear_offset"
 """The collision-aware planner's code (issue 15, ``[machine.table] collision_aware``): the
 step collides (or comes nearer than the clearance) at every feasible table offset it
 tried; it stands beside the step's scene codes, after them in the table."""
+RAPID_STOCK = "rapid_stock"
+"""The cut's code of a rapid move (APT ``RAPID``/``FROM``, Heidenhain ``FMAX``) whose ball
+enters the initial stock (issue 13, ``psk_verify.cut.rapid``); a column only in a
+program with rapid moves."""
 
 PART_LEVEL_CODES = ("excess", "scallop", "no_contact")
 """Part-level failure codes (summary.json ``failures``; no step is to blame)."""
@@ -162,6 +167,7 @@ FAMILY_STAGE: dict[str, str] = {
     "scallop": "cut",
     "no_contact": "cut",
     NO_CLEAR_OFFSET: "scene",
+    "rapid_stock": "cut",
 }
 """Code families produced by a stage after the kinematics (family -> ``"scene"`` or
 ``"cut"``): an expectation naming one requires that stage. ``collision`` is the scene's
@@ -186,6 +192,8 @@ def bodies_of(code: str) -> list[str]:
         return ["table"]
     if kind == "gouge":
         return ["ball", "part"]
+    if kind == "rapid_stock":
+        return ["ball", "stock"]
     if kind == "fk_branch":
         return ["platform"]
     return []

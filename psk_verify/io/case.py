@@ -15,7 +15,7 @@ import numpy as np
 
 from .casefile import CaseDocument, Section
 from .scene_keys import scene_geometry_for
-from .tables import read_raster, read_stock, read_surface, read_tolerances, read_tool
+from .tables import read_raster, read_stock, read_surface, read_tolerances, read_tool, read_toolpath_file_keys
 from .tables import read_accuracy, read_feed, read_limits
 from .tables import read_table_planning, read_twist
 from ..cut.stock import Stock
@@ -62,6 +62,8 @@ class Case:
     limits: Limits = field(default_factory=Limits)  # [machine.limits]: speed/acceleration limits (None = unchecked)
     accuracy: AccuracySpec | None = None  # [accuracy]: leg and table errors, None = no accuracy budget
     twist_spec: TwistSpec | None = None  # [machine.hexapod] twist = "optimize" (issue 15); None: the constant twist
+    toolpath_format: str | None = None  # [toolpath] format (None: the file's extension decides)
+    toolpath_reference: str | None = None  # [toolpath] reference: "centre" | "tip" (None: not given)
 
     @property
     def file(self) -> str:
@@ -170,6 +172,7 @@ def load_case(path: str | Path, data: dict | None = None) -> Case:
     feed = read_feed(ps)
     limits = read_limits(ms.table("limits"))
     accuracy = read_accuracy(root.table("accuracy"))
+    tp_format, tp_reference = read_toolpath_file_keys(ps)
 
     _check_cut_resolution(root.table("tolerance"), tol, tool, surface, stock)
     expect = _expect(root)
@@ -191,6 +194,8 @@ def load_case(path: str | Path, data: dict | None = None) -> Case:
         expect=expect,
         document=doc,
         twist_spec=twist_spec,
+        toolpath_format=tp_format,
+        toolpath_reference=tp_reference,
     )
     case = replace(case, scene_geometry=scene_geometry_for(case))
     case = replace(case, feed_mm_min=feed, limits=limits, accuracy=accuracy)

@@ -29,7 +29,7 @@ from ..kinematics.dynamics import LIMIT_KEYS, Limits
 
 __all__ = ["read_tool", "read_surface", "read_stock", "read_raster", "read_tolerances", "DEFAULT_STOCK_ALLOWANCE_MM",
            "read_feed", "read_limits", "read_accuracy",
-           "read_twist", "read_table_planning"]
+           "read_twist", "read_table_planning", "read_toolpath_file_keys"]
 
 DEFAULT_STOCK_ALLOWANCE_MM = Stock().allowance
 """``[workpiece] stock_allowance`` when the case gives neither it nor ``stock_box``: the
@@ -137,6 +137,23 @@ def read_raster(sec: Section) -> RasterSpec:
         max_surface_tilt_deg=tilt, region_box=None if box is None else box.tolist(),
         feed_axis=feed_axis, pattern=pattern, case_file=sec.doc.file,
     )
+
+
+def read_toolpath_file_keys(sec: Section) -> tuple[str | None, str | None]:
+    """``[toolpath] format`` and ``reference`` (issue 13), each None when absent.
+
+    ``format``: ``"csv"`` | ``"apt"`` | ``"heidenhain"`` (absent: the file's extension
+    decides, :func:`psk_verify.io.toolpath_files.format_of`). ``reference``: ``"centre"`` (the file
+    gives ball centres) | ``"tip"`` (tool tips, CL = tip + R t); required for APT and
+    Heidenhain files (the reader names the key when it is missing), default
+    ``"centre"`` for CSV. Both apply to ``--toolpath`` files too, so they are read
+    (and checked) whether or not the case names a file."""
+    from .steps import REFERENCES
+    from .toolpath_files import FORMATS
+
+    fmt = sec.string("format", None, choices=FORMATS)
+    ref = sec.string("reference", None, choices=REFERENCES)
+    return fmt, ref
 
 
 def read_tolerances(sec: Section) -> Tolerances:

@@ -69,6 +69,7 @@ STAGE_OF_FAMILY: dict[str, str] = {
     "scallop": "cut",
     "no_contact": "cut",
     "no_clear_offset": "scene",  # the collision-aware planner's (issue 15)
+    "rapid_stock": "cut",
 }
 """Code families produced by a later stage: a pattern naming one requires that stage."""
 

@@ -51,6 +51,8 @@ def program_header(result: Result) -> list[str]:
         cols += ACCURACY_COLUMNS
     if getattr(result.plan, "clear_tries", None) is not None:
         cols.append("clear_offsets_tried")  # collision-aware planner: feasible offsets judged by the scene at the step
+    if getattr(result.toolpath, "source_line", None) is not None:
+        cols.append("source_line")  # issue 13: the input file's 1-based line (a raster has none: no column)
     return cols
 
 
@@ -143,4 +145,7 @@ def write_program_csv(result: Result, stream: io.TextIOBase) -> None:
             columns += [_column(acc.xyz[sl, c], 9, unreach) for c in range(3)] + [_column(acc.n[sl], 9, unreach)]
         if getattr(result.plan, "clear_tries", None) is not None:
             columns.append(list(map(str, np.asarray(result.plan.clear_tries[sl]).astype(np.int64).tolist())))
+        src = getattr(result.toolpath, "source_line", None)
+        if src is not None:
+            columns.append(list(map(str, np.asarray(src[sl]).tolist())))
         stream.write("\n".join(map(",".join, zip(*columns))) + "\n")
