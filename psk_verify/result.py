@@ -26,7 +26,7 @@ from .reasons import ReasonTable
 if TYPE_CHECKING:
     from .io.case import Case
 
-__all__ = ["Result", "CHECKS", "ALL_CHECKS", "LENGTH_DECIMALS", "MAX_CUT_STEPS", "NO_CONTACT_NOTE"]
+__all__ = ["Result", "CHECKS", "ALL_CHECKS", "LENGTH_DECIMALS", "NO_CONTACT_NOTE"]
 
 LENGTH_DECIMALS = 9  # program.csv writes leg lengths to this many decimals; FK reads them back so
 
@@ -34,12 +34,6 @@ CHECKS = ("scene", "cut")
 """The checks after the kinematics that ``verify(checks=...)`` and ``--checks`` choose from."""
 ALL_CHECKS = ("kinematics",) + CHECKS
 """Everything a verdict can cover: the kinematics always run (``Result.checks_run``)."""
-MAX_CUT_STEPS = 50_000
-"""The cut keeps the swept volumes and the z-map of a whole program in memory,
-about linear in the steps (docs/decisions.md): longer programs are refused with a
-clear message rather than running out of memory. The kinematics and the scene have
-no such limit (``--checks scene`` or ``--checks none``)."""
-
 NO_CONTACT_NOTE = ("no_contact: the cut removed no material (neither method): the program never touches the "
                    "stock, so no part of the design surface was machined or checked")
 """The note a ``no_contact`` part-level failure adds (summary.json ``notes``, console, report)."""

@@ -34,10 +34,10 @@ from .geometry.rotations import unit_axes
 from .kinematics.table import plan_offsets
 from .reasons import (BASE_CONE_CODES, KINEMATIC_CODES, LEG_LEG_CODES, PLATFORM_CONE_CODES, STROKE_CODES,
                       TABLE_TRAVEL_CODES, ReasonTable)
-from .result import ALL_CHECKS, CHECKS, LENGTH_DECIMALS, MAX_CUT_STEPS, NO_CONTACT_NOTE, Result
+from .result import ALL_CHECKS, CHECKS, LENGTH_DECIMALS, NO_CONTACT_NOTE, Result
 
 __all__ = ["ReasonTable", "Result", "verify", "load_toolpath", "LENGTH_DECIMALS", "CHECKS", "ALL_CHECKS",
-           "MAX_CUT_STEPS", "NO_CONTACT_NOTE"]
+           "NO_CONTACT_NOTE"]
 # ReasonTable (psk_verify.reasons) and the records (psk_verify.result) are re-exported: users import them from here
 
 
@@ -159,15 +159,6 @@ def _later_checks(result: Result, checks: tuple[str, ...], progress) -> Result:
         return result
     case = result.case
     n = result.steps
-    if "cut" in checks and n > MAX_CUT_STEPS:
-        from .errors import InputError
-
-        raise InputError(
-            str(result.toolpath.source),
-            None,
-            f"{n} steps: the cut simulation is limited to {MAX_CUT_STEPS} steps (memory); "
-            "verify longer programs with --checks scene or --checks none",
-        )
     motion = result.motion()
     reasons = result.reasons
     timings = dict(result.timings)

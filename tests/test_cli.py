@@ -63,16 +63,6 @@ def test_cap_case_program_recomputes_from_csv_and_summary(tmp_path, capsys):
         assert r["ok"] == "1" and r["reasons"] == ""
 
 
-def test_cut_refuses_programs_over_its_step_limit(tmp_path, capsys, monkeypatch):
-    import psk_verify.verify as V
-
-    monkeypatch.setattr(V, "MAX_CUT_STEPS", 10)
-    code, _, err = run(["run", CAP, "--out", tmp_path / "o", "--checks", "cut", "--quiet"], capsys)
-    assert code == 2 and len(err.strip().splitlines()) == 1
-    assert "limited to 10 steps" in err and "--checks scene or --checks none" in err
-    assert not (tmp_path / "o").exists()
-
-
 def test_paper_as_printed_is_refused(tmp_path, capsys):
     case = ROOT / "cases" / "paper-table-as-printed.toml"
     code, _, err = run(["run", case, "--out", tmp_path / "o"], capsys)

@@ -154,7 +154,7 @@ def test_verify_and_the_report_read_the_same_names():
     import psk_verify.result as result
     import psk_verify.verify as verify
 
-    for name in ("Result", "CHECKS", "ALL_CHECKS", "LENGTH_DECIMALS", "MAX_CUT_STEPS", "NO_CONTACT_NOTE"):
+    for name in ("Result", "CHECKS", "ALL_CHECKS", "LENGTH_DECIMALS", "NO_CONTACT_NOTE"):
         assert getattr(verify, name) is getattr(result, name)
     assert verify.ReasonTable is ReasonTable
 

@@ -123,8 +123,15 @@ def gouge_attribution(motion, surface, radius: float, gouge_tol: float, *, resol
     return b.gouge, b.depth
 
 
+GOUGE_CHUNK_MOVES = 32_768
+"""Moves :func:`gouge_bounds` samples and bisects at once: its pieces (9 samples per move, each
+with a point, a normal and a distance) cost ~3 KB per move, so a chunk holds ~0.1 GB however long
+the program. A program of at most this many moves is one chunk (as before chunking)."""
+
+
 def gouge_bounds(motion, surface, radius: float, gouge_tol: float, *, resolution: float = 1e-4,
-                 initial_samples: int = 8, max_rounds: int = 40, max_extra_samples: int | None = None) -> GougeBounds:
+                 initial_samples: int = 8, max_rounds: int = 40, max_extra_samples: int | None = None,
+                 chunk_moves: int = GOUGE_CHUNK_MOVES) -> GougeBounds:
     """Gouge per move, and the deepest the ball goes below the design surface, bounded from both sides.
 
     The move into step n (step 0: its pose) is sampled with ``motion.between``
@@ -155,15 +162,21 @@ def gouge_bounds(motion, surface, radius: float, gouge_tol: float, *, resolution
     initial sample): the bound then still holds, looser (``complete`` False).
     On a convex surface the tangent bound makes it cheap (a finishing move's
     bound is within its pieces' sagitta, ~1e-5 mm at 0.5 mm steps).
+
+    Streaming: the moves are taken ``chunk_moves`` at a time (memory bounded by the
+    chunk, not the program). A move's flag and depth use only its own samples; the
+    path's refinement of a chunk bisects the pieces that could go deeper than the
+    deepest sample of the chunks so far, so ``max_depth_bound <= max_depth +
+    resolution`` still holds over the whole path (a later, deeper chunk only raises
+    ``max_depth``); the extra-sample budget is shared out per chunk (64 per initial
+    sample, as for one chunk). One chunk (``N - 1 <= chunk_moves``) is the unchunked method.
     """
     R = float(radius)
     thr = R - float(gouge_tol)
     N = motion.n_steps
-    # initial samples: step 0 pose, then k+1 fractions per move
+    # initial samples: step 0 pose, then k+1 fractions per move (per chunk of moves)
     k = int(initial_samples)
     fr = np.linspace(0.0, 1.0, k + 1)
-    steps = np.repeat(np.arange(1, N), k + 1)
-    fracs = np.tile(fr, max(N - 1, 0))
     d0, _, _ = surface.surface_signed_distance(motion.steps.cl_workpiece[:1])
     best = np.full(N, np.inf)
     best[0] = float(np.asarray(d0)[0])
@@ -171,62 +184,78 @@ def gouge_bounds(motion, surface, radius: float, gouge_tol: float, *, resolution
     lower[0] = best[0]  # step 0 is one pose: exact
     complete = True
     convex = bool(getattr(surface, "convex", False))
-    if N > 1:
-        budget = 64 * len(steps) if max_extra_samples is None else int(max_extra_samples)
-        P = motion.between(steps, fracs).cl_workpiece
-        d, _, n = _signed_distance(surface, P)
-        d = d.reshape(N - 1, k + 1)
-        n = n.reshape(N - 1, k + 1, 3)
-        P = P.reshape(N - 1, k + 1, 3)
-        np.minimum.at(best, np.arange(1, N), d.min(axis=1))
-        # intervals (move, fa, fb, da, db, pa, pb, na, nb)
-        mv = np.repeat(np.arange(1, N), k)
-        fa = np.tile(fr[:-1], N - 1)
-        fb = np.tile(fr[1:], N - 1)
-        da = d[:, :-1].ravel()
-        db = d[:, 1:].ravel()
-        pa = P[:, :-1].reshape(-1, 3)
-        pb = P[:, 1:].reshape(-1, 3)
-        na = n[:, :-1].reshape(-1, 3)
-        nb = n[:, 1:].reshape(-1, 3)
-        spent = 0  # midpoints spent on the path bound alone
-        lb = piece_lower_bound(pa, pb, da, db, na, nb, convex)
-        for _ in range(max_rounds):
-            wit = best[mv]
-            splittable = fb - fa > 1e-12
-            need = np.where(wit < thr, lb < wit - resolution, lb < thr) & splittable
-            # the path's deepest point: a piece that could go deeper than every sample so far
-            deeper = (lb < min(R, float(best.min())) - resolution) & splittable
-            extra = np.count_nonzero(deeper & ~need)  # one midpoint each, for the bound alone
-            if extra and spent + extra > budget:
-                complete = False
-                deeper[:] = False
-                extra = 0
-            spent += extra
-            need |= deeper
-            if not np.any(need):
-                break
-            np.minimum.at(lower, mv[~need], lb[~need])
-            mv, fa, fb, da, db, pa, pb, na, nb = (x[need] for x in (mv, fa, fb, da, db, pa, pb, na, nb))
-            fm = 0.5 * (fa + fb)
-            pm = motion.between(mv, fm).cl_workpiece
-            dm, _, nm = _signed_distance(surface, pm)
-            np.minimum.at(best, mv, dm)
-            mv = np.r_[mv, mv]
-            fa, fb = np.r_[fa, fm], np.r_[fm, fb]
-            da, db = np.r_[da, dm], np.r_[dm, db]
-            pa, pb = np.r_[pa, pm], np.r_[pm, pb]
-            na, nb = np.r_[na, nm], np.r_[nm, nb]
-            lb = piece_lower_bound(pa, pb, da, db, na, nb, convex)
-        else:
-            complete = complete and not np.any(lb < min(R, float(best.min())) - resolution)
-        np.minimum.at(lower, mv, lb)
+    chunk = max(1, int(chunk_moves))
+    for m0 in range(1, N, chunk):  # moves m0 .. m1 - 1
+        m1 = min(N, m0 + chunk)
+        c_steps = np.repeat(np.arange(m0, m1), k + 1)
+        c_fracs = np.tile(fr, m1 - m0)
+        budget = 64 * len(c_steps) if max_extra_samples is None else int(max_extra_samples)
+        complete = _gouge_chunk(motion, surface, c_steps, c_fracs, fr, k, m0, m1, best, lower, R, thr, resolution,
+                                convex, max_rounds, budget, float(best[:m0].min())) and complete
     depth = R - best
     depth_bound = np.maximum(R - lower, depth)
     return GougeBounds(gouge=best < thr, depth=depth, depth_bound=depth_bound,
                        max_depth=float(max(0.0, depth.max(initial=0.0))),
                        max_depth_bound=float(max(0.0, depth_bound.max(initial=0.0))),
                        resolution=float(resolution), complete=bool(complete))
+
+
+def _gouge_chunk(motion, surface, steps, fracs, fr, k, m0, m1, best, lower, R, thr, resolution, convex, max_rounds,
+                 budget, before) -> bool:
+    """:func:`gouge_bounds` on the moves ``m0 .. m1 - 1`` (their initial samples ``steps``,
+    ``fracs``), writing ``best`` and ``lower`` there; ``before``: the smallest sampled distance of
+    the earlier moves (the path's deepest so far). Returns ``complete``."""
+    complete = True
+    moves = m1 - m0
+    P = motion.between(steps, fracs).cl_workpiece
+    d, _, n = _signed_distance(surface, P)
+    d = d.reshape(moves, k + 1)
+    n = n.reshape(moves, k + 1, 3)
+    P = P.reshape(moves, k + 1, 3)
+    np.minimum.at(best, np.arange(m0, m1), d.min(axis=1))
+    # intervals (move, fa, fb, da, db, pa, pb, na, nb)
+    mv = np.repeat(np.arange(m0, m1), k)
+    fa = np.tile(fr[:-1], moves)
+    fb = np.tile(fr[1:], moves)
+    da = d[:, :-1].ravel()
+    db = d[:, 1:].ravel()
+    pa = P[:, :-1].reshape(-1, 3)
+    pb = P[:, 1:].reshape(-1, 3)
+    na = n[:, :-1].reshape(-1, 3)
+    nb = n[:, 1:].reshape(-1, 3)
+    spent = 0  # midpoints spent on the path bound alone
+    lb = piece_lower_bound(pa, pb, da, db, na, nb, convex)
+    for _ in range(max_rounds):
+        wit = best[mv]
+        splittable = fb - fa > 1e-12
+        need = np.where(wit < thr, lb < wit - resolution, lb < thr) & splittable
+        # the path's deepest point: a piece that could go deeper than every sample so far
+        deeper = (lb < min(R, min(before, float(best[m0:m1].min()))) - resolution) & splittable
+        extra = np.count_nonzero(deeper & ~need)  # one midpoint each, for the bound alone
+        if extra and spent + extra > budget:
+            complete = False
+            deeper[:] = False
+            extra = 0
+        spent += extra
+        need |= deeper
+        if not np.any(need):
+            break
+        np.minimum.at(lower, mv[~need], lb[~need])
+        mv, fa, fb, da, db, pa, pb, na, nb = (x[need] for x in (mv, fa, fb, da, db, pa, pb, na, nb))
+        fm = 0.5 * (fa + fb)
+        pm = motion.between(mv, fm).cl_workpiece
+        dm, _, nm = _signed_distance(surface, pm)
+        np.minimum.at(best, mv, dm)
+        mv = np.r_[mv, mv]
+        fa, fb = np.r_[fa, fm], np.r_[fm, fb]
+        da, db = np.r_[da, dm], np.r_[dm, db]
+        pa, pb = np.r_[pa, pm], np.r_[pm, pb]
+        na, nb = np.r_[na, nm], np.r_[nm, nb]
+        lb = piece_lower_bound(pa, pb, da, db, na, nb, convex)
+    else:
+        complete = complete and not np.any(lb < min(R, min(before, float(best[m0:m1].min()))) - resolution)
+    np.minimum.at(lower, mv, lb)
+    return complete
 
 
 # ----------------------------------------------------------------------------- region

@@ -1,0 +1,75 @@
+"""Long programs stream through the cut (issue 13, "programs of 10^6 steps"; branch ``stream``).
+
+Each stage that used to hold a whole program's temporaries now takes the steps in chunks;
+these tests check that the chunked result is the unchunked one (where the method is
+chunk-free) or that it keeps its stated guarantee against an independent computation
+(dense exact samples) where the chunking may change the work done.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from psk_verify.cut.deviation import gouge_bounds
+from psk_verify.geometry.surface import Ellipsoid
+
+from .helpers.cut_paths import motion_from_cl
+
+R = 2.5
+E = Ellipsoid((25.0, 50.0, 20.0))
+
+
+def _dipping_path(n_moves: int, seed: int) -> np.ndarray:
+    """Chords across the ellipsoid crown at heights that make some moves dip below ``R`` (a
+    gouge) between their samples and others stay clear: ends up to 0.02 mm off the contact
+    height, the chord's sagitta over the crown (~1e-2 mm at 1.2 mm) doing the rest."""
+    rng = np.random.default_rng(seed)
+    rho = 25.0**2 / 20.0 + R
+    x = np.linspace(-6.0, 6.0, n_moves + 1)
+    zc = 20.0 + R - x**2 / (2 * rho)  # about the contact height along x (y = 0)
+    z = zc + rng.uniform(-0.02, 0.02, n_moves + 1)
+    return np.c_[x, np.zeros(n_moves + 1), z]
+
+
+def _dense_truth(mo, n_steps: int, per_move: int = 4001) -> np.ndarray:
+    """The deepest depth ``R - d`` of each move by exact signed distances at ``per_move`` fractions."""
+    s = np.linspace(0.0, 1.0, per_move)
+    out = np.empty(n_steps)
+    out[0] = R - E.surface_signed_distance(mo.steps.cl_workpiece[:1])[0][0]
+    for m in range(1, n_steps):
+        P = mo.between(np.full(per_move, m), s).cl_workpiece
+        out[m] = R - E.surface_signed_distance(P)[0].min()
+    return out
+
+
+@pytest.mark.parametrize("chunk", [1, 3, 7, 10_000])
+def test_chunked_gouge_bounds_keep_their_guarantees(chunk):
+    """At every chunk size: each move flagged as a gouge truly comes within ``R - gouge_tol`` and
+    every move that comes within ``R - gouge_tol - resolution`` is flagged (per-move guarantee);
+    the path's deepest depth (dense exact samples) lies in ``[max_depth, max_depth_bound]``, the
+    two within the resolution."""
+    cl = _dipping_path(24, seed=13)
+    mo = motion_from_cl(cl)
+    truth = _dense_truth(mo, len(cl))
+    tol = 0.01
+    gb = gouge_bounds(mo, E, R, tol, initial_samples=1, chunk_moves=chunk)
+    res = gb.resolution
+    assert gb.complete
+    assert np.all(truth[gb.gouge] > tol - 1e-9)  # no false alarm (dense samples only find deeper)
+    assert np.all(gb.gouge[truth > tol + res + 1e-9])  # none missed
+    assert gb.gouge.any() and not gb.gouge.all()  # the path tests both sides
+    deepest = max(0.0, truth.max())
+    assert gb.max_depth - 1e-9 <= deepest <= gb.max_depth_bound + 1e-9
+    assert gb.max_depth_bound - gb.max_depth <= res + 1e-12
+    assert np.all(gb.depth <= truth + 1e-9) and np.all(gb.depth_bound >= truth - 1e-9)
+
+
+def test_one_chunk_is_the_unchunked_method():
+    """A program of at most ``chunk_moves`` moves is one chunk: every array is bit-identical to a
+    much larger chunk (the method as before chunking)."""
+    mo = motion_from_cl(_dipping_path(24, seed=5))
+    a = gouge_bounds(mo, E, R, 0.01, initial_samples=2, chunk_moves=24)
+    b = gouge_bounds(mo, E, R, 0.01, initial_samples=2, chunk_moves=1 << 30)
+    for f in ("gouge", "depth", "depth_bound"):
+        assert np.array_equal(getattr(a, f), getattr(b, f))
+    assert (a.max_depth, a.max_depth_bound, a.complete) == (b.max_depth, b.max_depth_bound, b.complete)
