@@ -273,7 +273,7 @@ def near_path_mask(xs: np.ndarray, ys: np.ndarray, path_xy: np.ndarray, reach: f
     r = float(reach) + 0.5 * s + 1e-9 * (1.0 + float(reach))  # the margin: rounding of the interval ends
     x0, y0 = xs[0], ys[0]
     g = (xs[-1] - x0) / (nx - 1) if nx > 1 else ((ys[-1] - y0) / (ny - 1) if ny > 1 else 1.0)
-    diff = np.zeros((ny, nx + 1), np.int32)
+    diff = np.zeros(ny * (nx + 1), np.int64)  # interval starts +1, ends -1, row by row (flat)
     n_rows = int(np.ceil(r / g)) + 1
     dj = np.arange(-n_rows, n_rows + 1)
     for a in range(0, len(samples), 4096):  # bounded temporaries: 4096 samples x the disc's rows
@@ -286,9 +286,10 @@ def near_path_mask(xs: np.ndarray, ys: np.ndarray, path_xy: np.ndarray, reach: f
         i0 = np.clip(np.ceil((c[:, :1] - half - x0) / g), 0, nx).astype(np.int64)
         i1 = np.clip(np.floor((c[:, :1] + half - x0) / g) + 1, 0, nx).astype(np.int64)
         ok &= i1 > i0
-        np.add.at(diff, (j[ok], i0[ok]), 1)
-        np.add.at(diff, (j[ok], i1[ok]), -1)
-    return np.cumsum(diff[:, :nx], axis=1) > 0
+        # integer counts (exact in any order): bincount, ~10x faster than np.add.at at 10^5 samples
+        diff += np.bincount(j[ok] * (nx + 1) + i0[ok], minlength=len(diff))
+        diff -= np.bincount(j[ok] * (nx + 1) + i1[ok], minlength=len(diff))
+    return np.cumsum(diff.reshape(ny, nx + 1)[:, :nx], axis=1) > 0
 
 
 def posed_points(points_tool: np.ndarray, cl: np.ndarray, axis: np.ndarray) -> np.ndarray:
