@@ -73,3 +73,27 @@ def test_one_chunk_is_the_unchunked_method():
     for f in ("gouge", "depth", "depth_bound"):
         assert np.array_equal(getattr(a, f), getattr(b, f))
     assert (a.max_depth, a.max_depth_bound, a.complete) == (b.max_depth, b.max_depth_bound, b.complete)
+
+
+def test_the_scene_measures_the_same_in_any_chunk_of_steps():
+    """The scene measures each step on its own: the cap case's distances, exactness, proof and
+    reason codes are identical whether its 1,019 steps are taken 97 at a time (11 chunks, the
+    last one short) or all at once."""
+    from psk_verify.io.case import load_case
+    from psk_verify.scene.bodies import MachineArrays
+    from psk_verify.scene.check import check_scene
+    from psk_verify.verify import verify
+
+    from .helpers.fuzzing import CASES
+
+    case = load_case(CASES / "paper-ellipsoid-cap.toml")
+    res = verify(case, checks=())
+    machine = MachineArrays.coerce(case.machine, case.workpiece_origin)
+    runs = [check_scene(case.scene_geometry, machine, res.motion(), chunk=c, eq34_signed=res.legs.eq34_signed,
+                        tolerances=case.tolerances) for c in (97, 1 << 20)]
+    a, b = runs
+    assert res.steps > 10 * 97
+    for f in ("distance", "exact", "unproven", "leg_leg", "leg_leg_capsule", "min_clearance"):
+        assert np.array_equal(getattr(a, f), getattr(b, f), equal_nan=True), f
+    assert a.min_pair == b.min_pair and a.reasons.codes == b.reasons.codes
+    assert np.array_equal(a.reasons.flags, b.reasons.flags)

@@ -72,12 +72,19 @@ from .sweep_proof import slice_poses, sweep_between_steps
 from .world import Scene
 from ..vocabulary import EQ34_PAIR_NAMES, LEG_PAIR_NAMES
 
-__all__ = ['check_scene', 'eq34_disagreement', 'eq34_disagreement_masks']
+__all__ = ['check_scene', 'eq34_disagreement', 'eq34_disagreement_masks', 'SCENE_CHUNK_STEPS']
 
 
 # --------------------------------------------------------------------------- entry point
+SCENE_CHUNK_STEPS = 1024
+"""Steps :func:`check_scene` measures at once. Its temporaries (the AABB bounds of every piece
+pair, ~40 KB per step on the paper machine's 88 pairs) follow the chunk, not the program:
+4,096 steps held ~160 MB at once (measured, 32k-step program), 1,024 a quarter of that, for
+the same values (every step is measured on its own: ``tests/test_stream.py``)."""
+
+
 def check_scene(geometry: SceneGeometry, machine, motion: Motion, *, progress=None, sweep: bool = True,
-                chunk: int = 4096, eq34_signed: np.ndarray | None = None,
+                chunk: int = SCENE_CHUNK_STEPS, eq34_signed: np.ndarray | None = None,
                 tolerances: Tolerances) -> SceneResult:
     """Check every step of ``motion`` and (``sweep``) every move between steps.
 
