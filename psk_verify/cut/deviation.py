@@ -123,9 +123,9 @@ def gouge_attribution(motion, surface, radius: float, gouge_tol: float, *, resol
     return b.gouge, b.depth
 
 
-GOUGE_CHUNK_MOVES = 32_768
+GOUGE_CHUNK_MOVES = 16_384
 """Moves :func:`gouge_bounds` samples and bisects at once: its pieces (9 samples per move, each
-with a point, a normal and a distance) cost ~3 KB per move, so a chunk holds ~0.1 GB however long
+with a point, a normal and a distance) cost ~3 KB per move (a 32,199-step program: 0.11 GB at once), so a chunk holds ~50 MB however long
 the program. A program of at most this many moves is one chunk (as before chunking)."""
 
 
