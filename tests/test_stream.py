@@ -97,3 +97,86 @@ def test_the_scene_measures_the_same_in_any_chunk_of_steps():
         assert np.array_equal(getattr(a, f), getattr(b, f), equal_nan=True), f
     assert a.min_pair == b.min_pair and a.reasons.codes == b.reasons.codes
     assert np.array_equal(a.reasons.flags, b.reasons.flags)
+
+
+# ----------------------------------------------------------------------------- 10^5 steps, all checks
+TARGET_MB = 2048.0  # issue 13: peak RSS <= 2 GB at 10^6 steps, all checks
+TARGET_STEPS = 1_000_000
+
+
+def _cap_variant(tmp_path, stepover: float, spacing: float):
+    """The paper cap case with a finer raster (the same part, stock and area; only the density
+    of the program grows), its expectations dropped (they are the cap's)."""
+    import re
+
+    from .helpers.fuzzing import CASES
+
+    text = (CASES / "paper-ellipsoid-cap.toml").read_text()
+    text = re.sub(r"(?m)^stepover = .*$", f"stepover = {stepover}", text)
+    text = re.sub(r"(?m)^spacing = .*$", f"spacing = {spacing}", text)
+    path = tmp_path / f"cap-{stepover}-{spacing}.toml"
+    path.write_text(text.split("\n[expect]")[0] + "\n")
+    return path
+
+
+def _run_measured(case, out) -> dict:
+    """``python -m psk_verify run CASE --out OUT --quiet`` as a child of a fresh process that reads
+    ``getrusage(RUSAGE_CHILDREN).ru_maxrss`` once it has waited for it: the peak RSS of the run's
+    process (or of one of its union workers, if larger), nothing else's."""
+    import os
+    import subprocess
+    import sys
+
+    from .helpers.fuzzing import REPO
+
+    code = ("import resource, subprocess, sys, time\n"
+            "t = time.perf_counter()\n"
+            "p = subprocess.run([sys.executable, '-m', 'psk_verify', 'run', sys.argv[1], '--out', sys.argv[2], '--quiet'],"
+            " stderr=subprocess.PIPE, text=True)\n"
+            "sys.stderr.write(p.stderr)\n"
+            "print('RESULT', p.returncode, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss, time.perf_counter() - t)\n")
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    p = subprocess.run([sys.executable, "-c", code, str(case), str(out)], env=env, capture_output=True, text=True,
+                       timeout=5400, cwd=str(out.parent))
+    line = [ln for ln in p.stdout.splitlines() if ln.startswith("RESULT ")]
+    assert line, p.stderr[-2000:]
+    _, rc, kb, wall = line[-1].split()
+    assert int(rc) in (0, 1) and "Traceback" not in p.stderr, p.stderr[-2000:]
+    return {"rc": int(rc), "peak_mb": int(kb) / 1024, "wall_s": float(wall)}
+
+
+@pytest.mark.slow
+def test_a_100k_step_program_runs_all_checks_inside_the_scaled_memory_target(tmp_path):
+    """A ~10^5-step program (the cap's raster at step-over 0.1 mm, spacing 0.047 mm) runs the
+    kinematics, the scene and both cuts, all outputs, in a real process; so does the cap case
+    itself (1,019 steps: the fixed part -- imports, the part-sized maps and meshes). The target
+    is 2 GB at 10^6 steps; scaled honestly, the peak is affine in the steps (the fixed part plus
+    a cost per step: every stage's temporaries are chunked), so the line through the two
+    measured peaks must stay under 2 GB at 10^6. Recorded in ``test-artifacts/stream.json``."""
+    import json
+
+    from .helpers.fuzzing import CASES, REPO
+
+    runs = {}
+    for name, case in (("cap", CASES / "paper-ellipsoid-cap.toml"), ("long", _cap_variant(tmp_path, 0.1, 0.047))):
+        out = tmp_path / f"out-{name}"
+        rec = _run_measured(case, out)
+        s = json.loads((out / "summary.json").read_text())
+        assert s["checks_run"] == ["kinematics", "scene", "cut"]
+        assert "cut" in s and "scene" in s
+        with open(out / "program.csv") as fh:
+            assert sum(1 for _ in fh) == s["steps"] + 1
+        rec.update(steps=int(s["steps"]), verdict=s["verdict"], timings_s=s["run"]["timings_s"])
+        runs[name] = rec
+    a, b = runs["cap"], runs["long"]
+    assert b["steps"] >= 100_000
+    per_step_kb = 1024 * (b["peak_mb"] - a["peak_mb"]) / (b["steps"] - a["steps"])
+    at_target = a["peak_mb"] + per_step_kb / 1024 * (TARGET_STEPS - a["steps"])
+    record = {"runs": runs, "per_step_kb": round(per_step_kb, 3), "extrapolated_peak_mb_at_1e6": round(at_target, 1),
+              "target_mb": TARGET_MB}
+    art = REPO / "test-artifacts"
+    art.mkdir(exist_ok=True)
+    (art / "stream.json").write_text(json.dumps(record, indent=2) + "\n")
+    print("\nstream:", json.dumps(record))
+    scaled = a["peak_mb"] + (TARGET_MB - a["peak_mb"]) * (b["steps"] - a["steps"]) / (TARGET_STEPS - a["steps"])
+    assert b["peak_mb"] <= scaled, record  # the same as at_target <= TARGET_MB
