@@ -1,0 +1,191 @@
+"""Long programs stream through the cut (issue 13, "programs of 10^6 steps"; branch ``stream``).
+
+Each stage that used to hold a whole program's temporaries now takes the steps in chunks;
+these tests check that the chunked result is the unchunked one (where the method is
+chunk-free) or that it keeps its stated guarantee against an independent computation
+(dense exact samples) where the chunking may change the work done.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from psk_verify.cut.deviation import gouge_bounds
+from psk_verify.geometry.surface import Ellipsoid
+
+from .helpers.cut_paths import motion_from_cl
+
+R = 2.5
+E = Ellipsoid((25.0, 50.0, 20.0))
+
+
+def _dipping_path(n_moves: int, seed: int) -> np.ndarray:
+    """Chords across the ellipsoid crown at heights that make some moves dip below ``R`` (a
+    gouge) between their samples and others stay clear: ends up to 0.02 mm off the contact
+    height, the chord's sagitta over the crown (~1e-2 mm at 1.2 mm) doing the rest."""
+    rng = np.random.default_rng(seed)
+    rho = 25.0**2 / 20.0 + R
+    x = np.linspace(-6.0, 6.0, n_moves + 1)
+    zc = 20.0 + R - x**2 / (2 * rho)  # about the contact height along x (y = 0)
+    z = zc + rng.uniform(-0.02, 0.02, n_moves + 1)
+    return np.c_[x, np.zeros(n_moves + 1), z]
+
+
+def _dense_truth(mo, n_steps: int, per_move: int = 4001) -> np.ndarray:
+    """The deepest depth ``R - d`` of each move by exact signed distances at ``per_move`` fractions."""
+    s = np.linspace(0.0, 1.0, per_move)
+    out = np.empty(n_steps)
+    out[0] = R - E.surface_signed_distance(mo.steps.cl_workpiece[:1])[0][0]
+    for m in range(1, n_steps):
+        P = mo.between(np.full(per_move, m), s).cl_workpiece
+        out[m] = R - E.surface_signed_distance(P)[0].min()
+    return out
+
+
+@pytest.mark.parametrize("chunk", [1, 3, 7, 10_000])
+def test_chunked_gouge_bounds_keep_their_guarantees(chunk):
+    """At every chunk size: each move flagged as a gouge truly comes within ``R - gouge_tol`` and
+    every move that comes within ``R - gouge_tol - resolution`` is flagged (per-move guarantee);
+    the path's deepest depth (dense exact samples) lies in ``[max_depth, max_depth_bound]``, the
+    two within the resolution."""
+    cl = _dipping_path(24, seed=13)
+    mo = motion_from_cl(cl)
+    truth = _dense_truth(mo, len(cl))
+    tol = 0.01
+    gb = gouge_bounds(mo, E, R, tol, initial_samples=1, chunk_moves=chunk)
+    res = gb.resolution
+    assert gb.complete
+    assert np.all(truth[gb.gouge] > tol - 1e-9)  # no false alarm (dense samples only find deeper)
+    assert np.all(gb.gouge[truth > tol + res + 1e-9])  # none missed
+    assert gb.gouge.any() and not gb.gouge.all()  # the path tests both sides
+    deepest = max(0.0, truth.max())
+    assert gb.max_depth - 1e-9 <= deepest <= gb.max_depth_bound + 1e-9
+    assert gb.max_depth_bound - gb.max_depth <= res + 1e-12
+    assert np.all(gb.depth <= truth + 1e-9) and np.all(gb.depth_bound >= truth - 1e-9)
+
+
+def test_one_chunk_is_the_unchunked_method():
+    """A program of at most ``chunk_moves`` moves is one chunk: every array is bit-identical to a
+    much larger chunk (the method as before chunking)."""
+    mo = motion_from_cl(_dipping_path(24, seed=5))
+    a = gouge_bounds(mo, E, R, 0.01, initial_samples=2, chunk_moves=24)
+    b = gouge_bounds(mo, E, R, 0.01, initial_samples=2, chunk_moves=1 << 30)
+    for f in ("gouge", "depth", "depth_bound"):
+        assert np.array_equal(getattr(a, f), getattr(b, f))
+    assert (a.max_depth, a.max_depth_bound, a.complete) == (b.max_depth, b.max_depth_bound, b.complete)
+
+
+def test_the_scene_measures_the_same_in_any_chunk_of_steps():
+    """The scene measures each step on its own: the cap case's distances, exactness, proof and
+    reason codes are identical whether its 1,019 steps are taken 97 at a time (11 chunks, the
+    last one short) or all at once."""
+    from psk_verify.io.case import load_case
+    from psk_verify.scene.bodies import MachineArrays
+    from psk_verify.scene.check import check_scene
+    from psk_verify.verify import verify
+
+    from .helpers.fuzzing import CASES
+
+    case = load_case(CASES / "paper-ellipsoid-cap.toml")
+    res = verify(case, checks=())
+    machine = MachineArrays.coerce(case.machine, case.workpiece_origin)
+    runs = [check_scene(case.scene_geometry, machine, res.motion(), chunk=c, eq34_signed=res.legs.eq34_signed,
+                        tolerances=case.tolerances) for c in (97, 1 << 20)]
+    a, b = runs
+    assert res.steps > 10 * 97
+    for f in ("distance", "exact", "unproven", "leg_leg", "leg_leg_capsule", "min_clearance"):
+        assert np.array_equal(getattr(a, f), getattr(b, f), equal_nan=True), f
+    assert a.min_pair == b.min_pair and a.reasons.codes == b.reasons.codes
+    assert np.array_equal(a.reasons.flags, b.reasons.flags)
+
+
+# ----------------------------------------------------------------------------- 10^5 steps, all checks
+TARGET_MB = 2048.0  # issue 13: peak RSS <= 2 GB at 10^6 steps, all checks
+TARGET_STEPS = 1_000_000
+GUARD_MB = 900.0  # measured 617 MB at 101,962 steps (all checks, all outputs; load ~15)
+
+
+def _cap_variant(tmp_path, stepover: float, spacing: float):
+    """The paper cap case with a finer raster (the same part, stock and area; only the density
+    of the program grows), its expectations dropped (they are the cap's)."""
+    import re
+
+    from .helpers.fuzzing import CASES
+
+    text = (CASES / "paper-ellipsoid-cap.toml").read_text()
+    text = re.sub(r"(?m)^stepover = .*$", f"stepover = {stepover}", text)
+    text = re.sub(r"(?m)^spacing = .*$", f"spacing = {spacing}", text)
+    path = tmp_path / f"cap-{stepover}-{spacing}.toml"
+    path.write_text(text.split("\n[expect]")[0] + "\n")
+    return path
+
+
+def _run_measured(case, out) -> dict:
+    """``python -m psk_verify run CASE --out OUT --quiet`` as a child of a fresh process that reads
+    ``getrusage(RUSAGE_CHILDREN).ru_maxrss`` once it has waited for it: the peak RSS of the run's
+    process (or of one of its union workers, if larger), nothing else's."""
+    import os
+    import subprocess
+    import sys
+
+    from .helpers.fuzzing import REPO
+
+    code = ("import resource, subprocess, sys, time\n"
+            "t = time.perf_counter()\n"
+            "p = subprocess.run([sys.executable, '-m', 'psk_verify', 'run', sys.argv[1], '--out', sys.argv[2], '--quiet'],"
+            " stderr=subprocess.PIPE, text=True)\n"
+            "sys.stderr.write(p.stderr)\n"
+            "print('RESULT', p.returncode, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss, time.perf_counter() - t)\n")
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    p = subprocess.run([sys.executable, "-c", code, str(case), str(out)], env=env, capture_output=True, text=True,
+                       timeout=5400, cwd=str(out.parent))
+    line = [ln for ln in p.stdout.splitlines() if ln.startswith("RESULT ")]
+    assert line, p.stderr[-2000:]
+    _, rc, kb, wall = line[-1].split()
+    assert int(rc) in (0, 1) and "Traceback" not in p.stderr, p.stderr[-2000:]
+    return {"rc": int(rc), "peak_mb": int(kb) / 1024, "wall_s": float(wall)}
+
+
+@pytest.mark.slow
+def test_a_100k_step_program_runs_all_checks_inside_the_scaled_memory_target(tmp_path):
+    """A ~10^5-step program (the cap's raster at step-over 0.1 mm, spacing 0.047 mm) runs the
+    kinematics, the scene and both cuts, all outputs, in a real process; so does the cap case
+    itself (1,019 steps: the fixed part -- imports, the part-sized maps and meshes). The target
+    is 2 GB at 10^6 steps; scaled honestly, the peak is affine in the steps (the fixed part plus
+    a cost per step: every stage's temporaries are chunked), so the line through the two
+    measured peaks must stay under 2 GB at 10^6 -- today it does not (the per-step records of the
+    Result and the scene alone are ~2.8 KB per step): the test then reads XFAIL with the numbers,
+    never PASS; it fails outright above ``GUARD_MB``. Recorded in ``test-artifacts/stream.json``."""
+    import json
+
+    from .helpers.fuzzing import CASES, REPO
+
+    runs = {}
+    for name, case in (("cap", CASES / "paper-ellipsoid-cap.toml"), ("long", _cap_variant(tmp_path, 0.1, 0.047))):
+        out = tmp_path / f"out-{name}"
+        rec = _run_measured(case, out)
+        s = json.loads((out / "summary.json").read_text())
+        assert s["checks_run"] == ["kinematics", "scene", "cut"]
+        assert "cut" in s and "scene" in s
+        with open(out / "program.csv") as fh:
+            assert sum(1 for _ in fh) == s["steps"] + 1
+        rec.update(steps=int(s["steps"]), verdict=s["verdict"], timings_s=s["run"]["timings_s"])
+        runs[name] = rec
+    a, b = runs["cap"], runs["long"]
+    assert b["steps"] >= 100_000
+    per_step_kb = 1024 * (b["peak_mb"] - a["peak_mb"]) / (b["steps"] - a["steps"])
+    at_target = a["peak_mb"] + per_step_kb / 1024 * (TARGET_STEPS - a["steps"])
+    record = {"runs": runs, "per_step_kb": round(per_step_kb, 3), "extrapolated_peak_mb_at_1e6": round(at_target, 1),
+              "target_mb": TARGET_MB}
+    art = REPO / "test-artifacts"
+    art.mkdir(exist_ok=True)
+    (art / "stream.json").write_text(json.dumps(record, indent=2) + "\n")
+    print("\nstream:", json.dumps(record))
+    # a regression guard that holds today: before this branch the pipeline alone (no outputs) peaked at
+    # 982 MB at 95,882 steps (the gouge attribution's pieces of the whole program, the scene's 4,096-step chunks)
+    assert b["peak_mb"] < GUARD_MB, record
+    scaled = a["peak_mb"] + (TARGET_MB - a["peak_mb"]) * (b["steps"] - a["steps"]) / (TARGET_STEPS - a["steps"])
+    if b["peak_mb"] > scaled:  # the same as at_target > TARGET_MB: not met, and said so (XFAIL), never a pass
+        pytest.xfail(f"2 GB at 10^6 steps not met: {b['peak_mb']:.0f} MB at {b['steps']} steps is above the scaled "
+                     f"target {scaled:.0f} MB; extrapolated {at_target:.0f} MB at 10^6 ({per_step_kb:.2f} KB per step, "
+                     "of which the Result's, the motion's and the scene's per-step records are ~2.8 KB)")
