@@ -61,7 +61,7 @@ examples:
 """
 
 
-def _parser() -> argparse.ArgumentParser:
+def build_parser() -> argparse.ArgumentParser:
     from . import __version__
 
     fmt = argparse.RawDescriptionHelpFormatter
@@ -178,7 +178,7 @@ def main(argv: list[str] | None = None) -> int:
     number when interrupted, the output folder then being as it was or complete)."""
     previous = _install_signal_handlers()
     try:
-        args = _parser().parse_args(argv)
+        args = build_parser().parse_args(argv)
         if args.command == "run":
             return _run(args)
         if args.command == "scene":

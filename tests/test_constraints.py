@@ -11,7 +11,7 @@ from psk_verify.kinematics.constraints import EQ34_PAIRS, LEG_PAIRS, eq34, evalu
 from psk_verify.geometry.segments import segment_distance
 from psk_verify.kinematics.hexapod import inverse_kinematics
 
-from .helpers.machines import paper_machine, random_axes, tilted
+from .helpers.machines import random_axes, tilted
 from psk_verify.tolerances import DEFAULT_TOLERANCES
 
 E_Z = np.array([0.0, 0.0, 1.0])

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from psk_verify.cli import main
-from psk_verify.geometry.rotations import rodrigues, slerp
+from psk_verify.geometry.rotations import slerp
 from psk_verify.kinematics.dynamics import Limits, evaluate_dynamics, mean_speed_deviation
 from psk_verify.kinematics.hexapod import inverse_kinematics
 from psk_verify.tolerances import DEFAULT_TOLERANCES

@@ -22,7 +22,7 @@ from psk_verify.kinematics.hexapod import (
 )
 from psk_verify.geometry.rotations import axis_angle, minimal_rotation_from_z, rotation_angle
 
-from .helpers.machines import BASE_ANGLES, paper_machine, random_axes, tilted
+from .helpers.machines import paper_machine, random_axes, tilted
 from psk_verify.tolerances import DEFAULT_TOLERANCES
 
 E_Z = np.array([0.0, 0.0, 1.0])

@@ -191,9 +191,9 @@ def _oracle(m, R, legs):
 @pytest.mark.parametrize("name", ["paper", "twisted", "platform joints off their plane"])
 def test_constraint_kernel_against_an_independent_oracle(name, rng):
     """Reference (evaluate_legs), fused (evaluate_program) and the table search's
-    margins (_margins_at, one orientation) against arccos cone angles and Ericson's
+    margins (margins_at, one orientation) against arccos cone angles and Ericson's
     segment distance on random poses, to 1e-9."""
-    from psk_verify.kinematics.table import _margins_at
+    from psk_verify.kinematics.table import margins_at
 
     m = paper_machine(**MACHINES[name])
     n = 150
@@ -215,7 +215,7 @@ def test_constraint_kernel_against_an_independent_oracle(name, rng):
     cl1 = m.cl0 + rng.uniform(-150.0, 150.0, (n, 3))
     legs1 = cl1[:, None, :] + m.ell * R1[:, 2] + m.platform_joints @ R1.T - m.base_joints
     w1 = _oracle(m, np.broadcast_to(R1, (n, 3, 3)), legs1)
-    ub, exact = _margins_at(m, R1, cl1, 0.0)
+    ub, exact = margins_at(m, R1, cl1, 0.0)
     mins = np.minimum.reduce([w1["stroke_margin"].min(1), (w1["base_cone_margin"] * w1["lengths"]).min(1),
                               (w1["platform_cone_margin"] * w1["lengths"]).min(1), w1["capsule_clearance"].min(1)])
     feasible = (w1["stroke_margin"] >= 0).all(1) & (w1["base_cone_margin"] >= 0).all(1) & (w1["platform_cone_margin"] >= 0).all(1) & (w1["capsule_clearance"] > 0).all(1)

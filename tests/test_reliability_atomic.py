@@ -276,7 +276,7 @@ def test_stale_cleanup_removes_only_dead_runs_folders(tmp_path):
     (b / MARKER).write_text("")  # killed while writing the marker
     (c / "thesis.tex").write_text("not ours")
     (d / MARKER).write_text("psk_verify result folder\n")
-    from psk_verify.io.outfolder import _clean_stale
+    from psk_verify.io.outfolder import clean_stale
 
-    _clean_stale(out)
+    clean_stale(out)
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted([c.name, d.name, e.name])

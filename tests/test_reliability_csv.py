@@ -13,7 +13,7 @@ import numpy as np
 
 from psk_verify.report import program_csv
 from psk_verify.io.case import load_case
-from psk_verify.report.program_csv import _fmt, write_program_csv
+from psk_verify.report.program_csv import fixed_decimals, write_program_csv
 from psk_verify.verify import verify
 
 from .helpers.fuzzing import CASES, cl_case_data, small_cl_rows, tilted_axes, write_case
@@ -70,6 +70,6 @@ def test_the_odd_rows_exercise_every_kind_of_field(tmp_path):
 def test_column_formatting_edge_values():
     v = np.array([-0.0, -1e-13, -4.9e-10, -5.1e-10, 1.5, np.nan, np.inf, -np.inf, 2.0])
     got = program_csv._column(v, 9, np.array([0, 0, 0, 0, 0, 0, 0, 0, 1], bool))
-    want = [_fmt(float(x), 9) for x in v[:-1]] + [""]
+    want = [fixed_decimals(float(x), 9) for x in v[:-1]] + [""]
     assert got == want
     assert got[:4] == ["0.000000000", "0.000000000", "0.000000000", "-0.000000001"]

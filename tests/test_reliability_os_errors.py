@@ -679,10 +679,10 @@ def test_readme_documents_every_subcommand_and_option():
     variable appear in the README's Command line section (read from the parser)."""
     import argparse
 
-    from psk_verify.cli import _parser
+    from psk_verify.cli import build_parser
 
     section = _readme_command_line()
-    parser = _parser()
+    parser = build_parser()
     subs = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
     assert sorted(subs.choices) == ["run", "scene", "sweep", "workspace"]
     for name, sp in subs.choices.items():

@@ -12,9 +12,6 @@ from psk_verify.scene.bodies import (
     allowed_pairs,
     pair_name,
 )
-from psk_verify.io.scene_keys import scene_geometry_from_case
-from psk_verify.io.casefile import CaseDocument
-from psk_verify.errors import InputError
 from psk_verify.geometry.segments import segment_distance
 from psk_verify.kinematics.motion import Motion, PoseSamples
 from psk_verify.geometry.rotations import minimal_rotation_from_z
@@ -23,7 +20,6 @@ from psk_verify.scene.world import Scene
 from psk_verify.scene.check import check_scene, eq34_disagreement
 from psk_verify.scene.export import export_scene
 from psk_verify.io.scene_files import write_scene
-from psk_verify.geometry.surface import Ellipsoid
 from psk_verify.tolerances import DEFAULT_TOLERANCES
 
 TOL = DEFAULT_TOLERANCES  # the default record (issue 12: no signature defaults it)

@@ -4,7 +4,7 @@ and machined.stl are unchanged)."""
 import numpy as np
 import pytest
 
-from psk_verify.geometry.surface import _half_octasphere
+from psk_verify.geometry.surface import half_octasphere
 
 
 def _reference(n):
@@ -47,7 +47,7 @@ def _reference(n):
 
 @pytest.mark.parametrize("n", [2, 3, 4, 7, 16, 46, 61])
 def test_half_octasphere_is_the_loop_construction(n):
-    v, f = _half_octasphere(n)
+    v, f = half_octasphere(n)
     rv, rf = _reference(n)
     assert v.shape == rv.shape and f.shape == rf.shape
     assert np.array_equal(v, rv) and np.array_equal(f, rf)

@@ -380,7 +380,7 @@ def _half_ellipsoid_mesh(semi_axes, tol):
     emax = float(D.max())
     n = max(2, int(math.ceil(1.2 / math.sqrt(2.0 * tol / emax))))
     while True:
-        verts_unit, faces = _half_octasphere(n)
+        verts_unit, faces = half_octasphere(n)
         bound = _inscribed_bound(verts_unit, faces[:-4 * n], D)  # cap triangles only
         if bound <= tol or n > 4000:
             break
@@ -391,7 +391,7 @@ def _half_ellipsoid_mesh(semi_axes, tol):
     return verts, faces, bound, n
 
 
-def _half_octasphere(n: int):
+def half_octasphere(n: int):
     """Unit-sphere vertices and faces of the subdivided upper half octahedron + base fan.
 
     The last ``4 n`` faces are the base fan (normal -z) around the origin vertex."""

@@ -122,7 +122,7 @@ def write_folder(out_dir: str | Path, writers: dict[str, Callable[[Path], None]]
     try:
         if not out_dir.parent.is_dir():
             out_dir.parent.mkdir(parents=True, exist_ok=True)
-        _clean_stale(out_dir)
+        clean_stale(out_dir)
         step = "creating a temporary folder beside it"
         tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.tmp-{os.getpid()}-", dir=out_dir.parent))
     except OSError as exc:
@@ -335,7 +335,7 @@ def output_error(out_dir: Path, what: str, exc: OSError, state: str = "the folde
     return OutputError(str(out_dir), None, f"cannot write the outputs: {what}: {reason}{f' ({code})' if code else ''}; {state}")
 
 
-def _clean_stale(out_dir: Path) -> None:
+def clean_stale(out_dir: Path) -> None:
     """Tidy what a killed run (SIGKILL, power loss) left beside ``out_dir``: its
     temporary folders (named by this module, their process gone) are removed when
     they hold only what psk_verify wrote; a previous result set aside by the

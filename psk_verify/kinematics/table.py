@@ -97,7 +97,7 @@ class Plan:
     clear_moves: int = 0  # table moves made for the scene alone (the kinematics accepted the offset)
 
 
-def _margins_at(machine: Machine, R: np.ndarray, cl: np.ndarray, h: np.ndarray | float = 0.0):
+def margins_at(machine: Machine, R: np.ndarray, cl: np.ndarray, h: np.ndarray | float = 0.0):
     """Upper bounds of every margin over balls of radius h around CL positions.
 
     R (3, 3) one orientation; cl (K, 3) CL positions in H0. Returns
@@ -207,7 +207,7 @@ def nearest_feasible_offset(
         cells += len(lo)
         center = 0.5 * (lo + hi) * inc + off_c
         half = 0.5 * np.sqrt((((hi - lo) * inc) ** 2).sum(1))
-        ub, exact = _margins_at(machine, R, cl_at_zero + center, half)
+        ub, exact = margins_at(machine, R, cl_at_zero + center, half)
         alive = ub >= 0
         single = np.all(lo == hi, axis=1)
         # single lattice points: exact test
@@ -302,7 +302,7 @@ class FeasibleOffsets:
             self.cells += len(lo)
             center = 0.5 * (lo + hi) * inc + off_c
             half = 0.5 * np.sqrt((((hi - lo) * inc) ** 2).sum(1))
-            ub, exact = _margins_at(self.machine, self.R, self.cl_at_zero + center, half)
+            ub, exact = margins_at(self.machine, self.R, self.cl_at_zero + center, half)
             alive = ub >= 0
             single = np.all(lo == hi, axis=1)
             pts = alive & single

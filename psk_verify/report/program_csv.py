@@ -31,7 +31,7 @@ DYNAMICS_COLUMNS = ["feed_mm_min", "time_s", "feed_limit_mm_min"]
 ACCURACY_COLUMNS = ["error_x_mm", "error_y_mm", "error_z_mm", "error_n_mm"]
 
 
-def _fmt(x: float, nd: int) -> str:
+def fixed_decimals(x: float, nd: int) -> str:
     if not math.isfinite(x):
         return ""
     s = f"{x:.{nd}f}"
@@ -57,7 +57,7 @@ def program_header(result: Result) -> list[str]:
 
 
 def _column(values: np.ndarray, nd: int, blank: np.ndarray | None = None) -> list[str]:
-    """``values`` as fixed-decimal strings (``_fmt``'s format, vectorized): empty where
+    """``values`` as fixed-decimal strings (``fixed_decimals``'s format, vectorized): empty where
     not finite or ``blank``, never ``-0.000``."""
     v = np.asarray(values, float)
     out = list(map(f"%.{nd}f".__mod__, v.tolist()))
@@ -131,7 +131,7 @@ def write_program_csv(result: Result, stream: io.TextIOBase) -> None:
         if getattr(result, "twist", None) is not None:
             columns.append(_column(np.degrees(result.twist[sl]), 6))
         elif twist != 0.0:
-            columns.append([_fmt(math.degrees(twist), 6)] * m)
+            columns.append([fixed_decimals(math.degrees(twist), 6)] * m)
         if scene is not None:
             columns.append(_column(np.asarray(scene.min_clearance[sl], float), 6))
             columns.append([str(x) for x in list(scene.min_pair[sl])])

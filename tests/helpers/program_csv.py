@@ -10,7 +10,7 @@ import math
 import numpy as np
 
 from psk_verify.kinematics.constraints import LEG_PAIRS
-from psk_verify.report.program_csv import EXTRA_COLUMNS, _fmt, program_header
+from psk_verify.report.program_csv import EXTRA_COLUMNS, fixed_decimals, program_header
 from psk_verify.verify import LENGTH_DECIMALS
 
 
@@ -40,34 +40,34 @@ def reference_program_csv(result, stream) -> None:
     for i in range(n):
         r = bool(reach[i])
         row = [str(i)]
-        row += [_fmt(v, 9) for v in cl[i]]
-        row += [_fmt(v, 12) for v in t[i]]
-        row += [_fmt(v, 9) for v in off[i]]
-        row += [_fmt(v, LENGTH_DECIMALS) for v in L[i]] if r else [""] * 6
+        row += [fixed_decimals(v, 9) for v in cl[i]]
+        row += [fixed_decimals(v, 12) for v in t[i]]
+        row += [fixed_decimals(v, 9) for v in off[i]]
+        row += [fixed_decimals(v, LENGTH_DECIMALS) for v in L[i]] if r else [""] * 6
         row.append("1" if ok[i] else "0")
         row.append(";".join(codes[c] for c in np.flatnonzero(flags[i])))
         row.append(str(int(result.plan.case[i])))
         if r:
             row += [
-                _fmt(stroke_min[i], 6),
-                _fmt(bmax[i], 6),
-                _fmt(pmax[i], 6),
-                _fmt(cap_min[i], 6),
+                fixed_decimals(stroke_min[i], 6),
+                fixed_decimals(bmax[i], 6),
+                fixed_decimals(pmax[i], 6),
+                fixed_decimals(cap_min[i], 6),
                 pair_names[cap_arg[i]],
-                _fmt(eq[i, 0], 6),
-                _fmt(eq[i, 1], 6),
-                _fmt(eq[i, 2], 6),
+                fixed_decimals(eq[i, 0], 6),
+                fixed_decimals(eq[i, 1], 6),
+                fixed_decimals(eq[i, 2], 6),
                 "1" if eq_ok[i] else "0",
-                _fmt(result.rcond[i], 9),
-                _fmt(result.fk_position_error[i], 12),
+                fixed_decimals(result.rcond[i], 9),
+                fixed_decimals(result.fk_position_error[i], 12),
             ]
         else:
             row += [""] * len(EXTRA_COLUMNS[1:])
         if result.case.machine.twist != 0.0:
-            row.append(_fmt(twist, 6))
+            row.append(fixed_decimals(twist, 6))
         if scene is not None:
-            row += [_fmt(float(scene.min_clearance[i]), 6), str(scene.min_pair[i])]
-            row += [_fmt(float(scene.leg_leg[i, LEG_PAIRS.index(p)]), 6) for p in ((0, 1), (2, 3), (4, 5))]
+            row += [fixed_decimals(float(scene.min_clearance[i]), 6), str(scene.min_pair[i])]
+            row += [fixed_decimals(float(scene.leg_leg[i, LEG_PAIRS.index(p)]), 6) for p in ((0, 1), (2, 3), (4, 5))]
         if getattr(result.toolpath, "source_line", None) is not None:  # issue 13: the file's line
             row.append(str(int(result.toolpath.source_line[i])))
         buf.append(",".join(row))
