@@ -159,7 +159,7 @@ def test_collision_aware_planner_takes_the_nearest_clear_offset(tmp_path):
     buf = io.StringIO()
     write_program_csv(res, buf)
     rows = list(csv.DictReader(io.StringIO(buf.getvalue())))
-    assert list(rows[0])[-1] == "clear_offsets_tried"
+    assert "clear_offsets_tried" in rows[0]  # appended after the columns before it (source_line, from a file, is last)
     tried = np.array([int(r["clear_offsets_tried"]) for r in rows])
     assert np.array_equal(tried, res.plan.clear_tries)
     digest = summary(res)["collision_aware_table"]
