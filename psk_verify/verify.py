@@ -50,6 +50,10 @@ def load_toolpath(case: Case, override: str | Path | None = None):
         return read_cl_file(Path(override))
     if case.toolpath_file is not None:
         return read_cl_file(case.toolpath_file)
+    if case.raster is None:  # a mesh design surface has no raster (issue 13)
+        from .io.case import toolpath_required
+
+        raise toolpath_required(case)
     return raster(case.surface, case.raster, case.tool.radius)
 
 

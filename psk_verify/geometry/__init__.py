@@ -12,6 +12,8 @@ _EXPORTS = {
     'Ellipsoid': 'surface',
     'FEED_AXES': 'toolpath',
     'MAX_RASTER_STEPS': 'toolpath',
+    'MESH_KIND': 'meshsurface',
+    'MeshSurface': 'meshsurface',
     'NonUnitAxisError': 'rotations',
     'PATTERNS': 'toolpath',
     'Plane': 'surface',

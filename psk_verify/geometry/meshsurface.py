@@ -117,17 +117,15 @@ class MeshSurface(Surface):
     :func:`psk_verify.io.tables.read_surface`, has checked it is watertight, consistently
     wound and of positive volume). A mesh has no parametrization: the raster methods
     (``evaluate``, ``section_*``) raise ``NotImplementedError`` and a case with a mesh
-    surface takes its toolpath from a CL file. ``convex`` is computed: True when every
-    vertex lies on the inner side of every face's plane (then the solid is a convex
-    polytope and the gouge search may use its tangent bound); checked only up to
-    :attr:`CONVEX_CHECK_MAX` vertex-face pairs, False beyond (always safe: the Lipschitz
-    bound alone holds for any solid).
+    surface takes its toolpath from a CL file. ``convex`` is computed (on first use):
+    True when every vertex lies on the inner side of every face's plane (then the solid is
+    a convex polytope, its distance outside is convex, and the gouge search may use its
+    tangent bound); False otherwise (the Lipschitz bound alone holds for any solid).
     """
 
     vertices: np.ndarray
     faces: np.ndarray
     kind: ClassVar[str] = MESH_KIND
-    CONVEX_CHECK_MAX: ClassVar[int] = 400_000_000
     _cache: dict = field(default_factory=dict, repr=False, compare=False)
 
     def __post_init__(self):
@@ -186,7 +184,7 @@ class MeshSurface(Surface):
         nrm = np.linalg.norm(feat, axis=2, keepdims=True)
         feat = feat / np.where(nrm > 0, nrm, 1.0)
         keep = np.flatnonzero(good)
-        self._cache.update(feat=feat, diag=diag, face_normal=fn, keep=keep)
+        self._cache.update(feat=feat, diag=diag, face_normal=fn, keep=keep, mate=mate)
         self._build_tree(T, keep)
 
     def _build_tree(self, T, keep):
@@ -319,18 +317,33 @@ class MeshSurface(Surface):
         return self._cache["convex"]
 
     def _is_convex(self) -> bool:
-        """Every vertex on the inner side of every face plane (within 1e-9 of the size)."""
-        V, fn = self.vertices, self._cache["face_normal"]
-        keep = self._cache["keep"]
-        if len(V) * len(keep) > self.CONVEX_CHECK_MAX:
-            return False
-        off = np.einsum("ij,ij->i", fn[keep], V[self.faces[keep, 0]])
+        """Every edge convex (the far vertex of each edge's other face on the inner side of
+        the face's plane, within 1e-9 of the size) and the faces one connected surface.
+
+        Then the solid is closed, connected and locally convex at every point (at an edge by
+        its dihedral angle; at a vertex its cone is over a simple spherical polygon whose
+        angles are those dihedral angles, so convex too), hence convex by the
+        Tietze-Nakajima theorem (a closed, connected, locally convex set in R^n is convex).
+        This assumes the mesh does not intersect itself, which the reader does not check
+        (such a mesh bounds no solid)."""
+        F, V, fn = self.faces, self.vertices, self._cache["face_normal"]
+        mate = self._cache["mate"]
+        m = len(F)
         tol = 1e-9 * self._cache["diag"]
-        step = max(1, int(4_000_000 // max(1, len(V))))
-        for a in range(0, len(keep), step):
-            if np.any(V @ fn[keep[a:a + step]].T - off[a:a + step] > tol):
-                return False
-        return True
+        g = mate // 3  # the other face of each (face, local edge)
+        far = F[g, (mate % 3 + 2) % 3]  # its vertex off the shared edge
+        f = np.repeat(np.arange(m), 3)
+        if np.any(np.einsum("ij,ij->i", fn[f], V[far] - V[F[f, 0]]) > tol):
+            return False
+        label = np.arange(m)
+        nb = g.reshape(m, 3)
+        while True:  # connected components by label propagation with pointer jumping
+            new = np.minimum(label, label[nb].min(axis=1))
+            new = new[new]
+            if np.array_equal(new, label):
+                break
+            label = new
+        return bool(np.all(label == 0))
 
     # -- heights -------------------------------------------------------------------------------
     def _plan_grid(self):
@@ -339,7 +352,8 @@ class MeshSurface(Surface):
         T = self._cache["tri"]
         keep = self._cache["keep"]
         t2 = T[keep][:, :, :2]
-        area = 0.5 * np.abs(np.cross(t2[:, 1] - t2[:, 0], t2[:, 2] - t2[:, 0]))
+        e1, e2 = t2[:, 1] - t2[:, 0], t2[:, 2] - t2[:, 0]
+        area = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
         up = keep[area > 0]  # vertical faces hold no plan point their neighbours do not
         t2 = T[up][:, :, :2]
         lo, hi = self.vertices[:, :2].min(axis=0), self.vertices[:, :2].max(axis=0)

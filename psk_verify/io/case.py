@@ -19,6 +19,7 @@ from .tables import read_raster, read_stock, read_surface, read_tolerances, read
 from ..cut.stock import Stock
 from ..errors import InputError
 from ..geometry.surface import Surface
+from ..geometry.meshsurface import MESH_KIND
 from ..geometry.tool import Tool
 from ..geometry.toolpath import RasterSpec
 from ..kinematics.hexapod import Machine, MachineError, build_machine, joints_on_circle
@@ -26,7 +27,7 @@ from ..kinematics.table import MAX_LATTICE_STEPS, Table
 from ..scene.bodies import SceneGeometry
 from ..tolerances import MAX_ZMAP_NODES, Tolerances
 
-__all__ = ["Case", "load_case", "INTERPOLATIONS", "PLANNERS"]
+__all__ = ["Case", "load_case", "INTERPOLATIONS", "PLANNERS", "toolpath_required"]
 
 INTERPOLATIONS = ("pose", "legs")
 PLANNERS = ("nearest", "paper")
@@ -151,6 +152,8 @@ def load_case(path: str | Path) -> Case:
         if not rel.strip() or "\x00" in rel:
             raise ps.error("file", f"expected a CL file name (relative to the case file), got {rel[:60]!r}")
         cl_file = (path.parent / rel).resolve()
+    elif surface.kind == MESH_KIND:
+        pass  # a mesh has no parametric raster: the CL file comes from --toolpath or nowhere (toolpath_required)
     else:
         raster = read_raster(ps)
 
@@ -178,6 +181,15 @@ def load_case(path: str | Path) -> Case:
     unknown = tuple(doc.unused_keys())
     warnings = tuple(f"{doc.file}: unknown key {k} (ignored)" for k in unknown)
     return replace(case, warnings=warnings, unknown_keys=unknown)
+
+
+def toolpath_required(case: Case) -> InputError:
+    """The error for a case with no toolpath to run: a mesh design surface
+    (``[workpiece] surface = "mesh"``) has no parametric raster, so it needs
+    ``[toolpath] file`` (or ``--toolpath``). Exit 2, naming ``[toolpath]``."""
+    return InputError(case.file, "toolpath.file",
+                      'a mesh design surface (workpiece.surface = "mesh") has no parametric raster: '
+                      "give [toolpath] file = CL file (or --toolpath)")
 
 
 def _check_cut_resolution(sec: Section, tol: Tolerances, tool: Tool, surface: Surface, stock: Stock) -> None:

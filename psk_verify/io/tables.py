@@ -18,11 +18,12 @@ import numpy as np
 from .casefile import Section
 from ..cut.stock import Stock
 from ..geometry.surface import SURFACE_KINDS, Ellipsoid, Plane, Surface
+from ..geometry.meshsurface import MESH_KIND, MeshSurface
 from ..geometry.tool import Tool
 from ..geometry.toolpath import FEED_AXES, PATTERNS, RasterSpec
 from ..tolerances import CASE_KEYS, DEFAULT_TOLERANCES, MIN_CHORD_MM, Tolerances
 
-__all__ = ["read_tool", "read_surface", "read_stock", "read_raster", "read_tolerances", "DEFAULT_STOCK_ALLOWANCE_MM"]
+__all__ = ["read_tool", "read_surface", "read_mesh_surface", "read_stock", "read_raster", "read_tolerances", "DEFAULT_STOCK_ALLOWANCE_MM"]
 
 DEFAULT_STOCK_ALLOWANCE_MM = Stock().allowance
 """``[workpiece] stock_allowance`` when the case gives neither it nor ``stock_box``: the
@@ -67,10 +68,13 @@ def read_surface(sec: Section) -> Surface:
     Keys: ``surface`` ("ellipsoid" | "plane", required); for the ellipsoid
     ``semi_axes = [a, b, c]`` (mm, positive, required); for the plane
     ``extent = [[x0, y0], [x1, y1]]`` (mm, x0 < x1, y0 < y1) and ``depth`` (mm,
-    positive). ``origin`` belongs to the case reader and ``stock_*`` to
+    positive); for a mesh (``"mesh"``) ``design_mesh`` and ``design_mesh_units``
+    (:func:`read_mesh_surface`). ``origin`` belongs to the case reader and ``stock_*`` to
     :func:`read_stock`, not here.
     """
-    kind = sec.string("surface", choices=SURFACE_KINDS)
+    kind = sec.string("surface", choices=SURFACE_KINDS + (MESH_KIND,))
+    if kind == MESH_KIND:
+        return read_mesh_surface(sec)
     if kind == "ellipsoid":
         axes = sec.array("semi_axes", (3,), unit="mm", positive=True)
         return Ellipsoid(tuple(axes))
@@ -79,6 +83,26 @@ def read_surface(sec: Section) -> Surface:
         raise sec.error("extent", f"expected [[x0, y0], [x1, y1]] with x0 < x1 and y0 < y1, got {ext.tolist()}")
     depth = sec.number("depth", unit="mm", positive=True)
     return Plane(tuple(map(tuple, ext)), depth)
+
+
+def read_mesh_surface(sec: Section) -> MeshSurface:
+    """``[workpiece] surface = "mesh"``: the design solid from ``design_mesh`` (STL, OBJ, PLY
+    through trimesh; a path relative to the case file, as the other mesh keys) in
+    ``design_mesh_units`` (``"mm"``, ``"cm"``, ``"m"``, ``"in"``; required, as every
+    ``*_units`` key). The mesh must be a closed solid: watertight, consistently wound, of
+    positive volume (:func:`psk_verify.io.meshes.load_mesh`), else an ``InputError`` naming
+    the file and ``workpiece.design_mesh``.
+    """
+    from .meshes import load_mesh
+
+    name = sec.string("design_mesh")
+    units = sec.string("design_mesh_units", None)
+    key = sec.key("design_mesh")
+    mesh = load_mesh(name, units=units, file=sec.doc.file, key=key, case_dir=sec.doc.path.parent, watertight=True)
+    try:
+        return MeshSurface(np.asarray(mesh.vertices, float), np.asarray(mesh.faces, np.int64))
+    except ValueError as exc:
+        raise sec.error("design_mesh", f"mesh {name[:60]!r}: {exc}") from None
 
 
 def read_stock(sec: Section, default_allowance: float | None = DEFAULT_STOCK_ALLOWANCE_MM) -> Stock | None:
