@@ -60,6 +60,7 @@ ON_SURFACE_REL = 1e-12
 """A query point closer than this times the mesh's bounding diagonal is on the surface: its
 normal is the feature's pseudonormal rather than the direction ``p - c``."""
 _BLOCK = 8192  # query points per block: bounded temporaries
+_SEED_STRIDE = 16
 
 
 def closest_points_on_triangles(p, a, b, c):
@@ -220,13 +221,31 @@ class MeshSurface(Surface):
                            tri=T, slot_lo=tri.min(axis=1), slot_hi=tri.max(axis=1))
 
     # -- queries ---------------------------------------------------------------------------
-    def _query(self, P):
-        """``(d2, closest, face, feature)`` of the nearest triangle to each point of ``P`` (n, 3)."""
+    def _seeded_query(self, P):
+        """:meth:`_query` started from a tight bound: every :data:`_SEED_STRIDE`-th point is
+        queried first, and each point's bound ``U`` starts as its exact distance to the nearest
+        triangle of the seed point before it (any triangle's distance bounds the mesh's from
+        above, so the pruning stays exact; query points come in coherent runs -- z-map rows,
+        path samples, faces -- which makes it tight and prunes most nodes early)."""
+        n = len(P)
+        if n <= 2 * _SEED_STRIDE:
+            return self._query(P)
+        seed = np.arange(0, n, _SEED_STRIDE)
+        f_seed = self._query(P[seed])[2]
+        t = self._cache["tri"][np.repeat(f_seed, _SEED_STRIDE)[:n]]
+        c, _ = closest_points_on_triangles(P, t[:, 0], t[:, 1], t[:, 2])
+        r = P - c
+        return self._query(P, np.einsum("ij,ij->i", r, r))
+
+    def _query(self, P, U2=None):
+        """``(d2, closest, face, feature)`` of the nearest triangle to each point of ``P`` (n, 3);
+        ``U2`` (optional): upper bounds of the squared distances to start the pruning with."""
         boxes, levels = self._cache["tree"], self._cache["levels"]
         n = len(P)
         pi = np.arange(n)
         node = np.zeros(n, np.int64)
-        U2 = np.einsum("ij,ij->i", P - boxes[0][2][0], P - boxes[0][2][0])
+        U0 = np.einsum("ij,ij->i", P - boxes[0][2][0], P - boxes[0][2][0])
+        U2 = U0 if U2 is None else np.minimum(U0, U2)
         for lev in range(1, levels + 1):
             lo, hi, rep = boxes[lev]
             pi = np.repeat(pi, 2)
@@ -276,7 +295,7 @@ class MeshSurface(Surface):
         eps = ON_SURFACE_REL * self._cache["diag"]
         for a in range(0, n, _BLOCK):
             p = P[a:a + _BLOCK]
-            d2, c, f, ft = self._query(p)
+            d2, c, f, ft = self._seeded_query(p)
             pn = feat[f, ft]
             r = p - c
             dist = np.sqrt(d2)
