@@ -53,7 +53,7 @@ def load_toolpath(case: Case, override: str | Path | None = None):
     if case.raster is None:  # a mesh design surface has no raster (issue 13)
         from .io.case import toolpath_required
 
-        raise toolpath_required(case)
+        raise toolpath_required(case.file)
     return raster(case.surface, case.raster, case.tool.radius)
 
 

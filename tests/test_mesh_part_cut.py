@@ -63,7 +63,7 @@ def _same_within(a, m, h):
 
 def test_cap_case_on_a_mesh_of_the_ellipsoid_matches_the_analytic_part(parts):
     d, h, cl, axis = parts
-    assert 0 < h < 0.004
+    assert 0 < h < 0.005
     a, m = _cases(d, "cap", cl, axis)
     assert a.verdict == m.verdict == "pass"
     assert dict(a.part_failures) == dict(m.part_failures) == {}

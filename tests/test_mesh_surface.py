@@ -203,11 +203,12 @@ def test_a_mesh_case_needs_a_toolpath_file(tmp_path):
     trimesh.Trimesh(V, F, process=False).export(str(tmp_path / "good.stl"))
     case = _mesh_case(tmp_path, 'surface = "mesh"\ndesign_mesh = "good.stl"\ndesign_mesh_units = "mm"',
                       toolpath="stepover = 1.0\nspacing = 0.5\n")
-    r = _run(case, "--checks", "none")
+    r = _run(case, "--checks", "none", "--toolpath", str(tmp_path / "cl.csv"))
     assert r.returncode == 2 and "toolpath.file" in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert not (tmp_path / "out").exists()
-    # --toolpath gives it one; units scale the mesh (the same part in cm)
-    r = _run(case, "--checks", "none", "--toolpath", str(tmp_path / "cl.csv"), "--force")
+    # with a file it runs (and --toolpath replaces it); units scale the mesh (the same part in cm)
+    case = _mesh_case(tmp_path, 'surface = "mesh"\ndesign_mesh = "good.stl"\ndesign_mesh_units = "mm"')
+    r = _run(case, "--checks", "none", "--toolpath", str(tmp_path / "cl.csv"))
     assert r.returncode == 0, r.stderr
     trimesh.Trimesh(V / 10.0, F, process=False).export(str(tmp_path / "cm.stl"))
     from psk_verify.io.case import load_case

@@ -85,10 +85,24 @@ def stock_manifold(stock: Stock, surface, chord_mm: float, region=None) -> m3d.M
         solid = solid ^ _box_manifold(np.asarray(region[0], float) - grow, np.asarray(region[1], float) + grow)
     if a:
         pts, _, _ = sphere_polytope(a, max(chord_mm, 0.02 * a))
-        solid = solid.minkowski_sum(convex_hull(pts))
+        if getattr(surface, "kind", None) == "mesh" and surface.convex:
+            solid = _convex_minkowski(solid, pts)
+        else:
+            solid = solid.minkowski_sum(convex_hull(pts))
     if region is not None:
         solid = solid ^ _box_manifold(region[0], region[1])
     return checked_manifold(solid.as_original(), "the stock")
+
+
+def _convex_minkowski(solid: m3d.Manifold, pts: np.ndarray) -> m3d.Manifold:
+    """``solid (+) hull(pts)`` for a convex ``solid``: the hull of the pairwise sums of the
+    vertices, exact for two convex polytopes. For a mesh design solid (issue 13) manifold3d's
+    ``minkowski_sum`` took minutes on a 65k-triangle convex mesh (it did not take its convex
+    path), the hull 1.5 s (docs/decisions.md)."""
+    V = np.asarray(solid.to_mesh().vert_properties, float)[:, :3]
+    if not len(V):
+        return solid
+    return convex_hull((V[:, None, :] + np.asarray(pts, float)[None, :, :]).reshape(-1, 3))
 
 
 def stock_top(stock: Stock, surface, X: np.ndarray, Y: np.ndarray) -> np.ndarray:

@@ -153,7 +153,7 @@ def load_case(path: str | Path) -> Case:
             raise ps.error("file", f"expected a CL file name (relative to the case file), got {rel[:60]!r}")
         cl_file = (path.parent / rel).resolve()
     elif surface.kind == MESH_KIND:
-        pass  # a mesh has no parametric raster: the CL file comes from --toolpath or nowhere (toolpath_required)
+        raise toolpath_required(doc.file)  # a mesh has no parametric raster
     else:
         raster = read_raster(ps)
 
@@ -183,13 +183,13 @@ def load_case(path: str | Path) -> Case:
     return replace(case, warnings=warnings, unknown_keys=unknown)
 
 
-def toolpath_required(case: Case) -> InputError:
+def toolpath_required(file: str) -> InputError:
     """The error for a case with no toolpath to run: a mesh design surface
-    (``[workpiece] surface = "mesh"``) has no parametric raster, so it needs
-    ``[toolpath] file`` (or ``--toolpath``). Exit 2, naming ``[toolpath]``."""
-    return InputError(case.file, "toolpath.file",
+    (``[workpiece] surface = "mesh"``) has no parametric raster, so the case needs
+    ``[toolpath] file`` (``--toolpath`` may then replace it). Exit 2, naming ``toolpath.file``."""
+    return InputError(file, "toolpath.file",
                       'a mesh design surface (workpiece.surface = "mesh") has no parametric raster: '
-                      "give [toolpath] file = CL file (or --toolpath)")
+                      "give [toolpath] file = a CL file")
 
 
 def _check_cut_resolution(sec: Section, tol: Tolerances, tool: Tool, surface: Surface, stock: Stock) -> None:
