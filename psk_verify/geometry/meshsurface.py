@@ -61,6 +61,9 @@ ON_SURFACE_REL = 1e-12
 normal is the feature's pseudonormal rather than the direction ``p - c``."""
 _BLOCK = 8192  # query points per block: bounded temporaries
 _SEED_STRIDE = 16
+CONVEX_ULPS = 8.0
+"""Edge convexity tolerance in float32 spacings (2^-24 relative) at the largest coordinate:
+a convex STL part (float32 vertices) has edges concave by up to ~5e-6 mm at 50 mm."""
 
 
 def closest_points_on_triangles(p, a, b, c):
@@ -337,18 +340,22 @@ class MeshSurface(Surface):
 
     def _is_convex(self) -> bool:
         """Every edge convex (the far vertex of each edge's other face on the inner side of
-        the face's plane, within 1e-9 of the size) and the faces one connected surface.
+        the face's plane, within :data:`CONVEX_ULPS` float32 spacings at the largest
+        coordinate, the precision an STL file stores, or 1e-9 of the size) and the faces one
+        connected surface.
 
         Then the solid is closed, connected and locally convex at every point (at an edge by
         its dihedral angle; at a vertex its cone is over a simple spherical polygon whose
         angles are those dihedral angles, so convex too), hence convex by the
         Tietze-Nakajima theorem (a closed, connected, locally convex set in R^n is convex).
         This assumes the mesh does not intersect itself, which the reader does not check
-        (such a mesh bounds no solid)."""
+        (such a mesh bounds no solid). Within the tolerance it is a local test: a very shallow
+        concave dish, each edge concave by less than the tolerance, reads convex (its depth is
+        then missing from the tangent bound the gouge search takes from convexity)."""
         F, V, fn = self.faces, self.vertices, self._cache["face_normal"]
         mate = self._cache["mate"]
         m = len(F)
-        tol = 1e-9 * self._cache["diag"]
+        tol = max(1e-9 * self._cache["diag"], CONVEX_ULPS * 2.0**-24 * float(np.max(np.abs(V))))
         g = mate // 3  # the other face of each (face, local edge)
         far = F[g, (mate % 3 + 2) % 3]  # its vertex off the shared edge
         f = np.repeat(np.arange(m), 3)
