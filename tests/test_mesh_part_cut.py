@@ -88,6 +88,14 @@ def test_a_planted_gouge_is_found_on_both_parts_with_the_same_depths(parts):
     thr = a.case.tolerances.gouge_mm
     differ = np.flatnonzero(a.cut.gouge != m.cut.gouge)
     assert np.all(np.abs(a.cut.gouge_depth_mm[differ] - thr) <= h + a.case.tolerances.gouge_resolution_mm)
-    np.testing.assert_allclose(a.cut.gouge_depth_mm[planted], 0.2, atol=1e-6)  # the analytic depth is the planted one
-    assert np.all(np.abs(m.cut.gouge_depth_mm[planted] - 0.2) <= h + 1e-6)
+    # the analytic depth of each move into a planted step, independently: the ball centre's path is the
+    # straight chord between the CL points ("pose" interpolation), sampled densely against Eberly's distance
+    R = a.case.tool.radius
+    s = np.linspace(0.0, 1.0, 20001)[:, None]
+    E = Ellipsoid(AXES)
+    ref = np.array([R - E.surface_signed_distance(cl[k - 1] + s * (cl[k] - cl[k - 1]))[0].min() for k in planted])
+    assert ref[0] == pytest.approx(0.2, abs=1e-9) and np.all(ref[1:] > 0.2)  # the chords between pushed points dip deeper
+    res = a.case.tolerances.gouge_resolution_mm
+    assert np.all(a.cut.gouge_depth_mm[planted] >= ref - 1e-5) and np.all(a.cut.gouge_depth_mm[planted] <= ref + res + 1e-5)
+    assert np.all(np.abs(m.cut.gouge_depth_mm[planted] - ref) <= h + res + 1e-5)
     _same_within(a, m, h)
