@@ -69,6 +69,13 @@ def test_cap_case_on_a_mesh_of_the_ellipsoid_matches_the_analytic_part(parts):
     assert dict(a.part_failures) == dict(m.part_failures) == {}
     assert not a.cut.gouge.any() and not m.cut.gouge.any()
     _same_within(a, m, h)
+    # the report's deviation map: each drawn vertex coloured by its distance to the mesh, within h of the analytic one
+    from psk_verify.geometry.surface import Ellipsoid
+    from psk_verify.report.records import PART_MESH_FACES
+
+    dm = m.cut.display_mesh(m.case.surface, max_faces=PART_MESH_FACES, decimals=3)
+    dE = Ellipsoid(AXES).solid_signed_distance(dm.vertices)
+    assert len(dm.vertices) > 1000 and np.all(dm.deviation >= dE - 1e-9) and np.all(dm.deviation - dE <= h + 1e-9)
 
 
 def test_a_planted_gouge_is_found_on_both_parts_with_the_same_depths(parts):
