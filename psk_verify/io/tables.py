@@ -23,7 +23,9 @@ from ..geometry.tool import Tool
 from ..geometry.toolpath import FEED_AXES, PATTERNS, RasterSpec
 from ..tolerances import CASE_KEYS, DEFAULT_TOLERANCES, MIN_CHORD_MM, Tolerances
 
-__all__ = ["read_tool", "read_surface", "read_mesh_surface", "read_stock", "read_raster", "read_tolerances", "DEFAULT_STOCK_ALLOWANCE_MM"]
+__all__ = ["read_tool", "read_surface", "read_stock", "read_raster", "read_tolerances", "DEFAULT_STOCK_ALLOWANCE_MM"]
+
+__all__ += ["read_mesh_surface"]  # issue 13
 
 DEFAULT_STOCK_ALLOWANCE_MM = Stock().allowance
 """``[workpiece] stock_allowance`` when the case gives neither it nor ``stock_box``: the
