@@ -217,6 +217,10 @@ def _later_checks(result: Result, checks: tuple[str, ...], progress) -> Result:
             part_failures[code] = part_failures.get(code, 0) + 1
         if "no_contact" in cut_res.part_failures:
             notes.append(NO_CONTACT_NOTE)
+        if getattr(case.surface, "kind", None) == "mesh":  # issue 13: what the part's numbers are about
+            notes.append(f"design surface: a mesh of {len(case.surface.faces)} triangles; gouge, excess and scallop are "
+                         "judged against the mesh solid (exact signed distances); against the part it approximates "
+                         "within e, each depth is within e of these")
         timings["cut_s"] = time.perf_counter() - t0
     return replace(result, reasons=reasons, scene=scene_res, cut=cut_res, part_failures=part_failures, timings=timings,
                    notes=tuple(notes) + tuple(getattr(scene_res, "notes", ()) or ()))

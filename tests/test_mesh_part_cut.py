@@ -68,6 +68,7 @@ def test_cap_case_on_a_mesh_of_the_ellipsoid_matches_the_analytic_part(parts):
     assert a.verdict == m.verdict == "pass"
     assert dict(a.part_failures) == dict(m.part_failures) == {}
     assert not a.cut.gouge.any() and not m.cut.gouge.any()
+    assert any("a mesh of 64800 triangles" in n for n in m.notes) and not any("mesh of" in n for n in a.notes)
     _same_within(a, m, h)
     # the report's deviation map: each drawn vertex coloured by its distance to the mesh, within h of the analytic one
     from psk_verify.geometry.surface import Ellipsoid
