@@ -121,10 +121,11 @@ class MeshSurface(Surface):
     :func:`psk_verify.io.tables.read_surface`, has checked it is watertight, consistently
     wound and of positive volume). A mesh has no parametrization: the raster methods
     (``evaluate``, ``section_*``) raise ``NotImplementedError`` and a case with a mesh
-    surface takes its toolpath from a CL file. ``convex`` is computed (on first use):
-    True when every vertex lies on the inner side of every face's plane (then the solid is
-    a convex polytope, its distance outside is convex, and the gouge search may use its
-    tangent bound); False otherwise (the Lipschitz bound alone holds for any solid).
+    surface takes its toolpath from a CL file. ``convex`` is computed on first use
+    (:meth:`_is_convex`: every edge convex and one connected surface): when True the solid
+    is a convex polytope, its distance outside is convex, and the gouge search and the
+    allowance stock take their convex paths; False otherwise (the Lipschitz bound alone
+    holds for any solid).
     """
 
     vertices: np.ndarray
