@@ -215,3 +215,27 @@ def test_a_mesh_case_needs_a_toolpath_file(tmp_path):
 
     a = load_case(_mesh_case(tmp_path, 'surface = "mesh"\ndesign_mesh = "cm.stl"\ndesign_mesh_units = "cm"'))
     np.testing.assert_allclose(np.r_[a.surface.bounds()], np.r_[(-25, -50, 0), AXES], atol=1e-5)
+
+
+def test_convex_mesh_allowance_stock_equals_manifold3d_minkowski_sum_and_lies_in_the_offset():
+    """cut/stock.py takes the hull of the vertex sums for a convex mesh; manifold3d's own
+    Minkowski sum is the second method, and the offset solid {d <= a} bounds both."""
+    import manifold3d as m3d
+
+    from psk_verify.cut.polytopes import convex_hull, sphere_polytope
+    from psk_verify.cut.stock import Stock, stock_manifold
+
+    ico = trimesh.creation.icosphere(1, radius=5.0)
+    S = MeshSurface(ico.vertices, ico.faces)
+    assert S.convex
+    a = 0.3
+    fast = stock_manifold(Stock(allowance=a), S, 0.02)
+    solid = m3d.Manifold(m3d.Mesh(np.asarray(ico.vertices, np.float32), np.asarray(ico.faces, np.uint32)))
+    pts, _, _ = sphere_polytope(a, 0.02)
+    ref = solid.minkowski_sum(convex_hull(pts))
+    assert abs(fast.volume() - ref.volume()) <= 1e-4 * ref.volume()
+    assert (fast - ref).volume() <= 1e-4 * ref.volume() and (ref - fast).volume() <= 1e-4 * ref.volume()
+    # every stock vertex is in the offset solid (the ball polytope is inscribed), and close to its boundary
+    me = fast.to_mesh()
+    d = S.solid_signed_distance(np.asarray(me.vert_properties, float)[:, :3])
+    assert d.max() <= a + 1e-5 and d.min() >= a - 0.02 - 1e-5
