@@ -21,6 +21,7 @@ from .tables import read_table_planning, read_twist
 from ..cut.stock import Stock
 from ..errors import InputError
 from ..geometry.surface import Surface
+from ..geometry.meshsurface import MESH_KIND
 from ..geometry.tool import Tool
 from ..geometry.toolpath import RasterSpec
 from ..kinematics.hexapod import Machine, MachineError, build_machine, joints_on_circle
@@ -31,7 +32,7 @@ from ..kinematics.twist import TwistSpec
 from ..scene.bodies import SceneGeometry
 from ..tolerances import MAX_ZMAP_NODES, Tolerances
 
-__all__ = ["Case", "load_case", "INTERPOLATIONS", "PLANNERS"]
+__all__ = ["Case", "load_case", "INTERPOLATIONS", "PLANNERS", "toolpath_required"]
 
 INTERPOLATIONS = ("pose", "legs", "rpy")
 PLANNERS = ("nearest", "paper")
@@ -167,6 +168,8 @@ def load_case(path: str | Path, data: dict | None = None) -> Case:
         if not rel.strip() or "\x00" in rel:
             raise ps.error("file", f"expected a CL file name (relative to the case file), got {rel[:60]!r}")
         cl_file = (path.parent / rel).resolve()
+    elif surface.kind == MESH_KIND:
+        raise toolpath_required(doc.file)  # a mesh has no parametric raster
     else:
         raster = read_raster(ps)
     feed = read_feed(ps)
@@ -202,6 +205,15 @@ def load_case(path: str | Path, data: dict | None = None) -> Case:
     unknown = tuple(doc.unused_keys())
     warnings = tuple(f"{doc.file}: unknown key {k} (ignored)" for k in unknown)
     return replace(case, warnings=warnings, unknown_keys=unknown)
+
+
+def toolpath_required(file: str) -> InputError:
+    """The error for a case with no toolpath to run: a mesh design surface
+    (``[workpiece] surface = "mesh"``) has no parametric raster, so the case needs
+    ``[toolpath] file`` (``--toolpath`` may then replace it). Exit 2, naming ``toolpath.file``."""
+    return InputError(file, "toolpath.file",
+                      'a mesh design surface (workpiece.surface = "mesh") has no parametric raster: '
+                      "give [toolpath] file = a CL file")
 
 
 def _check_cut_resolution(sec: Section, tol: Tolerances, tool: Tool, surface: Surface, stock: Stock) -> None:
