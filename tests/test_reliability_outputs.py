@@ -18,7 +18,7 @@ from psk_verify.tolerances import DEFAULT_TOLERANCES
 
 from .helpers.fuzzing import CASES, cl_case_data, dump_toml, non_finite_in_outputs, run_main, shuffled, small_cl_rows, write_case
 
-ALL_CASES = sorted(CASES.rglob("*.toml"))
+ALL_CASES = sorted(p for p in CASES.rglob("*.toml") if "sweep" not in tomllib.loads(p.read_text()))  # sweep files: tests/test_variant_sweep.py
 
 
 def _expect(path: Path) -> dict:
@@ -27,11 +27,11 @@ def _expect(path: Path) -> dict:
 
 RUNNABLE = [p for p in ALL_CASES if _expect(p).get("exit_status") != 2]
 # a case that marks itself slow ([expect] marks = ["slow"], the plugin's convention) is
-# scanned in the slow suite (CI) only; so are cases/variants/ and the sweeps (each run whole
-# by tests/test_case_library.py and tests/test_variant_sweep.py in the default run)
+# scanned in the slow suite (CI) only; so are cases/variants/ (each run whole by
+# tests/test_case_library.py in the default run)
 PARAMS = [pytest.param(p, id=str(p.relative_to(CASES)),
                        marks=[pytest.mark.slow] if ("slow" in _expect(p).get("marks", [])
-                                                    or p.relative_to(CASES).parts[0] in ("variants", "sweeps")) else [])
+                                                    or p.relative_to(CASES).parts[0] == "variants") else [])
           for p in RUNNABLE]
 
 
