@@ -213,14 +213,13 @@ def step_feeds(case: Case, tp) -> np.ndarray | None:
     left without a feed is an InputError naming the toolpath's line, except a rapid when
     ``rapid_mm_min`` or a speed limit times it."""
     from .errors import InputError
+    from .kinematics.dynamics import programmed_feeds
 
     n = len(tp)
     own = getattr(tp, "feed_mm_min", None)
     if case.feed_mm_min is None and (own is None or not np.isfinite(own).any()):
         return None
-    feed = np.full(n, np.nan) if own is None else np.array(own, float)
-    if case.feed_mm_min is not None:
-        feed = np.where(np.isfinite(feed), feed, case.feed_mm_min)
+    feed = programmed_feeds(own, case.feed_mm_min, n)
     rapid = getattr(tp, "rapid", None)
     need = np.arange(n) >= 1
     lim = case.limits

@@ -60,7 +60,7 @@ import numpy as np
 from ..geometry.rotations import rotation_angle
 from ..reasons import leg_accel, leg_speed, table_accel, table_speed
 
-__all__ = ["Limits", "Dynamics", "evaluate_dynamics", "mean_speed_deviation", "pose_speed_deviation", "LIMIT_KEYS"]
+__all__ = ["Limits", "Dynamics", "programmed_feeds", "evaluate_dynamics", "mean_speed_deviation", "pose_speed_deviation", "LIMIT_KEYS"]
 
 LIMIT_KEYS = ("leg_speed_mm_s", "leg_accel_mm_s2", "table_speed_mm_s", "table_accel_mm_s2")
 """The ``[machine.limits]`` keys checked (each optional; absent = unchecked)."""
@@ -113,6 +113,17 @@ class Dynamics:
     @property
     def cycle_time_s(self) -> float:
         return float(self.time[-1]) if len(self.time) else 0.0
+
+
+def programmed_feeds(toolpath_feed: np.ndarray | None, default_mm_min: float | None, n: int) -> np.ndarray:
+    """(N,) the programmed feed of the move into each step (mm/min): the toolpath's own
+    (``Toolpath.feed_mm_min``), else ``default_mm_min`` (``[toolpath] feed_mm_min``);
+    NaN where neither gives one (and where a feed is not positive: no time). The one
+    rule the pipeline's time and the LinuxCNC export's ``F`` words share."""
+    out = np.full(n, np.nan) if toolpath_feed is None else np.array(toolpath_feed, float).reshape(n)
+    if default_mm_min is not None:
+        out = np.where(np.isfinite(out), out, float(default_mm_min))
+    return np.where(np.isfinite(out) & (out > 0), out, np.nan)
 
 
 def _rate(delta: np.ndarray, dt: np.ndarray) -> np.ndarray:

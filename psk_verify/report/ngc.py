@@ -71,16 +71,12 @@ def _comment(text: str) -> str:
 
 def step_feeds(result: Result) -> np.ndarray:
     """(N,) the feed (mm/min) of the move into each step: the program's, else the case's
-    ``[toolpath] feed_mm_min``, else NaN (none)."""
-    n = result.steps
-    out = np.full(n, np.nan)
-    tp = getattr(result.toolpath, "feed_mm_min", None)
-    if tp is not None:
-        out = np.array(tp, float).reshape(n)
-    default = getattr(result.case, "feed_mm_min", None)
-    if default is not None and math.isfinite(float(default)) and float(default) > 0:
-        out = np.where(np.isfinite(out) & (out > 0), out, float(default))
-    return np.where(np.isfinite(out) & (out > 0), out, np.nan)
+    ``[toolpath] feed_mm_min``, else NaN (none)
+    (:func:`~psk_verify.kinematics.dynamics.programmed_feeds`, as the pipeline's time)."""
+    from ..kinematics.dynamics import programmed_feeds
+
+    return programmed_feeds(getattr(result.toolpath, "feed_mm_min", None), getattr(result.case, "feed_mm_min", None),
+                            result.steps)
 
 
 def _rapid(result: Result) -> np.ndarray:
