@@ -239,10 +239,10 @@ def _run(args) -> int:
     from .progress import NullProgress, Progress
     from .verify import scene_exporter, verify
 
-    from .io.outfolder import check_out_dir, input_files, output_names
+    from .io.outfolder import check_out_dir, input_files, output_names, safe_name
 
     case = load_case(args.case)
-    out = Path(args.out) if args.out else Path("out") / _safe_name(case.name)
+    out = Path(args.out) if args.out else Path("out") / safe_name(case.name)
     checks = _checks(args.checks)
     formats = tuple(args.format) if args.format else ("json", "csv", "html", "stl")
     check_out_dir(out, args.force, names=output_names(formats, cut="cut" in checks), inputs=input_files(case, args.toolpath))
@@ -313,18 +313,20 @@ def _sweep(args) -> int:
     if not args.quiet:
         sys.stdout.write(f"sweep: {len(rows)} variants, {n['pass']} pass, {n['fail']} fail, {n['error']} refused; {out}/sweep.csv\n")
     return EXIT_PASS if all(r["exit_status"] == 0 for r in rows) else EXIT_FAIL
+
+
 def _workspace(args) -> int:
     """Write workspace.csv and workspace.html for the case (kinematics only)."""
     import math  # local: main dropped the module-level import as unused (0ebff40)
 
     from .io.case import load_case
-    from .io.outfolder import check_out_dir, input_files, write_folder
+    from .io.outfolder import check_out_dir, input_files, safe_name, write_folder
     from .kinematics.workspace import workspace_map
     from .progress import NullProgress, Progress
     from .report.workspace import workspace_page, write_workspace_csv
 
     case = load_case(args.case)
-    out = Path(args.out) if args.out else Path("out") / (_safe_name(case.name) + "-workspace")
+    out = Path(args.out) if args.out else Path("out") / (safe_name(case.name) + "-workspace")
     names = ["workspace.csv", "workspace.html"]
     inputs = input_files(case)
     check_out_dir(out, args.force, names=names, inputs=inputs)
@@ -369,11 +371,6 @@ def _checks(text: str) -> tuple[str, ...]:
     if bad:
         raise InputError("--checks", None, f"unknown check {bad[0]!r}; expected a comma list of {', '.join(CHECKS)} or 'none'")
     return items
-
-
-def _safe_name(name: str) -> str:
-    keep = "".join(c if c.isalnum() or c in "-_." else "_" for c in name).strip("._")
-    return keep or "case"
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -221,7 +221,9 @@ class CaseItem(pytest.Item):
         out_dir = None
         if out:
             names = self.config.stash[_OUT_NAMES]
-            base = _safe_name(self.info.name)
+            from .io.outfolder import safe_name
+
+            base = safe_name(self.info.name)
             k = names.get(base, 0)
             names[base] = k + 1
             out_dir = Path(out) / (base if k == 0 else f"{base}-{k + 1}")
@@ -240,11 +242,6 @@ class CaseItem(pytest.Item):
 
     def reportinfo(self):
         return self.path, None, f"psk case {self.info.name}"
-
-
-def _safe_name(name: str) -> str:
-    keep = "".join(c if c.isalnum() or c in "-_." else "_" for c in name).strip("._")
-    return keep or "case"
 
 
 # ----------------------------------------------------------------------------- pytest-html (optional)

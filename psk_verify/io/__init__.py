@@ -35,6 +35,7 @@ _EXPORTS = {
     'read_tolerances': 'tables',
     'read_tool': 'tables',
     'resolve_mesh_path': 'meshes',
+    'safe_name': 'outfolder',
     'scene_geometry_for': 'scene_keys',
     'scene_geometry_from_case': 'scene_keys',
     'write_atomic': 'atomic',

@@ -25,8 +25,16 @@ from typing import Callable
 from ..errors import InputError, OutputError
 from .atomic import TEMP_NAME_EXTRA, current_umask
 
+
+def safe_name(name: str) -> str:
+    """``name`` (a case's name) as a folder name: characters other than letters, digits
+    and ``-_.`` become ``_``, no leading or trailing dot or underscore; ``"case"`` when
+    nothing is left. The default output folder of ``psk-verify run`` and the plugin's."""
+    keep = "".join(c if c.isalnum() or c in "-_." else "_" for c in name).strip("._")
+    return keep or "case"
+
 __all__ = ['check_out_dir', 'input_files', 'output_names', 'written_outputs', 'check_out_file', 'write_folder',
-           'output_error', 'MARKER', 'OUTPUT_FILES', 'ALL_FORMATS', 'EXPORT_FILES']
+           'output_error', 'safe_name', 'MARKER', 'OUTPUT_FILES', 'ALL_FORMATS', 'EXPORT_FILES']
 
 MARKER = ".psk_verify"
 
