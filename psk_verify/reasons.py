@@ -84,9 +84,7 @@ def platform_cone(j: int) -> str:
 
 def table_travel(axis: str) -> str:
     """``table_travel:<axis>``, axis ``x``, ``y`` or ``z`` (eq 35)."""
-    if axis not in tuple(_AXES):
-        raise ValueError(f"table axis {axis!r}: expected one of x, y, z")
-    return f"table_travel:{axis}"
+    return f"table_travel:{_axis(axis)}"
 
 
 def leg_leg(j: int, k: int) -> str:
