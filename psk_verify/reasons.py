@@ -82,6 +82,12 @@ def platform_cone(j: int) -> str:
     return f"platform_cone:{_leg(j)}"
 
 
+def _axis(axis: str) -> str:
+    if axis not in tuple(_AXES):
+        raise ValueError(f"table axis {axis!r}: expected one of x, y, z")
+    return axis
+
+
 def table_travel(axis: str) -> str:
     """``table_travel:<axis>``, axis ``x``, ``y`` or ``z`` (eq 35)."""
     return f"table_travel:{_axis(axis)}"
@@ -219,11 +225,6 @@ def table_accel(axis: str) -> str:
     """``table_accel:<x|y|z>``: the table axis' acceleration at the step above ``table_accel_mm_s2``."""
     return f"table_accel:{_axis(axis)}"
 
-
-def _axis(axis: str) -> str:
-    if axis not in tuple(_AXES):
-        raise ValueError(f"table axis {axis!r}: expected one of x, y, z")
-    return axis
 
 
 ACCURACY = "accuracy"
