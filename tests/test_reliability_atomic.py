@@ -165,6 +165,12 @@ def test_sigkill_leftovers_are_cleaned_by_the_next_run(setup_writing):
     before = _previous_result(case, out)
     proc = _start(case, big, out)
     assert _wait_for_tmp(out, proc)
+    # kill once the marker is in: the folder exists a few microseconds before it (killed in
+    # that window, the next run removes the empty folder too), and this test checks the marker
+    t0 = time.monotonic()
+    while not any((p / MARKER).exists() for p in out.parent.iterdir() if p.name.startswith(f".{out.name}.tmp-")):
+        assert proc.poll() is None and time.monotonic() - t0 < 60.0
+        time.sleep(0.001)
     proc.kill()
     proc.communicate(timeout=60)
     assert _snapshot(out) == before
