@@ -28,6 +28,7 @@ if TYPE_CHECKING:
 
 __all__ = ["Result", "CHECKS", "ALL_CHECKS", "LENGTH_DECIMALS", "NO_CONTACT_NOTE"]
 
+MOTION_BLOCK = 65536  # rows of Result.motion()'s pose selection at a time (bounded temporaries)
 LENGTH_DECIMALS = 9  # program.csv writes leg lengths to this many decimals; FK reads them back so
 
 CHECKS = ("scene", "cut")
@@ -105,11 +106,15 @@ class Result:
         good = self.fk.converged & self.poses.reachable
         if self.fk_pose_error is not None:
             good &= self.fk_pose_error <= self.case.tolerances.fk_branch_mm
-        R = np.where(good[:, None, None], np.nan_to_num(self.fk.platform2machine), np.nan_to_num(self.poses.platform2machine))
-        p = np.where(good[:, None], np.nan_to_num(self.fk.platform_origin), np.nan_to_num(self.poses.platform_origin))
+        n = self.steps
+        R, p = np.empty((n, 3, 3)), np.empty((n, 3))
+        for s in range(0, n, MOTION_BLOCK):  # row by row, in blocks: no (N, 3, 3) temporaries
+            e = min(s + MOTION_BLOCK, n)
+            g = good[s:e, None]
+            R[s:e] = np.where(g[:, :, None], np.nan_to_num(self.fk.platform2machine[s:e]), np.nan_to_num(self.poses.platform2machine[s:e]))
+            p[s:e] = np.where(g, np.nan_to_num(self.fk.platform_origin[s:e]), np.nan_to_num(self.poses.platform_origin[s:e]))
         held = ~self.poses.reachable
         if held.any():
-            R, p = R.copy(), p.copy()
             prev_R, prev_p = np.eye(3), m.platform_origin0
             for i in range(len(p)):
                 if held[i]:
@@ -126,5 +131,8 @@ class Result:
             pr = np.where(sol.converged[:, None], sol.platform_origin, p[seed])
             return Rr, pr
 
-        lengths = np.where(self.poses.reachable[:, None], self.program_lengths, np.linalg.norm(p[:, None, :] + m.platform_joints @ np.swapaxes(R, 1, 2) - m.base_joints, axis=-1))
+        lengths = self.program_lengths  # a step without a pose: the lengths of the pose it holds
+        if held.any():
+            lengths, k = lengths.copy(), np.flatnonzero(held)
+            lengths[k] = np.linalg.norm(p[k][:, None, :] + m.platform_joints @ np.swapaxes(R[k], 1, 2) - m.base_joints, axis=-1)
         return Motion(steps, m.ell, self.case.workpiece_origin, self.case.interpolation, legs_to_poses, lengths)

@@ -114,7 +114,6 @@ def verify(
     kin = evaluate_program(m, cl, axis, tol, **({} if twist is None else {"twist": twist}))
     poses, lc, rcond = kin.poses, kin.legs, kin.rcond
     reach = poses.reachable
-    R_safe = np.where(reach[:, None, None], poses.platform2machine, np.eye(3))
     trav = travel_margin(plan.offsets, case.table.travel)
     timings["kinematics_s"] = time.perf_counter() - t0
 
@@ -122,8 +121,8 @@ def verify(
     # (the assembly the machine is on: hexapod.commanded_assembly says why)
     t0 = time.perf_counter()
     program_lengths = np.round(np.where(reach[:, None], poses.lengths, 0.0), LENGTH_DECIMALS)
-    p_cmd = np.where(reach[:, None], poses.platform_origin, np.nan)
-    asm = commanded_assembly(m, np.where(reach[:, None], program_lengths, np.nan), R_safe, p_cmd, tol)
+    # a step without a pose has NaN rows in poses: commanded_assembly neither solves nor flags it
+    asm = commanded_assembly(m, program_lengths, poses.platform2machine, poses.platform_origin, tol)
     fk = asm.fk
     fk_pos = np.where(reach, asm.position_error_mm, 0.0)
     fk_ang = np.where(reach, asm.angle_error, 0.0)
@@ -145,6 +144,7 @@ def verify(
     )
     reasons = ReasonTable.from_columns({c: col for codes, block in blocks for c, col in zip(codes, block.T, strict=True)},
                                        steps=n)
+    del blocks  # per-step arrays the Result does not hold: not kept alive through the scene and the cut
     assert reasons.codes == KINEMATIC_CODES
     dynamics, accuracy, extra = time_and_accuracy(case, tp, cl, axis, poses, program_lengths, plan.offsets, rcond)
     reasons = reasons.extend(extra)
@@ -175,6 +175,7 @@ def verify(
         accuracy=accuracy,
         **({} if twist is None else {"twist": twist, "twist_choice": twist_choice}),
     )
+    del asm, cl_zero  # as the blocks above: the Result holds what it needs of them
     result = _with_interpolation_deviation(result)
     result = _later_checks(result, checks, progress)
     return _explained(result) if explain else result
@@ -271,8 +272,8 @@ def time_and_accuracy(case: Case, tp, cl: np.ndarray, axis: np.ndarray, poses, p
         normals = getattr(tp, "normal", None)
         direction = "surface normal" if normals is not None else "tool axis"
         dirs = np.asarray(normals if normals is not None else axis, float)
-        accuracy = tool_error_bounds(case.machine, poses.platform2machine, poses.legs, dirs, case.accuracy, case.tolerances,
-                                     direction, rcond=rcond)
+        accuracy = tool_error_bounds(case.machine, poses.platform2machine, poses.legs_at, dirs, case.accuracy,
+                                     case.tolerances, direction, rcond=rcond)
         bad = reach & ~(accuracy.n <= case.tolerances.gouge_mm)
         if bad.any():
             columns[ACCURACY] = bad

@@ -93,9 +93,12 @@ def test_blocking_and_threads_change_no_bit(rng):
     cl, t = _program(m, rng, 5000)
     a = evaluate_program(m, cl, t, threads=1, block=5000, tol=DEFAULT_TOLERANCES)
     b = evaluate_program(m, cl, t, threads=2, block=333, tol=DEFAULT_TOLERANCES)
+    derived = {"poses": ("platform_joints", "legs"),
+               "legs": ("base_cone_margin", "platform_cone_margin", "segment_distance", "eq34_ok")}
     for part in ("poses", "legs"):
         x, y = getattr(a, part), getattr(b, part)
-        for f in x.__dataclass_fields__:
+        names = [f for f in x.__dataclass_fields__ if f != "machine"] + list(derived[part])
+        for f in names:
             assert np.array_equal(getattr(x, f), getattr(y, f), equal_nan=True), f"{part}.{f}"
     assert np.array_equal(a.rcond, b.rcond)
 

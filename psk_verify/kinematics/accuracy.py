@@ -98,18 +98,21 @@ def error_gains(machine: Machine, R: np.ndarray, legs: np.ndarray, tol: Toleranc
     return out
 
 
-def tool_error_bounds(machine: Machine, R: np.ndarray, legs: np.ndarray, directions: np.ndarray, spec: AccuracySpec,
+def tool_error_bounds(machine: Machine, R: np.ndarray, legs, directions: np.ndarray, spec: AccuracySpec,
                       tol: Tolerances, direction: str = "surface normal", rcond: np.ndarray | None = None) -> ToolErrors:
     """Worst-case tool error at each pose (see the module docstring): along x, y, z and
     along ``directions`` (N, 3) unit vectors. ``rcond``: the poses' scaled-Jacobian
-    reciprocal conditions if known (:func:`error_gains`)."""
+    reciprocal conditions if known (:func:`error_gains`). ``legs``: (N, 6, 3), or a
+    function of a slice giving those rows (``Poses.legs_at``: only a block of legs is
+    computed at a time)."""
+    rows = legs if callable(legs) else (lambda sl: legs[sl])
     u = np.asarray(directions, float)
     u = u / np.linalg.norm(u, axis=1, keepdims=True)
     xyz = np.full((len(u), 3), np.nan)
     en = np.full(len(u), np.nan)
     for a in range(0, len(u), BLOCK):
         b = min(a + BLOCK, len(u))
-        K = error_gains(machine, R[a:b], legs[a:b], tol, None if rcond is None else rcond[a:b])
+        K = error_gains(machine, R[a:b], rows(slice(a, b)), tol, None if rcond is None else rcond[a:b])
         xyz[a:b] = spec.leg_error_mm * np.abs(K).sum(axis=2) + spec.table_error_mm
         nk = np.einsum("ki,kij->kj", u[a:b], K)
         en[a:b] = spec.leg_error_mm * np.abs(nk).sum(axis=1) + spec.table_error_mm * np.abs(u[a:b]).sum(axis=1)

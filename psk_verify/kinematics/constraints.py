@@ -22,7 +22,7 @@ scene refines it with the legs' real shape.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
@@ -54,18 +54,44 @@ __all__ = [
 
 @dataclass(frozen=True)
 class LegConstraints:
-    """Constraint values at N poses. Angles in rad, lengths in mm."""
+    """Constraint values at N poses. Angles in rad, lengths in mm.
+
+    Stored: what no other field gives. Derived on access from them and the machine's
+    limits, by the kernel's own operations (so the values are the kernel's, to the bit):
+    the cone margins ``gamma - angle`` (:func:`leg_margins`) and eq 34's literal test
+    ``h > D_c``. ``segment_distance`` is ``capsule_clearance + D_c``: the kernel keeps
+    the clearance (``segment distance - D_c``, what the verdict and the outputs read),
+    and adding ``D_c`` back may differ from the segment distance it was computed from
+    by one rounding (below 1e-13 mm; docs/decisions.md, kinmem).
+    """
 
     lengths: np.ndarray  # (N, 6)
     stroke_margin: np.ndarray  # (N, 6) min(d - dmin, dmax - d)
     base_angle: np.ndarray  # (N, 6) angle(s_j, s_cj), eqs 25-28
     platform_angle: np.ndarray  # (N, 6) angle(s_j, R s_cj^DD), eqs 29-32
-    base_cone_margin: np.ndarray  # (N, 6) gamma_CD - angle
-    platform_cone_margin: np.ndarray  # (N, 6) gamma_DD - angle
-    segment_distance: np.ndarray  # (N, 15) distance between leg axes (segments), LEG_PAIRS order
-    capsule_clearance: np.ndarray  # (N, 15) segment distance - D_c
+    capsule_clearance: np.ndarray  # (N, 15) segment distance - D_c, LEG_PAIRS order
     eq34_signed: np.ndarray  # (N, 3) h as printed, EQ34_PAIRS order
-    eq34_ok: np.ndarray  # (N, 3) literal test h > D_c
+    machine: Machine = field(repr=False)  # the limits the derived margins use
+
+    @property
+    def base_cone_margin(self) -> np.ndarray:
+        """(N, 6) gamma_CD - base angle, rad (eqs 23, 28)."""
+        return np.subtract(self.machine.base_cone, self.base_angle)
+
+    @property
+    def platform_cone_margin(self) -> np.ndarray:
+        """(N, 6) gamma_DD - platform angle, rad (eqs 24, 32)."""
+        return np.subtract(self.machine.platform_cone, self.platform_angle)
+
+    @property
+    def segment_distance(self) -> np.ndarray:
+        """(N, 15) distance between the leg axes (segments), LEG_PAIRS order: clearance + D_c."""
+        return self.capsule_clearance + self.machine.leg_diameter
+
+    @property
+    def eq34_ok(self) -> np.ndarray:
+        """(N, 3) eq 34's literal test h > D_c."""
+        return np.greater(self.eq34_signed, self.machine.leg_diameter)
 
     @property
     def eq34_abs(self) -> np.ndarray:
@@ -235,12 +261,9 @@ def evaluate_legs(machine: Machine, R: np.ndarray, legs: np.ndarray, tol: Tolera
         stroke_margin=k.stroke,
         base_angle=k.base_angle,
         platform_angle=k.platform_angle,
-        base_cone_margin=k.base_margin,
-        platform_cone_margin=k.platform_margin,
-        segment_distance=seg,
         capsule_clearance=seg - machine.leg_diameter,
         eq34_signed=h,
-        eq34_ok=h > machine.leg_diameter,
+        machine=machine,
     )
 
 

@@ -29,7 +29,7 @@ tests can show where they go wrong (SPEC sec. 4, errata (a)-(e)):
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -50,11 +50,14 @@ __all__ = [
     "build_machine",
     "joints_on_circle",
     "Poses",
+    "POSE_BLOCK",
+    "rotated_platform_joints",
     "platform_rotation",
     "inverse_kinematics",
     "leg_jacobian",
     "jacobian_rcond",
     "ForwardSolutions",
+    "FK_REASONS",
     "forward_kinematics",
     "AssemblyCheck",
     "commanded_assembly",
@@ -220,16 +223,84 @@ def _unit_rows(v, key: str) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- IK
+POSE_BLOCK = 8192
+"""Rows of :class:`Poses`' derived joint arrays computed at a time (their temporaries
+stay a few MB for any N)."""
+
+
+def rotated_platform_joints(a: np.ndarray, r) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``R a_j`` as three (n, 6) component arrays, from the platform joints ``a`` (6, 3) (HD)
+    and the rotation's entries ``r[i][k]`` (each (n,)).
+
+    The one formula of the platform joints: the fused evaluation
+    (:func:`psk_verify.kinematics.program.evaluate_program`) and :class:`Poses`' derived
+    ``platform_joints`` / ``legs`` both call it, so they agree to the bit. The third
+    column of ``a`` enters only when some joint is off the plane z = 0.
+    """
+    a = np.asarray(a, float)
+    ax, ay, az = a[:, 0], a[:, 1], a[:, 2]
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = r
+    ux = r00[:, None] * ax + r01[:, None] * ay
+    uy = r10[:, None] * ax + r11[:, None] * ay
+    uz = r20[:, None] * ax + r21[:, None] * ay
+    if np.any(az != 0.0):
+        ux += r02[:, None] * az
+        uy += r12[:, None] * az
+        uz += r22[:, None] * az
+    return ux, uy, uz
+
+
 @dataclass(frozen=True)
 class Poses:
-    """N platform poses and their legs (H0)."""
+    """N platform poses and their legs (H0).
+
+    The platform joints ``A_j = p + R a_j`` and the legs ``A_j - B_j`` ((N, 6, 3) each,
+    288 bytes per step) are not stored: they are computed on access from the rotation,
+    the origin and the machine's joints, by :func:`rotated_platform_joints` in blocks of
+    :data:`POSE_BLOCK` rows, bit for bit what the fused evaluation computed (NaN rows
+    where there is no pose). Each access computes them again: a caller that needs a
+    few rows asks for those (:meth:`platform_joints_at`, :meth:`legs_at`).
+    """
 
     platform2machine: np.ndarray  # (N, 3, 3) R
     platform_origin: np.ndarray  # (N, 3) p
-    platform_joints: np.ndarray  # (N, 6, 3) A_j in H0
-    legs: np.ndarray  # (N, 6, 3) A_j - B_j
     lengths: np.ndarray  # (N, 6) d_j
     reachable: np.ndarray  # (N,) bool; False where t = -t0 (no pose: NaN rows)
+    machine: Machine = field(repr=False)  # whose joints the derived arrays use
+
+    @property
+    def platform_joints(self) -> np.ndarray:
+        """(N, 6, 3) A_j in H0 (computed on access)."""
+        return self._joints(slice(None), False)
+
+    @property
+    def legs(self) -> np.ndarray:
+        """(N, 6, 3) A_j - B_j in H0 (computed on access)."""
+        return self._joints(slice(None), True)
+
+    def platform_joints_at(self, rows) -> np.ndarray:
+        """``platform_joints[rows]`` (a slice or an index array) without computing the other rows."""
+        return self._joints(rows, False)
+
+    def legs_at(self, rows) -> np.ndarray:
+        """``legs[rows]`` (a slice or an index array) without computing the other rows."""
+        return self._joints(rows, True)
+
+    def _joints(self, rows, legs: bool) -> np.ndarray:
+        R = self.platform2machine[rows]
+        p = self.platform_origin[rows]
+        a = self.machine.platform_joints
+        B = np.asarray(self.machine.base_joints, float)
+        n = len(R)
+        out = np.empty((n, len(a), 3))
+        for s in range(0, n, POSE_BLOCK):
+            e = min(s + POSE_BLOCK, n)
+            Rb, pb = R[s:e], p[s:e]
+            u = rotated_platform_joints(a, [[Rb[:, i, k] for k in range(3)] for i in range(3)])
+            for c in range(3):
+                A = u[c] + pb[:, c][:, None]
+                out[s:e, :, c] = A - B[:, c] if legs else A
+        return out
 
 
 def platform_rotation(axis: np.ndarray, twist: float | np.ndarray = 0.0, *, tol: Tolerances) -> tuple[np.ndarray, np.ndarray]:
@@ -266,8 +337,8 @@ def inverse_kinematics(machine: Machine, cl: np.ndarray, axis: np.ndarray, tol: 
     p = cl + machine.ell * R[:, :, 2]
     A = p[:, None, :] + machine.platform_joints @ np.swapaxes(R, 1, 2)
     legs = A - machine.base_joints
-    lengths = np.sqrt(np.einsum("nij,nij->ni", legs, legs))
-    return Poses(R, p, A, legs, lengths, reachable)
+    lengths = np.sqrt(np.einsum("nij,nij->ni", legs, legs))  # the plain form; the record derives A and legs itself
+    return Poses(R, p, lengths, reachable, machine)
 
 
 def leg_jacobian(machine: Machine, R: np.ndarray, legs: np.ndarray, *, scaled: bool = True) -> np.ndarray:
@@ -318,15 +389,28 @@ class ForwardSolutions:
     ``reason`` is "" on success, else one of "diverged", "max_iterations",
     "singular" (Jacobian rank deficient at an iterate), "mirror" (the solution
     is not below the base with the tool pointing down: the other assembly mode).
+    It is kept as ``reason_code``, an index into :data:`FK_REASONS` (1 byte a step
+    instead of a 64-byte string) and spelt out on access.
     Poses of failed solves are NaN.
     """
 
     platform2machine: np.ndarray  # (N, 3, 3)
     platform_origin: np.ndarray  # (N, 3)
     converged: np.ndarray  # (N,) bool
-    iterations: np.ndarray  # (N,) int
+    iterations: np.ndarray  # (N,) int32
     residual_mm: np.ndarray  # (N,) max |d_j(pose) - d_j|
-    reason: np.ndarray  # (N,) str
+    reason_code: np.ndarray  # (N,) int8 index into FK_REASONS
+
+    @property
+    def reason(self) -> np.ndarray:
+        """(N,) str: how each solve ended, "" on success (:data:`FK_REASONS`)."""
+        return _FK_REASON_NAMES[self.reason_code]
+
+
+FK_REASONS = ("", "diverged", "max_iterations", "singular", "mirror")
+"""How a forward-kinematics solve ends: ``ForwardSolutions.reason_code`` indexes this."""
+_FK_REASON_NAMES = np.array(FK_REASONS)
+_DIVERGED, _MAX_ITERATIONS, _SINGULAR, _MIRROR = (FK_REASONS.index(r) for r in FK_REASONS[1:])
 
 
 def forward_kinematics(
@@ -363,8 +447,8 @@ def forward_kinematics(
     sp = np.asarray(seed_p, float).reshape(-1, 3)
     if n <= block:
         return _forward_block(machine, L, sR, sp, tol, mirror_check)
-    out = ForwardSolutions(np.empty((n, 3, 3)), np.empty((n, 3)), np.empty(n, bool), np.empty(n, int),
-                           np.empty(n), np.empty(n, dtype="<U16"))
+    out = ForwardSolutions(np.empty((n, 3, 3)), np.empty((n, 3)), np.empty(n, bool), np.empty(n, np.int32),
+                           np.empty(n), np.empty(n, np.int8))
 
     def run(a: int, b: int) -> None:
         part = _forward_block(machine, L[a:b], sR[a:b], sp[a:b], tol, mirror_check)
@@ -390,12 +474,12 @@ def _forward_block(machine, L, seed_R, seed_p, tol, mirror_check=True) -> Forwar
     span = dmax - dmin
     converged = np.zeros(n, bool)
     failed = np.zeros(n, bool)
-    reason = np.full(n, "", dtype=object)
-    iters = np.zeros(n, int)
+    reason = np.zeros(n, np.int8)
+    iters = np.zeros(n, np.int32)
     resid = np.full(n, np.inf)
     active = np.isfinite(L).all(axis=1) & np.isfinite(R).all(axis=(1, 2)) & np.isfinite(p).all(axis=1)
     failed[~active] = True
-    reason[~active] = "diverged"
+    reason[~active] = _DIVERGED
     prev = np.full(n, np.inf)
     for it in range(tol.fk_max_iterations + 1):
         idx = np.nonzero(active)[0]
@@ -413,12 +497,12 @@ def _forward_block(machine, L, seed_R, seed_p, tol, mirror_check=True) -> Forwar
         prev[idx] = r
         converged[idx[done]] = True
         failed[idx[bad]] = True
-        reason[idx[bad]] = "diverged"
+        reason[idx[bad]] = _DIVERGED
         iters[idx] = it
         go = ~(done | bad)
         if it == tol.fk_max_iterations:
             failed[idx[go]] = True
-            reason[idx[go]] = "max_iterations"
+            reason[idx[go]] = _MAX_ITERATIONS
             go[:] = False
         active[idx[~go]] = False
         idx = idx[go]
@@ -429,7 +513,7 @@ def _forward_block(machine, L, seed_R, seed_p, tol, mirror_check=True) -> Forwar
         delta, ok = _solve6(J, rhs)
         sing = ~ok
         failed[idx[sing]] = True
-        reason[idx[sing]] = "singular"
+        reason[idx[sing]] = _SINGULAR
         active[idx[sing]] = False
         idx, delta = idx[ok], delta[ok]
         dp, dw = delta[:, :3], delta[:, 3:]
@@ -444,12 +528,12 @@ def _forward_block(machine, L, seed_R, seed_p, tol, mirror_check=True) -> Forwar
     below = p[:, 2] < B[:, 2].min()
     mirror = converged & ~(below & (t[:, 2] > 0)) if mirror_check else np.zeros(n, bool)
     converged &= ~mirror
-    reason[mirror] = "mirror"
+    reason[mirror] = _MIRROR
     fail = ~converged
     R[fail] = np.nan
     p[fail] = np.nan
     resid = np.where(np.isfinite(resid), resid, np.nan)
-    return ForwardSolutions(R, p, converged, iters, resid, reason.astype(str))
+    return ForwardSolutions(R, p, converged, iters, resid, reason)
 
 
 @dataclass(frozen=True)
@@ -521,22 +605,37 @@ def commanded_assembly(
     pc = np.asarray(p_cmd, float).reshape(-1, 3)
     has = np.isfinite(L).all(axis=1) & np.isfinite(Rc).all(axis=(1, 2)) & np.isfinite(pc).all(axis=1)
     fk = forward_kinematics(machine, np.where(has[:, None], L, np.nan), Rc, pc, tol, threads=threads, mirror_check=False)
-    good = fk.converged & has
-    Rf = np.where(good[:, None, None], fk.platform2machine, Rc)
-    pf = np.where(good[:, None], fk.platform_origin, pc)
+    n = len(L)
+    pos, ang, pose_err = np.empty(n), np.empty(n), np.empty(n)
+    for s in range(0, n, ASSEMBLY_BLOCK):  # every row on its own: the blocks bound the (k, 6, 3) temporaries
+        e = min(s + ASSEMBLY_BLOCK, n)
+        pos[s:e], ang[s:e], pose_err[s:e] = _assembly_errors(machine, fk, has, Rc, pc, s, e)
+    branch = has & ~(pose_err <= tol.fk_branch_mm)  # NaN (failed) is a branch
+    return AssemblyCheck(fk, pos, ang, pose_err, branch)
+
+
+ASSEMBLY_BLOCK = 16384
+"""Rows of :func:`commanded_assembly`'s comparison computed at a time (a row's values
+do not depend on the blocking)."""
+
+
+def _assembly_errors(machine: Machine, fk: ForwardSolutions, has: np.ndarray, Rc: np.ndarray, pc: np.ndarray,
+                     s: int, e: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(CL error, angle error, pose error) of rows ``s:e`` of :func:`commanded_assembly`."""
+    has, conv = has[s:e], fk.converged[s:e]
+    Rc, pc = Rc[s:e], pc[s:e]
+    good = conv & has
+    Rf = np.where(good[:, None, None], fk.platform2machine[s:e], Rc)
+    pf = np.where(good[:, None], fk.platform_origin[s:e], pc)
     Rf, pf = np.nan_to_num(Rf), np.nan_to_num(pf)
     Rc0, pc0 = np.nan_to_num(Rc), np.nan_to_num(pc)
     cl_err = np.linalg.norm((pf - machine.ell * Rf[:, :, 2]) - (pc0 - machine.ell * Rc0[:, :, 2]), axis=1)
     a = machine.platform_joints
     joint_err = np.linalg.norm((pf - pc0)[:, None, :] + a @ np.swapaxes(Rf - Rc0, 1, 2), axis=-1).max(axis=1)
     ang = np.where(has, rotation_angle(np.swapaxes(Rf, 1, 2) @ Rc0), 0.0)
-    failed = has & ~fk.converged
+    failed = has & ~conv
     pose_err = np.maximum(cl_err, joint_err)
-    pos = np.where(failed, np.nan, cl_err)
-    ang = np.where(failed, np.nan, ang)
-    pose_err = np.where(failed, np.nan, pose_err)
-    branch = has & ~(pose_err <= tol.fk_branch_mm)  # NaN (failed) is a branch
-    return AssemblyCheck(fk, pos, ang, pose_err, branch)
+    return np.where(failed, np.nan, cl_err), np.where(failed, np.nan, ang), np.where(failed, np.nan, pose_err)
 
 
 def _solve6(J: np.ndarray, rhs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

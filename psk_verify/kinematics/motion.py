@@ -216,9 +216,44 @@ def unwrapped_rpy(R: np.ndarray) -> np.ndarray:
     R = np.asarray(R, float).reshape(-1, 3, 3)
     out = np.full((len(R), 3), np.nan)
     good = np.isfinite(R).all(axis=(1, 2))
-    if good.any():
+    if good.all():  # in blocks: no copy of R, bounded temporaries
+        for a in range(0, len(R), _RPY_BLOCK):
+            out[a:a + _RPY_BLOCK] = rpy_from_matrix(R[a:a + _RPY_BLOCK])
+        _unwrap_in_place(out, _RPY_BLOCK)
+    elif good.any():
         out[good] = np.unwrap(rpy_from_matrix(R[good]), axis=0)
     return out
+
+
+_RPY_BLOCK = 65536  # rows at a time in unwrapped_rpy (each row on its own: no value depends on it)
+
+
+def _unwrap_in_place(x: np.ndarray, block: int = _RPY_BLOCK) -> None:
+    """``x[:] = numpy.unwrap(x, axis=0)`` (period 2 pi) a block of rows at a time.
+
+    numpy's own arithmetic, step for step (``numpy.lib.function_base.unwrap``: the
+    difference taken modulo 2 pi into [-pi, pi), a difference of exactly +pi kept as
+    +pi, no correction below pi, the corrections summed in order), with the running sum
+    carried from block to block as the first term of the next block's cumulative sum,
+    so the values are the same to the bit (tested against ``numpy.unwrap``), with
+    temporaries of ``block`` rows instead of six (N, 3) arrays."""
+    period = 2.0 * np.pi
+    high = period / 2
+    low = -high
+    if len(x) < 2:
+        return
+    prev = x[0].copy()
+    carry = np.zeros(x.shape[1:])
+    for a in range(1, len(x), block):
+        blk = x[a:a + block]
+        dd = np.diff(np.concatenate([prev[None], blk]), axis=0)
+        ddmod = np.mod(dd - low, period) + low
+        np.copyto(ddmod, high, where=(ddmod == low) & (dd > 0))
+        ph = ddmod - dd
+        np.copyto(ph, 0, where=abs(dd) < high)
+        cs = np.cumsum(np.concatenate([carry[None], ph]), axis=0)[1:]
+        prev, carry = blk[-1].copy(), cs[-1]
+        blk += cs
 
 
 def rpy_rate_bound(abc0: np.ndarray, abc1: np.ndarray) -> np.ndarray:
@@ -281,7 +316,7 @@ def _quat_conj_mul(p: np.ndarray, q: np.ndarray) -> np.ndarray:
 
 
 def interpolation_deviation(steps: PoseSamples, platform_points: np.ndarray, *,
-                            fractions: np.ndarray = DEVIATION_FRACTIONS, chunk: int = 65536) -> InterpolationDeviation:
+                            fractions: np.ndarray = DEVIATION_FRACTIONS, chunk: int = 16384) -> InterpolationDeviation:
     """Compare the ``"rpy"`` and ``"pose"`` models over every move of ``steps``.
 
     ``platform_points`` (k, 3): points of the platform about CL in the platform frame
@@ -300,10 +335,10 @@ def interpolation_deviation(steps: PoseSamples, platform_points: np.ndarray, *,
     best_a, step_a, best_j, step_j = 0.0, None, 0.0, None
     if N >= 2:
         abc = unwrapped_rpy(R)
-        q = _quat_rpy(abc)
         for a in range(1, N, chunk):
             idx = np.arange(a, min(a + chunk, N))
-            q0, q1 = q[idx - 1], q[idx]
+            q = _quat_rpy(abc[a - 1:idx[-1] + 1])  # the chunk's steps and the one before (row by row)
+            q0, q1 = q[:-1], q[1:]
             q1 = np.where((np.einsum("ij,ij->i", q0, q1) < 0)[:, None], -q1, q1)
             om = 2.0 * np.arctan2(np.linalg.norm(q1 - q0, axis=1), np.linalg.norm(q1 + q0, axis=1))  # angle between them
             so = np.sin(om)

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .constraints import LegConstraints, eq34_components, leg_margins, leg_pair_distances_components
-from .hexapod import Machine, Poses, jacobian_rcond
+from .hexapod import Machine, Poses, jacobian_rcond, rotated_platform_joints
 from ..parallel import for_blocks
 from ..geometry.rotations import unit_axes
 from ..tolerances import Tolerances
@@ -99,20 +99,17 @@ def evaluate_program(
     if not reach.all():
         bad = ~reach
         out.d_safe = out.lengths.copy()  # the constraints keep the zero-pose lengths
-        for arr in (out.R, out.p, out.A, out.legs, out.lengths):
+        for arr in (out.R, out.p, out.lengths):
             arr[bad] = np.nan
-    poses = Poses(out.R, out.p, out.A, out.legs, out.lengths, reach)
+    poses = Poses(out.R, out.p, out.lengths, reach, machine)
     lc = LegConstraints(
         lengths=out.d_safe,
         stroke_margin=out.stroke,
         base_angle=out.base_angle,
         platform_angle=out.platform_angle,
-        base_cone_margin=out.base_margin,
-        platform_cone_margin=out.platform_margin,
-        segment_distance=out.seg,
         capsule_clearance=out.capsule,
         eq34_signed=out.h,
-        eq34_ok=out.h_ok,
+        machine=machine,
     )
     return ProgramKinematics(poses, lc, out.rcond)
 
@@ -126,8 +123,7 @@ class _Context:
         self.pairs = pairs
         self.conditioning = conditioning
         a = np.asarray(m.platform_joints, float)
-        self.a = [a[:, i].copy() for i in range(3)]
-        self.a_planar = not np.any(a[:, 2] != 0.0)
+        self.a = a
         self.Bj = np.asarray(m.base_joints, float)
         self.B = [self.Bj[:, i].copy() for i in range(3)]
         self.bm = [np.asarray(m.base_mount_axes, float)[:, i].copy() for i in range(3)]
@@ -141,17 +137,17 @@ class _Context:
 
 
 class _Outputs:
-    """Preallocated result arrays; each block writes its own rows."""
+    """Preallocated result arrays; each block writes its own rows. Only what the records
+    store: the joints, the legs, the cone margins, the segment distances and eq 34's
+    test live in a block's temporaries (the records derive them, docs/decisions.md kinmem)."""
 
     def __init__(self, n: int, pairs: bool, conditioning: bool):
         e = np.empty
-        self.R, self.p, self.A, self.legs = e((n, 3, 3)), e((n, 3)), e((n, 6, 3)), e((n, 6, 3))
+        self.R, self.p = e((n, 3, 3)), e((n, 3))
         self.lengths, self.stroke = e((n, 6)), e((n, 6))
         self.base_angle, self.platform_angle = e((n, 6)), e((n, 6))
-        self.base_margin, self.platform_margin = e((n, 6)), e((n, 6))
-        self.seg = e((n, 15)) if pairs else np.full((n, 15), np.nan)
         self.capsule = e((n, 15)) if pairs else np.full((n, 15), np.nan)
-        self.h, self.h_ok = e((n, 3)), e((n, 3), bool)
+        self.h = e((n, 3))
         self.rcond = e(n) if conditioning else np.full(n, np.nan)
         self.reachable = e(n, bool)
         self.err = np.zeros(n)
@@ -197,41 +193,25 @@ def _block(c: _Context, cl: np.ndarray, t: np.ndarray, o: _Outputs, a: int, b: i
         px, py, pz = np.where(reach, px, c.p0[0]), np.where(reach, py, c.p0[1]), np.where(reach, pz, c.p0[2])
     P = o.p[a:b]
     P[:, 0], P[:, 1], P[:, 2] = px, py, pz
-    # R a_j (n, 6)
-    ax, ay, az = c.a
+    # R a_j (n, 6): the formula Poses derives its joints and legs with
     col = lambda v: v[:, None]  # noqa: E731
-    ux = col(r00) * ax + col(r01) * ay
-    uy = col(r10) * ax + col(r11) * ay
-    uz = col(r20) * ax + col(r21) * ay
-    if not c.a_planar:
-        ux += col(r02) * az
-        uy += col(r12) * az
-        uz += col(r22) * az
-    A = o.A[a:b]
-    Ax = ux + col(px)
-    Ay = uy + col(py)
-    Az = uz + col(pz)
-    A[:, :, 0], A[:, :, 1], A[:, :, 2] = Ax, Ay, Az
-    qx = Ax - c.B[0]
-    qy = Ay - c.B[1]
-    qz = Az - c.B[2]
-    Q = o.legs[a:b]
-    Q[:, :, 0], Q[:, :, 1], Q[:, :, 2] = qx, qy, qz
+    ux, uy, uz = rotated_platform_joints(c.a, ((r00, r01, r02), (r10, r11, r12), (r20, r21, r22)))
+    qx = (ux + col(px)) - c.B[0]
+    qy = (uy + col(py)) - c.B[1]
+    qz = (uz + col(pz)) - c.B[2]
     # the constraint kernel (constraints.leg_margins): strokes (22), cones (25-32) with the
     # base mount axes fixed and the platform mount axes turned by R
     px_, py_, pz_ = c.pm
     cx = col(r00) * px_ + col(r01) * py_ + col(r02) * pz_
     cy = col(r10) * px_ + col(r11) * py_ + col(r12) * pz_
     cz = col(r20) * px_ + col(r21) * py_ + col(r22) * pz_
-    rows = (o.lengths[a:b], o.stroke[a:b], o.base_angle[a:b], o.platform_angle[a:b], o.base_margin[a:b], o.platform_margin[a:b])
+    rows = (o.lengths[a:b], o.stroke[a:b], o.base_angle[a:b], o.platform_angle[a:b], None, None)
     k = leg_margins(m, (qx, qy, qz), (cx, cy, cz), c.bm, out=rows)
     sx, sy, sz = k.s
     # eq 34 as printed (constraints.eq34_components)
-    h = o.h[a:b] = eq34_components(m, sx, sy, sz, tol)
-    np.greater(h, m.leg_diameter, out=o.h_ok[a:b])
+    o.h[a:b] = eq34_components(m, sx, sy, sz, tol)
     if c.pairs:
-        seg = o.seg[a:b] = leg_pair_distances_components(c.Bj, qx, qy, qz)
-        np.subtract(seg, m.leg_diameter, out=o.capsule[a:b])
+        np.subtract(leg_pair_distances_components(c.Bj, qx, qy, qz), m.leg_diameter, out=o.capsule[a:b])
     if c.conditioning:
         o.rcond[a:b] = _rcond_block(c, ux, uy, uz, sx, sy, sz)
         if not all_reach:
