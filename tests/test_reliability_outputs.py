@@ -71,12 +71,14 @@ def test_nan_margin_never_reads_as_a_pass(monkeypatch, tmp_path):
         kin = real(*a, **k)
         lc = kin.legs
         sm = lc.stroke_margin.copy()
-        bc = lc.base_cone_margin.copy()
+        ba = lc.base_angle.copy()  # the base cone margin is derived from it: NaN there too
         cc = lc.capsule_clearance.copy()
         sm[1, 2] = np.nan
-        bc[2, 0] = np.nan
+        ba[2, 0] = np.nan
         cc[3, 4] = np.nan
-        return dataclasses.replace(kin, legs=dataclasses.replace(lc, stroke_margin=sm, base_cone_margin=bc, capsule_clearance=cc))
+        poisoned = dataclasses.replace(lc, stroke_margin=sm, base_angle=ba, capsule_clearance=cc)
+        assert np.isnan(poisoned.base_cone_margin[2, 0])
+        return dataclasses.replace(kin, legs=poisoned)
 
     monkeypatch.setattr(verify_module, "evaluate_program", poisoned)
     case_path = write_case(tmp_path, cl_case_data(), rows=small_cl_rows(5))
@@ -187,8 +189,11 @@ def test_blocked_evaluation_gives_the_same_values(monkeypatch, tmp_path):
     monkeypatch.setenv("PSK_VERIFY_THREADS", "2")
     monkeypatch.setattr(hexapod, "FK_BLOCK", 7)
     blocked = verify_module.verify(case, checks=())
-    for f in dataclasses.fields(whole.legs):
-        assert np.array_equal(getattr(whole.legs, f.name), getattr(blocked.legs, f.name)), f.name
-    for f in dataclasses.fields(whole.fk):
-        assert np.array_equal(getattr(whole.fk, f.name), getattr(blocked.fk, f.name)), f.name
+    derived = ("base_cone_margin", "platform_cone_margin", "segment_distance", "eq34_ok")  # properties
+    for f in [f.name for f in dataclasses.fields(whole.legs) if f.name != "machine"] + list(derived):
+        assert np.array_equal(getattr(whole.legs, f), getattr(blocked.legs, f)), f
+    for f in [f.name for f in dataclasses.fields(whole.fk)] + ["reason"]:
+        assert np.array_equal(getattr(whole.fk, f), getattr(blocked.fk, f)), f
+    for f in ("platform_joints", "legs"):
+        assert np.array_equal(getattr(whole.poses, f), getattr(blocked.poses, f)), f
     assert np.array_equal(whole.reasons.flags, blocked.reasons.flags)

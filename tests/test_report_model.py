@@ -140,8 +140,9 @@ def test_long_case_is_thinned_but_keeps_extremes(paper):
     reps = 160
     r = paper
     tile = lambda a: np.concatenate([np.asarray(a)] * reps)  # noqa: E731
-    legs = dataclasses.replace(r.legs, **{f.name: tile(getattr(r.legs, f.name)) for f in dataclasses.fields(r.legs)})
-    poses = dataclasses.replace(r.poses, **{f.name: tile(getattr(r.poses, f.name)) for f in dataclasses.fields(r.poses)})
+    per_step = lambda obj: [f.name for f in dataclasses.fields(obj) if np.ndim(getattr(obj, f.name)) >= 1]  # noqa: E731 (not .machine)
+    legs = dataclasses.replace(r.legs, **{f: tile(getattr(r.legs, f)) for f in per_step(r.legs)})
+    poses = dataclasses.replace(r.poses, **{f: tile(getattr(r.poses, f)) for f in per_step(r.poses)})
     plan = dataclasses.replace(r.plan, offsets=tile(r.plan.offsets), case=tile(r.plan.case), orientation=tile(r.plan.orientation))
     reasons = dataclasses.replace(r.reasons, flags=tile(r.reasons.flags))
     big = dataclasses.replace(
