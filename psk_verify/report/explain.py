@@ -122,9 +122,9 @@ def _describe(result, code: str, rows: np.ndarray) -> tuple[int, str]:
         w = int(np.argmax(tilt))
         return int(rows[w]), f"no table offset inside the travel makes a {tilt[w]:.1f} deg tilt feasible here"
     pairs = getattr(result.scene, "pairs", None)
-    dist = getattr(result.scene, "distance", None)
-    if kind in ("collision", "swept", "near_miss", "unproven") and pairs is not None and dist is not None and arg in list(pairs):
-        vals = np.asarray(dist, float)[rows, list(pairs).index(arg)]
+    at = getattr(result.scene, "distances_at", None)  # kept where a pair carries a code: at these rows
+    if kind in ("collision", "swept", "near_miss", "unproven") and pairs is not None and at is not None and arg in list(pairs):
+        vals = np.asarray(at(rows, (arg,)), float)[:, 0]
         w = int(np.nanargmin(vals)) if np.isfinite(vals).any() else 0
         what = {"collision": "collide", "swept": "collide between steps", "near_miss": "come closer than the clearance",
                 "unproven": "are not proven apart between steps"}[kind]

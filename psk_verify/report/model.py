@@ -94,9 +94,9 @@ def _code_values(result, rows: np.ndarray) -> dict[str, tuple[np.ndarray, str]]:
     if fpe is not None:
         out["fk_branch"] = (np.asarray(fpe, float)[rows], "mm off the commanded pose (FK of the written lengths)")
     pairs = getattr(scene, "pairs", None)
-    dist = getattr(scene, "distance", None)
-    if pairs is not None and dist is not None:
-        dist = np.asarray(dist, float)[rows]
+    at = getattr(scene, "distances_at", None)  # the scene keeps these where a pair carries a code
+    if pairs is not None and at is not None:
+        dist = np.asarray(at(rows), float)
         for c, p in enumerate(pairs):
             for kind in PAIR_FAMILIES:
                 out[f"{kind}:{p}"] = (dist[:, c], "mm distance at the step")

@@ -68,8 +68,8 @@ from .bodies import SceneGeometry
 from ..kinematics.motion import Motion, PoseSamples
 from ..reasons import ReasonTable, pair_codes
 from ..tolerances import Tolerances
-from .results import SceneResult, SceneTiming
-from .sweep_proof import slice_poses, sweep_between_steps
+from .results import PairEntries, SceneResult, SceneTables, SceneTiming, _index_dtype
+from .sweep_proof import SweepProof, slice_poses
 from .world import Scene
 from ..vocabulary import EQ34_PAIR_NAMES, LEG_PAIR_NAMES
 
@@ -86,7 +86,7 @@ the same values (every step is measured on its own: ``tests/test_stream.py``).""
 
 def check_scene(geometry: SceneGeometry, machine, motion: Motion, *, progress=None, sweep: bool = True,
                 chunk: int = SCENE_CHUNK_STEPS, eq34_signed: np.ndarray | None = None,
-                tolerances: Tolerances) -> SceneResult:
+                tolerances: Tolerances, keep_tables: bool = False) -> SceneResult:
     """Check every step of ``motion`` and (``sweep``) every move between steps.
 
     ``eq34_signed`` (N, 3), the core's literal eq 34 values for pairs (1,2), (3,4),
@@ -101,6 +101,16 @@ def check_scene(geometry: SceneGeometry, machine, motion: Motion, *, progress=No
     ``depth_bracket_mm``, ``reflex_angle`` through the :class:`Scene`. A compiled scene must
     have been built with the same values of those four (else ``ValueError``: its distances
     would be judged with another margin than the one asked for).
+
+    Memory: everything per (step, pair) is made and used ``chunk`` steps at a time (the
+    distances, their exactness, level 0 of the between-step proof, the codes); the result
+    keeps per step only the minimum clearance and its pair, the 15 leg-leg distances and
+    the reason table, plus the distances where a pair carries a code
+    (:class:`~psk_verify.scene.results.SceneResult`). ``keep_tables=True`` also keeps the
+    full (N, P) ``distance``, ``exact``, ``unproven`` and (N, 15) ``leg_leg_capsule``
+    (``result.tables``: for tests that compare every pair with an independent computation;
+    ~1 KB per step on the paper machine). The values are the same either way and for any
+    ``chunk``.
     """
     if isinstance(geometry, Scene):
         scene = geometry
@@ -125,12 +135,26 @@ def check_scene(geometry: SceneGeometry, machine, motion: Motion, *, progress=No
         motion = Motion(st, motion.ell, motion.workpiece_origin, motion.interpolation,
                         motion.legs_to_poses, motion.leg_lengths)
     P = len(scene.pairs)
+    chunk = max(1, int(chunk))
     clearance = float(g.clearance)
     scene.depth_log = []
     t0 = time.perf_counter()
-    dist = np.empty((N, P))
-    exact = np.zeros((N, P), bool)
-    leg_cap = np.empty((N, 15))
+    # kept per step
+    min_clear = np.empty(N)
+    imin = np.zeros(N, _index_dtype(P))
+    leg_leg = np.empty((N, 15))
+    # kept per pair: the minimum over the measured steps; the capsule bound's minima
+    pair_min = np.full(P, np.inf)
+    pair_min_step = np.zeros(P, np.int64)
+    cap_best = _Argmin()
+    leg_best = _Argmin()
+    # sparse: the (step, pair) entries carrying an at-step code
+    found: dict[str, list] = {"collision": [], "near_miss": []}
+    at_step: list = []  # (keys, values) of those entries
+    tables = None
+    if keep_tables:
+        tables = SceneTables(np.empty((N, P)), np.zeros((N, P), bool), np.zeros((N, P), bool), np.empty((N, 15)))
+    proof = SweepProof(scene, motion, tolerances) if sweep and N > 1 else None
     calls = 0
     tag = object()
     allp = np.arange(15)
@@ -143,15 +167,17 @@ def check_scene(geometry: SceneGeometry, machine, motion: Motion, *, progress=No
         c1 = min(N, c0 + chunk)
         X = scene.transforms(slice_poses(motion.steps, c0, c1))
         k = c1 - c0
+        dist = np.empty((k, P))
+        exact = np.zeros((k, P), bool)
         # legs: all 15 pairs, real shape
         smp = np.repeat(np.arange(k), 15)
         lp = np.tile(allp, k)
         cap, _ = scene.leg_capsule(X, smp, lp)
-        leg_cap[c0:c1] = cap.reshape(k, 15)
+        cap = cap.reshape(k, 15)
         real, nc = scene.leg_real(X, smp, lp, (tag, c0))
         calls += nc
-        dist[c0:c1, scene.leg_pair_col] = real.reshape(k, 15)
-        exact[c0:c1, scene.leg_pair_col] = True
+        dist[:, scene.leg_pair_col] = real.reshape(k, 15)
+        exact[:, scene.leg_pair_col] = True
         # every other pair: AABB bound per piece pair, FCL where it could be the nearest or flag
         best = real.reshape(k, 15).min(axis=1)
         lbo = scene.aabb_lower_bound(X, pp=other)  # (k, non-leg-leg piece pairs)
@@ -175,58 +201,181 @@ def check_scene(geometry: SceneGeometry, machine, motion: Motion, *, progress=No
                 asked[i, j] = True
                 if v < bestl[i]:
                     bestl[i] = v
+        del X, lbo
         # body pair = min over its piece pairs (FCL where asked, else the AABB bound);
         # exact where the minimum is an asked value no unasked bound undercuts
         vb = np.minimum.reduceat(val, starts, axis=1)
         un = np.minimum.reduceat(np.where(asked, np.inf, val), starts, axis=1)
         ex = np.minimum.reduceat(np.where(asked, val, np.inf), starts, axis=1)
-        dist[c0:c1, nonleg] = vb
-        exact[c0:c1, nonleg] = np.isfinite(ex) & (ex <= un)
+        dist[:, nonleg] = vb
+        exact[:, nonleg] = np.isfinite(ex) & (ex <= un)
+        del val, asked, vb, un, ex
+        if proof is not None:  # level 0 of the between-step proof: on the values as measured
+            proof.add(c0, dist, exact)
+        badc = bad[c0:c1]
+        if np.any(badc):
+            dist[badc] = np.nan
+            exact[badc] = False
+            cap[badc] = np.nan
+        _keep_chunk(c0, dist, exact, cap, clearance, scene, min_clear, imin, leg_leg, pair_min, pair_min_step,
+                    cap_best, leg_best, found, at_step, tables)
         if progress is not None:
             progress(c1, N)
     steps_s = time.perf_counter() - t0
 
     t1 = time.perf_counter()
-    swept = np.zeros((N, P), bool)
-    unproven = np.zeros((N, P), bool)
     work = None
-    if sweep and N > 1:
-        swept, unproven, work = sweep_between_steps(scene, motion, dist, tolerances)
+    none = np.zeros(0, np.int64)
+    swept = unproven = none
+    ends = (none, np.zeros(0), np.zeros(0, bool))
+    if proof is not None:
+        swept, unproven, work = proof.finish()
+        ends = proof.ends()
     sweep_s = time.perf_counter() - t1
 
-    if np.any(bad):
-        dist[bad] = np.nan
-        exact[bad] = False
-        swept[bad] = False
-        swept[np.r_[False, bad[:-1]]] = False  # the move out of a pose-less step is not judged either
-        unproven[bad] = False
-        unproven[np.r_[False, bad[:-1]]] = False
+    if np.any(bad) and P:
+        # neither a pose-less step nor the move out of one is judged
+        judged = ~(bad | np.r_[False, bad[:-1]])
+        swept = swept[judged[swept // P]]
+        unproven = unproven[judged[unproven // P]]
         if work is not None:
-            work = replace(work, unproven_moves=tuple(int(i) for i in np.nonzero(unproven.any(axis=1))[0]))
-        leg_cap[bad] = np.nan
-    reasons = _reasons(scene, dist, exact, swept, clearance, unproven)
-    imin = np.argmin(np.nan_to_num(dist, nan=np.inf), axis=1) if P else np.zeros(N, int)
-    min_clear = dist[np.arange(N), imin] if P else np.full(N, np.inf)
+            work = replace(work, unproven_moves=tuple(int(i) for i in np.unique(unproven // P)))
+    coll = _concat(found["collision"])
+    sw = np.setdiff1d(swept, coll)
+    un = np.setdiff1d(np.setdiff1d(unproven, coll), swept)
+    reasons = _reason_table(scene.pairs, N, {"collision": coll, "near_miss": _concat(found["near_miss"]),
+                                             "swept": sw, "unproven": un})
+    flagged = _flagged(P, at_step, np.union1d(sw, un), ends)
+    if tables is not None and P:
+        tables.unproven.reshape(-1)[unproven] = True
+    leg_caps = None if cap_best.step is None else (cap_best.value, cap_best.step, cap_best.col)
     return SceneResult(
         pairs=scene.pairs,
-        distance=dist,
-        exact=exact,
         min_clearance=min_clear,
-        min_pair=tuple(scene.pairs[i] for i in imin),
+        min_pair_index=imin,
         reasons=reasons,
-        leg_leg=dist[:, scene.leg_pair_col].copy(),
-        leg_leg_capsule=leg_cap,
+        leg_leg=leg_leg,
+        flagged=flagged,
+        pair_min=np.where(np.isfinite(pair_min), pair_min, np.nan),
+        pair_min_step=pair_min_step,
+        leg_leg_capsule_min=leg_caps,
+        capsule_at_leg_leg_min=leg_best.extra,
         clearance=clearance,
         timing=SceneTiming(steps_s, sweep_s, calls, work.fcl_calls if work else 0, work.samples if work else 0),
-        eq34=None if eq34_signed is None else eq34_disagreement(eq34_signed, dist[:, scene.leg_pair_col], g.legs.diameter),
+        eq34=None if eq34_signed is None else eq34_disagreement(eq34_signed, leg_leg, g.legs.diameter),
         legs=f"telescopic strut, {g.legs.stages} stages of {g.legs.stage_length:g} mm, diameter {g.legs.diameter:g} mm",
         mesh_depth=_mesh_depth_summary(scene) if np.any(scene.piece_is_mesh) else None,
-        unproven=unproven,
         sweep=work,
         notes=() if work is None or work.note() is None else (work.note(),),
         gjk_margin_mm=float(tolerances.gjk_margin_mm),
         sweep_tolerance_mm=float(tolerances.sweep_mm),
+        tables=tables,
     )
+
+
+class _Argmin:
+    """The first (step, column) of the smallest finite value seen, over chunks in step order
+    (what ``np.nanargmin`` of the whole (N, C) table gives), with a value read there."""
+
+    def __init__(self):
+        self.value = np.inf
+        self.step = self.col = None
+        self.extra = None
+
+    def update(self, c0: int, table: np.ndarray, extra: np.ndarray | None = None) -> None:
+        t = np.where(np.isnan(table), np.inf, table)
+        if not t.size:
+            return
+        flat = int(np.argmin(t))
+        n, c = divmod(flat, t.shape[1])
+        v = t[n, c]
+        if np.isfinite(v) and (self.step is None or v < self.value):
+            self.value, self.step, self.col = float(table[n, c]), c0 + n, c
+            self.extra = None if extra is None else float(extra[n, c])
+
+
+def _keep_chunk(c0, dist, exact, cap, clearance, scene, min_clear, imin, leg_leg, pair_min, pair_min_step,
+                cap_best, leg_best, found, at_step, tables) -> None:
+    """What the result keeps of one chunk's (k, P) tables (pose-less steps already NaN)."""
+    k, P = dist.shape
+    c1 = c0 + k
+    ll = dist[:, scene.leg_pair_col]
+    leg_leg[c0:c1] = ll
+    cap_best.update(c0, cap)
+    leg_best.update(c0, ll, cap)
+    if P:
+        d = np.nan_to_num(dist, nan=np.inf)
+        i = np.argmin(d, axis=1)
+        imin[c0:c1] = i
+        min_clear[c0:c1] = dist[np.arange(k), i]
+        # per pair minimum over the steps (the first step holding it)
+        j = np.argmin(d, axis=0)
+        v = d[j, np.arange(P)]
+        better = v < pair_min
+        pair_min[better] = v[better]
+        pair_min_step[better] = c0 + j[better]
+        # at-step codes: collision (leg_leg for two legs) below 0, near_miss below the clearance
+        with np.errstate(invalid="ignore"):
+            coll = exact & (dist < 0)
+            near = exact & (dist >= 0) & (dist < clearance) if clearance > 0 else np.zeros_like(coll)
+        for kind, mask in (("collision", coll), ("near_miss", near)):
+            n, c = np.nonzero(mask)
+            if len(n):
+                found[kind].append((c0 + n) * P + c)
+        n, c = np.nonzero(coll | near)
+        if len(n):
+            at_step.append(((c0 + n) * P + c, dist[n, c]))
+    else:
+        min_clear[c0:c1] = np.inf
+    if tables is not None:
+        tables.distance[c0:c1] = dist
+        tables.exact[c0:c1] = exact
+        tables.leg_leg_capsule[c0:c1] = cap
+
+
+def _concat(parts: list) -> np.ndarray:
+    return np.concatenate(parts).astype(np.int64) if parts else np.zeros(0, np.int64)
+
+
+def _reason_table(pairs: tuple[str, ...], N: int, keys: dict[str, np.ndarray]) -> ReasonTable:
+    """The scene's reason table (the codes that occur, sorted) from the sparse keys
+    ``step * P + pair`` of each kind: ``collision`` (``leg_leg:j-k`` for two legs) where the
+    exact distance is below 0, ``near_miss`` where it is below the clearance, ``swept`` (a
+    move into the step penetrates, no collision at it) and ``unproven`` (the proof stopped at
+    its cap, neither of the others)."""
+    P = len(pairs)
+    columns = {}
+    for kind, k in keys.items():
+        if not len(k):
+            continue
+        names = pair_codes(kind, pairs)
+        steps, cols = np.divmod(k, P)
+        for c in np.unique(cols):
+            col = np.zeros(N, bool)
+            col[steps[cols == c]] = True
+            columns[names[c]] = col
+    return ReasonTable.occurred(columns, steps=N)
+
+
+def _flagged(P: int, at_step: list, between: np.ndarray, ends) -> PairEntries:
+    """The distances of the (step, pair) entries carrying a code: the at-step ones as
+    measured, the between-step ones (``swept``, ``unproven``) at their move's end step from
+    the proof's record of its open items (exact there as measured)."""
+    keys = _concat([k for k, _ in at_step])
+    vals = np.concatenate([v for _, v in at_step]) if at_step else np.zeros(0)
+    ex = np.ones(len(keys), bool)
+    extra = np.setdiff1d(between, keys)
+    if len(extra):
+        ek, ev, ee = ends
+        pos = np.searchsorted(ek, extra)
+        assert np.all(ek[pos] == extra), "a between-step entry the proof did not open"
+        keys = np.r_[keys, extra]
+        vals = np.r_[vals, ev[pos]]
+        ex = np.r_[ex, ee[pos]]
+    order = np.argsort(keys, kind="stable")
+    keys, vals, ex = keys[order], vals[order], ex[order]
+    steps, cols = np.divmod(keys, max(P, 1))
+    return PairEntries(steps.astype(np.int64), cols.astype(_index_dtype(P)), vals, ex)
 
 
 def _mesh_depth_summary(scene: Scene) -> dict:
@@ -236,21 +385,6 @@ def _mesh_depth_summary(scene: Scene) -> dict:
     return {"measured": len(log), "certified": sum(b.certified for b in log),
             "max_bracket_mm": max(gaps) if gaps else 0.0,
             "reported": "upper bound of the minimum translation distance (-D_up)"}
-
-
-def _reasons(scene: Scene, dist, exact, swept, clearance, unproven=None) -> ReasonTable:
-    """The scene's reason table (the codes that occur, sorted): per body pair ``collision``
-    (``leg_leg:j-k`` for two legs) where the exact distance is below 0, ``near_miss`` where
-    it is below the clearance, ``swept`` (a move into the step penetrates, no collision at
-    it) and ``unproven`` (the proof stopped at its cap, neither of the others)."""
-    coll = exact & (dist < 0)
-    near = exact & (dist >= 0) & (dist < clearance) if clearance > 0 else np.zeros_like(coll)
-    sw = swept & ~coll
-    un = np.zeros_like(coll) if unproven is None else unproven & ~coll & ~swept
-    columns = {}
-    for kind, found in (("collision", coll), ("near_miss", near), ("swept", sw), ("unproven", un)):
-        columns.update(zip(pair_codes(kind, scene.pairs), found.T))
-    return ReasonTable.occurred(columns, steps=dist.shape[0])
 
 
 # --------------------------------------------------------------------------- eq 34 vs true

@@ -16,7 +16,7 @@ import numpy as np
 from .bodies import MachineArrays, Piece, SceneGeometry, allowed_pairs
 from ..vocabulary import LEG_PAIR_J, LEG_PAIR_K, LEG_PAIRS, pair_name
 from ..geometry.segments import segment_distance
-from ..kinematics.motion import Motion, PoseSamples
+from ..kinematics.motion import Motion, PoseSamples, rpy_rate_bound
 from .penetration import Solid, contained, mtd_bounds
 from ..geometry.rotations import minimal_rotation_from_z, rotation_angle
 from .results import LEGS_MODEL_PIECES
@@ -412,29 +412,44 @@ class Scene:
         """
         st = motion.steps
         N = len(st)
-        nb = len(self.body_names)
-        vb = np.zeros((N, nb))
+        vb = np.zeros((N, len(self.body_names)))
         va = np.zeros((N, 6))
-        if N < 2:
+        if N >= 2:
+            vb[1:], va[1:] = self.move_speeds(motion, np.arange(1, N))
+        return vb, va
+
+    def move_speeds(self, motion: Motion, moves: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`speeds` of the moves into steps ``moves`` (each >= 1) only: ``(v_body (m,
+        n_bodies), v_joint (m, 6))``, the same values row for row (each move's rates depend on
+        its two end steps alone), so the between-step proof can take the program chunk by chunk."""
+        st = motion.steps
+        n = np.asarray(moves, int).reshape(-1)
+        m = len(n)
+        vb = np.zeros((m, len(self.body_names)))
+        va = np.zeros((m, 6))
+        if m == 0:
             return vb, va
+        if np.any(n < 1):
+            raise ValueError("move_speeds: step 0 has no move into it")
         if motion.interpolation == "pose":
-            dcl = np.linalg.norm(np.diff(st.cl_machine, axis=0), axis=1)
-            theta = rotation_angle(np.swapaxes(st.platform2machine[:-1], -1, -2) @ st.platform2machine[1:])
-            doff = np.linalg.norm(np.diff(st.table_offset, axis=0), axis=1)
+            dcl = np.linalg.norm(st.cl_machine[n] - st.cl_machine[n - 1], axis=1)
+            theta = rotation_angle(np.swapaxes(st.platform2machine[n - 1], -1, -2) @ st.platform2machine[n])
+            doff = np.linalg.norm(st.table_offset[n] - st.table_offset[n - 1], axis=1)
         elif motion.interpolation == "rpy":  # CL and offsets linear; |omega| bounded (Motion.rotation_rate_bound)
-            dcl = np.linalg.norm(np.diff(st.cl_machine, axis=0), axis=1)
-            theta = motion.rotation_rate_bound()[1:]
-            doff = np.linalg.norm(np.diff(st.table_offset, axis=0), axis=1)
+            dcl = np.linalg.norm(st.cl_machine[n] - st.cl_machine[n - 1], axis=1)
+            rpy = motion.rpy
+            theta = rpy_rate_bound(rpy[n - 1], rpy[n])
+            doff = np.linalg.norm(st.table_offset[n] - st.table_offset[n - 1], axis=1)
         else:
             M = LEGS_MODEL_PIECES
             fr = np.linspace(0.0, 1.0, M + 1)
-            smp = motion.between(np.repeat(np.arange(1, N), M + 1), np.tile(fr, N - 1))
-            cl = smp.cl_machine.reshape(N - 1, M + 1, 3)
-            Rs = smp.platform2machine.reshape(N - 1, M + 1, 3, 3)
+            smp = motion.between(np.repeat(n, M + 1), np.tile(fr, m))
+            cl = smp.cl_machine.reshape(m, M + 1, 3)
+            Rs = smp.platform2machine.reshape(m, M + 1, 3, 3)
             dcl = M * np.linalg.norm(np.diff(cl, axis=1), axis=2).max(1)
             theta = M * rotation_angle(np.swapaxes(Rs[:, :-1], -1, -2) @ Rs[:, 1:]).max(1)
-            doff = M * np.linalg.norm(np.diff(smp.table_offset.reshape(N - 1, M + 1, 3), axis=1), axis=2).max(1)
-        va[1:] = dcl[:, None] + theta[:, None] * self.rho_aj
+            doff = M * np.linalg.norm(np.diff(smp.table_offset.reshape(m, M + 1, 3), axis=1), axis=2).max(1)
+        va[:] = dcl[:, None] + theta[:, None] * self.rho_aj
         names = self.body_names
         for b, name in enumerate(names):
             if name.startswith("leg"):
@@ -444,9 +459,9 @@ class Scene:
                 pieces = self.body_pieces[names.index("part")] - self.nL
             fr = self.frames[pieces[0]]
             if fr == "platform":
-                vb[1:, b] = dcl + theta * self.rho_cl[pieces].max()
+                vb[:, b] = dcl + theta * self.rho_cl[pieces].max()
             elif fr == "table":
-                vb[1:, b] = doff
+                vb[:, b] = doff
         return vb, va
 
     def interval_bounds(self, body: np.ndarray, w: np.ndarray, v_body: np.ndarray, v_joint: np.ndarray,

@@ -81,6 +81,7 @@ def with_scene(result, collide_steps=(3, 4)):
     scene = SimpleNamespace(
         pairs=SCENE_PAIRS,
         distance=dist,
+        distances_at=lambda rows, pairs=None: dist[np.ix_(np.asarray(rows, int), [SCENE_PAIRS.index(p) for p in (pairs or SCENE_PAIRS)])],
         min_clearance=dist.min(axis=1),
         min_pair=tuple(SCENE_PAIRS[a] for a in arg),
         leg_leg=cap + 0.5,
