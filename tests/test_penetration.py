@@ -370,7 +370,7 @@ def test_tall_fixture_case_depths_are_the_support_function_minimum():
     motion = verify(case, checks=()).motion()  # the kinematics' program; the scene is run here
     m = MachineArrays.coerce(case.machine, case.workpiece_origin)
     sc = Scene(scene_geometry_for(case), m, tolerances=TOL)
-    r = check_scene(sc, None, motion, sweep=False, tolerances=TOL)
+    r = check_scene(sc, None, motion, sweep=False, tolerances=TOL, keep_tables=True)
     fix = next(p for p in sc.others if p.body == "fixture")
     qf = sc.nL + sc.others.index(fix)
     for body in ("platform", "spindle", "holder"):

@@ -58,8 +58,8 @@ def test_the_scene_judges_with_the_record_it_is_given():
     with pytest.raises(TypeError):
         check_scene(geometry(), m, mo)  # noqa: the missing record is the point
     wide = replace(TOL, gjk_margin_mm=0.5)
-    r0 = check_scene(geometry(), m, mo, tolerances=TOL, sweep=False)
-    r1 = check_scene(geometry(), m, mo, tolerances=wide, sweep=False)
+    r0 = check_scene(geometry(), m, mo, tolerances=TOL, sweep=False, keep_tables=True)
+    r1 = check_scene(geometry(), m, mo, tolerances=wide, sweep=False, keep_tables=True)
     assert r0.summary()["gjk_margin_mm"] == TOL.gjk_margin_mm and r1.summary()["gjk_margin_mm"] == 0.5
     # FCL-measured pairs (exact, not a leg pair: legs are capsules first) move by the margins' difference
     legs = {f"leg{j}-leg{k}" for j in range(1, 7) for k in range(1, 7)}
@@ -75,7 +75,7 @@ def test_the_scene_judges_with_the_record_it_is_given():
 # ----------------------------------------------------------------------------- zero pose
 def test_zero_pose_paper_machine_leg_distances():
     m = paper_machine()
-    r = check_scene(geometry(), m, motion(poses(ZERO_CL_P)), tolerances=TOL)
+    r = check_scene(geometry(), m, motion(poses(ZERO_CL_P)), tolerances=TOL, keep_tables=True)
     cap_axes = r.leg_leg_capsule[0] + m.leg_diameter  # distance between the leg axes
     base_side = [LEG_PAIR_NAMES.index(p) for p in ("1-2", "3-4", "5-6")]
     plat_side = [LEG_PAIR_NAMES.index(p) for p in ("2-3", "4-5", "1-6")]
@@ -126,7 +126,7 @@ def test_eq34_disagreement_at_zero_pose_mirror_pairs():
 
 def test_thick_legs_collide_on_platform_side_pairs_only():
     m = paper_machine(leg_diameter=120.0)
-    r = check_scene(geometry(m), m, motion(poses(ZERO_CL_P)), tolerances=TOL)
+    r = check_scene(geometry(m), m, motion(poses(ZERO_CL_P)), tolerances=TOL, keep_tables=True)
     legleg = sorted(c for c in r.reasons.per_step()[0] if c.startswith("leg_leg"))
     assert legleg == ["leg_leg:1-6", "leg_leg:2-3", "leg_leg:4-5"]
     # the capsule says the same (axes 103.5 apart < 120)
@@ -219,7 +219,7 @@ def test_scene_leg_real_shape_matches_one_piece_cylinders():
     t = np.c_[rng.normal(0, 0.35, (n, 2)), np.ones(n)]
     cl = ZERO_CL_P + np.c_[rng.uniform(-80, 80, (n, 2)), rng.uniform(-150, 150, n)]
     st = poses(cl, t)
-    r = check_scene(sc, m, motion(st), sweep=False, tolerances=TOL)
+    r = check_scene(sc, m, motion(st), sweep=False, tolerances=TOL, keep_tables=True)
     A = st.platform_joints(m.platform_joints)
     req = fcl.DistanceRequest(enable_signed_distance=True)
     worst_high = worst_low = 0.0
@@ -282,7 +282,7 @@ def tall_fixture_case():
 def test_tall_fixture_collision_at_exactly_the_predicted_steps():
     g, x, cl = tall_fixture_case()
     m = paper_machine()
-    r = check_scene(g, m, motion(poses(cl)), tolerances=TOL)
+    r = check_scene(g, m, motion(poses(cl)), tolerances=TOL, keep_tables=True)
     gap = (-45.3 - (x + 50.0))  # spindle side to fixture face (vertical cylinder vs box side)
     hit = [i for i, rs in enumerate(r.reasons.per_step()) if "collision:spindle-fixture" in rs]
     assert hit == list(np.nonzero(gap < 0)[0]) and len(hit) == 6
@@ -473,7 +473,7 @@ def test_steps_without_a_pose_are_reported_nan_and_do_not_break_the_rest():
     R = st.platform2machine.copy()
     R[1] = np.nan  # e.g. an unreachable step
     st = PoseSamples(R, st.platform_origin, st.table_offset, st.cl_machine, st.cl_workpiece, st.axis)
-    r = check_scene(geometry(), paper_machine(), motion(st), tolerances=TOL)
+    r = check_scene(geometry(), paper_machine(), motion(st), tolerances=TOL, keep_tables=True)
     assert np.all(np.isnan(r.distance[1])) and r.reasons.per_step()[1] == ()
     assert r.reasons.per_step()[3] == ("collision:shank-part",)  # z + 7.5 - 20 < 0
     assert r.reasons.per_step()[0] == r.reasons.per_step()[2] == () and np.isfinite(r.min_clearance[[0, 2, 3]]).all()

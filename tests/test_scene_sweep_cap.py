@@ -278,7 +278,7 @@ def test_property_the_proof_terminates_within_its_cap_and_never_calls_a_collisio
     mo = Motion(st_, ELL, WO, "pose")
     tol = replace(TOL, sweep_items_per_move=PROPERTY_CAP, sweep_items_total=PROPERTY_CAP)
     t = cpu_seconds()
-    r = check_scene(sc, m, mo, tolerances=tol)
+    r = check_scene(sc, m, mo, tolerances=tol, keep_tables=True)
     assert cpu_seconds() - t < 60.0
     assert r.sweep.items <= PROPERTY_CAP
     codes = move_codes(r)

@@ -90,13 +90,22 @@ def test_the_scene_measures_the_same_in_any_chunk_of_steps():
     res = verify(case, checks=())
     machine = MachineArrays.coerce(case.machine, case.workpiece_origin)
     runs = [check_scene(case.scene_geometry, machine, res.motion(), chunk=c, eq34_signed=res.legs.eq34_signed,
-                        tolerances=case.tolerances) for c in (97, 1 << 20)]
+                        tolerances=case.tolerances, keep_tables=True) for c in (97, 1 << 20)]
     a, b = runs
     assert res.steps > 10 * 97
     for f in ("distance", "exact", "unproven", "leg_leg", "leg_leg_capsule", "min_clearance"):
         assert np.array_equal(getattr(a, f), getattr(b, f), equal_nan=True), f
     assert a.min_pair == b.min_pair and a.reasons.codes == b.reasons.codes
     assert np.array_equal(a.reasons.flags, b.reasons.flags)
+    # the slim record (no (N, P) table), 7 steps at a time, keeps the same values
+    c = check_scene(case.scene_geometry, machine, res.motion(), chunk=7, eq34_signed=res.legs.eq34_signed,
+                    tolerances=case.tolerances)
+    assert c.tables is None
+    for f in ("leg_leg", "min_clearance", "min_pair_index", "pair_min", "pair_min_step"):
+        assert np.array_equal(getattr(c, f), getattr(b, f), equal_nan=True), f
+    assert c.reasons.codes == b.reasons.codes and np.array_equal(c.reasons.flags, b.reasons.flags)
+    assert (c.eq34, c.sweep, c.leg_leg_capsule_min, c.capsule_at_leg_leg_min) == (
+        b.eq34, b.sweep, b.leg_leg_capsule_min, b.capsule_at_leg_leg_min)
 
 
 # ----------------------------------------------------------------------------- 10^5 steps, all checks
