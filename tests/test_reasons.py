@@ -206,7 +206,14 @@ def test_merged_table_matches_an_independent_construction(mixed_run, tmp_path):
     case, r = mixed_run
     n = r.steps
     names, kin_steps = _kinematic_by_hand(case, r)
-    sc, cut = r.scene, r.cut
+    cut = r.cut
+    # the scene's full tables (the run keeps only the flagged entries): the same check, keep_tables
+    from psk_verify.scene.bodies import MachineArrays
+    from psk_verify.scene.check import check_scene
+
+    sc = check_scene(case.scene_geometry, MachineArrays.coerce(case.machine, case.workpiece_origin), r.motion(),
+                     eq34_signed=r.legs.eq34_signed, tolerances=case.tolerances, keep_tables=True)
+    assert sc.reasons.codes == r.scene.reasons.codes and np.array_equal(sc.reasons.flags, r.scene.reasons.flags)
     # the scene's at-step codes from its distances; its between-step codes (swept, unproven) as it says
     scene_steps = []
     for i in range(n):

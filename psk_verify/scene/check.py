@@ -68,7 +68,7 @@ from .bodies import SceneGeometry
 from ..kinematics.motion import Motion, PoseSamples
 from ..reasons import ReasonTable, pair_codes
 from ..tolerances import Tolerances
-from .results import PairEntries, SceneResult, SceneTables, SceneTiming, _index_dtype
+from .results import PairEntries, SceneResult, SceneTables, SceneTiming, pair_index_dtype
 from .sweep_proof import SweepProof, slice_poses
 from .world import Scene
 from ..vocabulary import EQ34_PAIR_NAMES, LEG_PAIR_NAMES
@@ -141,7 +141,7 @@ def check_scene(geometry: SceneGeometry, machine, motion: Motion, *, progress=No
     t0 = time.perf_counter()
     # kept per step
     min_clear = np.empty(N)
-    imin = np.zeros(N, _index_dtype(P))
+    imin = np.zeros(N, pair_index_dtype(P))
     leg_leg = np.empty((N, 15))
     # kept per pair: the minimum over the measured steps; the capsule bound's minima
     pair_min = np.full(P, np.inf)
@@ -375,7 +375,7 @@ def _flagged(P: int, at_step: list, between: np.ndarray, ends) -> PairEntries:
     order = np.argsort(keys, kind="stable")
     keys, vals, ex = keys[order], vals[order], ex[order]
     steps, cols = np.divmod(keys, max(P, 1))
-    return PairEntries(steps.astype(np.int64), cols.astype(_index_dtype(P)), vals, ex)
+    return PairEntries(steps.astype(np.int64), cols.astype(pair_index_dtype(P)), vals, ex)
 
 
 def _mesh_depth_summary(scene: Scene) -> dict:

@@ -67,7 +67,7 @@ class SweepWork:
                 f"distance evaluations); their open pairs are reported unproven:<a>-<b>, not clear")
 
 
-def _index_dtype(n: int):
+def pair_index_dtype(n: int):
     """The smallest signed integer type holding indices below ``n`` (pair columns, 1-2 bytes)."""
     return np.int16 if n < 2 ** 15 else np.int32
 
