@@ -81,7 +81,10 @@ SCENE_CHUNK_STEPS = 1024
 """Steps :func:`check_scene` measures at once. Its temporaries (the AABB bounds of every piece
 pair, ~40 KB per step on the paper machine's 88 pairs) follow the chunk, not the program:
 4,096 steps held ~160 MB at once (measured, 32k-step program), 1,024 a quarter of that, for
-the same values (every step is measured on its own: ``tests/test_stream.py``)."""
+the same values (every step is measured on its own: ``tests/test_stream.py``). The chunk's
+(k, P) distances, exactness and codes, and level 0 of the between-step proof, are made and
+used here too: nothing (N, P) is held (measured at 28,408 steps: 54 MB peak inside the check
+at 1,024 steps a chunk, 19 MB at 256; 167 B/step kept)."""
 
 
 def check_scene(geometry: SceneGeometry, machine, motion: Motion, *, progress=None, sweep: bool = True,
