@@ -87,15 +87,22 @@ def _reason_column(codes: tuple[str, ...], flags: np.ndarray) -> list[str]:
     return out
 
 
-CSV_CHUNK = 32768  # rows formatted at a time: memory stays bounded for any N
+CSV_CHUNK = 8192
+"""Rows formatted and written at a time. A row costs ~3.2 KB while its block is held (its
+~45 fields as Python strings, then the joined line), so a block of 8,192 rows holds ~26 MB
+whatever N is (32,768 held ~100 MB; docs/decisions.md, outmem). The rows are the same at
+any block size (a test writes 1, 7, 1000 and unblocked)."""
 
 
-def write_program_csv(result: Result, stream: io.TextIOBase) -> None:
+def write_program_csv(result: Result, stream: io.TextIOBase, *, block: int | None = None) -> None:
     """The control program (the paper's Fig. 11), one row per step (SPEC 8).
 
-    Formatted a column at a time in chunks of :data:`CSV_CHUNK` rows: a Python loop
-    per field is far too slow for 10^6 steps (docs/decisions.md). Floats are fixed-decimal, an unknown or
-    inapplicable value is an empty field, never ``nan``.
+    Formatted a column at a time in blocks of ``block`` rows (default :data:`CSV_CHUNK`),
+    each block written to ``stream`` before the next is formatted, so the memory held is
+    one block's, not N rows': a Python loop per field is far too slow for 10^6 steps
+    (docs/decisions.md). Every field of a row depends on that row's step alone, so the
+    bytes do not depend on ``block``. Floats are fixed-decimal, an unknown or inapplicable
+    value is an empty field, never ``nan``.
     """
     cols = program_header(result)
     stream.write(",".join(cols) + "\n")
@@ -104,8 +111,10 @@ def write_program_csv(result: Result, stream: io.TextIOBase) -> None:
     twist = result.case.machine.twist
     scene = result.scene
     codes = result.reasons.codes
-    for a in range(0, result.steps, CSV_CHUNK):
-        sl = slice(a, min(a + CSV_CHUNK, result.steps))
+    n = result.steps
+    size = max(1, int(CSV_CHUNK if block is None else block))
+    for a in range(0, n, size):
+        sl = slice(a, min(a + size, n))
         m = sl.stop - sl.start
         unreach = ~np.asarray(result.poses.reachable[sl], bool)
         columns: list[list[str]] = [list(map(str, range(sl.start, sl.stop)))]
