@@ -476,3 +476,24 @@ def test_huge_case_bounds_the_view_arrays_and_bands(paper):
 
     assert m["failures"]["count"] == len(fail) and m["failures"]["listed"] == min(len(fail), TABLE_ROWS_MAX)
     assert [r["step"] for r in m["failures"]["rows"]] == fail[:TABLE_ROWS_MAX].tolist()  # the first ones
+
+
+@pytest.mark.parametrize("block", [1, 7, 1000, 10**9])
+def test_m4_in_column_groups_keeps_the_same_indices(block):
+    """m4_indices takes whole columns about ``block`` steps at a time (outmem): the indices
+    are the brute force's (first/last/argmin/argmax per column) plus the NaN breaks, at any block."""
+    rng = np.random.default_rng(7)
+    n, columns = 12_345, 777
+    y = np.round(np.cumsum(rng.normal(size=n)), 1)  # rounded: ties, the first of equal values is kept
+    y[rng.choice(n, 40, replace=False)] = np.nan
+    y[3000:3100] = np.nan  # all-NaN columns keep their ends
+    fin = np.isfinite(y)
+    brk = np.flatnonzero(fin[1:] != fin[:-1])
+    want = set()
+    for c in range(columns):
+        a, b = c * n // columns, (c + 1) * n // columns
+        seg = y[a:b]
+        want |= {a, b - 1, a + int(np.argmin(np.where(np.isfinite(seg), seg, np.inf))),
+                 a + int(np.argmin(np.where(np.isfinite(seg), -seg, np.inf)))}
+    want |= set(brk.tolist()) | set((brk + 1).tolist())
+    assert m4_indices(y, columns, block=block).tolist() == sorted(want)

@@ -3,36 +3,48 @@ from __future__ import annotations
 import math
 import numpy as np
 from ..kinematics.constraints import closest_pair
-from .records import THIN_ABOVE, THIN_COLUMNS, round_finite, round_nested
+from .records import ROW_BLOCK, THIN_ABOVE, THIN_COLUMNS, any_columns, round_finite, round_nested
 from ..vocabulary import EQ34_PAIRS, LEG_PAIRS
 
 __all__ = ['m4_indices']
 
 
-def m4_indices(y: np.ndarray, columns: int = THIN_COLUMNS) -> np.ndarray:
+def m4_indices(y: np.ndarray, columns: int = THIN_COLUMNS, block: int = ROW_BLOCK) -> np.ndarray:
     """Indices kept by M4 aggregation of the series ``y`` (N,) over ``columns`` columns.
 
     Column c holds steps ``floor(c N / columns) .. floor((c+1) N / columns) - 1``; each
-    keeps its first, last, argmin and argmax (NaNs ignored; an all-NaN column keeps
-    its ends, so a gap stays a gap). Sorted, unique. ``N <= 4 columns`` keeps all.
+    keeps its first, last, argmin and argmax (NaNs ignored, the first of equal values; an
+    all-NaN column keeps its ends, so a gap stays a gap). Sorted, unique. ``N <= 4
+    columns`` keeps all. The columns are taken a group of about ``block`` steps at a time
+    (a column is never split), so the sort's temporaries are one group's, not N's; the
+    indices are those of the whole series at once.
     """
     y = np.asarray(y, float)
     n = len(y)
     if n <= 4 * columns:
         return np.arange(n)
     edges = (np.arange(columns + 1) * n) // columns
-    col = np.repeat(np.arange(columns), np.diff(edges))
     finite = np.isfinite(y)
-    lo = np.where(finite, y, np.inf)
-    hi = np.where(finite, -y, np.inf)
-    # first index of each column after sorting by (column, value): the argmin
-    amin = np.lexsort((np.arange(n), lo, col))[edges[:-1]]
-    amax = np.lexsort((np.arange(n), hi, col))[edges[:-1]]
-    keep = np.concatenate([edges[:-1], edges[1:] - 1, amin, amax])
+    keep = [edges[:-1], edges[1:] - 1]
+    c0 = 0
+    while c0 < columns:  # groups of whole columns, about ``block`` steps each
+        c1 = max(c0 + 1, int(np.searchsorted(edges, edges[c0] + max(1, int(block)), side="right")) - 1)
+        c1 = min(c1, columns)
+        a, b = int(edges[c0]), int(edges[c1])
+        e = edges[c0:c1 + 1] - a
+        col = np.repeat(np.arange(c1 - c0), np.diff(e))
+        yy, ff = y[a:b], finite[a:b]
+        lo = np.where(ff, yy, np.inf)
+        hi = np.where(ff, -yy, np.inf)
+        # first index of each column after sorting by (column, value, index): the argmin
+        pos = np.arange(b - a)
+        keep.append(a + np.lexsort((pos, lo, col))[e[:-1]])
+        keep.append(a + np.lexsort((pos, hi, col))[e[:-1]])
+        c0 = c1
     # NaN breaks: keep the NaN neighbours of finite points so plotly shows the gap
     brk = np.flatnonzero(finite[1:] != finite[:-1])
-    keep = np.concatenate([keep, brk, brk + 1])
-    return np.unique(keep)
+    keep += [brk, brk + 1]
+    return np.unique(np.concatenate(keep))
 
 
 def _series(name: str, y: np.ndarray, **style) -> dict:
@@ -63,6 +75,31 @@ def _runs(mask: np.ndarray) -> list[list[int]]:
     return [[int(a), int(b)] for a, b in zip(starts, ends)]
 
 
+class _Lookup:
+    """``names[arg[i]]`` on indexing, with the distinct names: the capsule fallback's labels."""
+
+    def __init__(self, names: list[str], arg: np.ndarray):
+        self.names, self.arg = names, np.asarray(arg, int)
+
+    def distinct(self) -> set[str]:
+        return {self.names[int(k)] for k in np.unique(self.arg)}
+
+    def __getitem__(self, i: int) -> str:
+        return self.names[int(self.arg[i])]
+
+
+def _pair_codes(labels, n: int, kept: list[int]) -> tuple[list[str], list[int]]:
+    """The clearance chart's pair names (every distinct one, sorted by code point as
+    ``numpy.unique`` sorts) and each kept step's index into them. Only the kept steps'
+    labels are looked up: no (N,) array of strings is built."""
+    if not n:
+        return [], []
+    distinct = labels.distinct() if isinstance(labels, _Lookup) else {str(p) for p in labels}
+    names = sorted(distinct)
+    where = {p: k for k, p in enumerate(names)}
+    return names, [where[str(labels[i])] for i in kept]
+
+
 # ----------------------------------------------------------------------------- charts
 def _limit(name: str, y: float) -> dict:
     return {"name": name, "y": round_finite(y)}
@@ -81,15 +118,14 @@ def chart_records(result) -> list[dict]:
 
     def runs_of(prefix: str) -> list[list[int]]:
         cols = [c for c, code in enumerate(codes) if code.split(":")[0] == prefix]
-        return _runs(flags[:, cols].any(axis=1)) if cols else []
+        return _runs(any_columns(flags, cols)) if cols else []
 
     charts = []
-    L = nan_unreach(lc.lengths)
     charts.append({
         "id": "legs",
         "title": "Leg lengths against the stroke (eq 22)",
         "yaxis": "leg length d_j, mm",
-        "traces": [_series(f"d{j + 1}", L[:, j]) for j in range(6)],
+        "traces": [_series(f"d{j + 1}", nan_unreach(np.asarray(lc.lengths)[:, j])) for j in range(6)],
         "limits": [_limit("d_min", m.stroke[0]), _limit("d_max", m.stroke[1])],
         "bands": runs_of("stroke"),
         "band_label": "stroke violated",
@@ -98,12 +134,11 @@ def chart_records(result) -> list[dict]:
         ("base_cone", lc.base_angle, m.base_cone, "Base joint angles against their cone (eqs 23-28)", "base_cone"),
         ("platform_cone", lc.platform_angle, m.platform_cone, "Platform joint angles against their cone (eqs 29-32)", "platform_cone"),
     ):
-        A = nan_unreach(np.degrees(arr))
         charts.append({
             "id": key,
             "title": title,
             "yaxis": "angle to mounting axis, deg",
-            "traces": [_series(f"leg {j + 1}", A[:, j]) for j in range(6)],
+            "traces": [_series(f"leg {j + 1}", nan_unreach(np.degrees(np.asarray(arr)[:, j]))) for j in range(6)],
             "limits": [_limit("cone half-angle", math.degrees(lim))],
             "bands": runs_of(prefix),
             "band_label": "cone violated",
@@ -123,21 +158,19 @@ def chart_records(result) -> list[dict]:
     scene = result.scene
     if scene is not None and getattr(scene, "min_clearance", None) is not None:
         mc = np.asarray(scene.min_clearance, float)
-        names = np.asarray([str(p) for p in scene.min_pair]) if len(mc) else np.zeros(0, str)
+        labels = scene.min_pair  # (N,) pair names: never copied into an (N,) string array
         source = "collision scene (FCL, real shapes), every checked pair"
         limit = float(getattr(scene, "clearance", case.clearance))
     else:
         cc = np.asarray(lc.capsule_clearance, float)
         arg = closest_pair(cc)
         mc = np.where(reach, cc[np.arange(len(cc)), arg], np.nan) if len(cc) else np.zeros(0)
-        names = np.array([f"leg{j + 1}-leg{k + 1}" for j, k in LEG_PAIRS])[arg]
+        leg_names = [f"leg{j + 1}-leg{k + 1}" for j, k in LEG_PAIRS]
+        labels = _Lookup(leg_names, arg)
         source = "legs only (capsule model); the collision scene did not run"
         limit = 0.0
-    uniq, pair_index = np.unique(names, return_inverse=True)
-    pair_names = [str(u) for u in uniq]
-    pair_index = np.asarray(pair_index, int).reshape(-1)
     tr = _series("min clearance", mc)
-    tr["pair"] = pair_index[tr["x"]].tolist() if len(pair_index) else []
+    pair_names, tr["pair"] = _pair_codes(labels, len(mc), tr["x"])
     charts.append({
         "id": "clearance",
         "title": "Minimum clearance and the pair that holds it",

@@ -4,7 +4,7 @@ import math
 from typing import Any
 import numpy as np
 
-__all__ = ['THIN_ABOVE', 'THIN_COLUMNS', 'CHART_DECIMALS', 'MESH_FACES']
+__all__ = ['THIN_ABOVE', 'THIN_COLUMNS', 'CHART_DECIMALS', 'MESH_FACES', 'any_columns', 'ROW_BLOCK']
 THIN_ABOVE = 4000  # steps; shorter series are kept whole
 THIN_COLUMNS = 1200  # M4 columns: pixel-exact up to this chart width
 CHART_DECIMALS = 3
@@ -13,7 +13,27 @@ PART_MESH_FACES = 20000
 
 
 
+ROW_BLOCK = 65536
+"""Steps taken at a time where a report record reduces an (N, k) table: the temporaries are
+one block's, not N rows' (docs/decisions.md, outmem)."""
+
+
 # ----------------------------------------------------------------------------- helpers
+def any_columns(flags: np.ndarray, cols, block: int = ROW_BLOCK) -> np.ndarray:
+    """(N,) bool: any of the columns ``cols`` of the (N, k) table ``flags`` is set, taken
+    ``block`` rows at a time (``flags[:, cols]`` would copy N x len(cols) first)."""
+    flags = np.asarray(flags)
+    cols = list(cols)
+    n = flags.shape[0]
+    out = np.zeros(n, bool)
+    if not cols:
+        return out
+    b = max(1, int(block))
+    for a in range(0, n, b):
+        out[a:a + b] = flags[a:a + b][:, cols].any(axis=1)
+    return out
+
+
 def round_nested(a: Any, nd: int = CHART_DECIMALS) -> Any:
     """Round to ``nd`` decimals as nested lists; NaN/inf -> None; -0.0 -> 0.0."""
     a = np.asarray(a, float)
