@@ -7,6 +7,7 @@ import numpy as np
 from .. import __version__
 from ..vocabulary import EQ34_PAIR_NAMES, EQ34_PAIRS, LEG_PAIR_NAMES, LEG_PAIRS
 from ..result import ALL_CHECKS, LENGTH_DECIMALS, Result
+from .records import ROW_BLOCK, any_columns
 
 __all__ = ['summary', 'RUNTIME_DEPENDENCIES', 'dependency_versions', 'verdict_scope']
 
@@ -74,6 +75,25 @@ def verdict_scope(checks_run) -> str:
     return f"{ran[0]} only; {text}" if len(ran) == 1 else text
 
 
+def masked_extreme(values, rows: np.ndarray, fill: float, arg=np.argmin, block: int = ROW_BLOCK) -> tuple[int, int, Any]:
+    """``(i, j, value)`` of ``arg`` (``numpy.argmin`` or ``argmax``) over the (N, k) table
+    ``values`` with the rows where ``rows`` is False set to ``fill``: the first such entry
+    in row-major order, NaN first as numpy has it. Taken ``block`` rows at a time, so that
+    the masked copy is one block's, not (N, k)."""
+    values = np.asarray(values)
+    rows = np.asarray(rows, bool)
+    best = None
+    b = max(1, int(block))
+    for a in range(0, len(values), b):
+        v = np.where(rows[a:a + b, None], values[a:a + b], fill)
+        f = int(arg(v))
+        i, j = np.unravel_index(f, v.shape)
+        x = v[i, j]
+        if best is None or (not np.isnan(best[2]) and (np.isnan(x) or arg([best[2], x]) == 1 and x != best[2])):
+            best = (a + int(i), int(j), x)
+    return best
+
+
 def _explained(result: Result) -> dict:
     """summary.json's ``failure_ranges``, ``failure_ranges_unlisted`` and ``suggestions``
     (:mod:`psk_verify.report.explain`): the pipeline's record, or computed for a result
@@ -102,22 +122,19 @@ def summary(result: Result) -> dict:
     kinds: dict[str, int] = {}  # steps failing each kind of check
     for kind in {c.split(":")[0] for c in result.reasons.codes}:
         cols = [i for i, c in enumerate(result.reasons.codes) if c.split(":")[0] == kind]
-        k = int(result.reasons.flags[:, cols].any(axis=1).sum())
+        k = int(any_columns(result.reasons.flags, cols).sum())
         if k:
             kinds[kind] = k
     r = reach
     worst: dict[str, Any] = {}
     if r.any():
-        sm = np.where(r[:, None], lc.stroke_margin, np.inf)
-        i, j = np.unravel_index(np.argmin(sm), sm.shape)
-        worst["stroke_margin_mm"] = {"value": sm[i, j], "step": int(i), "leg": int(j + 1)}
+        i, j, v = masked_extreme(lc.stroke_margin, r, np.inf, np.argmin)
+        worst["stroke_margin_mm"] = {"value": v, "step": int(i), "leg": int(j + 1)}
         for name, arr, lim in (("base_cone_deg", lc.base_angle, m.base_cone), ("platform_cone_deg", lc.platform_angle, m.platform_cone)):
-            a = np.where(r[:, None], arr, -np.inf)
-            i, j = np.unravel_index(np.argmax(a), a.shape)
-            worst[name] = {"value": math.degrees(a[i, j]), "limit": math.degrees(lim), "step": int(i), "leg": int(j + 1)}
-        cc = np.where(r[:, None], lc.capsule_clearance, np.inf)
-        i, j = np.unravel_index(np.argmin(cc), cc.shape)
-        worst["leg_clearance_capsule_mm"] = {"value": cc[i, j], "step": int(i), "pair": LEG_PAIR_NAMES[j]}
+            i, j, v = masked_extreme(arr, r, -np.inf, np.argmax)
+            worst[name] = {"value": math.degrees(v), "limit": math.degrees(lim), "step": int(i), "leg": int(j + 1)}
+        i, j, v = masked_extreme(lc.capsule_clearance, r, np.inf, np.argmin)
+        worst["leg_clearance_capsule_mm"] = {"value": v, "step": int(i), "pair": LEG_PAIR_NAMES[j]}
         rc = np.where(r, result.rcond, np.inf)
         i = int(np.argmin(rc))
         worst["rcond"] = {"value": rc[i], "step": i, "limit": 1.0 / case.tolerances.max_condition}

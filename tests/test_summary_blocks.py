@@ -1,0 +1,36 @@
+"""summary.json's reductions taken in blocks of rows (outmem): the same step, column and value
+as the whole (N, k) table at once (numpy's argmin/argmax: first in row-major order, NaN first)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from psk_verify.report.records import any_columns
+from psk_verify.report.summary import masked_extreme
+
+
+@pytest.mark.parametrize("block", [1, 7, 1000, 10**9])
+@pytest.mark.parametrize("arg, fill", [(np.argmin, np.inf), (np.argmax, -np.inf)])
+@pytest.mark.parametrize("nan", [False, True])
+def test_masked_extreme_is_numpy_on_the_whole_table(block, arg, fill, nan):
+    rng = np.random.default_rng(block % 97 + nan)
+    for trial in range(20):
+        n, k = int(rng.integers(1, 3000)), int(rng.integers(1, 16))
+        v = np.round(rng.normal(size=(n, k)), 1)  # ties: the first one is kept
+        rows = rng.random(n) < 0.8
+        if nan and trial % 2:
+            v[rng.integers(0, n, 3), rng.integers(0, k, 3)] = np.nan
+        whole = np.where(rows[:, None], v, fill)
+        i, j = np.unravel_index(arg(whole), whole.shape)
+        gi, gj, gv = masked_extreme(v, rows, fill, arg, block=block)
+        assert (gi, gj) == (int(i), int(j))
+        assert gv == whole[i, j] or (np.isnan(gv) and np.isnan(whole[i, j]))
+
+
+@pytest.mark.parametrize("block", [1, 7, 1000, 10**9])
+def test_any_columns_is_the_fancy_index(block):
+    rng = np.random.default_rng(block % 101)
+    flags = rng.random((2345, 30)) < 0.02
+    for cols in ([], [3], [0, 5, 29], list(range(30))):
+        want = flags[:, cols].any(axis=1) if cols else np.zeros(len(flags), bool)
+        assert np.array_equal(any_columns(flags, cols, block=block), want)
