@@ -166,3 +166,33 @@ def test_passing_run_has_empty_explanations():
     r = verify(load_case(CAP), checks=())
     ex = explain(r)
     assert ex == {"failure_ranges": [], "failure_ranges_unlisted": {"ranges": 0, "steps": 0}, "suggestions": []}
+
+
+@pytest.mark.parametrize("block", [7, 1000])
+def test_placement_in_blocks_is_the_whole_programs(tmp_path, monkeypatch, block):
+    """suggest_origin takes the program PLACEMENT_BLOCK steps at a time (outmem): the same
+    origin, counts, per-step feasibility and margin as with one block of every step."""
+    from psk_verify.kinematics import placement
+
+    case = load_case(_low_case(tmp_path, dz=-380.0))  # part of the program reachable: a real ranking
+    tp = load_toolpath(case)
+    args = (case.machine, case.table, tp.cl, tp.axis, case.workpiece_origin, case.tolerances)
+    monkeypatch.setattr(placement, "PLACEMENT_BLOCK", 1 << 30)
+    whole = suggest_origin(*args)
+    monkeypatch.setattr(placement, "PLACEMENT_BLOCK", block)
+    got = suggest_origin(*args)
+    assert whole is not None and len(tp) > block
+    assert np.array_equal(got.origin, whole.origin) and np.array_equal(got.feasible, whole.feasible)
+    assert (got.feasible_steps, got.current_feasible, got.candidates) == (whole.feasible_steps, whole.current_feasible, whole.candidates)
+    assert got.min_margin_mm == whole.min_margin_mm
+
+
+def test_failure_ranges_unlisted_are_counted_from_the_arrays():
+    """Many ranges (every other step fails): the first MAX_RANGES listed, the rest counted."""
+    from psk_verify.report.explain import MAX_RANGES, _range_bounds
+
+    ok = np.ones(1001, bool)
+    ok[1::2] = False
+    starts, ends = _range_bounds(ok)
+    assert list(zip(starts.tolist(), ends.tolist())) == failure_ranges(ok) == [(i, i) for i in range(1, 1001, 2)]
+    assert len(starts) - MAX_RANGES == 500 - MAX_RANGES

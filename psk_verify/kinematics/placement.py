@@ -68,6 +68,11 @@ class Placement:
         return int(self.feasible.sum())
 
 
+PLACEMENT_BLOCK = 65536
+"""Steps evaluated at a time by :func:`suggest_origin` (a multiple of the kernel's block): its
+memory is one block's records, not the whole program's (docs/decisions.md, outmem)."""
+
+
 def sample_steps(cl_p: np.ndarray, axis: np.ndarray, sample: int = 64) -> np.ndarray:
     """Step indices judged in the coarse stages: all up to ``sample``, else ``sample`` evenly
     spaced ones plus the extremes of x, y, z and of the tilt (sorted, unique)."""
@@ -125,13 +130,19 @@ def suggest_origin(machine: Machine, table: Table, cl_p: np.ndarray, axis: np.nd
     module docstring), or None when no step has a pose (every axis t = -t0)."""
     cl_p = np.asarray(cl_p, float).reshape(-1, 3)
     origin = np.asarray(origin, float)
-    R_all, reach = platform_rotation(np.asarray(axis, float).reshape(-1, 3), machine.twist, tol=tol)
+    axis = np.asarray(axis, float).reshape(-1, 3)
+    n = len(axis)
+    blocks = [(a, min(a + PLACEMENT_BLOCK, n)) for a in range(0, n, PLACEMENT_BLOCK)]
+    # the rotations a block at a time: only the sampled steps' are kept (not (N, 3, 3))
+    reach = np.concatenate([platform_rotation(axis[a:b], machine.twist, tol=tol)[1] for a, b in blocks] or [np.zeros(0, bool)])
     if not reach.any() or not len(cl_p):
         return None
     zero_inside = bool(np.all((table.travel[:, 0] < 0) & (table.travel[:, 1] > 0)))
     ridx = np.flatnonzero(reach)
-    sidx = ridx[sample_steps(cl_p[ridx], np.asarray(axis, float)[ridx], sample)]
-    R, cs = R_all[sidx], cl_p[sidx]
+    sidx = ridx[sample_steps(cl_p[ridx], axis[ridx], sample)]
+    R = np.concatenate([platform_rotation(axis[a:b], machine.twist, tol=tol)[0][sidx[(sidx >= a) & (sidx < b)] - a]
+                        for a, b in blocks if np.any((sidx >= a) & (sidx < b))])
+    cs = cl_p[sidx]
     mid = 0.5 * (cl_p[ridx].min(0) + cl_p[ridx].max(0))
     centred = origin + np.round((machine.cl0 - mid - origin) / coarse_mm) * coarse_mm
     n_hull = np.prod(np.floor((np.abs(centred - origin) + 2 * reach_mm) / coarse_mm) + 1)
@@ -153,11 +164,14 @@ def suggest_origin(machine: Machine, table: Table, cl_p: np.ndarray, axis: np.nd
         best = cands[_rank(count, worst, cands - origin)[:keep]]
     best = np.unique(np.concatenate([best, origin[None]]), axis=0)
     full = []
-    for o in best:
-        k = evaluate_program(machine, cl_p + o, axis, tol, conditioning=False)
-        ok = k.poses.reachable & k.legs.hexapod_ok() & zero_inside
-        m = np.where(k.poses.reachable, k.legs.min_margin_mm(), np.inf)
-        full.append((ok, float(m.min())))
+    for o in best:  # every step, a block at a time: the kernel's records are one block's, not N steps'
+        ok = np.zeros(n, bool)
+        mins = []
+        for a, b in blocks:
+            k = evaluate_program(machine, cl_p[a:b] + o, axis[a:b], tol, conditioning=False)
+            ok[a:b] = k.poses.reachable & k.legs.hexapod_ok() & zero_inside
+            mins.append(np.where(k.poses.reachable, k.legs.min_margin_mm(), np.inf).min())
+        full.append((ok, float(np.min(mins))))  # NaN propagates as one min over all steps would
     count = np.array([f[0].sum() for f in full])
     worst = np.array([f[1] for f in full])
     i = int(_rank(count, worst, best - origin)[0])

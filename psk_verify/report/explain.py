@@ -34,6 +34,7 @@ import numpy as np
 from ..kinematics.placement import suggest_origin
 from ..kinematics.workspace import max_tilt
 from ..reasons import family
+from .records import any_columns
 from ..vocabulary import LEG_PAIR_NAMES
 
 __all__ = ["explain", "failure_ranges", "MAX_RANGES", "MAX_RANGE_SEARCHES", "REACH_FAMILIES", "origin_snippet", "what_to_change"]
@@ -46,14 +47,19 @@ REACH_FAMILIES = ("stroke", "orientation")
 """Codes that a different placement of the part can cure, and that start the search."""
 
 
-def failure_ranges(ok: np.ndarray) -> list[tuple[int, int]]:
-    """Maximal runs of consecutive failing steps, ``(start, end)`` inclusive."""
+def _range_bounds(ok: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(starts, ends) of the maximal runs of failing steps, as int arrays (no Python list
+    per range: a program failing every other step has N / 2 of them)."""
     bad = ~np.asarray(ok, bool)
     if not bad.any():
-        return []
-    d = np.diff(np.concatenate([[0], bad.astype(np.int8), [0]]))
-    starts = np.flatnonzero(d == 1)
-    ends = np.flatnonzero(d == -1) - 1
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    d = np.diff(bad.astype(np.int8), prepend=np.int8(0), append=np.int8(0))
+    return np.flatnonzero(d == 1), np.flatnonzero(d == -1) - 1
+
+
+def failure_ranges(ok: np.ndarray) -> list[tuple[int, int]]:
+    """Maximal runs of consecutive failing steps, ``(start, end)`` inclusive."""
+    starts, ends = _range_bounds(ok)
     return list(zip(starts.tolist(), ends.tolist()))
 
 
@@ -62,9 +68,11 @@ def origin_snippet(origin) -> str:
     return "[workpiece]\norigin = [" + ", ".join(f"{float(v):.1f}" for v in origin) + "]"
 
 
-def _cl_p(result) -> np.ndarray:
-    """CL in frame P per step, from the result's own arrays: ``CL_H0 - workpiece_origin - offset``."""
-    return np.asarray(result.cl_machine, float) - np.asarray(result.case.workpiece_origin, float) - np.asarray(result.plan.offsets, float)
+def _cl_p(result, idx=slice(None)) -> np.ndarray:
+    """CL in frame P at the steps ``idx`` (all by default), from the result's own arrays:
+    ``CL_H0 - workpiece_origin - offset`` (only those rows are taken)."""
+    return (np.asarray(np.asarray(result.cl_machine)[idx], float) - np.asarray(result.case.workpiece_origin, float)
+            - np.asarray(np.asarray(result.plan.offsets)[idx], float))
 
 
 def _span(a: int, b: int) -> str:
@@ -124,7 +132,7 @@ def _describe(result, code: str, rows: np.ndarray) -> tuple[int, str]:
     pairs = getattr(result.scene, "pairs", None)
     dist = getattr(result.scene, "distance", None)
     if kind in ("collision", "swept", "near_miss", "unproven") and pairs is not None and dist is not None and arg in list(pairs):
-        vals = np.asarray(dist, float)[rows, list(pairs).index(arg)]
+        vals = np.asarray(np.asarray(dist)[rows, list(pairs).index(arg)], float)
         w = int(np.nanargmin(vals)) if np.isfinite(vals).any() else 0
         what = {"collision": "collide", "swept": "collide between steps", "near_miss": "come closer than the clearance",
                 "unproven": "are not proven apart between steps"}[kind]
@@ -166,7 +174,7 @@ def _range_record(result, a: int, b: int, search: bool, glob) -> dict:
             shift, k, whose = glob.shift, n, " (the suggested placement)"
         elif search:
             idx = np.arange(a, b + 1)
-            p = suggest_origin(result.case.machine, result.case.table, _cl_p(result)[idx],
+            p = suggest_origin(result.case.machine, result.case.table, _cl_p(result, idx),
                                np.asarray(result.axis)[idx], result.case.workpiece_origin, result.case.tolerances)
             shift, k, whose = (p.shift, p.feasible_steps, "") if p is not None and p.feasible_steps > p.current_feasible else (None, 0, "")
         else:
@@ -185,13 +193,13 @@ def _range_record(result, a: int, b: int, search: bool, glob) -> dict:
 def explain(result) -> dict:
     """``{"failure_ranges": [...], "failure_ranges_unlisted": {"ranges", "steps"}, "suggestions": [...]}``
     (see the module docstring); every number is JSON-ready."""
-    ranges = failure_ranges(result.ok)
-    listed = ranges[:MAX_RANGES]
+    starts, ends = _range_bounds(result.ok)
+    listed = list(zip(starts[:MAX_RANGES].tolist(), ends[:MAX_RANGES].tolist()))
     reach_cols = [c for c, code in enumerate(result.reasons.codes) if family(code) in REACH_FAMILIES]
     flags = np.asarray(result.reasons.flags, bool)
     suggestions = []
     glob = None
-    if reach_cols and flags[:, reach_cols].any():
+    if reach_cols and any_columns(flags, reach_cols).any():
         glob = suggest_origin(result.case.machine, result.case.table, _cl_p(result), np.asarray(result.axis),
                               result.case.workpiece_origin, result.case.tolerances)
         if glob is not None and glob.feasible_steps > glob.current_feasible:
@@ -216,10 +224,10 @@ def explain(result) -> dict:
         search = reach_here and not covered and searches < MAX_RANGE_SEARCHES
         searches += int(search)
         out_ranges.append(_range_record(result, a, b, search, glob))
-    rest = ranges[MAX_RANGES:]
+    rest = slice(MAX_RANGES, None)
     return {
         "failure_ranges": out_ranges,
-        "failure_ranges_unlisted": {"ranges": len(rest), "steps": int(sum(b - a + 1 for a, b in rest))},
+        "failure_ranges_unlisted": {"ranges": len(starts[rest]), "steps": int((ends[rest] - starts[rest] + 1).sum())},
         "suggestions": suggestions,
     }
 
