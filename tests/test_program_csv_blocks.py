@@ -109,3 +109,27 @@ def test_collision_aware_column_is_the_same_at_every_block(tmp_path):
     whole = _same_at_every_block(r)
     col = program_header(r).index("clear_offsets_tried")
     assert [int(ln.split(",")[col]) for ln in whole.splitlines()[1:]] == np.asarray(r.plan.clear_tries).tolist()
+
+
+def test_ngc_exports_are_the_same_at_every_block(tmp_path, monkeypatch):
+    """program.ngc and program-joint.ngc stream their move lines NGC_BLOCK steps at a time
+    (outmem): the same text at any block, F only where the feed changes, the unreachable step
+    left out with its comment."""
+    from psk_verify.report import ngc
+
+    r = verify(_feature_case(tmp_path), checks=())
+    texts = {}
+    for b in (1 << 30,) + BLOCKS:
+        monkeypatch.setattr(ngc, "NGC_BLOCK", b)
+        for fn in (ngc.write_program_ngc, ngc.write_joint_ngc):
+            buf = io.StringIO()
+            fn(r, buf)
+            texts.setdefault(fn.__name__, set()).add(buf.getvalue())
+    for name, got in texts.items():
+        assert len(got) == 1, name
+        (text,) = got
+        lines = text.splitlines()
+        assert lines[-2:] == ["M2", "%"] and text.endswith("%\n")
+        assert sum(ln.startswith("G1 ") for ln in lines) == r.steps - 1  # every step with a pose
+        assert sum(" F" in ln for ln in lines if ln.startswith("G1 ")) == 1  # one feed: one F
+        assert "(step 4: unreachable, no pose: not written)" in lines

@@ -92,18 +92,18 @@ def _code_values(result, rows: np.ndarray) -> dict[str, tuple[np.ndarray, str]]:
     out["singular"] = (np.asarray(result.rcond)[rows], "rcond")
     fpe = getattr(result, "fk_pose_error", None)
     if fpe is not None:
-        out["fk_branch"] = (np.asarray(fpe, float)[rows], "mm off the commanded pose (FK of the written lengths)")
+        out["fk_branch"] = (np.asarray(np.asarray(fpe)[rows], float), "mm off the commanded pose (FK of the written lengths)")
     pairs = getattr(scene, "pairs", None)
     dist = getattr(scene, "distance", None)
     if pairs is not None and dist is not None:
-        dist = np.asarray(dist, float)[rows]
+        dist = np.asarray(np.asarray(dist)[rows], float)  # the rows first: no (N, P) copy
         for c, p in enumerate(pairs):
             for kind in PAIR_FAMILIES:
                 out[f"{kind}:{p}"] = (dist[:, c], "mm distance at the step")
     cut = result.cut
     gd = getattr(cut, "gouge_depth_mm", None)
     if gd is not None:
-        out["gouge"] = (np.asarray(gd, float)[rows], "mm below surface")
+        out["gouge"] = (np.asarray(np.asarray(gd)[rows], float), "mm below surface")
     dyn = getattr(result, "dynamics", None)  # issue 14: the speed or acceleration behind each code
     if dyn is not None:
         for j in range(6):
@@ -114,7 +114,7 @@ def _code_values(result, rows: np.ndarray) -> dict[str, tuple[np.ndarray, str]]:
             out[f"table_accel:{ax}"] = (np.abs(dyn.table_accel[rows, a]), "mm/s^2")
     acc = getattr(result, "accuracy", None)  # issue 16
     if acc is not None:
-        out["accuracy"] = (np.asarray(acc.n, float)[rows], f"mm worst-case error along the {acc.direction}")
+        out["accuracy"] = (np.asarray(np.asarray(acc.n)[rows], float), f"mm worst-case error along the {acc.direction}")
     return out
 
 
@@ -383,7 +383,6 @@ MAP_POINTS_MAX = 5000  # failure map: failing steps up to this (evenly thinned b
 def _explained_section(result, s: dict) -> dict:
     """Failures explained (issue 15): the summary's ranges and suggestions, and the XY map of the
     steps on the part (CL in P; failing steps coloured by the family of their first code)."""
-    cl = np.asarray(result.cl_machine, float) - np.asarray(result.case.workpiece_origin, float) - np.asarray(result.plan.offsets, float)
     ok = np.asarray(result.ok, bool)
     bad = np.flatnonzero(~ok)
     if len(bad) > MAP_POINTS_MAX:
@@ -397,8 +396,10 @@ def _explained_section(result, s: dict) -> dict:
     names = sorted({fam_of[int(np.argmax(flags[i]))] for i in bad})
     fam = [names.index(fam_of[int(np.argmax(flags[i]))]) for i in bad]
 
-    def xy(idx, a):
-        return [round(float(v), 2) for v in cl[idx, a]]  # a plan view: 0.01 mm
+    def xy(idx, a):  # CL in P at the mapped steps only (not an (N, 3) copy); a plan view: 0.01 mm
+        cl = (np.asarray(np.asarray(result.cl_machine)[idx, a], float) - float(np.asarray(result.case.workpiece_origin, float)[a])
+              - np.asarray(np.asarray(result.plan.offsets)[idx, a], float))
+        return [round(float(v), 2) for v in cl]
     return {
         "ranges": s["failure_ranges"],
         "unlisted": s["failure_ranges_unlisted"],

@@ -94,30 +94,42 @@ def _header(result: Result, what: str) -> list[str]:
     ]
 
 
-def _moves(result: Result, words: np.ndarray, letters: str, decimals: tuple[int, ...], lines: list[str]) -> None:
-    """One G0/G1 line per step with a pose; F where the feed changes; comments for the rest."""
+NGC_BLOCK = 8192
+"""Move lines formatted, then written, at a time: the text held is one block's, not N lines'."""
+
+
+def _moves(result: Result, words: np.ndarray, letters: str, decimals: tuple[int, ...], stream: TextIO) -> None:
+    """One G0/G1 line per step with a pose; F where the feed changes; comments for the rest.
+    Written to ``stream`` :data:`NGC_BLOCK` steps at a time (the text does not depend on it)."""
     feeds = step_feeds(result)
     rapid = _rapid(result)
     reach = np.asarray(result.poses.reachable, bool)
+    lines: list[str] = []
     if not np.isfinite(feeds[~rapid & reach]).all():
         lines.append(_comment("some feed moves have no feed rate [no program feed, no [toolpath] feed_mm_min]: "
                               "they keep the last F written [G-code's modal F]; before the first F, "
                               "LinuxCNC refuses a G1: set F to run"))
     current = math.nan
-    for i in range(result.steps):
-        if not reach[i]:
-            lines.append(_comment(f"step {i}: unreachable, no pose: not written"))
-            continue
-        w = " ".join(f"{c}{_num(v, d)}" for c, v, d in zip(letters, words[i].tolist(), decimals))
-        if rapid[i]:
-            lines.append(f"G0 {w}")
-            continue
-        f = feeds[i]
-        if math.isfinite(f) and f != current:
-            current = f
-            lines.append(f"G1 {w} F{_num(f, 3)}")
-        else:
-            lines.append(f"G1 {w}")
+    for a in range(0, result.steps, NGC_BLOCK):
+        block = words[a:a + NGC_BLOCK].tolist()
+        for i in range(a, a + len(block)):
+            if not reach[i]:
+                lines.append(_comment(f"step {i}: unreachable, no pose: not written"))
+                continue
+            w = " ".join(f"{c}{_num(v, d)}" for c, v, d in zip(letters, block[i - a], decimals))
+            if rapid[i]:
+                lines.append(f"G0 {w}")
+                continue
+            f = feeds[i]
+            if math.isfinite(f) and f != current:
+                current = f
+                lines.append(f"G1 {w} F{_num(f, 3)}")
+            else:
+                lines.append(f"G1 {w}")
+        stream.write("".join(ln + "\n" for ln in lines))
+        lines = []
+    if lines:
+        stream.write("".join(ln + "\n" for ln in lines))
 
 
 def ngc_words(result: Result) -> np.ndarray:
@@ -152,10 +164,10 @@ def write_program_ngc(result: Result, stream: TextIO) -> None:
     if len(jump):
         lines.append(_comment(f"WARNING: A or C turns by more than 90 deg between steps on {len(jump)} move[s], "
                               f"first into step {jump[0]}: a path through B = +-90 deg has no continuous roll pitch yaw"))
+    stream.write("".join(ln + "\n" for ln in lines))
     _moves(result, words, "XYZABCUVW", (POSITION_DECIMALS,) * 3 + (ANGLE_DECIMALS,) * 3 + (POSITION_DECIMALS,) * 3,
-           lines)
-    lines += ["M2", "%"]
-    stream.write("\n".join(lines) + "\n")
+           stream)
+    stream.write("M2\n%\n")
 
 
 def write_joint_ngc(result: Result, stream: TextIO) -> None:
@@ -168,9 +180,9 @@ def write_joint_ngc(result: Result, stream: TextIO) -> None:
         "G21 G90 G94 G17 G40 G49 G61",
     ]
     words = np.concatenate([np.asarray(result.program_lengths, float), np.asarray(result.plan.offsets, float)], axis=1)
-    _moves(result, words, "XYZABCUVW", (JOINT_DECIMALS,) * 6 + (POSITION_DECIMALS,) * 3, lines)
-    lines += ["M2", "%"]
-    stream.write("\n".join(lines) + "\n")
+    stream.write("".join(ln + "\n" for ln in lines))
+    _moves(result, words, "XYZABCUVW", (JOINT_DECIMALS,) * 6 + (POSITION_DECIMALS,) * 3, stream)
+    stream.write("M2\n%\n")
 
 
 def write_genhexkins_hal(result: Result, stream: TextIO) -> None:
