@@ -338,7 +338,7 @@ def report_model(result, *, scene_exporter: Callable[[int], Any] | None = None) 
     case = result.case
     s = summary(result)
     s.pop("run", None)
-    view = _view(result, scene_exporter)
+    view = json_safe(_view(result, scene_exporter))
     model = {
         "schema": SCHEMA,
         "generator": {"psk_verify": __version__},
@@ -357,7 +357,7 @@ def report_model(result, *, scene_exporter: Callable[[int], Any] | None = None) 
         "failed_steps": int((~np.asarray(result.ok)).sum()),
         "checked": _checked(result),
         "summary": without_times(json_safe(s)),
-        "failures": _failures(result),
+        "failures": json_safe(_failures(result)),
         "thinning": {
             "method": f"M4 (first, last, min, max per column) over {THIN_COLUMNS} columns when a series has more than {THIN_ABOVE} steps; values rounded to {CHART_DECIMALS} decimals",
             "thinned": result.steps > THIN_ABOVE,
@@ -365,16 +365,21 @@ def report_model(result, *, scene_exporter: Callable[[int], Any] | None = None) 
             "view_steps": f"the 3D view stores every step up to {VIEW_STEPS_MAX} steps; beyond, every k-th step and the failing ones",
             "meshes": f"vertex clustering to at most {MESH_FACES} faces per body, {PART_MESH_FACES} for the machined part",
         },
-        "charts": chart_records(result),
+        "charts": json_safe(chart_records(result)),
         "view": view,
-        "steps": _steps(result, view["worst_step"]),
+        "steps": json_safe(_steps(result, view["worst_step"])),
         "scene": _scene_section(result),
-        "cut": _cut_section(result),
+        "cut": json_safe(_cut_section(result)),
         "notes": list(result.notes),
         "warnings": list(case.warnings),
     }
     model["explained"] = _explained_section(result, s)
-    return json_safe(model)
+    # the large sections were made JSON-safe as each was built (its raw form then dropped), so
+    # that the record is never held twice; json_safe maps every value once, as on the whole
+    return {k: v if k in _SAFE_SECTIONS else json_safe(v) for k, v in model.items()}
+
+
+_SAFE_SECTIONS = frozenset({"failures", "charts", "view", "steps", "cut"})
 
 
 MAP_POINTS_MAX = 5000  # failure map: failing steps up to this (evenly thinned beyond), passing steps thinned to fill the rest; ~25 bytes each
