@@ -497,3 +497,22 @@ def test_m4_in_column_groups_keeps_the_same_indices(block):
                  a + int(np.argmin(np.where(np.isfinite(seg), -seg, np.inf)))}
     want |= set(brk.tolist()) | set((brk + 1).tolist())
     assert m4_indices(y, columns, block=block).tolist() == sorted(want)
+
+
+@pytest.mark.parametrize("block", [1, 7, 1000])
+def test_worst_step_in_blocks_is_the_whole_programs(paper, monkeypatch, block):
+    """_worst_step scores a block of rows at a time (outmem): the same step and sentence as
+    one block of every step, and the step is numpy's argmin of the score built by hand."""
+    from psk_verify.report import model
+
+    monkeypatch.setattr(model, "ROW_BLOCK", 1 << 30)
+    whole = model._worst_step(paper)
+    monkeypatch.setattr(model, "ROW_BLOCK", block)
+    assert model._worst_step(paper) == whole
+    reach = np.asarray(paper.poses.reachable, bool)
+    cand = [np.where(reach, paper.legs.min_margin_mm(), np.inf), np.asarray(paper.travel, float).min(axis=1)]
+    if getattr(paper.scene, "min_clearance", None) is not None:
+        cand.append(np.asarray(paper.scene.min_clearance, float))
+    score = np.nan_to_num(np.stack(cand, axis=1), nan=np.inf).min(axis=1)
+    score = np.where(paper.reasons.flags.any(axis=1), score - 1e12, score)
+    assert whole[0] == int(np.argmin(np.where(reach, score, -np.inf))) and paper.steps > 7

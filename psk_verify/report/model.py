@@ -48,6 +48,7 @@ from ..reasons import PAIR_FAMILIES, bodies_of
 from .charts import chart_records
 from .meshes import deviation_scale, mesh_record, part_record, scene_bodies
 from .records import (
+    ROW_BLOCK,
     CHART_DECIMALS,
     MESH_FACES,
     PART_MESH_FACES,
@@ -151,21 +152,33 @@ def _worst_step(result) -> tuple[int, str]:
     if n == 0:
         return 0, "no steps"
     reach = np.asarray(result.poses.reachable, bool)
-    cand = {"legs": np.where(reach, result.legs.min_margin_mm(), np.inf), "table travel": np.asarray(result.travel, float).min(axis=1)}
+    legs = result.legs.min_margin_mm()
+    travel = np.asarray(result.travel)
     sc = getattr(result.scene, "min_clearance", None)
-    if sc is not None:
-        cand["clearance"] = np.asarray(sc, float)
-    names = list(cand)
-    M = np.stack([np.nan_to_num(cand[k], nan=np.inf) for k in names], axis=1)
-    score = M.min(axis=1)
-    failed = np.asarray(result.reasons.flags, bool).any(axis=1)
-    score = np.where(failed, score - 1e12, score)
-    score = np.where(~reach, -np.inf, score)
-    i = int(np.argmin(score))
+    names = ["legs", "table travel"] + (["clearance"] if sc is not None else [])
+    flags = np.asarray(result.reasons.flags, bool)
+
+    def margins(a: int, b: int) -> np.ndarray:  # (b - a, len(names)), in mm, NaN as inf
+        cand = [np.where(reach[a:b], legs[a:b], np.inf), np.asarray(travel[a:b], float).min(axis=1)]
+        if sc is not None:
+            cand.append(np.asarray(sc[a:b], float))
+        return np.stack([np.nan_to_num(c, nan=np.inf) for c in cand], axis=1)
+
+    i, best = 0, None  # numpy's argmin over all steps (the first of equal scores), a block of rows at a time
+    for a in range(0, n, ROW_BLOCK):
+        b = min(a + ROW_BLOCK, n)
+        score = margins(a, b).min(axis=1)
+        score = np.where(flags[a:b].any(axis=1), score - 1e12, score)
+        score = np.where(~reach[a:b], -np.inf, score)
+        k = int(np.argmin(score))
+        if best is None or score[k] < best:
+            i, best = a + k, score[k]
+    M = margins(i, i + 1)
+    i = int(i)
     if not reach[i]:
         return i, "unreachable (t = -t0)"
-    k = names[int(np.argmin(M[i]))]
-    return i, f"smallest margin: {k}, {M[i].min():.3f} mm"
+    k = names[int(np.argmin(M[0]))]
+    return i, f"smallest margin: {k}, {M[0].min():.3f} mm"
 
 
 def _export_scene(result, step: int, exporter: Callable | None):
