@@ -34,3 +34,33 @@ def test_any_columns_is_the_fancy_index(block):
     for cols in ([], [3], [0, 5, 29], list(range(30))):
         want = flags[:, cols].any(axis=1) if cols else np.zeros(len(flags), bool)
         assert np.array_equal(any_columns(flags, cols, block=block), want)
+
+
+def _worst_abs_whole(values, name, labels):
+    """The whole-table form (as summary.py had it before outmem)."""
+    v = np.abs(np.asarray(values, float))
+    if v.size == 0 or not np.any(~np.isnan(v)):
+        return None
+    v = np.where(np.isnan(v), -1.0, v)
+    i, j = np.unravel_index(np.argmax(v), v.shape)
+    return {"value": float(v[i, j]), "step": int(i), name: labels[j]}
+
+
+@pytest.mark.parametrize("block", [1, 7, 1000])
+def test_worst_abs_and_nanmax_in_blocks(block, monkeypatch):
+    from psk_verify.report import summary as S
+
+    rng = np.random.default_rng(block)
+    monkeypatch.setattr(S, "ROW_BLOCK", block)
+    for trial in range(15):
+        n = int(rng.integers(0, 2500))
+        v = np.round(rng.normal(size=(n, 6)), 1)
+        if trial % 3 == 1 and n:
+            v[rng.random(v.shape) < 0.3] = np.nan
+            v[int(rng.integers(0, n)), 2] = -np.inf  # inf kept (a move of no time)
+        if trial % 3 == 2:
+            v[:] = np.nan
+        legs = list(range(1, 7))
+        assert S._worst_abs(v, "leg", legs) == _worst_abs_whole(v, "leg", legs)
+        fin = v[np.isfinite(v)]
+        assert S._nanmax(v, block=block) == (float(fin.max()) if fin.size else 0.0)

@@ -12,11 +12,19 @@ from .records import ROW_BLOCK, any_columns
 __all__ = ['summary', 'RUNTIME_DEPENDENCIES', 'dependency_versions', 'verdict_scope']
 
 
-def _nanmax(values) -> float:
-    """Largest finite value (0.0 when there is none): NaN marks a value not computed."""
-    v = np.asarray(values if values is not None else [], float)
-    v = v[np.isfinite(v)]
-    return float(v.max()) if v.size else 0.0
+def _nanmax(values, block: int = ROW_BLOCK) -> float:
+    """Largest finite value (0.0 when there is none): NaN marks a value not computed.
+    Taken ``block`` rows at a time (the finite values' copy is one block's)."""
+    v = np.asarray(values if values is not None else [])
+    v = v.reshape(1) if v.ndim == 0 else v
+    best = None
+    for a in range(0, len(v), max(1, int(block))):
+        x = np.asarray(v[a:a + max(1, int(block))], float)
+        x = x[np.isfinite(x)]
+        if x.size:
+            m = float(x.max())
+            best = m if best is None else max(best, m)
+    return 0.0 if best is None else best
 
 
 def _finite(x: Any) -> Any:
@@ -140,7 +148,9 @@ def summary(result: Result) -> dict:
         worst["rcond"] = {"value": rc[i], "step": i, "limit": 1.0 / case.tolerances.max_condition}
         worst["travel_margin_mm"] = {"value": float(result.travel.min()), "step": int(np.argmin(result.travel.min(axis=1)))}
     eq_ok = lc.eq34_ok.all(axis=1) & r
-    true_ok = (lc.capsule_clearance[:, [LEG_PAIRS.index(p) for p in EQ34_PAIRS]] > 0).all(axis=1) & r
+    true_ok = np.array(r, bool)  # the three eq-34 pairs' capsule clearance > 0, a column at a time (no (N, 3) copy)
+    for p in EQ34_PAIRS:
+        true_ok &= lc.capsule_clearance[:, LEG_PAIRS.index(p)] > 0
     fk_ok = result.fk.converged | ~reach
     out = {
         "case": case.name,
@@ -243,12 +253,19 @@ def summary(result: Result) -> dict:
 
 def _worst_abs(values: np.ndarray, name: str, labels) -> dict | None:
     """The largest |value| of an (N, k) array and where (NaN ignored; inf kept: a move of no time)."""
-    v = np.abs(np.asarray(values, float))
-    if v.size == 0 or not np.any(~np.isnan(v)):
+    values = np.asarray(values)
+    best = None  # (value, step, column): numpy's argmax over the whole table, a block of rows at a time
+    for a in range(0, len(values), ROW_BLOCK):
+        v = np.abs(np.asarray(values[a:a + ROW_BLOCK], float))
+        if v.size == 0 or not np.any(~np.isnan(v)):
+            continue
+        v = np.where(np.isnan(v), -1.0, v)
+        i, j = np.unravel_index(np.argmax(v), v.shape)
+        if best is None or v[i, j] > best[0]:
+            best = (float(v[i, j]), a + int(i), int(j))
+    if best is None:
         return None
-    v = np.where(np.isnan(v), -1.0, v)
-    i, j = np.unravel_index(np.argmax(v), v.shape)
-    return {"value": float(v[i, j]), "step": int(i), name: labels[j]}
+    return {"value": best[0], "step": best[1], name: labels[best[2]]}
 
 
 def dynamics_summary(result: Result) -> dict:
