@@ -516,3 +516,24 @@ def test_worst_step_in_blocks_is_the_whole_programs(paper, monkeypatch, block):
     score = np.nan_to_num(np.stack(cand, axis=1), nan=np.inf).min(axis=1)
     score = np.where(paper.reasons.flags.any(axis=1), score - 1e12, score)
     assert whole[0] == int(np.argmin(np.where(reach, score, -np.inf))) and paper.steps > 7
+
+
+@pytest.mark.parametrize("block", [1, 7, 1000])
+def test_charts_in_blocks_are_the_whole_programs(paper, monkeypatch, block):
+    """chart_records reduces the flags, the eq 34 verdicts and M4 a block of rows at a time
+    (outmem): the same records as one block of every step; the disagreement counts are the
+    hand-made whole-array ones."""
+    from psk_verify.report import charts as C
+    from psk_verify.vocabulary import EQ34_PAIRS, LEG_PAIRS
+
+    monkeypatch.setattr(C, "ROW_BLOCK", 1 << 30)
+    whole = C.chart_records(paper)
+    monkeypatch.setattr(C, "ROW_BLOCK", block)
+    assert C.chart_records(paper) == whole
+    reach = np.asarray(paper.poses.reachable, bool)
+    (eq34,) = [c for c in whole if c["id"] == "eq34"]
+    for c, ((j, k), got) in enumerate(zip(EQ34_PAIRS, eq34["disagreements"])):
+        h = np.where(reach, paper.legs.eq34_signed[:, c], np.nan)
+        t = np.where(reach, paper.legs.capsule_clearance[:, LEG_PAIRS.index((j, k))], np.nan)
+        assert got["disagree_steps"] == int((reach & ((h > paper.case.machine.leg_diameter) != (t > 0))).sum())
+        assert got["true_fails"] == int((reach & ~(t > 0)).sum())

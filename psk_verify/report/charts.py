@@ -191,15 +191,21 @@ def chart_records(result) -> list[dict]:
     for c, (j, k) in enumerate(EQ34_PAIRS):
         name = f"{j + 1}-{k + 1}"
         col = LEG_PAIRS.index((j, k))
-        h = np.where(reach, lc.eq34_signed[:, c], np.nan)
-        true = np.where(reach, np.asarray(scene_leg)[:, col] if scene_leg is not None else lc.capsule_clearance[:, col], np.nan)
-        eq_ok = h > D
-        true_ok = true > 0
-        dis = reach & (eq_ok != true_ok)
-        traces.append(_series(f"eq 34: h - D_c, legs {name}", h - D, pair=name, kind="eq34"))
-        traces.append(_series(f"true clearance, legs {name}", true, pair=name, kind="true"))
+        eq = lc.eq34_signed[:, c]
+        tv = np.asarray(scene_leg)[:, col] if scene_leg is not None else lc.capsule_clearance[:, col]
+        dis = np.zeros(len(reach), bool)
+        eq_fails = true_fails = 0
+        for a in range(0, len(reach), ROW_BLOCK):  # the verdicts a block at a time: one (N,) series held at once
+            r = reach[a:a + ROW_BLOCK]
+            eq_ok = np.where(r, eq[a:a + ROW_BLOCK], np.nan) > D
+            true_ok = np.where(r, tv[a:a + ROW_BLOCK], np.nan) > 0
+            dis[a:a + ROW_BLOCK] = r & (eq_ok != true_ok)
+            eq_fails += int((r & ~eq_ok).sum())
+            true_fails += int((r & ~true_ok).sum())
+        traces.append(_series(f"eq 34: h - D_c, legs {name}", np.where(reach, eq, np.nan) - D, pair=name, kind="eq34"))
+        traces.append(_series(f"true clearance, legs {name}", np.where(reach, tv, np.nan), pair=name, kind="true"))
         disagree_runs += _runs(dis)
-        counts.append({"pair": name, "disagree_steps": int(dis.sum()), "eq34_fails": int((reach & ~eq_ok).sum()), "true_fails": int((reach & ~true_ok).sum())})
+        counts.append({"pair": name, "disagree_steps": int(dis.sum()), "eq34_fails": eq_fails, "true_fails": true_fails})
     charts.append({
         "id": "eq34",
         "title": "Eq 34 (signed line distance, as printed) beside the true leg-leg distance",
