@@ -68,9 +68,10 @@ class Placement:
         return int(self.feasible.sum())
 
 
-PLACEMENT_BLOCK = 65536
+PLACEMENT_BLOCK = 16384
 """Steps evaluated at a time by :func:`suggest_origin` (a multiple of the kernel's block): its
-memory is one block's records, not the whole program's (docs/decisions.md, outmem)."""
+memory is one block's records (~1.5 KB/step), not the whole program's: 45 MB instead of 188 MB
+at 94,108 steps (docs/decisions.md, outmem)."""
 
 
 def sample_steps(cl_p: np.ndarray, axis: np.ndarray, sample: int = 64) -> np.ndarray:
