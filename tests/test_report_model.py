@@ -477,3 +477,64 @@ def test_huge_case_bounds_the_view_arrays_and_bands(paper):
 
     assert m["failures"]["count"] == len(fail) and m["failures"]["listed"] == min(len(fail), TABLE_ROWS_MAX)
     assert [r["step"] for r in m["failures"]["rows"]] == fail[:TABLE_ROWS_MAX].tolist()  # the first ones
+
+
+@pytest.mark.parametrize("block", [1, 7, 1000, 10**9])
+def test_m4_in_column_groups_keeps_the_same_indices(block):
+    """m4_indices takes whole columns about ``block`` steps at a time (outmem): the indices
+    are the brute force's (first/last/argmin/argmax per column) plus the NaN breaks, at any block."""
+    rng = np.random.default_rng(7)
+    n, columns = 12_345, 777
+    y = np.round(np.cumsum(rng.normal(size=n)), 1)  # rounded: ties, the first of equal values is kept
+    y[rng.choice(n, 40, replace=False)] = np.nan
+    y[3000:3100] = np.nan  # all-NaN columns keep their ends
+    fin = np.isfinite(y)
+    brk = np.flatnonzero(fin[1:] != fin[:-1])
+    want = set()
+    for c in range(columns):
+        a, b = c * n // columns, (c + 1) * n // columns
+        seg = y[a:b]
+        want |= {a, b - 1, a + int(np.argmin(np.where(np.isfinite(seg), seg, np.inf))),
+                 a + int(np.argmin(np.where(np.isfinite(seg), -seg, np.inf)))}
+    want |= set(brk.tolist()) | set((brk + 1).tolist())
+    assert m4_indices(y, columns, block=block).tolist() == sorted(want)
+
+
+@pytest.mark.parametrize("block", [1, 7, 1000])
+def test_worst_step_in_blocks_is_the_whole_programs(paper, monkeypatch, block):
+    """_worst_step scores a block of rows at a time (outmem): the same step and sentence as
+    one block of every step, and the step is numpy's argmin of the score built by hand."""
+    from psk_verify.report import model
+
+    monkeypatch.setattr(model, "ROW_BLOCK", 1 << 30)
+    whole = model._worst_step(paper)
+    monkeypatch.setattr(model, "ROW_BLOCK", block)
+    assert model._worst_step(paper) == whole
+    reach = np.asarray(paper.poses.reachable, bool)
+    cand = [np.where(reach, paper.legs.min_margin_mm(), np.inf), np.asarray(paper.travel, float).min(axis=1)]
+    if getattr(paper.scene, "min_clearance", None) is not None:
+        cand.append(np.asarray(paper.scene.min_clearance, float))
+    score = np.nan_to_num(np.stack(cand, axis=1), nan=np.inf).min(axis=1)
+    score = np.where(paper.reasons.flags.any(axis=1), score - 1e12, score)
+    assert whole[0] == int(np.argmin(np.where(reach, score, -np.inf))) and paper.steps > 7
+
+
+@pytest.mark.parametrize("block", [1, 7, 1000])
+def test_charts_in_blocks_are_the_whole_programs(paper, monkeypatch, block):
+    """chart_records reduces the flags, the eq 34 verdicts and M4 a block of rows at a time
+    (outmem): the same records as one block of every step; the disagreement counts are the
+    hand-made whole-array ones."""
+    from psk_verify.report import charts as C
+    from psk_verify.vocabulary import EQ34_PAIRS, LEG_PAIRS
+
+    monkeypatch.setattr(C, "ROW_BLOCK", 1 << 30)
+    whole = C.chart_records(paper)
+    monkeypatch.setattr(C, "ROW_BLOCK", block)
+    assert C.chart_records(paper) == whole
+    reach = np.asarray(paper.poses.reachable, bool)
+    (eq34,) = [c for c in whole if c["id"] == "eq34"]
+    for c, ((j, k), got) in enumerate(zip(EQ34_PAIRS, eq34["disagreements"])):
+        h = np.where(reach, paper.legs.eq34_signed[:, c], np.nan)
+        t = np.where(reach, paper.legs.capsule_clearance[:, LEG_PAIRS.index((j, k))], np.nan)
+        assert got["disagree_steps"] == int((reach & ((h > paper.case.machine.leg_diameter) != (t > 0))).sum())
+        assert got["true_fails"] == int((reach & ~(t > 0)).sum())

@@ -48,6 +48,7 @@ from ..reasons import PAIR_FAMILIES, bodies_of
 from .charts import chart_records
 from .meshes import deviation_scale, mesh_record, part_record, scene_bodies
 from .records import (
+    ROW_BLOCK,
     CHART_DECIMALS,
     MESH_FACES,
     PART_MESH_FACES,
@@ -92,7 +93,7 @@ def _code_values(result, rows: np.ndarray) -> dict[str, tuple[np.ndarray, str]]:
     out["singular"] = (np.asarray(result.rcond)[rows], "rcond")
     fpe = getattr(result, "fk_pose_error", None)
     if fpe is not None:
-        out["fk_branch"] = (np.asarray(fpe, float)[rows], "mm off the commanded pose (FK of the written lengths)")
+        out["fk_branch"] = (np.asarray(np.asarray(fpe)[rows], float), "mm off the commanded pose (FK of the written lengths)")
     pairs = getattr(scene, "pairs", None)
     at = getattr(scene, "distances_at", None)  # the scene keeps these where a pair carries a code
     if pairs is not None and at is not None:
@@ -103,7 +104,7 @@ def _code_values(result, rows: np.ndarray) -> dict[str, tuple[np.ndarray, str]]:
     cut = result.cut
     gd = getattr(cut, "gouge_depth_mm", None)
     if gd is not None:
-        out["gouge"] = (np.asarray(gd, float)[rows], "mm below surface")
+        out["gouge"] = (np.asarray(np.asarray(gd)[rows], float), "mm below surface")
     dyn = getattr(result, "dynamics", None)  # issue 14: the speed or acceleration behind each code
     if dyn is not None:
         for j in range(6):
@@ -114,7 +115,7 @@ def _code_values(result, rows: np.ndarray) -> dict[str, tuple[np.ndarray, str]]:
             out[f"table_accel:{ax}"] = (np.abs(dyn.table_accel[rows, a]), "mm/s^2")
     acc = getattr(result, "accuracy", None)  # issue 16
     if acc is not None:
-        out["accuracy"] = (np.asarray(acc.n, float)[rows], f"mm worst-case error along the {acc.direction}")
+        out["accuracy"] = (np.asarray(np.asarray(acc.n)[rows], float), f"mm worst-case error along the {acc.direction}")
     return out
 
 
@@ -151,21 +152,33 @@ def _worst_step(result) -> tuple[int, str]:
     if n == 0:
         return 0, "no steps"
     reach = np.asarray(result.poses.reachable, bool)
-    cand = {"legs": np.where(reach, result.legs.min_margin_mm(), np.inf), "table travel": np.asarray(result.travel, float).min(axis=1)}
+    legs = result.legs.min_margin_mm()
+    travel = np.asarray(result.travel)
     sc = getattr(result.scene, "min_clearance", None)
-    if sc is not None:
-        cand["clearance"] = np.asarray(sc, float)
-    names = list(cand)
-    M = np.stack([np.nan_to_num(cand[k], nan=np.inf) for k in names], axis=1)
-    score = M.min(axis=1)
-    failed = np.asarray(result.reasons.flags, bool).any(axis=1)
-    score = np.where(failed, score - 1e12, score)
-    score = np.where(~reach, -np.inf, score)
-    i = int(np.argmin(score))
+    names = ["legs", "table travel"] + (["clearance"] if sc is not None else [])
+    flags = np.asarray(result.reasons.flags, bool)
+
+    def margins(a: int, b: int) -> np.ndarray:  # (b - a, len(names)), in mm, NaN as inf
+        cand = [np.where(reach[a:b], legs[a:b], np.inf), np.asarray(travel[a:b], float).min(axis=1)]
+        if sc is not None:
+            cand.append(np.asarray(sc[a:b], float))
+        return np.stack([np.nan_to_num(c, nan=np.inf) for c in cand], axis=1)
+
+    i, best = 0, None  # numpy's argmin over all steps (the first of equal scores), a block of rows at a time
+    for a in range(0, n, ROW_BLOCK):
+        b = min(a + ROW_BLOCK, n)
+        score = margins(a, b).min(axis=1)
+        score = np.where(flags[a:b].any(axis=1), score - 1e12, score)
+        score = np.where(~reach[a:b], -np.inf, score)
+        k = int(np.argmin(score))
+        if best is None or score[k] < best:
+            i, best = a + k, score[k]
+    M = margins(i, i + 1)
+    i = int(i)
     if not reach[i]:
         return i, "unreachable (t = -t0)"
-    k = names[int(np.argmin(M[i]))]
-    return i, f"smallest margin: {k}, {M[i].min():.3f} mm"
+    k = names[int(np.argmin(M[0]))]
+    return i, f"smallest margin: {k}, {M[0].min():.3f} mm"
 
 
 def _export_scene(result, step: int, exporter: Callable | None):
@@ -338,7 +351,7 @@ def report_model(result, *, scene_exporter: Callable[[int], Any] | None = None) 
     case = result.case
     s = summary(result)
     s.pop("run", None)
-    view = _view(result, scene_exporter)
+    view = json_safe(_view(result, scene_exporter))
     model = {
         "schema": SCHEMA,
         "generator": {"psk_verify": __version__},
@@ -357,7 +370,7 @@ def report_model(result, *, scene_exporter: Callable[[int], Any] | None = None) 
         "failed_steps": int((~np.asarray(result.ok)).sum()),
         "checked": _checked(result),
         "summary": without_times(json_safe(s)),
-        "failures": _failures(result),
+        "failures": json_safe(_failures(result)),
         "thinning": {
             "method": f"M4 (first, last, min, max per column) over {THIN_COLUMNS} columns when a series has more than {THIN_ABOVE} steps; values rounded to {CHART_DECIMALS} decimals",
             "thinned": result.steps > THIN_ABOVE,
@@ -365,16 +378,21 @@ def report_model(result, *, scene_exporter: Callable[[int], Any] | None = None) 
             "view_steps": f"the 3D view stores every step up to {VIEW_STEPS_MAX} steps; beyond, every k-th step and the failing ones",
             "meshes": f"vertex clustering to at most {MESH_FACES} faces per body, {PART_MESH_FACES} for the machined part",
         },
-        "charts": chart_records(result),
+        "charts": json_safe(chart_records(result)),
         "view": view,
-        "steps": _steps(result, view["worst_step"]),
+        "steps": json_safe(_steps(result, view["worst_step"])),
         "scene": _scene_section(result),
-        "cut": _cut_section(result),
+        "cut": json_safe(_cut_section(result)),
         "notes": list(result.notes),
         "warnings": list(case.warnings),
     }
     model["explained"] = _explained_section(result, s)
-    return json_safe(model)
+    # the large sections were made JSON-safe as each was built (its raw form then dropped), so
+    # that the record is never held twice; json_safe maps every value once, as on the whole
+    return {k: v if k in _SAFE_SECTIONS else json_safe(v) for k, v in model.items()}
+
+
+_SAFE_SECTIONS = frozenset({"failures", "charts", "view", "steps", "cut"})
 
 
 MAP_POINTS_MAX = 5000  # failure map: failing steps up to this (evenly thinned beyond), passing steps thinned to fill the rest; ~25 bytes each
@@ -383,7 +401,6 @@ MAP_POINTS_MAX = 5000  # failure map: failing steps up to this (evenly thinned b
 def _explained_section(result, s: dict) -> dict:
     """Failures explained (issue 15): the summary's ranges and suggestions, and the XY map of the
     steps on the part (CL in P; failing steps coloured by the family of their first code)."""
-    cl = np.asarray(result.cl_machine, float) - np.asarray(result.case.workpiece_origin, float) - np.asarray(result.plan.offsets, float)
     ok = np.asarray(result.ok, bool)
     bad = np.flatnonzero(~ok)
     if len(bad) > MAP_POINTS_MAX:
@@ -397,8 +414,10 @@ def _explained_section(result, s: dict) -> dict:
     names = sorted({fam_of[int(np.argmax(flags[i]))] for i in bad})
     fam = [names.index(fam_of[int(np.argmax(flags[i]))]) for i in bad]
 
-    def xy(idx, a):
-        return [round(float(v), 2) for v in cl[idx, a]]  # a plan view: 0.01 mm
+    def xy(idx, a):  # CL in P at the mapped steps only (not an (N, 3) copy); a plan view: 0.01 mm
+        cl = (np.asarray(np.asarray(result.cl_machine)[idx, a], float) - float(np.asarray(result.case.workpiece_origin, float)[a])
+              - np.asarray(np.asarray(result.plan.offsets)[idx, a], float))
+        return [round(float(v), 2) for v in cl]
     return {
         "ranges": s["failure_ranges"],
         "unlisted": s["failure_ranges_unlisted"],
