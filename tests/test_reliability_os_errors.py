@@ -609,8 +609,20 @@ def _children(pid: int) -> list[int]:
         return []
 
 
-@pytest.mark.parametrize("sig,to", [(signal.SIGINT, "group"), (signal.SIGTERM, "group"), (signal.SIGTERM, "parent")],
-                         ids=["ctrl-c", "sigterm-group", "sigterm-parent"])
+def _descendants(pid: int) -> list[int]:
+    """Every process below ``pid``: the cut's workers are children of the fork server, a
+    child of the run (psk_verify.parallel.worker_pool), beside the resource tracker."""
+    out, todo = [], _children(pid)
+    while todo:
+        c = todo.pop()
+        out.append(c)
+        todo += _children(c)
+    return out
+
+
+@pytest.mark.parametrize("sig,to", [(signal.SIGINT, "group"), (signal.SIGTERM, "group"), (signal.SIGTERM, "parent"),
+                                    (signal.SIGHUP, "group")],
+                         ids=["ctrl-c", "sigterm-group", "sigterm-parent", "sighup-group"])
 def test_signal_during_the_cut_is_one_line_and_no_worker_traceback(tmp_path, sig, to):
     """Ctrl-C (SIGINT to the whole process group, as a terminal sends it) or SIGTERM
     while the cut's worker processes run: exactly one line on stderr, exit 128 + signal,
@@ -621,11 +633,13 @@ def test_signal_during_the_cut_is_one_line_and_no_worker_traceback(tmp_path, sig
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
         t0 = time.monotonic()
-        while len(_children(p.pid)) < 1 and p.poll() is None and time.monotonic() - t0 < 300:
+        # a worker: a grandchild (forked by the fork server, the run's child)
+        while not any(_children(c) for c in _children(p.pid)) and p.poll() is None and time.monotonic() - t0 < 300:
             time.sleep(0.02)
-        workers = _children(p.pid)
-        assert workers, "the cut's workers never started"
+        assert any(_children(c) for c in _children(p.pid)), "the cut's workers never started"
         time.sleep(0.3)
+        workers = _descendants(p.pid)  # the workers, the fork server, the resource tracker
+        assert len(workers) >= 3, workers
         if to == "group":
             os.killpg(p.pid, sig)
         else:

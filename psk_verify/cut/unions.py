@@ -1,8 +1,8 @@
 """The union of the swept pieces in worker processes, and the stock minus it.
 
-Tubes (:mod:`psk_verify.cut.sweep`) and flute hulls are unioned in path order in forked
-workers (:class:`UnionJob`, :func:`start_sweep_unions`, :func:`submit_flute_hulls`), each
-run as a balanced tree of partial unions (neighbours, which overlap, meet first); the parent
+Tubes (:mod:`psk_verify.cut.sweep`) and flute hulls are unioned in path order in worker
+processes started from a small fork server (:func:`psk_verify.parallel.worker_pool`;
+:class:`UnionJob`, :func:`start_sweep_unions`, :func:`submit_flute_hulls`), each run as a balanced tree of partial unions (neighbours, which overlap, meet first); the parent
 subtracts each run's union from the stock (:func:`finish_manifold_cut`) while its own core
 ran the z-map meanwhile. The capsule form (:func:`manifold_cut`: hull of the cutter at both
 ends of each move) is the reference the tubes are tested against. Union and difference are
@@ -20,7 +20,7 @@ import manifold3d as m3d
 from ..geometry.rotations import minimal_rotation_from_z
 from . import sweep
 from ..errors import checked_manifold
-from ..parallel import forking_quietly, quiet_worker
+from ..parallel import worker_pool
 from .polytopes import convex_hull, manifold_from_mesh
 
 __all__ = ['start_sweep_unions', 'submit_flute_hulls', 'manifold_cut', 'start_capsule_unions', 'finish_manifold_cut', 'mesh_precision_mm']
@@ -258,11 +258,11 @@ class UnionJob:
         self.workers = workers
         self.split = workers > 1 and len(jobs) > 1  # runs split for workers (in-process when daemonic)
         if self.split and not mp.current_process().daemon:
-            # forked now, while the parent is small: a worker's resident set is its own work.
-            # A daemonic process (a Dask worker under its nanny's default) may not have
-            # children: there the same runs are unioned in-process, so the numbers are the same
-            with forking_quietly():  # workers end quietly on Ctrl-C / SIGTERM (issue 18)
-                self.pool = mp.get_context("fork").Pool(workers, initializer=quiet_worker)
+            # forked from the small fork server, not from this (possibly large) process: a
+            # worker's resident set is its own work; workers end quietly on Ctrl-C / SIGTERM
+            # (issue 18). A daemonic process (a Dask worker under its nanny's default) may not
+            # have children: there the same runs are unioned in-process, so the numbers are the same
+            self.pool = worker_pool(workers)
         self.submit(jobs)
 
     def submit(self, jobs: list) -> None:
@@ -354,7 +354,7 @@ def start_capsule_unions(c0: np.ndarray, c1: np.ndarray, cutter: np.ndarray, *,
 
     With more than one worker and at least ``min_parallel`` capsules, the
     capsules are split into ``workers * jobs_per_worker`` contiguous runs
-    handed to a pool of forked processes (several runs per worker even out
+    handed to a pool of worker processes (several runs per worker even out
     their loads); the caller keeps its core busy meanwhile (``simulate_cut``
     runs the z-map there) and collects with :func:`finish_manifold_cut`.
     """
