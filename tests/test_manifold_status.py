@@ -13,7 +13,7 @@ import manifold3d as m3d
 import numpy as np
 import pytest
 
-from psk_verify.cut import sweep
+from psk_verify.cut import sweep, unions
 from psk_verify.cut.polytopes import convex_hull, manifold_from_mesh
 from psk_verify.cut.stock import Stock, stock_manifold
 from psk_verify.cut.unions import finish_manifold_cut, start_sweep_unions
@@ -148,6 +148,33 @@ def _removed(P, spec, pieces, workers):
     return mc.volume_before - mc.volume_after
 
 
+_UNION_SWEEP = unions._union_sweep  # the real one (the tests below replace it)
+
+
+def _union_sweep_broken(args, broken) -> dict:
+    """``unions._union_sweep`` with ``sweep.tube_mesh`` replaced by ``broken(V, F, Q)``.
+
+    Patched where it runs: the workers are started from the fork server
+    (psk_verify.parallel.worker_pool), so a patch made in the test process would not reach
+    them; the module-level functions below travel by name and patch in the worker itself."""
+    real = sweep.tube_mesh
+    sweep.tube_mesh = lambda Q, spec, start_cap=True: broken(*real(Q, spec, start_cap), Q)
+    try:
+        return _UNION_SWEEP(args)
+    finally:
+        sweep.tube_mesh = real
+
+
+def _union_sweep_open_second(args) -> dict:
+    """The second tube (y > 20) three triangles short."""
+    return _union_sweep_broken(args, lambda V, F, Q: (V, F[:-3]) if Q[0, 1] > 20 else (V, F))
+
+
+def _union_sweep_all_open(args) -> dict:
+    """Every tube one triangle short."""
+    return _union_sweep_broken(args, lambda V, F, Q: (V, F[:-1]))
+
+
 @pytest.mark.parametrize("workers", [1, 2])
 def test_a_bad_tube_raises_instead_of_vanishing_from_the_union(workers, monkeypatch):
     P, spec, pieces = _two_tubes()
@@ -155,13 +182,7 @@ def test_a_bad_tube_raises_instead_of_vanishing_from_the_union(workers, monkeypa
     both = _removed(P, spec, pieces, workers)
     # each valid tube removes something, and the union of disjoint tubes removes the sum
     assert min(one) > 0.9 * np.pi * 4.0 * 30.0 and both == pytest.approx(sum(one), rel=1e-6)
-    real = sweep.tube_mesh
-
-    def open_second(Q, spec, start_cap=True):
-        V, F = real(Q, spec, start_cap)
-        return (V, F[:-3]) if Q[0, 1] > 20 else (V, F)  # the second tube loses three triangles
-
-    monkeypatch.setattr(sweep, "tube_mesh", open_second)
+    monkeypatch.setattr(unions, "_union_sweep", _union_sweep_open_second)
     with pytest.raises(ManifoldError, match=r"could not build a tube piece of 7 ball centres starting at \(10, 30, 15\)"):
         _removed(P, spec, pieces, workers)
 
@@ -188,8 +209,7 @@ def test_the_cli_says_it_in_one_line_and_writes_nothing(tmp_path, monkeypatch, c
     from psk_verify.cli import main
 
     case = Path(__file__).resolve().parent.parent / "cases" / "paper-ellipsoid-cap.toml"
-    real = sweep.tube_mesh
-    monkeypatch.setattr(sweep, "tube_mesh", lambda Q, spec, start_cap=True: (lambda V, F: (V, F[:-1]))(*real(Q, spec, start_cap)))
+    monkeypatch.setattr(unions, "_union_sweep", _union_sweep_all_open)
     out = tmp_path / "out"
     assert main(["run", str(case), "--checks", "cut", "--out", str(out)]) == 1
     err = capsys.readouterr().err.strip().splitlines()

@@ -1,12 +1,18 @@
-"""The block thread pool: every block runs once, errors surface, forked children work."""
+"""The block thread pool: every block runs once, errors surface, forked children work.
+The cut's worker processes (worker_pool): small, quiet, without the parent's main module."""
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from psk_verify.parallel import default_threads, for_blocks
+from psk_verify.parallel import default_threads, for_blocks, forking_quietly, quiet_worker, worker_pool
 
 
 def test_every_row_once_for_any_block_and_threads():
@@ -67,3 +73,95 @@ def test_blocks_are_evened_out_between_threads():
     sizes.clear()
     for_blocks(lambda a, b: sizes.append(b - a), 10_000, 2048, 1)
     assert sorted(sizes) == [1808] + [2048] * 4
+
+
+# ----------------------------------------------------------------------------- worker processes
+def _status(pid: int | str = "self") -> dict[str, str]:
+    out = {}
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        key, _, value = line.partition(":")
+        out[key] = value.strip()
+    return out
+
+
+def _worker_status() -> dict[str, str]:
+    """Run in a worker: its /proc status."""
+    return _status()
+
+
+def _mask_has(hex_mask: str, sig: int) -> bool:
+    return bool(int(hex_mask, 16) >> (int(sig) - 1) & 1)
+
+
+def _rss_mb(st: dict[str, str]) -> float:
+    return int(st["VmRSS"].split()[0]) / 1024
+
+
+def test_the_cut_workers_do_not_carry_the_parent_memory():
+    """A worker of worker_pool is the size of its own work: the parent holds 400 MB more than
+    it does. The control is the former pool, forked from the parent: its worker's resident
+    set counts those 400 MB (shared copy-on-write pages), so the measure can tell them apart."""
+    ballast = np.ones(400 * 2**20 // 8)  # touched: resident in the parent
+    parent = _rss_mb(_status())
+    assert parent > 400 and ballast[-1] == 1.0
+    pool = worker_pool(2)
+    try:
+        small = pool.starmap(_worker_status, [()] * 2, chunksize=1)
+    finally:
+        pool.close()
+        pool.join()
+    with forking_quietly():
+        forked = mp.get_context("fork").Pool(1, initializer=quiet_worker)
+    try:
+        big = forked.apply(_worker_status)
+    finally:
+        forked.close()
+        forked.join()
+    assert _rss_mb(big) > 400  # the control: a forked worker carries the parent's pages
+    assert all(_rss_mb(st) < 150 for st in small), [_rss_mb(st) for st in small]
+    assert all(int(st["PPid"]) != os.getpid() for st in small)  # children of the fork server
+
+
+def test_the_fork_server_and_the_workers_hold_the_stop_signals():
+    """Issue 18: the fork server and the resource tracker never die of SIGINT/SIGTERM/SIGHUP
+    (blocked or ignored: they end with the last process that uses them), and a worker, born with
+    them blocked, ignores SIGINT (the parent stops the pool) and dies of SIGTERM/SIGHUP by
+    the default action once quiet_worker has run."""
+    from multiprocessing import forkserver, resource_tracker
+
+    pool = worker_pool(2)
+    try:
+        st = pool.apply(_worker_status)
+    finally:
+        pool.close()
+        pool.join()
+    stops = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+    for helper in (forkserver._forkserver._forkserver_pid, resource_tracker._resource_tracker._pid):
+        st_h = _status(helper)  # the tracker ignores SIGINT/SIGTERM itself and unblocks them
+        held = [_mask_has(st_h["SigBlk"], s) or _mask_has(st_h["SigIgn"], s) for s in stops]
+        assert all(held), (helper, st_h["SigBlk"], st_h["SigIgn"])
+    assert not any(_mask_has(st["SigBlk"], s) for s in stops), st["SigBlk"]
+    assert _mask_has(st["SigIgn"], signal.SIGINT)
+    assert not _mask_has(st["SigIgn"], signal.SIGTERM) and not _mask_has(st["SigIgn"], signal.SIGHUP)
+
+
+def test_a_script_without_a_main_guard_runs_once(tmp_path):
+    """multiprocessing's forkserver workers import the parent's main script first: a script
+    with no ``if __name__ == "__main__":`` would run again in every worker (under the
+    stdlib's Popen each worker appends its line and fails to start a pool of its own).
+    worker_pool leaves the main module out: the script's top level runs once."""
+    log = tmp_path / "runs.txt"
+    script = tmp_path / "unguarded.py"
+    script.write_text(
+        "import os, sys\n"
+        f"open({str(log)!r}, 'a').write(str(os.getpid()) + '\\n')\n"
+        "from psk_verify.parallel import worker_pool\n"
+        "pool = worker_pool(2)\n"
+        "pids = set(pool.starmap(os.getpid, [()] * 4, chunksize=1))\n"
+        "pool.close(); pool.join()\n"
+        "print(len(pids))\n")
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parent.parent))
+    r = subprocess.run([sys.executable, str(script)], env=env, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert 1 <= int(r.stdout) <= 2 and r.stderr == ""
+    assert len(log.read_text().split()) == 1, log.read_text()
