@@ -9,8 +9,9 @@ and only the density of the program grows (a long finishing program over one par
 Each size runs in a fresh process (``python -m psk_verify run CASE --out DIR --quiet``
 through a small wrapper that reads its own ``getrusage``): wall time of the whole command,
 CPU (the run's and its union workers'), peak RSS of the run's process (``RUSAGE_SELF``) and
-of its largest worker (``RUSAGE_CHILDREN``; the workers are forked, so the two share
-pages and their sum overstates the machine's use), the stage timings of summary.json
+of its largest worker (the workers' own ``getrusage``, read from the cut's result: they are
+forked by multiprocessing's fork server, which reaps them, so ``RUSAGE_CHILDREN`` does not
+see them; they share no pages with the run), the stage timings of summary.json
 ``run.timings_s`` as ms/step, and the outputs' time (wall minus the pipeline's stages and
 the imports). The machine's load average is printed beside each: nothing is asserted.
 
@@ -38,13 +39,22 @@ import json, resource, sys, time
 t = time.perf_counter()
 from psk_verify.cli import main
 t_import = time.perf_counter() - t
+import psk_verify.cut.simulate as cut_simulate
+workers = {"peak": 0.0, "cpu": 0.0}
+_finish = cut_simulate.finish_manifold_cut
+def finish(*a, **k):  # the workers' own figures (their fork server reaps them, not this process)
+    mc = _finish(*a, **k)
+    workers["peak"] = max(mc.worker_peak_rss_mb, default=0.0)
+    workers["cpu"] = mc.worker_cpu_s
+    return mc
+cut_simulate.finish_manifold_cut = finish
 t = time.perf_counter()
 rc = main(["run", sys.argv[1], "--out", sys.argv[2], "--quiet"])
 wall = time.perf_counter() - t
 s, c = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
 print(json.dumps({"rc": rc, "main_s": wall, "import_s": t_import, "self_peak_mb": s.ru_maxrss / 1024,
-                  "worker_peak_mb": c.ru_maxrss / 1024,
-                  "cpu_s": s.ru_utime + s.ru_stime + c.ru_utime + c.ru_stime}))
+                  "worker_peak_mb": max(workers["peak"], c.ru_maxrss / 1024),
+                  "cpu_s": s.ru_utime + s.ru_stime + c.ru_utime + c.ru_stime + workers["cpu"]}))
 """
 
 

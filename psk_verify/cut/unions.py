@@ -214,11 +214,12 @@ def _union_sweep(args) -> dict:
 
 
 def _process_peak() -> dict:
-    """This process's id and peak resident set (MB, Linux ``ru_maxrss`` is in KiB)."""
+    """This process's id, peak resident set (MB, Linux ``ru_maxrss`` is in KiB) and CPU seconds so far."""
     import os
     import resource
 
-    return {"pid": os.getpid(), "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+    ru = resource.getrusage(resource.RUSAGE_SELF)
+    return {"pid": os.getpid(), "peak_rss_mb": ru.ru_maxrss / 1024, "cpu_s": ru.ru_utime + ru.ru_stime}
 
 
 @dataclass(frozen=True)
@@ -236,6 +237,8 @@ class ManifoldCut:
     skipped: int  # capsules that reach no stock
     seconds: float
     worker_peak_rss_mb: tuple[float, ...] = ()  # per worker process (empty when run in-process)
+    worker_cpu_s: float = 0.0  # CPU of the worker processes (0 in-process): not in the parent's RUSAGE_CHILDREN,
+    # since the fork server, not the parent, reaps them
     tube_error_mm: float = 0.0  # the tubes' chord error (psk_verify.cut.sweep.tube_error), 0 for capsules
 
 
@@ -404,13 +407,15 @@ def finish_manifold_cut(stock: m3d.Manifold, job: UnionJob) -> ManifoldCut:
     run_id = ra["run_id"].astype(np.int64)
     tri_id = np.repeat(run_id, np.diff(run_index) // 3)
     cut_face = tri_id != stock_id
-    peaks = {}
+    peaks, cpu = {}, {}
     if job.pool is not None:
         for o in outs:
             peaks[o["pid"]] = max(peaks.get(o["pid"], 0.0), o["peak_rss_mb"])
+            cpu[o["pid"]] = max(cpu.get(o["pid"], 0.0), o["cpu_s"])
     return ManifoldCut(result, v, f, cut_face, float(stock.volume()), float(result.volume()), job.n_pieces,
                        job.workers, sum(o["skipped"] for o in outs), time.perf_counter() - job.t0,
-                       tuple(sorted(peaks.values())), max((o.get("tube_error", 0.0) for o in outs), default=0.0))
+                       tuple(sorted(peaks.values())), max((o.get("tube_error", 0.0) for o in outs), default=0.0),
+                       float(sum(cpu.values())))
 
 
 def manifold_cut(stock: m3d.Manifold, c0: np.ndarray, c1: np.ndarray, cutter: np.ndarray, *,
