@@ -383,5 +383,6 @@ def flute_items(c0, c1, a0, a1, scale, planes, corners: np.ndarray,
         for k in np.flatnonzero(h.min(axis=1) <= a[live]):
             m = int(live[k])
             moves.append(m)
-            items.append((Q[k], np.array([-b[m], -c[m], 1.0]) / s[m], float(a[m] / s[m])))
+            # a copy: a view would keep the whole chunk's corners alive for as long as the item
+            items.append((Q[k].copy(), np.array([-b[m], -c[m], 1.0]) / s[m], float(a[m] / s[m])))
     return moves, items

@@ -237,9 +237,9 @@ class ManifoldCut:
     skipped: int  # capsules that reach no stock
     seconds: float
     worker_peak_rss_mb: tuple[float, ...] = ()  # per worker process (empty when run in-process)
+    tube_error_mm: float = 0.0  # the tubes' chord error (psk_verify.cut.sweep.tube_error), 0 for capsules
     worker_cpu_s: float = 0.0  # CPU of the worker processes (0 in-process): not in the parent's RUSAGE_CHILDREN,
     # since the fork server, not the parent, reaps them
-    tube_error_mm: float = 0.0  # the tubes' chord error (psk_verify.cut.sweep.tube_error), 0 for capsules
 
 
 class UnionJob:
