@@ -259,8 +259,15 @@ def _gouge_chunk(motion, surface, steps, fracs, fr, k, m0, m1, best, lower, R, t
 
 
 # ----------------------------------------------------------------------------- region
+CC_CHUNK_SEGMENTS = 32_768
+"""Path segments :func:`cc_samples` resamples and projects at once: its samples, their
+interpolation terms and the design's distance, closest point and normal (~10 floats a
+sample, ~5 samples a segment on the 94,108-step cap raster) were 44 MB at once there.
+A sample depends on its own segment only, so the chunk changes no value (tested)."""
+
+
 def cc_samples(path_pts: np.ndarray, owner: np.ndarray, surface, spacing: float = 0.1,
-               keep: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+               keep: np.ndarray | None = None, chunk: int = CC_CHUNK_SEGMENTS) -> tuple[np.ndarray, np.ndarray]:
     """Contact points (closest design points) of the ball-centre polyline, resampled.
 
     Returns ``cc (S, 3)`` and a pass label per sample. Passes break where the
@@ -274,8 +281,13 @@ def cc_samples(path_pts: np.ndarray, owner: np.ndarray, surface, spacing: float 
     part are unaffected.
 
     ``keep`` (per segment, bool; None = all): segments left out (rapid moves, issue 13)
-    give no sample, so they do not widen the machined region.
+    give no sample, so they do not widen the machined region. When no segment is
+    kept, every sample is (the region is then the whole path's).
+
+    The samples are made and projected ``chunk`` segments at a time (:data:`CC_CHUNK_SEGMENTS`).
     """
+    from .pieces import fractions_of
+
     P = np.asarray(path_pts, float)
     if len(P) < 2:
         _, c, _ = surface.surface_signed_distance(P)
@@ -284,6 +296,7 @@ def cc_samples(path_pts: np.ndarray, owner: np.ndarray, surface, spacing: float 
     L = np.linalg.norm(seg, axis=1)
     u = seg / np.where(L > 0, L, 1.0)[:, None]
     turn = np.r_[False, np.einsum("ij,ij->i", u[1:], u[:-1]) < 0.5]
+    del u
     med = np.median(L[L > 0]) if np.any(L > 0) else 1.0
     jump = L > 3 * med
     brk = turn | jump | np.r_[False, jump[:-1]]
@@ -296,16 +309,34 @@ def cc_samples(path_pts: np.ndarray, owner: np.ndarray, surface, spacing: float 
     f0 = np.where(hit, f0, 0.0)
     f1 = np.where(hit, f1, 0.0)
     n = np.maximum(1, np.ceil(L * (f1 - f0) / spacing)).astype(int)
-    segi = np.repeat(np.arange(len(L)), n)
-    t = np.repeat(f0, n) + np.repeat(f1 - f0, n) * np.concatenate([np.arange(m) / m for m in n])
-    Q = np.r_[P[segi] + t[:, None] * seg[segi], P[-1:]]
-    lab = np.r_[label[segi], label[-1:]]
-    if keep is not None:  # the samples of the kept segments, and the last point if its segment is kept
-        sel = np.r_[np.asarray(keep, bool)[segi], bool(keep[-1]) if len(keep) else True]
-        if sel.any():
+    if keep is None:
+        select, last = False, True
+    else:
+        keep = np.asarray(keep, bool)
+        last_kept = bool(keep[-1]) if len(keep) else True
+        # every segment gives at least one sample: some sample is kept iff some segment (or the end) is
+        select = bool(keep.any()) or last_kept
+        last = last_kept if select else True
+    chunk = max(1, int(chunk))
+    cs, labs = [], []
+    for a in range(0, len(L), chunk):
+        b = min(a + chunk, len(L))
+        na = n[a:b]
+        segi = np.repeat(np.arange(a, b), na)
+        t = np.repeat(f0[a:b], na) + np.repeat(f1[a:b] - f0[a:b], na) * fractions_of(na)
+        Q = P[segi] + t[:, None] * seg[segi]
+        lab = label[segi]
+        if select:
+            sel = keep[segi]
             Q, lab = Q[sel], lab[sel]
-    _, c, _ = _signed_distance(surface, Q)
-    return np.asarray(c, float), lab
+        _, c, _ = _signed_distance(surface, Q)
+        cs.append(np.asarray(c, float))
+        labs.append(lab)
+    if last:
+        _, c, _ = _signed_distance(surface, P[-1:])
+        cs.append(np.asarray(c, float))
+        labs.append(label[-1:])
+    return np.concatenate(cs), np.concatenate(labs)
 
 
 def estimate_region_margin(cc: np.ndarray, label: np.ndarray, k: int = 48) -> float:

@@ -194,14 +194,35 @@ def plane_clips(c0: np.ndarray, c1: np.ndarray, a0: np.ndarray, a1: np.ndarray, 
 
 
 # ----------------------------------------------------------------------------- path
-def ball_path(motion, chord_mm: float, max_sub: int = 64) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+BALL_PATH_CHUNK_STEPS = 32_768
+"""Moves whose interpolated poses :func:`ball_path` asks the motion for at once: a
+``Motion.between`` record is ~0.6 KB per move (rotations, origins, offsets, CL, axes),
+60 MB at 94,108 steps when taken for all moves at once (issue 13: 10^6 steps). Each
+move's samples depend on that move alone, so the chunk changes no value (tested)."""
+
+
+def fractions_of(n: np.ndarray, start: int = 0) -> np.ndarray:
+    """``concatenate([arange(start, m) / m for m in n])`` without a Python list of ``len(n)``
+    arrays: the same integer over the same integer, so the same float64 values."""
+    n = np.asarray(n, np.int64)
+    k = np.maximum(n - start, 0)
+    if not k.sum():
+        return np.zeros(0)
+    first = np.cumsum(k) - k
+    idx = np.arange(int(k.sum()), dtype=np.int64) - np.repeat(first, k) + start
+    return idx / np.repeat(n, k)
+
+
+def ball_path(motion, chord_mm: float, max_sub: int = 64,
+              chunk: int = BALL_PATH_CHUNK_STEPS) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Samples of the ball-centre path in P, their tool axes, and the step owning each segment.
 
     Step poses, plus interior samples of every move whose path bends (``"legs"``
     interpolation): a move whose midpoint lies ``e`` off its chord gets
     ``ceil(sqrt(4 e / chord_mm))`` pieces (a sagitta shrinks as 1/n^2), so the
     polyline is within about ``chord_mm / 4`` of the path. Linear moves (``"pose"``)
-    are exact with one piece.
+    are exact with one piece. The interpolated poses are asked for ``chunk`` moves
+    (or samples) at a time (:data:`BALL_PATH_CHUNK_STEPS`).
 
     Returns ``points (M, 3)``, ``axes (M, 3)`` and ``owner (M - 1,)``: segment k
     (points k..k+1) is part of the move into step ``owner[k]``. A single pose is
@@ -215,15 +236,18 @@ def ball_path(motion, chord_mm: float, max_sub: int = 64) -> tuple[np.ndarray, n
         return np.repeat(cl, 2, axis=0), np.repeat(ax, 2, axis=0), np.zeros(1, int)
     if N < 1:
         return cl.copy(), ax.copy(), np.zeros(0, int)
+    chunk = max(1, int(chunk))
     steps = np.arange(1, N)
-    mid = motion.between(steps, np.full(N - 1, 0.5)).cl_workpiece
-    e = np.linalg.norm(mid - 0.5 * (cl[:-1] + cl[1:]), axis=1)
+    e = np.empty(N - 1)
+    for a in range(0, N - 1, chunk):
+        b = min(a + chunk, N - 1)
+        mid = motion.between(steps[a:b], np.full(b - a, 0.5)).cl_workpiece
+        e[a:b] = np.linalg.norm(mid - 0.5 * (cl[a:b] + cl[a + 1:b + 1]), axis=1)
     nsub = np.clip(np.ceil(np.sqrt(4 * e / max(chord_mm, 1e-12))), 1, max_sub).astype(int)
     if np.all(nsub == 1):
         return cl.copy(), ax.copy(), steps.copy()
     own = np.repeat(steps, nsub - 1)
-    frac = np.concatenate([np.arange(1, n) / n for n in nsub])
-    inner = motion.between(own, frac)
+    frac = fractions_of(nsub, 1)
     pts = np.empty((1 + nsub.sum(), 3))
     axes = np.empty_like(pts)
     pos = np.cumsum(nsub)  # where each step lands (step n at pos[n-1])
@@ -232,7 +256,11 @@ def ball_path(motion, chord_mm: float, max_sub: int = 64) -> tuple[np.ndarray, n
     is_step[pos] = True
     pts[0], axes[0] = cl[0], ax[0]
     pts[pos], axes[pos] = cl[1:], ax[1:]
-    pts[~is_step], axes[~is_step] = inner.cl_workpiece, inner.axis
+    where = np.flatnonzero(~is_step)
+    for a in range(0, len(own), chunk):
+        b = min(a + chunk, len(own))
+        inner = motion.between(own[a:b], frac[a:b])
+        pts[where[a:b]], axes[where[a:b]] = inner.cl_workpiece, inner.axis
     return pts, axes, np.repeat(steps, nsub)
 
 
