@@ -11,8 +11,8 @@ import pytest
 
 from psk_verify import verify as V
 from psk_verify.cut import simulate
-from psk_verify.cut.deviation import _signed_distance, cc_samples
-from psk_verify.cut.pieces import ball_path, fractions_of
+from psk_verify.cut.deviation import cc_samples, fractions_of
+from psk_verify.cut.pieces import ball_path
 from psk_verify.geometry.segments import clip_segments_to_box
 from psk_verify.io.case import load_case
 
@@ -93,7 +93,7 @@ def _cc_samples_whole(P, surface, spacing=0.1, keep=None):
         sel = np.r_[np.asarray(keep, bool)[segi], bool(keep[-1]) if len(keep) else True]
         if sel.any():
             Q, lab = Q[sel], lab[sel]
-    _, c, _ = _signed_distance(surface, Q)
+    _, c, _ = surface.surface_signed_distance(Q)  # all at once: the design's own query
     return np.asarray(c, float), lab
 
 

@@ -259,6 +259,18 @@ def _gouge_chunk(motion, surface, steps, fracs, fr, k, m0, m1, best, lower, R, t
 
 
 # ----------------------------------------------------------------------------- region
+def fractions_of(n: np.ndarray, start: int = 0) -> np.ndarray:
+    """``concatenate([arange(start, m) / m for m in n])`` without a Python list of ``len(n)``
+    arrays: the same integer over the same integer, so the same float64 values."""
+    n = np.asarray(n, np.int64)
+    k = np.maximum(n - start, 0)
+    if not k.sum():
+        return np.zeros(0)
+    first = np.cumsum(k) - k
+    idx = np.arange(int(k.sum()), dtype=np.int64) - np.repeat(first, k) + start
+    return idx / np.repeat(n, k)
+
+
 CC_CHUNK_SEGMENTS = 32_768
 """Path segments :func:`cc_samples` resamples and projects at once: its samples, their
 interpolation terms and the design's distance, closest point and normal (~10 floats a
@@ -286,8 +298,6 @@ def cc_samples(path_pts: np.ndarray, owner: np.ndarray, surface, spacing: float 
 
     The samples are made and projected ``chunk`` segments at a time (:data:`CC_CHUNK_SEGMENTS`).
     """
-    from .pieces import fractions_of
-
     P = np.asarray(path_pts, float)
     if len(P) < 2:
         _, c, _ = surface.surface_signed_distance(P)

@@ -16,6 +16,7 @@ import numpy as np
 from ..parallel import for_blocks
 from .zmap import RangeMax, ZMap
 from .unions import posed_corners
+from .deviation import fractions_of
 
 __all__ = ['ball_path', 'merge_straight_runs', 'flute_reach', 'plane_clips', 'flute_items']
 
@@ -199,18 +200,6 @@ BALL_PATH_CHUNK_STEPS = 32_768
 ``Motion.between`` record is ~0.6 KB per move (rotations, origins, offsets, CL, axes),
 60 MB at 94,108 steps when taken for all moves at once (issue 13: 10^6 steps). Each
 move's samples depend on that move alone, so the chunk changes no value (tested)."""
-
-
-def fractions_of(n: np.ndarray, start: int = 0) -> np.ndarray:
-    """``concatenate([arange(start, m) / m for m in n])`` without a Python list of ``len(n)``
-    arrays: the same integer over the same integer, so the same float64 values."""
-    n = np.asarray(n, np.int64)
-    k = np.maximum(n - start, 0)
-    if not k.sum():
-        return np.zeros(0)
-    first = np.cumsum(k) - k
-    idx = np.arange(int(k.sum()), dtype=np.int64) - np.repeat(first, k) + start
-    return idx / np.repeat(n, k)
 
 
 def ball_path(motion, chord_mm: float, max_sub: int = 64,
