@@ -1,8 +1,8 @@
 """The union of the swept pieces in worker processes, and the stock minus it.
 
-Tubes (:mod:`psk_verify.cut.sweep`) and flute hulls are unioned in path order in forked
-workers (:class:`UnionJob`, :func:`start_sweep_unions`, :func:`submit_flute_hulls`), each
-run as a balanced tree of partial unions (neighbours, which overlap, meet first); the parent
+Tubes (:mod:`psk_verify.cut.sweep`) and flute hulls are unioned in path order in worker
+processes started from a small fork server (:func:`psk_verify.parallel.worker_pool`;
+:class:`UnionJob`, :func:`start_sweep_unions`, :func:`submit_flute_hulls`), each run as a balanced tree of partial unions (neighbours, which overlap, meet first); the parent
 subtracts each run's union from the stock (:func:`finish_manifold_cut`) while its own core
 ran the z-map meanwhile. The capsule form (:func:`manifold_cut`: hull of the cutter at both
 ends of each move) is the reference the tubes are tested against. Union and difference are
@@ -20,7 +20,7 @@ import manifold3d as m3d
 from ..geometry.rotations import minimal_rotation_from_z
 from . import sweep
 from ..errors import checked_manifold
-from ..parallel import forking_quietly, quiet_worker
+from ..parallel import worker_pool
 from .polytopes import convex_hull, manifold_from_mesh
 
 __all__ = ['start_sweep_unions', 'submit_flute_hulls', 'manifold_cut', 'start_capsule_unions', 'finish_manifold_cut', 'mesh_precision_mm']
@@ -214,11 +214,12 @@ def _union_sweep(args) -> dict:
 
 
 def _process_peak() -> dict:
-    """This process's id and peak resident set (MB, Linux ``ru_maxrss`` is in KiB)."""
+    """This process's id, peak resident set (MB, Linux ``ru_maxrss`` is in KiB) and CPU seconds so far."""
     import os
     import resource
 
-    return {"pid": os.getpid(), "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+    ru = resource.getrusage(resource.RUSAGE_SELF)
+    return {"pid": os.getpid(), "peak_rss_mb": ru.ru_maxrss / 1024, "cpu_s": ru.ru_utime + ru.ru_stime}
 
 
 @dataclass(frozen=True)
@@ -237,6 +238,8 @@ class ManifoldCut:
     seconds: float
     worker_peak_rss_mb: tuple[float, ...] = ()  # per worker process (empty when run in-process)
     tube_error_mm: float = 0.0  # the tubes' chord error (psk_verify.cut.sweep.tube_error), 0 for capsules
+    worker_cpu_s: float = 0.0  # CPU of the worker processes (0 in-process): not in the parent's RUSAGE_CHILDREN,
+    # since the fork server, not the parent, reaps them
 
 
 class UnionJob:
@@ -258,11 +261,11 @@ class UnionJob:
         self.workers = workers
         self.split = workers > 1 and len(jobs) > 1  # runs split for workers (in-process when daemonic)
         if self.split and not mp.current_process().daemon:
-            # forked now, while the parent is small: a worker's resident set is its own work.
-            # A daemonic process (a Dask worker under its nanny's default) may not have
-            # children: there the same runs are unioned in-process, so the numbers are the same
-            with forking_quietly():  # workers end quietly on Ctrl-C / SIGTERM (issue 18)
-                self.pool = mp.get_context("fork").Pool(workers, initializer=quiet_worker)
+            # forked from the small fork server, not from this (possibly large) process: a
+            # worker's resident set is its own work; workers end quietly on Ctrl-C / SIGTERM
+            # (issue 18). A daemonic process (a Dask worker under its nanny's default) may not
+            # have children: there the same runs are unioned in-process, so the numbers are the same
+            self.pool = worker_pool(workers)
         self.submit(jobs)
 
     def submit(self, jobs: list) -> None:
@@ -354,7 +357,7 @@ def start_capsule_unions(c0: np.ndarray, c1: np.ndarray, cutter: np.ndarray, *,
 
     With more than one worker and at least ``min_parallel`` capsules, the
     capsules are split into ``workers * jobs_per_worker`` contiguous runs
-    handed to a pool of forked processes (several runs per worker even out
+    handed to a pool of worker processes (several runs per worker even out
     their loads); the caller keeps its core busy meanwhile (``simulate_cut``
     runs the z-map there) and collects with :func:`finish_manifold_cut`.
     """
@@ -404,13 +407,15 @@ def finish_manifold_cut(stock: m3d.Manifold, job: UnionJob) -> ManifoldCut:
     run_id = ra["run_id"].astype(np.int64)
     tri_id = np.repeat(run_id, np.diff(run_index) // 3)
     cut_face = tri_id != stock_id
-    peaks = {}
+    peaks, cpu = {}, {}
     if job.pool is not None:
         for o in outs:
             peaks[o["pid"]] = max(peaks.get(o["pid"], 0.0), o["peak_rss_mb"])
+            cpu[o["pid"]] = max(cpu.get(o["pid"], 0.0), o["cpu_s"])
     return ManifoldCut(result, v, f, cut_face, float(stock.volume()), float(result.volume()), job.n_pieces,
                        job.workers, sum(o["skipped"] for o in outs), time.perf_counter() - job.t0,
-                       tuple(sorted(peaks.values())), max((o.get("tube_error", 0.0) for o in outs), default=0.0))
+                       tuple(sorted(peaks.values())), max((o.get("tube_error", 0.0) for o in outs), default=0.0),
+                       float(sum(cpu.values())))
 
 
 def manifold_cut(stock: m3d.Manifold, c0: np.ndarray, c1: np.ndarray, cutter: np.ndarray, *,
