@@ -277,3 +277,21 @@ def test_every_consumer_reads_the_same_from_the_slim_record(tmp_path_factory):
     scene_codes = [d for row in fa["rows"] for d in row["details"] if family(d["code"]) in PAIR_FAMILIES]
     assert scene_codes and all(d["value"] is not None for d in scene_codes)
     assert explain(res) == explain(other)
+
+
+def test_nanargmin_rows_is_numpys_nanargmin_in_any_block():
+    """The summary's blocked (row, column) of the smallest value is numpy's on the whole
+    array: NaN rows and columns, +-inf, ties inside and across blocks (the first wins)."""
+    from psk_verify.scene.results import nanargmin_rows
+
+    rng = np.random.default_rng(7)
+    for trial in range(200):
+        n, m = int(rng.integers(1, 40)), int(rng.integers(1, 6))
+        a = rng.choice([0.0, 1.0, 2.0, -1.0, np.nan, np.inf, -np.inf], size=(n, m), p=[.2, .2, .2, .1, .2, .05, .05])
+        if np.isnan(a).all():
+            with pytest.raises(ValueError):
+                nanargmin_rows(a, block=3)
+            continue
+        want = tuple(int(x) for x in np.unravel_index(int(np.nanargmin(a)), a.shape))
+        for block in (1, 2, 3, 7, 1 << 20):
+            assert nanargmin_rows(a, block=block) == want, (trial, block)
