@@ -17,6 +17,7 @@ import io
 import multiprocessing as mp
 import os
 import signal
+import sys
 from concurrent.futures import ThreadPoolExecutor
 from multiprocessing import context as _mp_context, forkserver as _forkserver, resource_tracker, spawn as _spawn
 from multiprocessing import util as _mp_util
@@ -69,7 +70,15 @@ except ImportError:  # pragma: no cover - no fd passing (not Linux/macOS): fork 
     _popen_forkserver = None
 
 
-if _popen_forkserver is not None:
+LAUNCH_COPIED_FROM = ((3, 11), (3, 12), (3, 13))
+"""The Pythons whose ``popen_forkserver.Popen._launch`` :class:`_Popen` repeats (identical in
+all three). On any other the workers come from the stdlib's fork server as it is (its
+workers then import the parent's main script, as they do under spawn: a user's script
+needs the ``if __name__ == "__main__":`` guard there)."""
+
+if _popen_forkserver is not None and sys.version_info[:2] not in LAUNCH_COPIED_FROM:  # pragma: no cover
+    _WORKER_CONTEXT = mp.get_context("forkserver")
+elif _popen_forkserver is not None:
     class _Popen(_popen_forkserver.Popen):
         """The fork server's Popen, without the parent's ``__main__`` in what the worker prepares.
 

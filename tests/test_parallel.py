@@ -145,6 +145,8 @@ def test_the_fork_server_and_the_workers_hold_the_stop_signals():
     assert not _mask_has(st["SigIgn"], signal.SIGTERM) and not _mask_has(st["SigIgn"], signal.SIGHUP)
 
 
+@pytest.mark.skipif(sys.version_info[:2] not in __import__("psk_verify.parallel").parallel.LAUNCH_COPIED_FROM,
+                    reason="the worker Popen without the parent's main is used only on the Pythons it was copied from")
 def test_a_script_without_a_main_guard_runs_once(tmp_path):
     """multiprocessing's forkserver workers import the parent's main script first: a script
     with no ``if __name__ == "__main__":`` would run again in every worker (under the
