@@ -381,36 +381,29 @@ def _collision_aware(case: Case, checks) -> bool:
 def _clear_test(case: Case, cl_zero: np.ndarray, axis: np.ndarray, twist: np.ndarray | None):
     """``is_clear(steps, offsets) -> (k,) int`` for the planner: the collision scene (every
     checked pair, bodies moving with the table included) at the commanded pose of step
-    ``steps[i]`` with the table at ``offsets[i]``, no collision and no near miss
-    (``check_scene`` without the between-step sweep): 1 clear, 0 not, -1 not through a
-    pair of bodies that both move with the offset (platform-frame and table-frame bodies:
-    CL in H0 is ``CL_P + origin + offset`` and the platform sits at ``CL + ell t`` with a
-    rotation set by t and the twist, so their relative pose, and the pair's distance, is
-    the same at every offset: a proof that no offset clears the step). The scene is
-    compiled once.
+    ``steps[i]`` with the table at ``offsets[i]``, no collision and no near miss (what
+    ``check_scene`` without the between-step sweep would report, answered by
+    :func:`psk_verify.scene.check.clear_status` without building its tables): 1 clear, 0
+    not, -1 not through a pair of bodies that both move with the offset
+    (:func:`~psk_verify.scene.check.offset_invariant_pairs`: platform-frame and
+    table-frame bodies: CL in H0 is ``CL_P + origin + offset`` and the platform sits at
+    ``CL + ell t`` with a rotation set by t and the twist, so their relative pose, and
+    the pair's distance, is the same at every offset: a proof that no offset clears the
+    step). The scene is compiled once.
     The planner's choice is judged again afterwards, on the program's FK poses and
     with the sweep, by the scene check of the whole run: the verdict never rests on it."""
     from .kinematics.hexapod import platform_rotation
-    from .kinematics.motion import Motion, PoseSamples
+    from .kinematics.motion import PoseSamples
     from .scene.bodies import MachineArrays
-    from .scene.check import check_scene
+    from .scene.check import clear_status, offset_invariant_pairs
     from .scene.world import Scene
 
     m, tol = case.machine, case.tolerances
     machine = MachineArrays.coerce(m, case.workpiece_origin)
     scene = Scene(case.scene_geometry, machine, tolerances=tol)
+    invariant = offset_invariant_pairs(scene)
     R_all, _ = platform_rotation(axis, m.twist if twist is None else twist, tol=tol)
     wo = np.asarray(case.workpiece_origin, float)
-
-    frame = {p.body: p.frame for p in case.scene_geometry.pieces}
-    rigid = {"platform", "table"}  # bodies moving with CL or with the table: both move by the offset
-
-    def invariant(code: str) -> bool:
-        kind, _, pair = code.partition(":")
-        if kind not in ("collision", "near_miss"):
-            return False  # leg_leg and every code naming a leg: the legs change with the offset
-        a, _, b = pair.partition("-")
-        return frame.get(a) in rigid and frame.get(b) in rigid
 
     def is_clear(steps: np.ndarray, offsets: np.ndarray) -> np.ndarray:
         steps = np.asarray(steps, int)
@@ -419,12 +412,7 @@ def _clear_test(case: Case, cl_zero: np.ndarray, axis: np.ndarray, twist: np.nda
         cl = cl_zero[steps] + off
         p = cl + m.ell * R[:, :, 2]
         poses = PoseSamples(R, p, off, cl, cl - wo - off, R[:, :, 2])
-        res = check_scene(scene, machine, Motion(poses, m.ell, wo, "pose"), sweep=False, tolerances=tol)
-        status = res.reasons.ok.astype(np.int64)
-        inv = [k for k, c in enumerate(res.reasons.codes) if invariant(c)]
-        if inv:
-            status[res.reasons.flags[:, inv].any(axis=1)] = -1
-        return status
+        return clear_status(scene, machine, poses, tolerances=tol, invariant=invariant).astype(np.int64)
 
     return is_clear
 

@@ -484,6 +484,15 @@ def _plan_offsets_clear(machine, table, cl_at_zero, tol, progress, is_clear, cle
     with the offset, e.g. platform and table: the platform follows CL, which follows
     the table, so their relative pose is the offset's invariant); the search stops
     there. ``orientation`` keeps its meaning and its proof: no feasible offset at all.
+
+    Steps are judged in chunks at the current offset (16, doubled while they pass, back
+    to 16 after a step that needs a decision). A -1 at the current, kinematically
+    feasible offset needs none: the step keeps the offset (``no_clear``, proven,
+    ``clear_tries`` 1) and the chunk goes on, so a run of such steps costs one
+    ``is_clear`` call per chunk, not per step. The answers do not depend on the
+    chunks: offsets change only at a step that needs a decision, and every step before
+    it is judged at the offset it keeps (tested against a one-step-at-a-time
+    reference).
     """
     n = len(cl_at_zero)
     hopeless = np.zeros(n, bool)
@@ -516,8 +525,12 @@ def _plan_offsets_clear(machine, table, cl_at_zero, tol, progress, is_clear, cle
                 test = test[test < first_bad[0]]
             if len(test):
                 status[test] = np.asarray(is_clear(idx[test], np.broadcast_to(off, (len(test), 3))), np.int64)
-                ok[test] = status[test] > 0
+                ok[test] = status[test] != 0  # -1: no offset can clear it, the step keeps the offset (below)
         bad = np.nonzero(~ok)[0]
+        upto = len(idx) if not len(bad) else bad[0]
+        kept = idx[:upto][status[:upto] < 0]  # offset-invariant collisions at a feasible offset: no search
+        tries[kept] = 1
+        no_clear[kept] = exhausted[kept] = invariant[kept] = True
         if not len(bad):
             offsets[idx] = off
             i = j_end
@@ -530,9 +543,6 @@ def _plan_offsets_clear(machine, table, cl_at_zero, tol, progress, is_clear, cle
         if hopeless[j]:
             case[j] = CASE_INFEASIBLE
             orient[j] = True
-        elif kin[bad[0]] and status[bad[0]] < 0:  # no offset can clear it: keep the offset, no search
-            tries[j] = 1
-            no_clear[j] = exhausted[j] = invariant[j] = True
         else:
             searches += 1
             cand = FeasibleOffsets(machine, table, R_all[j], cl_at_zero[j], off)

@@ -29,6 +29,8 @@ _EXPORTS = {
     'SweepWork': 'results',
     'allowed_pairs': 'bodies',
     'check_scene': 'check',
+    'clear_status': 'check',
+    'offset_invariant_pairs': 'check',
     'contained': 'penetration',
     'convex_decomposition': 'convex',
     'convex_geometry': 'penetration',

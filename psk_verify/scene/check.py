@@ -74,6 +74,7 @@ from .world import Scene
 from ..vocabulary import EQ34_PAIR_NAMES, LEG_PAIR_NAMES
 
 __all__ = ['check_scene', 'eq34_disagreement', 'eq34_disagreement_masks', 'SCENE_CHUNK_STEPS']
+__all__ += ['clear_status', 'offset_invariant_pairs', 'CLEAR', 'BLOCKED', 'BLOCKED_INVARIANT', 'CLEAR_BAND_MM']  # issue 15
 
 
 # --------------------------------------------------------------------------- entry point
@@ -227,6 +228,175 @@ def check_scene(geometry: SceneGeometry, machine, motion: Motion, *, progress=No
         gjk_margin_mm=float(tolerances.gjk_margin_mm),
         sweep_tolerance_mm=float(tolerances.sweep_mm),
     )
+
+
+
+# --------------------------------------------------------------------------- clear or not, per step
+CLEAR, BLOCKED, BLOCKED_INVARIANT = 1, 0, -1
+""":func:`clear_status`'s answers: no collision and no near miss at the step; some; some
+through a pair the caller named offset-invariant (the collision-aware planner's proof)."""
+
+CLEAR_BAND_MM = 1.0
+"""How far above the clearance a piece pair's AABB bound may lie and still be measured by
+:func:`clear_status`. :func:`check_scene` flags a pair only where an FCL value it asked
+for is below the clearance; a piece whose AABB bound is at least ``clearance +
+CLEAR_BAND_MM`` could only give such a value if FCL reported a distance
+``CLEAR_BAND_MM - gjk_margin_mm`` (0.998 mm) below the true one, which is at least the
+AABB bound (GJK's error on these primitives: 7.5e-5 mm measured, LIBRARY-NOTES), so it is
+not measured. A piece inside the band is measured, and when its value is below the
+clearance the step is judged by check_scene's own procedure (see :func:`clear_status`)."""
+
+
+def offset_invariant_pairs(scene: Scene) -> tuple[str, ...]:
+    """The checked body pairs of a compiled scene whose distance no table offset changes:
+    both bodies have pieces and every piece is platform-borne (``platform`` frame: they
+    follow CL, which follows the offset, turned by t and the twist alone) or table-borne
+    (``table`` frame). Legs (whose shape changes with the offset), the fixed base and a
+    stock without pieces of its own are in none of them (that stock is the part grown by
+    the allowance, moved by the offset too, but not claimed here)."""
+    frames: dict[str, set] = {}
+    for p in scene.geometry.pieces:
+        frames.setdefault(p.body, set()).add(p.frame)
+    rigid = {b for b, fr in frames.items() if fr <= {"platform", "table"}}
+    return tuple(pr for pr in scene.pairs if all(b in rigid for b in pr.split("-")))
+
+
+def clear_status(geometry: SceneGeometry, machine, poses: PoseSamples, *, tolerances: Tolerances,
+                 invariant=(), band_mm: float = CLEAR_BAND_MM, chunk: int = SCENE_CHUNK_STEPS) -> np.ndarray:
+    """Per pose (k,) int8: :data:`CLEAR` (1) where ``check_scene(..., sweep=False)`` would
+    report no code at the step, :data:`BLOCKED_INVARIANT` (-1) where it would report a
+    ``collision``/``near_miss`` of a pair in ``invariant`` (body-pair names), else
+    :data:`BLOCKED` (0) -- the same answer, without building its distance table and
+    reason table and without measuring pairs that cannot flag (the collision-aware table
+    planner asks this for many candidate offsets, issue 15; measured in
+    docs/decisions.md).
+
+    Why it is the same answer: check_scene flags a body pair exactly where one of its
+    piece pairs was measured (FCL, minus ``gjk_margin_mm`` and the stock allowance) below
+    the clearance C (collision below 0, near miss below C; with C = 0 only collisions), and
+    a leg pair where its real-shape distance is below C. It measures every piece pair
+    whose AABB bound is below C or not positive, and one with a larger bound only when
+    the bound is below the step's smallest distance found so far. Here, per step:
+
+    1. piece pairs of ``invariant`` pairs with an AABB bound below C or not positive,
+       nearest bound first: measured; the first below C answers -1;
+    2. leg pairs whose capsule distance (a lower bound of the real shape, the same
+       numbers) is below C: the real-shape distance; below C answers 0; then the other
+       piece pairs with a bound below C or not positive: the first below C answers 0;
+    3. piece pairs with a bound in ``[C, C + band_mm)`` (invariant ones before step 2):
+       measured; where one is below C, check_scene's flag depends on the order it
+       measured in, and the step is judged by check_scene's own procedure (every leg
+       pair's real distance, then the piece pairs in its order, skipping as it skips);
+    4. else 1. Piece pairs bounded at ``C + band_mm`` or more are not measured
+       (:data:`CLEAR_BAND_MM` says why they cannot flag).
+
+    A pose that is not finite is 1, as check_scene (which measures it nowhere and
+    reports no code). ``geometry`` may be a compiled :class:`Scene` (reuse it across
+    calls; the same tolerance fields as check_scene's must match). Tested equal to
+    check_scene's reasons on the paper cases at their offsets and shifted ones
+    (``tests/test_clear_status.py``).
+    """
+    if isinstance(geometry, Scene):
+        scene = geometry
+        differ = [k for k in Scene.TOLERANCE_FIELDS if getattr(scene.tolerances, k) != getattr(tolerances, k)]
+        if differ:
+            raise ValueError(f"clear_status: the compiled Scene was built with other {', '.join(differ)}")
+    else:
+        scene = Scene(geometry, machine, tolerances=tolerances)
+    names = set(invariant)
+    unknown = names - set(scene.pairs)
+    if unknown:
+        raise ValueError(f"clear_status: {sorted(unknown)} are not checked pairs of the scene")
+    n = len(poses)
+    out = np.full(n, CLEAR, np.int8)
+    finite = (np.isfinite(poses.platform2machine).all(axis=(1, 2)) & np.isfinite(poses.platform_origin).all(axis=1)
+              & np.isfinite(poses.table_offset).all(axis=1))
+    good = np.flatnonzero(finite)
+    if not len(good) or not len(scene.pairs):
+        return out
+    if not finite.all():
+        poses = PoseSamples(*(np.asarray(a)[good] for a in (poses.platform2machine, poses.platform_origin,
+                                                             poses.table_offset, poses.cl_machine, poses.cl_workpiece,
+                                                             poses.axis)))
+    C = float(scene.geometry.clearance)
+    hi = C + float(band_mm)
+    inv_pair = np.array([p in names for p in scene.pairs], bool)
+    other = np.nonzero(~scene.pp_legleg)[0]  # the same piece pairs, in the same order, as check_scene's
+    pair_of = scene.pp_pair[other]
+    inv_col = inv_pair[pair_of]
+    qa, qb, off = scene.pp_a[other].tolist(), scene.pp_b[other].tolist(), scene.pp_off[other].tolist()
+    allp = np.arange(15)
+    depth_log, scene.depth_log = scene.depth_log, []
+    tag = object()
+    try:
+        for c0 in range(0, len(good), chunk):
+            c1 = min(len(good), c0 + chunk)
+            X = scene.transforms(slice_poses(poses, c0, c1))
+            k = c1 - c0
+            cap, _ = scene.leg_capsule(X, np.repeat(np.arange(k), 15), np.tile(allp, k))
+            cap = cap.reshape(k, 15)
+            lbo = scene.aabb_lower_bound(X, pp=other)  # (k, non-leg-leg piece pairs)
+            must = (lbo < C) | (lbo <= 0.0)
+            band = ~must & (lbo < hi)
+            legs = cap < C
+            busy = np.flatnonzero(must.any(axis=1) | band.any(axis=1) | legs.any(axis=1))
+            for i in busy.tolist():
+                key = ((tag, c0), i)
+
+                def value(j: int) -> float:
+                    return scene.fcl_distance(qa[j], qb[j], X, i, key) - off[j]
+
+                def by_bound(mask) -> list:
+                    cols = np.flatnonzero(mask)
+                    return cols[np.argsort(lbo[i, cols], kind="stable")].tolist()
+
+                status = None
+                for j in by_bound(must[i] & inv_col):
+                    if value(j) < C:
+                        status = BLOCKED_INVARIANT
+                        break
+                if status is None and any(value(j) < C for j in by_bound(band[i] & inv_col)):
+                    status = _check_scene_status(scene, X, i, key, lbo[i], qa, qb, off, inv_pair)
+                if status is None and legs[i].any():
+                    lp = np.flatnonzero(legs[i])
+                    real, _ = scene.leg_real(X, np.full(len(lp), i), lp, (tag, c0))
+                    if (real < C).any():
+                        status = BLOCKED
+                if status is None and any(value(j) < C for j in by_bound(must[i] & ~inv_col)):
+                    status = BLOCKED
+                if status is None and any(value(j) < C for j in by_bound(band[i] & ~inv_col)):
+                    status = _check_scene_status(scene, X, i, key, lbo[i], qa, qb, off, inv_pair)
+                out[good[c0 + i]] = CLEAR if status is None else status
+    finally:
+        scene.depth_log = depth_log
+    return out
+
+
+def _check_scene_status(scene: Scene, X, i: int, key, lb: np.ndarray, qa, qb, off, inv_pair: np.ndarray) -> int:
+    """:func:`clear_status`'s answer at sample ``i`` of ``X`` by check_scene's own per-step
+    procedure: every leg pair's real-shape distance (their minimum starts the step's
+    best), then the non-leg-leg piece pairs in its order (bound, then column), each
+    measured unless its bound is positive and at least ``max(C, best so far, 0)``; a
+    pair flags where a measured value is below the clearance C."""
+    C = float(scene.geometry.clearance)
+    real, _ = scene.leg_real(X, np.full(15, i), np.arange(15), key[0])
+    flagged = np.zeros(len(scene.pairs), bool)
+    flagged[scene.leg_pair_col[real < C]] = True
+    best = float(real.min())
+    thr = max(C, best, 0.0)
+    cols = np.flatnonzero((lb < thr) | (lb <= 0.0))
+    pair_of = scene.pp_pair[np.nonzero(~scene.pp_legleg)[0]]
+    for j in cols[np.argsort(lb[cols], kind="stable")].tolist():
+        bound = float(lb[j])
+        if bound >= max(C, best, 0.0) and bound > 0.0:
+            continue
+        v = scene.fcl_distance(qa[j], qb[j], X, i, key) - off[j]
+        best = min(best, v)
+        if v < C:
+            flagged[pair_of[j]] = True
+    if (flagged & inv_pair).any():
+        return BLOCKED_INVARIANT
+    return BLOCKED if flagged.any() else CLEAR
 
 
 def _mesh_depth_summary(scene: Scene) -> dict:
