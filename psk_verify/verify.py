@@ -151,7 +151,8 @@ def verify(
     notes = []
     if plan.truncated:
         notes.append(f"table search stopped at its cell limit on {plan.truncated} step(s): reported infeasible without proof")
-    if getattr(case.table, "collision_aware", False) and is_clear is None:
+    if getattr(case.table, "collision_aware", False) and is_clear is None and getattr(case.table, "collision_aware_explicit", True):
+        # the default (on with the nearest planner) that cannot apply is not news; a key the user set is
         notes.append("collision_aware: not applied (the collision scene did not run): the offsets are the kinematics' choice")
     result = Result(
         case=case,

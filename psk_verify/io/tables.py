@@ -275,15 +275,22 @@ def read_twist(hs: Section) -> TwistSpec | None:
 
 def read_table_planning(ts: Section, planner: str) -> dict:
     """The collision-aware planner's keys of ``[machine.table]`` (issue 15), as keyword
-    arguments of :class:`~psk_verify.kinematics.table.Table`: ``collision_aware`` (bool,
-    false: the offsets are chosen by the kinematics alone) and ``clear_offset_tries``
+    arguments of :class:`~psk_verify.kinematics.table.Table`: ``collision_aware`` (bool;
+    default true with the ``nearest`` planner -- applied where the collision scene runs --
+    and false with ``paper``, where true is an error: Table 3's walk has no ordered
+    candidates to judge), ``collision_aware_explicit`` (the case file set it: only then is
+    "not applied" worth a note when the scene does not run) and ``clear_offset_tries``
     (integer >= 1, :data:`~psk_verify.kinematics.table.DEFAULT_CLEAR_OFFSET_TRIES`: the
-    feasible offsets a step tests against the scene before it gives up). Needs the
-    ``nearest`` planner."""
-    aware = ts.boolean("collision_aware", False)
+    feasible offsets a step tests against the scene before it gives up). A
+    ``clear_offset_tries`` where collision_aware is off (set false, or the paper
+    planner) could never act and is an error, as the twist keys without ``twist =
+    "optimize"`` are."""
+    explicit = ts.has("collision_aware")
+    aware = ts.boolean("collision_aware", planner == "nearest")
     tries = ts.integer("clear_offset_tries", DEFAULT_CLEAR_OFFSET_TRIES, minimum=1)
     if aware and planner != "nearest":
         raise ts.error("collision_aware", f'needs planner = "nearest" (the exact search), not "{planner}"')
     if not aware and ts.has("clear_offset_tries"):
-        raise ts.error("clear_offset_tries", "only with collision_aware = true")
-    return {"collision_aware": aware, "clear_offset_tries": tries}
+        why = "collision_aware = false" if explicit else f'planner = "{planner}" (collision_aware is off with it)'
+        raise ts.error("clear_offset_tries", f"only with collision_aware, which is off here ({why})")
+    return {"collision_aware": aware, "collision_aware_explicit": explicit, "clear_offset_tries": tries}

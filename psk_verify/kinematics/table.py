@@ -76,8 +76,10 @@ class Table:
     travel: np.ndarray  # (3, 2) mm, [[dx_min, dx_max], [dy..], [dz..]] (eq 35, strict)
     increment: np.ndarray  # (3,) mm, dd per table step (Table 3)
     planner: str = "nearest"  # "nearest" | "paper"
-    collision_aware: bool = False  # choose offsets clear in the scene too (issue 15; needs "nearest" and the scene)
+    collision_aware: bool = False  # choose offsets clear in the scene too (issue 15; needs "nearest" and the scene).
+    # A bare Table is the kinematic planner; a case file's default is true with "nearest" (io.tables.read_table_planning)
     clear_offset_tries: int = 64  # feasible offsets a step tests against the scene (DEFAULT_CLEAR_OFFSET_TRIES)
+    collision_aware_explicit: bool = False  # the case file set collision_aware (a note when it cannot apply)
 
 
 @dataclass(frozen=True)
