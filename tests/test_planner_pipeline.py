@@ -96,8 +96,7 @@ def _ring_case(tmp_path, aware: bool, tries: int = 24):
     block.apply_translation([0, 0, -25.0])
     trimesh.util.concatenate([block, ring]).export(tmp_path / "ring.stl")
     keys = 'increment = [5.0, 5.0, 5.0]\nplanner = "nearest"\nfixture_mesh = "ring.stl"\nfixture_mesh_units = "mm"\n'
-    if aware:
-        keys += f"collision_aware = true\nclear_offset_tries = {tries}\n"
+    keys += f"clear_offset_tries = {tries}\n" if aware else "collision_aware = false\n"  # on by default with "nearest"
     return load_case(_case(tmp_path, CAP, 'increment = [1.0, 1.0, 1.0]\nplanner = "nearest"\n', keys,
                            name="aware.toml" if aware else "plain.toml"))
 
@@ -186,7 +185,11 @@ BAD_KEYS = [
      "machine.table.collision_aware"),
     ("zero tries", 'planner = "nearest"\n', 'planner = "nearest"\ncollision_aware = true\nclear_offset_tries = 0\n',
      "machine.table.clear_offset_tries"),
-    ("tries without aware", 'planner = "nearest"\n', 'planner = "nearest"\nclear_offset_tries = 5\n',
+    ("zero tries by default", 'planner = "nearest"\n', 'planner = "nearest"\nclear_offset_tries = 0\n',
+     "machine.table.clear_offset_tries"),
+    ("tries with aware off", 'planner = "nearest"\n', 'planner = "nearest"\ncollision_aware = false\nclear_offset_tries = 5\n',
+     "machine.table.clear_offset_tries"),
+    ("tries with the paper planner", 'planner = "nearest"\n', 'planner = "paper"\nclear_offset_tries = 5\n',
      "machine.table.clear_offset_tries"),
 ]
 
@@ -200,3 +203,84 @@ def test_bad_planner_keys_are_exit_2_naming_file_and_key(tmp_path, capsys, what,
     assert code == 2 and len(lines) == 1, err
     assert str(p) in lines[0] and key in lines[0], lines[0]
     assert not (tmp_path / "o").exists()
+
+
+def _table_of(tmp_path, keys: str, name: str):
+    return load_case(_case(tmp_path, CAP, 'planner = "nearest"\n', keys, name=name))
+
+
+def test_collision_aware_is_the_default_with_the_nearest_planner_only(tmp_path):
+    """The case keys' defaults: on with "nearest" (not set by the user), off with "paper";
+    ``clear_offset_tries`` alone is read with the default on; false turns it off."""
+    t = _table_of(tmp_path, 'planner = "nearest"\n', "n.toml").table
+    assert t.collision_aware and not t.collision_aware_explicit and t.clear_offset_tries == 64
+    t = _table_of(tmp_path, 'planner = "nearest"\nclear_offset_tries = 5\n', "n5.toml").table
+    assert t.collision_aware and t.clear_offset_tries == 5
+    t = _table_of(tmp_path, 'planner = "nearest"\ncollision_aware = false\n', "off.toml").table
+    assert not t.collision_aware and t.collision_aware_explicit
+    t = _table_of(tmp_path, 'planner = "nearest"\ncollision_aware = true\n', "on.toml").table
+    assert t.collision_aware and t.collision_aware_explicit
+    for keys in ('planner = "paper"\n', 'planner = "paper"\ncollision_aware = false\n'):
+        t = _table_of(tmp_path, keys, "p.toml").table
+        assert not t.collision_aware
+
+
+def test_the_default_where_the_scene_does_not_run_is_not_news_but_a_key_the_user_set_is(tmp_path, capsys):
+    """``--checks none``: the default collision_aware prints nothing about itself; set true
+    by the user, the run says it was not applied. Both: no clear_offsets_tried column and no
+    collision_aware_table (the planner did not see the scene)."""
+    import json
+
+    cl_file = paper_subset_cl(tmp_path / "sub.csv", 2000)
+    out = {}
+    for name, keys in (("default", 'planner = "nearest"\n'), ("set", 'planner = "nearest"\ncollision_aware = true\n')):
+        p = _case(tmp_path, PAPER, 'planner = "nearest"\n', keys, name=f"{name}.toml")
+        code = main(["run", str(p), "--toolpath", str(cl_file), "--checks", "none", "--out", str(tmp_path / name), "--quiet"])
+        _, err = capsys.readouterr()
+        assert code in (0, 1), err
+        s = json.loads((tmp_path / name / "summary.json").read_text())
+        head = (tmp_path / name / "program.csv").read_text().splitlines()[0].split(",")
+        assert "collision_aware_table" not in s and "clear_offsets_tried" not in head
+        out[name] = [n for n in s["notes"] if n.startswith("collision_aware")]
+    assert out["default"] == []
+    assert len(out["set"]) == 1 and "not applied" in out["set"][0]
+
+
+def test_the_default_with_the_scene_adds_only_its_own_column_key_and_code(tmp_path):
+    """Every 150th step of the paper case with the scene: the default run and a run with
+    ``collision_aware = false`` have the same offsets and lengths (every colliding feasible
+    step collides through an offset-invariant pair, so nothing moves), the default's
+    program.csv is the other's with ``clear_offsets_tried`` added and
+    ``no_clear_offset`` on exactly the kinematically feasible steps that collide at the
+    step; summary.json differs by ``collision_aware_table``, the note and the code's count."""
+    import json
+
+    cl_file = paper_subset_cl(tmp_path / "sub.csv")
+    runs = {}
+    for name, keys in (("default", 'planner = "nearest"\n'), ("off", 'planner = "nearest"\ncollision_aware = false\n')):
+        p = _case(tmp_path, PAPER, 'planner = "nearest"\n', keys, name=f"{name}.toml")
+        code = main(["run", str(p), "--toolpath", str(cl_file), "--checks", "scene", "--out", str(tmp_path / name), "--quiet"])
+        assert code == 1
+        rows = list(csv.reader(io.StringIO((tmp_path / name / "program.csv").read_text())))
+        runs[name] = (rows, json.loads((tmp_path / name / "summary.json").read_text()))
+    (on, s_on), (off, s_off) = runs["default"], runs["off"]
+    k = on[0].index("clear_offsets_tried")  # where it is with the scene: after the other columns, before a file's source_line
+    assert on[0][k + 1:] == ["source_line"] and on[0][:k] + on[0][k + 1:] == off[0]
+    on = [row[:k] + row[k + 1:] + [row[k]] for row in on]
+    r = on[0].index("reasons")
+    kin = ("unreachable", "stroke", "base_cone", "platform_cone", "table_travel", "orientation", "singular", "fk_branch")
+    flagged = 0
+    for a, b in zip(on[1:], off[1:]):
+        assert a[:r] + a[r + 1:-1] == b[:r] + b[r + 1:]
+        codes = b[r].split(";") if b[r] else []
+        feasible_colliding = (any(c.split(":")[0] in ("collision", "near_miss", "leg_leg") for c in codes)
+                              and not any(c.split(":")[0] in kin for c in codes))
+        want = ";".join(codes + ["no_clear_offset"]) if feasible_colliding else b[r]
+        assert a[r] == want
+        flagged += feasible_colliding
+    assert flagged >= 5
+    digest = s_on["collision_aware_table"]
+    assert digest["no_clear_offset_steps"] == digest["no_clear_offset_proven"] == flagged
+    assert digest["scene_moves"] == 0 and "collision_aware_table" not in s_off
+    assert s_on["failures"].pop("no_clear_offset") == flagged
+    assert s_on["failures"] == s_off["failures"] and s_on["failed_steps"] == s_off["failed_steps"]

@@ -68,6 +68,8 @@ def reference_program_csv(result, stream) -> None:
         if scene is not None:
             row += [fixed_decimals(float(scene.min_clearance[i]), 6), str(scene.min_pair[i])]
             row += [fixed_decimals(float(scene.leg_leg[i, LEG_PAIRS.index(p)]), 6) for p in ((0, 1), (2, 3), (4, 5))]
+        if getattr(result.plan, "clear_tries", None) is not None:  # issue 15: the collision-aware planner's count
+            row.append(str(int(result.plan.clear_tries[i])))
         if getattr(result.toolpath, "source_line", None) is not None:  # issue 13: the file's line
             row.append(str(int(result.toolpath.source_line[i])))
         buf.append(",".join(row))
