@@ -228,8 +228,14 @@ def test_merged_table_matches_an_independent_construction(mixed_run, tmp_path):
     assert any(kin_steps) and any(scene_steps) and any(cut_steps)
     assert {c for s in cut_steps for c in s} >= {"gouge", "collision:shank-stock"}
 
+    # the collision-aware planner's code (on by default with the nearest planner), after the scene's:
+    # where it found no clear offset and the scene finds the step colliding or too near
+    at_step = [[c for c in codes if c.split(":")[0] in ("collision", "near_miss", "leg_leg")] for codes in scene_steps]
+    planner_steps = [["no_clear_offset"] if r.plan.no_clear[i] and at_step[i] else [] for i in range(n)]
+    assert any(planner_steps)
+
     kin_flags = np.array([[c in s for c in names] for s in kin_steps], bool).reshape(n, len(names))
-    want_codes, want_flags = _old_merge(names, kin_flags, [scene_steps, cut_steps], drop_leg_leg=False)
+    want_codes, want_flags = _old_merge(names, kin_flags, [scene_steps, planner_steps, cut_steps], drop_leg_leg=False)
     assert list(r.reasons.codes) == want_codes
     assert np.array_equal(r.reasons.flags, want_flags)
     # program.csv's reasons column: each step's codes in that order, ';'-joined
