@@ -311,7 +311,7 @@ def _twist_text(result: Result) -> str | None:
 def _planner_extras(result: Result) -> dict:
     """summary.json's keys of issue 15, present only when their case keys are:
     ``twist_optimization`` (``twist = "optimize"``) and ``collision_aware_table``
-    (``collision_aware = true`` with the scene)."""
+    (``collision_aware``, on by default with the nearest planner, when the scene ran)."""
     out: dict = {}
     ch = getattr(result, "twist_choice", None)
     spec = getattr(result.case, "twist_spec", None)
