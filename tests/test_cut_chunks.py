@@ -133,3 +133,23 @@ def test_cc_samples_in_chunks_is_the_whole_path(motion_surface, chunk, points):
         got = cc_samples(P, owner, surface, keep=keep, chunk=chunk)
         assert np.array_equal(want[0], got[0]) and np.array_equal(want[1], got[1])
         assert len(got[0]) > len(P) // 2
+
+
+@pytest.mark.parametrize("chunk", [1, 5, 64, 1 << 20])
+def test_region_margin_is_the_same_in_any_chunk(monkeypatch, chunk):
+    """The region margin queried a chunk of contact samples at a time is the whole-table one:
+    half the median distance to the nearest sample of another pass, recomputed here by brute
+    force (every pair's distance), on three labelled passes and a link move."""
+    import psk_verify.cut.deviation as dev
+
+    rng = np.random.default_rng(3)
+    x = np.linspace(0.0, 10.0, 120)
+    cc = np.concatenate([np.c_[x, np.full_like(x, y) + rng.normal(0, 0.01, len(x)), np.zeros_like(x)]
+                         for y in (0.0, 0.8, 1.7)] + [np.array([[5.0, 0.4, 0.0]])])
+    label = np.r_[np.zeros(120), np.ones(120), np.full(120, 2), [-1]].astype(int)
+    keep = label >= 0
+    d = np.linalg.norm(cc[keep][:, None] - cc[keep][None], axis=2)
+    d[label[keep][:, None] == label[keep][None]] = np.inf
+    want = 0.5 * float(np.median(d.min(axis=1)))
+    monkeypatch.setattr(dev, "REGION_MARGIN_CHUNK", chunk)
+    assert dev.estimate_region_margin(cc, label) == pytest.approx(want, rel=0, abs=1e-12)

@@ -349,6 +349,12 @@ def cc_samples(path_pts: np.ndarray, owner: np.ndarray, surface, spacing: float 
     return np.concatenate(cs), np.concatenate(labs)
 
 
+REGION_MARGIN_CHUNK = 16_384
+"""Contact samples :func:`estimate_region_margin` queries at once: its k-nearest tables are
+~0.8 KB a sample (48 neighbours' distances, indices, labels), 1.1 GB for the whole of a 10^6-step
+program's samples at once (measured: the run's peak), 13 MB a chunk."""
+
+
 def estimate_region_margin(cc: np.ndarray, label: np.ndarray, k: int = 48) -> float:
     """Half the median distance from a contact sample to the nearest one of another pass.
 
@@ -361,13 +367,17 @@ def estimate_region_margin(cc: np.ndarray, label: np.ndarray, k: int = 48) -> fl
         return 0.0
     tree = cKDTree(cc)
     kk = min(k, len(cc))
-    dist, idx = tree.query(cc, k=kk)
-    other = label[idx] != label[:, None]
-    has = other.any(axis=1)
-    if not np.any(has):
+    parts = []
+    for r0 in range(0, len(cc), REGION_MARGIN_CHUNK):  # each sample on its own: chunks change no value
+        q = slice(r0, r0 + REGION_MARGIN_CHUNK)
+        dist, idx = tree.query(cc[q], k=kk)
+        other = label[idx] != label[q, None]
+        has = other.any(axis=1)
+        first = np.argmax(other, axis=1)
+        parts.append(dist[np.arange(len(first)), first][has])
+    dd = np.concatenate(parts)
+    if not len(dd):
         return 0.0
-    first = np.argmax(other, axis=1)
-    dd = dist[np.arange(len(cc)), first][has]
     return 0.5 * float(np.median(dd))
 
 
