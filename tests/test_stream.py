@@ -111,7 +111,6 @@ def test_the_scene_measures_the_same_in_any_chunk_of_steps():
 # ----------------------------------------------------------------------------- 10^5 steps, all checks
 TARGET_MB = 2048.0  # issue 13: peak RSS <= 2 GB at 10^6 steps, all checks
 TARGET_STEPS = 1_000_000
-GUARD_MB = 900.0  # measured 617 MB at 101,962 steps (all checks, all outputs; load ~15)
 
 
 def _cap_variant(tmp_path, stepover: float, spacing: float):
@@ -156,15 +155,16 @@ def _run_measured(case, out) -> dict:
 
 
 @pytest.mark.slow
-def test_a_100k_step_program_runs_all_checks_inside_the_scaled_memory_target(tmp_path):
+def test_a_100k_step_program_runs_all_checks_inside_the_memory_target(tmp_path):
     """A ~10^5-step program (the cap's raster at step-over 0.1 mm, spacing 0.047 mm) runs the
     kinematics, the scene and both cuts, all outputs, in a real process; so does the cap case
     itself (1,019 steps: the fixed part -- imports, the part-sized maps and meshes). The target
     is 2 GB at 10^6 steps; scaled honestly, the peak is affine in the steps (the fixed part plus
     a cost per step: every stage's temporaries are chunked), so the line through the two
-    measured peaks must stay under 2 GB at 10^6 -- today it does not (the per-step records of the
-    Result and the scene alone are ~2.8 KB per step): the test then reads XFAIL with the numbers,
-    never PASS; it fails outright above ``GUARD_MB``. Recorded in ``test-artifacts/stream.json``."""
+    measured peaks must stay under 2 GB at 10^6. The peak is that of the run's process or of
+    one of its workers, whichever is larger (the workers come from a fork server and hold only
+    their own work). ``benchmarks/bench_long.py 1000000`` measures the 10^6 run itself (README
+    performance table). Recorded in ``test-artifacts/stream.json``."""
     import json
 
     from .helpers.fuzzing import CASES, REPO
@@ -190,11 +190,5 @@ def test_a_100k_step_program_runs_all_checks_inside_the_scaled_memory_target(tmp
     art.mkdir(exist_ok=True)
     (art / "stream.json").write_text(json.dumps(record, indent=2) + "\n")
     print("\nstream:", json.dumps(record))
-    # a regression guard that holds today: before this branch the pipeline alone (no outputs) peaked at
-    # 982 MB at 95,882 steps (the gouge attribution's pieces of the whole program, the scene's 4,096-step chunks)
-    assert b["peak_mb"] < GUARD_MB, record
-    scaled = a["peak_mb"] + (TARGET_MB - a["peak_mb"]) * (b["steps"] - a["steps"]) / (TARGET_STEPS - a["steps"])
-    if b["peak_mb"] > scaled:  # the same as at_target > TARGET_MB: not met, and said so (XFAIL), never a pass
-        pytest.xfail(f"2 GB at 10^6 steps not met: {b['peak_mb']:.0f} MB at {b['steps']} steps is above the scaled "
-                     f"target {scaled:.0f} MB; extrapolated {at_target:.0f} MB at 10^6 ({per_step_kb:.2f} KB per step, "
-                     "of which the Result's, the motion's and the scene's per-step records are ~2.8 KB)")
+    assert at_target <= TARGET_MB, (f"2 GB at 10^6 steps not met: {b['peak_mb']:.0f} MB at {b['steps']} steps, "
+                                     f"{per_step_kb:.2f} KB per step, extrapolated {at_target:.0f} MB at 10^6", record)
