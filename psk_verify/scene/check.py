@@ -88,6 +88,18 @@ used here too: nothing (N, P) is held (measured at 28,408 steps: 54 MB peak insi
 at 1,024 steps a chunk, 19 MB at 256; 167 B/step kept)."""
 
 
+def _compiled(geometry, machine, tolerances: Tolerances, caller: str) -> Scene:
+    """``geometry`` compiled (a :class:`Scene` is reused as it is); a compiled one must have been
+    built with the same :attr:`Scene.TOLERANCE_FIELDS` (else ``ValueError``: its distances would be
+    judged with another margin than the one asked for)."""
+    if isinstance(geometry, Scene):
+        differ = [k for k in Scene.TOLERANCE_FIELDS if getattr(geometry.tolerances, k) != getattr(tolerances, k)]
+        if differ:
+            raise ValueError(f"{caller}: the compiled Scene was built with other {', '.join(differ)}")
+        return geometry
+    return Scene(geometry, machine, tolerances=tolerances)
+
+
 def check_scene(geometry: SceneGeometry, machine, motion: Motion, *, progress=None, sweep: bool = True,
                 chunk: int = SCENE_CHUNK_STEPS, eq34_signed: np.ndarray | None = None,
                 tolerances: Tolerances, keep_tables: bool = False) -> SceneResult:
@@ -116,13 +128,7 @@ def check_scene(geometry: SceneGeometry, machine, motion: Motion, *, progress=No
     ~1 KB per step on the paper machine). The values are the same either way and for any
     ``chunk``.
     """
-    if isinstance(geometry, Scene):
-        scene = geometry
-        differ = [k for k in Scene.TOLERANCE_FIELDS if getattr(scene.tolerances, k) != getattr(tolerances, k)]
-        if differ:
-            raise ValueError(f"check_scene: the compiled Scene was built with other {', '.join(differ)}")
-    else:
-        scene = Scene(geometry, machine, tolerances=tolerances)
+    scene = _compiled(geometry, machine, tolerances, "check_scene")
     g = scene.geometry
     N = motion.n_steps
     st = motion.steps
@@ -447,13 +453,7 @@ def clear_status(geometry: SceneGeometry, machine, poses: PoseSamples, *, tolera
     check_scene's reasons on the paper cases at their offsets and shifted ones
     (``tests/test_clear_status.py``).
     """
-    if isinstance(geometry, Scene):
-        scene = geometry
-        differ = [k for k in Scene.TOLERANCE_FIELDS if getattr(scene.tolerances, k) != getattr(tolerances, k)]
-        if differ:
-            raise ValueError(f"clear_status: the compiled Scene was built with other {', '.join(differ)}")
-    else:
-        scene = Scene(geometry, machine, tolerances=tolerances)
+    scene = _compiled(geometry, machine, tolerances, "clear_status")
     names = set(invariant)
     unknown = names - set(scene.pairs)
     if unknown:
