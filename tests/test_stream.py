@@ -108,7 +108,7 @@ def test_the_scene_measures_the_same_in_any_chunk_of_steps():
         b.eq34, b.sweep, b.leg_leg_capsule_min, b.capsule_at_leg_leg_min)
 
 
-# ----------------------------------------------------------------------------- 10^5 steps, all checks
+# ----------------------------------------------------------------------------- 10^6 steps, all checks
 TARGET_MB = 2048.0  # issue 13: peak RSS <= 2 GB at 10^6 steps, all checks
 TARGET_STEPS = 1_000_000
 
@@ -155,40 +155,33 @@ def _run_measured(case, out) -> dict:
 
 
 @pytest.mark.slow
-def test_a_100k_step_program_runs_all_checks_inside_the_memory_target(tmp_path):
-    """A ~10^5-step program (the cap's raster at step-over 0.1 mm, spacing 0.047 mm) runs the
-    kinematics, the scene and both cuts, all outputs, in a real process; so does the cap case
-    itself (1,019 steps: the fixed part -- imports, the part-sized maps and meshes). The target
-    is 2 GB at 10^6 steps; scaled honestly, the peak is affine in the steps (the fixed part plus
-    a cost per step: every stage's temporaries are chunked), so the line through the two
-    measured peaks must stay under 2 GB at 10^6. The peak is that of the run's process or of
-    one of its workers, whichever is larger (the workers come from a fork server and hold only
-    their own work). ``benchmarks/bench_long.py 1000000`` measures the 10^6 run itself (README
-    performance table). Recorded in ``test-artifacts/stream.json``."""
+def test_a_million_step_program_runs_all_checks_inside_2_gb(tmp_path):
+    """Issue 13's target measured, not extrapolated: the cap case's part and stock with its raster
+    made ~32x finer each way (step-over 0.031 mm, spacing 0.0154 mm: 999,052 steps, the largest
+    raster under its 10^6-point limit) runs the
+    kinematics, the scene (with the between-step proof) and both cuts, and writes every output,
+    in a real process; its peak RSS (the run's process, or one of its workers if larger) must be
+    <= 2 GB. A line through two shorter runs is no substitute: the peak grows more slowly than
+    any line through runs below ~10^5 steps (chunks and blocks that fill up to their size, the
+    part-sized maps), so such a line over-states it (measured: 2.36 GB at 10^6 by the line
+    through 1,019 and 101,962 steps, 1.92 GB through 101,962 and 200,960, 1.73 GB measured at
+    936,208). ~17 min on 2 cores. Recorded in ``test-artifacts/stream.json``."""
     import json
 
-    from .helpers.fuzzing import CASES, REPO
+    from .helpers.fuzzing import REPO
 
-    runs = {}
-    for name, case in (("cap", CASES / "paper-ellipsoid-cap.toml"), ("long", _cap_variant(tmp_path, 0.1, 0.047))):
-        out = tmp_path / f"out-{name}"
-        rec = _run_measured(case, out)
-        s = json.loads((out / "summary.json").read_text())
-        assert s["checks_run"] == ["kinematics", "scene", "cut"]
-        assert "cut" in s and "scene" in s
-        with open(out / "program.csv") as fh:
-            assert sum(1 for _ in fh) == s["steps"] + 1
-        rec.update(steps=int(s["steps"]), verdict=s["verdict"], timings_s=s["run"]["timings_s"])
-        runs[name] = rec
-    a, b = runs["cap"], runs["long"]
-    assert b["steps"] >= 100_000
-    per_step_kb = 1024 * (b["peak_mb"] - a["peak_mb"]) / (b["steps"] - a["steps"])
-    at_target = a["peak_mb"] + per_step_kb / 1024 * (TARGET_STEPS - a["steps"])
-    record = {"runs": runs, "per_step_kb": round(per_step_kb, 3), "extrapolated_peak_mb_at_1e6": round(at_target, 1),
-              "target_mb": TARGET_MB}
+    out = tmp_path / "out-1e6"
+    rec = _run_measured(_cap_variant(tmp_path, 0.031, 0.0154), out)
+    s = json.loads((out / "summary.json").read_text())
+    assert s["checks_run"] == ["kinematics", "scene", "cut"]
+    assert "cut" in s and "scene" in s
+    with open(out / "program.csv") as fh:
+        assert sum(1 for _ in fh) == s["steps"] + 1
+    rec.update(steps=int(s["steps"]), verdict=s["verdict"], timings_s=s["run"]["timings_s"],
+               per_step_ms=round(1000 * rec["wall_s"] / max(1, int(s["steps"])), 3), target_mb=TARGET_MB)
     art = REPO / "test-artifacts"
     art.mkdir(exist_ok=True)
-    (art / "stream.json").write_text(json.dumps(record, indent=2) + "\n")
-    print("\nstream:", json.dumps(record))
-    assert at_target <= TARGET_MB, (f"2 GB at 10^6 steps not met: {b['peak_mb']:.0f} MB at {b['steps']} steps, "
-                                     f"{per_step_kb:.2f} KB per step, extrapolated {at_target:.0f} MB at 10^6", record)
+    (art / "stream.json").write_text(json.dumps(rec, indent=2) + "\n")
+    print("\nstream:", json.dumps(rec))
+    assert rec["steps"] >= 0.999 * TARGET_STEPS
+    assert rec["peak_mb"] <= TARGET_MB, rec
