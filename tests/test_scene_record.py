@@ -99,7 +99,7 @@ def _check_against_tables(full):
     nc, cc = np.unravel_index(int(np.nanargmin(cap)), cap.shape)
     assert full.leg_leg_capsule_min == (cap[nc, cc], nc, cc)
     nl, cl = np.unravel_index(int(np.nanargmin(full.leg_leg)), full.leg_leg.shape)
-    assert full.capsule_at_leg_leg_min == cap[nl, cl]
+    assert full.leg_leg_min == (full.leg_leg[nl, cl], nl, cl, cap[nl, cl])
     # distances_at: the table's rows, any order, repeated rows
     rows = np.array([len(d) - 1, 0, len(d) - 1, 1])
     assert np.array_equal(full.distances_at(rows), d[rows], equal_nan=True)
@@ -114,7 +114,7 @@ def _same(slim, full):
     for f in ("step", "pair", "value", "exact"):
         assert np.array_equal(getattr(slim.flagged, f), getattr(full.flagged, f)), f
     assert slim.reasons.codes == full.reasons.codes and np.array_equal(slim.reasons.flags, full.reasons.flags)
-    assert (slim.leg_leg_capsule_min, slim.capsule_at_leg_leg_min) == (full.leg_leg_capsule_min, full.capsule_at_leg_leg_min)
+    assert (slim.leg_leg_capsule_min, slim.leg_leg_min) == (full.leg_leg_capsule_min, full.leg_leg_min)
     assert (slim.sweep, slim.notes, slim.eq34) == (full.sweep, full.notes, full.eq34)
     a, b = slim.summary(), full.summary()
     a.pop("timing"), b.pop("timing")
@@ -278,20 +278,3 @@ def test_every_consumer_reads_the_same_from_the_slim_record(tmp_path_factory):
     assert scene_codes and all(d["value"] is not None for d in scene_codes)
     assert explain(res) == explain(other)
 
-
-def test_nanargmin_rows_is_numpys_nanargmin_in_any_block():
-    """The summary's blocked (row, column) of the smallest value is numpy's on the whole
-    array: NaN rows and columns, +-inf, ties inside and across blocks (the first wins)."""
-    from psk_verify.scene.results import nanargmin_rows
-
-    rng = np.random.default_rng(7)
-    for trial in range(200):
-        n, m = int(rng.integers(1, 40)), int(rng.integers(1, 6))
-        a = rng.choice([0.0, 1.0, 2.0, -1.0, np.nan, np.inf, -np.inf], size=(n, m), p=[.2, .2, .2, .1, .2, .05, .05])
-        if np.isnan(a).all():
-            with pytest.raises(ValueError):
-                nanargmin_rows(a, block=3)
-            continue
-        want = tuple(int(x) for x in np.unravel_index(int(np.nanargmin(a)), a.shape))
-        for block in (1, 2, 3, 7, 1 << 20):
-            assert nanargmin_rows(a, block=block) == want, (trial, block)

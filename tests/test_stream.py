@@ -104,8 +104,8 @@ def test_the_scene_measures_the_same_in_any_chunk_of_steps():
     for f in ("leg_leg", "min_clearance", "min_pair_index", "pair_min", "pair_min_step"):
         assert np.array_equal(getattr(c, f), getattr(b, f), equal_nan=True), f
     assert c.reasons.codes == b.reasons.codes and np.array_equal(c.reasons.flags, b.reasons.flags)
-    assert (c.eq34, c.sweep, c.leg_leg_capsule_min, c.capsule_at_leg_leg_min) == (
-        b.eq34, b.sweep, b.leg_leg_capsule_min, b.capsule_at_leg_leg_min)
+    assert (c.eq34, c.sweep, c.leg_leg_capsule_min, c.leg_leg_min) == (
+        b.eq34, b.sweep, b.leg_leg_capsule_min, b.leg_leg_min)
 
 
 # ----------------------------------------------------------------------------- 10^6 steps, all checks

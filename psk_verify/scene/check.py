@@ -259,6 +259,7 @@ def check_scene(geometry: SceneGeometry, machine, motion: Motion, *, progress=No
     if tables is not None and P:
         tables.unproven.reshape(-1)[unproven] = True
     leg_caps = None if cap_best.step is None else (cap_best.value, cap_best.step, cap_best.col)
+    leg_min = None if leg_best.step is None else (leg_best.value, leg_best.step, leg_best.col, leg_best.extra)
     return SceneResult(
         pairs=scene.pairs,
         min_clearance=min_clear,
@@ -269,7 +270,7 @@ def check_scene(geometry: SceneGeometry, machine, motion: Motion, *, progress=No
         pair_min=np.where(np.isfinite(pair_min), pair_min, np.nan),
         pair_min_step=pair_min_step,
         leg_leg_capsule_min=leg_caps,
-        capsule_at_leg_leg_min=leg_best.extra,
+        leg_leg_min=leg_min,
         clearance=clearance,
         timing=SceneTiming(steps_s, sweep_s, calls, work.fcl_calls if work else 0, work.samples if work else 0),
         eq34=None if eq34_signed is None else eq34_disagreement(eq34_signed, leg_leg, g.legs.diameter),

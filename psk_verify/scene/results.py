@@ -17,7 +17,7 @@ from ..reasons import ReasonTable
 from ..tolerances import DEFAULT_TOLERANCES
 from ..vocabulary import LEG_PAIR_NAMES
 
-__all__ = ['nanargmin_rows', 'SceneResult', 'SceneTiming', 'SweepWork', 'SWEEP_TOLERANCE_MM', 'PairEntries', 'PairNames', 'SceneTables',
+__all__ = ['SceneResult', 'SceneTiming', 'SweepWork', 'SWEEP_TOLERANCE_MM', 'PairEntries', 'PairNames', 'SceneTables',
            'TableNotKept']
 
 SWEEP_TOLERANCE_MM = DEFAULT_TOLERANCES.sweep_mm
@@ -169,7 +169,7 @@ class SceneResult:
     pair_min: np.ndarray  # (P,) each pair's smallest distance over the measured steps
     pair_min_step: np.ndarray  # (P,) the first step holding it
     leg_leg_capsule_min: tuple[float, int, int] | None = None  # (value, step, leg pair column) of the capsule bound
-    capsule_at_leg_leg_min: float | None = None  # the capsule bound where ``leg_leg`` is smallest
+    leg_leg_min: tuple[float, int, int, float] | None = None  # (value, step, leg pair column, capsule bound there) of ``leg_leg``
     leg_pairs: tuple[str, ...] = LEG_PAIR_NAMES
     clearance: float = 1.0
     timing: SceneTiming | None = None
@@ -249,9 +249,8 @@ class SceneResult:
         if N and np.any(np.isfinite(self.min_clearance)):
             i = int(np.nanargmin(self.min_clearance))
             out["min_clearance"] = {"value": float(self.min_clearance[i]), "step": i, "pair": self.min_pair[i]}
-            n, c = nanargmin_rows(self.leg_leg)
-            out["leg_leg_min"] = {"value": float(self.leg_leg[n, c]), "step": int(n), "pair": self.leg_pairs[c],
-                                  "capsule": float(self.capsule_at_leg_leg_min)}
+            v, n, c, cap = self.leg_leg_min
+            out["leg_leg_min"] = {"value": float(v), "step": int(n), "pair": self.leg_pairs[c], "capsule": float(cap)}
             v, n, c = self.leg_leg_capsule_min
             out["leg_leg_capsule_min"] = {"value": float(v), "step": int(n), "pair": self.leg_pairs[c]}
         out["failures"] = dict(sorted(self.reasons.counts().items()))
@@ -267,26 +266,3 @@ class SceneResult:
             out["sweep"] = self.sweep.summary()
         return out
 
-
-SUMMARY_BLOCK_ROWS = 65_536
-"""Rows :func:`nanargmin_rows` reduces at once (its temporary follows the block, not the program)."""
-
-
-def nanargmin_rows(a: np.ndarray, block: int = SUMMARY_BLOCK_ROWS) -> tuple[int, int]:
-    """``np.unravel_index(np.nanargmin(a), a.shape)`` of a 2-D array, a block of rows at a
-    time: the same (row, column) -- the first of equal minima in row-major order, NaN
-    ignored -- without ``nanargmin``'s whole-array copy (120 B a step for ``leg_leg``).
-    ``ValueError`` when every value is NaN, as ``nanargmin``."""
-    best, where, any_value = np.inf, None, False
-    for r0 in range(0, a.shape[0], block):
-        part = a[r0:r0 + block]
-        nan = np.isnan(part)
-        any_value |= not nan.all()
-        filled = np.where(nan, np.inf, part)  # nanargmin's own rule: NaN read as +inf
-        k = int(np.argmin(filled))
-        v = filled.flat[k]
-        if where is None or v < best:
-            best, where = v, (r0 + k // a.shape[1], k % a.shape[1])
-    if not any_value:
-        raise ValueError("All-NaN slice encountered")
-    return int(where[0]), int(where[1])
